@@ -1,0 +1,48 @@
+# Set-up and entry points. `make repro` and `make test` each create .venv from the lock first.
+SHELL  := /bin/bash
+.SHELLFLAGS := -o pipefail -ec
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha1sum | cut -c1-12)
+export PATH := $(CURDIR)/$(BIN):$(PATH)
+export MLFLOW_DISABLE_TELEMETRY := true
+
+.PHONY: venv repro test test-all ui bench clean-venv
+
+venv: $(STAMP)
+
+$(STAMP): requirements.lock pyproject.toml
+	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 needed, found " + sys.version' 
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	# torch first, alone: the CPU wheel; a later range could otherwise pull a CUDA build
+	$(BIN)/python -m pip install -q --disable-pip-version-check $$(grep '^torch==' requirements.lock) 2>&1 | { grep -v 'is ignored' || true; }
+	$(BIN)/python -m pip install -q --disable-pip-version-check -r requirements.lock 2>&1 | { grep -v 'is ignored' || true; }
+	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps -e . 2>&1 | { grep -v 'is ignored' || true; }
+	$(BIN)/python -m pip check
+	rm -f $(VENV)/.installed-*
+	touch $@
+
+## the main job: the whole DVC pipeline on the embedded default data
+repro: $(STAMP)
+	dvc repro
+
+## fast tests (default CI run)
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+## all tests, the slow ones included
+test-all: $(STAMP)
+	$(BIN)/python -m pytest -m ''
+
+## MLflow UI on 127.0.0.1:5000 over the project's store
+ui: $(STAMP)
+	mkdir -p mlruns
+	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlruns/mlflow.db \
+	  --default-artifact-root $(CURDIR)/mlruns/artifacts --host 127.0.0.1 --port 5000
+
+bench: $(STAMP)
+	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,14 @@
+# @package _global_
+# Settings every stage shares. Included by each stage's defaults list.
+tracking:
+  store_dir: mlruns            # sqlite store mlruns/mlflow.db, artifacts in mlruns/artifacts
+  experiment_prefix: lcew      # experiments are named <prefix>/<stage>
+
+hydra:
+  job:
+    chdir: false               # DVC runs stages from the repo root; keep relative paths valid
+  run:
+    dir: logs/hydra/${hydra.job.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: logs/hydra/${hydra.job.name}-multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

@@ -1,0 +1,16 @@
+# Stage `record`: a naturalistic SUMO run written as INTERACTION-format trackfiles + lanelet2 map.
+defaults:
+  - common
+  - scenario: on_ramp_merge
+  - sim: default
+  - _self_
+
+record:
+  duration_min: 45.0         # measured after sim.warmup_min
+  position_noise_std: 0.1    # m, drone-like Gaussian noise on x and y
+  lane_change_persist_s: 1.0 # a lane change counts when the new lane is held this long
+
+out_dir: data/raw/${scenario.name}
+summary_file: metrics/record_summary.json
+per_minute_file: metrics/record_per_minute.csv
+progress: true

@@ -1,0 +1,39 @@
+# The on-ramp merge of DESIGN.md §4 / STACK.md "SUMO", modelled on INTERACTION's DR_CHN_Merging_ZS.
+# Mainline along +x with its median border on y = 0; the analysis segment is x in [0, segment_length].
+name: sumo_merge
+lane_width: 3.5
+upstream_length: 200.0       # mainline lead-in before the segment (not recorded)
+mainline_lanes: 2
+ramp_lanes: 2
+downstream_lanes: 3
+merge_start: 160.0           # the ramp joins here: 4-lane merge area
+merge_end: 300.0             # the outer ramp lane ends here (mandatory merge)
+segment_length: 440.0
+ramp_length: 260.0
+ramp_offset: 45.0            # lateral distance of the ramp's start from the mainline
+exit_length: 100.0
+mainline_speed: 22.22        # m/s (80 km/h)
+ramp_speed: 16.67
+bottleneck:                  # outside the segment: what makes congestion (STACK.md)
+  length: 300.0
+  speed: 5.0
+  lanes: 3
+demand:
+  mainline_veh_h: 2600.0
+  ramp_veh_h: 900.0
+  arrivals: poisson          # poisson | uniform
+drivers:
+  car_following: W99
+  lane_changing: SL2015
+  length: 4.6
+  width: 1.8
+  min_gap: 1.5               # W99 cc0
+  accel: 2.6
+  decel: 4.5
+  emergency_decel: 9.0
+  max_speed: 33.0
+  speed_factor: normc(1,0.1,0.2,2)
+  headway_unwarned: 1.7      # W99 cc1 [s]: response time without a warning (paper §4)
+  headway_warned: 1.3        # ... and with one
+  car_following_params: {}
+  lane_change_params: {}

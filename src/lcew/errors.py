@@ -1,0 +1,33 @@
+"""Exceptions that users see: each names what is wrong and where."""
+
+from __future__ import annotations
+
+
+class LcewError(Exception):
+    """Base class of every error lcew raises on purpose."""
+
+
+class ConfigError(LcewError, ValueError):
+    """A configuration value is invalid (raised before any expensive work starts)."""
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(f"config field '{field}': {message}")
+
+
+class DataError(LcewError, ValueError):
+    """Input data is invalid; the message names the file, row and field where known."""
+
+    def __init__(self, message: str, *, file: str | None = None, row: int | None = None,
+                 field: str | None = None):
+        self.file, self.row, self.field = file, row, field
+        where = ", ".join(p for p in (
+            f"file '{file}'" if file is not None else "",
+            f"row {row}" if row is not None else "",
+            f"field '{field}'" if field is not None else "",
+        ) if p)
+        super().__init__(f"{where}: {message}" if where else message)
+
+
+class SimulationError(LcewError, RuntimeError):
+    """SUMO failed or reported a state that invalidates the run."""

@@ -1,0 +1,196 @@
+"""Typed, validated configuration of the SUMO on-ramp scenario and of a simulation run.
+
+The YAML files in ``conf/scenario`` and ``conf/sim`` are the source of truth; these
+dataclasses give them types and check them *before* SUMO starts, so that a bad value
+fails in milliseconds with a message naming the field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any, Mapping
+
+from lcew.errors import ConfigError
+
+#: Car-following models of SUMO the scenario accepts (names as SUMO spells them).
+CAR_FOLLOWING_MODELS = ("W99", "IDM", "Krauss", "EIDM", "ACC", "CACC", "Wiedemann")
+LANE_CHANGE_MODELS = ("SL2015", "LC2013")
+
+
+def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
+    if value is None or value != value or value < 0 or (value == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(name, f"must be {bound}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class BottleneckConfig:
+    """Downstream bottleneck outside the analysis segment; it is what makes congestion."""
+
+    length: float = 300.0
+    speed: float = 4.17
+    lanes: int = 3
+
+    def __post_init__(self) -> None:
+        _positive("scenario.bottleneck.length", self.length)
+        _positive("scenario.bottleneck.speed", self.speed)
+        _positive("scenario.bottleneck.lanes", self.lanes)
+
+
+@dataclass(frozen=True)
+class DemandConfig:
+    mainline_veh_h: float = 2600.0
+    ramp_veh_h: float = 900.0
+    #: "poisson" (exponential headways, seeded) or "uniform" (fixed headways)
+    arrivals: str = "poisson"
+
+    def __post_init__(self) -> None:
+        _positive("scenario.demand.mainline_veh_h", self.mainline_veh_h, allow_zero=True)
+        _positive("scenario.demand.ramp_veh_h", self.ramp_veh_h, allow_zero=True)
+        if self.mainline_veh_h + self.ramp_veh_h <= 0:
+            raise ConfigError("scenario.demand", "total demand must be > 0 veh/h")
+        if self.arrivals not in ("poisson", "uniform"):
+            raise ConfigError("scenario.demand.arrivals",
+                              f"must be 'poisson' or 'uniform', got {self.arrivals!r}")
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """One passenger-car population; two vTypes differ only in the W99 headway ``cc1``.
+
+    The headway time is how the paper's *response time* is modelled (DESIGN.md §4):
+    ``headway_unwarned`` for drivers without a warning, ``headway_warned`` after one.
+    ``actionStepLength`` of that size would break W99 (STACK.md), so it is not used.
+    """
+
+    car_following: str = "W99"
+    lane_changing: str = "SL2015"
+    length: float = 4.6
+    width: float = 1.8
+    min_gap: float = 1.5          # W99 cc0 (standstill distance)
+    accel: float = 2.6
+    decel: float = 4.5
+    emergency_decel: float = 9.0
+    max_speed: float = 33.0
+    speed_factor: str = "normc(1,0.1,0.2,2)"
+    headway_unwarned: float = 1.7  # W99 cc1 [s]
+    headway_warned: float = 1.3
+    #: further car-following parameters passed through verbatim (e.g. cc2..cc9)
+    car_following_params: Mapping[str, float] = field(default_factory=dict)
+    #: further lane-change parameters passed through verbatim (e.g. lcSpeedGain)
+    lane_change_params: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.car_following not in CAR_FOLLOWING_MODELS:
+            raise ConfigError("scenario.drivers.car_following",
+                              f"unknown car-following model {self.car_following!r}; "
+                              f"known: {', '.join(CAR_FOLLOWING_MODELS)}")
+        if self.lane_changing not in LANE_CHANGE_MODELS:
+            raise ConfigError("scenario.drivers.lane_changing",
+                              f"unknown lane-change model {self.lane_changing!r}; "
+                              f"known: {', '.join(LANE_CHANGE_MODELS)}")
+        for name in ("length", "width", "accel", "decel", "emergency_decel", "max_speed",
+                     "headway_unwarned", "headway_warned"):
+            _positive(f"scenario.drivers.{name}", getattr(self, name))
+        _positive("scenario.drivers.min_gap", self.min_gap, allow_zero=True)
+        if self.emergency_decel < self.decel:
+            raise ConfigError("scenario.drivers.emergency_decel", "must be >= decel")
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """Geometry of the on-ramp merge (DESIGN.md §4, STACK.md "SUMO").
+
+    Mainline along +x, its left (median) border on y = 0; lanes spread to the right.
+    The analysis segment is x in [0, segment_length]; a lead-in upstream and the
+    bottleneck downstream lie outside it and are never recorded.
+    """
+
+    name: str = "sumo_merge"
+    lane_width: float = 3.5
+    upstream_length: float = 200.0
+    mainline_lanes: int = 2
+    ramp_lanes: int = 2
+    downstream_lanes: int = 3
+    merge_start: float = 160.0
+    merge_end: float = 300.0
+    segment_length: float = 440.0
+    ramp_length: float = 260.0
+    ramp_offset: float = 45.0        # lateral distance of the ramp's start from the mainline
+    exit_length: float = 100.0
+    mainline_speed: float = 22.22
+    ramp_speed: float = 16.67
+    bottleneck: BottleneckConfig = field(default_factory=BottleneckConfig)
+    demand: DemandConfig = field(default_factory=DemandConfig)
+    drivers: DriverConfig = field(default_factory=DriverConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("lane_width", "upstream_length", "merge_start", "segment_length",
+                     "ramp_length", "ramp_offset", "exit_length", "mainline_speed", "ramp_speed"):
+            _positive(f"scenario.{name}", getattr(self, name))
+        for name in ("mainline_lanes", "ramp_lanes", "downstream_lanes"):
+            _positive(f"scenario.{name}", getattr(self, name))
+        if not self.merge_start < self.merge_end < self.segment_length:
+            raise ConfigError("scenario.merge_end",
+                              "need merge_start < merge_end < segment_length, got "
+                              f"{self.merge_start}, {self.merge_end}, {self.segment_length}")
+        if self.downstream_lanes > self.mainline_lanes + self.ramp_lanes:
+            raise ConfigError("scenario.downstream_lanes",
+                              "cannot exceed mainline_lanes + ramp_lanes")
+        if self.downstream_lanes < self.mainline_lanes:
+            raise ConfigError("scenario.downstream_lanes", "cannot be below mainline_lanes")
+
+    @property
+    def merge_lanes(self) -> int:
+        return self.mainline_lanes + self.ramp_lanes
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """How one SUMO run is stepped (shared by `record` and `simulate`)."""
+
+    seed: int = 12345
+    step_length: float = 0.1
+    lateral_resolution: float = 0.8   # SL2015 needs a sublane resolution
+    warmup_min: float = 5.0
+    time_to_teleport: float = 300.0
+    #: 0 counts only physical overlap as a collision (SUMO's default 1 counts minGap too)
+    collision_mingap_factor: float = 0.0
+    #: share of vehicles carrying the warner (0 for the naturalistic recording)
+    penetration: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError("sim.seed", f"must be a non-negative integer, got {self.seed!r}")
+        _positive("sim.step_length", self.step_length)
+        _positive("sim.lateral_resolution", self.lateral_resolution)
+        _positive("sim.warmup_min", self.warmup_min, allow_zero=True)
+        _positive("sim.time_to_teleport", self.time_to_teleport, allow_zero=True)
+        _positive("sim.collision_mingap_factor", self.collision_mingap_factor, allow_zero=True)
+        p = self.penetration
+        if p is None or p != p or not 0.0 <= p <= 1.0:
+            raise ConfigError("sim.penetration", f"must lie in [0, 1], got {p!r}")
+
+
+def from_mapping(cls: type, data: Mapping[str, Any] | None, prefix: str):
+    """Build dataclass ``cls`` from a plain mapping, recursing into nested dataclasses.
+
+    Unknown keys are errors (a typo in a YAML file must not be silently ignored).
+    """
+    data = dict(data or {})
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"{prefix}.{unknown[0]}",
+                          f"unknown key; known keys: {', '.join(sorted(known))}")
+    kwargs = {}
+    for name, value in data.items():
+        ftype = known[name].default_factory if callable(getattr(known[name], "default_factory", None)) else None
+        if ftype is not None and is_dataclass(ftype) and isinstance(value, Mapping):
+            kwargs[name] = from_mapping(ftype, value, f"{prefix}.{name}")
+        else:
+            kwargs[name] = value
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # wrong type that the dataclass could not take
+        raise ConfigError(prefix, str(exc)) from exc

@@ -1,0 +1,294 @@
+"""Record a naturalistic SUMO run (no warnings) in the INTERACTION trackfile schema.
+
+Output directory (written atomically)::
+
+    vehicle_tracks_000.parquet   one row per (track, frame); schema TRACK_SCHEMA below
+    map.osm                      lanelet2 map of the analysis segment (local_x/local_y tags)
+    sumo/                        the network and routes the run used (provenance)
+
+``TRACK_SCHEMA`` is the INTERACTION recorded-trackfile schema: ``track_id`` (int, distinct
+per vehicle), ``frame_id`` (int, 10 Hz, from 1), ``timestamp_ms`` (= 100 x frame_id),
+``agent_type`` ("car"), ``x``, ``y`` (centre, metres, map frame), ``vx``, ``vy`` (m/s),
+``psi_rad`` (heading, CCW from +x), ``length``, ``width`` (metres). Parquet instead of CSV
+because 45 min at 10 Hz is ~10^6 rows; the reader in ``lcew.data`` takes both.
+Only vehicles whose centre lies in the analysis segment (0 <= x <= segment_length) are written,
+and only after the warm-up. Positions carry seeded Gaussian noise (drone-like, config).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lcew.errors import ConfigError
+from lcew.simulation.config import ScenarioConfig, SimConfig
+from lcew.simulation.map_export import export_lanelet2_map
+from lcew.simulation.runner import SumoRun
+from lcew.simulation.scenario import FLOW_RAMP, SEGMENT_EDGES, build_scenario
+
+log = logging.getLogger(__name__)
+
+TRACK_COLUMNS = ["track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy",
+                 "psi_rad", "length", "width"]
+TRACKS_FILE = "vehicle_tracks_000.parquet"
+MAP_FILE = "map.osm"
+FRAME_MS = 100  # the INTERACTION data are 10 Hz
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    duration_min: float = 45.0
+    position_noise_std: float = 0.1   # metres, Gaussian on x and y
+    #: a new lane must be held this long to count as a lane change (DESIGN.md §4: 1 s)
+    lane_change_persist_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.duration_min or self.duration_min <= 0:
+            raise ConfigError("record.duration_min", f"must be > 0, got {self.duration_min!r}")
+        if self.position_noise_std < 0:
+            raise ConfigError("record.position_noise_std", "must be >= 0")
+        if self.lane_change_persist_s < 0:
+            raise ConfigError("record.lane_change_persist_s", "must be >= 0")
+
+
+def run_recording(scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig,
+                  out_dir: Path, *, progress: bool = True) -> tuple[pd.DataFrame, dict]:
+    """Run SUMO and write trackfile + map into ``out_dir`` (an empty, temporary directory).
+
+    Returns the noiseless tracks (with ``lane`` and ``origin`` columns for summaries)
+    and the SUMO safety counters.
+    """
+    if abs(sim.step_length * 1000 - FRAME_MS) > 1e-9:
+        raise ConfigError("sim.step_length",
+                          f"recording needs 0.1 s steps (10 Hz frames), got {sim.step_length}")
+    warmup_steps = round(sim.warmup_min * 60 / sim.step_length)
+    record_steps = round(rec.duration_min * 60 / sim.step_length)
+    end_s = (warmup_steps + record_steps) * sim.step_length
+    files = build_scenario(scenario, out_dir / "sumo", end_s=end_s)
+    n_lanes = export_lanelet2_map(files.net, out_dir / MAP_FILE, SEGMENT_EDGES)
+    log.info("map: %d lanelets", n_lanes)
+
+    chunks = []
+    ids: dict[str, int] = {}
+    from tqdm import tqdm
+
+    with SumoRun(files, scenario, sim) as run:
+        for _ in tqdm(range(warmup_steps), desc="warm-up", disable=not progress, mininterval=2):
+            run.step()
+        for frame in tqdm(range(1, record_steps + 1), desc="recording", disable=not progress,
+                          mininterval=2):
+            st = run.step()
+            inside = np.flatnonzero((st.x >= 0.0) & (st.x <= scenario.segment_length))
+            if not len(inside):
+                continue
+            vids = [st.ids[i] for i in inside]
+            for v in vids:
+                ids.setdefault(v, len(ids) + 1)
+            chunks.append(pd.DataFrame({
+                "track_id": np.array([ids[v] for v in vids], dtype=np.int64),
+                "frame_id": np.full(len(inside), frame, dtype=np.int64),
+                "x": st.x[inside], "y": st.y[inside], "speed": st.speed[inside],
+                "psi_rad": st.psi[inside], "accel": st.accel[inside],
+                "length": st.length[inside], "width": st.width[inside],
+                "origin": ["ramp" if v.startswith(FLOW_RAMP + ".") else "mainline" for v in vids],
+            }))
+        counters = run.counters.as_dict()
+    tracks = pd.concat(chunks, ignore_index=True).sort_values(["track_id", "frame_id"],
+                                                              ignore_index=True)
+    tracks["lane"] = lane_from_median(tracks["y"].to_numpy(), scenario.lane_width,
+                                      scenario.merge_lanes)
+    write_trackfile(tracks, out_dir / TRACKS_FILE, noise_std=rec.position_noise_std, seed=sim.seed)
+    return tracks, counters
+
+
+def lane_from_median(y: np.ndarray, lane_width: float, n_lanes: int) -> np.ndarray:
+    """Lane counted from the median (0 = leftmost): the same number on every edge of the
+    mainline, since all its edges share the median border y = 0. -1 off the mainline
+    (the ramp's approach, which has lanes of its own)."""
+    lane = np.floor(-np.asarray(y) / lane_width).astype(np.int64)
+    lane[(lane < 0) | (lane >= n_lanes)] = -1
+    return lane
+
+
+def write_trackfile(tracks: pd.DataFrame, path: Path, *, noise_std: float, seed: int) -> None:
+    """Write ``tracks`` in the INTERACTION schema, with seeded Gaussian position noise."""
+    rng = np.random.default_rng([seed, 0xD20E])  # noise stream independent of SUMO's seed use
+    n = len(tracks)
+    out = pd.DataFrame({
+        "track_id": tracks["track_id"].to_numpy(),
+        "frame_id": tracks["frame_id"].to_numpy(),
+        "timestamp_ms": tracks["frame_id"].to_numpy() * FRAME_MS,
+        "agent_type": "car",
+        "x": tracks["x"].to_numpy() + rng.normal(0.0, noise_std, n) if noise_std else tracks["x"],
+        "y": tracks["y"].to_numpy() + rng.normal(0.0, noise_std, n) if noise_std else tracks["y"],
+        "vx": tracks["speed"].to_numpy() * np.cos(tracks["psi_rad"].to_numpy()),
+        "vy": tracks["speed"].to_numpy() * np.sin(tracks["psi_rad"].to_numpy()),
+        "psi_rad": tracks["psi_rad"].to_numpy(),
+        "length": tracks["length"].to_numpy(),
+        "width": tracks["width"].to_numpy(),
+    })
+    for col in ("x", "y", "vx", "vy", "psi_rad"):
+        out[col] = out[col].round(3)
+    out[TRACK_COLUMNS].to_parquet(path, index=False, compression="zstd")
+
+
+# ----------------------------------------------------------------------------- summaries
+
+
+def count_lane_changes(tracks: pd.DataFrame, persist_frames: int, region: tuple[float, float]) -> pd.DataFrame:
+    """Lane changes per track: a change of the median-counted lane that is then held for
+    ``persist_frames`` (brief dithering across a line is not a lane change).
+
+    Only frames with ``region[0] <= x <= region[1]`` count (lane numbers are meaningful on
+    the mainline and merge area). Returns one row per change: track, frame, from, to, origin, x.
+    """
+    df = tracks[(tracks["x"] >= region[0]) & (tracks["x"] <= region[1]) & (tracks["lane"] >= 0)]
+    df = df[["track_id", "frame_id", "lane", "origin", "x"]].reset_index(drop=True)
+    tid = df["track_id"].to_numpy()
+    lane = df["lane"].to_numpy()
+    # run-length encode lane within each track
+    new_run = np.ones(len(df), dtype=bool)
+    new_run[1:] = (tid[1:] != tid[:-1]) | (lane[1:] != lane[:-1])
+    starts = np.flatnonzero(new_run)
+    lengths = np.diff(np.append(starts, len(df)))
+    runs = pd.DataFrame({"track_id": tid[starts], "lane": lane[starts], "start": starts,
+                         "length": lengths})
+    # a run counts if it is held long enough, or if it is the track's first run
+    first = np.ones(len(runs), dtype=bool)
+    first[1:] = runs["track_id"].to_numpy()[1:] != runs["track_id"].to_numpy()[:-1]
+    kept = runs[(runs["length"] >= persist_frames) | first].reset_index(drop=True)
+    same_track = kept["track_id"].to_numpy()[1:] == kept["track_id"].to_numpy()[:-1]
+    changed = kept["lane"].to_numpy()[1:] != kept["lane"].to_numpy()[:-1]
+    idx = np.flatnonzero(same_track & changed) + 1
+    rows = kept.iloc[idx]
+    at = rows["start"].to_numpy()
+    return pd.DataFrame({
+        "track_id": rows["track_id"].to_numpy(),
+        "frame_id": df["frame_id"].to_numpy()[at],
+        "from_lane": kept["lane"].to_numpy()[idx - 1],
+        "to_lane": rows["lane"].to_numpy(),
+        "origin": df["origin"].to_numpy()[at],
+        "x": df["x"].to_numpy()[at],
+    })
+
+
+def per_minute_traffic(tracks: pd.DataFrame, scenario: ScenarioConfig) -> pd.DataFrame:
+    """Mean speed and density in the merge area, and outflow at the segment end, per minute."""
+    frames_per_min = 60_000 // FRAME_MS
+    area = tracks[(tracks["x"] >= scenario.merge_start) & (tracks["x"] <= scenario.merge_end)]
+    minute = (area["frame_id"] - 1) // frames_per_min
+    length_km = (scenario.merge_end - scenario.merge_start) / 1000.0
+    g = area.groupby(minute)
+    n_frames = g["frame_id"].nunique()
+    out = pd.DataFrame({
+        "mean_speed_mps": g["speed"].mean(),
+        # vehicle-frames / frames = mean number of vehicles present
+        "density_veh_per_km": g.size() / n_frames / length_km,
+    })
+    out["density_veh_per_km_lane"] = out["density_veh_per_km"] / scenario.merge_lanes
+    last = tracks.groupby("track_id").agg(x=("x", "max"), frame=("frame_id", "max"))
+    exits = last[last["x"] >= scenario.segment_length - 2.0]
+    out["outflow_veh_per_h"] = ((exits["frame"] - 1) // frames_per_min).value_counts().reindex(
+        out.index, fill_value=0) * 60
+    out.index.name = "minute"
+    return out.reset_index()
+
+
+def summarize(tracks: pd.DataFrame, counters: dict, scenario: ScenarioConfig, sim: SimConfig,
+              rec: RecordConfig) -> tuple[dict, pd.DataFrame, pd.DataFrame]:
+    persist = max(1, round(rec.lane_change_persist_s * 1000 / FRAME_MS))
+    lcs = count_lane_changes(tracks, persist, (0.0, scenario.segment_length))
+    per_min = per_minute_traffic(tracks, scenario)
+    in_merge = (lcs["x"] >= scenario.merge_start) & (lcs["x"] <= scenario.merge_end)
+    main = lcs["origin"] == "mainline"
+    ramp_tracks = tracks[tracks["origin"] == "ramp"]
+    on_mainline = ramp_tracks["lane"].between(0, scenario.mainline_lanes - 1)
+    ramp_merged = on_mainline.groupby(ramp_tracks["track_id"]).any()
+    summary = {
+        "vehicles": int(tracks["track_id"].nunique()),
+        "mainline_vehicles": int(tracks.loc[tracks["origin"] == "mainline", "track_id"].nunique()),
+        "ramp_vehicles": int(ramp_tracks["track_id"].nunique()),
+        "rows": int(len(tracks)),
+        "duration_min": rec.duration_min,
+        "warmup_min": sim.warmup_min,
+        "lane_changes_mainline": int(main.sum()),
+        "lane_changes_mainline_in_merge_area": int((main & in_merge).sum()),
+        "lane_changes_ramp_vehicles": int((~main).sum()),
+        "ramp_merges": int(ramp_merged.sum()),
+        "mean_speed_merge_area_mps": float(per_min["mean_speed_mps"].mean()),
+        "min_minute_speed_merge_area_mps": float(per_min["mean_speed_mps"].min()),
+        "max_minute_speed_merge_area_mps": float(per_min["mean_speed_mps"].max()),
+        "mean_density_merge_area_veh_per_km": float(per_min["density_veh_per_km"].mean()),
+        "mean_outflow_veh_per_h": float(per_min["outflow_veh_per_h"].mean()),
+        **counters,
+        "seed": sim.seed,
+    }
+    return summary, per_min, lcs
+
+
+def speed_density_figure(per_min: pd.DataFrame):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    sc = a.scatter(per_min["density_veh_per_km_lane"], per_min["mean_speed_mps"],
+                   c=per_min["minute"], cmap="viridis")
+    a.set_xlabel("density in merge area [veh/km/lane]")
+    a.set_ylabel("mean speed [m/s]")
+    a.set_title("speed-density, one point per minute")
+    fig.colorbar(sc, ax=a, label="minute after warm-up")
+    b.plot(per_min["minute"], per_min["mean_speed_mps"], marker="o")
+    b.set_xlabel("minute after warm-up")
+    b.set_ylabel("mean speed in merge area [m/s]")
+    b.set_title("congestion over time")
+    fig.tight_layout()
+    return fig
+
+
+def record(scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig, *, out_dir: Path,
+           summary_file: Path, per_minute_file: Path, store_dir: str | Path, experiment: str,
+           params: dict, progress: bool = True) -> dict:
+    """The `record` stage: recording, summary JSON (``dvc metrics``), per-minute CSV
+    (``dvc plots``) and one MLflow run with the same numbers and a speed-density figure."""
+    import time
+
+    import mlflow
+
+    from lcew.io import atomic_dir, atomic_file, write_json
+    from lcew.tracking import hash_paths, stage_run
+
+    with stage_run(store_dir, experiment, stage="record", params=params,
+                   run_name=f"record-seed{sim.seed}", tags={"scenario": scenario.name}):
+        t0 = time.perf_counter()
+        with atomic_dir(out_dir) as tmp:
+            tracks, counters = run_recording(scenario, sim, rec, tmp, progress=progress)
+        wall = time.perf_counter() - t0
+        summary, per_min, _ = summarize(tracks, counters, scenario, sim, rec)
+        summary["wall_time_s"] = round(wall, 1)
+        summary["trackfile_mb"] = round((out_dir / TRACKS_FILE).stat().st_size / 2**20, 2)
+        write_json(summary_file, summary)
+        with atomic_file(per_minute_file) as tmp_csv:
+            per_min.round(4).to_csv(tmp_csv, index=False)
+        mlflow.set_tag("data.hash", hash_paths(out_dir / TRACKS_FILE, out_dir / MAP_FILE))
+        mlflow.log_metrics({k: float(v) for k, v in summary.items()
+                            if isinstance(v, (int, float)) and k != "seed"})
+        for row in per_min.itertuples():
+            mlflow.log_metrics({"minute_mean_speed_mps": row.mean_speed_mps,
+                                "minute_density_veh_per_km_lane": row.density_veh_per_km_lane},
+                               step=int(row.minute))
+        mlflow.log_table(per_min, artifact_file="record_per_minute.json")
+        mlflow.log_artifact(str(summary_file))
+        mlflow.log_artifact(str(out_dir / MAP_FILE))
+        mlflow.log_figure(speed_density_figure(per_min), "speed_density.png")
+        log.info("recorded %d vehicles, %d mainline lane changes, %d ramp merges in %.0f s; "
+                 "merge-area speed %.2f m/s; collisions %d, teleports %d",
+                 summary["vehicles"], summary["lane_changes_mainline"], summary["ramp_merges"],
+                 wall, summary["mean_speed_merge_area_mps"], summary["collisions"],
+                 summary["teleports"])
+    return summary

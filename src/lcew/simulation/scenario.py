@@ -1,0 +1,200 @@
+"""The SUMO on-ramp merge scenario: network, vehicle types and demand, from config.
+
+One module owns the scenario; the `record` stage and the closed-loop `simulate` stage
+both build their runs with :func:`build_scenario`.
+
+Layout (x = distance along the mainline, median border on y = 0, lanes to the right)::
+
+    main_in   [-upstream, 0]              mainline_lanes   lead-in, not recorded
+    main_up   [0, merge_start]            mainline_lanes
+    ramp      joins at merge_start        ramp_lanes       solid line between its lanes
+    merge     [merge_start, merge_end]    mainline + ramp  outer ramp lane has no successor
+    main_down [merge_end, segment_length] downstream_lanes inner ramp lane becomes right lane
+    bottleneck, exit                      downstream lanes outside the segment: congestion
+
+Lane indices are SUMO's (0 = rightmost) inside SUMO; every lcew table uses the
+*lane counted from the median* instead, which is the same number on every edge.
+"""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+from lcew.errors import SimulationError
+from lcew.simulation.config import ScenarioConfig
+
+log = logging.getLogger(__name__)
+
+#: Vehicle type ids: drivers without a warning, and after one (shorter W99 headway).
+VTYPE_UNWARNED = "car"
+VTYPE_WARNED = "car_warned"
+#: Flow ids; SUMO names vehicles "<flow>.<n>", which is how a vehicle's origin is known.
+FLOW_MAINLINE = "main"
+FLOW_RAMP = "ramp"
+#: Edges that lie inside the analysis segment.
+SEGMENT_EDGES = ("main_up", "ramp", "merge", "main_down")
+
+
+@dataclass(frozen=True)
+class ScenarioFiles:
+    net: Path
+    routes: Path
+    directory: Path
+
+
+def _sumo_binary(name: str) -> str:
+    # `import sumo` (eclipse-sumo) first, so SUMO_HOME points at the full tree (STACK.md)
+    import sumo  # noqa: F401
+    import sumolib
+
+    return sumolib.checkBinary(name)
+
+
+def ramp_shape(cfg: ScenarioConfig) -> list[tuple[float, float]]:
+    """Left border of the ramp: a straight approach that turns parallel before the merge."""
+    y_join = -cfg.mainline_lanes * cfg.lane_width
+    x_join = cfg.merge_start
+    parallel = min(40.0, 0.3 * cfg.ramp_length)
+    approach = cfg.ramp_length - parallel
+    x0 = x_join - parallel - (approach**2 - cfg.ramp_offset**2) ** 0.5
+    return [(x0, y_join - cfg.ramp_offset), (x_join - parallel, y_join), (x_join, y_join)]
+
+
+def _nodes_xml(cfg: ScenarioConfig) -> str:
+    ramp_start = ramp_shape(cfg)[0]
+    bn_end = cfg.segment_length + cfg.bottleneck.length
+    nodes = [
+        ("main_in", -cfg.upstream_length, 0.0),
+        ("seg_start", 0.0, 0.0),
+        ("merge_start", cfg.merge_start, 0.0),
+        ("merge_end", cfg.merge_end, 0.0),
+        ("seg_end", cfg.segment_length, 0.0),
+        ("bottleneck_end", bn_end, 0.0),
+        ("net_end", bn_end + cfg.exit_length, 0.0),
+        ("ramp_start", ramp_start[0], ramp_start[1]),
+    ]
+    rows = "\n".join(
+        f'  <node id="{i}" x="{x:.3f}" y="{y:.3f}" type="priority"/>' for i, x, y in nodes)
+    return f"<nodes>\n{rows}\n</nodes>\n"
+
+
+def _edges_xml(cfg: ScenarioConfig) -> str:
+    w = cfg.lane_width
+    dl = cfg.downstream_lanes
+    shape = " ".join(f"{x:.3f},{y:.3f}" for x, y in ramp_shape(cfg))
+
+    def edge(eid, a, b, lanes, speed, extra="", body=""):
+        return (f'  <edge id="{eid}" from="{a}" to="{b}" numLanes="{lanes}" speed="{speed:.3f}" '
+                f'width="{w:.3f}" spreadType="right"{extra}>{body}</edge>')
+
+    # A solid line between the ramp lanes: passenger cars may not cross it (STACK.md: without it
+    # SL2015 moves every outer-lane vehicle over at insertion and nobody merges in the merge area).
+    ramp_lanes = "".join(
+        f'<lane index="{i}" changeLeft="authority" changeRight="authority"/>'
+        for i in range(cfg.ramp_lanes))
+    rows = [
+        edge("main_in", "main_in", "seg_start", cfg.mainline_lanes, cfg.mainline_speed),
+        edge("main_up", "seg_start", "merge_start", cfg.mainline_lanes, cfg.mainline_speed),
+        edge("ramp", "ramp_start", "merge_start", cfg.ramp_lanes, cfg.ramp_speed,
+             f' shape="{shape}"', ramp_lanes),
+        edge("merge", "merge_start", "merge_end", cfg.merge_lanes, cfg.mainline_speed),
+        edge("main_down", "merge_end", "seg_end", dl, cfg.mainline_speed),
+        edge("bottleneck", "seg_end", "bottleneck_end", cfg.bottleneck.lanes,
+             cfg.bottleneck.speed),
+        edge("exit", "bottleneck_end", "net_end", cfg.bottleneck.lanes, cfg.mainline_speed),
+    ]
+    return "<edges>\n" + "\n".join(rows) + "\n</edges>\n"
+
+
+def _connections_xml(cfg: ScenarioConfig) -> str:
+    conns = []
+    r, m, dl = cfg.ramp_lanes, cfg.mainline_lanes, cfg.downstream_lanes
+    conns += [("main_in", i, "main_up", i) for i in range(m)]
+    conns += [("main_up", i, "merge", r + i) for i in range(m)]
+    conns += [("ramp", i, "merge", i) for i in range(r)]
+    # the rightmost (merge_lanes - downstream_lanes) lanes end: mandatory merge
+    drop = cfg.merge_lanes - dl
+    conns += [("merge", drop + i, "main_down", i) for i in range(dl)]
+    bl = cfg.bottleneck.lanes
+    conns += [("main_down", dl - bl + i if dl >= bl else min(i, dl - 1), "bottleneck", i)
+              for i in range(bl)]
+    conns += [("bottleneck", i, "exit", i) for i in range(bl)]
+    rows = "\n".join(
+        f'  <connection from="{a}" to="{b}" fromLane="{fa}" toLane="{tb}"/>'
+        for a, fa, b, tb in conns)
+    return f"<connections>\n{rows}\n</connections>\n"
+
+
+def _vtype_xml(cfg: ScenarioConfig, vtype_id: str, headway: float) -> str:
+    d = cfg.drivers
+    attrs = {
+        "id": vtype_id, "vClass": "passenger", "length": d.length, "width": d.width,
+        "minGap": d.min_gap, "accel": d.accel, "decel": d.decel,
+        "emergencyDecel": d.emergency_decel, "maxSpeed": d.max_speed,
+        "speedFactor": d.speed_factor, "carFollowModel": d.car_following,
+        "laneChangeModel": d.lane_changing,
+    }
+    if d.car_following == "W99":
+        attrs["cc1"] = headway
+    else:  # other models read the headway from tau
+        attrs["tau"] = headway
+    attrs.update(d.car_following_params)
+    attrs.update(d.lane_change_params)
+    body = " ".join(f"{k}={quoteattr(str(v))}" for k, v in attrs.items())
+    return f"  <vType {body}/>"
+
+
+def _routes_xml(cfg: ScenarioConfig, end_s: float) -> str:
+    dem = cfg.demand
+    rows = [_vtype_xml(cfg, VTYPE_UNWARNED, cfg.drivers.headway_unwarned),
+            _vtype_xml(cfg, VTYPE_WARNED, cfg.drivers.headway_warned)]
+    for flow_id, start_edge, rate in ((FLOW_MAINLINE, "main_in", dem.mainline_veh_h),
+                                      (FLOW_RAMP, "ramp", dem.ramp_veh_h)):
+        if rate <= 0:
+            continue
+        if dem.arrivals == "poisson":
+            spacing = f'period="exp({rate / 3600.0:.6f})"'
+        else:
+            spacing = f'vehsPerHour="{rate:.3f}"'
+        rows.append(
+            f'  <flow id="{flow_id}" type="{VTYPE_UNWARNED}" begin="0" end="{end_s:.1f}" '
+            f'{spacing} from="{start_edge}" to="exit" departLane="random" '
+            f'departSpeed="max" departPos="base"/>')
+    return "<routes>\n" + "\n".join(rows) + "\n</routes>\n"
+
+
+def build_scenario(cfg: ScenarioConfig, directory: Path, *, end_s: float) -> ScenarioFiles:
+    """Write the plain XML, build the network with the wheel's netconvert, write the routes.
+
+    ``end_s`` is when the flows stop inserting (the run loop decides when to stop: `--end`
+    is ignored under libsumo).
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / "merge.nod.xml").write_text(_nodes_xml(cfg))
+    (directory / "merge.edg.xml").write_text(_edges_xml(cfg))
+    (directory / "merge.con.xml").write_text(_connections_xml(cfg))
+    net = directory / "merge.net.xml"
+    cmd = [
+        _sumo_binary("netconvert"),
+        "--node-files", str(directory / "merge.nod.xml"),
+        "--edge-files", str(directory / "merge.edg.xml"),
+        "--connection-files", str(directory / "merge.con.xml"),
+        "--output-file", str(net),
+        "--no-turnarounds", "true",
+        "--offset.disable-normalization", "true",  # keep x = distance along the mainline
+        "--geometry.avoid-overlap", "false",
+        "--junctions.join", "false",
+        "--no-warnings", "true",
+    ]
+    result = subprocess.run(cmd, capture_output=True, text=True)
+    if result.returncode != 0 or not net.exists():
+        raise SimulationError(f"netconvert failed ({result.returncode}): {result.stderr.strip()}")
+    routes = directory / "merge.rou.xml"
+    routes.write_text(_routes_xml(cfg, end_s))
+    log.info("built scenario network %s", net)
+    return ScenarioFiles(net=net, routes=routes, directory=directory)

@@ -1,0 +1,107 @@
+"""MLflow tracking on the project's sqlite store (``mlruns/mlflow.db``, artifacts in ``mlruns/artifacts``).
+
+MLflow >= 3.13 refuses the plain ``./mlruns`` file store, so every stage goes through
+:func:`stage_run`, which points MLflow at the sqlite store, creates the experiment with an
+explicit artifact location, and logs the resolved config, tags and status. A crashed stage
+ends its run as FAILED (MLflow's context manager does that on an exception).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import os
+import subprocess
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+log = logging.getLogger(__name__)
+
+
+def tracking_uri(store_dir: str | os.PathLike) -> str:
+    return f"sqlite:///{Path(store_dir).resolve() / 'mlflow.db'}"
+
+
+def artifact_root(store_dir: str | os.PathLike) -> str:
+    return (Path(store_dir).resolve() / "artifacts").as_uri()
+
+
+def ensure_store(store_dir: str | os.PathLike) -> str:
+    """Create the store (runs MLflow's DB migrations once) and return its tracking URI."""
+    os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+    import mlflow
+
+    Path(store_dir).mkdir(parents=True, exist_ok=True)
+    uri = tracking_uri(store_dir)
+    mlflow.set_tracking_uri(uri)
+    return uri
+
+
+def ensure_experiment(store_dir: str | os.PathLike, name: str) -> str:
+    import mlflow
+
+    ensure_store(store_dir)
+    exp = mlflow.get_experiment_by_name(name)
+    if exp is not None:
+        return exp.experiment_id
+    try:
+        return mlflow.create_experiment(name, artifact_location=f"{artifact_root(store_dir)}/{name}")
+    except Exception:  # created concurrently by a parallel job
+        exp = mlflow.get_experiment_by_name(name)
+        if exp is None:
+            raise
+        return exp.experiment_id
+
+
+def flatten(cfg: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in cfg.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten(value, f"{name}."))
+        else:
+            out[name] = value
+    return out
+
+
+def git_commit() -> str:
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return f"{sha}{'-dirty' if dirty else ''}"
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def hash_paths(*paths: str | os.PathLike) -> str:
+    """Short content hash of files (directories: every file inside, in sorted order)."""
+    digest = hashlib.sha256()
+    for root in paths:
+        root = Path(root)
+        files = sorted(p for p in root.rglob("*") if p.is_file()) if root.is_dir() else [root]
+        for f in files:
+            digest.update(str(f.relative_to(root.parent)).encode())
+            with open(f, "rb") as fh:
+                for chunk in iter(lambda: fh.read(1 << 20), b""):
+                    digest.update(chunk)
+    return digest.hexdigest()[:16]
+
+
+@contextlib.contextmanager
+def stage_run(store_dir: str | os.PathLike, experiment: str, *, stage: str,
+              params: Mapping[str, Any], run_name: str | None = None,
+              tags: Mapping[str, str] | None = None) -> Iterator[Any]:
+    """An MLflow run for one stage: resolved config as params, provenance as tags."""
+    import mlflow
+
+    experiment_id = ensure_experiment(store_dir, experiment)
+    all_tags = {"lcew.stage": stage, "dvc.stage": os.environ.get("DVC_STAGE", stage),
+                "git.commit": git_commit(), **(tags or {})}
+    with mlflow.start_run(experiment_id=experiment_id, run_name=run_name or stage,
+                          tags=all_tags) as run:
+        flat = {k: ("" if v is None else str(v))[:6000] for k, v in flatten(params).items()}
+        mlflow.log_params(flat)
+        yield run

@@ -1,0 +1,96 @@
+"""The SUMO scenario is generated from config and built by the wheel's netconvert."""
+
+from __future__ import annotations
+
+import dataclasses
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from lcew.errors import ConfigError
+from lcew.simulation.config import (BottleneckConfig, DemandConfig, DriverConfig, ScenarioConfig,
+                                    SimConfig, from_mapping)
+from lcew.simulation.scenario import VTYPE_UNWARNED, VTYPE_WARNED, build_scenario
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    cfg = ScenarioConfig()
+    return cfg, build_scenario(cfg, tmp_path_factory.mktemp("scenario"), end_s=60.0)
+
+
+def _lanes(net_file):
+    root = ET.parse(net_file).getroot()
+    return {e.get("id"): e.findall("lane") for e in root.iter("edge") if e.get("function") != "internal"}
+
+
+def test_network_has_the_configured_lanes_and_lengths(built):
+    cfg, files = built
+    lanes = _lanes(files.net)
+    assert len(lanes["main_up"]) == cfg.mainline_lanes
+    assert len(lanes["ramp"]) == cfg.ramp_lanes
+    assert len(lanes["merge"]) == cfg.mainline_lanes + cfg.ramp_lanes
+    assert len(lanes["main_down"]) == cfg.downstream_lanes
+    # the median border is y = 0 and x is the distance along the mainline
+    left = lanes["main_down"][-1]
+    ys = [float(p.split(",")[1]) for p in left.get("shape").split()]
+    assert all(abs(y + cfg.lane_width / 2) < 1e-6 for y in ys)
+    xs = [float(p.split(",")[0]) for p in left.get("shape").split()]
+    assert xs[-1] == pytest.approx(cfg.segment_length, abs=1e-6)
+
+
+def test_bottleneck_downstream_of_segment_is_slow(built):
+    cfg, files = built
+    lanes = _lanes(files.net)
+    assert all(float(l.get("speed")) == pytest.approx(cfg.bottleneck.speed) for l in lanes["bottleneck"])
+    start_x = float(lanes["bottleneck"][0].get("shape").split()[0].split(",")[0])
+    assert start_x >= cfg.segment_length - 1e-6
+
+
+def test_outer_ramp_lane_ends_and_ramp_has_a_solid_line(built):
+    cfg, files = built
+    root = ET.parse(files.net).getroot()
+    from_merge = {(c.get("fromLane")) for c in root.iter("connection")
+                  if c.get("from") == "merge" and c.get("to") == "main_down"}
+    assert "0" not in from_merge                     # mandatory merge: lane 0 has no successor
+    assert from_merge == {str(i) for i in range(1, cfg.merge_lanes)}
+    for lane in _lanes(files.net)["ramp"]:
+        assert "passenger" not in (lane.get("changeLeft") or "") + (lane.get("changeRight") or "")
+        assert lane.get("changeLeft") is not None
+
+
+def test_two_reaction_time_vtypes_differ_only_in_cc1(built):
+    cfg, files = built
+    vtypes = {v.get("id"): dict(v.attrib) for v in ET.parse(files.routes).getroot().iter("vType")}
+    a, b = vtypes[VTYPE_UNWARNED], vtypes[VTYPE_WARNED]
+    assert float(a["cc1"]) == cfg.drivers.headway_unwarned
+    assert float(b["cc1"]) == cfg.drivers.headway_warned
+    assert a["carFollowModel"] == "W99" and a["laneChangeModel"] == "SL2015"
+    assert {k for k in a if a[k] != b.get(k)} == {"id", "cc1"}
+
+
+@pytest.mark.parametrize("build, field", [
+    (lambda: DemandConfig(mainline_veh_h=-100), "scenario.demand.mainline_veh_h"),
+    (lambda: DriverConfig(car_following="Gipps99"), "scenario.drivers.car_following"),
+    (lambda: SimConfig(penetration=1.5), "sim.penetration"),
+    (lambda: SimConfig(penetration=-0.1), "sim.penetration"),
+    (lambda: BottleneckConfig(speed=0), "scenario.bottleneck.speed"),
+    (lambda: ScenarioConfig(merge_end=100.0), "scenario.merge_end"),
+])
+def test_bad_values_name_their_field(build, field):
+    with pytest.raises(ConfigError) as err:
+        build()
+    assert err.value.field == field
+    assert field in str(err.value)
+
+
+def test_unknown_key_is_rejected():
+    with pytest.raises(ConfigError, match="scenario.demand.mainlne_veh_h"):
+        from_mapping(ScenarioConfig, {"demand": {"mainlne_veh_h": 10}}, "scenario")
+
+
+def test_nested_mapping_builds_nested_dataclasses():
+    cfg = from_mapping(ScenarioConfig, {"bottleneck": {"speed": 3.0}, "demand": {"ramp_veh_h": 1.0}},
+                       "scenario")
+    assert cfg.bottleneck.speed == 3.0 and cfg.bottleneck.length == BottleneckConfig().length
+    assert dataclasses.is_dataclass(cfg.demand) and cfg.demand.ramp_veh_h == 1.0
