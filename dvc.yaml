@@ -7,6 +7,8 @@ stages:
       - src/lcew/record.py
       - src/lcew/simulation
       - src/lcew/data/lanelet2.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/io.py
     params:
       - conf/record.yaml:
       - conf/scenario/on_ramp_merge.yaml:
@@ -20,4 +22,26 @@ stages:
       - metrics/record_per_minute.csv:
           x: minute
           y: mean_speed_mps
+          cache: false
+
+  extract:
+    cmd: python -m lcew.extract
+    deps:
+      - data/raw/sumo_merge
+      - src/lcew/extract.py
+      - src/lcew/data
+      - src/lcew/io.py
+    params:
+      - conf/extract.yaml:
+      - conf/data/sumo_merge.yaml:
+    outs:
+      - data/extracted/sumo_merge
+    metrics:
+      - metrics/sumo_merge/extract_summary.json:
+          cache: false
+    plots:
+      - metrics/sumo_merge/table1.csv:
+          x: proportion
+          y: risk_type
+          template: bar_horizontal
           cache: false

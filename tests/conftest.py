@@ -32,3 +32,15 @@ def compose():
             return hydra_compose(config_name=config_name, overrides=overrides or [])
 
     return _compose
+
+
+@pytest.fixture(scope="session")
+def short_recording(tmp_path_factory):
+    """A real 3-minute SUMO recording (after 1 min warm-up), shared by the data tests."""
+    from lcew.simulation.config import ScenarioConfig, SimConfig
+    from lcew.simulation.recorder import RecordConfig, run_recording
+
+    out = tmp_path_factory.mktemp("short_recording")
+    run_recording(ScenarioConfig(), SimConfig(seed=11, warmup_min=1.0),
+                  RecordConfig(duration_min=3.0), out, progress=False)
+    return out

@@ -35,5 +35,6 @@ drivers:
   speed_factor: normc(1,0.1,0.2,2)
   headway_unwarned: 1.7      # W99 cc1 [s]: response time without a warning (paper §4)
   headway_warned: 1.3        # ... and with one
-  car_following_params: {}
-  lane_change_params: {}
+  vtype_attributes:          # further vType attributes, verbatim (e.g. cc2, lcSpeedGain)
+    lcLaneDiscipline: 1.0    # SL2015 otherwise parks many cars astride a lane line in congestion,
+                             # and their lane changes never settle in the new lane

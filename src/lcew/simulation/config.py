@@ -75,10 +75,8 @@ class DriverConfig:
     speed_factor: str = "normc(1,0.1,0.2,2)"
     headway_unwarned: float = 1.7  # W99 cc1 [s]
     headway_warned: float = 1.3
-    #: further car-following parameters passed through verbatim (e.g. cc2..cc9)
-    car_following_params: Mapping[str, float] = field(default_factory=dict)
-    #: further lane-change parameters passed through verbatim (e.g. lcSpeedGain)
-    lane_change_params: Mapping[str, float] = field(default_factory=dict)
+    #: further vType attributes passed to SUMO verbatim (W99 cc2..cc9, lcSpeedGain, ...)
+    vtype_attributes: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.car_following not in CAR_FOLLOWING_MODELS:

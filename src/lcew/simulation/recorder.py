@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from lcew.data.lane_changes import lane_crossings
 from lcew.errors import ConfigError
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.map_export import export_lanelet2_map
@@ -140,39 +141,17 @@ def write_trackfile(tracks: pd.DataFrame, path: Path, *, noise_std: float, seed:
 
 
 def count_lane_changes(tracks: pd.DataFrame, persist_frames: int, region: tuple[float, float]) -> pd.DataFrame:
-    """Lane changes per track: a change of the median-counted lane that is then held for
-    ``persist_frames`` (brief dithering across a line is not a lane change).
-
-    Only frames with ``region[0] <= x <= region[1]`` count (lane numbers are meaningful on
-    the mainline and merge area). Returns one row per change: track, frame, from, to, origin, x.
-    """
-    df = tracks[(tracks["x"] >= region[0]) & (tracks["x"] <= region[1]) & (tracks["lane"] >= 0)]
-    df = df[["track_id", "frame_id", "lane", "origin", "x"]].reset_index(drop=True)
-    tid = df["track_id"].to_numpy()
-    lane = df["lane"].to_numpy()
-    # run-length encode lane within each track
-    new_run = np.ones(len(df), dtype=bool)
-    new_run[1:] = (tid[1:] != tid[:-1]) | (lane[1:] != lane[:-1])
-    starts = np.flatnonzero(new_run)
-    lengths = np.diff(np.append(starts, len(df)))
-    runs = pd.DataFrame({"track_id": tid[starts], "lane": lane[starts], "start": starts,
-                         "length": lengths})
-    # a run counts if it is held long enough, or if it is the track's first run
-    first = np.ones(len(runs), dtype=bool)
-    first[1:] = runs["track_id"].to_numpy()[1:] != runs["track_id"].to_numpy()[:-1]
-    kept = runs[(runs["length"] >= persist_frames) | first].reset_index(drop=True)
-    same_track = kept["track_id"].to_numpy()[1:] == kept["track_id"].to_numpy()[:-1]
-    changed = kept["lane"].to_numpy()[1:] != kept["lane"].to_numpy()[:-1]
-    idx = np.flatnonzero(same_track & changed) + 1
-    rows = kept.iloc[idx]
-    at = rows["start"].to_numpy()
+    """Lane changes per track (see :func:`lcew.data.lane_changes.lane_crossings`), counted
+    only where ``region[0] <= x <= region[1]``. One row per change: track, frame, from, to,
+    origin, x."""
+    df = tracks[(tracks["x"] >= region[0]) & (tracks["x"] <= region[1])].reset_index(drop=True)
+    cross = lane_crossings(df["track_id"].to_numpy(), df["frame_id"].to_numpy(),
+                           df["lane"].to_numpy(), persist_frames)
+    at = cross["row"].to_numpy()
     return pd.DataFrame({
-        "track_id": rows["track_id"].to_numpy(),
-        "frame_id": df["frame_id"].to_numpy()[at],
-        "from_lane": kept["lane"].to_numpy()[idx - 1],
-        "to_lane": rows["lane"].to_numpy(),
-        "origin": df["origin"].to_numpy()[at],
-        "x": df["x"].to_numpy()[at],
+        "track_id": df["track_id"].to_numpy()[at], "frame_id": df["frame_id"].to_numpy()[at],
+        "from_lane": cross["from_lane"].to_numpy(), "to_lane": cross["to_lane"].to_numpy(),
+        "origin": df["origin"].to_numpy()[at], "x": df["x"].to_numpy()[at],
     })
 
 

@@ -142,8 +142,7 @@ def _vtype_xml(cfg: ScenarioConfig, vtype_id: str, headway: float) -> str:
         attrs["cc1"] = headway
     else:  # other models read the headway from tau
         attrs["tau"] = headway
-    attrs.update(d.car_following_params)
-    attrs.update(d.lane_change_params)
+    attrs.update(d.vtype_attributes)
     body = " ".join(f"{k}={quoteattr(str(v))}" for k, v in attrs.items())
     return f"  <vType {body}/>"
 

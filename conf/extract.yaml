@@ -1,0 +1,39 @@
+# Stage `extract`: road frame, LC processes, ROI, Table 1, samples (DESIGN.md §4).
+defaults:
+  - common
+  - data: sumo_merge
+  - _self_
+
+lc:                          # complete LC processes (paper §3.1)
+  persist_s: 1.0             # the new lane must be held this long after the crossing
+  v_lat_threshold: 0.2       # m/s: |lateral velocity| below this = no lateral motion
+  max_lookback_s: 5.0        # search window for the start before the crossing
+  max_lookahead_s: 5.0       # ... and for the end after it
+  centre_tol_m: 0.5          # end: within this of the new lane's centre
+  kinds: [mainline]          # mainline (discretionary LCs) and/or ramp (merges)
+  crossing_s_range: auto     # auto: the merge area found in the map; null: anywhere; [lo, hi]
+  v_lat_smoothing_frames: 1  # centred moving average of v_d (1 = none)
+  complete_only: true
+
+roi:                         # LC region of interest (paper §3.2, Fig. 7)
+  front_thw_s: 5.0           # forward area: gap <= THW x ego speed
+  rear_range_m: 250.0        # rear area: sensor range
+  adjacent_lanes: 1          # the ego's lane and this many lanes on each side
+  ttc_threshold_s: 5.0       # Table 1: TTC below this is a hazardous event
+  chunk_events: 64
+
+samples:
+  obs_frames: 20             # T_obs: 2 s of history
+  future_frames: 40          # the longest horizon in params.yaml grids.horizons
+  stride: 5                  # anchor frames every 0.5 s of an LC process
+  test_share: 0.2            # of the LC events (paper §3.3)
+  val_share: 0.4             # of the remaining events
+  seed: 0
+
+figures:
+  events: 4                  # LC events drawn in the road frame (MLflow artifact)
+  seed: 0
+
+out_dir: data/extracted/${data.name}
+summary_file: metrics/${data.name}/extract_summary.json
+table1_file: metrics/${data.name}/table1.csv

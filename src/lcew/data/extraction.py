@@ -1,0 +1,242 @@
+"""The `extract` stage as a library call: trackfiles + map -> road-frame tracks, LC processes,
+ROI membership, Table 1, samples and split.
+
+Output folder (written atomically), one Parquet file per table:
+
+``tracks.parquet``        every input row in the road frame: scene, track_id, frame_id, x, y,
+                          vx, vy, psi_rad, length, width (as read), s, d (m, reference line,
+                          left +), psi_rel (rad, heading minus the reference line's), v_s, v_d
+                          (m/s along / across the road), lane (0 = leftmost mainline lane,
+                          -1 off the indexed road), lanelet (map id), road_kind (mainline/ramp/other),
+                          d_lane_centre (m, d of the centre of the lanelet the vehicle is in)
+``events.parquet``        one row per LC process: event_id, scene, track_id, kind, start_frame,
+                          crossing_frame, end_frame, from_lane, to_lane, direction (left/right),
+                          s_crossing, duration_s, complete, split
+``roi.parquet``           event_id, frame_id, track_id, is_ego, ds (m, member s - ego s),
+                          lane_rel (member lane - ego lane), area (ego/front/rear)
+``samples.parquet``       sample_id, event_id, scene, ego_track_id, t0 (anchor frame), split,
+                          n_agents
+``sample_agents.parquet`` sample_id, agent (0 = ego), track_id, is_ego
+``table1.csv``            risk_type, frequency, proportion (paper Table 1)
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lcew.data.interaction import find_trackfiles, read_tracks
+from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
+from lcew.data.lanelet2 import read_lanelet2
+from lcew.data.road import RoadModel
+from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
+from lcew.data.samples import SampleConfig, build_samples
+from lcew.errors import ConfigError, DataError
+
+log = logging.getLogger(__name__)
+
+MAP_SUFFIXES = (".osm", ".osm_xy")
+TRACK_OUT_COLUMNS = ["scene", "track_id", "frame_id", "x", "y", "vx", "vy", "psi_rad", "length",
+                     "width", "s", "d", "psi_rel", "v_s", "v_d", "lane", "lanelet", "road_kind", "d_lane_centre"]
+
+
+@dataclass(frozen=True)
+class DataSourceConfig:
+    """Where the trackfiles and the map are (recorded SUMO data or real INTERACTION files)."""
+
+    name: str = "sumo_merge"
+    path: str = "data/raw/sumo_merge"
+    #: the lanelet2 map; None = the one .osm / .osm_xy file in ``path``
+    map_file: str | None = None
+    #: trackfile names to read (glob, relative to ``path``); None = every .csv / .parquet
+    tracks_glob: str | None = None
+    agent_types: tuple[str, ...] = ("car",)
+    #: lanelet ids of the mainline's left border, in driving order; None = found from the map
+    reference_lanelets: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if not self.path:
+            raise ConfigError("data.path", "must name the folder of the trackfiles")
+
+
+@dataclass
+class Extraction:
+    tracks: pd.DataFrame
+    events: pd.DataFrame
+    roi: pd.DataFrame
+    pairs: pd.DataFrame
+    table1: pd.DataFrame
+    samples: pd.DataFrame
+    agents: pd.DataFrame
+    candidates: pd.DataFrame = field(repr=False)  # all detected crossings, complete or not
+
+
+def resolve_inputs(src: DataSourceConfig) -> tuple[list[Path], Path]:
+    folder = Path(src.path)
+    if src.tracks_glob:
+        files = sorted(folder.glob(src.tracks_glob))
+        if not files:
+            raise DataError(f"no trackfiles match '{src.tracks_glob}'", file=str(folder))
+    else:
+        files = find_trackfiles(folder)
+    if src.map_file:
+        map_file = Path(src.map_file)
+        if not map_file.exists():
+            raise DataError("map file does not exist", file=str(map_file), field="data.map_file")
+    else:
+        maps = sorted(p for p in folder.iterdir() if p.suffix in MAP_SUFFIXES)
+        if len(maps) != 1:
+            raise DataError(f"expected one lanelet2 map ({', '.join(MAP_SUFFIXES)}) in the folder, "
+                            f"found {len(maps)}; set data.map_file", file=str(folder),
+                            field="data.map_file")
+        map_file = maps[0]
+    return files, map_file
+
+
+def extract(src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfig,
+            sample_cfg: SampleConfig) -> Extraction:
+    files, map_file = resolve_inputs(src)
+    road = RoadModel(read_lanelet2(map_file), reference_lanelets=src.reference_lanelets)
+    log.info("map %s: %d lanelets, reference line %.0f m", map_file,
+             len(road.map.lanelets), road.reference.length)
+    if lc.crossing_s_range == "auto":
+        area = road.merge_area()
+        log.info("merge area from the map: %s", area)
+        lc = replace(lc, crossing_s_range=area)
+    raw = read_tracks(files, agent_types=src.agent_types)
+    tracks = road.to_road_frame(raw)[TRACK_OUT_COLUMNS]
+    log.info("%d rows, %d vehicles in %d scene(s)", len(tracks),
+             tracks.groupby(["scene", "track_id"]).ngroups, tracks["scene"].nunique())
+    candidates = extract_lane_changes(tracks, replace(lc, complete_only=False))
+    events = extract_lane_changes(tracks, lc)
+    if events.empty:
+        raise DataError(f"no LC processes of kinds {list(lc.kinds)} found in {len(files)} "
+                        f"trackfile(s); {len(candidates)} lane crossings in all")
+    roi = roi_membership(tracks, events, roi_cfg)
+    pairs = risk_pairs(tracks, roi, events, roi_cfg)
+    table1 = risk_table(pairs, roi_cfg)
+    samples, agents = build_samples(tracks, events, roi, sample_cfg)
+    split = samples.groupby("event_id")["split"].first()
+    events = events.assign(split=events["event_id"].map(split).fillna("none"))
+    return Extraction(tracks, events, roi, pairs, table1, samples, agents, candidates)
+
+
+def write_extraction(result: Extraction, out_dir: Path) -> None:
+    result.tracks.to_parquet(out_dir / "tracks.parquet", index=False)
+    result.events.to_parquet(out_dir / "events.parquet", index=False)
+    result.roi.to_parquet(out_dir / "roi.parquet", index=False)
+    result.samples.to_parquet(out_dir / "samples.parquet", index=False)
+    result.agents.to_parquet(out_dir / "sample_agents.parquet", index=False)
+    result.table1.to_csv(out_dir / "table1.csv", index=False)
+
+
+def summarize(result: Extraction) -> dict:
+    ev, cand = result.events, result.candidates
+    dur = ev["duration_s"]
+    roi_size = result.roi.groupby(["event_id", "frame_id"]).size()
+    out = {
+        "lane_crossings": int(len(cand)),
+        "lane_crossings_complete": int(cand["complete"].sum()),
+        "lc_events": int(len(ev)),
+        "lc_events_left": int((ev["direction"] == "left").sum()),
+        "lc_events_right": int((ev["direction"] == "right").sum()),
+        "lc_duration_s_mean": float(dur.mean()),
+        "lc_duration_s_p10": float(dur.quantile(0.1)),
+        "lc_duration_s_median": float(dur.median()),
+        "lc_duration_s_p90": float(dur.quantile(0.9)),
+        "roi_size_mean": float(roi_size.mean()),
+        "roi_size_max": int(roi_size.max()),
+        "samples": int(len(result.samples)),
+        "agents_per_sample_mean": float(result.samples["n_agents"].mean()),
+    }
+    for split in ("train", "val", "test"):
+        s = result.samples[result.samples["split"] == split]
+        out[f"samples_{split}"] = int(len(s))
+        out[f"events_{split}"] = int(s["event_id"].nunique())
+    for row in result.table1.itertuples():
+        out[f"table1_{row.risk_type}_frequency"] = int(row.frequency)
+        out[f"table1_{row.risk_type}_proportion"] = float(row.proportion)
+    return out
+
+
+def event_figure(result: Extraction, event_ids: list[int]):
+    """Per event: trajectories in the road frame, start / crossing / end of the ego marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(event_ids)
+    fig, axes = plt.subplots(n, 1, figsize=(10, 2.6 * n), squeeze=False)
+    tr = result.tracks
+    for ax, eid in zip(axes[:, 0], event_ids):
+        e = result.events.set_index("event_id").loc[eid]
+        frames = (tr["scene"] == e["scene"]) & tr["frame_id"].between(e["start_frame"], e["end_frame"])
+        members = result.roi[(result.roi["event_id"] == eid) & (result.roi["frame_id"] == e["crossing_frame"])]
+        for tid in members["track_id"]:
+            path = tr[frames & (tr["track_id"] == tid)]
+            ego = tid == e["track_id"]
+            ax.plot(path["s"], path["d"], lw=2.5 if ego else 1, color="k" if ego else None,
+                    alpha=1 if ego else 0.7, label="ego" if ego else None)
+        path = tr[frames & (tr["track_id"] == e["track_id"])].set_index("frame_id")
+        for f, mk, lab in ((e["start_frame"], "o", "start"), (e["crossing_frame"], "X", "crossing"),
+                           (e["end_frame"], "s", "end")):
+            ax.plot(path.loc[f, "s"], path.loc[f, "d"], mk, ms=9, color="crimson", label=lab)
+        ax.set_title(f"event {eid}: track {e['track_id']}, lane {e['from_lane']} -> {e['to_lane']}, "
+                     f"{e['duration_s']:.1f} s, ROI of {len(members)} at the crossing", fontsize=9)
+        ax.set_ylabel("d [m]")
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1, 0].set_xlabel("s along the mainline [m]")
+    fig.tight_layout()
+    return fig
+
+
+def choose_events(events: pd.DataFrame, n: int, seed: int) -> list[int]:
+    rng = np.random.default_rng(seed)
+    ids = events["event_id"].to_numpy()
+    return sorted(rng.choice(ids, size=min(n, len(ids)), replace=False).tolist())
+
+
+def extract_stage(src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfig,
+                  sample_cfg: SampleConfig, *, out_dir: Path, summary_file: Path,
+                  table1_file: Path, store_dir: str | Path, experiment: str, params: dict,
+                  figure_events: int = 4, figure_seed: int = 0) -> dict:
+    """The `extract` stage: tables to ``out_dir`` (atomically), Table 1 and a summary for
+    ``dvc metrics``, one MLflow run with both and a figure of chosen events."""
+    import time
+
+    import mlflow
+
+    from lcew.io import atomic_dir, atomic_file, write_json
+    from lcew.tracking import hash_paths, stage_run
+
+    files, map_file = resolve_inputs(src)
+    with stage_run(store_dir, experiment, stage="extract", params=params,
+                   run_name=f"extract-{src.name}",
+                   tags={"data.source": src.name,
+                         "data.hash": hash_paths(*files, map_file)}):
+        t0 = time.perf_counter()
+        result = extract(src, lc, roi_cfg, sample_cfg)
+        with atomic_dir(out_dir) as tmp:
+            write_extraction(result, tmp)
+        summary = summarize(result)
+        summary["wall_time_s"] = round(time.perf_counter() - t0, 1)
+        write_json(summary_file, summary)
+        with atomic_file(table1_file) as tmp_csv:
+            result.table1.to_csv(tmp_csv, index=False)
+        mlflow.log_metrics({k: float(v) for k, v in summary.items()})
+        mlflow.log_table(result.table1, artifact_file="table1.json")
+        mlflow.log_artifact(str(table1_file))
+        mlflow.log_table(result.events.drop(columns=["complete"]), artifact_file="events.json")
+        if figure_events > 0:
+            ids = choose_events(result.events, figure_events, figure_seed)
+            mlflow.log_figure(event_figure(result, ids), "lc_events_road_frame.png")
+        log.info("%d LC events (%d crossings), %d samples; Table 1: %s; %.0f s",
+                 summary["lc_events"], summary["lane_crossings"], summary["samples"],
+                 ", ".join(f"{r.risk_type} {r.proportion:.1%}" for r in result.table1.itertuples()),
+                 summary["wall_time_s"])
+    return summary

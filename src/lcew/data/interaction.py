@@ -1,0 +1,132 @@
+"""Readers of INTERACTION-dataset trackfiles, with validation that names file, row and field.
+
+Two file kinds (CSV, or Parquet with the same columns):
+
+* recorded trackfiles ``vehicle_tracks_NNN.csv``: ``track_id, frame_id, timestamp_ms,
+  agent_type, x, y, vx, vy, psi_rad, length, width``; each file is one scene (its own
+  recording, so track ids of different files are different vehicles);
+* competition files: the same columns after a leading ``case_id``; each case is one scene.
+
+The reader returns one tidy table with a ``scene`` column (``"<file stem>"`` or
+``"<file stem>#<case_id>"``) so that (scene, track_id) identifies a vehicle everywhere.
+Rows are numbered as in the file: ``row`` in an error is the 1-based data row (header excluded).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+import pandas as pd
+
+from lcew.errors import DataError
+
+TRACK_COLUMNS = ["track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy",
+                 "psi_rad", "length", "width"]
+NUMERIC_COLUMNS = ["x", "y", "vx", "vy", "psi_rad", "length", "width"]
+FRAME_MS = 100          # 10 Hz
+TRACK_SUFFIXES = (".csv", ".parquet")
+
+
+def find_trackfiles(directory: str | os.PathLike) -> list[Path]:
+    """Trackfiles of a folder (recorded or competition), sorted by name."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise DataError("data folder does not exist", file=str(directory))
+    files = sorted(p for p in directory.iterdir()
+                   if p.suffix in TRACK_SUFFIXES and not p.name.startswith("."))
+    if not files:
+        raise DataError(f"no trackfiles ({', '.join(TRACK_SUFFIXES)}) in the folder",
+                        file=str(directory))
+    return files
+
+
+def _load(path: Path) -> pd.DataFrame:
+    try:
+        if path.suffix == ".parquet":
+            return pd.read_parquet(path)
+        return pd.read_csv(path)
+    except Exception as exc:  # pandas raises many kinds
+        raise DataError(f"cannot read trackfile: {exc}", file=str(path)) from exc
+
+
+def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("car",)) -> pd.DataFrame:
+    """Read and validate one trackfile; returns the tidy table (scene, track_id, frame_id, ...)."""
+    path = Path(path)
+    raw = _load(path)
+    competition = "case_id" in raw.columns
+    missing = [c for c in TRACK_COLUMNS if c not in raw.columns]
+    if missing:
+        raise DataError(f"missing column(s) {', '.join(missing)}; expected "
+                        f"{'case_id, ' if competition else ''}{', '.join(TRACK_COLUMNS)}",
+                        file=str(path), field=missing[0])
+    raw = raw.reset_index(drop=True)
+    raw["_row"] = np.arange(1, len(raw) + 1)
+    df = raw[raw["agent_type"].isin(list(agent_types))]
+    _check_numeric(df, path, ["track_id", "frame_id", "timestamp_ms"]
+                   + (["case_id"] if competition else []) + NUMERIC_COLUMNS)
+    if (df["length"] <= 0).any() or (df["width"] <= 0).any():
+        bad = df[(df["length"] <= 0) | (df["width"] <= 0)].iloc[0]
+        field = "length" if bad["length"] <= 0 else "width"
+        raise DataError(f"vehicle size must be > 0, got {bad[field]}", file=str(path),
+                        row=int(bad["_row"]), field=field)
+    if competition:
+        scene = path.stem + "#" + df["case_id"].astype(np.int64).astype(str)
+    else:
+        scene = pd.Series(path.stem, index=df.index)
+    out = df.assign(scene=scene.to_numpy(), track_id=df["track_id"].astype(np.int64),
+                    frame_id=df["frame_id"].astype(np.int64),
+                    timestamp_ms=df["timestamp_ms"].astype(np.int64))
+    out = out[["scene", *TRACK_COLUMNS, "_row"]].sort_values(["scene", "track_id", "frame_id"],
+                                                            kind="stable", ignore_index=True)
+    _check_keys_and_rate(out, path)
+    return out.drop(columns="_row")
+
+
+def _check_numeric(df: pd.DataFrame, path: Path, columns: list[str]) -> None:
+    for col in columns:
+        values = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=float)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise DataError(f"value {df[col].iloc[i]!r} is not a finite number",
+                            file=str(path), row=int(df["_row"].iloc[i]), field=col)
+
+
+def _check_keys_and_rate(df: pd.DataFrame, path: Path) -> None:
+    dup = df.duplicated(["scene", "track_id", "frame_id"], keep="first").to_numpy()
+    if dup.any():
+        r = df.iloc[int(np.flatnonzero(dup)[0])]
+        raise DataError(f"duplicate (track_id, frame_id) = ({r['track_id']}, {r['frame_id']})",
+                        file=str(path), row=int(r["_row"]), field="frame_id")
+    same = (df["scene"].to_numpy()[1:] == df["scene"].to_numpy()[:-1]) & (
+        df["track_id"].to_numpy()[1:] == df["track_id"].to_numpy()[:-1])
+    dframe = np.diff(df["frame_id"].to_numpy())
+    gap = same & (dframe != 1)
+    if gap.any():
+        i = int(np.flatnonzero(gap)[0]) + 1
+        r = df.iloc[i]
+        raise DataError(f"frame gap in track {r['track_id']}: frame {df['frame_id'].iloc[i - 1]} "
+                        f"is followed by {r['frame_id']}", file=str(path), row=int(r["_row"]),
+                        field="frame_id")
+    dt = np.diff(df["timestamp_ms"].to_numpy())
+    wrong = same & (np.abs(dt - FRAME_MS) > 1)
+    if wrong.any():
+        i = int(np.flatnonzero(wrong)[0]) + 1
+        r = df.iloc[i]
+        raise DataError(f"frame rate is not 10 Hz: consecutive frames {dt[i - 1]} ms apart "
+                        f"(expected {FRAME_MS} ms)", file=str(path), row=int(r["_row"]),
+                        field="timestamp_ms")
+
+
+def read_tracks(paths: Iterable[str | os.PathLike], *, agent_types: Iterable[str] = ("car",)) -> pd.DataFrame:
+    """Read several trackfiles into one table; each file (or case) stays its own scene."""
+    frames = [read_trackfile(p, agent_types=agent_types) for p in paths]
+    if not frames:
+        raise DataError("no trackfiles given")
+    tracks = pd.concat(frames, ignore_index=True)
+    if tracks.empty:
+        raise DataError(f"no rows of agent types {list(agent_types)} in the trackfiles")
+    return tracks

@@ -1,0 +1,85 @@
+"""Training samples: anchor frames inside LC processes, the ROI members at the anchor, and
+the event-level split (DESIGN.md §4 "Samples").
+
+A sample is an anchor frame ``t0`` of an LC process (every ``stride`` frames): its agents are
+the ROI members at ``t0`` (the ego first) that have every frame from ``t0 - obs_frames + 1`` to
+``t0 + future_frames``. Splits are by LC event, never by window: ``test_share`` of the events is
+test, ``val_share`` of the rest validation (paper §3.3), seeded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from lcew.errors import ConfigError, DataError
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    obs_frames: int = 20          # T_obs (not given in the paper: 2 s, swept)
+    future_frames: int = 40       # the longest horizon of the grid
+    stride: int = 5
+    test_share: float = 0.2
+    val_share: float = 0.4
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("obs_frames", "future_frames", "stride"):
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"samples.{name}", f"must be >= 1, got {getattr(self, name)}")
+        for name in ("test_share", "val_share"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ConfigError(f"samples.{name}", "must lie in [0, 1)")
+
+
+def split_events(event_ids: np.ndarray, cfg: SampleConfig) -> pd.Series:
+    """``train`` / ``val`` / ``test`` per event, seeded."""
+    ids = np.sort(np.asarray(event_ids))
+    rng = np.random.default_rng(cfg.seed)
+    order = rng.permutation(len(ids))
+    n_test = int(round(cfg.test_share * len(ids)))
+    n_val = int(round(cfg.val_share * (len(ids) - n_test)))
+    split = np.empty(len(ids), dtype=object)
+    split[order[:n_test]] = "test"
+    split[order[n_test:n_test + n_val]] = "val"
+    split[order[n_test + n_val:]] = "train"
+    return pd.Series(split, index=ids, name="split")
+
+
+def build_samples(road_tracks: pd.DataFrame, events: pd.DataFrame, roi: pd.DataFrame,
+                  cfg: SampleConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Returns ``samples`` (sample_id, event_id, scene, ego_track_id, t0, split, n_agents) and
+    ``agents`` (sample_id, agent, track_id, is_ego; agent 0 is the ego)."""
+    if events.empty:
+        raise DataError("no LC events to build samples from (check the lc.* config)")
+    spans = road_tracks.groupby(["scene", "track_id"])["frame_id"].agg(["min", "max"]).reset_index()
+    anchors = roi[roi["is_ego"]][["event_id", "frame_id"]]
+    ev = events.set_index("event_id")
+    offset = anchors["frame_id"] - ev.loc[anchors["event_id"], "start_frame"].to_numpy()
+    anchors = anchors[(offset % cfg.stride) == 0]
+    members = roi.merge(anchors, on=["event_id", "frame_id"])
+    members = members.merge(ev[["scene"]], left_on="event_id", right_index=True).merge(
+        spans, on=["scene", "track_id"])
+    need_lo = members["frame_id"] - cfg.obs_frames + 1
+    need_hi = members["frame_id"] + cfg.future_frames
+    members = members[(members["min"] <= need_lo) & (members["max"] >= need_hi)]
+    # the ego must qualify, else the anchor is no sample
+    has_ego = members.groupby(["event_id", "frame_id"])["is_ego"].transform("any")
+    members = members[has_ego].sort_values(["event_id", "frame_id", "is_ego", "ds"],
+                                           ascending=[True, True, False, True], ignore_index=True)
+    key = members.groupby(["event_id", "frame_id"], sort=False).ngroup().to_numpy()
+    members["sample_id"] = key
+    members["agent"] = members.groupby("sample_id").cumcount()
+    split = split_events(events["event_id"].to_numpy(), cfg)
+    samples = members.groupby("sample_id").agg(
+        event_id=("event_id", "first"), scene=("scene", "first"), t0=("frame_id", "first"),
+        n_agents=("track_id", "size")).reset_index()
+    samples["ego_track_id"] = members[members["is_ego"]].set_index("sample_id").loc[
+        samples["sample_id"], "track_id"].to_numpy()
+    samples["split"] = split.loc[samples["event_id"]].to_numpy()
+    agents = members[["sample_id", "agent", "track_id", "is_ego"]]
+    return samples[["sample_id", "event_id", "scene", "ego_track_id", "t0", "split",
+                    "n_agents"]], agents.reset_index(drop=True)

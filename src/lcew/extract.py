@@ -1,0 +1,53 @@
+"""Stage `extract`: road frame, LC processes, ROI, Table 1 and samples from trackfiles + map.
+
+``python -m lcew.extract`` (the recorded default) or
+``python -m lcew.extract data=interaction data.path=DIR data.map_file=MAP.osm``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+from lcew import stages
+from lcew.data.extraction import DataSourceConfig, extract_stage
+from lcew.data.lane_changes import LaneChangeConfig
+from lcew.data.roi import RoiConfig
+from lcew.data.samples import SampleConfig
+from lcew.simulation.config import from_mapping
+
+
+def typed_configs(cfg: DictConfig):
+    plain = stages.resolved(cfg)
+    lc = dict(plain["lc"])
+    lc["kinds"] = tuple(lc["kinds"])
+    if isinstance(lc.get("crossing_s_range"), list):
+        lc["crossing_s_range"] = tuple(lc["crossing_s_range"])
+    data = dict(plain["data"])
+    data["agent_types"] = tuple(data["agent_types"])
+    if data.get("reference_lanelets") is not None:
+        data["reference_lanelets"] = tuple(data["reference_lanelets"])
+    return (from_mapping(DataSourceConfig, data, "data"),
+            from_mapping(LaneChangeConfig, lc, "lc"),
+            from_mapping(RoiConfig, plain["roi"], "roi"),
+            from_mapping(SampleConfig, plain["samples"], "samples"))
+
+
+def run(cfg: DictConfig) -> dict:
+    src, lc, roi, samples = typed_configs(cfg)
+    return extract_stage(src, lc, roi, samples, out_dir=Path(cfg.out_dir),
+                         summary_file=Path(cfg.summary_file), table1_file=Path(cfg.table1_file),
+                         store_dir=cfg.tracking.store_dir,
+                         experiment=stages.experiment_name(cfg, "extract"),
+                         params=stages.resolved(cfg), figure_events=cfg.figures.events,
+                         figure_seed=cfg.figures.seed)
+
+
+@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="extract")
+def main(cfg: DictConfig) -> dict:
+    return run(cfg)
+
+
+if __name__ == "__main__":
+    main()

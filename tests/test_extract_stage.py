@@ -1,0 +1,134 @@
+"""The `extract` stage end to end on a real short SUMO recording, and its refusals."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import mlflow
+import numpy as np
+import pandas as pd
+import pytest
+
+from lcew.errors import DataError
+
+OUTPUTS = ["events.parquet", "roi.parquet", "sample_agents.parquet", "samples.parquet",
+           "table1.csv", "tracks.parquet"]
+
+
+def _overrides(tmp_path, store, data_path, prefix, extra=()):
+    return [f"data.path={data_path}", f"out_dir={tmp_path / 'extracted'}",
+            f"summary_file={tmp_path / 'summary.json'}", f"table1_file={tmp_path / 'table1.csv'}",
+            f"tracking.store_dir={store}", f"tracking.experiment_prefix={prefix}",
+            # a 3-minute recording has few complete LCs in the merge area: take all of them
+            "lc.crossing_s_range=null", "lc.kinds=[mainline,ramp]", *extra]
+
+
+@pytest.fixture(scope="module")
+def extracted(short_recording, mlflow_store, tmp_path_factory):
+    from hydra import compose, initialize_config_dir
+
+    from lcew.extract import run
+    from lcew.stages import CONF_DIR
+
+    tmp = tmp_path_factory.mktemp("extract")
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose("extract", _overrides(tmp, mlflow_store, short_recording, "test-extract"))
+    summary = run(cfg)
+    return tmp, summary
+
+
+def test_stage_writes_its_tables_and_metrics(extracted):
+    tmp, summary = extracted
+    assert sorted(p.name for p in (tmp / "extracted").iterdir()) == OUTPUTS
+    assert json.loads((tmp / "summary.json").read_text()) == summary
+    assert summary["lc_events"] > 0 and summary["samples"] > 0
+    events = pd.read_parquet(tmp / "extracted" / "events.parquet")
+    assert len(events) == summary["lc_events"]
+    assert (events["start_frame"] < events["crossing_frame"]).all()
+    assert (events["crossing_frame"] <= events["end_frame"]).all()
+    t1 = pd.read_csv(tmp / "table1.csv")
+    assert list(t1["risk_type"]) == ["direct", "indirect_forward", "indirect_rear"]
+    assert t1["proportion"].sum() == pytest.approx(1.0)
+
+
+def test_split_keeps_each_event_in_one_split(extracted):
+    tmp, _ = extracted
+    samples = pd.read_parquet(tmp / "extracted" / "samples.parquet")
+    assert (samples.groupby("event_id")["split"].nunique() == 1).all()
+    agents = pd.read_parquet(tmp / "extracted" / "sample_agents.parquet")
+    assert (agents.groupby("sample_id")["track_id"].nunique()
+            == samples.set_index("sample_id")["n_agents"]).all()
+
+
+def test_roi_is_variable_in_size(extracted):
+    tmp, _ = extracted
+    roi = pd.read_parquet(tmp / "extracted" / "roi.parquet")
+    sizes = roi.groupby(["event_id", "frame_id"]).size()
+    assert sizes.min() >= 1 and sizes.nunique() > 1
+    assert (roi.groupby(["event_id", "frame_id"])["is_ego"].sum() == 1).all()
+
+
+def test_mlflow_run_has_table1_and_the_event_figure(extracted):
+    runs = mlflow.search_runs(experiment_names=["test-extract/extract"], output_format="list")
+    assert len(runs) == 1 and runs[0].info.status == "FINISHED"
+    arts = {a.path for a in mlflow.MlflowClient().list_artifacts(runs[0].info.run_id)}
+    assert {"table1.json", "table1.csv", "lc_events_road_frame.png"} <= arts
+    assert "data.hash" in runs[0].data.tags
+
+
+def test_same_input_same_outputs(extracted, short_recording, mlflow_store, tmp_path, compose):
+    from lcew.extract import run
+
+    tmp, _ = extracted
+    run(compose("extract", _overrides(tmp_path, mlflow_store, short_recording, "test-extract2")))
+    for name in OUTPUTS:
+        assert (tmp / "extracted" / name).read_bytes() == (tmp_path / "extracted" / name).read_bytes(), name
+
+
+def test_interaction_config_runs_on_a_folder_of_csv_files(short_recording, mlflow_store, tmp_path,
+                                                          compose):
+    """`data=interaction data.path=DIR`: CSV trackfiles as INTERACTION ships them, map elsewhere."""
+    from lcew.extract import run
+    from lcew.simulation.recorder import MAP_FILE, TRACKS_FILE
+
+    folder = tmp_path / "recorded_trackfiles"
+    folder.mkdir()
+    pd.read_parquet(short_recording / TRACKS_FILE).to_csv(folder / "vehicle_tracks_000.csv", index=False)
+    maps = tmp_path / "maps"
+    maps.mkdir()
+    shutil.copy(short_recording / MAP_FILE, maps / "DR_CHN_Merging_ZS.osm")
+    cfg = compose("extract", ["data=interaction", f"data.map_file={maps / 'DR_CHN_Merging_ZS.osm'}",
+                              *_overrides(tmp_path, mlflow_store, folder, "test-extract-csv")])
+    assert cfg.data.name == "interaction"
+    summary = run(cfg)
+    assert summary["lc_events"] > 0
+
+
+def test_bad_input_writes_nothing(short_recording, mlflow_store, tmp_path, compose):
+    from lcew.extract import run
+    from lcew.simulation.recorder import MAP_FILE, TRACKS_FILE
+
+    folder = tmp_path / "bad"
+    folder.mkdir()
+    df = pd.read_parquet(short_recording / TRACKS_FILE)
+    df.loc[100, "vx"] = np.nan
+    df.to_csv(folder / "vehicle_tracks_000.csv", index=False)
+    shutil.copy(short_recording / MAP_FILE, folder / MAP_FILE)
+    cfg = compose("extract", _overrides(tmp_path, mlflow_store, folder, "test-extract-bad"))
+    with pytest.raises(DataError, match=r"row 101, field 'vx'"):
+        run(cfg)
+    assert not (tmp_path / "extracted").exists() and not (tmp_path / "summary.json").exists()
+    runs = mlflow.search_runs(experiment_names=["test-extract-bad/extract"], output_format="list")
+    assert [r.info.status for r in runs] == ["FAILED"]
+
+
+def test_missing_map_is_a_clear_error(short_recording, mlflow_store, tmp_path, compose):
+    from lcew.extract import run
+    from lcew.simulation.recorder import TRACKS_FILE
+
+    folder = tmp_path / "nomap"
+    folder.mkdir()
+    shutil.copy(short_recording / TRACKS_FILE, folder / TRACKS_FILE)
+    with pytest.raises(DataError, match="expected one lanelet2 map"):
+        run(compose("extract", _overrides(tmp_path, mlflow_store, folder, "test-extract-nomap")))
