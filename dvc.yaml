@@ -45,3 +45,18 @@ stages:
           y: risk_type
           template: bar_horizontal
           cache: false
+
+  mi:
+    cmd: python -m lcew.mi progress=false
+    deps:
+      - data/extracted/sumo_merge
+      - src/lcew/mi.py
+      - src/lcew/kernels
+      - src/lcew/data/samples.py
+    params:
+      - conf/mi.yaml:
+    outs:
+      - data/adjacency/sumo_merge
+    metrics:
+      - metrics/sumo_merge/mi_summary.json:
+          cache: false

@@ -12,8 +12,8 @@ import pytest
 
 from lcew.errors import DataError
 
-OUTPUTS = ["events.parquet", "roi.parquet", "sample_agents.parquet", "samples.parquet",
-           "table1.csv", "tracks.parquet"]
+OUTPUTS = ["events.parquet", "meta.json", "roi.parquet", "sample_agents.parquet",
+           "samples.parquet", "table1.csv", "tracks.parquet"]
 
 
 def _overrides(tmp_path, store, data_path, prefix, extra=()):

@@ -8,8 +8,9 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from lcew.errors import ConfigError
+from lcew.config import from_mapping
 from lcew.simulation.config import (BottleneckConfig, DemandConfig, DriverConfig, ScenarioConfig,
-                                    SimConfig, from_mapping)
+                                    SimConfig)
 from lcew.simulation.scenario import VTYPE_UNWARNED, VTYPE_WARNED, build_scenario
 
 

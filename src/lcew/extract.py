@@ -15,21 +15,13 @@ from lcew.data.extraction import DataSourceConfig, extract_stage
 from lcew.data.lane_changes import LaneChangeConfig
 from lcew.data.roi import RoiConfig
 from lcew.data.samples import SampleConfig
-from lcew.simulation.config import from_mapping
+from lcew.config import from_mapping
 
 
 def typed_configs(cfg: DictConfig):
     plain = stages.resolved(cfg)
-    lc = dict(plain["lc"])
-    lc["kinds"] = tuple(lc["kinds"])
-    if isinstance(lc.get("crossing_s_range"), list):
-        lc["crossing_s_range"] = tuple(lc["crossing_s_range"])
-    data = dict(plain["data"])
-    data["agent_types"] = tuple(data["agent_types"])
-    if data.get("reference_lanelets") is not None:
-        data["reference_lanelets"] = tuple(data["reference_lanelets"])
-    return (from_mapping(DataSourceConfig, data, "data"),
-            from_mapping(LaneChangeConfig, lc, "lc"),
+    return (from_mapping(DataSourceConfig, plain["data"], "data"),
+            from_mapping(LaneChangeConfig, plain["lc"], "lc"),
             from_mapping(RoiConfig, plain["roi"], "roi"),
             from_mapping(SampleConfig, plain["samples"], "samples"))
 

@@ -9,7 +9,8 @@ import hydra
 from omegaconf import DictConfig
 
 from lcew import stages
-from lcew.simulation.config import ScenarioConfig, SimConfig, from_mapping
+from lcew.config import from_mapping
+from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.recorder import RecordConfig, record
 
 

@@ -18,12 +18,15 @@ Output folder (written atomically), one Parquet file per table:
                           n_agents
 ``sample_agents.parquet`` sample_id, agent (0 = ego), track_id, is_ego
 ``table1.csv``            risk_type, frequency, proportion (paper Table 1)
+``meta.json``             the sample config the tables were built with (obs_frames, future_frames,
+                          stride, ...), so that later stages read T_obs from the data they use
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field, replace
+import json
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +76,7 @@ class Extraction:
     samples: pd.DataFrame
     agents: pd.DataFrame
     candidates: pd.DataFrame = field(repr=False)  # all detected crossings, complete or not
+    sample_config: SampleConfig = field(default_factory=SampleConfig)
 
 
 def resolve_inputs(src: DataSourceConfig) -> tuple[list[Path], Path]:
@@ -122,7 +126,7 @@ def extract(src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfig,
     samples, agents = build_samples(tracks, events, roi, sample_cfg)
     split = samples.groupby("event_id")["split"].first()
     events = events.assign(split=events["event_id"].map(split).fillna("none"))
-    return Extraction(tracks, events, roi, pairs, table1, samples, agents, candidates)
+    return Extraction(tracks, events, roi, pairs, table1, samples, agents, candidates, sample_cfg)
 
 
 def write_extraction(result: Extraction, out_dir: Path) -> None:
@@ -132,6 +136,14 @@ def write_extraction(result: Extraction, out_dir: Path) -> None:
     result.samples.to_parquet(out_dir / "samples.parquet", index=False)
     result.agents.to_parquet(out_dir / "sample_agents.parquet", index=False)
     result.table1.to_csv(out_dir / "table1.csv", index=False)
+    (out_dir / "meta.json").write_text(json.dumps(asdict(result.sample_config), indent=2) + "\n")
+
+
+def read_extraction_meta(folder: Path) -> SampleConfig:
+    path = Path(folder) / "meta.json"
+    if not path.exists():
+        raise DataError("extraction has no meta.json (rerun the extract stage)", file=str(path))
+    return SampleConfig(**json.loads(path.read_text()))
 
 
 def summarize(result: Extraction) -> dict:

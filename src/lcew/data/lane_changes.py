@@ -31,8 +31,8 @@ class LaneChangeConfig:
     persist_s: float = 1.0
     v_lat_threshold: float = 0.2          # m/s
     max_lookback_s: float = 5.0
-    max_lookahead_s: float = 5.0
-    centre_tol_m: float = 0.5
+    max_lookahead_s: float = 8.0
+    centre_tol_m: float = 0.8
     #: which vehicles' lane changes: "mainline" (discretionary, the paper's focus), "ramp"
     kinds: tuple[str, ...] = (MAINLINE,)
     #: only crossings with s in [lo, hi]; "auto" = the merge area found in the map

@@ -83,3 +83,60 @@ def build_samples(road_tracks: pd.DataFrame, events: pd.DataFrame, roi: pd.DataF
     agents = members[["sample_id", "agent", "track_id", "is_ego"]]
     return samples[["sample_id", "event_id", "scene", "ego_track_id", "t0", "split",
                     "n_agents"]], agents.reset_index(drop=True)
+
+
+@dataclass
+class Windows:
+    """Per-agent frame windows of many samples, flat over agents (rows) and padded in time.
+
+    Row ``r`` is agent ``agents.agent[r]`` of sample ``agents.sample_id[r]``; samples occupy
+    contiguous rows ``offsets[k]:offsets[k+1]`` in the order of ``sample_ids``. Frame column
+    ``c`` is ``t0 - before + c``. ``values`` holds the requested track columns.
+    """
+
+    sample_ids: np.ndarray
+    offsets: np.ndarray
+    values: np.ndarray      # (R, L, C)
+    valid: np.ndarray       # (R, L)
+    columns: tuple[str, ...]
+    before: int
+
+    def sample(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = self.offsets[k], self.offsets[k + 1]
+        return self.values[lo:hi], self.valid[lo:hi]
+
+
+def sample_windows(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame,
+                   before: int, after: int, columns: tuple[str, ...] = ("s", "d")) -> Windows:
+    """Gather ``columns`` of each sample agent over frames ``t0 - before .. t0 + after``.
+
+    Vectorised: tracks are contiguous in frames (the reader rejects gaps), so the row of
+    frame f of a track is its first row plus ``f - first_frame``.
+    """
+    order = tracks.groupby(["scene", "track_id"], sort=False)
+    first_row = order.cumcount().to_numpy() == 0
+    starts = pd.DataFrame({
+        "scene": tracks["scene"].to_numpy()[first_row],
+        "track_id": tracks["track_id"].to_numpy()[first_row],
+        "row0": np.flatnonzero(first_row),
+        "frame0": tracks["frame_id"].to_numpy()[first_row],
+    })
+    starts["n"] = np.diff(np.append(starts["row0"].to_numpy(), len(tracks)))
+    ag = agents.sort_values(["sample_id", "agent"]).merge(
+        samples[["sample_id", "scene", "t0"]], on="sample_id").merge(
+        starts, on=["scene", "track_id"], how="left")
+    if ag["row0"].isna().any():
+        bad = ag[ag["row0"].isna()].iloc[0]
+        raise DataError(f"sample {bad['sample_id']} names track {bad['track_id']} that is not in "
+                        "the tracks table", field="track_id")
+    offsets_frames = np.arange(-before, after + 1)
+    rel = (ag["t0"].to_numpy()[:, None] + offsets_frames[None, :]
+           - ag["frame0"].to_numpy()[:, None])                                   # (R, L)
+    valid = (rel >= 0) & (rel < ag["n"].to_numpy()[:, None])
+    rows = ag["row0"].to_numpy().astype(np.int64)[:, None] + np.clip(rel, 0, None)
+    rows = np.minimum(rows, len(tracks) - 1)
+    table = tracks[list(columns)].to_numpy(dtype=np.float64)
+    values = np.where(valid[..., None], table[rows], np.nan)
+    sample_ids, counts = np.unique(ag["sample_id"].to_numpy(), return_counts=True)
+    return Windows(sample_ids=sample_ids, offsets=np.concatenate([[0], np.cumsum(counts)]),
+                   values=values, valid=valid, columns=tuple(columns), before=before)

@@ -7,7 +7,7 @@ fails in milliseconds with a message naming the field.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from lcew.errors import ConfigError
@@ -168,27 +168,3 @@ class SimConfig:
         p = self.penetration
         if p is None or p != p or not 0.0 <= p <= 1.0:
             raise ConfigError("sim.penetration", f"must lie in [0, 1], got {p!r}")
-
-
-def from_mapping(cls: type, data: Mapping[str, Any] | None, prefix: str):
-    """Build dataclass ``cls`` from a plain mapping, recursing into nested dataclasses.
-
-    Unknown keys are errors (a typo in a YAML file must not be silently ignored).
-    """
-    data = dict(data or {})
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(known))
-    if unknown:
-        raise ConfigError(f"{prefix}.{unknown[0]}",
-                          f"unknown key; known keys: {', '.join(sorted(known))}")
-    kwargs = {}
-    for name, value in data.items():
-        ftype = known[name].default_factory if callable(getattr(known[name], "default_factory", None)) else None
-        if ftype is not None and is_dataclass(ftype) and isinstance(value, Mapping):
-            kwargs[name] = from_mapping(ftype, value, f"{prefix}.{name}")
-        else:
-            kwargs[name] = value
-    try:
-        return cls(**kwargs)
-    except TypeError as exc:  # wrong type that the dataclass could not take
-        raise ConfigError(prefix, str(exc)) from exc

@@ -1,0 +1,25 @@
+# Stage `mi`: adjacency sequences of every sample for every kernel (paper eq. 1-2, 6, 7).
+defaults:
+  - common
+  - data: sumo_merge
+  - _self_
+
+mi:
+  window: 30                 # look-back samples per MI estimate (may reach before the observation window)
+  estimator: ksg             # ksg (Kraskov k-NN, nats) | histogram
+  k: 3                       # KSG neighbours
+  bins: 5                    # histogram bins per axis
+  signal: position           # position (paper) | displacement
+  min_samples: 10            # fewer valid samples -> weight 0
+  batch: 256                 # pair-combinations per vectorised batch (256 fits the CPU cache)
+
+kernels: [mi, l2, l]         # what the train matrix needs: STGCNN-MI, STGCNN (L2), STGCNN-L
+n_jobs: -1                   # processes over LC events (-1: all cores); results do not depend on it
+progress: true
+figures:
+  samples: 2                 # heatmaps of A_MI / A_L2 / A_L side by side (MLflow)
+  seed: 0
+
+extracted_dir: data/extracted/${data.name}
+out_file: data/adjacency/${data.name}/adjacency.pt
+summary_file: metrics/${data.name}/mi_summary.json

@@ -1,0 +1,201 @@
+"""The `mi` stage as a library call: adjacency sequences of every sample for every kernel.
+
+Output ``adjacency.pt`` (``torch.load(..., weights_only=True)``), a dict of tensors:
+
+``sample_id`` (S,) int64      the samples of ``samples.parquet``, in this order
+``n_agents``  (S,) int64      N_k, agents of sample k (agent 0 = ego, order of sample_agents)
+``offsets``   (S+1,) int64    sample k's values are ``[offsets[k], offsets[k+1])``, shaped
+                              ``(obs_frames, N_k, N_k)``: A_t for the observed steps, oldest first
+``obs_frames`` () int64
+``<kernel>``  float32 flat    raw (not normalised) adjacency per kernel: mi, l2, l
+
+MI is computed once per LC event over the union of its samples' agents and all steps any of
+them needs, then sliced per sample: neighbouring anchors share most pairs and steps.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lcew.data.samples import sample_windows
+from lcew.kernels.adjacency import KERNELS, MiConfig, adjacency, mi_adjacency
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class AdjacencySet:
+    sample_id: np.ndarray
+    n_agents: np.ndarray
+    obs_frames: int
+    values: dict[str, list[np.ndarray]]   # kernel -> per-sample (T, N, N)
+
+    def offsets(self) -> np.ndarray:
+        return np.concatenate([[0], np.cumsum(self.obs_frames * self.n_agents ** 2)])
+
+
+def _event_mi(pos, valid, steps, need, cfg: MiConfig) -> np.ndarray:
+    return mi_adjacency(pos, valid, steps, cfg, need=need)
+
+
+def precompute(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame,
+               obs_frames: int, kernels: tuple[str, ...], mi_cfg: MiConfig, *,
+               n_jobs: int = 1, progress: bool = True) -> AdjacencySet:
+    """Adjacency sequences of all samples (see module doc)."""
+    from joblib import Parallel, delayed
+    from tqdm import tqdm
+
+    samples = samples.sort_values("sample_id", ignore_index=True)
+    agents = agents.sort_values(["sample_id", "agent"], ignore_index=True)
+    n_agents = agents.groupby("sample_id").size().reindex(samples["sample_id"]).to_numpy()
+    values: dict[str, list[np.ndarray]] = {k: [None] * len(samples) for k in kernels}
+
+    # distance kernels: straight from each sample's own observed window
+    dist_kernels = [k for k in kernels if k != "mi"]
+    if dist_kernels:
+        win = sample_windows(tracks, samples, agents, before=obs_frames - 1, after=0)
+        steps = np.arange(obs_frames)
+        for i in range(len(samples)):
+            pos, valid = win.sample(i)
+            for k in dist_kernels:
+                values[k][i] = adjacency(k, pos, valid, steps).astype(np.float32)
+
+    if "mi" in kernels:
+        jobs = []
+        for event_id, group in samples.groupby("event_id", sort=True):
+            ev_agents = agents[agents["sample_id"].isin(group["sample_id"])]
+            union = np.unique(ev_agents["track_id"].to_numpy())
+            t_hi, t_lo = int(group["t0"].max()), int(group["t0"].min()) - obs_frames + 1
+            look = t_hi - t_lo + mi_cfg.window - 1
+            pseudo = pd.DataFrame({"sample_id": [0], "scene": [group["scene"].iloc[0]], "t0": [t_hi]})
+            pseudo_agents = pd.DataFrame({"sample_id": 0, "agent": np.arange(len(union)),
+                                          "track_id": union})
+            w = sample_windows(tracks, pseudo, pseudo_agents, before=look, after=0)
+            steps = np.arange(mi_cfg.window - 1, look + 1)          # frames t_lo .. t_hi
+            # only the (step, i, j) that some sample of the event uses
+            need = np.zeros((len(steps), len(union), len(union)), dtype=bool)
+            for sid, t0 in zip(group["sample_id"], group["t0"]):
+                idx = np.searchsorted(union, ev_agents.loc[ev_agents["sample_id"] == sid, "track_id"])
+                first = t0 - obs_frames + 1 - t_lo
+                need[first:first + obs_frames, idx[:, None], idx[None, :]] = True
+            jobs.append((group, ev_agents, union, t_lo, w.values, w.valid, steps, need))
+        run = Parallel(n_jobs=n_jobs, return_as="generator")(
+            delayed(_event_mi)(vals, valid, steps, need, mi_cfg)
+            for (_, _, _, _, vals, valid, steps, need) in jobs)
+        index = {sid: i for i, sid in enumerate(samples["sample_id"].to_numpy())}
+        for (group, ev_agents, union, t_lo, *_), a_event in tqdm(
+                zip(jobs, run), total=len(jobs), desc="MI per LC event", disable=not progress,
+                mininterval=2):
+            for sid, t0 in zip(group["sample_id"], group["t0"]):
+                tids = ev_agents.loc[ev_agents["sample_id"] == sid, "track_id"].to_numpy()
+                idx = np.searchsorted(union, tids)
+                first = t0 - obs_frames + 1 - t_lo
+                a = a_event[first:first + obs_frames]
+                values["mi"][index[sid]] = a[:, idx][:, :, idx].astype(np.float32)
+    return AdjacencySet(samples["sample_id"].to_numpy(), n_agents, obs_frames, values)
+
+
+def save(adj: AdjacencySet, path: Path) -> None:
+    import torch
+
+    blob = {"sample_id": torch.tensor(np.asarray(adj.sample_id), dtype=torch.int64),
+            "n_agents": torch.tensor(np.asarray(adj.n_agents), dtype=torch.int64),
+            "offsets": torch.tensor(adj.offsets(), dtype=torch.int64),
+            "obs_frames": torch.tensor(adj.obs_frames, dtype=torch.int64)}
+    for k, per_sample in adj.values.items():
+        blob[k] = torch.from_numpy(np.concatenate([a.ravel() for a in per_sample]))
+    torch.save(blob, path)
+
+
+def load(path: Path) -> AdjacencySet:
+    import torch
+
+    blob = torch.load(path, weights_only=True)
+    n = blob["n_agents"].numpy()
+    t = int(blob["obs_frames"])
+    off = blob["offsets"].numpy()
+    values = {k: [blob[k][off[i]:off[i + 1]].numpy().reshape(t, n[i], n[i]) for i in range(len(n))]
+              for k in KERNELS if k in blob}
+    return AdjacencySet(blob["sample_id"].numpy(), n, t, values)
+
+
+def heatmap_figure(adj: AdjacencySet, positions: list[int], sample_ids: list[int]):
+    """Fig. 8b/9b-style heatmaps of each kernel at the last observed step, side by side."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    kernels = list(adj.values)
+    fig, axes = plt.subplots(len(positions), len(kernels), figsize=(4 * len(kernels), 3.6 * len(positions)),
+                             squeeze=False)
+    for row, (i, sid) in enumerate(zip(positions, sample_ids)):
+        for col, k in enumerate(kernels):
+            a = adj.values[k][i][-1]
+            ax = axes[row, col]
+            im = ax.imshow(a, cmap="Blues")
+            ax.set_title(f"sample {sid}: A_{k.upper()} at t0 (agent 0 = ego)", fontsize=9)
+            ax.set_xlabel("agent")
+            ax.set_ylabel("agent")
+            fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.tight_layout()
+    return fig
+
+
+def strongest_partners(adj: AdjacencySet, position: int, top: int = 3) -> dict[str, list[int]]:
+    """The ego's (agent 0) strongest partners at t0 under each kernel, as agent indices."""
+    return {k: np.argsort(-v[position][-1][0])[:top].tolist() for k, v in adj.values.items()}
+
+
+def precompute_stage(extracted_dir: Path, out_file: Path, summary_file: Path,
+                     kernels: tuple[str, ...], mi_cfg: MiConfig, *, n_jobs: int, progress: bool,
+                     store_dir, experiment: str, params: dict, figure_samples: int = 2,
+                     figure_seed: int = 0) -> dict:
+    import mlflow
+
+    from lcew.data.extraction import read_extraction_meta
+    from lcew.io import atomic_file, write_json
+    from lcew.tracking import hash_paths, stage_run
+
+    extracted_dir = Path(extracted_dir)
+    meta = read_extraction_meta(extracted_dir)
+    with stage_run(store_dir, experiment, stage="mi", params=params, run_name="mi",
+                   tags={"data.hash": hash_paths(extracted_dir)}):
+        tracks = pd.read_parquet(extracted_dir / "tracks.parquet",
+                                 columns=["scene", "track_id", "frame_id", "s", "d"])
+        samples = pd.read_parquet(extracted_dir / "samples.parquet")
+        agents = pd.read_parquet(extracted_dir / "sample_agents.parquet")
+        t0 = time.perf_counter()
+        adj = precompute(tracks, samples, agents, meta.obs_frames, kernels, mi_cfg,
+                         n_jobs=n_jobs, progress=progress)
+        wall = time.perf_counter() - t0
+        with atomic_file(out_file) as tmp:
+            save(adj, tmp)
+        n = adj.n_agents
+        pair_steps = int((adj.obs_frames * n * (n - 1) // 2).sum())
+        summary = {"samples": int(len(n)), "agents_mean": float(n.mean()),
+                   "agents_max": int(n.max()), "pair_steps": pair_steps,
+                   "wall_time_s": round(wall, 1), "ms_per_sample": round(1000 * wall / len(n), 2),
+                   "n_jobs": n_jobs}
+        for k, per in adj.values.items():
+            flat = np.concatenate([a.ravel() for a in per])
+            summary[f"{k}_mean"] = float(flat.mean())
+            summary[f"{k}_nonzero_share"] = float((flat > 0).mean())
+        write_json(summary_file, summary)
+        mlflow.log_metrics({k: float(v) for k, v in summary.items()})
+        if figure_samples > 0:
+            rng = np.random.default_rng(figure_seed)
+            pos = sorted(rng.choice(len(n), size=min(figure_samples, len(n)), replace=False).tolist())
+            sids = [int(adj.sample_id[p]) for p in pos]
+            mlflow.log_figure(heatmap_figure(adj, pos, sids), "adjacency_heatmaps.png")
+            mlflow.log_dict({str(s): strongest_partners(adj, p) for p, s in zip(pos, sids)},
+                            "strongest_partners.json")
+        log.info("adjacency of %d samples (%d pair-steps) for %s in %.0f s (%.1f ms/sample)",
+                 len(n), pair_steps, ", ".join(kernels), wall, summary["ms_per_sample"])
+    return summary
