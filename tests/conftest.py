@@ -44,3 +44,25 @@ def short_recording(tmp_path_factory):
     run_recording(ScenarioConfig(), SimConfig(seed=11, warmup_min=1.0),
                   RecordConfig(duration_min=3.0), out, progress=False)
     return out
+
+
+def extract_overrides(tmp_path, store, data_path, prefix, extra=()):
+    return [f"data.path={data_path}", f"out_dir={tmp_path / 'extracted'}",
+            f"summary_file={tmp_path / 'summary.json'}", f"table1_file={tmp_path / 'table1.csv'}",
+            f"tracking.store_dir={store}", f"tracking.experiment_prefix={prefix}",
+            # a 3-minute recording has few complete LCs in the merge area: take all of them
+            "lc.crossing_s_range=null", "lc.kinds=[mainline,ramp]", *extra]
+
+
+@pytest.fixture(scope="session")
+def extracted(short_recording, mlflow_store, tmp_path_factory):
+    """The `extract` stage run once on the short recording: (folder, summary)."""
+    from hydra import compose, initialize_config_dir
+
+    from lcew.extract import run
+    from lcew.stages import CONF_DIR
+
+    tmp = tmp_path_factory.mktemp("extract")
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose("extract", extract_overrides(tmp, mlflow_store, short_recording, "test-extract"))
+    return tmp, run(cfg)

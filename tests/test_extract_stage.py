@@ -10,32 +10,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import extract_overrides as _overrides
 from lcew.errors import DataError
 
 OUTPUTS = ["events.parquet", "meta.json", "roi.parquet", "sample_agents.parquet",
            "samples.parquet", "table1.csv", "tracks.parquet"]
-
-
-def _overrides(tmp_path, store, data_path, prefix, extra=()):
-    return [f"data.path={data_path}", f"out_dir={tmp_path / 'extracted'}",
-            f"summary_file={tmp_path / 'summary.json'}", f"table1_file={tmp_path / 'table1.csv'}",
-            f"tracking.store_dir={store}", f"tracking.experiment_prefix={prefix}",
-            # a 3-minute recording has few complete LCs in the merge area: take all of them
-            "lc.crossing_s_range=null", "lc.kinds=[mainline,ramp]", *extra]
-
-
-@pytest.fixture(scope="module")
-def extracted(short_recording, mlflow_store, tmp_path_factory):
-    from hydra import compose, initialize_config_dir
-
-    from lcew.extract import run
-    from lcew.stages import CONF_DIR
-
-    tmp = tmp_path_factory.mktemp("extract")
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = compose("extract", _overrides(tmp, mlflow_store, short_recording, "test-extract"))
-    summary = run(cfg)
-    return tmp, summary
 
 
 def test_stage_writes_its_tables_and_metrics(extracted):
