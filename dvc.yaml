@@ -60,3 +60,39 @@ stages:
     metrics:
       - metrics/sumo_merge/mi_summary.json:
           cache: false
+
+  train:
+    matrix:
+      model: ${grids.models}
+      horizon: ${grids.horizons}
+      seed: ${grids.train_seeds}
+    cmd: python -m lcew.train model=${item.model} horizon=${item.horizon} seed=${item.seed} progress=false
+    deps:
+      - data/extracted/sumo_merge
+      - data/adjacency/sumo_merge
+      - src/lcew/train.py
+      - src/lcew/models
+    params:
+      - conf/train.yaml:
+      - conf/model/base.yaml:
+      - conf/model/${item.model}.yaml:
+    outs:
+      # persist: an interrupted cell resumes from its last checkpoint (only if its config is unchanged)
+      - models/${item.model}/h${item.horizon}/seed${item.seed}:
+          persist: true
+
+  evaluate:
+    cmd: python -m lcew.evaluate
+    deps:
+      - models
+      - data/extracted/sumo_merge
+      - data/adjacency/sumo_merge
+      - src/lcew/evaluate.py
+      - src/lcew/models
+    params:
+      - conf/evaluate.yaml:
+    outs:
+      - reports/sumo_merge/table2
+    metrics:
+      - metrics/sumo_merge/table2.json:
+          cache: false

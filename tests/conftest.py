@@ -66,3 +66,20 @@ def extracted(short_recording, mlflow_store, tmp_path_factory):
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         cfg = compose("extract", extract_overrides(tmp, mlflow_store, short_recording, "test-extract"))
     return tmp, run(cfg)
+
+
+@pytest.fixture(scope="session")
+def adjacency(extracted, mlflow_store, tmp_path_factory):
+    """The `mi` stage run once on the extraction: (extraction folder, adjacency file, summary)."""
+    from hydra import compose, initialize_config_dir
+
+    from lcew.mi import run
+    from lcew.stages import CONF_DIR
+
+    folder, _ = extracted
+    tmp = tmp_path_factory.mktemp("mi")
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose("mi", [f"extracted_dir={folder / 'extracted'}", f"out_file={tmp / 'adj.pt'}",
+                             f"summary_file={tmp / 'mi.json'}", f"tracking.store_dir={mlflow_store}",
+                             "tracking.experiment_prefix=test-mi", "n_jobs=2", "progress=false"])
+    return folder / "extracted", tmp / "adj.pt", run(cfg)

@@ -15,19 +15,9 @@ from lcew.kernels.precompute import load
 
 
 @pytest.fixture(scope="module")
-def adjacency_run(extracted, mlflow_store, tmp_path_factory):
-    from hydra import compose, initialize_config_dir
-
-    from lcew.mi import run
-    from lcew.stages import CONF_DIR
-
-    folder, _ = extracted
-    tmp = tmp_path_factory.mktemp("mi")
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = compose("mi", [f"extracted_dir={folder / 'extracted'}", f"out_file={tmp / 'adj.pt'}",
-                             f"summary_file={tmp / 'mi.json'}", f"tracking.store_dir={mlflow_store}",
-                             "tracking.experiment_prefix=test-mi", "n_jobs=2", "progress=false"])
-    return folder, tmp, run(cfg)
+def adjacency_run(adjacency):
+    extracted_dir, adj_file, summary = adjacency
+    return extracted_dir.parent, adj_file.parent, summary
 
 
 def test_every_sample_has_every_kernel(adjacency_run):

@@ -1,0 +1,15 @@
+# Shared hyper-parameters of STGCNN, STGCNN-L and STGCNN-MI (paper §2.1, §3.3):
+# one backbone, the kernel picks the adjacency.
+_target_: lcew.models.module.TrajectoryPredictor
+hidden: 16                   # ST-GCNN channels
+n_stgcnn: 1                  # ST-GCNN layers (Social-STGCNN default)
+n_txpcnn: 5                  # TXP-CNN layers (Social-STGCNN default)
+kernel_t: 3                  # temporal conv width
+dropout: 0.0
+lr: 0.01                     # SGD, paper §3.3
+lr_after: 0.002              # ... after lr_drop_epoch
+lr_drop_epoch: 50
+momentum: 0.0
+weight_decay: 0.0
+inputs: both                 # position | displacement | both (relative to the last observed position)
+position_scale: 1.0          # metres per network unit (conditioning only; metrics stay in metres)

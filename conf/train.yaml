@@ -1,0 +1,24 @@
+# Stage `train`: one model x horizon x seed cell (DVC matrix; Hydra multirun:
+#   python -m lcew.train --multirun model=stgcnn,stgcnn_l,stgcnn_mi horizon=15,20,30,40).
+defaults:
+  - common
+  - data: sumo_merge
+  - model: stgcnn_mi
+  - _self_
+
+horizon: 20                  # prediction horizon F in frames (10 Hz)
+seed: 0
+batch_size: 16
+trainer:
+  max_epochs: 100            # paper §3.3
+  accelerator: cpu
+  deterministic: true
+  log_every_n_steps: 5
+  gradient_clip_val: 10.0    # plain SGD on metre-scale MSE diverges on fast traffic without it
+threads: 1                   # torch threads per job: parallel jobs x threads <= cores
+resume: true                 # continue from the cell's last checkpoint if its config is unchanged
+progress: true
+
+extracted_dir: data/extracted/${data.name}
+adjacency_file: data/adjacency/${data.name}/adjacency.pt
+out_dir: models/${model.name}/h${horizon}/seed${seed}

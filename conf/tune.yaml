@@ -1,0 +1,41 @@
+# Optuna sweep over model hyper-parameters (python -m lcew.tune n_trials=20).
+# Driven directly (not the Hydra Optuna sweeper: it pins optuna<3, see STACK.md): a study in
+# sqlite storage in the repo, so that a study resumes; pruning through Lightning's callback.
+# Each trial composes conf/train.yaml with `train_overrides` + the sampled values and calls the
+# same train function as the `train` stage; each trial is one MLflow run (experiment lcew/tune).
+defaults:
+  - common
+  - _self_
+
+study_name: stgcnn_mi_h20
+storage: sqlite:///optuna/studies.db
+n_trials: 10
+timeout_s: null
+sampler_seed: 0
+pruner:
+  n_startup_trials: 3        # no pruning before this many trials completed
+  n_warmup_steps: 5          # ... nor before this many epochs of a trial
+train_overrides:             # the base training cell of every trial
+  - model=stgcnn_mi
+  - horizon=20
+  - trainer.max_epochs=30
+search_space:                # dotted train-config keys; T_obs, mi.window and k live upstream
+  model.lr:                  # (extract / mi stages): sweep those with `dvc exp run -S`
+    type: float
+    low: 0.001
+    high: 0.05
+    log: true
+  model.hidden:
+    type: int
+    low: 8
+    high: 32
+    step: 8
+  model.n_txpcnn:
+    type: int
+    low: 2
+    high: 6
+  model.n_stgcnn:
+    type: int
+    low: 1
+    high: 2
+out_dir: optuna/trials/${study_name}

@@ -1,0 +1,1 @@
+"""Trajectory predictors: the Social-STGCNN backbone with a kernel choice, baselines, metrics."""

@@ -1,0 +1,147 @@
+"""Sample tensors and size-bucketed, padded batches for the trajectory predictors.
+
+Each sample: its agents' observed positions relative to their own last observed position
+(translation-invariant inputs, ``(2, T_obs, N)``), the future positions relative to the same
+point (``(2, F, N)``), and the normalised adjacency of one kernel (eq. 3, ``(T_obs, N, N)``).
+
+Variable graph sizes are batched by padding with masks, never by dropping vehicles. Samples
+are sorted by size into buckets once (seeded), so a batch pads little, and batches are built
+once at set-up with array operations — no per-sample Python work in the training loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from lcew.data.extraction import read_extraction_meta
+from lcew.data.samples import sample_windows
+from lcew.errors import ConfigError
+from lcew.kernels.adjacency import normalize
+from lcew.kernels.precompute import load as load_adjacency
+
+SPLITS = ("train", "val", "test")
+
+
+@dataclass
+class SampleSet:
+    """All samples of one split, flat over agents (see :class:`lcew.data.samples.Windows`)."""
+
+    sample_id: np.ndarray       # (S,)
+    n_agents: np.ndarray        # (S,)
+    obs: list[np.ndarray]       # per sample (N, T_obs, 2), relative to the last observed position
+    fut: list[np.ndarray]       # per sample (N, F, 2)
+    adj: list[np.ndarray]       # per sample (T_obs, N, N), normalised
+    origin: list[np.ndarray]    # per sample (N, 2): last observed (s, d), to go back to the road
+
+
+def load_samples(extracted_dir: Path, adjacency_file: Path, kernel: str, horizon: int,
+                 splits: tuple[str, ...] = SPLITS) -> dict[str, SampleSet]:
+    extracted_dir = Path(extracted_dir)
+    meta = read_extraction_meta(extracted_dir)
+    if horizon > meta.future_frames:
+        raise ConfigError("horizon", f"{horizon} frames is longer than the extracted futures "
+                          f"({meta.future_frames} frames, samples.future_frames)")
+    tracks = pd.read_parquet(extracted_dir / "tracks.parquet",
+                             columns=["scene", "track_id", "frame_id", "s", "d"])
+    samples = pd.read_parquet(extracted_dir / "samples.parquet").sort_values("sample_id")
+    agents = pd.read_parquet(extracted_dir / "sample_agents.parquet")
+    adj = load_adjacency(adjacency_file)
+    if kernel not in adj.values:
+        raise ConfigError("model.kernel", f"adjacency file has no '{kernel}' kernel "
+                          f"(has {', '.join(adj.values)})")
+    by_id = {int(s): i for i, s in enumerate(adj.sample_id)}
+    missing = set(samples["sample_id"].astype(int)) - set(by_id)
+    if missing:
+        raise ConfigError("adjacency", f"{len(missing)} samples have no adjacency; rerun the mi stage")
+    t_obs = meta.obs_frames
+    win = sample_windows(tracks, samples, agents, before=t_obs - 1, after=horizon)
+    out = {}
+    for split in splits:
+        rows = np.flatnonzero(samples["split"].to_numpy() == split)
+        ids = samples["sample_id"].to_numpy()[rows]
+        obs, fut, adjs, origin = [], [], [], []
+        k_of = {int(s): k for k, s in enumerate(win.sample_ids)}
+        for sid in ids:
+            pos, _ = win.sample(k_of[int(sid)])
+            last = pos[:, t_obs - 1, :]
+            obs.append((pos[:, :t_obs] - last[:, None]).astype(np.float32))
+            fut.append((pos[:, t_obs:t_obs + horizon] - last[:, None]).astype(np.float32))
+            adjs.append(normalize(adj.values[kernel][by_id[int(sid)]]).astype(np.float32))
+            origin.append(last.astype(np.float32))
+        out[split] = SampleSet(ids, np.array([len(o) for o in obs], dtype=np.int64), obs, fut,
+                               adjs, origin)
+    return out
+
+
+def pad_batch(obs, fut, adj) -> dict[str, torch.Tensor]:
+    """Stack samples of different sizes into padded tensors with a node mask."""
+    b = len(obs)
+    n = max(len(o) for o in obs)
+    t_obs, horizon = obs[0].shape[1], fut[0].shape[1]
+    x = np.zeros((b, 2, t_obs, n), dtype=np.float32)
+    y = np.zeros((b, 2, horizon, n), dtype=np.float32)
+    a = np.zeros((b, t_obs, n, n), dtype=np.float32)
+    mask = np.zeros((b, n), dtype=bool)
+    for i, (o, f, g) in enumerate(zip(obs, fut, adj)):
+        k = len(o)
+        x[i, :, :, :k] = o.transpose(2, 1, 0)
+        y[i, :, :, :k] = f.transpose(2, 1, 0)
+        a[i, :, :k, :k] = g
+        mask[i, :k] = True
+    return {"x": torch.from_numpy(x), "y": torch.from_numpy(y), "a": torch.from_numpy(a),
+            "mask": torch.from_numpy(mask)}
+
+
+def bucketed_batches(data: SampleSet, batch_size: int, seed: int) -> list[dict[str, torch.Tensor]]:
+    """Size-sorted batches (ties in random, seeded order), padded once."""
+    rng = np.random.default_rng(seed)
+    order = np.lexsort((rng.permutation(len(data.n_agents)), data.n_agents))
+    batches = []
+    for lo in range(0, len(order), batch_size):
+        idx = order[lo:lo + batch_size]
+        batch = pad_batch([data.obs[i] for i in idx], [data.fut[i] for i in idx],
+                          [data.adj[i] for i in idx])
+        batch["sample_id"] = torch.as_tensor(data.sample_id[idx].astype(np.int64))
+        batches.append(batch)
+    return batches
+
+
+class BatchList(torch.utils.data.Dataset):
+    def __init__(self, batches):
+        self.batches = batches
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+    def __getitem__(self, i):
+        return self.batches[i]
+
+
+def make_datamodule(sets: dict[str, SampleSet], batch_size: int, seed: int):
+    import lightning.pytorch as pl
+
+    class SampleDataModule(pl.LightningDataModule):
+        def __init__(self):
+            super().__init__()
+            self.batches = {k: bucketed_batches(v, batch_size, seed) for k, v in sets.items()}
+            self.generator = torch.Generator().manual_seed(seed)
+
+        def _loader(self, split: str, shuffle: bool):
+            return torch.utils.data.DataLoader(BatchList(self.batches[split]), batch_size=None,
+                                               shuffle=shuffle, generator=self.generator)
+
+        def train_dataloader(self):
+            return self._loader("train", True)
+
+        def val_dataloader(self):
+            return self._loader("val", False)
+
+        def test_dataloader(self):
+            return self._loader("test", False)
+
+    return SampleDataModule()

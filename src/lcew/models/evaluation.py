@@ -1,0 +1,190 @@
+"""Table 2: prediction errors of every trained cell and of the kinematic baselines on the test
+split (eq. 8-11), for all ROI vehicles and for the ego alone, with seeds pooled into a mean
+and a 95 % interval (t distribution over seeds).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from lcew.models.baselines import constant_acceleration, constant_velocity
+from lcew.models.data import bucketed_batches, load_samples
+from lcew.models.metrics import METRICS, accumulate, error_sums, finalize
+from lcew.models.training import load_predictor
+
+log = logging.getLogger(__name__)
+
+BASELINES = {"cv": constant_velocity, "ca": constant_acceleration}
+MODEL_LABELS = {"stgcnn_mi": "STGCNN-MI", "stgcnn_l": "STGCNN-L", "stgcnn": "STGCNN",
+                "cv": "constant velocity", "ca": "constant acceleration"}
+
+
+def find_cells(models_dir: Path) -> pd.DataFrame:
+    """Trained cells: models/<model>/h<horizon>/seed<seed>/best.ckpt."""
+    rows = []
+    for ckpt in sorted(Path(models_dir).glob("*/h*/seed*/best.ckpt")):
+        seed_dir, h_dir, m_dir = ckpt.parent, ckpt.parent.parent, ckpt.parent.parent.parent
+        rows.append({"model": m_dir.name, "horizon": int(h_dir.name[1:]),
+                     "seed": int(seed_dir.name[4:]), "checkpoint": ckpt})
+    return pd.DataFrame(rows, columns=["model", "horizon", "seed", "checkpoint"])
+
+
+def _errors(predict, batches) -> dict[str, dict[str, float]]:
+    """All-vehicle and ego-only errors of ``predict(batch) -> (B, 2, F, N)`` over batches."""
+    all_sums, ego_sums = None, None
+    with torch.no_grad():
+        for b in batches:
+            pred = predict(b)
+            all_sums = accumulate(all_sums, error_sums(pred, b["y"], b["mask"]))
+            ego = torch.zeros_like(b["mask"])
+            ego[:, 0] = True                                  # agent 0 is the ego
+            ego_sums = accumulate(ego_sums, error_sums(pred, b["y"], ego))
+    return {"all": finalize(all_sums), "ego": finalize(ego_sums)}
+
+
+def evaluate_cells(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path,
+                   batch_size: int = 32) -> pd.DataFrame:
+    """Long table: model, horizon, seed, vehicles (all/ego), metric, value."""
+    rows = []
+    cache: dict[tuple[str, int], list] = {}
+    for cell in cells.itertuples():
+        model = load_predictor(cell.checkpoint)
+        kernel = model.hparams.kernel
+        key = (kernel, cell.horizon)
+        if key not in cache:
+            sets = load_samples(extracted_dir, adjacency_file, kernel, cell.horizon, splits=("test",))
+            cache[key] = bucketed_batches(sets["test"], batch_size, seed=0)
+        errs = _errors(lambda b: model(b["x"], b["a"], b["mask"]), cache[key])
+        for who, values in errs.items():
+            for metric, v in values.items():
+                rows.append((cell.model, cell.horizon, cell.seed, who, metric, v))
+    # baselines on the same windows (any kernel's batches: inputs are identical)
+    for horizon in sorted(cells["horizon"].unique()):
+        batches = next(v for (k, h), v in cache.items() if h == horizon)
+        for name, fn in BASELINES.items():
+            errs = _errors(lambda b: fn(b["x"], int(horizon)) * b["mask"][:, None, None, :], batches)
+            for who, values in errs.items():
+                for metric, v in values.items():
+                    rows.append((name, int(horizon), 0, who, metric, v))
+    return pd.DataFrame(rows, columns=["model", "horizon", "seed", "vehicles", "metric", "value"])
+
+
+def table2(long: pd.DataFrame) -> pd.DataFrame:
+    """Mean over seeds with a 95 % t interval (half-width; NaN with one seed)."""
+    from scipy import stats
+
+    g = long.groupby(["vehicles", "metric", "horizon", "model"])["value"]
+    out = g.agg(["mean", "std", "count"]).reset_index()
+    tq = stats.t.ppf(0.975, np.maximum(out["count"] - 1, 1))
+    out["ci95"] = np.where(out["count"] > 1, tq * out["std"] / np.sqrt(out["count"]), np.nan)
+    return out.drop(columns="std").rename(columns={"count": "seeds"})
+
+
+def best_vs(t2: pd.DataFrame) -> pd.DataFrame:
+    """Per metric and horizon: does STGCNN-MI beat each other row? (all vehicles)."""
+    a = t2[t2["vehicles"] == "all"].pivot_table(index=["metric", "horizon"], columns="model",
+                                                values="mean")
+    if "stgcnn_mi" not in a:
+        return pd.DataFrame()
+    others = [c for c in a.columns if c != "stgcnn_mi"]
+    return pd.DataFrame({f"mi_beats_{c}": a["stgcnn_mi"] < a[c] for c in others}).reset_index()
+
+
+def markdown_table2(t2: pd.DataFrame, vehicles: str = "all") -> str:
+    t = t2[t2["vehicles"] == vehicles].copy()
+
+    def cell(r):
+        return f"{r['mean']:.2f}" + ("" if np.isnan(r["ci95"]) else f" ± {r['ci95']:.2f}")
+
+    t["cell"] = t.apply(cell, axis=1)
+    wide = t.pivot_table(index=["metric", "horizon"], columns="model", values="cell", aggfunc="first")
+    order = [m for m in ("stgcnn_mi", "stgcnn_l", "stgcnn", "cv", "ca") if m in wide.columns]
+    wide = wide[order].reindex([m for m in METRICS if m in wide.index.get_level_values(0)], level=0)
+    means = t.pivot_table(index=["metric", "horizon"], columns="model", values="mean")[order]
+    header = "| metric | horizon | " + " | ".join(MODEL_LABELS.get(m, m) for m in order) + " |"
+    lines = [header, "|" + "---|" * (len(order) + 2)]
+    for (metric, horizon), row in wide.iterrows():
+        best = means.loc[(metric, horizon)].idxmin()
+        cells = [f"**{row[m]}**" if m == best else row[m] for m in order]
+        lines.append(f"| {metric.upper()} | {horizon} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def prediction_figure(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path,
+                      model_name: str, horizon: int, n_samples: int = 2, seed: int = 0):
+    """Fig. 8a/9a-style: history, truth and prediction per vehicle for chosen test samples."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cell = cells[(cells["model"] == model_name) & (cells["horizon"] == horizon)].iloc[0]
+    model = load_predictor(cell.checkpoint)
+    sets = load_samples(extracted_dir, adjacency_file, model.hparams.kernel, horizon, splits=("test",))
+    test = sets["test"]
+    rng = np.random.default_rng(seed)
+    picks = rng.choice(len(test.n_agents), size=min(n_samples, len(test.n_agents)), replace=False)
+    fig, axes = plt.subplots(len(picks), 1, figsize=(10, 3.2 * len(picks)), squeeze=False)
+    for ax, i in zip(axes[:, 0], picks):
+        b = bucketed_batches(type(test)(test.sample_id[[i]], test.n_agents[[i]], [test.obs[i]],
+                                        [test.fut[i]], [test.adj[i]], [test.origin[i]]), 1, 0)[0]
+        with torch.no_grad():
+            pred = model(b["x"], b["a"], b["mask"])[0].numpy()        # (2, F, N)
+        origin = test.origin[i]
+        for v in range(test.n_agents[i]):
+            color = "k" if v == 0 else f"C{v % 10}"
+            hist = test.obs[i][v] + origin[v]
+            truth = test.fut[i][v] + origin[v]
+            ax.plot(hist[:, 0], hist[:, 1], "-", color=color, lw=2 if v == 0 else 1)
+            ax.plot(truth[:, 0], truth[:, 1], "--", color=color, lw=1)
+            ax.plot(pred[0, :, v] + origin[v, 0], pred[1, :, v] + origin[v, 1], ":", color=color, lw=1.5)
+        ax.set_title(f"{MODEL_LABELS.get(model_name, model_name)}, test sample {test.sample_id[i]}, "
+                     f"{test.n_agents[i]} vehicles (black: ego; solid history, dashed truth, "
+                     "dotted prediction)", fontsize=9)
+        ax.set_xlabel("s [m]")
+        ax.set_ylabel("d [m]")
+    fig.tight_layout()
+    return fig
+
+
+def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, out_dir: Path,
+                   metrics_file: Path, store_dir, experiment: str, params: dict,
+                   figure_model: str = "stgcnn_mi", figure_samples: int = 2) -> dict:
+    import mlflow
+
+    from lcew.errors import DataError
+    from lcew.io import atomic_dir, write_json
+    from lcew.tracking import stage_run
+
+    cells = find_cells(models_dir)
+    if cells.empty:
+        raise DataError("no trained cells (models/<model>/h<horizon>/seed<seed>/best.ckpt)",
+                        file=str(models_dir))
+    with stage_run(store_dir, experiment, stage="evaluate", params=params, run_name="table2"):
+        long = evaluate_cells(cells, extracted_dir, adjacency_file)
+        t2 = table2(long)
+        verdict = best_vs(t2)
+        with atomic_dir(out_dir) as tmp:
+            long.to_csv(tmp / "errors_long.csv", index=False)
+            t2.to_csv(tmp / "table2.csv", index=False)
+            verdict.to_csv(tmp / "stgcnn_mi_verdict.csv", index=False)
+            md = ("## Table 2 - all ROI vehicles (mean ± 95 % interval over seeds; bold: lowest)\n\n"
+                  + markdown_table2(t2, "all") + "\n## Ego vehicle only\n\n" + markdown_table2(t2, "ego"))
+            (tmp / "table2.md").write_text(md)
+        flat = {f"{r.model}/h{r.horizon}/{r.vehicles}/{r.metric}": float(r.mean) for r in t2.itertuples()}
+        write_json(metrics_file, flat)
+        mlflow.log_metrics({k.replace("/", "_"): v for k, v in flat.items()})
+        mlflow.log_table(t2, artifact_file="table2.json")
+        mlflow.log_artifacts(str(out_dir))
+        if figure_samples and figure_model in set(cells["model"]):
+            h = int(cells[cells["model"] == figure_model]["horizon"].min())
+            mlflow.log_figure(prediction_figure(cells, extracted_dir, adjacency_file, figure_model,
+                                                h, figure_samples), f"predictions_{figure_model}_h{h}.png")
+        log.info("Table 2 over %d cells:\n%s", len(cells), markdown_table2(t2, "all"))
+    return flat

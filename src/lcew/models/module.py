@@ -1,0 +1,75 @@
+"""One LightningModule for STGCNN, STGCNN-L and STGCNN-MI: the same backbone, the kernel a
+config choice (``model=stgcnn|stgcnn_l|stgcnn_mi``). Loss: MSE on positions (the paper's
+choice, not Social-STGCNN's bivariate loss). Optimiser: SGD, lr 0.01, 0.002 after epoch 50.
+"""
+
+from __future__ import annotations
+
+import lightning.pytorch as pl
+import torch
+
+from lcew.models.metrics import accumulate, error_sums, finalize
+from lcew.models.stgcnn import SocialSTGCNN
+
+
+class TrajectoryPredictor(pl.LightningModule):
+    def __init__(self, kernel: str, obs_frames: int, horizon: int, hidden: int = 16,
+                 n_stgcnn: int = 1, n_txpcnn: int = 5, kernel_t: int = 3, dropout: float = 0.0,
+                 lr: float = 0.01, lr_after: float = 0.002, lr_drop_epoch: int = 50,
+                 momentum: float = 0.0, weight_decay: float = 0.0, position_scale: float = 1.0,
+                 inputs: str = "both"):
+        super().__init__()
+        if inputs not in ("position", "displacement", "both"):
+            raise ValueError(f"model.inputs must be position, displacement or both, got {inputs!r}")
+        self.save_hyperparameters()
+        self.net = SocialSTGCNN(obs_frames, horizon, in_channels=4 if inputs == "both" else 2,
+                                hidden=hidden, n_stgcnn=n_stgcnn, n_txpcnn=n_txpcnn,
+                                kernel_t=kernel_t, dropout=dropout)
+        self._val_sums = None
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """Translation-invariant inputs from positions relative to the last observed one:
+        those positions, the per-step displacements (Social-STGCNN's input), or both."""
+        disp = torch.diff(x, dim=2, prepend=x[:, :, :1])
+        if self.hparams.inputs == "position":
+            return x
+        if self.hparams.inputs == "displacement":
+            return disp
+        return torch.cat([x, disp], dim=1)
+
+    def forward(self, x: torch.Tensor, a: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Future positions relative to the last observed one, in metres: ``(B, 2, F, N)``."""
+        scale = self.hparams.position_scale
+        return self.net(self.features(x) / scale, a, mask) * scale
+
+    def _loss(self, batch) -> torch.Tensor:
+        pred = self(batch["x"], batch["a"], batch["mask"])
+        m = batch["mask"][:, None, None, :].to(pred.dtype)
+        scale = self.hparams.position_scale
+        sq = (((pred - batch["y"]) / scale) ** 2) * m
+        return sq.sum() / (m.sum() * pred.shape[1] * pred.shape[2])
+
+    def training_step(self, batch, batch_idx):
+        loss = self._loss(batch)
+        self.log("train_loss", loss, on_epoch=True, on_step=False, batch_size=int(batch["mask"].sum()))
+        return loss
+
+    def validation_step(self, batch, batch_idx):
+        loss = self._loss(batch)
+        self.log("val_loss", loss, on_epoch=True, batch_size=int(batch["mask"].sum()), prog_bar=True)
+        pred = self(batch["x"], batch["a"], batch["mask"])
+        self._val_sums = accumulate(self._val_sums, error_sums(pred, batch["y"], batch["mask"]))
+
+    def on_validation_epoch_end(self) -> None:
+        if self._val_sums is not None:
+            for k, v in finalize(self._val_sums).items():
+                self.log(f"val_{k}", v)
+        self._val_sums = None
+
+    def configure_optimizers(self):
+        hp = self.hparams
+        opt = torch.optim.SGD(self.parameters(), lr=hp.lr, momentum=hp.momentum,
+                              weight_decay=hp.weight_decay)
+        sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[hp.lr_drop_epoch],
+                                                     gamma=hp.lr_after / hp.lr)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}

@@ -1,0 +1,75 @@
+"""Optuna sweep of the predictor's hyper-parameters (conf/tune.yaml): persistent sqlite study,
+median pruning on the validation loss, every trial the `train` stage's function."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+from lcew import stages
+from lcew.errors import ConfigError
+
+
+def _suggest(trial, name: str, spec: dict):
+    kind = spec.get("type")
+    if kind == "float":
+        return trial.suggest_float(name, spec["low"], spec["high"], log=bool(spec.get("log", False)))
+    if kind == "int":
+        return trial.suggest_int(name, spec["low"], spec["high"], step=int(spec.get("step", 1)))
+    if kind == "categorical":
+        return trial.suggest_categorical(name, list(spec["choices"]))
+    raise ConfigError(f"search_space.{name}.type", f"must be float, int or categorical, got {kind!r}")
+
+
+def run(cfg: DictConfig):
+    import optuna
+    from hydra import compose, initialize_config_dir
+    from optuna_integration import PyTorchLightningPruningCallback
+
+    from lcew.train import run as train_run
+
+    plain = stages.resolved(cfg)
+    storage = plain["storage"]
+    if storage.startswith("sqlite:///"):
+        Path(storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+    study = optuna.create_study(
+        study_name=cfg.study_name, storage=storage, load_if_exists=True, direction="minimize",
+        sampler=optuna.samplers.TPESampler(seed=cfg.sampler_seed),
+        pruner=optuna.pruners.MedianPruner(n_startup_trials=cfg.pruner.n_startup_trials,
+                                           n_warmup_steps=cfg.pruner.n_warmup_steps))
+
+    def objective(trial) -> float:
+        values = {name: _suggest(trial, name, spec) for name, spec in plain["search_space"].items()}
+        overrides = [*plain["train_overrides"], *(f"{k}={v}" for k, v in values.items()),
+                     f"out_dir={Path(cfg.out_dir) / f'trial{trial.number}'}",
+                     f"tracking.store_dir={cfg.tracking.store_dir}",
+                     f"tracking.experiment_prefix={cfg.tracking.experiment_prefix}",
+                     "resume=false", "progress=false"]
+        with initialize_config_dir(config_dir=stages.CONF_DIR, version_base=stages.HYDRA_VERSION):
+            train_cfg = compose("train", overrides=overrides)
+        summary = train_run(train_cfg, callbacks=[PyTorchLightningPruningCallback(trial, "val_loss")],
+                            experiment_stage="tune", tags={"optuna.study": cfg.study_name,
+                                                           "optuna.trial": str(trial.number)})
+        return summary["best_val_loss"]
+
+    done = sum(t.state.is_finished() for t in study.trials)
+    study.optimize(objective, n_trials=max(0, int(cfg.n_trials) - done), timeout=cfg.timeout_s,
+                   catch=())
+    return study
+
+
+@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="tune")
+def main(cfg: DictConfig) -> None:
+    import logging
+
+    study = run(cfg)
+    complete = [t for t in study.trials if t.value is not None]
+    if complete:
+        logging.getLogger(__name__).info("study %s: %d trials, best %.4f with %s", study.study_name,
+                                         len(study.trials), study.best_value, study.best_params)
+
+
+if __name__ == "__main__":
+    main()

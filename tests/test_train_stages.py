@@ -1,0 +1,143 @@
+"""`train`, `evaluate` and `tune` end to end on the short recording's samples (few epochs)."""
+
+from __future__ import annotations
+
+import json
+
+import lightning.pytorch as pl
+import mlflow
+import pandas as pd
+import pytest
+
+
+def _train_overrides(adjacency, store, out_dir, prefix, extra=()):
+    extracted_dir, adj_file, _ = adjacency
+    return [f"extracted_dir={extracted_dir}", f"adjacency_file={adj_file}", f"out_dir={out_dir}",
+            f"tracking.store_dir={store}", f"tracking.experiment_prefix={prefix}",
+            "trainer.max_epochs=2", "progress=false", *extra]
+
+
+@pytest.fixture(scope="module")
+def trained(adjacency, mlflow_store, tmp_path_factory):
+    """Two cells: STGCNN-MI and STGCNN at horizon 15, 2 epochs each."""
+    from hydra import compose, initialize_config_dir
+
+    from lcew.stages import CONF_DIR
+    from lcew.train import run
+
+    models = tmp_path_factory.mktemp("models")
+    out = {}
+    for model in ("stgcnn_mi", "stgcnn"):
+        with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+            cfg = compose("train", _train_overrides(
+                adjacency, mlflow_store, models / model / "h15" / "seed0", "test-train",
+                [f"model={model}", "horizon=15"]))
+        out[model] = run(cfg)
+    return models, out
+
+
+def test_train_writes_a_cell_and_one_mlflow_run_per_cell(trained):
+    models, summaries = trained
+    for model, summary in summaries.items():
+        cell = models / model / "h15" / "seed0"
+        assert (cell / "best.ckpt").exists() and (cell / "checkpoints" / "last.ckpt").exists()
+        assert json.loads((cell / "train_summary.json").read_text())["model"] == model
+        run = mlflow.get_run(summary["mlflow_run_id"])
+        assert run.info.status == "FINISHED"
+        assert run.data.tags["model"] == model and run.data.tags["horizon"] == "15"
+        assert run.data.params["model.kernel"] == summary["kernel"]
+        history = mlflow.MlflowClient().get_metric_history(run.info.run_id, "val_loss")
+        assert len(history) == 2                                  # one per epoch
+        arts = {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id)}
+        assert "best.ckpt" in arts
+
+
+def test_same_seed_same_weights(trained, adjacency, mlflow_store, tmp_path, compose):
+    import torch
+
+    from lcew.train import run
+
+    models, _ = trained
+    run(compose("train", _train_overrides(adjacency, mlflow_store, tmp_path / "again", "test-train2",
+                                          ["model=stgcnn_mi", "horizon=15"])))
+    a = torch.load(models / "stgcnn_mi" / "h15" / "seed0" / "best.ckpt", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "again" / "best.ckpt", weights_only=True)["state_dict"]
+    assert a.keys() == b.keys()
+    assert [k for k in a if not torch.equal(a[k], b[k])] == []
+
+
+class _Crash(pl.Callback):
+    def on_train_epoch_end(self, trainer, module):
+        if trainer.current_epoch == 2:
+            raise RuntimeError("simulated crash")
+
+
+def test_crash_is_failed_in_mlflow_and_the_rerun_resumes(adjacency, mlflow_store, tmp_path, compose):
+    from lcew.train import run
+
+    overrides = _train_overrides(adjacency, mlflow_store, tmp_path / "cell", "test-resume",
+                                 ["model=stgcnn_l", "horizon=15", "trainer.max_epochs=4"])
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        run(compose("train", overrides), callbacks=[_Crash()])
+    run_id = (tmp_path / "cell" / "mlflow_run_id").read_text().strip()
+    assert mlflow.get_run(run_id).info.status == "FAILED"
+    assert (tmp_path / "cell" / "checkpoints" / "last.ckpt").exists()
+    summary = run(compose("train", overrides))
+    assert summary["resumed"] and summary["epochs"] == 4
+    assert summary["mlflow_run_id"] == run_id
+    assert mlflow.get_run(run_id).info.status == "FINISHED"
+    # a changed config does not resume from the old cell
+    changed = run(compose("train", overrides[:-1] + ["trainer.max_epochs=1"]))
+    assert not changed["resumed"]
+
+
+def test_horizon_longer_than_the_data_is_refused(adjacency, mlflow_store, tmp_path, compose):
+    from lcew.errors import ConfigError
+    from lcew.train import run
+
+    with pytest.raises(ConfigError, match="longer than the extracted futures"):
+        run(compose("train", _train_overrides(adjacency, mlflow_store, tmp_path / "c", "test-long",
+                                              ["horizon=41"])))
+
+
+def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store, tmp_path, compose):
+    from lcew.evaluate import run
+
+    models, _ = trained
+    extracted_dir, adj_file, _ = adjacency
+    flat = run(compose("evaluate", [
+        f"models_dir={models}", f"extracted_dir={extracted_dir}", f"adjacency_file={adj_file}",
+        f"out_dir={tmp_path / 'table2'}", f"metrics_file={tmp_path / 't2.json'}",
+        f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-eval"]))
+    t2 = pd.read_csv(tmp_path / "table2" / "table2.csv")
+    assert set(t2["model"]) == {"stgcnn_mi", "stgcnn", "cv", "ca"}
+    assert set(t2["vehicles"]) == {"all", "ego"}
+    assert set(t2["metric"]) == {"ade", "fde", "rmse_x", "rmse_y"}
+    assert (t2["mean"] > 0).all()
+    md = (tmp_path / "table2" / "table2.md").read_text()
+    assert "constant velocity" in md and "STGCNN-MI" in md and "**" in md
+    assert json.loads((tmp_path / "t2.json").read_text()) == flat
+    verdict = pd.read_csv(tmp_path / "table2" / "stgcnn_mi_verdict.csv")
+    assert {"mi_beats_cv", "mi_beats_stgcnn"} <= set(verdict.columns)
+
+
+def test_tune_study_persists_and_resumes(adjacency, mlflow_store, tmp_path, compose):
+    import optuna
+
+    from lcew.tune import run
+
+    extracted_dir, adj_file, _ = adjacency
+    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    overrides = [f"storage={storage}", "study_name=t", f"out_dir={tmp_path / 'trials'}",
+                 f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-tune",
+                 "train_overrides=['model=stgcnn_mi','horizon=15','trainer.max_epochs=2',"
+                 f"'extracted_dir={extracted_dir}','adjacency_file={adj_file}']"]
+    run(compose("tune", overrides + ["n_trials=2"]))
+    study = optuna.load_study(study_name="t", storage=storage)
+    assert len(study.trials) == 2
+    first = [t.params for t in study.trials]
+    run(compose("tune", overrides + ["n_trials=3"]))            # resumes: one more trial
+    study = optuna.load_study(study_name="t", storage=storage)
+    assert len(study.trials) == 3 and [t.params for t in study.trials[:2]] == first
+    runs = mlflow.search_runs(experiment_names=["test-tune/tune"], output_format="list")
+    assert len(runs) == 3 and all(r.data.tags["optuna.study"] == "t" for r in runs)
