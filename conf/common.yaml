@@ -5,6 +5,10 @@ tracking:
   experiment_prefix: lcew      # experiments are named <prefix>/<stage>
 
 hydra:
+  callbacks:
+    mlflow_store:            # create the sqlite store before parallel multirun jobs
+      _target_: lcew.tracking.EnsureStoreCallback
+      store_dir: ${tracking.store_dir}
   job:
     chdir: false               # DVC runs stages from the repo root; keep relative paths valid
   run:

@@ -15,7 +15,7 @@ trainer:
   deterministic: true
   log_every_n_steps: 5
   gradient_clip_val: 10.0    # plain SGD on metre-scale MSE diverges on fast traffic without it
-threads: 1                   # torch threads per job: parallel jobs x threads <= cores
+threads: 0                   # torch threads per job (0: all cores); parallel multirun jobs: threads=1
 resume: true                 # continue from the cell's last checkpoint if its config is unchanged
 progress: true
 

@@ -105,3 +105,21 @@ def stage_run(store_dir: str | os.PathLike, experiment: str, *, stage: str,
         flat = {k: ("" if v is None else str(v))[:6000] for k, v in flatten(params).items()}
         mlflow.log_params(flat)
         yield run
+
+
+try:
+    from hydra.experimental.callback import Callback as _HydraCallback
+except ImportError:  # pragma: no cover - hydra is a dependency
+    _HydraCallback = object
+
+
+class EnsureStoreCallback(_HydraCallback):
+    """Hydra callback: create the MLflow store once in the launching process, before a
+    multirun starts its (possibly parallel) jobs — concurrent first-time migrations of one
+    sqlite file crash (STACK.md)."""
+
+    def __init__(self, store_dir: str) -> None:
+        self.store_dir = store_dir
+
+    def on_multirun_start(self, config, **kwargs) -> None:
+        ensure_store(self.store_dir)

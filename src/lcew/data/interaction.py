@@ -96,29 +96,27 @@ def _check_numeric(df: pd.DataFrame, path: Path, columns: list[str]) -> None:
 
 
 def _check_keys_and_rate(df: pd.DataFrame, path: Path) -> None:
-    dup = df.duplicated(["scene", "track_id", "frame_id"], keep="first").to_numpy()
-    if dup.any():
-        r = df.iloc[int(np.flatnonzero(dup)[0])]
-        raise DataError(f"duplicate (track_id, frame_id) = ({r['track_id']}, {r['frame_id']})",
-                        file=str(path), row=int(r["_row"]), field="frame_id")
-    same = (df["scene"].to_numpy()[1:] == df["scene"].to_numpy()[:-1]) & (
-        df["track_id"].to_numpy()[1:] == df["track_id"].to_numpy()[:-1])
-    dframe = np.diff(df["frame_id"].to_numpy())
-    gap = same & (dframe != 1)
-    if gap.any():
-        i = int(np.flatnonzero(gap)[0]) + 1
-        r = df.iloc[i]
-        raise DataError(f"frame gap in track {r['track_id']}: frame {df['frame_id'].iloc[i - 1]} "
-                        f"is followed by {r['frame_id']}", file=str(path), row=int(r["_row"]),
-                        field="frame_id")
-    dt = np.diff(df["timestamp_ms"].to_numpy())
-    wrong = same & (np.abs(dt - FRAME_MS) > 1)
-    if wrong.any():
-        i = int(np.flatnonzero(wrong)[0]) + 1
-        r = df.iloc[i]
-        raise DataError(f"frame rate is not 10 Hz: consecutive frames {dt[i - 1]} ms apart "
-                        f"(expected {FRAME_MS} ms)", file=str(path), row=int(r["_row"]),
-                        field="timestamp_ms")
+    """Unique (track, frame); consecutive frames of a track 1 frame and 100 ms apart."""
+
+    def fail_at(bad: np.ndarray, message, field: str) -> None:
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise DataError(message(i), file=str(path), row=int(df["_row"].iloc[i]), field=field)
+
+    tid, frame, ts = (df[c].to_numpy() for c in ("track_id", "frame_id", "timestamp_ms"))
+    fail_at(df.duplicated(["scene", "track_id", "frame_id"], keep="first").to_numpy(),
+            lambda i: f"duplicate (track_id, frame_id) = ({tid[i]}, {frame[i]})", "frame_id")
+    # row i > 0 continues the track of row i - 1
+    cont = np.concatenate([[False], (df["scene"].to_numpy()[1:] == df["scene"].to_numpy()[:-1])
+                           & (tid[1:] == tid[:-1])])
+    dframe = np.diff(frame, prepend=frame[:1])
+    fail_at(cont & (dframe != 1),
+            lambda i: f"frame gap in track {tid[i]}: frame {frame[i - 1]} is followed by {frame[i]}",
+            "frame_id")
+    dt = np.diff(ts, prepend=ts[:1])
+    fail_at(cont & (np.abs(dt - FRAME_MS) > 1),
+            lambda i: f"frame rate is not 10 Hz: consecutive frames {dt[i]} ms apart "
+                      f"(expected {FRAME_MS} ms)", "timestamp_ms")
 
 
 def read_tracks(paths: Iterable[str | os.PathLike], *, agent_types: Iterable[str] = ("car",)) -> pd.DataFrame:

@@ -21,7 +21,7 @@ from lcew.errors import ConfigError, DataError
 class SampleConfig:
     obs_frames: int = 20          # T_obs (not given in the paper: 2 s, swept)
     future_frames: int = 40       # the longest horizon of the grid
-    stride: int = 5
+    stride: int = 10
     test_share: float = 0.2
     val_share: float = 0.4
     seed: int = 0

@@ -38,7 +38,7 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
                extracted_dir: Path, adjacency_file: Path, out_dir: Path, resume: bool,
                progress: bool, store_dir, experiment: str, params: dict,
                callbacks: list | None = None, tags: dict[str, str] | None = None,
-               threads: int = 1) -> dict[str, Any]:
+               threads: int = 0) -> dict[str, Any]:
     """Fit one cell; returns its summary (best val metrics). ``params`` is the resolved config."""
     import lightning.pytorch as pl
     import mlflow
@@ -51,7 +51,8 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
     from lcew.tracking import artifact_root, ensure_experiment, flatten, git_commit, tracking_uri
 
     out_dir = Path(out_dir)
-    torch.set_num_threads(threads)
+    if threads > 0:
+        torch.set_num_threads(threads)
     meta = read_extraction_meta(extracted_dir)
     sets = load_samples(extracted_dir, adjacency_file, model_cfg["kernel"], horizon)
     pl.seed_everything(seed, workers=True)
