@@ -19,8 +19,13 @@ train_overrides:             # the base training cell of every trial
   - model=stgcnn_mi
   - horizon=20
   - trainer.max_epochs=30
-search_space:                # dotted train-config keys; T_obs, mi.window and k live upstream
-  model.lr:                  # (extract / mi stages): sweep those with `dvc exp run -S`
+search_space:                # dotted config keys. samples.* (e.g. samples.obs_frames = T_obs) and
+  # mi.* (e.g. mi.window, mi.k) rebuild the trial's samples / adjacency first (minutes per value
+  # set on the default data), e.g.:
+  #   mi.window: {type: categorical, choices: [20, 30, 40]}
+  #   mi.k: {type: int, low: 2, high: 5}
+  #   samples.obs_frames: {type: categorical, choices: [10, 20, 30]}
+  model.lr:
     type: float
     low: 0.001
     high: 0.05

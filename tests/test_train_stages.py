@@ -6,6 +6,7 @@ import json
 
 import lightning.pytorch as pl
 import mlflow
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -141,3 +142,28 @@ def test_tune_study_persists_and_resumes(adjacency, mlflow_store, tmp_path, comp
     assert len(study.trials) == 3 and [t.params for t in study.trials[:2]] == first
     runs = mlflow.search_runs(experiment_names=["test-tune/tune"], output_format="list")
     assert len(runs) == 3 and all(r.data.tags["optuna.study"] == "t" for r in runs)
+
+
+def test_tune_rebuilds_adjacency_for_upstream_parameters(adjacency, extracted, mlflow_store,
+                                                         tmp_path, compose):
+    """A search space with mi.k recomputes the adjacency per value (cached) and trains on it."""
+    import optuna
+
+    from lcew.tune import run
+
+    extracted_dir, adj_file, _ = adjacency
+    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    run(compose("tune", [
+        f"storage={storage}", "study_name=up", f"out_dir={tmp_path / 'trials'}", "n_trials=2",
+        f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-tune-up",
+        "~search_space", "+search_space={mi.k: {type: categorical, choices: [2]}, "
+        "model.lr: {type: float, low: 0.005, high: 0.01}}",
+        "train_overrides=['model=stgcnn_mi','horizon=15','trainer.max_epochs=1',"
+        f"'extracted_dir={extracted_dir}','adjacency_file={adj_file}']"]))
+    study = optuna.load_study(study_name="up", storage=storage)
+    assert [t.params["mi.k"] for t in study.trials] == [2, 2]
+    built = list((tmp_path / "trials" / "upstream").glob("*/adjacency.pt"))
+    assert len(built) == 1                                    # one value set, built once
+    from lcew.kernels.precompute import load
+    assert not np.array_equal(np.concatenate([a.ravel() for a in load(built[0]).values["mi"]]),
+                              np.concatenate([a.ravel() for a in load(adj_file).values["mi"]]))

@@ -1,5 +1,9 @@
 """Optuna sweep of the predictor's hyper-parameters (conf/tune.yaml): persistent sqlite study,
-median pruning on the validation loss, every trial the `train` stage's function."""
+median pruning on the validation loss, every trial the `train` stage's function.
+
+Search-space keys under ``samples.`` (e.g. ``samples.obs_frames``, T_obs) or ``mi.`` (e.g.
+``mi.window``, ``mi.k``) make a trial rebuild its samples and/or adjacency first with the
+`extract` / `mi` stage functions (cached per value set under ``<out_dir>/upstream``)."""
 
 from __future__ import annotations
 
@@ -23,6 +27,49 @@ def _suggest(trial, name: str, spec: dict):
     raise ConfigError(f"search_space.{name}.type", f"must be float, int or categorical, got {kind!r}")
 
 
+#: search-space prefixes that belong to upstream stages: a trial with such values rebuilds the
+#: samples (extract) and/or the adjacency (mi) it trains on, cached by their values
+EXTRACT_KEYS = ("samples.",)
+MI_KEYS = ("mi.",)
+
+
+def _upstream(cfg: DictConfig, values: dict, base_overrides: list[str]) -> list[str]:
+    """Rebuild the extraction / adjacency a trial needs; returns train overrides pointing at it."""
+    import hashlib
+    import json
+
+    from hydra import compose, initialize_config_dir
+
+    from lcew.extract import run as extract_run
+    from lcew.mi import run as mi_run
+
+    ex_vals = {k: v for k, v in values.items() if k.startswith(EXTRACT_KEYS)}
+    mi_vals = {k: v for k, v in values.items() if k.startswith(MI_KEYS)}
+    if not ex_vals and not mi_vals:
+        return []
+    key = hashlib.sha256(json.dumps([ex_vals, mi_vals], sort_keys=True).encode()).hexdigest()[:12]
+    root = Path(cfg.out_dir) / "upstream" / key
+    common = [f"tracking.store_dir={cfg.tracking.store_dir}",
+              f"tracking.experiment_prefix={cfg.tracking.experiment_prefix}"]
+    with initialize_config_dir(config_dir=stages.CONF_DIR, version_base=stages.HYDRA_VERSION):
+        train_cfg = compose("train", overrides=base_overrides)
+        extracted = Path(train_cfg.extracted_dir)
+        if ex_vals:
+            extracted = root / "extracted"
+            if not (extracted / "meta.json").exists():
+                extract_run(compose("extract", overrides=[
+                    f"{k}={v}" for k, v in ex_vals.items()] + common + [
+                    f"out_dir={extracted}", f"summary_file={root / 'extract_summary.json'}",
+                    f"table1_file={root / 'table1.csv'}", "figures.events=0"]))
+        adjacency = root / "adjacency.pt"
+        if not adjacency.exists():
+            mi_run(compose("mi", overrides=[f"{k}={v}" for k, v in mi_vals.items()] + common + [
+                f"extracted_dir={extracted}", f"out_file={adjacency}",
+                f"summary_file={root / 'mi_summary.json'}", "figures.samples=0",
+                "progress=false"]))
+    return [f"extracted_dir={extracted}", f"adjacency_file={adjacency}"]
+
+
 def run(cfg: DictConfig):
     import optuna
     from hydra import compose, initialize_config_dir
@@ -42,7 +89,10 @@ def run(cfg: DictConfig):
 
     def objective(trial) -> float:
         values = {name: _suggest(trial, name, spec) for name, spec in plain["search_space"].items()}
-        overrides = [*plain["train_overrides"], *(f"{k}={v}" for k, v in values.items()),
+        upstream = _upstream(cfg, values, plain["train_overrides"])
+        train_values = {k: v for k, v in values.items() if not k.startswith(EXTRACT_KEYS + MI_KEYS)}
+        overrides = [*plain["train_overrides"], *upstream,
+                     *(f"{k}={v}" for k, v in train_values.items()),
                      f"out_dir={Path(cfg.out_dir) / f'trial{trial.number}'}",
                      f"tracking.store_dir={cfg.tracking.store_dir}",
                      f"tracking.experiment_prefix={cfg.tracking.experiment_prefix}",
