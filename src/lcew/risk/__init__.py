@@ -1,0 +1,1 @@
+"""Risk: OBB collision tests, TTC / DRAC, warnings (LCEW, TTC, none) and the online Warner."""

@@ -1,0 +1,178 @@
+"""OBB detection, eq. 5, TTC/DRAC, the LCEW / TTC warners and the online Warner."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import shapely
+import torch
+
+from lcew.errors import DataError
+from lcew.models.baselines import constant_velocity
+from lcew.risk.obb import drac, extend_forward, heading_from_path, obb_overlap, ttc
+from lcew.risk.warner import Warner, WarnerConfig
+from lcew.risk.warnings import RoiState, WarningConfig, lcew_warning, ttc_warning
+
+
+def box(cx, cy, psi, length, width):
+    u = np.array([np.cos(psi), np.sin(psi)])
+    n = np.array([-u[1], u[0]])
+    c = np.array([cx, cy])
+    corners = [c + sl * length / 2 * u + sw * width / 2 * n for sl, sw in ((1, 1), (1, -1), (-1, -1), (-1, 1))]
+    return shapely.Polygon(corners)
+
+
+def overlap(a, b):
+    return bool(obb_overlap(np.array(a[:2]), a[2], a[3], a[4], np.array(b[:2]), b[2], b[3], b[4]))
+
+
+@pytest.mark.parametrize("a, b, expected", [
+    ((0, 0, 0, 4, 2), (3, 0, 0, 4, 2), True),               # overlapping, aligned
+    ((0, 0, 0, 4, 2), (5, 0, 0, 4, 2), False),              # separated along x
+    ((0, 0, 0, 4, 2), (0, 2.5, 0, 4, 2), False),            # separated along y
+    ((0, 0, 0, 4, 2), (4, 0, 0, 4, 2), True),               # touching end to end
+    ((0, 0, 0, 4, 2), (3.2, 1.8, np.pi / 4, 4, 2), True),   # rotated, corner inside
+    ((0, 0, 0, 4, 2), (3.6, 2.6, np.pi / 4, 4, 2), False),  # rotated, only the AABBs overlap
+])
+def test_obb_cases(a, b, expected):
+    assert overlap(a, b) is expected
+    assert box(*a).intersects(box(*b)) is expected            # the cases mean what they say
+
+
+def test_obb_agrees_with_shapely_on_random_boxes():
+    rng = np.random.default_rng(0)
+    n = 20_000
+    ca, cb = rng.uniform(-3, 3, (n, 2)), rng.uniform(-3, 3, (n, 2))
+    pa, pb = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
+    la, lb = rng.uniform(1, 6, n), rng.uniform(1, 6, n)
+    wa, wb = rng.uniform(0.5, 3, n), rng.uniform(0.5, 3, n)
+    ours = obb_overlap(ca, pa, la, wa, cb, pb, lb, wb)
+    ref = np.array([box(*ca[k], pa[k], la[k], wa[k]).intersects(box(*cb[k], pb[k], lb[k], wb[k]))
+                    for k in range(n)])
+    assert 0.2 < ref.mean() < 0.8                               # both outcomes well represented
+    np.testing.assert_array_equal(ours, ref)
+
+
+def test_rear_box_extension_of_eq5():
+    c, length = extend_forward(np.array([10.0, 0.0]), 0.0, 4.5, 5.0, 0.6)
+    assert length == pytest.approx(4.5 + 3.0)
+    np.testing.assert_allclose(c, [11.5, 0.0])                  # grows forward only
+    assert box(*c, 0.0, length, 1.8).bounds[0] == pytest.approx(10.0 - 2.25)
+    c, _ = extend_forward(np.array([0.0, 0.0]), np.pi / 2, 4.0, 10.0, 0.6)
+    np.testing.assert_allclose(c, [0.0, 3.0], atol=1e-12)
+
+
+def test_heading_from_path_keeps_heading_at_standstill():
+    path = np.array([[0, 0], [1, 1], [1, 1], [1, 2]], dtype=float)
+    np.testing.assert_allclose(heading_from_path(path, 0.3), [np.pi / 4, np.pi / 4, np.pi / 2])
+    still = np.zeros((3, 2))
+    np.testing.assert_allclose(heading_from_path(still, 0.3), [0.3, 0.3])
+
+
+def test_ttc_and_drac_by_hand():
+    assert ttc(10.0, 12.0, 10.0) == pytest.approx(5.0)
+    assert ttc(10.0, 10.0, 12.0) == np.inf and np.isnan(ttc(-1.0, 12.0, 10.0))
+    assert drac(10.0, 12.0, 10.0) == pytest.approx(4.0 / 20.0)
+    assert drac(10.0, 10.0, 12.0) == 0.0
+
+
+def _roi(rows):
+    df = pd.DataFrame(rows, columns=["track_id", "s", "d", "v_s", "v_d", "lane"])
+    return RoiState(df["track_id"].to_numpy(), df["s"].to_numpy(float), df["d"].to_numpy(float),
+                    df["v_s"].to_numpy(float), df["v_d"].to_numpy(float), np.zeros(len(df)),
+                    np.full(len(df), 4.5), np.full(len(df), 1.8), df["lane"].to_numpy())
+
+
+def _cv_future(roi, horizon):
+    k = np.arange(1, horizon + 1)[None, :]
+    return np.stack([roi.s[:, None] + roi.v_s[:, None] * 0.1 * k,
+                     roi.d[:, None] + roi.v_d[:, None] * 0.1 * k], axis=-1)
+
+
+def _first_hit_by_shapely(roi, future, thw=0.6):
+    """Independent oracle: shapely boxes, rear one (ego here) lengthened forward."""
+    for f in range(future.shape[1]):
+        ego_len = 4.5 + roi.v_s[0] * thw
+        e = box(future[0, f, 0] + 0.5 * roi.v_s[0] * thw, future[0, f, 1], 0.0, ego_len, 1.8)
+        psi_b = np.arctan2(roi.v_d[1], roi.v_s[1])
+        if e.intersects(box(future[1, f, 0], future[1, f, 1], psi_b, 4.5, 1.8)):
+            return f + 1
+    return None
+
+
+def test_staged_cut_in_gives_a_front_warning_at_the_expected_frame():
+    # ego in lane 1 at 10 m/s; a slower car ahead in lane 0 cuts into lane 1
+    roi = _roi([(1, 0.0, -5.25, 10.0, 0.0, 1), (2, 14.0, -1.75, 6.0, -1.2, 0)])
+    future = _cv_future(roi, 40)
+    w = lcew_warning(roi, future)
+    expected = _first_hit_by_shapely(roi, future)
+    assert expected is not None and w.warn
+    assert w.first_frame == expected and w.location == "front" and w.direct
+    assert w.pair == (1, 2) and w.horizon == 40
+    # the same cut-in far enough ahead is no warning within 2 s
+    far = _roi([(1, 0.0, -5.25, 10.0, 0.0, 1), (2, 60.0, -1.75, 6.0, -1.2, 0)])
+    assert not lcew_warning(far, _cv_future(far, 20)).warn
+
+
+def test_indirect_collision_behind_the_ego_is_a_rear_warning():
+    roi = _roi([(1, 0.0, -1.75, 5.0, 0.0, 0), (2, -20.0, -5.25, 12.0, 0.0, 1),
+                (3, -14.0, -5.25, 4.0, 0.0, 1)])
+    w = lcew_warning(roi, _cv_future(roi, 30))
+    assert w.warn and w.location == "rear" and not w.direct and w.pair == (2, 3)
+
+
+def test_ttc_warner_front_and_rear():
+    front = _roi([(1, 0.0, -1.75, 10.0, 0.0, 0), (2, 15.0, -1.75, 5.0, 0.0, 0)])   # TTC 2.1 s
+    w = ttc_warning(front, 3.0)
+    assert w.warn and w.location == "front" and w.pair == (1, 2)
+    rear = _roi([(1, 0.0, -1.75, 5.0, -0.5, 0), (2, -15.0, -5.25, 10.0, 0.0, 1)])   # target lane
+    w = ttc_warning(rear, 3.0)
+    assert w.warn and w.location == "rear"
+    calm = _roi([(1, 0.0, -1.75, 5.0, 0.0, 0), (2, 40.0, -1.75, 5.0, 0.0, 0)])
+    assert not ttc_warning(calm, 3.0).warn
+
+
+def _frame(rows):
+    df = pd.DataFrame(rows, columns=["track_id", "s", "d", "v_s", "lane"])
+    return df.assign(v_d=0.0, psi_rel=0.0, length=4.5, width=1.8)
+
+
+def test_warner_sees_a_vehicle_that_appears_mid_stream():
+    cfg = WarnerConfig(obs_frames=5, horizon=10, warning=WarningConfig(kind="ttc"))
+    warner = Warner(cfg)
+    for t in range(8):
+        rows = [(1, 10.0 + t, -1.75, 10.0, 0)]
+        if t >= 4:
+            rows.append((7, 5.0 + t, -5.25, 10.0, 1))          # appears at the 5th frame
+        warner.step(_frame(rows), egos=[1])
+        assert (7 in warner.last_roi[1]) == (t >= 4)
+
+
+def test_warner_runs_the_predictor_batched_and_warns():
+    calls = []
+
+    def cv(x, a, mask):
+        calls.append(x.shape[0])
+        return constant_velocity(x, 20) * mask[:, None, None, :]
+
+    cfg = WarnerConfig(obs_frames=10, horizon=20, kernel="mi")
+    warner = Warner(cfg, predictor=cv)
+    out = {}
+    for t in range(12):
+        # ego 1 closes in on slow car 2 in its lane; ego 3 cruises alone far behind
+        out = warner.step(_frame([(1, 1.0 * t, -1.75, 10.0, 0), (2, 18.0 + 0.2 * t, -1.75, 2.0, 0),
+                                  (3, -200.0 + 1.0 * t, -5.25, 10.0, 1)]), egos=[1, 3])
+    assert set(calls) == {2}                                     # one batch for both egos
+    assert out[1].warn and out[1].location == "front" and out[1].pair == (1, 2)
+    assert not out[3].warn
+
+
+@pytest.mark.parametrize("col, value", [("s", np.nan), ("v_s", np.inf), ("length", 0.0), ("width", -1.0)])
+def test_warner_rejects_bad_states(col, value):
+    warner = Warner(WarnerConfig(warning=WarningConfig(kind="none")))
+    frame = _frame([(1, 0.0, -1.75, 10.0, 0), (2, 10.0, -1.75, 10.0, 0)])
+    frame.loc[1, col] = value
+    with pytest.raises(DataError) as err:
+        warner.step(frame, egos=[1])
+    assert err.value.field == col and "vehicle 2" in str(err.value)
