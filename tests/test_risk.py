@@ -176,3 +176,24 @@ def test_warner_rejects_bad_states(col, value):
     with pytest.raises(DataError) as err:
         warner.step(frame, egos=[1])
     assert err.value.field == col and "vehicle 2" in str(err.value)
+
+
+def test_warner_incremental_mi_equals_a_full_recomputation():
+    from lcew.kernels.adjacency import MiConfig, mi_adjacency
+
+    rng = np.random.default_rng(3)
+    cfg = WarnerConfig(obs_frames=6, horizon=5, kernel="mi", mi=MiConfig(window=12, min_samples=5),
+                       warning=WarningConfig(kind="lcew"))
+    warner = Warner(cfg, predictor=lambda x, a, m: constant_velocity(x, 5) * m[:, None, None, :])
+    walks = np.cumsum(rng.normal(0, 0.3, size=(30, 5, 2)), axis=0)
+    for t in range(30):
+        present = [v for v in range(5) if not (v == 4 and t < 20)]      # vehicle 4 joins late
+        rows = [(v + 1, 10.0 * v + t + walks[t, v, 0], -1.75 + 0.1 * walks[t, v, 1], 10.0, 0)
+                for v in present]
+        warner.step(_frame(rows), egos=[1])
+    ids = warner.last_roi[1]
+    got = warner._mi_sequences([ids])[0]
+    pos, valid = warner._positions(ids, cfg.obs_frames + cfg.mi.window - 1)
+    steps = np.arange(cfg.mi.window - 1, cfg.mi.window - 1 + cfg.obs_frames)
+    np.testing.assert_allclose(got, mi_adjacency(pos, valid, steps, cfg.mi), atol=1e-6)
+    assert 5 in ids

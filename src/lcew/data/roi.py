@@ -47,6 +47,16 @@ class RoiConfig:
 _STATE = ["s", "d", "v_s", "length", "lane"]
 
 
+def in_roi(ds: np.ndarray, lane_rel: np.ndarray, length: np.ndarray, length_ego: np.ndarray,
+           v_ego: np.ndarray, cfg: RoiConfig) -> np.ndarray:
+    """The ROI rule on arrays (ego excluded by the caller): ``ds`` = s - s_ego, ``lane_rel`` =
+    lane - lane_ego; ahead while the bumper gap <= THW x ego speed, behind within the range."""
+    gap_front = ds - 0.5 * (length + length_ego)
+    front_reach = cfg.front_thw_s * np.maximum(v_ego, 0.0)
+    return ((np.abs(lane_rel) <= cfg.adjacent_lanes) & (ds >= -cfg.rear_range_m)
+            & ((ds <= 0) | (gap_front <= front_reach)))
+
+
 def roi_membership(road_tracks: pd.DataFrame, events: pd.DataFrame, cfg: RoiConfig) -> pd.DataFrame:
     """ROI members of every frame of every LC process (the ego included, ``is_ego``).
 
@@ -62,12 +72,10 @@ def roi_membership(road_tracks: pd.DataFrame, events: pd.DataFrame, cfg: RoiConf
         ego = _ego_frames(t, chunk)
         pairs = ego.merge(t, on=["scene", "frame_id"], suffixes=("_ego", ""))
         ds = pairs["s"].to_numpy() - pairs["s_ego"].to_numpy()
-        gap_front = ds - 0.5 * (pairs["length"].to_numpy() + pairs["length_ego"].to_numpy())
         lane_rel = pairs["lane"].to_numpy() - pairs["lane_ego"].to_numpy()
         is_ego = pairs["track_id"].to_numpy() == pairs["track_id_ego"].to_numpy()
-        front_reach = cfg.front_thw_s * np.maximum(pairs["v_s_ego"].to_numpy(), 0.0)
-        inside = is_ego | ((np.abs(lane_rel) <= cfg.adjacent_lanes)
-                           & (ds >= -cfg.rear_range_m) & ((ds <= 0) | (gap_front <= front_reach)))
+        inside = is_ego | in_roi(ds, lane_rel, pairs["length"].to_numpy(),
+                                 pairs["length_ego"].to_numpy(), pairs["v_s_ego"].to_numpy(), cfg)
         sel = pairs[inside]
         ds_sel = ds[inside]
         area = np.where(is_ego[inside], "ego", np.where(ds_sel > 0, "front", "rear"))

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from lcew.data.roi import RoiConfig, roi_membership
+from lcew.data.roi import RoiConfig, in_roi
 from lcew.errors import DataError
 from lcew.kernels.adjacency import MiConfig, adjacency, mi_adjacency, normalize
 from lcew.models.data import pad_batch
@@ -51,10 +51,13 @@ class Warner:
         self.cfg = cfg
         self.predictor = predictor
         self.frame = 0
-        keep = cfg.obs_frames + cfg.mi.window - 1
+        self._keep = cfg.obs_frames + cfg.mi.window - 1
         self._hist: dict[int, deque] = {}
-        self._keep = keep
-        self._mi: dict[tuple[int, int, int], float] = {}   # (i, j, frame) -> MI, i < j
+        # MI cache: a slot per present vehicle; ring over the last obs_frames frames
+        self._slot: dict[int, int] = {}
+        self._free: list[int] = []
+        self._mi = np.zeros((cfg.obs_frames, 0, 0), dtype=np.float32)
+        self._known = np.zeros((cfg.obs_frames, 0, 0), dtype=bool)
         self.last_roi: dict[int, np.ndarray] = {}          # ego -> member ids (ego first)
 
     # -- state ----------------------------------------------------------------------------
@@ -83,13 +86,29 @@ class Warner:
     def _update_history(self, states: pd.DataFrame) -> None:
         present = set(states["track_id"].astype(int))
         for vid in list(self._hist):
-            if vid not in present:          # left the scene: forget it
+            if vid not in present:          # left the scene: forget it, free its MI slot
                 del self._hist[vid]
+                slot = self._slot.pop(vid)
+                self._known[:, slot, :] = self._known[:, :, slot] = False
+                self._free.append(slot)
         for vid, s, d in zip(states["track_id"].astype(int), states["s"], states["d"]):
-            self._hist.setdefault(vid, deque(maxlen=self._keep)).append((self.frame, s, d))
-        horizon = self.frame - self.cfg.obs_frames
-        if len(self._mi) > 50_000:          # drop MI entries no sample can use any more
-            self._mi = {k: v for k, v in self._mi.items() if k[2] > horizon}
+            if vid not in self._hist:
+                self._hist[vid] = deque(maxlen=self._keep)
+                self._slot[vid] = self._free.pop() if self._free else self._grow()
+            self._hist[vid].append((self.frame, s, d))
+        # the ring entry of this frame now holds nothing
+        self._known[self.frame % self.cfg.obs_frames] = False
+
+    def _grow(self) -> int:
+        n = self._mi.shape[1]
+        size = max(64, 2 * n)
+        for name, dtype in (("_mi", np.float32), ("_known", bool)):
+            old = getattr(self, name)
+            new = np.zeros((self.cfg.obs_frames, size, size), dtype=dtype)
+            new[:, :n, :n] = old
+            setattr(self, name, new)
+        self._free.extend(range(size - 1, n, -1))
+        return n
 
     def _positions(self, ids: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray]:
         """(N, frames, 2) positions up to the current frame, padded at the start, + validity."""
@@ -109,32 +128,26 @@ class Warner:
         """MI adjacency (T_obs, N, N) per ROI, computing only the unknown (pair, frame) entries."""
         t_obs, w = self.cfg.obs_frames, self.cfg.mi.window
         union = np.unique(np.concatenate(rois))
+        slots = np.array([self._slot[int(v)] for v in union])
+        ring = (self.frame - t_obs + 1 + np.arange(t_obs)) % t_obs        # oldest first
         col = {int(v): k for k, v in enumerate(union)}
-        frames = self.frame - t_obs + 1 + np.arange(t_obs)
-        need = np.zeros((t_obs, len(union), len(union)), dtype=bool)
+        used = np.zeros((len(union), len(union)), dtype=bool)
         for ids in rois:
             idx = np.array([col[int(v)] for v in ids])
-            need[:, idx[:, None], idx[None, :]] = True
-        need &= np.triu(np.ones((len(union), len(union)), dtype=bool), 1)[None]
-        for t, i, j in zip(*np.nonzero(need)):
-            if (int(union[i]), int(union[j]), int(frames[t])) in self._mi:
-                need[t, i, j] = False
+            used[idx[:, None], idx[None, :]] = True
+        known = self._known[ring][:, slots][:, :, slots]
+        need = used[None] & ~known & np.triu(np.ones_like(used), 1)[None]
         if need.any():
             pos, valid = self._positions(union, t_obs + w - 1)
-            steps = np.arange(w - 1, w - 1 + t_obs)
-            fresh = mi_adjacency(pos, valid, steps, self.cfg.mi, need=need)
-            for t, i, j in zip(*np.nonzero(need)):
-                self._mi[(int(union[i]), int(union[j]), int(frames[t]))] = float(fresh[t, i, j])
+            fresh = mi_adjacency(pos, valid, np.arange(w - 1, w - 1 + t_obs), self.cfg.mi, need=need)
+            t, i, j = np.nonzero(need)
+            for a, b in ((i, j), (j, i)):
+                self._mi[ring[t], slots[a], slots[b]] = fresh[t, a, b]
+                self._known[ring[t], slots[a], slots[b]] = True
         out = []
         for ids in rois:
-            n = len(ids)
-            a = np.zeros((t_obs, n, n))
-            for p in range(n):
-                for q in range(p + 1, n):
-                    i, j = sorted((int(ids[p]), int(ids[q])))
-                    vals = [self._mi[(i, j, int(f))] for f in frames]
-                    a[:, p, q] = a[:, q, p] = vals
-            out.append(a)
+            sl = np.array([self._slot[int(v)] for v in ids])
+            out.append(self._mi[ring][:, sl][:, :, sl].astype(np.float64))
         return out
 
     # -- the step -------------------------------------------------------------------------
@@ -147,20 +160,23 @@ class Warner:
         egos = [int(e) for e in egos if int(e) in self._hist]
         if not egos:
             return {}
-        table = states.assign(scene="live", frame_id=self.frame)
-        events = pd.DataFrame({"event_id": np.arange(len(egos)), "scene": "live",
-                               "track_id": egos, "start_frame": self.frame, "end_frame": self.frame})
-        roi = roi_membership(table, events, self.cfg.roi)
-        by_id = states.set_index("track_id")
+        cols = {c: states[c].to_numpy() for c in STATE_COLUMNS}
+        row_of = {int(v): r for r, v in enumerate(cols["track_id"])}
+        e = np.array([row_of[ego] for ego in egos])
+        inside = in_roi(cols["s"][None, :] - cols["s"][e, None],
+                        cols["lane"][None, :] - cols["lane"][e, None],
+                        cols["length"][None, :].astype(float), cols["length"][e, None].astype(float),
+                        cols["v_s"][e, None].astype(float), self.cfg.roi)
+        inside[np.arange(len(e)), e] = False
         rois, states_of = [], []
         for k, ego in enumerate(egos):
-            members = roi[roi["event_id"] == k]
-            ids = np.concatenate([[ego], members.loc[~members["is_ego"], "track_id"].to_numpy()]).astype(int)
-            rows = by_id.loc[ids]
+            members = np.flatnonzero(inside[k])
+            rows = np.concatenate([[e[k]], members[np.argsort(cols["s"][members], kind="stable")]])
+            ids = cols["track_id"][rows].astype(int)
             rois.append(ids)
-            states_of.append(RoiState(ids, *(rows[c].to_numpy(dtype=float) for c in
+            states_of.append(RoiState(ids, *(cols[c][rows].astype(float) for c in
                                              ("s", "d", "v_s", "v_d", "psi_rel", "length", "width")),
-                                      lane=rows["lane"].to_numpy()))
+                                      lane=cols["lane"][rows]))
             self.last_roi[ego] = ids
         futures = self._predict(rois) if self.cfg.warning.kind == "lcew" else [None] * len(egos)
         return {ego: decide(self.cfg.warning, st, fut)
