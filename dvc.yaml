@@ -67,11 +67,17 @@ stages:
       horizon: ${grids.horizons}
       seed: ${grids.train_seeds}
     cmd: python -m lcew.train model=${item.model} horizon=${item.horizon} seed=${item.seed} progress=false
-    deps:
+    deps:  # the code training runs (not the evaluation code beside it)
       - data/extracted/sumo_merge
       - data/adjacency/sumo_merge
       - src/lcew/train.py
-      - src/lcew/models
+      - src/lcew/models/stgcnn.py
+      - src/lcew/models/module.py
+      - src/lcew/models/data.py
+      - src/lcew/models/training.py
+      - src/lcew/models/metrics.py
+      - src/lcew/kernels/adjacency.py
+      - src/lcew/data/samples.py
     params:
       - conf/train.yaml:
       - conf/model/base.yaml:
@@ -89,10 +95,13 @@ stages:
       - data/adjacency/sumo_merge
       - src/lcew/evaluate.py
       - src/lcew/models
+      - src/lcew/risk
     params:
       - conf/evaluate.yaml:
     outs:
       - reports/sumo_merge/table2
     metrics:
       - metrics/sumo_merge/table2.json:
+          cache: false
+      - metrics/sumo_merge/warnings.json:
           cache: false

@@ -109,7 +109,8 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     flat = run(compose("evaluate", [
         f"models_dir={models}", f"extracted_dir={extracted_dir}", f"adjacency_file={adj_file}",
         f"out_dir={tmp_path / 'table2'}", f"metrics_file={tmp_path / 't2.json'}",
-        f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-eval"]))
+        f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-eval",
+        "warnings.horizon=15", f"warnings.metrics_file={tmp_path / 'warn.json'}"]))
     t2 = pd.read_csv(tmp_path / "table2" / "table2.csv")
     assert set(t2["model"]) == {"stgcnn_mi", "stgcnn", "cv", "ca"}
     assert set(t2["vehicles"]) == {"all", "ego"}
@@ -120,6 +121,14 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     assert json.loads((tmp_path / "t2.json").read_text()) == flat
     verdict = pd.read_csv(tmp_path / "table2" / "stgcnn_mi_verdict.csv")
     assert {"mi_beats_cv", "mi_beats_stgcnn"} <= set(verdict.columns)
+    # offline warnings at the trained horizon: every warner decided on every test sample
+    warn = pd.read_csv(tmp_path / "table2" / "warnings.csv").set_index("warner")
+    assert set(warn.index) == {"stgcnn_mi", "stgcnn", "cv", "ttc"}
+    n_test = warn[["tp", "fp", "fn", "tn"]].sum(axis=1)
+    assert n_test.nunique() == 1 and n_test.iloc[0] > 0
+    positives = warn["tp"] + warn["fn"]
+    assert positives.nunique() == 1                       # one truth for all warners
+    assert json.loads((tmp_path / "warn.json").read_text())["ttc/tp"] == warn.loc["ttc", "tp"]
 
 
 def test_tune_study_persists_and_resumes(adjacency, mlflow_store, tmp_path, compose):

@@ -153,9 +153,25 @@ def prediction_figure(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: 
     return fig
 
 
+def warning_table(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path, horizon: int,
+                  warning_cfg) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Offline warnings of each model trained at ``horizon`` (first seed), CV and TTC."""
+    from lcew.risk.evaluation import evaluate_warnings
+
+    at_h = cells[cells["horizon"] == horizon].sort_values(["model", "seed"]).groupby("model").first()
+    predictors = {}
+    for model_name, row in at_h.iterrows():
+        model = load_predictor(row["checkpoint"])
+        predictors[model_name] = (model, model.hparams.kernel)
+    predictors["cv"] = (None, "l2")
+    return evaluate_warnings(predictors, extracted_dir, adjacency_file, horizon, warning_cfg)
+
+
 def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, out_dir: Path,
                    metrics_file: Path, store_dir, experiment: str, params: dict,
-                   figure_model: str = "stgcnn_mi", figure_samples: int = 2) -> dict:
+                   figure_model: str = "stgcnn_mi", figure_samples: int = 2,
+                   warning_cfg=None, warning_horizon: int = 20,
+                   warnings_metrics_file: Path | None = None) -> dict:
     import mlflow
 
     from lcew.errors import DataError
@@ -170,7 +186,14 @@ def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, 
         long = evaluate_cells(cells, extracted_dir, adjacency_file)
         t2 = table2(long)
         verdict = best_vs(t2)
+        warn_rows = warn_table = None
+        if warning_cfg is not None and warning_horizon in set(cells["horizon"]):
+            warn_rows, warn_table = warning_table(cells, extracted_dir, adjacency_file,
+                                                  warning_horizon, warning_cfg)
         with atomic_dir(out_dir) as tmp:
+            if warn_table is not None:
+                warn_rows.to_csv(tmp / "warnings_per_sample.csv", index=False)
+                warn_table.to_csv(tmp / "warnings.csv", index=False)
             long.to_csv(tmp / "errors_long.csv", index=False)
             t2.to_csv(tmp / "table2.csv", index=False)
             verdict.to_csv(tmp / "stgcnn_mi_verdict.csv", index=False)
@@ -179,6 +202,16 @@ def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, 
             (tmp / "table2.md").write_text(md)
         flat = {f"{r.model}/h{r.horizon}/{r.vehicles}/{r.metric}": float(r.mean) for r in t2.itertuples()}
         write_json(metrics_file, flat)
+        if warn_table is not None:
+            mlflow.log_table(warn_table, artifact_file="warnings.json")
+            warn_flat = {f"{r['warner']}/{k}": (None if pd.isna(r[k]) else float(r[k]))
+                         for r in warn_table.to_dict("records") for k in
+                         ("precision", "recall", "lead_time_s_mean", "tp", "fp", "fn", "tn")}
+            if warnings_metrics_file is not None:
+                write_json(warnings_metrics_file, warn_flat)
+            mlflow.log_metrics({f"warn_{k.replace('/', '_')}": v for k, v in warn_flat.items()
+                                if v is not None})
+            log.info("offline warnings at h=%d:\n%s", warning_horizon, warn_table.to_string(index=False))
         mlflow.log_metrics({k.replace("/", "_"): v for k, v in flat.items()})
         mlflow.log_table(t2, artifact_file="table2.json")
         mlflow.log_artifacts(str(out_dir))
