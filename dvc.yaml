@@ -77,7 +77,9 @@ stages:
       - src/lcew/models/training.py
       - src/lcew/models/metrics.py
       - src/lcew/kernels/adjacency.py
+      - src/lcew/kernels/precompute.py
       - src/lcew/data/samples.py
+      - src/lcew/data/extraction.py
     params:
       - conf/train.yaml:
       - conf/model/base.yaml:
