@@ -197,3 +197,19 @@ def test_warner_incremental_mi_equals_a_full_recomputation():
     steps = np.arange(cfg.mi.window - 1, cfg.mi.window - 1 + cfg.obs_frames)
     np.testing.assert_allclose(got, mi_adjacency(pos, valid, steps, cfg.mi), atol=1e-6)
     assert 5 in ids
+
+
+def test_offline_warn_command_over_a_recording(extracted, tmp_path, compose):
+    """`python -m lcew.warn warning.kind=ttc` over the short recording's LC processes."""
+    from lcew.warn import run
+
+    folder, summary = extracted
+    out = run(compose("warn", [f"extracted_dir={folder / 'extracted'}", "warning.kind=ttc",
+                               f"out_file={tmp_path / 'w.parquet'}", "progress=false",
+                               "max_events=3"]))
+    events = pd.read_parquet(folder / "extracted" / "events.parquet").head(3)
+    expected = int((events["end_frame"] - events["start_frame"] + 1).sum())
+    assert len(out) == expected                                  # one row per ego and frame
+    assert set(out["source"]) == {"ttc"}
+    assert set(out.loc[out["warn"], "location"]) <= {"front", "rear"}
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "w.parquet"), out)
