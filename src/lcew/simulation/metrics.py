@@ -1,0 +1,87 @@
+"""Safety and efficiency metrics of a simulation run (paper §4), on per-step vehicle states.
+
+States are a long table ``time, vehicle, x, y, speed, accel, length, width`` at a fixed step
+(x along the road, y lateral; centre positions). All functions are vectorised over steps.
+
+* DRAC (Fu & Sayed 2021): ``(v_f - v_l)^2 / (2 gap)`` with a bumper-to-bumper gap, for a
+  follower faster than its leader. The leader is the *nearest vehicle ahead that overlaps the
+  follower laterally* (SUMO's own leader counts side-by-side sublane cars 0.2 m apart and
+  gives a huge, meaningless tail; STACK.md).
+* jerk: the change of acceleration over a fixed window (default 1 s) divided by the window,
+  so that it does not scale with 1 / step length.
+* deceleration: the most negative acceleration.
+* throughput: vehicles crossing ``x = x_end`` inside the measured interval.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from lcew.risk.obb import drac
+
+
+def leader_drac(states: pd.DataFrame) -> pd.DataFrame:
+    """DRAC of every vehicle-step against its laterally overlapping leader (0 without one).
+
+    Returns ``time, vehicle, leader, gap, drac``.
+    """
+    out = []
+    for t, g in states.groupby("time", sort=True):
+        x = g["x"].to_numpy()
+        y = g["y"].to_numpy()
+        half_l = 0.5 * g["length"].to_numpy()
+        half_w = 0.5 * g["width"].to_numpy()
+        v = g["speed"].to_numpy()
+        ids = g["vehicle"].to_numpy()
+        ahead = x[None, :] > x[:, None]                                    # j ahead of i
+        overlap = np.abs(y[None, :] - y[:, None]) < (half_w[None, :] + half_w[:, None])
+        gap = x[None, :] - x[:, None] - half_l[None, :] - half_l[:, None]
+        cand = np.where(ahead & overlap, gap, np.inf)
+        lead = np.argmin(cand, axis=1)
+        has = np.isfinite(cand[np.arange(len(x)), lead])
+        g_min = np.where(has, cand[np.arange(len(x)), lead], np.nan)
+        d = np.where(has, drac(np.where(has, g_min, 1.0), v, np.where(has, v[lead], v)), 0.0)
+        out.append(pd.DataFrame({"time": t, "vehicle": ids,
+                                 "leader": np.where(has, ids[lead], None), "gap": g_min, "drac": d}))
+    return pd.concat(out, ignore_index=True)
+
+
+def windowed_jerk(states: pd.DataFrame, step_s: float, window_s: float = 1.0) -> pd.Series:
+    """Per vehicle the largest |a(t) - a(t - window)| / window over its steps."""
+    lag = max(1, round(window_s / step_s))
+    s = states.sort_values(["vehicle", "time"])
+    a = s["accel"].to_numpy()
+    veh = s["vehicle"].to_numpy()
+    same = np.zeros(len(a), dtype=bool)
+    same[lag:] = veh[lag:] == veh[:-lag]
+    jerk = np.full(len(a), np.nan)
+    jerk[lag:] = np.abs(a[lag:] - a[:-lag]) / (lag * step_s)
+    jerk[~same] = np.nan
+    return pd.Series(jerk, index=s.index).groupby(veh).max().rename("max_jerk")
+
+
+def per_vehicle_metrics(states: pd.DataFrame, vehicles: np.ndarray, step_s: float,
+                        jerk_window_s: float = 1.0) -> pd.DataFrame:
+    """Max DRAC, max jerk, max deceleration of ``vehicles`` (e.g. the LC vehicles)."""
+    sub = states[states["vehicle"].isin(vehicles)]
+    d = leader_drac(states)
+    d = d[d["vehicle"].isin(vehicles)]
+    out = pd.DataFrame({
+        "max_drac": d.groupby("vehicle")["drac"].max(),
+        "max_jerk": windowed_jerk(sub, step_s, jerk_window_s),
+        "max_decel": (-sub.groupby("vehicle")["accel"].min()).clip(lower=0.0),
+    })
+    out.index.name = "vehicle"
+    return out.reset_index()
+
+
+def throughput(states: pd.DataFrame, x_end: float, t_start: float, t_end: float) -> int:
+    """Vehicles whose centre crosses ``x_end`` with ``t_start <= time < t_end``."""
+    s = states.sort_values(["vehicle", "time"])
+    x = s["x"].to_numpy()
+    veh = s["vehicle"].to_numpy()
+    t = s["time"].to_numpy()
+    cross = np.zeros(len(x), dtype=bool)
+    cross[1:] = (veh[1:] == veh[:-1]) & (x[:-1] < x_end) & (x[1:] >= x_end)
+    return int(np.unique(veh[cross & (t >= t_start) & (t < t_end)]).size)
