@@ -1,0 +1,35 @@
+# Closed-loop evaluation in SUMO (paper §4), one cell:
+#   python -m lcew.simulate warning=lcew penetration=0.15 seed=2
+#   python -m lcew.simulate --multirun hydra/launcher=joblib warning=none,ttc,lcew penetration=0.05,0.15,0.25
+defaults:
+  - common
+  - scenario: on_ramp_merge
+  - sim: default
+  - data: sumo_merge
+  - _self_
+
+warning: lcew                # none | ttc | lcew
+penetration: 0.05            # share of vehicles carrying the warner
+seed: 1                      # evaluation seed: paired across warnings (never the recording's)
+sim:
+  seed: ${seed}
+  penetration: ${penetration}
+
+closed_loop:
+  measured_min: 15.0         # after sim.warmup_min (5 min)
+  lc_v_lat_threshold: 0.2
+  lc_hold_s: 1.0
+  speed_reaction_share: 0.5  # speed adjustment vs shorter response time, drawn uniformly
+  reaction_duration_s: 1.0
+  jerk_window_s: 1.0
+warner:
+  horizon: 20                # 2 s (paper §4)
+  thw_buffer_s: 0.6
+  ttc_threshold_s: 3.0
+  v_lat_threshold: 0.2
+checkpoint: models/stgcnn_mi/h${warner.horizon}/seed0/best.ckpt
+mi_config_file: conf/mi.yaml
+record_seed: 12345           # the recording's seed, which evaluation must not reuse
+extracted_dir: data/extracted/${data.name}   # accelerations for the reaction fits (Fig. 13)
+progress: true
+out_dir: simulations/${warning}/p${penetration}/seed${seed}

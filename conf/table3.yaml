@@ -1,0 +1,8 @@
+# Table 3 and Figs. 14-15 from the closed-loop cells under simulations/ (python -m lcew.table3).
+defaults:
+  - common
+  - _self_
+
+simulations_dir: simulations
+out_dir: reports/table3
+metrics_file: metrics/table3.json

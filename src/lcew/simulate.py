@@ -1,0 +1,84 @@
+"""Closed-loop evaluation cell in SUMO: ``python -m lcew.simulate warning=lcew penetration=0.15 seed=2``.
+
+Writes ``<out_dir>/summary.json`` (throughput, DRAC tail shares, warnings, reactions,
+collisions, emergency brakes, teleports, the achieved share of equipped LC vehicles) and
+``per_vehicle.parquet`` (max DRAC, max jerk, max deceleration per LC vehicle), logged to MLflow."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import hydra
+import pandas as pd
+from omegaconf import DictConfig, OmegaConf
+
+from lcew import stages
+from lcew.config import from_mapping
+from lcew.errors import ConfigError
+
+
+def run(cfg: DictConfig) -> dict:
+    import mlflow
+
+    from lcew.data.extraction import read_extraction_meta
+    from lcew.io import atomic_dir, write_json
+    from lcew.kernels.adjacency import MiConfig
+    from lcew.risk.warner import Warner, WarnerConfig
+    from lcew.risk.warnings import WarningConfig
+    from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
+    from lcew.simulation.config import ScenarioConfig, SimConfig
+    from lcew.simulation.reactions import fit_reactions
+    from lcew.tracking import stage_run
+
+    plain = stages.resolved(cfg)
+    scenario = from_mapping(ScenarioConfig, plain["scenario"], "scenario")
+    sim = from_mapping(SimConfig, plain["sim"], "sim")
+    if sim.seed == cfg.record_seed:
+        raise ConfigError("seed", f"{sim.seed} is the recording's seed: evaluate on other seeds")
+    if cfg.warning not in ("none", "ttc", "lcew"):
+        raise ConfigError("warning", f"must be none, ttc or lcew, got {cfg.warning!r}")
+    accel, decel = fit_reactions(Path(cfg.extracted_dir))
+    cl = dataclasses.replace(from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop"),
+                             accel=accel, decel=decel)
+    warner = None
+    if cfg.warning != "none":
+        meta = read_extraction_meta(Path(cfg.extracted_dir))
+        wcfg = from_mapping(WarningConfig, {"kind": cfg.warning, **{k: v for k, v in plain["warner"].items()
+                                                                    if k != "horizon"}}, "warner")
+        mi_cfg = from_mapping(MiConfig, OmegaConf.to_container(OmegaConf.load(cfg.mi_config_file))["mi"], "mi")
+        predictor, kernel = None, "mi"
+        if cfg.warning == "lcew":
+            from lcew.models.training import load_predictor
+
+            model = load_predictor(Path(cfg.checkpoint))
+            kernel = model.hparams.kernel
+            predictor = lambda x, a, m: model(x, a, m)  # noqa: E731
+        warner = Warner(WarnerConfig(obs_frames=meta.obs_frames, horizon=int(cfg.warner.horizon),
+                                     kernel=kernel, mi=mi_cfg, warning=wcfg), predictor)
+    out_dir = Path(cfg.out_dir)
+    with stage_run(cfg.tracking.store_dir, stages.experiment_name(cfg, "simulate"), stage="simulate",
+                   params=plain, run_name=f"{cfg.warning}-p{sim.penetration}-seed{sim.seed}",
+                   tags={"warning": cfg.warning, "penetration": str(sim.penetration),
+                         "seed": str(sim.seed)}):
+        with atomic_dir(out_dir) as tmp:
+            summary, per_vehicle = run_closed_loop(scenario, sim, cl, warner, tmp / "sumo",
+                                                   progress=cfg.progress)
+            summary.update({"warning": cfg.warning, "accel_fit": dataclasses.asdict(accel),
+                            "decel_fit": dataclasses.asdict(decel)})
+            per_vehicle.to_parquet(tmp / "per_vehicle.parquet", index=False)
+            write_json(tmp / "summary.json", summary)
+        mlflow.log_metrics({k: float(v) for k, v in summary.items()
+                            if isinstance(v, (int, float)) and not isinstance(v, bool)})
+        mlflow.log_dict({"accel": dataclasses.asdict(accel), "decel": dataclasses.asdict(decel)},
+                        "reaction_fits.json")
+    return summary
+
+
+@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="simulate")
+def main(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()
