@@ -3,9 +3,13 @@
 stages:
   record:
     cmd: python -m lcew.record progress=false
-    deps:
+    deps:  # the recording's code (not the closed-loop code beside it)
       - src/lcew/record.py
-      - src/lcew/simulation
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/recorder.py
+      - src/lcew/simulation/map_export.py
       - src/lcew/data/lanelet2.py
       - src/lcew/data/lane_changes.py
       - src/lcew/io.py
