@@ -63,11 +63,15 @@ def test_rear_box_extension_of_eq5():
     np.testing.assert_allclose(c, [0.0, 3.0], atol=1e-12)
 
 
-def test_heading_from_path_keeps_heading_at_standstill():
+def test_heading_from_path_keeps_heading_at_standstill_and_ignores_noise():
     path = np.array([[0, 0], [1, 1], [1, 1], [1, 2]], dtype=float)
-    np.testing.assert_allclose(heading_from_path(path, 0.3), [np.pi / 4, np.pi / 4, np.pi / 2])
+    np.testing.assert_allclose(heading_from_path(path, 0.3, chord=1), [np.pi / 4, np.pi / 4, np.pi / 2])
     still = np.zeros((3, 2))
     np.testing.assert_allclose(heading_from_path(still, 0.3), [0.3, 0.3])
+    # creeping at 0.3 m/s with 0.1 m position noise: the heading stays the observed one
+    rng = np.random.default_rng(0)
+    creep = np.column_stack([0.03 * np.arange(21), np.zeros(21)]) + rng.normal(0, 0.1, (21, 2))
+    assert np.abs(heading_from_path(creep, 0.0)).max() < 0.35
 
 
 def test_ttc_and_drac_by_hand():

@@ -38,17 +38,20 @@ def extend_forward(centre: np.ndarray, psi: np.ndarray, length: np.ndarray, spee
     return centre + 0.5 * extra[..., None] * u, np.asarray(length) + extra
 
 
-def heading_from_path(path: np.ndarray, initial: np.ndarray, min_step: float = 0.05) -> np.ndarray:
-    """Heading of each step of predicted paths ``(..., F + 1, 2)`` (the first point the last
-    observed position): the direction of motion into each frame, ``(..., F)``. Steps shorter
-    than ``min_step`` metres keep the previous heading (``initial`` before the first motion)."""
-    step = np.diff(path, axis=-2)
+def heading_from_path(path: np.ndarray, initial: np.ndarray, min_step: float = 0.5,
+                      chord: int = 5) -> np.ndarray:
+    """Heading at each predicted frame of paths ``(..., F + 1, 2)`` (the first point the last
+    observed position), ``(..., F)``: the direction of the chord from ``chord`` frames earlier
+    (or the first point). A chord shorter than ``min_step`` metres keeps the previous heading
+    (``initial`` before the first long enough one): at walking pace, drone-like position
+    noise (~0.1 m) would otherwise turn the boxes at random."""
+    f = path.shape[-2] - 1
+    k = np.arange(1, f + 1)
+    start = np.maximum(k - chord, 0)
+    step = path[..., k, :] - path[..., start, :]
     moving = np.linalg.norm(step, axis=-1) >= min_step
     psi = np.arctan2(step[..., 1], step[..., 0])
-    # carry the last moving heading forward over standstill
-    f = psi.shape[-1]
-    idx = np.where(moving, np.arange(f), -1)
-    idx = np.maximum.accumulate(idx, axis=-1)
+    idx = np.maximum.accumulate(np.where(moving, np.arange(f), -1), axis=-1)
     carried = np.take_along_axis(psi, np.maximum(idx, 0), axis=-1)
     return np.where(idx >= 0, carried, np.asarray(initial)[..., None])
 
