@@ -10,8 +10,7 @@ import dataclasses
 from pathlib import Path
 
 import hydra
-import pandas as pd
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from lcew import stages
 from lcew.config import from_mapping
@@ -23,9 +22,6 @@ def run(cfg: DictConfig) -> dict:
 
     from lcew.data.extraction import read_extraction_meta
     from lcew.io import atomic_dir, write_json
-    from lcew.kernels.adjacency import MiConfig
-    from lcew.risk.warner import Warner, WarnerConfig
-    from lcew.risk.warnings import WarningConfig
     from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
     from lcew.simulation.config import ScenarioConfig, SimConfig
     from lcew.simulation.reactions import fit_reactions
@@ -44,18 +40,10 @@ def run(cfg: DictConfig) -> dict:
     warner = None
     if cfg.warning != "none":
         meta = read_extraction_meta(Path(cfg.extracted_dir))
-        wcfg = from_mapping(WarningConfig, {"kind": cfg.warning, **{k: v for k, v in plain["warner"].items()
-                                                                    if k != "horizon"}}, "warner")
-        mi_cfg = from_mapping(MiConfig, OmegaConf.to_container(OmegaConf.load(cfg.mi_config_file))["mi"], "mi")
-        predictor, kernel = None, "mi"
-        if cfg.warning == "lcew":
-            from lcew.models.training import load_predictor
-
-            model = load_predictor(Path(cfg.checkpoint))
-            kernel = model.hparams.kernel
-            predictor = lambda x, a, m: model(x, a, m)  # noqa: E731
-        warner = Warner(WarnerConfig(obs_frames=meta.obs_frames, horizon=int(cfg.warner.horizon),
-                                     kernel=kernel, mi=mi_cfg, warning=wcfg), predictor)
+        warner = stages.make_warner(cfg.warning, {k: v for k, v in plain["warner"].items()
+                                                  if k != "horizon"},
+                                    checkpoint=cfg.checkpoint, mi_config_file=cfg.mi_config_file,
+                                    obs_frames=meta.obs_frames, horizon=int(cfg.warner.horizon))
     out_dir = Path(cfg.out_dir)
     with stage_run(cfg.tracking.store_dir, stages.experiment_name(cfg, "simulate"), stage="simulate",
                    params=plain, run_name=f"{cfg.warning}-p{sim.penetration}-seed{sim.seed}",

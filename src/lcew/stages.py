@@ -19,3 +19,27 @@ def resolved(cfg: DictConfig) -> dict[str, Any]:
 
 def experiment_name(cfg: DictConfig, stage: str) -> str:
     return f"{cfg.tracking.experiment_prefix}/{stage}"
+
+
+def make_warner(kind: str, warning_params: dict, *, checkpoint: str, mi_config_file: str,
+                obs_frames: int, horizon: int):
+    """The online Warner a command asks for: ``kind`` none | ttc | lcew (the predictor from
+    ``checkpoint``, its kernel and horizon; the MI settings from the mi stage's config)."""
+    from pathlib import Path
+
+    from lcew.config import from_mapping
+    from lcew.kernels.adjacency import MiConfig
+    from lcew.risk.warner import Warner, WarnerConfig
+    from lcew.risk.warnings import WarningConfig
+
+    warning = from_mapping(WarningConfig, {**warning_params, "kind": kind}, "warning")
+    mi_cfg = from_mapping(MiConfig, OmegaConf.to_container(OmegaConf.load(mi_config_file))["mi"], "mi")
+    predictor, kernel = None, "mi"
+    if kind == "lcew":
+        from lcew.models.training import load_predictor
+
+        model = load_predictor(Path(checkpoint))
+        kernel, horizon = model.hparams.kernel, int(model.hparams.horizon)
+        predictor = lambda x, a, m: model(x, a, m)  # noqa: E731
+    return Warner(WarnerConfig(obs_frames=obs_frames, horizon=horizon, kernel=kernel, mi=mi_cfg,
+                               warning=warning), predictor)

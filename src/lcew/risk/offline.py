@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from lcew.risk.warner import STATE_COLUMNS, Warner, WarnerConfig
+from lcew.risk.warner import STATE_COLUMNS, Warner
 
 
 def frame_blocks(events: pd.DataFrame, keep: int) -> list[tuple[int, int]]:
@@ -25,25 +25,27 @@ def frame_blocks(events: pd.DataFrame, keep: int) -> list[tuple[int, int]]:
     return [tuple(b) for b in blocks]
 
 
-def warn_over_recording(tracks: pd.DataFrame, events: pd.DataFrame, cfg: WarnerConfig,
-                        predictor=None, progress: bool = True) -> pd.DataFrame:
+def warn_over_recording(tracks: pd.DataFrame, events: pd.DataFrame, warner: Warner,
+                        progress: bool = True) -> pd.DataFrame:
+    """``warner`` is used as a template: a fresh copy (same config and predictor) per block."""
     from tqdm import tqdm
 
     rows = []
+    cfg, predictor = warner.cfg, warner.predictor
     keep = cfg.obs_frames + cfg.mi.window - 1
     for scene, ev in events.groupby("scene"):
         tr = tracks[tracks["scene"] == scene]
         tr = tr[tr["lane"] >= 0]
         by_frame = dict(tuple(tr.groupby("frame_id")))
         for lo, hi in frame_blocks(ev, keep):
-            warner = Warner(cfg, predictor)            # history must be contiguous: fresh per block
+            live = Warner(cfg, predictor)              # history must be contiguous: fresh per block
             for f in tqdm(range(max(lo, 1), hi + 1), desc=f"{scene} frames {lo}-{hi}",
                           disable=not progress, mininterval=2):
                 states = by_frame.get(f)
                 if states is None:
                     continue
                 active = ev[(ev["start_frame"] <= f) & (ev["end_frame"] >= f)]["track_id"]
-                out = warner.step(states[list(STATE_COLUMNS)], egos=active.to_numpy())
+                out = live.step(states[list(STATE_COLUMNS)], egos=active.to_numpy())
                 for ego, w in out.items():
                     rows.append({"scene": scene, "frame_id": f, "ego": ego, "warn": w.warn,
                                  "location": w.location, "horizon": w.horizon,
