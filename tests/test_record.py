@@ -74,7 +74,8 @@ def test_same_seed_same_recording_other_seed_differs(rec_a, rec_a_again, rec_b):
     a2 = pd.read_parquet(rec_a_again[0] / TRACKS_FILE)
     b = pd.read_parquet(rec_b[0] / TRACKS_FILE)
     pd.testing.assert_frame_equal(a, a2)
-    assert (rec_a[0] / TRACKS_FILE).read_bytes() == (rec_a_again[0] / TRACKS_FILE).read_bytes()
+    for name in (TRACKS_FILE, MAP_FILE):              # byte-identical outputs
+        assert (rec_a[0] / name).read_bytes() == (rec_a_again[0] / name).read_bytes()
     assert len(a) != len(b) or not np.allclose(a["x"], b["x"])
 
 
@@ -158,7 +159,7 @@ def test_record_stage_writes_outputs_and_one_mlflow_run(compose, mlflow_store, t
     assert on_disk == summary
     assert {"vehicles", "lane_changes_mainline", "ramp_merges", "mean_speed_merge_area_mps",
             "collisions", "teleports", "emergency_brakes"} <= set(on_disk)
-    assert sorted(p.name for p in (tmp_path / "raw").iterdir()) == [MAP_FILE, "sumo", TRACKS_FILE]
+    assert sorted(p.name for p in (tmp_path / "raw").iterdir()) == [MAP_FILE, TRACKS_FILE]
     assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]
     runs = mlflow.search_runs(experiment_names=["test-record/record"], output_format="list")
     assert len(runs) == 1

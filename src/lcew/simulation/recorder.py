@@ -4,7 +4,8 @@ Output directory (written atomically)::
 
     vehicle_tracks_000.parquet   one row per (track, frame); schema TRACK_SCHEMA below
     map.osm                      lanelet2 map of the analysis segment (local_x/local_y tags)
-    sumo/                        the network and routes the run used (provenance)
+
+(the SUMO network and routes are rebuilt from the config by ``lcew.simulation.scenario``)
 
 ``TRACK_SCHEMA`` is the INTERACTION recorded-trackfile schema: ``track_id`` (int, distinct
 per vehicle), ``frame_id`` (int, 10 Hz, from 1), ``timestamp_ms`` (= 100 x frame_id),
@@ -18,6 +19,7 @@ and only after the warm-up. Positions carry seeded Gaussian noise (drone-like, c
 from __future__ import annotations
 
 import logging
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,7 +71,16 @@ def run_recording(scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig,
     warmup_steps = round(sim.warmup_min * 60 / sim.step_length)
     record_steps = round(rec.duration_min * 60 / sim.step_length)
     end_s = (warmup_steps + record_steps) * sim.step_length
-    files = build_scenario(scenario, out_dir / "sumo", end_s=end_s)
+    # SUMO's own files (network, routes, log) carry temporary paths and dates: they are built
+    # beside the output, not in it, so the same seed gives byte-identical outputs
+    with tempfile.TemporaryDirectory(prefix="lcew-sumo-") as work:
+        return _record_in(scenario, sim, rec, out_dir, Path(work), warmup_steps, record_steps,
+                          end_s, progress)
+
+
+def _record_in(scenario, sim, rec, out_dir, work, warmup_steps, record_steps, end_s, progress):
+    """The recording proper, with SUMO's files in ``work``."""
+    files = build_scenario(scenario, work, end_s=end_s)
     n_lanes = export_lanelet2_map(files.net, out_dir / MAP_FILE, SEGMENT_EDGES)
     log.info("map: %d lanelets", n_lanes)
 
