@@ -87,6 +87,10 @@ def test_crash_is_failed_in_mlflow_and_the_rerun_resumes(adjacency, mlflow_store
     assert summary["resumed"] and summary["epochs"] == 4
     assert summary["mlflow_run_id"] == run_id
     assert mlflow.get_run(run_id).info.status == "FINISHED"
+    # a finished cell of the same config is not trained again
+    before = (tmp_path / "cell" / "best.ckpt").read_bytes()
+    again = run(compose("train", overrides))
+    assert again == summary and (tmp_path / "cell" / "best.ckpt").read_bytes() == before
     # a changed config does not resume from the old cell
     changed = run(compose("train", overrides[:-1] + ["trainer.max_epochs=1"]))
     assert not changed["resumed"]

@@ -51,6 +51,12 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
     from lcew.tracking import artifact_root, ensure_experiment, flatten, git_commit, tracking_uri
 
     out_dir = Path(out_dir)
+    done = out_dir / "train_summary.json"
+    if resume and done.exists() and (out_dir / "best.ckpt").exists() and _same_config(out_dir, params):
+        # a finished cell of this very config: training it again (Lightning would repeat its
+        # last epoch) could only change it
+        log.info("%s h=%d seed=%d is complete; not retrained", model_cfg["name"], horizon, seed)
+        return json.loads(done.read_text())
     if threads > 0:
         torch.set_num_threads(threads)
     meta = read_extraction_meta(extracted_dir)
