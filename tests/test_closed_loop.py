@@ -78,8 +78,6 @@ def test_recording_seed_is_refused(compose):
 
 
 def test_table3_pairs_seeds(tmp_path):
-    import json
-
     from lcew.simulation.table3 import safety_table, table3
 
     rows = []
@@ -98,7 +96,6 @@ def test_table3_pairs_seeds(tmp_path):
     s = safety_table(cells, vehicles).set_index("warning")
     assert s.loc["lcew", "drac_above_3"] == 0.5 and s.loc["none", "drac_above_2_4"] == 1.0
     assert s.loc["none", "collisions"] == 1
-    json.dumps(t.to_dict())
 
 
 def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose):

@@ -6,7 +6,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import shapely
-import torch
 
 from lcew.errors import DataError
 from lcew.models.baselines import constant_velocity

@@ -5,7 +5,6 @@ and a 95 % interval (t distribution over seeds).
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 

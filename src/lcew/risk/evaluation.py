@@ -43,8 +43,9 @@ def evaluate_warnings(predictors: dict[str, tuple[object, str]], extracted_dir: 
 
     Returns the per-sample decisions and the summary table (one row per warner).
     """
-    rows = []
+    rows, ttc_rows = [], []
     states = None
+    rois: dict[int, RoiState] = {}
     truth: dict[int, object] = {}
     for name, (model, kernel) in predictors.items():
         test = load_samples(extracted_dir, adjacency_file, kernel, horizon, splits=("test",))["test"]
@@ -61,25 +62,20 @@ def evaluate_warnings(predictors: dict[str, tuple[object, str]], extracted_dir: 
             for k, sid in enumerate(b["sample_id"].tolist()):
                 n = test.n_agents[order[sid]]
                 preds[sid] = out[k, :, :, :n].numpy().transpose(2, 1, 0)      # (N, F, 2)
-        for sid in test.sample_id:
-            i = order[int(sid)]
-            ids, st = states[int(sid)]
-            origin = test.origin[i]
-            roi = RoiState(ids, origin[:, 0].astype(float), origin[:, 1].astype(float),
-                           *(st[:, c].astype(float) for c in range(5)), lane=st[:, 5].astype(int))
-            if int(sid) not in truth:
-                truth[int(sid)] = lcew_warning(roi, test.fut[i] + origin[:, None], cfg.thw_buffer_s)
-            pred = lcew_warning(roi, preds[int(sid)] + origin[:, None], cfg.thw_buffer_s)
-            rows.append(_row(name, int(sid), pred, truth[int(sid)]))
-        if name == next(iter(predictors)):      # the TTC warner once, on the same samples
-            for sid in test.sample_id:
-                i = order[int(sid)]
-                ids, st = states[int(sid)]
+        for sid in map(int, test.sample_id):
+            i = order[sid]
+            if sid not in rois:     # the ROI, its true outcome and the TTC warner: once per sample
+                ids, st = states[sid]
                 origin = test.origin[i]
-                roi = RoiState(ids, origin[:, 0].astype(float), origin[:, 1].astype(float),
-                               *(st[:, c].astype(float) for c in range(5)), lane=st[:, 5].astype(int))
-                w = ttc_warning(roi, cfg.ttc_threshold_s, cfg.v_lat_threshold)
-                rows.append(_row("ttc", int(sid), w, truth[int(sid)]))
+                rois[sid] = RoiState(ids, origin[:, 0].astype(float), origin[:, 1].astype(float),
+                                     *(st[:, c].astype(float) for c in range(5)),
+                                     lane=st[:, 5].astype(int))
+                truth[sid] = lcew_warning(rois[sid], test.fut[i] + origin[:, None], cfg.thw_buffer_s)
+                ttc_rows.append(_row("ttc", sid, ttc_warning(rois[sid], cfg.ttc_threshold_s,
+                                                              cfg.v_lat_threshold), truth[sid]))
+            pred = lcew_warning(rois[sid], preds[sid] + test.origin[i][:, None], cfg.thw_buffer_s)
+            rows.append(_row(name, sid, pred, truth[sid]))
+    rows += ttc_rows
     per_sample = pd.DataFrame(rows)
     return per_sample, summarize_warnings(per_sample)
 
