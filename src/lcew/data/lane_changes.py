@@ -58,8 +58,7 @@ class LaneChangeConfig:
             raise ConfigError("lc.v_lat_smoothing_frames", "must be >= 1")
 
 
-def lane_crossings(track_key: np.ndarray, frame: np.ndarray, lane: np.ndarray,
-                   persist_frames: int) -> pd.DataFrame:
+def lane_crossings(track_key: np.ndarray, lane: np.ndarray, persist_frames: int) -> pd.DataFrame:
     """Lane changes in tracks sorted by (track, frame): positions where the lane changes and
     the new lane is held for ``persist_frames`` (shorter excursions are dithering, not changes).
 
@@ -108,7 +107,7 @@ def extract_lane_changes(road_tracks: pd.DataFrame, cfg: LaneChangeConfig) -> pd
     frame = t["frame_id"].to_numpy()
     lane = t["lane"].to_numpy()
     persist = max(1, round(cfg.persist_s * FPS))
-    cross = lane_crossings(key, frame, lane, persist)
+    cross = lane_crossings(key, lane, persist)
     origin = t.groupby(["scene", "track_id"], sort=False)["road_kind"].transform("first").to_numpy()
     v_lat = np.abs(_smooth(t["v_d"].to_numpy(dtype=float), key, cfg.v_lat_smoothing_frames))
     off_centre = np.abs(t["d"].to_numpy(dtype=float) - t["d_lane_centre"].to_numpy(dtype=float))

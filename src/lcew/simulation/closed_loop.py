@@ -159,8 +159,7 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
                   cfg: ClosedLoopConfig, n_warn: dict, reactions: dict, t_start: float):
     states = states.sort_values(["vehicle", "time"], ignore_index=True)
     key = pd.factorize(states["vehicle"])[0]
-    cross = lane_crossings(key, np.zeros(len(key)), states["lane"].to_numpy(),
-                           round(1.0 / sim.step_length))
+    cross = lane_crossings(key, states["lane"].to_numpy(), round(1.0 / sim.step_length))
     lc_vehicles = np.unique(states["vehicle"].to_numpy()[cross["row"].to_numpy()])
     per_vehicle = per_vehicle_metrics(states, lc_vehicles, sim.step_length, cfg.jerk_window_s)
     eq = states.groupby("vehicle")["equipped"].first()

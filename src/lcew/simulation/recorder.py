@@ -156,8 +156,7 @@ def count_lane_changes(tracks: pd.DataFrame, persist_frames: int, region: tuple[
     only where ``region[0] <= x <= region[1]``. One row per change: track, frame, from, to,
     origin, x."""
     df = tracks[(tracks["x"] >= region[0]) & (tracks["x"] <= region[1])].reset_index(drop=True)
-    cross = lane_crossings(df["track_id"].to_numpy(), df["frame_id"].to_numpy(),
-                           df["lane"].to_numpy(), persist_frames)
+    cross = lane_crossings(df["track_id"].to_numpy(), df["lane"].to_numpy(), persist_frames)
     at = cross["row"].to_numpy()
     return pd.DataFrame({
         "track_id": df["track_id"].to_numpy()[at], "frame_id": df["frame_id"].to_numpy()[at],
