@@ -111,3 +111,123 @@ stages:
           cache: false
       - metrics/sumo_merge/warnings.json:
           cache: false
+
+  # Closed-loop evaluation (paper §4), one SUMO run per cell. DESIGN.md's matrix
+  # warning x penetration x seed, split by warning so that each cell depends on what it uses:
+  # no warning ignores the penetration (one run per seed), only LCEW reads the checkpoint.
+  simulate_none:
+    matrix:
+      seed: ${grids.eval_seeds}
+    cmd: python -m lcew.simulate warning=none penetration=0.0 seed=${item.seed} progress=false
+    deps:
+      - data/extracted/sumo_merge
+      - src/lcew/simulate.py
+      - src/lcew/stages.py
+      - src/lcew/simulation/closed_loop.py
+      - src/lcew/simulation/reactions.py
+      - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/recorder.py
+      - src/lcew/data/lane_changes.py
+    params:
+      - conf/simulate.yaml:
+      - conf/scenario/on_ramp_merge.yaml:
+      - conf/sim/default.yaml:
+    outs:
+      - simulations/none/p0.0/seed${item.seed}
+
+  simulate_ttc:
+    matrix:
+      penetration: ${grids.penetrations}
+      seed: ${grids.eval_seeds}
+    cmd: python -m lcew.simulate warning=ttc penetration=${item.penetration} seed=${item.seed} progress=false
+    deps:
+      - data/extracted/sumo_merge
+      - src/lcew/simulate.py
+      - src/lcew/stages.py
+      - src/lcew/simulation/closed_loop.py
+      - src/lcew/simulation/reactions.py
+      - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/recorder.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/risk
+      - src/lcew/data/roi.py
+    params:
+      - conf/simulate.yaml:
+      - conf/scenario/on_ramp_merge.yaml:
+      - conf/sim/default.yaml:
+    outs:
+      - simulations/ttc/p${item.penetration}/seed${item.seed}
+
+  simulate_lcew:
+    matrix:
+      penetration: ${grids.penetrations}
+      seed: ${grids.eval_seeds}
+    cmd: python -m lcew.simulate warning=lcew penetration=${item.penetration} seed=${item.seed} progress=false
+    deps:
+      - data/extracted/sumo_merge
+      - src/lcew/simulate.py
+      - src/lcew/stages.py
+      - src/lcew/simulation/closed_loop.py
+      - src/lcew/simulation/reactions.py
+      - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/recorder.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/risk
+      - src/lcew/data/roi.py
+      - src/lcew/kernels
+      - src/lcew/models
+      - models/stgcnn_mi/h20/seed0/best.ckpt
+      - conf/mi.yaml
+    params:
+      - conf/simulate.yaml:
+      - conf/scenario/on_ramp_merge.yaml:
+      - conf/sim/default.yaml:
+    outs:
+      - simulations/lcew/p${item.penetration}/seed${item.seed}
+
+  # the no-warning run of one seed again, with SUMO's SSM device logging DRAC (passive: the
+  # same dynamics), to cross-check our DRAC definition
+  ssm_check:
+    cmd: python -m lcew.simulate warning=none penetration=0.0 seed=${grids.ssm_check_seed} ssm_check=true out_dir=reports/ssm_check progress=false
+    deps:
+      - data/extracted/sumo_merge
+      - src/lcew/simulate.py
+      - src/lcew/stages.py
+      - src/lcew/simulation/closed_loop.py
+      - src/lcew/simulation/reactions.py
+      - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/recorder.py
+      - src/lcew/data/lane_changes.py
+    params:
+      - conf/simulate.yaml:
+      - conf/scenario/on_ramp_merge.yaml:
+      - conf/sim/default.yaml:
+    outs:
+      - reports/ssm_check
+
+  table3:
+    cmd: python -m lcew.table3
+    deps:
+      - simulations
+      - reports/ssm_check
+      - src/lcew/table3.py
+      - src/lcew/simulation/table3.py
+    params:
+      - conf/table3.yaml:
+    outs:
+      - reports/table3
+    metrics:
+      - metrics/table3.json:
+          cache: false

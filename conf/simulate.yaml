@@ -1,6 +1,8 @@
 # Closed-loop evaluation in SUMO (paper §4), one cell:
 #   python -m lcew.simulate warning=lcew penetration=0.15 seed=2
 #   python -m lcew.simulate --multirun hydra/launcher=joblib warning=none,ttc,lcew penetration=0.05,0.15,0.25
+# warning=none ignores the penetration (nobody is warned): the pipeline runs it once per seed
+# at penetration 0, and Table 3 pairs it with every penetration.
 defaults:
   - common
   - scenario: on_ramp_merge
@@ -22,6 +24,9 @@ closed_loop:
   speed_reaction_share: 0.5  # speed adjustment vs shorter response time, drawn uniformly
   reaction_duration_s: 1.0
   jerk_window_s: 1.0
+  exit_margin_m: 10.0        # states kept past the segment end (throughput crossings)
+  ssm_drac_threshold: 0.5    # SSM device: conflicts logged above this DRAC (m/s^2)
+ssm_check: false             # also run SUMO's SSM device and compare its DRAC with ours
 warner:
   horizon: 20                # 2 s (paper §4)
   thw_buffer_s: 0.6

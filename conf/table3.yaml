@@ -6,3 +6,4 @@ defaults:
 simulations_dir: simulations
 out_dir: reports/table3
 metrics_file: metrics/table3.json
+ssm_check_dir: reports/ssm_check   # the no-warning run with SUMO's SSM device (optional)

@@ -2,26 +2,30 @@
 
 from __future__ import annotations
 
+import dataclasses
+
+import numpy as np
 import pandas as pd
 import pytest
 
 from lcew.models.baselines import constant_velocity
 from lcew.risk.warner import Warner, WarnerConfig
-from lcew.risk.warnings import WarningConfig
+from lcew.risk.warnings import Warning, WarningConfig
 from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
 from lcew.simulation.config import ScenarioConfig, SimConfig
+from lcew.simulation.scenario import VTYPE_WARNED
 
 CL = ClosedLoopConfig(measured_min=1.0)
 
 
-def _run(tmp_path, kind, penetration, seed=21):
+def _run(tmp_path, kind, penetration, seed=21, cl=CL, **kw):
     warner = None
     if kind != "none":
         cfg = WarnerConfig(obs_frames=10, horizon=20, kernel="l2", warning=WarningConfig(kind=kind))
         warner = Warner(cfg, predictor=lambda x, a, m: constant_velocity(x, 20) * m[:, None, None, :])
     sim = SimConfig(seed=seed, warmup_min=1.0, penetration=penetration)
-    return run_closed_loop(ScenarioConfig(), sim, CL, warner, tmp_path / f"{kind}{penetration}",
-                           progress=False)
+    return run_closed_loop(ScenarioConfig(), sim, cl, warner, tmp_path / f"{kind}{penetration}",
+                           progress=False, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -30,21 +34,80 @@ def baseline(tmp_path_factory):
 
 
 def test_penetration_zero_is_identical_to_no_warning(baseline, tmp_path):
-    summary, per_vehicle = _run(tmp_path, "ttc", 0.0)
-    assert summary["warnings"] == 0
-    assert summary["throughput"] == baseline[0]["throughput"]
-    pd.testing.assert_frame_equal(per_vehicle.drop(columns="warnings"),
-                                  baseline[1].drop(columns="warnings"))
+    r = _run(tmp_path, "ttc", 0.0)
+    assert r.summary["warnings"] == 0 and len(r.reactions) == 0
+    assert r.summary["throughput"] == baseline.summary["throughput"] > 0
+    pd.testing.assert_frame_equal(r.per_vehicle, baseline.per_vehicle)
 
 
 @pytest.mark.parametrize("kind", ["ttc", "lcew"])
 def test_warners_run_warn_and_react(baseline, tmp_path, kind):
-    summary, per_vehicle = _run(tmp_path, kind, 0.5)
-    assert summary["warnings"] > 0
-    assert summary["reactions_speed"] + summary["reactions_response_time"] == summary["warnings"]
-    assert 0 < summary["equipped_lc_share"] <= 1
-    assert summary["lc_vehicles"] > 0 and (per_vehicle["max_drac"] >= 0).all()
-    assert summary["collisions"] >= 0 and summary["teleports"] >= 0
+    r = _run(tmp_path, kind, 0.5)
+    s = r.summary
+    assert s["warnings"] > 0 and len(r.reactions) == s["warnings"]
+    assert s["reactions_speed"] + s["reactions_response_time"] == s["warnings"]
+    assert s["reactions_speed"] > 0 and s["reactions_response_time"] > 0
+    warned = r.per_vehicle.loc[r.per_vehicle["warnings"] > 0]
+    assert warned["equipped"].all()                 # only equipped vehicles are warned
+    assert 0 < s["equipped_lc_share"] < s["equipped_share"] <= 1
+    assert s["lc_vehicles"] > 0 and (r.per_vehicle["max_drac"] >= 0).all()
+    assert np.isfinite(r.per_vehicle["max_drac"]).all()
+    assert len(r.per_minute) == 1 and r.per_minute["mean_speed_mps"].iloc[0] > 0
+
+
+class ForcedWarner:
+    """Warns every ego it is asked about, every step (front for even ids, rear for odd)."""
+
+    history_frames = 0
+
+    def step(self, states, egos):
+        return {e: Warning(e, True, "front" if e % 2 == 0 else "rear", 20, 1) for e in egos}
+
+
+def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path):
+    seen = {}
+
+    def probe(traci, t):                            # what SUMO says each vehicle does
+        for vid in traci.vehicle.getIDList():
+            seen[round(t, 1), vid] = (traci.vehicle.getAcceleration(vid),
+                                      traci.vehicle.getSpeed(vid), traci.vehicle.getTypeID(vid))
+
+    sim = SimConfig(seed=5, warmup_min=1.0, penetration=0.3)
+    r = run_closed_loop(ScenarioConfig(), sim, CL, ForcedWarner(), tmp_path / "forced",
+                        progress=False, probe=probe)
+    reactions = r.reactions
+    assert len(reactions) > 20 and set(reactions["kind"]) == {"speed", "response_time"}
+    assert set(reactions["location"]) == {"front", "rear"}
+    # one reaction per reaction_duration_s at most, while the warning goes on every step
+    assert reactions.groupby("vehicle")["time"].diff().dropna().min() > CL.reaction_duration_s
+    checked = {"brake": 0, "type": 0}
+    for rx in reactions.itertuples():
+        before, after = seen[round(rx.time, 1), rx.vehicle], seen.get((round(rx.time + 0.1, 1), rx.vehicle))
+        if after is None:
+            continue                                # left the network
+        if rx.kind == "response_time":
+            assert after[2] == VTYPE_WARNED
+            checked["type"] += 1
+        elif rx.location == "front":
+            assert rx.accel < 0                     # decelerate for a front warning
+            if before[1] > -rx.accel * 0.1 + 0.5:   # not braking to a standstill
+                assert after[0] == pytest.approx(rx.accel, abs=1e-6)
+                checked["brake"] += 1
+        else:
+            assert rx.accel > 0                     # accelerate for a rear warning
+            assert after[0] > before[0] or after[0] > 0
+    assert checked["brake"] > 5 and checked["type"] > 5
+
+
+def test_ssm_device_is_passive_and_agrees_with_our_drac(baseline, tmp_path):
+    r = _run(tmp_path, "none", 0.0, cl=dataclasses.replace(CL, ssm_drac_threshold=0.3),
+             ssm_check=True)
+    assert r.summary["throughput"] == baseline.summary["throughput"]
+    pd.testing.assert_frame_equal(r.per_vehicle, baseline.per_vehicle)
+    c = r.ssm_check
+    assert c["vehicles"] == len(baseline.per_vehicle)
+    assert c["ours_above"] > 0 and c["ssm_above"] > 0
+    assert c["agreement"] > 0.7
 
 
 def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
@@ -82,13 +145,23 @@ def test_table3_pairs_seeds(tmp_path):
 
     rows = []
     for seed, base in ((1, 600), (2, 700), (3, 650)):      # seed-to-seed spread >> the effect
-        for m, gain in (("none", 0), ("ttc", 5), ("lcew", 12)):
-            rows.append({"warning": m, "penetration": 0.15, "seed": seed, "throughput": base + gain,
-                         "equipped_lc_share": 0.03})
-    t = table3(pd.DataFrame(rows)).iloc[0]
-    assert t["lcew_minus_none"] == pytest.approx(12.0) and t["lcew_minus_none_ci95"] == pytest.approx(0.0)
-    assert t["lcew_minus_ttc"] == pytest.approx(7.0)
-    assert t["throughput_none"] == pytest.approx(650.0)
+        # no warning runs once per seed at penetration 0 and pairs with every penetration
+        rows.append({"warning": "none", "penetration": 0.0, "seed": seed, "throughput": base,
+                     "equipped_lc_share": 0.0})
+        for pen, extra in ((0.05, 0), (0.15, 2 * seed)):
+            for m, gain in (("ttc", 5), ("lcew", 12 + extra)):
+                rows.append({"warning": m, "penetration": pen, "seed": seed,
+                             "throughput": base + gain, "equipped_lc_share": 0.03})
+    t = table3(pd.DataFrame(rows)).set_index("penetration")
+    assert list(t.index) == [0.05, 0.15] and (t["seeds"] == 3).all()
+    assert t.loc[0.05, "lcew_minus_none"] == pytest.approx(12.0)
+    assert t.loc[0.05, "lcew_minus_none_ci95"] == pytest.approx(0.0)
+    assert t.loc[0.05, "lcew_minus_ttc"] == pytest.approx(7.0)
+    assert t.loc[0.05, "throughput_none"] == pytest.approx(650.0)
+    # paired differences 14, 16, 18: mean 16, t(0.975, 2) * 2 / sqrt(3)
+    assert t.loc[0.15, "lcew_minus_none"] == pytest.approx(16.0)
+    assert t.loc[0.15, "lcew_minus_none_ci95"] == pytest.approx(4.302653 * 2 / 3 ** 0.5, rel=1e-5)
+    assert t.loc[0.15, "equipped_lc_share"] == pytest.approx(0.03)
     vehicles = pd.DataFrame({"warning": ["lcew", "lcew", "none"], "max_drac": [1.0, 3.5, 2.5],
                              "max_jerk": 1.0, "max_decel": 1.0})
     cells = pd.DataFrame({"warning": ["lcew", "none"], "collisions": [0, 1], "teleports": [0, 0],
@@ -109,6 +182,7 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
         (cell / "summary.json").write_text(json.dumps({
             "warning": m, "penetration": 0.15, "seed": 1, "throughput": thr, "collisions": 0,
             "teleports": 0, "emergency_brakes": 0, "warnings": 0, "equipped_lc_share": 0.02,
+            "max_drac_share_above_2_4": 0.5, "max_drac_share_above_3": 0.0,
             "accel_fit": {"mean": 1.0}}))
         pd.DataFrame({"vehicle": ["a", "b"], "max_drac": [0.5, 2.6], "max_jerk": [1.0, 2.0],
                       "max_decel": [0.5, 1.0]}).to_parquet(cell / "per_vehicle.parquet")
@@ -118,4 +192,7 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
                                   "tracking.experiment_prefix=test-t3"]))
     assert flat["p0.15/lcew_minus_none"] == 12.0
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
-        "distributions.png", "safety.csv", "table3.csv", "table3.md"]
+        "fig14_max_drac.png", "fig15_decel_jerk.png", "safety.csv", "safety_paired.csv",
+        "table3.csv", "table3.md"]
+    metrics = json.loads((tmp_path / "m.json").read_text())
+    assert metrics["p0.15/lcew_minus_none"] == 12.0 and "p0.15/lcew_minus_none_ci95" not in metrics

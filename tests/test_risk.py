@@ -11,7 +11,8 @@ from lcew.errors import DataError
 from lcew.models.baselines import constant_velocity
 from lcew.risk.obb import drac, extend_forward, heading_from_path, obb_overlap, ttc
 from lcew.risk.warner import Warner, WarnerConfig
-from lcew.risk.warnings import RoiState, WarningConfig, lcew_warning, ttc_warning
+from lcew.risk.warnings import (DT, RoiState, WarningConfig, lcew_warning, pairwise_collisions,
+                                ttc_warning)
 
 
 def box(cx, cy, psi, length, width):
@@ -60,6 +61,30 @@ def test_rear_box_extension_of_eq5():
     assert box(*c, 0.0, length, 1.8).bounds[0] == pytest.approx(10.0 - 2.25)
     c, _ = extend_forward(np.array([0.0, 0.0]), np.pi / 2, 4.0, 10.0, 0.6)
     np.testing.assert_allclose(c, [0.0, 3.0], atol=1e-12)
+
+
+def test_pairwise_collisions_broad_phase_keeps_every_dense_verdict():
+    """The distance pre-filter skips pairs, never a collision: same verdicts as testing every
+    (pair, frame) with the separating-axis test, rear box lengthened (eq. 5)."""
+    rng = np.random.default_rng(7)
+    n, f = 40, 20
+    start = np.stack([rng.uniform(0, 150, n), rng.integers(0, 3, n) * 3.5], axis=1)
+    v = np.stack([rng.uniform(0, 8, n), rng.normal(0, 0.4, n)], axis=1)
+    paths = start[:, None] + v[:, None] * DT * np.arange(f + 1)[None, :, None]
+    length, width = rng.uniform(4, 12, n), rng.uniform(1.7, 2.6, n)
+    pairs, hit = pairwise_collisions(paths, length, width, np.zeros(n), 0.6)
+
+    psi = heading_from_path(paths, np.zeros(n))
+    speed = np.linalg.norm(np.diff(paths, axis=1), axis=-1) / DT
+    dense = np.zeros_like(hit)
+    for p, (a, b) in enumerate(pairs):
+        for k in range(f):
+            r, q = (a, b) if paths[a, k + 1, 0] <= paths[b, k + 1, 0] else (b, a)
+            c, lo = extend_forward(paths[r, k + 1], psi[r, k], length[r], speed[r, k], 0.6)
+            dense[p, k] = overlap((*c, psi[r, k], lo, width[r]),
+                                  (*paths[q, k + 1], psi[q, k], length[q], width[q]))
+    assert dense.sum() > 10 and (~dense).sum() > 1000        # both verdicts occur
+    np.testing.assert_array_equal(hit, dense)
 
 
 def test_heading_from_path_keeps_heading_at_standstill_and_ignores_noise():

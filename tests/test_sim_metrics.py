@@ -49,3 +49,42 @@ def test_per_vehicle_metrics_and_throughput():
     assert m.loc["a", "max_jerk"] == pytest.approx(3.0)
     assert throughput(s, 440.0, 0.0, 3.0) == 1           # "a" crosses at t = 1.0 s
     assert throughput(s, 440.0, 1.5, 3.0) == 0           # ... not inside this interval
+
+
+def test_a_car_whose_box_already_overlaps_is_no_leader():
+    s = _states([
+        (0.0, "f", 0.0, 0.0, 10.0, 0.0),
+        (0.0, "overlap", 3.0, 1.0, 2.0, 0.0),  # 3 m ahead, 4 m long: boxes overlap (gap -1 m)
+        (0.0, "l", 20.0, 0.0, 5.0, 0.0),
+    ])
+    d = leader_drac(s).set_index("vehicle")
+    assert d.loc["f", "leader"] == "l" and d.loc["f", "drac"] == pytest.approx(25 / 32)
+    assert bool(d.loc["f", "box_overlap"]) and not bool(d.loc["l", "box_overlap"])
+
+
+def test_ssm_output_is_read_as_the_follower_max_drac(tmp_path):
+    from lcew.simulation.metrics import drac_cross_check, ssm_follower_drac
+
+    (tmp_path / "ssm.xml").write_text("""<SSMLog>
+  <conflict begin="1.0" end="3.0" ego="a" foe="b">
+    <maxDRAC time="2.0" position="0,0" type="2" value="1.50"/>
+  </conflict>
+  <conflict begin="1.0" end="3.0" ego="b" foe="a">
+    <maxDRAC time="2.0" position="0,0" type="3" value="1.50"/>
+  </conflict>
+  <conflict begin="5.0" end="9.0" ego="a" foe="c">
+    <maxDRAC time="6.0" position="0,0" type="2" value="2.25"/>
+  </conflict>
+  <conflict begin="0.0" end="0.5" ego="c" foe="d">
+    <maxDRAC time="0.2" position="0,0" type="2" value="4.00"/>
+  </conflict>
+  <conflict begin="5.0" end="9.0" ego="d" foe="a">
+    <maxDRAC time="NA" position="NA" type="NA" value="NA"/>
+  </conflict>
+</SSMLog>""")
+    ssm = ssm_follower_drac(tmp_path / "ssm.xml", t_start=1.0)
+    assert ssm.to_dict() == {"a": 2.25}       # b only leads; c's conflict is before t_start
+    ours = pd.DataFrame({"vehicle": ["a", "b", "c", "e"], "max_drac": [2.0, 0.1, 0.8, 0.0]})
+    c = drac_cross_check(ours, ssm, threshold=0.5)
+    assert (c["ours_above"], c["ssm_above"], c["both_above"]) == (2, 1, 1)
+    assert c["agreement"] == 0.75 and "spearman_both" not in c

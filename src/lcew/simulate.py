@@ -1,12 +1,21 @@
 """Closed-loop evaluation cell in SUMO: ``python -m lcew.simulate warning=lcew penetration=0.15 seed=2``.
 
-Writes ``<out_dir>/summary.json`` (throughput, DRAC tail shares, warnings, reactions,
-collisions, emergency brakes, teleports, the achieved share of equipped LC vehicles) and
-``per_vehicle.parquet`` (max DRAC, max jerk, max deceleration per LC vehicle), logged to MLflow."""
+Writes to ``<out_dir>/`` (all logged to MLflow):
+
+* ``summary.json``: throughput, DRAC tail shares, warnings, reactions, collisions, emergency
+  brakes, teleports, the achieved share of equipped LC vehicles, wall times, reaction fits;
+* ``per_vehicle.parquet``: per LC vehicle ``vehicle, max_drac, box_overlap_steps, max_jerk,
+  max_decel, equipped, warnings``;
+* ``per_minute.csv``: per measured minute ``minute, mean_speed_mps, density_veh_per_km,
+  density_veh_per_km_lane, outflow_veh_per_h`` in the merge area (is it congested throughout?);
+* ``reactions.parquet``: ``time, vehicle, location, kind, accel`` of every reaction;
+* ``ssm_check.json`` with ``ssm_check=true``: our DRAC against SUMO's SSM device on this run.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 from pathlib import Path
 
 import hydra
@@ -50,16 +59,26 @@ def run(cfg: DictConfig) -> dict:
                    tags={"warning": cfg.warning, "penetration": str(sim.penetration),
                          "seed": str(sim.seed)}):
         with atomic_dir(out_dir) as tmp:
-            summary, per_vehicle = run_closed_loop(scenario, sim, cl, warner, tmp / "sumo",
-                                                   progress=cfg.progress)
-            summary.update({"warning": cfg.warning, "accel_fit": dataclasses.asdict(accel),
-                            "decel_fit": dataclasses.asdict(decel)})
-            per_vehicle.to_parquet(tmp / "per_vehicle.parquet", index=False)
+            # SUMO's working files carry temporary paths and dates: not an output
+            with tempfile.TemporaryDirectory(prefix="lcew-sumo-") as work:
+                result = run_closed_loop(scenario, sim, cl, warner, Path(work),
+                                         progress=cfg.progress, ssm_check=cfg.ssm_check)
+            summary = {**result.summary, "warning": cfg.warning,
+                       "accel_fit": dataclasses.asdict(accel), "decel_fit": dataclasses.asdict(decel)}
+            result.per_vehicle.to_parquet(tmp / "per_vehicle.parquet", index=False)
+            result.per_minute.to_csv(tmp / "per_minute.csv", index=False)
+            result.reactions.to_parquet(tmp / "reactions.parquet", index=False)
+            if result.ssm_check is not None:
+                write_json(tmp / "ssm_check.json", result.ssm_check)
+                summary["ssm_check"] = result.ssm_check
             write_json(tmp / "summary.json", summary)
         mlflow.log_metrics({k: float(v) for k, v in summary.items()
                             if isinstance(v, (int, float)) and not isinstance(v, bool)})
-        mlflow.log_dict({"accel": dataclasses.asdict(accel), "decel": dataclasses.asdict(decel)},
-                        "reaction_fits.json")
+        for row in result.per_minute.itertuples():
+            mlflow.log_metrics({"minute_mean_speed_mps": row.mean_speed_mps,
+                                "minute_density_veh_per_km_lane": row.density_veh_per_km_lane},
+                               step=int(row.minute))
+        mlflow.log_artifacts(str(out_dir))
     return summary
 
 

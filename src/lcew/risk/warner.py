@@ -60,6 +60,11 @@ class Warner:
         self._known = np.zeros((cfg.obs_frames, 0, 0), dtype=bool)
         self.last_roi: dict[int, np.ndarray] = {}          # ego -> member ids (ego first)
 
+    @property
+    def history_frames(self) -> int:
+        """Frames of history a full prediction uses (observation + MI look-back)."""
+        return self._keep
+
     # -- state ----------------------------------------------------------------------------
 
     def _validate(self, states: pd.DataFrame) -> pd.DataFrame:

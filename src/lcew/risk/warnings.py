@@ -71,14 +71,23 @@ def pairwise_collisions(paths: np.ndarray, length: np.ndarray, width: np.ndarray
     psi = heading_from_path(paths, psi0)                                   # (N, F)
     speed = np.linalg.norm(np.diff(paths, axis=1), axis=-1) / DT           # (N, F)
     centre = paths[:, 1:]                                                  # (N, F, 2)
-    i_rear = centre[i, :, 0] <= centre[j, :, 0]                            # (P, F)
-    rear = np.where(i_rear, i[:, None], j[:, None])
-    front = np.where(i_rear, j[:, None], i[:, None])
-    frames = np.arange(f1 - 1)[None, :]
-    c_rear, l_rear = extend_forward(centre[rear, frames], psi[rear, frames], length[rear],
-                                    speed[rear, frames], thw_buffer)
-    hit = obb_overlap(c_rear, psi[rear, frames], l_rear, width[rear],
-                      centre[front, frames], psi[front, frames], length[front], width[front])
+    # broad phase: a box (lengthened or not) lies within hypot(L/2 + v*THW, W/2) of its
+    # centre, so pairs farther apart than the sum of these radii cannot overlap; only the
+    # (pair, frame) entries left get the separating-axis test
+    radius = np.hypot(0.5 * length[:, None] + np.maximum(speed, 0.0) * thw_buffer,
+                      0.5 * width[:, None])                                # (N, F)
+    near = (np.linalg.norm(centre[i] - centre[j], axis=-1)
+            <= radius[i] + radius[j] + 1e-9)                                # (P, F)
+    hit = np.zeros(near.shape, dtype=bool)
+    p, k = np.nonzero(near)
+    if len(p):
+        a, b = i[p], j[p]
+        a_rear = centre[a, k, 0] <= centre[b, k, 0]
+        rear, front = np.where(a_rear, a, b), np.where(a_rear, b, a)
+        c_rear, l_rear = extend_forward(centre[rear, k], psi[rear, k], length[rear],
+                                        speed[rear, k], thw_buffer)
+        hit[p, k] = obb_overlap(c_rear, psi[rear, k], l_rear, width[rear],
+                                centre[front, k], psi[front, k], length[front], width[front])
     return np.stack([i, j], axis=1), hit
 
 

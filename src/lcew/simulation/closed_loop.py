@@ -1,22 +1,28 @@
 """Closed-loop evaluation of a warner in SUMO (paper §4): the recording's scenario with an
 evaluation seed, a share of equipped vehicles, warnings during their lane changes and the
-drivers' reactions.
+drivers' reactions (:mod:`lcew.simulation.reactions`).
 
 Pairing: whether a vehicle is equipped is drawn from (seed, vehicle id) alone, so the same seed
 equips the same vehicles under every warner, and penetration 0 never touches SUMO (identical
 to no warning). Reactions are drawn from (seed, vehicle id, warning count).
 
-Reactions (drawn uniformly, DESIGN.md §4): a speed adjustment — accelerate for a rear
-warning, decelerate for a front one, magnitude from truncated normals — or the shorter
-response time, i.e. the vType with W99 ``cc1`` = ``headway_warned`` (``setType``; cc1 cannot
-change at run time, STACK.md).
+A vehicle is in its lane-change process while its lateral speed exceeds
+``lc_v_lat_threshold`` and for ``lc_hold_s`` after; equipped vehicles in that process are the
+egos the warner is asked about, all of a step in one batched call.
+
+The warner is switched on just before the measured period (its history length earlier), not
+during the warm-up: every method then starts the measured 15 min from the same traffic state
+of a seed, which makes the paired comparison tighter, and the warm-up costs no warner time.
 """
 
 from __future__ import annotations
 
 import logging
+import time as wallclock
 import zlib
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -24,40 +30,15 @@ import pandas as pd
 from lcew.data.lane_changes import lane_crossings
 from lcew.errors import ConfigError
 from lcew.simulation.config import ScenarioConfig, SimConfig
-from lcew.simulation.metrics import per_vehicle_metrics, throughput
-from lcew.simulation.recorder import lane_from_median
+from lcew.simulation.metrics import (drac_cross_check, per_vehicle_metrics, ssm_follower_drac,
+                                     throughput)
+from lcew.simulation.reactions import (Reaction, TruncNormal, apply_reaction, draw_reaction,
+                                       end_speed_reaction)
+from lcew.simulation.recorder import lane_from_median, per_minute_traffic
 from lcew.simulation.runner import SumoRun
-from lcew.simulation.scenario import VTYPE_WARNED, build_scenario
+from lcew.simulation.scenario import build_scenario
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class TruncNormal:
-    mean: float
-    std: float
-    low: float
-    high: float
-
-    def draw(self, rng: np.random.Generator) -> float:
-        from scipy.stats import truncnorm
-
-        a, b = (self.low - self.mean) / self.std, (self.high - self.mean) / self.std
-        return float(truncnorm.rvs(a, b, loc=self.mean, scale=self.std, random_state=rng))
-
-
-def fit_truncnorm(values: np.ndarray, low: float, high: float) -> TruncNormal:
-    """Maximum-likelihood truncated normal on [low, high] (paper Fig. 13)."""
-    from scipy.stats import truncnorm
-
-    v = np.asarray(values, dtype=float)
-    v = v[(v >= low) & (v <= high)]
-    if len(v) < 10:
-        raise ConfigError("reaction", f"only {len(v)} accelerations in [{low}, {high}] to fit")
-    m, s = float(v.mean()), float(v.std() or 0.1)
-    a, b = (low - m) / s, (high - m) / s
-    _, _, loc, scale = truncnorm.fit(v, a, b, loc=m, scale=s, fa=a, fb=b)
-    return TruncNormal(float(loc), float(scale), low, high)
 
 
 @dataclass(frozen=True)
@@ -70,39 +51,77 @@ class ClosedLoopConfig:
     accel: TruncNormal = field(default_factory=lambda: TruncNormal(0.6, 0.4, 0.05, 2.0))
     decel: TruncNormal = field(default_factory=lambda: TruncNormal(0.8, 0.5, 0.05, 3.0))
     jerk_window_s: float = 1.0
+    exit_margin_m: float = 10.0          # states kept past the segment end: throughput crossings
+    ssm_drac_threshold: float = 0.5      # the SSM device logs conflicts above this (cross-check)
 
     def __post_init__(self) -> None:
         if self.measured_min <= 0:
-            raise ConfigError("simulate.measured_min", "must be > 0")
+            raise ConfigError("closed_loop.measured_min", "must be > 0")
         if not 0 <= self.speed_reaction_share <= 1:
-            raise ConfigError("simulate.speed_reaction_share", "must lie in [0, 1]")
+            raise ConfigError("closed_loop.speed_reaction_share", "must lie in [0, 1]")
+        if self.reaction_duration_s <= 0:
+            raise ConfigError("closed_loop.reaction_duration_s", "must be > 0")
+
+
+@dataclass
+class ClosedLoopResult:
+    """``summary`` (JSON-able), per LC vehicle metrics, congestion per measured minute, every
+    reaction, and the SSM cross-check when it was asked for."""
+
+    summary: dict
+    per_vehicle: pd.DataFrame
+    per_minute: pd.DataFrame
+    reactions: pd.DataFrame
+    ssm_check: dict | None = None
 
 
 def _draw(seed: int, vid: str, *salt: int) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(vid.encode()), *salt])
 
 
+def ssm_args(ssm_file: Path, threshold: float) -> list[str]:
+    """SUMO options that give every vehicle an SSM device logging DRAC (deterministic
+    equipment, so the run's dynamics stay those of the same seed without it)."""
+    return ["--device.ssm.probability", "1", "--device.ssm.deterministic", "true",
+            "--device.ssm.measures", "DRAC", "--device.ssm.thresholds", f"{threshold}",
+            "--device.ssm.trajectories", "false", "--device.ssm.file", str(ssm_file)]
+
+
 def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopConfig, warner,
-                    workdir, *, progress: bool = True) -> tuple[dict, pd.DataFrame]:
-    """One run; ``warner`` is a :class:`lcew.risk.warner.Warner` or None (no warning)."""
+                    workdir, *, progress: bool = True, ssm_check: bool = False,
+                    probe: Callable | None = None) -> ClosedLoopResult:
+    """One run; ``warner`` is a :class:`lcew.risk.warner.Warner` or None (no warning).
+
+    ``probe(traci, time)``, if given, is called after every step (diagnostics, tests).
+    """
     from tqdm import tqdm
 
     step = sim.step_length
     warm, measured = round(sim.warmup_min * 60 / step), round(cfg.measured_min * 60 / step)
     files = build_scenario(scenario, workdir, end_s=(warm + measured) * step)
+    ssm_file = Path(workdir) / "ssm.xml"
+    extra = ssm_args(ssm_file, cfg.ssm_drac_threshold) if ssm_check else None
     equipped: dict[str, bool] = {}
     lc_until: dict[str, float] = {}
     reacting_until: dict[str, float] = {}
+    speed_reacting: dict[str, float] = {}
     n_warn: dict[str, int] = {}
-    reactions = {"speed": 0, "response_time": 0}
+    reactions: list[Reaction] = []
     int_id: dict[str, int] = {}
     name_of: dict[int, str] = {}
     rows = []
-    with SumoRun(files, scenario, sim) as run:
+    wall = {"sumo_s": 0.0, "warner_s": 0.0}
+    x_keep = scenario.segment_length + cfg.exit_margin_m
+    warner_on = warm - (warner.history_frames if warner is not None else 0)
+    with SumoRun(files, scenario, sim, extra_args=extra) as run:
         traci = run.traci
         for k in tqdm(range(warm + measured), desc="closed loop", disable=not progress, mininterval=2):
+            t0 = wallclock.perf_counter()
             st = run.step()
+            wall["sumo_s"] += wallclock.perf_counter() - t0
             t = st.time
+            if probe is not None:
+                probe(traci, t)
             for vid in st.ids:
                 if vid not in equipped:
                     equipped[vid] = bool(sim.penetration > 0 and
@@ -114,13 +133,22 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
             for vid in ids[inside & (np.abs(v_d) > cfg.lc_v_lat_threshold)]:
                 lc_until[vid] = t + cfg.lc_hold_s
             if k >= warm:
-                rows.append(pd.DataFrame({"time": t, "vehicle": ids[inside], "x": st.x[inside],
-                                          "y": st.y[inside], "speed": st.speed[inside],
-                                          "accel": st.accel[inside], "length": st.length[inside],
-                                          "width": st.width[inside], "lane": lane[inside],
-                                          "equipped": [equipped[v] for v in ids[inside]]}))
-            if warner is None:
+                keep = (st.x >= 0) & (st.x <= x_keep)
+                rows.append(pd.DataFrame({"time": t, "vehicle": ids[keep], "x": st.x[keep],
+                                          "y": st.y[keep], "speed": st.speed[keep],
+                                          "accel": st.accel[keep], "length": st.length[keep],
+                                          "width": st.width[keep], "lane": lane[keep],
+                                          "inside": inside[keep],
+                                          "equipped": [equipped[v] for v in ids[keep]]}))
+            if warner is None or k < warner_on:
                 continue
+            t0 = wallclock.perf_counter()
+            present = set(st.ids)
+            for vid, until in list(speed_reacting.items()):
+                if until < t:
+                    del speed_reacting[vid]
+                    if vid in present:
+                        end_speed_reaction(traci, vid)
             on_road = inside & (lane >= 0)
             states = pd.DataFrame({
                 "track_id": 0, "s": st.x[on_road], "d": st.y[on_road],
@@ -134,30 +162,39 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
                     name_of[int_id[vid]] = vid
             states["track_id"] = [int_id[v] for v in ids[on_road]]
             egos = [int_id[v] for v in ids[on_road] if equipped[v] and lc_until.get(v, -1) >= t]
-            out = warner.step(states, egos)
-            for ego, w in out.items():
+            for ego, w in warner.step(states, egos).items():
                 vid = name_of[ego]
                 if not w.warn or reacting_until.get(vid, -1) >= t:
                     continue
                 n_warn[vid] = n_warn.get(vid, 0) + 1
-                rng = _draw(sim.seed, vid, n_warn[vid])
-                if rng.random() < cfg.speed_reaction_share:
-                    a = cfg.accel.draw(rng) if w.location == "rear" else -cfg.decel.draw(rng)
-                    traci.vehicle.setSpeedMode(vid, 30)      # keep the accel limits (STACK.md)
-                    traci.vehicle.setAcceleration(vid, a, cfg.reaction_duration_s)
-                    reactions["speed"] += 1
-                else:
-                    traci.vehicle.setType(vid, VTYPE_WARNED)
-                    reactions["response_time"] += 1
+                kind, accel = draw_reaction(_draw(sim.seed, vid, n_warn[vid]), w.location,
+                                            cfg.speed_reaction_share, cfg.accel, cfg.decel)
+                apply_reaction(traci, vid, kind, accel, cfg.reaction_duration_s)
+                reactions.append(Reaction(t, vid, w.location, kind, accel))
                 reacting_until[vid] = t + cfg.reaction_duration_s
+                if kind == "speed":
+                    speed_reacting[vid] = t + cfg.reaction_duration_s
+            wall["warner_s"] += wallclock.perf_counter() - t0
         counters = run.counters.as_dict()
     states = pd.concat(rows, ignore_index=True)
-    return summarize_run(states, counters, scenario, sim, cfg, n_warn, reactions, warm * step)
+    reaction_table = pd.DataFrame([r.__dict__ for r in reactions],
+                                  columns=["time", "vehicle", "location", "kind", "accel"])
+    result = summarize_run(states, counters, scenario, sim, cfg, n_warn, reaction_table, warm * step)
+    result.summary.update({f"wall_{k}": round(v, 2) for k, v in wall.items()})
+    if ssm_check:
+        result.ssm_check = drac_cross_check(result.per_vehicle,
+                                            ssm_follower_drac(ssm_file, t_start=warm * step),
+                                            cfg.ssm_drac_threshold)
+    return result
 
 
 def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig, sim: SimConfig,
-                  cfg: ClosedLoopConfig, n_warn: dict, reactions: dict, t_start: float):
-    states = states.sort_values(["vehicle", "time"], ignore_index=True)
+                  cfg: ClosedLoopConfig, n_warn: dict, reactions: pd.DataFrame,
+                  t_start: float) -> ClosedLoopResult:
+    """Metrics of one run from its measured states (``inside``: within the analysis segment)."""
+    t_end = t_start + cfg.measured_min * 60
+    flow = throughput(states, scenario.segment_length, t_start, t_end)
+    states = states[states["inside"]].sort_values(["vehicle", "time"], ignore_index=True)
     key = pd.factorize(states["vehicle"])[0]
     cross = lane_crossings(key, states["lane"].to_numpy(), round(1.0 / sim.step_length))
     lc_vehicles = np.unique(states["vehicle"].to_numpy()[cross["row"].to_numpy()])
@@ -165,19 +202,29 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
     eq = states.groupby("vehicle")["equipped"].first()
     per_vehicle["equipped"] = per_vehicle["vehicle"].map(eq)
     per_vehicle["warnings"] = per_vehicle["vehicle"].map(n_warn).fillna(0).astype(int)
-    t_end = t_start + cfg.measured_min * 60
+    per_minute = per_minute_traffic(
+        states.assign(track_id=key, frame_id=np.round((states["time"] - t_start) / sim.step_length)
+                      .astype(int)), scenario)
     n_vehicles = states["vehicle"].nunique()
     summary = {
-        "throughput": throughput(states, scenario.segment_length, t_start, t_end),
+        "throughput": flow,
         "vehicles": int(n_vehicles), "lc_vehicles": int(len(lc_vehicles)),
+        "equipped_share": float(eq.mean()) if len(eq) else 0.0,
+        # the paper's penetration: equipped LC vehicles among all vehicles
         "equipped_lc_share": float(per_vehicle["equipped"].sum() / max(n_vehicles, 1)),
-        "warnings": int(sum(n_warn.values())), "reactions_speed": reactions["speed"],
-        "reactions_response_time": reactions["response_time"],
+        "warnings": int(sum(n_warn.values())),
+        "warned_vehicles": int(len(n_warn)),
+        "reactions_speed": int((reactions["kind"] == "speed").sum()),
+        "reactions_response_time": int((reactions["kind"] == "response_time").sum()),
         "max_drac_mean": float(per_vehicle["max_drac"].mean()),
         "max_drac_share_above_2_4": float((per_vehicle["max_drac"] > 2.4).mean()),
         "max_drac_share_above_3": float((per_vehicle["max_drac"] > 3.0).mean()),
+        "box_overlap_vehicles": int((per_vehicle["box_overlap_steps"] > 0).sum()),
         "max_jerk_mean": float(per_vehicle["max_jerk"].mean()),
         "max_decel_mean": float(per_vehicle["max_decel"].mean()),
+        "mean_speed_merge_area_mps": float(per_minute["mean_speed_mps"].mean()),
+        "max_minute_speed_merge_area_mps": float(per_minute["mean_speed_mps"].max()),
+        "mean_density_merge_area_veh_per_km_lane": float(per_minute["density_veh_per_km_lane"].mean()),
         **counters, "seed": sim.seed, "penetration": sim.penetration,
     }
-    return summary, per_vehicle
+    return ClosedLoopResult(summary, per_vehicle, per_minute, reactions)

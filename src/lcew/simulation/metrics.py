@@ -5,8 +5,11 @@ States are a long table ``time, vehicle, x, y, speed, accel, length, width`` at 
 
 * DRAC (Fu & Sayed 2021): ``(v_f - v_l)^2 / (2 gap)`` with a bumper-to-bumper gap, for a
   follower faster than its leader. The leader is the *nearest vehicle ahead that overlaps the
-  follower laterally* (SUMO's own leader counts side-by-side sublane cars 0.2 m apart and
-  gives a huge, meaningless tail; STACK.md).
+  follower laterally* and is ahead by a positive bumper-to-bumper gap (SUMO's own leader
+  counts side-by-side sublane cars 0.2 m apart and gives a huge, meaningless tail; STACK.md).
+  A laterally overlapping car whose box already overlaps the follower's (gap <= 0, which
+  SUMO's sublane model allows without reporting a collision) is no leader: DRAC is undefined
+  there. Such vehicle-steps are flagged ``box_overlap`` and counted, not hidden.
 * jerk: the change of acceleration over a fixed window (default 1 s) divided by the window,
   so that it does not scale with 1 / step length.
 * deceleration: the most negative acceleration.
@@ -24,7 +27,7 @@ from lcew.risk.obb import drac
 def leader_drac(states: pd.DataFrame) -> pd.DataFrame:
     """DRAC of every vehicle-step against its laterally overlapping leader (0 without one).
 
-    Returns ``time, vehicle, leader, gap, drac``.
+    Returns ``time, vehicle, leader, gap, drac, box_overlap``.
     """
     out = []
     for t, g in states.groupby("time", sort=True):
@@ -37,13 +40,16 @@ def leader_drac(states: pd.DataFrame) -> pd.DataFrame:
         ahead = x[None, :] > x[:, None]                                    # j ahead of i
         overlap = np.abs(y[None, :] - y[:, None]) < (half_w[None, :] + half_w[:, None])
         gap = x[None, :] - x[:, None] - half_l[None, :] - half_l[:, None]
-        cand = np.where(ahead & overlap, gap, np.inf)
+        beside = ahead & overlap
+        boxed = (beside & (gap <= 0)).any(axis=1)
+        cand = np.where(beside & (gap > 0), gap, np.inf)
         lead = np.argmin(cand, axis=1)
         has = np.isfinite(cand[np.arange(len(x)), lead])
         g_min = np.where(has, cand[np.arange(len(x)), lead], np.nan)
         d = np.where(has, drac(np.where(has, g_min, 1.0), v, np.where(has, v[lead], v)), 0.0)
         out.append(pd.DataFrame({"time": t, "vehicle": ids,
-                                 "leader": np.where(has, ids[lead], None), "gap": g_min, "drac": d}))
+                                 "leader": np.where(has, ids[lead], None), "gap": g_min, "drac": d,
+                                 "box_overlap": boxed}))
     return pd.concat(out, ignore_index=True)
 
 
@@ -63,12 +69,14 @@ def windowed_jerk(states: pd.DataFrame, step_s: float, window_s: float = 1.0) ->
 
 def per_vehicle_metrics(states: pd.DataFrame, vehicles: np.ndarray, step_s: float,
                         jerk_window_s: float = 1.0) -> pd.DataFrame:
-    """Max DRAC, max jerk, max deceleration of ``vehicles`` (e.g. the LC vehicles)."""
+    """Max DRAC, max jerk, max deceleration of ``vehicles`` (e.g. the LC vehicles), and their
+    steps in box overlap with a car ahead (where DRAC is undefined)."""
     sub = states[states["vehicle"].isin(vehicles)]
     d = leader_drac(states)
     d = d[d["vehicle"].isin(vehicles)]
     out = pd.DataFrame({
         "max_drac": d.groupby("vehicle")["drac"].max(),
+        "box_overlap_steps": d.groupby("vehicle")["box_overlap"].sum().astype(int),
         "max_jerk": windowed_jerk(sub, step_s, jerk_window_s),
         "max_decel": (-sub.groupby("vehicle")["accel"].min()).clip(lower=0.0),
     })
@@ -85,3 +93,48 @@ def throughput(states: pd.DataFrame, x_end: float, t_start: float, t_end: float)
     cross = np.zeros(len(x), dtype=bool)
     cross[1:] = (veh[1:] == veh[:-1]) & (x[:-1] < x_end) & (x[1:] >= x_end)
     return int(np.unique(veh[cross & (t >= t_start) & (t < t_end)]).size)
+
+
+# -- cross-check against SUMO's SSM device ---------------------------------------------------
+
+#: SSM encounter type of a conflict in which the ego follows the foe (SUMO's
+#: ENCOUNTER_TYPE_FOLLOWING_FOLLOWER); the device logs each conflict once per vehicle.
+SSM_EGO_FOLLOWS = 2
+
+
+def ssm_follower_drac(ssm_file, t_start: float = 0.0) -> pd.Series:
+    """Per vehicle the largest DRAC SUMO's SSM device logged with that vehicle as follower,
+    at ``time >= t_start``."""
+    import xml.etree.ElementTree as ET
+
+    best: dict[str, float] = {}
+    for _, el in ET.iterparse(ssm_file, events=("end",)):
+        if el.tag != "conflict":
+            continue
+        m = el.find("maxDRAC")
+        if m is not None and m.get("value") not in (None, "NA") and m.get("type") not in (None, "NA") \
+                and int(float(m.get("type"))) == SSM_EGO_FOLLOWS and float(m.get("time")) >= t_start:
+            ego, v = el.get("ego"), float(m.get("value"))
+            best[ego] = max(best.get(ego, 0.0), v)
+        el.clear()
+    return pd.Series(best, name="ssm_max_drac", dtype=float)
+
+
+def drac_cross_check(per_vehicle: pd.DataFrame, ssm: pd.Series, threshold: float) -> dict:
+    """Agreement of our per-vehicle max DRAC with the SSM device's, over the vehicles of
+    ``per_vehicle``. SSM logs a conflict only above its DRAC threshold, so vehicles are
+    compared as flagged (above ``threshold``) or not, and by value where both flag them."""
+    from scipy.stats import spearmanr
+
+    ours = per_vehicle.set_index("vehicle")["max_drac"]
+    theirs = ssm.reindex(ours.index).fillna(0.0)
+    a, b = ours > threshold, theirs > threshold
+    both = a & b
+    out = {"vehicles": int(len(ours)), "threshold": float(threshold),
+           "ours_above": int(a.sum()), "ssm_above": int(b.sum()), "both_above": int(both.sum()),
+           "agreement": float((a == b).mean()) if len(ours) else float("nan")}
+    if both.sum() >= 3:
+        rho = spearmanr(ours[both], theirs[both]).statistic
+        out.update({"spearman_both": float(rho),
+                    "median_ratio_both": float(np.median(ours[both] / theirs[both]))})
+    return out

@@ -3,6 +3,10 @@
 Throughput per method and penetration (mean over seeds) and the improvement of LCEW over no
 warning and over TTC as the mean of *paired* differences (same seed = same demand and
 insertions) with a 95 % t interval; DRAC tail shares, collisions and teleports per method.
+
+``none`` warns nobody, so its penetration does not matter: a ``none`` cell at the same
+penetration is used when there is one, else the cell at penetration 0 pairs with every
+penetration.
 """
 
 from __future__ import annotations
@@ -37,9 +41,20 @@ def _mean_ci(x: np.ndarray) -> tuple[float, float]:
     return float(x.mean()), float(stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
 
 
+def _with_baseline(cells: pd.DataFrame) -> pd.DataFrame:
+    """Cells per warned penetration, the ``none`` cells at penetration 0 copied into every
+    penetration that has no ``none`` cell of its own."""
+    warned = sorted(set(cells.loc[cells["warning"] != "none", "penetration"]))
+    base = cells[(cells["warning"] == "none") & (cells["penetration"] == 0)]
+    extra = [base.assign(penetration=p) for p in warned
+             if not ((cells["warning"] == "none") & (cells["penetration"] == p)).any()]
+    out = pd.concat([cells[cells["penetration"] > 0], *extra], ignore_index=True)
+    return out if len(out) else cells
+
+
 def table3(cells: pd.DataFrame) -> pd.DataFrame:
     rows = []
-    for pen, g in cells.groupby("penetration"):
+    for pen, g in _with_baseline(cells).groupby("penetration"):
         by = g.pivot_table(index="seed", columns="warning", values="throughput")
         row = {"penetration": pen, "seeds": int(len(by))}
         for m in METHODS:
@@ -51,8 +66,22 @@ def table3(cells: pd.DataFrame) -> pd.DataFrame:
                 rel = _mean_ci((paired / by[other].loc[paired.index] * 100).to_numpy())
                 row.update({f"lcew_minus_{other}": mean, f"lcew_minus_{other}_ci95": ci,
                             f"lcew_vs_{other}_pct": rel[0], f"lcew_vs_{other}_pct_ci95": rel[1]})
-        row["equipped_lc_share"] = float(g["equipped_lc_share"].mean())
+        warned = g[g["warning"] != "none"]
+        row["equipped_lc_share"] = float(warned["equipped_lc_share"].mean()) if len(warned) else np.nan
         rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def paired_safety(vehicles_or_cells: pd.DataFrame, column: str) -> pd.DataFrame:
+    """Paired differences (LCEW - other) of a per-cell measure over seeds, per penetration."""
+    rows = []
+    for pen, g in _with_baseline(vehicles_or_cells).groupby("penetration"):
+        by = g.pivot_table(index="seed", columns="warning", values=column)
+        for other in ("none", "ttc"):
+            if "lcew" in by and other in by:
+                mean, ci = _mean_ci((by["lcew"] - by[other]).dropna().to_numpy())
+                rows.append({"penetration": pen, "measure": column, "versus": other,
+                             "lcew_minus_other": mean, "ci95": ci})
     return pd.DataFrame(rows)
 
 
@@ -62,27 +91,59 @@ def safety_table(cells: pd.DataFrame, vehicles: pd.DataFrame) -> pd.DataFrame:
                                         drac_above_3=("max_drac", lambda x: float((x > 3.0).mean())),
                                         max_jerk_median=("max_jerk", "median"),
                                         max_decel_median=("max_decel", "median"))
-    c = cells.groupby("warning")[["collisions", "teleports", "emergency_brakes", "warnings"]].sum()
+    c = cells.groupby("warning").agg(
+        cells=("collisions", "size"), collisions=("collisions", "sum"), teleports=("teleports", "sum"),
+        emergency_brakes=("emergency_brakes", "sum"), warnings=("warnings", "sum"))
+    if "wall_sumo_s" in cells:
+        wall = cells["wall_sumo_s"] + cells["wall_warner_s"]
+        c = c.join(cells.assign(wall=wall, ratio=wall / cells["wall_sumo_s"]).groupby("warning")
+                   .agg(wall_s_mean=("wall", "mean"), wall_over_sumo=("ratio", "mean")))
     return v.join(c).reset_index()
 
 
-def distribution_figure(vehicles: pd.DataFrame):
+def ssm_section(ssm_dir: Path, cells: pd.DataFrame) -> dict | None:
+    """The SSM cross-check run (a no-warning cell rerun with SUMO's SSM device), with whether
+    it reproduced the plain no-warning cell of its seed (the device is passive)."""
+    f = Path(ssm_dir) / "summary.json"
+    if not f.exists():
+        return None
+    s = json.loads(f.read_text())
+    out = dict(s["ssm_check"])
+    plain = cells[(cells["warning"] == "none") & (cells["seed"] == s["seed"])]
+    if len(plain):
+        out["same_throughput_as_plain_run"] = bool(plain["throughput"].iloc[0] == s["throughput"])
+    out.update({"seed": s["seed"], "wall_s": s.get("wall_sumo_s", float("nan"))})
+    return out
+
+
+def distribution_figures(vehicles: pd.DataFrame) -> dict:
+    """Fig. 14 (max DRAC) and Fig. 15 (max deceleration, max jerk) per method, over all cells."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    for ax, col, label in zip(axes, ("max_drac", "max_decel", "max_jerk"),
-                              ("max DRAC [m/s²] (Fig. 14)", "max deceleration [m/s²] (Fig. 15a)",
-                               "max jerk [m/s³] (Fig. 15b)")):
-        hi = np.nanpercentile(vehicles[col], 99) or 1.0
+    def panel(ax, col, label):
+        hi = float(np.nanpercentile(vehicles[col], 99.5)) or 1.0
         bins = np.linspace(0, hi, 30)
-        for m in METHODS:
+        for m in ("none", "ttc", "lcew"):
             x = vehicles.loc[vehicles["warning"] == m, col].dropna()
             if len(x):
-                ax.hist(x.clip(upper=hi), bins=bins, histtype="step", density=True, lw=1.5, label=m)
+                ax.hist(x.clip(upper=hi), bins=bins, histtype="step", density=True, lw=1.5,
+                        label=f"{m} (n={len(x)})")
         ax.set_xlabel(label)
+        ax.set_ylabel("density")
         ax.legend()
-    fig.tight_layout()
-    return fig
+
+    fig14, ax = plt.subplots(figsize=(6, 4))
+    panel(ax, "max_drac", "max DRAC per LC vehicle [m/s²]")
+    for thr in (2.4, 3.0):
+        ax.axvline(thr, color="grey", ls=":", lw=1)
+    ax.set_title("Fig. 14: max DRAC")
+    fig14.tight_layout()
+    fig15, axes = plt.subplots(1, 2, figsize=(11, 4))
+    panel(axes[0], "max_decel", "max deceleration per LC vehicle [m/s²]")
+    panel(axes[1], "max_jerk", "max jerk per LC vehicle [m/s³]")
+    fig15.suptitle("Fig. 15: max deceleration and max jerk")
+    fig15.tight_layout()
+    return {"fig14_max_drac.png": fig14, "fig15_decel_jerk.png": fig15}
