@@ -80,7 +80,7 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path)
     assert set(reactions["location"]) == {"front", "rear"}
     # one reaction per reaction_duration_s at most, while the warning goes on every step
     assert reactions.groupby("vehicle")["time"].diff().dropna().min() > CL.reaction_duration_s
-    checked = {"brake": 0, "type": 0}
+    checked = {"brake": 0, "accel": 0, "type": 0}
     for rx in reactions.itertuples():
         before, after = seen[round(rx.time, 1), rx.vehicle], seen.get((round(rx.time + 0.1, 1), rx.vehicle))
         if after is None:
@@ -89,14 +89,24 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path)
             assert after[2] == VTYPE_WARNED
             checked["type"] += 1
         elif rx.location == "front":
-            assert rx.accel < 0                     # decelerate for a front warning
-            if before[1] > -rx.accel * 0.1 + 0.5:   # not braking to a standstill
-                assert after[0] == pytest.approx(rx.accel, abs=1e-6)
-                checked["brake"] += 1
+            assert rx.accel == rx.accel_drawn < 0   # decelerate for a front warning
+            assert after[0] <= rx.accel + 1e-6      # at least that hard (W99 may brake harder)
+            checked["brake"] += after[0] == pytest.approx(rx.accel, abs=1e-6)
         else:
-            assert rx.accel > 0                     # accelerate for a rear warning
-            assert after[0] > before[0] or after[0] > 0
-    assert checked["brake"] > 5 and checked["type"] > 5
+            assert 0 <= rx.accel <= rx.accel_drawn  # accelerate for a rear warning, into room
+            if rx.accel > 0:
+                assert after[0] == pytest.approx(rx.accel, abs=1e-6)
+                checked["accel"] += 1
+    assert min(checked.values()) > 3, checked
+
+
+def test_an_acceleration_is_capped_by_the_room_ahead():
+    from lcew.simulation.reactions import leader_capped_accel
+
+    # 20 m gap, both at 5 m/s, 1 s at a, headway 1.3 s: a <= (20 - 6.5) / 1.8 = 7.5
+    assert leader_capped_accel(1.0, 5.0, 5.0, 20.0, 1.0, 1.3) == 1.0
+    assert leader_capped_accel(1.0, 5.0, 5.0, 8.0, 1.0, 1.3) == pytest.approx(1.5 / 1.8)
+    assert leader_capped_accel(1.0, 5.0, 3.0, 4.0, 1.0, 1.3) == 0.0     # closing, no room
 
 
 def test_ssm_device_is_passive_and_agrees_with_our_drac(baseline, tmp_path):
@@ -196,3 +206,31 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
         "table3.csv", "table3.md"]
     metrics = json.loads((tmp_path / "m.json").read_text())
     assert metrics["p0.15/lcew_minus_none"] == 12.0 and "p0.15/lcew_minus_none_ci95" not in metrics
+
+
+def test_hydra_multirun_runs_cells_in_parallel_processes(extracted, mlflow_store, tmp_path):
+    """`python -m lcew.simulate --multirun hydra/launcher=joblib warning=none,ttc`: one libsumo
+    per job process, each cell its own outputs and MLflow run."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import mlflow
+
+    folder, _ = extracted
+    root = Path(__file__).resolve().parents[1]
+    cmd = [sys.executable, "-m", "lcew.simulate", "--multirun", "hydra/launcher=joblib",
+           "hydra.launcher.n_jobs=2", "warning=none,ttc", "penetration=0.5", "seed=4",
+           "sim.warmup_min=0.5", "closed_loop.measured_min=0.5",
+           f"extracted_dir={folder / 'extracted'}", f"tracking.store_dir={mlflow_store}",
+           "tracking.experiment_prefix=test-multirun", f"out_dir={tmp_path}/cells/${{warning}}",
+           f"hydra.sweep.dir={tmp_path}/multirun", "progress=false"]
+    done = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summaries = {w: json.loads((tmp_path / "cells" / w / "summary.json").read_text())
+                 for w in ("none", "ttc")}
+    assert summaries["none"]["warnings"] == 0 and summaries["ttc"]["warnings"] > 0
+    runs = mlflow.search_runs(experiment_names=["test-multirun/simulate"], output_format="list")
+    assert sorted(r.data.tags["warning"] for r in runs) == ["none", "ttc"]
+    assert {r.info.status for r in runs} == {"FINISHED"}

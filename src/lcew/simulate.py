@@ -8,7 +8,8 @@ Writes to ``<out_dir>/`` (all logged to MLflow):
   max_decel, equipped, warnings``;
 * ``per_minute.csv``: per measured minute ``minute, mean_speed_mps, density_veh_per_km,
   density_veh_per_km_lane, outflow_veh_per_h`` in the merge area (is it congested throughout?);
-* ``reactions.parquet``: ``time, vehicle, location, kind, accel`` of every reaction;
+* ``reactions.parquet``: ``time, vehicle, location, kind, accel_drawn, accel`` (commanded)
+  of every reaction;
 * ``ssm_check.json`` with ``ssm_check=true``: our DRAC against SUMO's SSM device on this run.
 """
 

@@ -169,16 +169,17 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
                 n_warn[vid] = n_warn.get(vid, 0) + 1
                 kind, accel = draw_reaction(_draw(sim.seed, vid, n_warn[vid]), w.location,
                                             cfg.speed_reaction_share, cfg.accel, cfg.decel)
-                apply_reaction(traci, vid, kind, accel, cfg.reaction_duration_s)
-                reactions.append(Reaction(t, vid, w.location, kind, accel))
+                applied = apply_reaction(traci, vid, kind, accel, cfg.reaction_duration_s,
+                                         scenario.drivers.headway_warned)
+                reactions.append(Reaction(t, vid, w.location, kind, accel, applied))
                 reacting_until[vid] = t + cfg.reaction_duration_s
-                if kind == "speed":
+                if kind == "speed" and applied > 0:   # only accelerations leave the safe speed
                     speed_reacting[vid] = t + cfg.reaction_duration_s
             wall["warner_s"] += wallclock.perf_counter() - t0
         counters = run.counters.as_dict()
     states = pd.concat(rows, ignore_index=True)
     reaction_table = pd.DataFrame([r.__dict__ for r in reactions],
-                                  columns=["time", "vehicle", "location", "kind", "accel"])
+                                  columns=list(Reaction.__dataclass_fields__))
     result = summarize_run(states, counters, scenario, sim, cfg, n_warn, reaction_table, warm * step)
     result.summary.update({f"wall_{k}": round(v, 2) for k, v in wall.items()})
     if ssm_check:
@@ -216,6 +217,8 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
         "warned_vehicles": int(len(n_warn)),
         "reactions_speed": int((reactions["kind"] == "speed").sum()),
         "reactions_response_time": int((reactions["kind"] == "response_time").sum()),
+        # rear warnings whose acceleration found no room ahead (capped to 0, nothing commanded)
+        "reactions_accel_no_room": int(((reactions["accel_drawn"] > 0) & (reactions["accel"] <= 0)).sum()),
         "max_drac_mean": float(per_vehicle["max_drac"].mean()),
         "max_drac_share_above_2_4": float((per_vehicle["max_drac"] > 2.4).mean()),
         "max_drac_share_above_3": float((per_vehicle["max_drac"] > 3.0).mean()),

@@ -4,7 +4,12 @@ One of two reactions, drawn uniformly:
 
 * a speed adjustment — accelerate for a rear warning, decelerate for a front one — whose
   magnitude comes from a truncated normal fitted to the recorded accelerations of vehicles in
-  their lane changes, held for ``duration_s``;
+  their lane changes, held for ``duration_s``. A driver brakes at least that hard (harder if
+  car following must: SUMO's safe speed stays on), and accelerates only into the room ahead:
+  the drawn acceleration is capped so that after ``duration_s`` the gap to the leader still
+  holds the warned headway (:func:`leader_capped_accel`). Overriding the safe speed for
+  either let a mild brake replace a needed hard one, and an acceleration run into the leader:
+  collisions that came from the reaction model, not from the warnings;
 * the shorter response time: the vType whose W99 ``cc1`` is ``headway_warned`` (1.3 s instead
   of 1.7 s), switched with ``setType`` since cc1 cannot change at run time (STACK.md). The
   driver keeps it for the rest of the trip: the paper gives equipped, warned drivers 1.3 s.
@@ -21,9 +26,9 @@ import pandas as pd
 from lcew.errors import ConfigError
 from lcew.simulation.scenario import VTYPE_WARNED
 
-#: SUMO speed modes: while a speed reaction lasts, the acceleration limits stay but the car-
-#: following safe speed does not bound the command (else W99 caps an acceleration, STACK.md);
-#: afterwards the default (all checks) comes back.
+#: SUMO speed modes: while an acceleration reaction lasts, the acceleration limits stay but
+#: W99's speed does not bound the command (else W99 caps any acceleration, STACK.md; the leader
+#: cap takes the safe speed's place); afterwards the default (all checks) comes back.
 SPEED_MODE_REACTING = 30
 SPEED_MODE_DEFAULT = 31
 
@@ -78,13 +83,15 @@ def fit_reactions(extracted_dir: Path, high_accel: float = 3.0, high_decel: floa
 
 @dataclass(frozen=True)
 class Reaction:
-    """What a warned driver did: ``kind`` speed | response_time; ``accel`` the commanded
-    acceleration of a speed adjustment (m/s^2, negative = braking)."""
+    """What a warned driver did: ``kind`` speed | response_time; ``accel_drawn`` the drawn
+    acceleration of a speed adjustment (m/s^2, negative = braking), ``accel`` the one commanded
+    (an acceleration after the leader cap; 0: no room, nothing commanded)."""
 
     time: float
     vehicle: str
     location: str
     kind: str
+    accel_drawn: float = float("nan")
     accel: float = float("nan")
 
 
@@ -96,15 +103,38 @@ def draw_reaction(rng: np.random.Generator, location: str, speed_share: float,
     return "response_time", float("nan")
 
 
-def apply_reaction(traci, vid: str, kind: str, accel: float, duration_s: float) -> None:
-    """Carry a drawn reaction out in SUMO (takes effect at the next step)."""
-    if kind == "speed":
+def leader_capped_accel(accel: float, speed: float, leader_speed: float, gap: float,
+                        duration_s: float, headway_s: float) -> float:
+    """The largest acceleration <= ``accel`` after which, ``duration_s`` later and with the
+    leader at constant speed, the gap still holds ``headway_s`` at the new speed:
+    ``gap + (v_l - v) d - v d - a d^2 / 2 >= (v + a d) headway``, i.e.
+    ``a <= (gap + (v_l - v) d - v headway) / (d^2 / 2 + d headway)``; at least 0."""
+    d = duration_s
+    cap = (gap + (leader_speed - speed) * d - speed * headway_s) / (0.5 * d * d + d * headway_s)
+    return float(max(0.0, min(accel, cap)))
+
+
+def apply_reaction(traci, vid: str, kind: str, accel: float, duration_s: float,
+                   headway_s: float, look_ahead_m: float = 100.0) -> float:
+    """Carry a drawn reaction out in SUMO (from the next step); returns the commanded
+    acceleration of a speed reaction (NaN for the response-time one)."""
+    if kind == "response_time":
+        traci.vehicle.setType(vid, VTYPE_WARNED)
+        return float("nan")
+    if kind != "speed":
+        raise ConfigError("reaction", f"unknown reaction {kind!r}")
+    if accel < 0:                      # braking: the safe speed stays on (W99 may brake harder)
+        traci.vehicle.setAcceleration(vid, accel, duration_s)
+        return accel
+    leader = traci.vehicle.getLeader(vid, look_ahead_m)
+    if leader and leader[0]:
+        accel = leader_capped_accel(accel, traci.vehicle.getSpeed(vid),
+                                    traci.vehicle.getSpeed(leader[0]), leader[1], duration_s,
+                                    headway_s)
+    if accel > 0:
         traci.vehicle.setSpeedMode(vid, SPEED_MODE_REACTING)
         traci.vehicle.setAcceleration(vid, accel, duration_s)
-    elif kind == "response_time":
-        traci.vehicle.setType(vid, VTYPE_WARNED)
-    else:
-        raise ConfigError("reaction", f"unknown reaction {kind!r}")
+    return accel
 
 
 def end_speed_reaction(traci, vid: str) -> None:

@@ -94,6 +94,11 @@ def safety_table(cells: pd.DataFrame, vehicles: pd.DataFrame) -> pd.DataFrame:
     c = cells.groupby("warning").agg(
         cells=("collisions", "size"), collisions=("collisions", "sum"), teleports=("teleports", "sum"),
         emergency_brakes=("emergency_brakes", "sum"), warnings=("warnings", "sum"))
+    if "mean_speed_merge_area_mps" in cells:        # congested throughout the measured 15 min?
+        c = c.join(cells.groupby("warning").agg(
+            merge_speed_mps=("mean_speed_merge_area_mps", "mean"),
+            max_minute_speed_mps=("max_minute_speed_merge_area_mps", "max"),
+            density_veh_per_km_lane=("mean_density_merge_area_veh_per_km_lane", "mean")))
     if "wall_sumo_s" in cells:
         wall = cells["wall_sumo_s"] + cells["wall_warner_s"]
         c = c.join(cells.assign(wall=wall, ratio=wall / cells["wall_sumo_s"]).groupby("warning")
