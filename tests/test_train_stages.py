@@ -180,3 +180,34 @@ def test_tune_rebuilds_adjacency_for_upstream_parameters(adjacency, extracted, m
     from lcew.kernels.precompute import load
     assert not np.array_equal(np.concatenate([a.ravel() for a in load(built[0]).values["mi"]]),
                               np.concatenate([a.ravel() for a in load(adj_file).values["mi"]]))
+
+
+def test_a_stage_stopped_with_sigterm_is_failed_and_leaves_no_partial_output(mlflow_store, tmp_path):
+    """DVC and schedulers stop a stage with SIGTERM: the run must not stay RUNNING, and the
+    atomic output's temporary directory must go."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import mlflow
+
+    script = f"""
+import time
+from pathlib import Path
+from lcew.io import atomic_dir
+from lcew.tracking import stage_run
+with stage_run({str(mlflow_store)!r}, "test-sigterm/stage", stage="stage", params={{}}):
+    with atomic_dir(Path({str(tmp_path / 'out')!r})) as tmp:
+        (tmp / "half.txt").write_text("half")
+        print("ready", flush=True)
+        time.sleep(60)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    proc.send_signal(signal.SIGTERM)
+    t0 = time.monotonic()
+    assert proc.wait(timeout=30) == 128 + signal.SIGTERM and time.monotonic() - t0 < 20
+    assert list(tmp_path.iterdir()) == []                    # neither out/ nor .out.tmp-*
+    runs = mlflow.search_runs(experiment_names=["test-sigterm/stage"], output_format="list")
+    assert [r.info.status for r in runs] == ["FAILED"]

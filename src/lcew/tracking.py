@@ -3,7 +3,9 @@
 MLflow >= 3.13 refuses the plain ``./mlruns`` file store, so every stage goes through
 :func:`stage_run`, which points MLflow at the sqlite store, creates the experiment with an
 explicit artifact location, and logs the resolved config, tags and status. A crashed stage
-ends its run as FAILED (MLflow's context manager does that on an exception).
+ends its run as FAILED (MLflow's context manager does that on an exception); so does a stage
+stopped with SIGTERM (DVC, schedulers, ``kill``), which inside :func:`stage_run` unwinds as an
+exception instead of killing Python on the spot.
 """
 
 from __future__ import annotations
@@ -12,7 +14,9 @@ import contextlib
 import hashlib
 import logging
 import os
+import signal
 import subprocess
+import threading
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -91,6 +95,25 @@ def hash_paths(*paths: str | os.PathLike) -> str:
 
 
 @contextlib.contextmanager
+def sigterm_unwinds() -> Iterator[None]:
+    """Within the block, SIGTERM raises ``SystemExit(143)``: context managers then run — the
+    MLflow run ends FAILED, an atomic output's temporary directory is removed — where the
+    default action would leave a RUNNING run and a stray temporary directory behind."""
+    if threading.current_thread() is not threading.main_thread():
+        yield                                  # signal handlers live in the main thread only
+        return
+
+    def stop(signum, frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
 def stage_run(store_dir: str | os.PathLike, experiment: str, *, stage: str,
               params: Mapping[str, Any], run_name: str | None = None,
               tags: Mapping[str, str] | None = None) -> Iterator[Any]:
@@ -100,8 +123,8 @@ def stage_run(store_dir: str | os.PathLike, experiment: str, *, stage: str,
     experiment_id = ensure_experiment(store_dir, experiment)
     all_tags = {"lcew.stage": stage, "dvc.stage": os.environ.get("DVC_STAGE", stage),
                 "git.commit": git_commit(), **(tags or {})}
-    with mlflow.start_run(experiment_id=experiment_id, run_name=run_name or stage,
-                          tags=all_tags) as run:
+    with sigterm_unwinds(), mlflow.start_run(experiment_id=experiment_id,
+                                             run_name=run_name or stage, tags=all_tags) as run:
         flat = {k: ("" if v is None else str(v))[:6000] for k, v in flatten(params).items()}
         mlflow.log_params(flat)
         yield run
