@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 METHODS = ("lcew", "none", "ttc")
+DRAC_FIGURE_CAP = 5.0      # m/s^2: the x range of Fig. 14; the thresholds 2.4 and 3 lie inside
 
 
 def load_cells(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -128,20 +129,23 @@ def distribution_figures(vehicles: pd.DataFrame) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    def panel(ax, col, label):
-        hi = float(np.nanpercentile(vehicles[col], 99.5)) or 1.0
-        bins = np.linspace(0, hi, 30)
+    def panel(ax, col, label, cap=None, log=False):
+        # values beyond ``cap`` fall into the last bin (DRAC has a tail of near-zero gaps)
+        hi = cap or float(np.nanpercentile(vehicles[col], 99.5)) or 1.0
+        bins = np.linspace(0, hi, 31)
         for m in ("none", "ttc", "lcew"):
             x = vehicles.loc[vehicles["warning"] == m, col].dropna()
             if len(x):
                 ax.hist(x.clip(upper=hi), bins=bins, histtype="step", density=True, lw=1.5,
                         label=f"{m} (n={len(x)})")
-        ax.set_xlabel(label)
+        ax.set_xlabel(label + (f", last bin: >= {hi:g}" if cap else ""))
         ax.set_ylabel("density")
+        if log:
+            ax.set_yscale("log")
         ax.legend()
 
     fig14, ax = plt.subplots(figsize=(6, 4))
-    panel(ax, "max_drac", "max DRAC per LC vehicle [m/s²]")
+    panel(ax, "max_drac", "max DRAC per LC vehicle [m/s²]", cap=DRAC_FIGURE_CAP, log=True)
     for thr in (2.4, 3.0):
         ax.axvline(thr, color="grey", ls=":", lw=1)
     ax.set_title("Fig. 14: max DRAC")
