@@ -53,36 +53,41 @@ def _with_baseline(cells: pd.DataFrame) -> pd.DataFrame:
     return out if len(out) else cells
 
 
+def _paired_by_seed(cells: pd.DataFrame, column: str):
+    """Per penetration: (penetration, cells, the per-seed table of ``column`` by warning, and
+    for each of none / TTC present beside LCEW the paired per-seed differences LCEW - other)."""
+    for pen, g in _with_baseline(cells).groupby("penetration"):
+        by = g.pivot_table(index="seed", columns="warning", values=column)
+        diffs = {other: (by["lcew"] - by[other]).dropna() for other in ("none", "ttc")
+                 if "lcew" in by and other in by}
+        yield pen, g, by, diffs
+
+
 def table3(cells: pd.DataFrame) -> pd.DataFrame:
     rows = []
-    for pen, g in _with_baseline(cells).groupby("penetration"):
-        by = g.pivot_table(index="seed", columns="warning", values="throughput")
+    for pen, g, by, diffs in _paired_by_seed(cells, "throughput"):
         row = {"penetration": pen, "seeds": int(len(by))}
         for m in METHODS:
             row[f"throughput_{m}"] = float(by[m].mean()) if m in by else np.nan
-        for other in ("none", "ttc"):
-            if "lcew" in by and other in by:
-                paired = (by["lcew"] - by[other]).dropna()
-                mean, ci = _mean_ci(paired.to_numpy())
-                rel = _mean_ci((paired / by[other].loc[paired.index] * 100).to_numpy())
-                row.update({f"lcew_minus_{other}": mean, f"lcew_minus_{other}_ci95": ci,
-                            f"lcew_vs_{other}_pct": rel[0], f"lcew_vs_{other}_pct_ci95": rel[1]})
+        for other, paired in diffs.items():
+            mean, ci = _mean_ci(paired.to_numpy())
+            rel = _mean_ci((paired / by[other].loc[paired.index] * 100).to_numpy())
+            row.update({f"lcew_minus_{other}": mean, f"lcew_minus_{other}_ci95": ci,
+                        f"lcew_vs_{other}_pct": rel[0], f"lcew_vs_{other}_pct_ci95": rel[1]})
         warned = g[g["warning"] != "none"]
         row["equipped_lc_share"] = float(warned["equipped_lc_share"].mean()) if len(warned) else np.nan
         rows.append(row)
     return pd.DataFrame(rows)
 
 
-def paired_safety(vehicles_or_cells: pd.DataFrame, column: str) -> pd.DataFrame:
+def paired_safety(cells: pd.DataFrame, column: str) -> pd.DataFrame:
     """Paired differences (LCEW - other) of a per-cell measure over seeds, per penetration."""
     rows = []
-    for pen, g in _with_baseline(vehicles_or_cells).groupby("penetration"):
-        by = g.pivot_table(index="seed", columns="warning", values=column)
-        for other in ("none", "ttc"):
-            if "lcew" in by and other in by:
-                mean, ci = _mean_ci((by["lcew"] - by[other]).dropna().to_numpy())
-                rows.append({"penetration": pen, "measure": column, "versus": other,
-                             "lcew_minus_other": mean, "ci95": ci})
+    for pen, _, _, diffs in _paired_by_seed(cells, column):
+        for other, paired in diffs.items():
+            mean, ci = _mean_ci(paired.to_numpy())
+            rows.append({"penetration": pen, "measure": column, "versus": other,
+                         "lcew_minus_other": mean, "ci95": ci})
     return pd.DataFrame(rows)
 
 
