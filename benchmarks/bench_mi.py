@@ -1,44 +1,48 @@
-"""MI precompute benchmark (DESIGN.md §5): vectorised KSG adjacency vs a per-pair
-scikit-learn loop at the same estimator settings, in one process, on the same data.
+"""MI benchmark (DESIGN.md §5), in one process, one thread, on the same data:
 
-    python benchmarks/bench_mi.py [--vehicles 20] [--repeats 50]
+* the precompute path (an LC event's ROI: ``--vehicles`` vehicles over ``--steps`` steps):
+  the compiled kernel against the landed numpy path (``legacy_mi.py``, the baseline of the
+  performance issue, target >= 5x), the numpy oracle, and a per-pair scikit-learn loop
+  (target >= 50x, values equal);
+* the newest-A_t latency (the online Warner's MI work) for ROIs of 10/20/40/80 vehicles.
 
-Prints pair-steps per second of both, their ratio (target >= 50x), the largest difference of
-the values, and the latency of one newest-A_t update for ROIs of 10/20/40 vehicles (p50/p99).
-Runs on one thread.
+    python benchmarks/bench_mi.py [--vehicles 40] [--steps 20] [--out benchmarks/results/mi.json]
 """
 
 from __future__ import annotations
 
 import os
 
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ[var] = "1"
 
 import argparse  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from legacy_mi import legacy_mi_adjacency  # noqa: E402
 from sklearn.feature_selection import mutual_info_regression  # noqa: E402
 
-from lcew.kernels.adjacency import MiConfig, mi_adjacency, mi_adjacency_step  # noqa: E402
+from lcew.kernels.adjacency import MiConfig, mi_adjacency  # noqa: E402
 
 
 def roi_history(n_vehicles: int, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Congested-traffic-like (s, d) histories: slow drift, stop-and-go noise, lane offsets."""
+    """Congested-traffic-like (s, d) histories far from the origin (s ~ 800 m), 1 cm rounding
+    (drone data are rounded; it makes ties), a few stops."""
     rng = np.random.default_rng(seed)
-    speed = 3.0 + np.cumsum(rng.normal(0, 0.05, size=(n_vehicles, frames)), axis=1)
-    s = np.cumsum(0.1 * speed, axis=1) + rng.uniform(-150, 30, size=(n_vehicles, 1))
+    speed = np.clip(3.0 + np.cumsum(rng.normal(0, 0.3, size=(n_vehicles, frames)), axis=1), 0, None)
+    s = 800 + np.cumsum(0.1 * speed, axis=1) + rng.uniform(-150, 30, size=(n_vehicles, 1))
     d = -1.75 - 3.5 * rng.integers(0, 3, size=(n_vehicles, 1)) + np.cumsum(
         rng.normal(0, 0.02, size=(n_vehicles, frames)), axis=1)
-    return np.stack([s, d], axis=-1), np.ones((n_vehicles, frames), dtype=bool)
+    return np.round(np.stack([s, d], axis=-1), 2), np.ones((n_vehicles, frames), dtype=bool)
 
 
-def sklearn_adjacency(pos: np.ndarray, cfg: MiConfig) -> np.ndarray:
+def sklearn_adjacency(pos: np.ndarray, end: int, cfg: MiConfig) -> np.ndarray:
     """The per-pair reference: 4 `mutual_info_regression` calls per pair, max of them."""
     n = pos.shape[0]
-    w = pos[:, -cfg.window:, :]
+    w = pos[:, end - cfg.window + 1:end + 1, :]
     a = np.zeros((n, n))
     for i in range(n):
         for j in range(i + 1, n):
@@ -49,48 +53,64 @@ def sklearn_adjacency(pos: np.ndarray, cfg: MiConfig) -> np.ndarray:
     return a
 
 
+def timed(fn, repeats: int) -> tuple[float, object]:
+    out = fn()                                            # warm-up (JIT from the cache)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        out = fn()
+    return (time.perf_counter() - t0) / repeats, out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--vehicles", type=int, default=20)
-    parser.add_argument("--steps", type=int, default=3, help="steps timed in the sklearn loop")
-    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--vehicles", type=int, default=40)
+    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--sklearn-steps", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=200)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/mi.json"))
     args = parser.parse_args()
     cfg = MiConfig()
     pos, valid = roi_history(args.vehicles, cfg.window + args.steps, seed=0)
-    pairs = args.vehicles * (args.vehicles - 1) // 2
+    steps = np.arange(cfg.window - 1, cfg.window - 1 + args.steps)
+    pair_steps = args.vehicles * (args.vehicles - 1) // 2 * args.steps
 
+    t_numba, fast = timed(lambda: mi_adjacency(pos, valid, steps, cfg), 3)
+    t_numpy, slow = timed(lambda: mi_adjacency(pos, valid, steps, MiConfig(backend="numpy")), 1)
+    t_legacy, _ = timed(lambda: legacy_mi_adjacency(pos, valid, steps), 1)
     t0 = time.perf_counter()
-    ref = [sklearn_adjacency(pos[:, :cfg.window + t], cfg) for t in range(1, args.steps + 1)]
-    t_sklearn = time.perf_counter() - t0
-    steps = np.arange(cfg.window, cfg.window + args.steps)
-    mi_adjacency(pos, valid, steps, cfg)          # warm-up
-    t0 = time.perf_counter()
-    for _ in range(5):
-        ours = mi_adjacency(pos, valid, steps, cfg)
-    t_ours = (time.perf_counter() - t0) / 5
-    diff = float(max(np.abs(o - r).max() for o, r in zip(ours, ref)))
+    ref = [sklearn_adjacency(pos, int(e), cfg) for e in steps[:args.sklearn_steps]]
+    t_sklearn = (time.perf_counter() - t0) / args.sklearn_steps * args.steps
 
     latency = {}
-    for n in (10, 20, 40):
+    for n in (10, 20, 40, 80):
         p, v = roi_history(n, cfg.window, seed=n)
-        mi_adjacency_step(p, v, cfg)
+        last = np.array([cfg.window - 1])
+        mi_adjacency(p, v, last, cfg)
         times = []
         for _ in range(args.repeats):
             t0 = time.perf_counter()
-            mi_adjacency_step(p, v, cfg)
+            mi_adjacency(p, v, last, cfg)
             times.append(time.perf_counter() - t0)
-        latency[n] = {"p50_ms": 1e3 * float(np.percentile(times, 50)),
-                      "p99_ms": 1e3 * float(np.percentile(times, 99))}
+        latency[n] = {"p50_ms": round(1e3 * float(np.percentile(times, 50)), 3),
+                      "p99_ms": round(1e3 * float(np.percentile(times, 99)), 3)}
 
     result = {
-        "vehicles": args.vehicles, "window": cfg.window, "k": cfg.k,
-        "sklearn_pair_steps_per_s": pairs * args.steps / t_sklearn,
-        "vectorised_pair_steps_per_s": pairs * args.steps / t_ours,
-        "ratio": t_sklearn / t_ours,
-        "max_abs_difference_nats": diff,
+        "vehicles": args.vehicles, "steps": args.steps, "window": cfg.window, "k": cfg.k,
+        "pair_steps": pair_steps,
+        "seconds": {"numba": t_numba, "numpy_oracle": t_numpy, "landed_numpy": t_legacy,
+                    "sklearn_loop_extrapolated": t_sklearn},
+        "ratio_vs_landed_numpy": t_legacy / t_numba,
+        "ratio_vs_numpy_oracle": t_numpy / t_numba,
+        "ratio_vs_sklearn_loop": t_sklearn / t_numba,
+        "max_abs_difference_vs_sklearn_nats": float(max(np.abs(fast[k] - r).max()
+                                                        for k, r in enumerate(ref))),
+        "max_abs_difference_numba_vs_numpy_nats": float(np.abs(fast - slow).max()),
         "newest_step_latency": latency,
     }
-    print(json.dumps(result, indent=2))
+    text = json.dumps(result, indent=2)
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text + "\n")
 
 
 if __name__ == "__main__":

@@ -1,31 +1,33 @@
 """Risk benchmarks (DESIGN.md §5), in one process, one thread:
 
-* the vectorised OBB test against a per-pair shapely loop on seeded random box pairs
-  (speed ratio, target >= 20x, and agreement of the verdicts);
-* ``Warner.step`` latency for ROIs of 10/20/40 vehicles at F = 20 and 40, with the newest MI
-  step, a batched STGCNN-MI forward pass (untrained weights: same cost) and all-pairs OBB
-  (p50/p99; target p99 <= 10 ms at 40 vehicles, F = 40).
+* OBB: the compiled all-pairs test and its numpy oracle against a per-pair shapely loop on
+  seeded random box pairs (speed ratios, target >= 20x, and agreement of the verdicts);
+* ``Warner.step`` latency at F = 40 with the newest MI step, a batched STGCNN-MI forward pass
+  (untrained weights: same cost) and all-pairs OBB, over ``--steps`` steps after warm-up:
+  p50/p99 and the breakdown (MI, model, OBB + decision, bookkeeping = the rest) at 40 ROI
+  vehicles (target p99 <= 10 ms, stretch 5 ms), and the curve over ROI sizes 10-80.
 
-    python benchmarks/bench_risk.py [--pairs 100000] [--frames 60]
+    python benchmarks/bench_risk.py [--pairs 100000] [--steps 1000] [--out benchmarks/results/risk.json]
 """
 
 from __future__ import annotations
 
 import os
 
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ[var] = "1"
 
 import argparse  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
 import shapely  # noqa: E402
 import torch  # noqa: E402
 
 from lcew.models.module import TrajectoryPredictor  # noqa: E402
+from lcew.risk.compiled import obb_pair_hits  # noqa: E402
 from lcew.risk.obb import obb_overlap  # noqa: E402
 from lcew.risk.warner import Warner, WarnerConfig  # noqa: E402
 
@@ -47,53 +49,94 @@ def bench_obb(n: int) -> dict:
     t0 = time.perf_counter()
     ref = np.array([shapely.Polygon(qa[k]).intersects(shapely.Polygon(qb[k])) for k in range(n)])
     t_shapely = time.perf_counter() - t0
-    obb_overlap(ca, pa, la, wa, cb, pb, lb, wb)
     t0 = time.perf_counter()
     ours = obb_overlap(ca, pa, la, wa, cb, pb, lb, wb)
-    t_ours = time.perf_counter() - t0
-    return {"pairs": n, "shapely_s": t_shapely, "vectorised_s": t_ours,
-            "ratio": t_shapely / t_ours, "agreement": float((ours == ref).mean()),
+    t_numpy = time.perf_counter() - t0
+    # the compiled kernel on the same boxes: pair k = (2k, 2k+1), one frame, no buffer
+    centre = np.empty((2 * n, 1, 2))
+    centre[0::2, 0], centre[1::2, 0] = ca, cb
+    psi = np.empty((2 * n, 1))
+    psi[0::2, 0], psi[1::2, 0] = pa, pb
+    length, width = np.empty(2 * n), np.empty(2 * n)
+    length[0::2], length[1::2], width[0::2], width[1::2] = la, lb, wa, wb
+    args = (centre, psi, np.zeros((2 * n, 1)), length, width, np.zeros(n),
+            np.arange(0, 2 * n, 2), np.arange(1, 2 * n, 2))
+    obb_pair_hits(*args)                                  # JIT (cached) outside the timing
+    t0 = time.perf_counter()
+    compiled = obb_pair_hits(*args)[:, 0]
+    t_numba = time.perf_counter() - t0
+    return {"pairs": n, "shapely_s": t_shapely, "numpy_s": t_numpy, "numba_s": t_numba,
+            "numpy_ratio": t_shapely / t_numpy, "numba_ratio": t_shapely / t_numba,
+            "numpy_agreement": float((ours == ref).mean()),
+            "numba_agreement": float((compiled == ref).mean()),
             "collision_share": float(ref.mean())}
 
 
-def congested_frame(n: int, t: int, rng) -> pd.DataFrame:
+def congested_frame(n: int, t: int, rng) -> dict[str, np.ndarray]:
+    """n vehicles in 3 lanes, 7.5 m apart, creeping at 3 m/s (a mapping of columns)."""
     lane = np.arange(n) % 3
     s = -200.0 + (np.arange(n) // 3) * 7.5 + 0.3 * t
-    return pd.DataFrame({"track_id": np.arange(1, n + 1), "s": s + rng.normal(0, 0.05, n),
-                         "d": -1.75 - 3.5 * lane + rng.normal(0, 0.05, n), "v_s": 3.0, "v_d": 0.0,
-                         "psi_rel": 0.0, "length": 4.5, "width": 1.8, "lane": lane})
+    return {"track_id": np.arange(1, n + 1), "s": s + rng.normal(0, 0.05, n),
+            "d": -1.75 - 3.5 * lane + rng.normal(0, 0.05, n), "v_s": np.full(n, 3.0),
+            "v_d": np.zeros(n), "psi_rel": np.zeros(n), "length": np.full(n, 4.5),
+            "width": np.full(n, 1.8), "lane": lane}
 
 
-def bench_warner(n: int, horizon: int, repeats: int) -> dict:
+def bench_warner(n_roi: int, horizon: int, steps: int) -> dict:
+    """Latency with the ego's ROI holding ``n_roi`` vehicles (itself included)."""
     torch.set_num_threads(1)
     cfg = WarnerConfig(obs_frames=20, horizon=horizon, kernel="mi")
     model = TrajectoryPredictor(kernel="mi", obs_frames=20, horizon=horizon).eval()
-    warner = Warner(cfg, predictor=lambda x, a, m: model(x, a, m))
-    rng = np.random.default_rng(n)
-    # track i + 1 drives in lane i % 3: the front vehicle of the middle lane sees all n
+    warner = Warner(cfg, predictor=lambda x, a, m: model(x, a, m), profile=True)
+    rng = np.random.default_rng(n_roi)
+    # 3 lanes; the ego drives in the middle lane at the front: its ROI is every vehicle
+    n = n_roi + (-n_roi) % 3
     ego = 1 + max(i for i in range(n) if i % 3 == 1)
+    keep = np.arange(n) < n_roi
+    keep[ego - 1] = True
+    if keep.sum() > n_roi:
+        keep[np.flatnonzero(keep & (np.arange(n) != ego - 1))[0]] = False
+
+    def frame(t):
+        f = congested_frame(n, t, rng)
+        return {c: v[keep] for c, v in f.items()}
+
     for t in range(cfg.obs_frames + cfg.mi.window):     # warm-up: fill history and MI cache
-        warner.step(congested_frame(n, t, rng), egos=[ego])
-    times, sizes = [], []
-    for t in range(repeats):
-        frame = congested_frame(n, 100 + t, rng)
+        warner.step(frame(t), egos=[ego])
+    parts = {k: [] for k in ("total", "mi", "model", "decide")}
+    sizes = []
+    for t in range(steps):
+        f = frame(100 + t)
         t0 = time.perf_counter()
-        warner.step(frame, egos=[ego])
-        times.append(time.perf_counter() - t0)
+        warner.step(f, egos=[ego])
+        parts["total"].append(time.perf_counter() - t0)
+        for k in ("mi", "model", "decide"):
+            parts[k].append(warner.last_timing[k])
         sizes.append(len(warner.last_roi[ego]))
-    return {"vehicles": n, "horizon": horizon, "roi_size": int(np.median(sizes)),
-            "p50_ms": 1e3 * float(np.percentile(times, 50)),
-            "p99_ms": 1e3 * float(np.percentile(times, 99))}
+    total = np.array(parts["total"])
+    book = total - sum(np.array(parts[k]) for k in ("mi", "model", "decide"))
+    ms = lambda a, q: round(1e3 * float(np.percentile(a, q)), 3)   # noqa: E731
+    return {"roi_size": int(np.median(sizes)), "horizon": horizon, "steps": steps,
+            "p50_ms": ms(total, 50), "p99_ms": ms(total, 99),
+            "breakdown_p50_ms": {"mi": ms(parts["mi"], 50), "model": ms(parts["model"], 50),
+                                 "obb_and_decision": ms(parts["decide"], 50),
+                                 "bookkeeping": ms(book, 50)}}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--pairs", type=int, default=100_000)
-    parser.add_argument("--repeats", type=int, default=60)
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--curve-steps", type=int, default=300)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/risk.json"))
     args = parser.parse_args()
     out = {"obb": bench_obb(args.pairs),
-           "warner_step": [bench_warner(n, h, args.repeats) for h in (20, 40) for n in (10, 20, 40)]}
-    print(json.dumps(out, indent=2))
+           "warner_step_40": bench_warner(40, 40, args.steps),
+           "warner_curve": [bench_warner(n, 40, args.curve_steps) for n in (10, 20, 40, 60, 80)]}
+    text = json.dumps(out, indent=2)
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text + "\n")
 
 
 if __name__ == "__main__":

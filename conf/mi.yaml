@@ -11,7 +11,8 @@ mi:
   bins: 5                    # histogram bins per axis
   signal: position           # position (paper) | displacement
   min_samples: 10            # fewer valid samples -> weight 0
-  batch: 256                 # pair-combinations per vectorised batch (256 fits the CPU cache)
+  batch: 256                 # (step, pair) entries per batch of the numpy path (256 fits the CPU cache)
+  backend: numba             # numba (compiled) | numpy (the test oracle); results do not depend on it
 
 kernels: [mi, l2, l]         # what the train matrix needs: STGCNN-MI, STGCNN (L2), STGCNN-L
 n_jobs: -1                   # processes over LC events (-1: all cores); results do not depend on it

@@ -55,7 +55,7 @@ def test_adjacency_path_matches_sklearn_pairwise():
             ref = max(mutual_info_regression(pos[i, :, u].reshape(-1, 1), pos[j, :, v],
                                              n_neighbors=3, random_state=0)[0]
                       for u in (0, 1) for v in (0, 1))
-            assert a[i, j] == pytest.approx(ref, abs=1e-5)   # float32 distances
+            assert a[i, j] == pytest.approx(ref, abs=1e-12)
 
 
 def test_mi_adjacency_is_symmetric_zero_diagonal_and_finite():
@@ -150,3 +150,85 @@ def test_bad_mi_config(kwargs, field):
 def test_unknown_kernel():
     with pytest.raises(ConfigError, match="unknown kernel"):
         adjacency("gaussian", np.zeros((2, 3, 2)), np.ones((2, 3), bool), np.array([2]))
+
+
+# -- ties, precision and the compiled kernel (against scikit-learn and the numpy oracle) -----
+
+def _sklearn_max4(pi, pj):
+    """a_ij the slow way: max over the 4 (s, d) x (s, d) sklearn estimates, i as x."""
+    return max(mutual_info_regression(pi[:, u].reshape(-1, 1), pj[:, v], n_neighbors=3,
+                                      random_state=0)[0] for u in (0, 1) for v in (0, 1))
+
+
+def _stop_and_go(n_veh, frames, seed, hold=8, round_to=None, offset=0.0):
+    """Cars that creep and then stand still for ``hold`` frames at the end of the window."""
+    rng = np.random.default_rng(seed)
+    v = np.abs(rng.normal(1.0, 0.5, size=(n_veh, frames)))
+    v[:, frames - hold:] = 0.0                              # everybody stops: exact ties
+    s = offset + np.cumsum(0.1 * v, axis=1) + 8.0 * np.arange(n_veh)[:, None]
+    d = -1.75 + np.cumsum(rng.normal(0, 0.02, size=(n_veh, frames)), axis=1)
+    d[:, frames - hold:] = d[:, frames - hold - 1:frames - hold]
+    pos = np.stack([s, d], axis=-1)
+    return np.round(pos / round_to) * round_to if round_to else pos
+
+
+def test_ksg_counts_exact_duplicates_as_sklearn_does():
+    """Two series that rise and then hold: >= k exact joint duplicates (eps = 0)."""
+    x = np.r_[np.arange(26.0) * 0.3, np.full(4, 25 * 0.3)]
+    y = np.r_[np.arange(26.0) * 0.5 + np.sin(np.arange(26)), np.full(4, 25 * 0.5 + np.sin(25))]
+    ref = mutual_info_regression(x.reshape(-1, 1), y, n_neighbors=3, random_state=0)[0]
+    assert ref > 1.0
+    assert ksg_mi(x, y, k=3)[0] == pytest.approx(ref, abs=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("round_to", [None, 0.01, 0.1])
+def test_stopped_and_rounded_positions_equal_sklearn(backend, round_to):
+    pos = _stop_and_go(4, 30, seed=7, round_to=round_to)
+    a = mi_adjacency_step(pos, np.ones((4, 30), dtype=bool), MiConfig(backend=backend))
+    for i in range(4):
+        for j in range(i + 1, 4):
+            assert a[i, j] == pytest.approx(_sklearn_max4(pos[i], pos[j]), abs=1e-10)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_far_from_the_origin_with_centimetre_spread(backend):
+    """s ~ 1000 m with 1-10 cm motion: the series are centred before any precision is lost."""
+    rng = np.random.default_rng(11)
+    frames = 30
+    s = 1000.0 + np.cumsum(rng.uniform(0.001, 0.01, size=(3, frames)), axis=1)
+    d = -5.25 + rng.normal(0, 0.03, size=(3, frames))
+    pos = np.stack([s, d], axis=-1)
+    a = mi_adjacency_step(pos, np.ones((3, frames), dtype=bool), MiConfig(backend=backend))
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        assert a[i, j] == pytest.approx(_sklearn_max4(pos[i], pos[j]), abs=1e-10)
+
+
+def test_compiled_kernel_equals_the_numpy_oracle_on_awkward_histories():
+    """Missing frames, late starts, stopped cars, rounded positions, displacements."""
+    rng = np.random.default_rng(5)
+    n_veh, frames = 9, 60
+    pos = _stop_and_go(n_veh, frames, seed=5, hold=12, round_to=0.01, offset=800.0)
+    valid = np.ones((n_veh, frames), dtype=bool)
+    valid[0, :35] = False                                   # joins late: short common windows
+    valid[1, 20:24] = False                                 # a gap
+    valid[2, :50] = False                                   # too few samples -> 0
+    pos[3] = pos[3, :1]                                     # constant -> 0
+    keys = rng.permutation(100)[:n_veh]
+    steps = np.arange(29, frames)
+    for signal in ("position", "displacement"):
+        fast = mi_adjacency(pos, valid, steps, MiConfig(signal=signal, backend="numba"), keys=keys)
+        slow = mi_adjacency(pos, valid, steps, MiConfig(signal=signal, backend="numpy"), keys=keys)
+        np.testing.assert_allclose(fast, slow, atol=1e-12)
+        assert (fast[:, 2] == 0).all() and (fast[:, 3] == 0).all()
+        assert (fast > 0).mean() > 0.3
+
+
+def test_entries_do_not_depend_on_the_order_of_the_vehicles():
+    pos = _stop_and_go(6, 30, seed=9, round_to=0.1)
+    valid = np.ones((6, 30), dtype=bool)
+    ids = np.array([17, 3, 99, 42, 5, 8])
+    perm = np.array([4, 2, 0, 5, 1, 3])
+    a = mi_adjacency(pos, valid, np.array([29]), MiConfig(), keys=ids)[0]
+    b = mi_adjacency(pos[perm], valid[perm], np.array([29]), MiConfig(), keys=ids[perm])[0]
+    np.testing.assert_array_equal(b, a[np.ix_(perm, perm)])

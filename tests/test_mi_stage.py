@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 import torch
 
-from lcew.kernels.adjacency import MiConfig, l2_adjacency, mi_adjacency
+from lcew.kernels.adjacency import MiConfig, mi_adjacency
 from lcew.kernels.precompute import load
 
 
@@ -24,7 +24,7 @@ def test_every_sample_has_every_kernel(adjacency_run):
     folder, tmp, summary = adjacency_run
     samples = pd.read_parquet(folder / "extracted" / "samples.parquet")
     adj = load(tmp / "adj.pt")
-    assert set(adj.values) == {"mi", "l2", "l"}
+    assert set(adj.values) == {"mi"}             # L2 and L are recomputed where they are used
     assert sorted(adj.sample_id) == sorted(samples["sample_id"])
     meta = json.loads((folder / "extracted" / "meta.json").read_text())
     for k, per in adj.values.items():
@@ -55,8 +55,33 @@ def test_event_sharing_gives_the_same_values_as_one_sample_alone(adjacency_run):
                          before=t_obs - 1 + cfg.window - 1, after=0)
     pos, valid = win.sample(0)
     steps = np.arange(cfg.window - 1, cfg.window - 1 + t_obs)
-    np.testing.assert_allclose(adj.values["mi"][k], mi_adjacency(pos, valid, steps, cfg), atol=1e-6)
-    np.testing.assert_allclose(adj.values["l2"][k], l2_adjacency(pos, valid, steps), rtol=1e-6)
+    tids = agents.loc[agents["sample_id"] == sid].sort_values("agent")["track_id"].to_numpy()
+    np.testing.assert_allclose(adj.values["mi"][k], mi_adjacency(pos, valid, steps, cfg, keys=tids),
+                               atol=1e-6)
+
+
+@pytest.mark.parametrize("kernel", ["l2", "l"])
+def test_closed_form_kernels_recomputed_at_load_equal_the_direct_computation(adjacency_run, kernel):
+    """adjacency.pt holds MI only; the trainer's L2 / L come from the sample's own positions."""
+    from lcew.data.samples import sample_windows
+    from lcew.kernels.adjacency import adjacency, normalize
+    from lcew.models.data import load_samples
+
+    folder, tmp, _ = adjacency_run
+    ex = folder / "extracted"
+    sets = load_samples(ex, tmp / "adj.pt", kernel, horizon=15, splits=("test",))["test"]
+    tracks = pd.read_parquet(ex / "tracks.parquet", columns=["scene", "track_id", "frame_id", "s", "d"])
+    samples = pd.read_parquet(ex / "samples.parquet")
+    agents = pd.read_parquet(ex / "sample_agents.parquet")
+    t_obs = load(tmp / "adj.pt").obs_frames
+    k = int(np.argmax(sets.n_agents))
+    sid = sets.sample_id[k]
+    win = sample_windows(tracks, samples[samples["sample_id"] == sid],
+                         agents[agents["sample_id"] == sid], before=t_obs - 1, after=0)
+    pos, valid = win.sample(0)
+    raw = adjacency(kernel, pos, valid, np.arange(t_obs))
+    assert raw.max() > 0
+    np.testing.assert_array_equal(sets.adj[k], normalize(raw.astype(np.float32)).astype(np.float32))
 
 
 def test_mlflow_run_logs_cost_and_heatmaps(adjacency_run):

@@ -223,7 +223,7 @@ def test_warner_incremental_mi_equals_a_full_recomputation():
     got = warner._mi_sequences([ids])[0]
     pos, valid = warner._positions(ids, cfg.obs_frames + cfg.mi.window - 1)
     steps = np.arange(cfg.mi.window - 1, cfg.mi.window - 1 + cfg.obs_frames)
-    np.testing.assert_allclose(got, mi_adjacency(pos, valid, steps, cfg.mi), atol=1e-6)
+    np.testing.assert_allclose(got, mi_adjacency(pos, valid, steps, cfg.mi, keys=ids), atol=1e-6)
     assert 5 in ids
 
 
@@ -241,3 +241,28 @@ def test_offline_warn_command_over_a_recording(extracted, tmp_path, compose):
     assert set(out["source"]) == {"ttc"}
     assert set(out.loc[out["warn"], "location"]) <= {"front", "rear"}
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "w.parquet"), out)
+
+
+def test_compiled_pair_test_equals_the_numpy_oracle_and_shapely():
+    """All pairs x frames of random traffic, per-pair THW buffers, one rear box extended."""
+    from lcew.risk.compiled import obb_pair_hits
+    from lcew.risk.warnings import pair_hits_numpy
+
+    rng = np.random.default_rng(4)
+    n, f = 30, 12
+    centre = np.stack([rng.uniform(0, 40, (n, f)), rng.uniform(-6, 0, (n, f))], axis=-1)
+    psi = rng.uniform(-0.6, 0.6, (n, f))
+    speed = rng.uniform(-1, 8, (n, f))
+    length, width = rng.uniform(3.5, 6, n), rng.uniform(1.6, 2.2, n)
+    i, j = np.triu_indices(n, 1)
+    thw = rng.choice([0.0, 0.6], size=len(i))
+    fast = obb_pair_hits(centre, psi, speed, length, width, thw, i, j)
+    np.testing.assert_array_equal(fast, pair_hits_numpy(centre, psi, speed, length, width, thw, i, j))
+    assert 0.01 < fast.mean() < 0.5
+    for p in rng.choice(len(i), 300, replace=False):            # shapely on the extended boxes
+        for k in range(f):
+            a, b = (i[p], j[p]) if centre[i[p], k, 0] <= centre[j[p], k, 0] else (j[p], i[p])
+            c_rear, l_rear = extend_forward(centre[a, k], psi[a, k], length[a], speed[a, k], thw[p])
+            ref = box(*c_rear, psi[a, k], l_rear, width[a]).intersects(
+                box(*centre[b, k], psi[b, k], length[b], width[b]))
+            assert fast[p, k] == ref

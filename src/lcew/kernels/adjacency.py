@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lcew.errors import ConfigError
-from lcew.kernels.mi import _scaled, histogram_mi, ksg_from_distances
+from lcew.kernels.mi import digamma_table, histogram_mi, ksg_mi, tie_noise
 
 KERNELS = ("mi", "l2", "l")
 
@@ -34,8 +34,10 @@ class MiConfig:
     bins: int = 5                 # histogram bins per axis
     signal: str = "position"      # position (paper) | displacement
     min_samples: int = 10         # fewer valid samples in the window -> weight 0
-    #: pair-combinations per batch (bounds memory: batch x window^2 floats)
+    #: (step, pair) entries per batch of the numpy path (bounds memory: batch x window^2)
     batch: int = 2048
+    #: numba (compiled) | numpy (the oracle); results do not depend on it
+    backend: str = "numba"
 
     def __post_init__(self) -> None:
         if self.estimator not in ("ksg", "histogram"):
@@ -48,6 +50,8 @@ class MiConfig:
             raise ConfigError("mi.k", f"must lie in [1, window), got {self.k}")
         if self.min_samples <= self.k:
             raise ConfigError("mi.min_samples", "must exceed mi.k")
+        if self.backend not in ("numba", "numpy"):
+            raise ConfigError("mi.backend", f"must be 'numba' or 'numpy', got {self.backend!r}")
         if self.batch < 1:
             raise ConfigError("mi.batch", "must be >= 1")
 
@@ -63,63 +67,72 @@ def _signal(pos: np.ndarray, valid: np.ndarray, kind: str) -> tuple[np.ndarray, 
 
 
 def mi_adjacency(pos: np.ndarray, valid: np.ndarray, steps: np.ndarray, cfg: MiConfig,
-                 need: np.ndarray | None = None) -> np.ndarray:
+                 need: np.ndarray | None = None, keys: np.ndarray | None = None) -> np.ndarray:
     """MI adjacency at frame indices ``steps`` (each the last frame of its window).
 
     Returns ``(len(steps), N, N)``, symmetric with a zero diagonal. ``need (T, N, N)``, if
     given, limits the work to the (step, i, j) entries that are true (others stay 0).
+    ``keys (N,)`` (track ids; default the row order) fix which vehicle of a pair takes which
+    tie-breaking noise, so that entries do not depend on the order of the rows.
     """
     pos = np.asarray(pos, dtype=np.float64)
     sig, sig_valid = _signal(pos, np.asarray(valid, dtype=bool), cfg.signal)
     n_veh = pos.shape[0]
-    steps = np.asarray(steps)
+    steps = np.asarray(steps, dtype=np.int64)
     out = np.zeros((len(steps), n_veh, n_veh))
     if n_veh < 2 or len(steps) == 0:
         return out
-    w = cfg.window
-    # windows: (T, N, 2, w) series and (T, N, w) validity; frames before 0 are missing
-    idx = steps[:, None] - w + 1 + np.arange(w)[None, :]                 # (T, w)
-    inside = idx >= 0
-    idx_c = np.clip(idx, 0, None)
-    series = np.transpose(sig[:, idx_c, :], (1, 0, 3, 2))               # (T, N, 2, w)
-    ok = np.transpose(sig_valid[:, idx_c], (1, 0, 2)) & inside[:, None, :]  # (T, N, w)
-    # scale each series over its own valid samples (what sklearn does per variable)
-    t_, n_, _, _ = series.shape
-    flat = series.reshape(t_ * n_ * 2, w)
-    flat_ok = np.repeat(ok.reshape(t_ * n_, w), 2, axis=0)
-    scaled, nonconst = _scaled(flat, flat_ok)
-    # marginal distance matrices, once per series: (T, N, 2, w, w), float32 (ample for ranks)
-    scaled = scaled.reshape(t_, n_, 2, w).astype(np.float32)
-    dist = np.abs(scaled[..., :, None] - scaled[..., None, :])
-    nonconst = nonconst.reshape(t_, n_, 2)
-    # every (step, i < j, a, b) combination of variables
-    upper = np.triu(np.ones((n_veh, n_veh), dtype=bool), 1)[None].repeat(len(steps), 0)
+    upper = np.triu(np.ones((n_veh, n_veh), dtype=bool), 1)[None]
     if need is not None:
-        upper &= need | np.transpose(need, (0, 2, 1))
+        upper = upper & (need | np.transpose(need, (0, 2, 1)))
+    else:
+        upper = np.broadcast_to(upper, (len(steps), n_veh, n_veh))
     ti, ii, jj = np.nonzero(upper)
-    combos_t, combos_i, combos_j = np.repeat(ti, 4), np.repeat(ii, 4), np.repeat(jj, 4)
-    va = np.tile([0, 0, 1, 1], len(ti))      # s_i, s_i, d_i, d_i
-    vb = np.tile([0, 1, 0, 1], len(ti))      # s_j, d_j, s_j, d_j
-    pair_ok = ok[combos_t, combos_i] & ok[combos_t, combos_j]
-    usable = ((pair_ok.sum(axis=1) >= cfg.min_samples)
-              & nonconst[combos_t, combos_i, va] & nonconst[combos_t, combos_j, vb])
-    mi = np.zeros(len(combos_t))
-    todo = np.flatnonzero(usable)
-    for lo in range(0, len(todo), cfg.batch):
-        sel = todo[lo:lo + cfg.batch]
-        v = pair_ok[sel]
-        if cfg.estimator == "ksg":
-            dx = dist[combos_t[sel], combos_i[sel], va[sel]]
-            dy = dist[combos_t[sel], combos_j[sel], vb[sel]]
-            mi[sel] = ksg_from_distances(dx, dy, v, cfg.k)
-        else:
-            x = scaled[combos_t[sel], combos_i[sel], va[sel]]
-            y = scaled[combos_t[sel], combos_j[sel], vb[sel]]
-            mi[sel] = histogram_mi(x, y, v, bins=cfg.bins, min_samples=cfg.min_samples)
-    best = mi.reshape(-1, 4).max(axis=1)
+    keys = np.arange(n_veh) if keys is None else np.asarray(keys)
+    best = mi_entries(sig, sig_valid, steps, ti, ii, jj, cfg, keys)
     out[ti, ii, jj] = best
     out[ti, jj, ii] = best
     return out
+
+
+def mi_entries(sig: np.ndarray, sig_valid: np.ndarray, steps: np.ndarray, ti: np.ndarray,
+               ii: np.ndarray, jj: np.ndarray, cfg: MiConfig, keys: np.ndarray) -> np.ndarray:
+    """a_ij of each (step index, i, j) triple: the max over the 4 (s, d) x (s, d) MI estimates
+    over the pair's common valid frames of the window ending at ``steps[ti]``; of a pair, the
+    vehicle with the smaller key is scikit-learn's x (see :mod:`lcew.kernels.mi`)."""
+    if cfg.estimator == "ksg" and cfg.backend == "numba":
+        from lcew.kernels.compiled import ksg_adjacency_entries
+
+        w = cfg.window
+        return ksg_adjacency_entries(
+            np.ascontiguousarray(sig, dtype=np.float64), np.ascontiguousarray(sig_valid),
+            steps.astype(np.int64), ti.astype(np.int64), ii.astype(np.int64), jj.astype(np.int64),
+            np.asarray(keys, dtype=np.int64), w, cfg.k, cfg.min_samples, tie_noise(w), digamma_table(w))
+    return _mi_entries_numpy(sig, sig_valid, steps, ti, ii, jj, cfg, keys)
+
+
+def _mi_entries_numpy(sig, sig_valid, steps, ti, ii, jj, cfg: MiConfig, keys) -> np.ndarray:
+    """The numpy oracle of :func:`mi_entries` (batched over triples)."""
+    w = cfg.window
+    swap = keys[jj] < keys[ii]
+    ii, jj = np.where(swap, jj, ii), np.where(swap, ii, jj)
+    best = np.zeros(len(ti))
+    for lo in range(0, len(ti), cfg.batch):
+        t, i, j = ti[lo:lo + cfg.batch], ii[lo:lo + cfg.batch], jj[lo:lo + cfg.batch]
+        idx = steps[t][:, None] - w + 1 + np.arange(w)[None, :]             # (P, w)
+        inside = idx >= 0
+        idx = np.clip(idx, 0, None)
+        xi, xj = sig[i[:, None], idx], sig[j[:, None], idx]                  # (P, w, 2)
+        ok = inside & sig_valid[i[:, None], idx] & sig_valid[j[:, None], idx]
+        for a in (0, 1):
+            for b in (0, 1):
+                if cfg.estimator == "ksg":
+                    mi = ksg_mi(xi[..., a], xj[..., b], ok, k=cfg.k, min_samples=cfg.min_samples)
+                else:
+                    mi = histogram_mi(xi[..., a], xj[..., b], ok, bins=cfg.bins,
+                                      min_samples=cfg.min_samples)
+                best[lo:lo + cfg.batch] = np.maximum(best[lo:lo + cfg.batch], mi)
+    return best
 
 
 def mi_adjacency_step(pos: np.ndarray, valid: np.ndarray, cfg: MiConfig) -> np.ndarray:

@@ -5,9 +5,14 @@ Output ``adjacency.pt`` (``torch.load(..., weights_only=True)``), a dict of tens
 ``sample_id`` (S,) int64      the samples of ``samples.parquet``, in this order
 ``n_agents``  (S,) int64      N_k, agents of sample k (agent 0 = ego, order of sample_agents)
 ``offsets``   (S+1,) int64    sample k's values are ``[offsets[k], offsets[k+1])``, shaped
-                              ``(obs_frames, N_k, N_k)``: A_t for the observed steps, oldest first
+                              ``(obs_frames, N_k (N_k - 1) / 2)``: per observed step (oldest
+                              first) the strict upper triangle of A_t, row-major
 ``obs_frames`` () int64
-``<kernel>``  float32 flat    raw (not normalised) adjacency per kernel: mi, l2, l
+``mi``        float32 flat    raw (not normalised) MI adjacency
+
+Only MI is stored, and only its upper triangle (A is symmetric with a zero diagonal): L2 and
+L are closed-form in the positions and cheaper to recompute where they are used
+(:func:`lcew.models.data.load_samples`) than to store — 1/6 of storing all three in full.
 
 MI is computed once per LC event over the union of its samples' agents and all steps any of
 them needs, then sliced per sample: neighbouring anchors share most pairs and steps.
@@ -24,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from lcew.data.samples import sample_windows
-from lcew.kernels.adjacency import KERNELS, MiConfig, adjacency, mi_adjacency
+from lcew.kernels.adjacency import MiConfig, adjacency, mi_adjacency
 
 log = logging.getLogger(__name__)
 
@@ -37,11 +42,13 @@ class AdjacencySet:
     values: dict[str, list[np.ndarray]]   # kernel -> per-sample (T, N, N)
 
     def offsets(self) -> np.ndarray:
-        return np.concatenate([[0], np.cumsum(self.obs_frames * self.n_agents ** 2)])
+        """Start of each sample's stored upper triangles in the flat array."""
+        n = self.n_agents
+        return np.concatenate([[0], np.cumsum(self.obs_frames * (n * (n - 1) // 2))])
 
 
-def _event_mi(pos, valid, steps, need, cfg: MiConfig) -> np.ndarray:
-    return mi_adjacency(pos, valid, steps, cfg, need=need)
+#: kernels written to adjacency.pt; the others are recomputed from positions
+STORED_KERNELS = ("mi",)
 
 
 def precompute(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame,
@@ -86,8 +93,8 @@ def precompute(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame
                 need[first:first + obs_frames, idx[:, None], idx[None, :]] = True
             jobs.append((group, ev_agents, union, t_lo, w.values, w.valid, steps, need))
         run = Parallel(n_jobs=n_jobs, return_as="generator")(
-            delayed(_event_mi)(vals, valid, steps, need, mi_cfg)
-            for (_, _, _, _, vals, valid, steps, need) in jobs)
+            delayed(mi_adjacency)(vals, valid, steps, mi_cfg, need=need, keys=union)
+            for (_, _, union, _, vals, valid, steps, need) in jobs)
         index = {sid: i for i, sid in enumerate(samples["sample_id"].to_numpy())}
         for (group, ev_agents, union, t_lo, *_), a_event in tqdm(
                 zip(jobs, run), total=len(jobs), desc="MI per LC event", disable=not progress,
@@ -108,8 +115,10 @@ def save(adj: AdjacencySet, path: Path) -> None:
             "n_agents": torch.tensor(np.asarray(adj.n_agents), dtype=torch.int64),
             "offsets": torch.tensor(adj.offsets(), dtype=torch.int64),
             "obs_frames": torch.tensor(adj.obs_frames, dtype=torch.int64)}
-    for k, per_sample in adj.values.items():
-        blob[k] = torch.from_numpy(np.concatenate([a.ravel() for a in per_sample]))
+    for k in STORED_KERNELS:
+        if k in adj.values:
+            upper = [a[:, *np.triu_indices(a.shape[-1], 1)].ravel() for a in adj.values[k]]
+            blob[k] = torch.from_numpy(np.concatenate(upper).astype(np.float32))
     torch.save(blob, path)
 
 
@@ -120,8 +129,18 @@ def load(path: Path) -> AdjacencySet:
     n = blob["n_agents"].numpy()
     t = int(blob["obs_frames"])
     off = blob["offsets"].numpy()
-    values = {k: [blob[k][off[i]:off[i + 1]].numpy().reshape(t, n[i], n[i]) for i in range(len(n))]
-              for k in KERNELS if k in blob}
+    values = {}
+    for k in STORED_KERNELS:
+        if k not in blob:
+            continue
+        flat = blob[k].numpy()
+        values[k] = []
+        for i in range(len(n)):
+            a = np.zeros((t, n[i], n[i]), dtype=np.float32)
+            iu = np.triu_indices(n[i], 1)
+            a[:, iu[0], iu[1]] = flat[off[i]:off[i + 1]].reshape(t, -1)
+            a[:, iu[1], iu[0]] = a[:, iu[0], iu[1]]
+            values[k].append(a)
     return AdjacencySet(blob["sample_id"].numpy(), n, t, values)
 
 

@@ -21,7 +21,8 @@ import torch
 from lcew.data.extraction import read_extraction_meta
 from lcew.data.samples import sample_windows
 from lcew.errors import ConfigError
-from lcew.kernels.adjacency import normalize
+from lcew.kernels.adjacency import KERNELS, adjacency, normalize
+from lcew.kernels.precompute import STORED_KERNELS
 from lcew.kernels.precompute import load as load_adjacency
 
 SPLITS = ("train", "val", "test")
@@ -50,10 +51,12 @@ def load_samples(extracted_dir: Path, adjacency_file: Path, kernel: str, horizon
                              columns=["scene", "track_id", "frame_id", "s", "d"])
     samples = pd.read_parquet(extracted_dir / "samples.parquet").sort_values("sample_id")
     agents = pd.read_parquet(extracted_dir / "sample_agents.parquet")
+    if kernel not in KERNELS:
+        raise ConfigError("model.kernel", f"unknown kernel {kernel!r}; known: {', '.join(KERNELS)}")
     adj = load_adjacency(adjacency_file)
-    if kernel not in adj.values:
+    if kernel in STORED_KERNELS and kernel not in adj.values:
         raise ConfigError("model.kernel", f"adjacency file has no '{kernel}' kernel "
-                          f"(has {', '.join(adj.values)})")
+                          f"(has {', '.join(adj.values) or 'none'}); rerun the mi stage with it")
     by_id = {int(s): i for i, s in enumerate(adj.sample_id)}
     missing = set(samples["sample_id"].astype(int)) - set(by_id)
     if missing:
@@ -67,11 +70,16 @@ def load_samples(extracted_dir: Path, adjacency_file: Path, kernel: str, horizon
         obs, fut, adjs, origin = [], [], [], []
         k_of = {int(s): k for k, s in enumerate(win.sample_ids)}
         for sid in ids:
-            pos, _ = win.sample(k_of[int(sid)])
+            pos, valid = win.sample(k_of[int(sid)])
             last = pos[:, t_obs - 1, :]
             obs.append((pos[:, :t_obs] - last[:, None]).astype(np.float32))
             fut.append((pos[:, t_obs:t_obs + horizon] - last[:, None]).astype(np.float32))
-            adjs.append(normalize(adj.values[kernel][by_id[int(sid)]]).astype(np.float32))
+            if kernel in STORED_KERNELS:
+                raw = adj.values[kernel][by_id[int(sid)]]
+            else:   # closed-form: from the observed positions, as the mi stage would (float32)
+                raw = adjacency(kernel, pos[:, :t_obs], valid[:, :t_obs],
+                                np.arange(t_obs)).astype(np.float32)
+            adjs.append(normalize(raw).astype(np.float32))
             origin.append(last.astype(np.float32))
         out[split] = SampleSet(ids, np.array([len(o) for o in obs], dtype=np.int64), obs, fut,
                                adjs, origin)

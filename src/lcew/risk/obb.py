@@ -31,7 +31,7 @@ def obb_overlap(ca: np.ndarray, psi_a: np.ndarray, len_a: np.ndarray, wid_a: np.
 
 
 def extend_forward(centre: np.ndarray, psi: np.ndarray, length: np.ndarray, speed: np.ndarray,
-                   thw_buffer: float) -> tuple[np.ndarray, np.ndarray]:
+                   thw_buffer: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 5: the box lengthened forward to ``L_O = L + v * THW_buffer``; returns (centre, L_O)."""
     extra = np.maximum(np.asarray(speed, dtype=float), 0.0) * thw_buffer
     u = np.stack([np.cos(psi), np.sin(psi)], axis=-1)

@@ -57,12 +57,14 @@ class Warning:
 
 
 def pairwise_collisions(paths: np.ndarray, length: np.ndarray, width: np.ndarray,
-                        psi0: np.ndarray, thw_buffer: float = 0.6) -> tuple[np.ndarray, np.ndarray]:
+                        psi0: np.ndarray, thw_buffer: float = 0.6,
+                        backend: str = "numba") -> tuple[np.ndarray, np.ndarray]:
     """OBB collisions of every vehicle pair at every predicted frame.
 
     ``paths (N, F + 1, 2)``: the last observed position, then F predicted ones. The rear vehicle
     of a pair (smaller s at that frame) gets its box lengthened forward by speed x THW_buffer
-    (eq. 5). Returns ``pairs (P, 2)`` (i < j) and ``collide (P, F)``.
+    (eq. 5). Returns ``pairs (P, 2)`` (i < j) and ``collide (P, F)``. ``backend``: ``numba``
+    (:func:`lcew.risk.compiled.obb_pair_hits`) or ``numpy`` (its oracle); identical verdicts.
     """
     n, f1, _ = paths.shape
     i, j = np.triu_indices(n, 1)
@@ -70,14 +72,31 @@ def pairwise_collisions(paths: np.ndarray, length: np.ndarray, width: np.ndarray
         return np.zeros((0, 2), dtype=np.int64), np.zeros((0, f1 - 1), dtype=bool)
     psi = heading_from_path(paths, psi0)                                   # (N, F)
     speed = np.linalg.norm(np.diff(paths, axis=1), axis=-1) / DT           # (N, F)
-    centre = paths[:, 1:]                                                  # (N, F, 2)
+    centre = np.ascontiguousarray(paths[:, 1:], dtype=np.float64)          # (N, F, 2)
+    thw = np.full(len(i), float(thw_buffer))
+    length = np.asarray(length, dtype=np.float64)
+    width = np.asarray(width, dtype=np.float64)
+    if backend == "numba":
+        from lcew.risk.compiled import obb_pair_hits
+
+        hit = obb_pair_hits(centre, np.ascontiguousarray(psi, dtype=np.float64),
+                            np.ascontiguousarray(speed), length, width, thw,
+                            i.astype(np.int64), j.astype(np.int64))
+    else:
+        hit = pair_hits_numpy(centre, psi, speed, length, width, thw, i, j)
+    return np.stack([i, j], axis=1), hit
+
+
+def pair_hits_numpy(centre, psi, speed, length, width, thw, i, j) -> np.ndarray:
+    """The numpy oracle of :func:`lcew.risk.compiled.obb_pair_hits` (same arguments)."""
     # broad phase: a box (lengthened or not) lies within hypot(L/2 + v*THW, W/2) of its
     # centre, so pairs farther apart than the sum of these radii cannot overlap; only the
     # (pair, frame) entries left get the separating-axis test
-    radius = np.hypot(0.5 * length[:, None] + np.maximum(speed, 0.0) * thw_buffer,
-                      0.5 * width[:, None])                                # (N, F)
+    ext = np.maximum(speed, 0.0)
     near = (np.linalg.norm(centre[i] - centre[j], axis=-1)
-            <= radius[i] + radius[j] + 1e-9)                                # (P, F)
+            <= np.hypot(0.5 * length[i, None] + ext[i] * thw[:, None], 0.5 * width[i, None])
+            + np.hypot(0.5 * length[j, None] + ext[j] * thw[:, None], 0.5 * width[j, None])
+            + 1e-9)                                                         # (P, F)
     hit = np.zeros(near.shape, dtype=bool)
     p, k = np.nonzero(near)
     if len(p):
@@ -85,10 +104,10 @@ def pairwise_collisions(paths: np.ndarray, length: np.ndarray, width: np.ndarray
         a_rear = centre[a, k, 0] <= centre[b, k, 0]
         rear, front = np.where(a_rear, a, b), np.where(a_rear, b, a)
         c_rear, l_rear = extend_forward(centre[rear, k], psi[rear, k], length[rear],
-                                        speed[rear, k], thw_buffer)
+                                        speed[rear, k], thw[p])
         hit[p, k] = obb_overlap(c_rear, psi[rear, k], l_rear, width[rear],
                                 centre[front, k], psi[front, k], length[front], width[front])
-    return np.stack([i, j], axis=1), hit
+    return hit
 
 
 def lcew_warning(roi: RoiState, future: np.ndarray, thw_buffer: float = 0.6) -> Warning:
