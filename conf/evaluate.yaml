@@ -2,6 +2,7 @@
 defaults:
   - common
   - data: sumo_merge
+  - warning: lcew
   - _self_
 
 batch_size: 32
@@ -9,13 +10,13 @@ figures:
   model: stgcnn_mi           # Fig. 8a/9a-style predictions of this model (shortest horizon)
   samples: 2
 
-warnings:                    # offline warnings on the test split (OBB on predicted vs true futures)
-  horizon: 20                # the warning horizon (2 s, paper §4): models trained at it are compared
-  kind: lcew
-  thw_buffer_s: 0.6          # eq. 5
-  ttc_threshold_s: 3.0       # the TTC warner
-  v_lat_threshold: 0.2
+warnings:                    # offline warnings on the test split (conflict onsets, predicted vs true)
+  # the definition is conf/warning/ (warning.horizon: models trained at it are compared)
+  match_tolerance_frames: 10 # a predicted onset matches a true one of the same pair within this
+  pr_thw_buffers: [0.0, 0.3, 0.6]          # precision-recall points of the predictors
+  pr_ttc_thresholds: [1.0, 2.0, 3.0, 4.0, 5.0]   # ... and of the TTC warner
   metrics_file: metrics/${data.name}/warnings.json
+  curves_file: metrics/${data.name}/warning_pr.csv
 
 models_dir: models
 extracted_dir: data/extracted/${data.name}

@@ -2,6 +2,7 @@
 defaults:
   - common
   - data: sumo_merge
+  - roi: default
   - _self_
 
 lc:                          # complete LC processes (paper §3.1)
@@ -14,13 +15,6 @@ lc:                          # complete LC processes (paper §3.1)
   crossing_s_range: auto     # auto: the merge area found in the map; null: anywhere; [lo, hi]
   v_lat_smoothing_frames: 1  # centred moving average of v_d (1 = none)
   complete_only: true
-
-roi:                         # LC region of interest (paper §3.2, Fig. 7)
-  front_thw_s: 5.0           # forward area: gap <= THW x ego speed
-  rear_range_m: 250.0        # rear area: sensor range
-  adjacent_lanes: 1          # the ego's lane and this many lanes on each side
-  ttc_threshold_s: 5.0       # Table 1: TTC below this is a hazardous event
-  chunk_events: 64
 
 samples:
   obs_frames: 20             # T_obs: 2 s of history

@@ -1,6 +1,6 @@
 # Closed-loop evaluation in SUMO (paper §4), one cell:
 #   python -m lcew.simulate warning=lcew penetration=0.15 seed=2
-#   python -m lcew.simulate --multirun hydra/launcher=joblib warning=none,ttc,lcew penetration=0.05,0.15,0.25
+#   python -m lcew.simulate --multirun hydra/launcher=joblib warning=none,ttc,lcew,placebo penetration=0.05,0.15,0.25
 # warning=none ignores the penetration (nobody is warned): the pipeline runs it once per seed
 # at penetration 0, and Table 3 pairs it with every penetration.
 defaults:
@@ -8,9 +8,10 @@ defaults:
   - scenario: on_ramp_merge
   - sim: default
   - data: sumo_merge
+  - warning: lcew
+  - roi: default
   - _self_
 
-warning: lcew                # none | ttc | lcew
 penetration: 0.05            # share of vehicles carrying the warner
 seed: 1                      # evaluation seed: paired across warnings (never the recording's)
 sim:
@@ -27,14 +28,12 @@ closed_loop:
   exit_margin_m: 10.0        # states kept past the segment end (throughput crossings)
   ssm_drac_threshold: 0.5    # SSM device: conflicts logged above this DRAC (m/s^2)
 ssm_check: false             # also run SUMO's SSM device and compare its DRAC with ours
-warner:
-  horizon: 20                # 2 s (paper §4)
-  thw_buffer_s: 0.6
-  ttc_threshold_s: 3.0
-  v_lat_threshold: 0.2
-checkpoint: models/stgcnn_mi/h${warner.horizon}/seed0/best.ckpt
+checkpoint: models/stgcnn_mi/h${warning.horizon}/seed0/best.ckpt
+# placebo: warns at the measured rate (and front share) of LCEW's cell of the same penetration
+# and seed, unless warning.placebo_rate is set > 0
+placebo_rate_from: simulations/lcew/p${penetration}/seed${seed}/summary.json
 mi_config_file: conf/mi.yaml
 record_seed: 12345           # the recording's seed, which evaluation must not reuse
 extracted_dir: data/extracted/${data.name}   # accelerations for the reaction fits (Fig. 13)
 progress: true
-out_dir: simulations/${warning}/p${penetration}/seed${seed}
+out_dir: simulations/${warning.kind}/p${penetration}/seed${seed}

@@ -2,14 +2,11 @@
 defaults:
   - common
   - data: sumo_merge
+  - warning: lcew
+  - roi: default
   - _self_
 
-warning:
-  kind: lcew                 # none | ttc | lcew
-  thw_buffer_s: 0.6
-  ttc_threshold_s: 3.0
-  v_lat_threshold: 0.2
-checkpoint: models/stgcnn_mi/h20/seed0/best.ckpt   # the lcew predictor (its kernel and horizon)
+checkpoint: models/stgcnn_mi/h${warning.horizon}/seed0/best.ckpt   # the lcew predictor (its kernel and horizon)
 mi_config_file: conf/mi.yaml # the MI settings the predictor's adjacency was built with
 max_events: null             # only the first N LC events (a quick look)
 progress: true

@@ -35,7 +35,7 @@ def baseline(tmp_path_factory):
 
 def test_penetration_zero_is_identical_to_no_warning(baseline, tmp_path):
     r = _run(tmp_path, "ttc", 0.0)
-    assert r.summary["warnings"] == 0 and len(r.reactions) == 0
+    assert r.summary["reactions"] == 0 and len(r.reactions) == 0 and r.summary["ego_steps"] == 0
     assert r.summary["throughput"] == baseline.summary["throughput"] > 0
     pd.testing.assert_frame_equal(r.per_vehicle, baseline.per_vehicle)
 
@@ -44,11 +44,15 @@ def test_penetration_zero_is_identical_to_no_warning(baseline, tmp_path):
 def test_warners_run_warn_and_react(baseline, tmp_path, kind):
     r = _run(tmp_path, kind, 0.5)
     s = r.summary
-    assert s["warnings"] > 0 and len(r.reactions) == s["warnings"]
-    assert s["reactions_speed"] + s["reactions_response_time"] == s["warnings"]
+    assert s["reactions"] > 0 and len(r.reactions) == s["reactions"]
+    assert s["reactions_speed"] + s["reactions_response_time"] == s["reactions"]
     assert s["reactions_speed"] > 0 and s["reactions_response_time"] > 0
-    warned = r.per_vehicle.loc[r.per_vehicle["warnings"] > 0]
+    # warnings are counted per ego-step; reactions are gated to one per second per driver
+    assert s["ego_steps"] > s["ego_steps_warned"] >= s["reactions"]
+    assert 0 < s["warn_rate_per_ego_step"] < 1
+    warned = r.per_vehicle.loc[r.per_vehicle["reactions"] > 0]
     assert warned["equipped"].all()                 # only equipped vehicles are warned
+    assert not r.reactions["vehicle"].str.startswith("ramp.").any()   # egos: mainline LCs
     assert 0 < s["equipped_lc_share"] < s["equipped_share"] <= 1
     assert s["lc_vehicles"] > 0 and (r.per_vehicle["max_drac"] >= 0).all()
     assert np.isfinite(r.per_vehicle["max_drac"]).all()
@@ -64,7 +68,8 @@ class ForcedWarner:
         return {e: Warning(e, True, "front" if e % 2 == 0 else "rear", 20, 1) for e in egos}
 
 
-def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path):
+@pytest.mark.parametrize("scope", ["lc", "trip"])
+def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path, scope):
     seen = {}
 
     def probe(traci, t):                            # what SUMO says each vehicle does
@@ -72,8 +77,9 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path)
             seen[round(t, 1), vid] = (traci.vehicle.getAcceleration(vid),
                                       traci.vehicle.getSpeed(vid), traci.vehicle.getTypeID(vid))
 
-    sim = SimConfig(seed=5, warmup_min=1.0, penetration=0.3)
-    r = run_closed_loop(ScenarioConfig(), sim, CL, ForcedWarner(), tmp_path / "forced",
+    sim = SimConfig(seed=5, warmup_min=1.0, penetration=0.9)
+    cl = dataclasses.replace(CL, response_time_scope=scope)
+    r = run_closed_loop(ScenarioConfig(), sim, cl, ForcedWarner(), tmp_path / "forced",
                         progress=False, probe=probe)
     reactions = r.reactions
     assert len(reactions) > 20 and set(reactions["kind"]) == {"speed", "response_time"}
@@ -90,7 +96,10 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path)
             checked["type"] += 1
         elif rx.location == "front":
             assert rx.accel == rx.accel_drawn < 0   # decelerate for a front warning
-            assert after[0] <= rx.accel + 1e-6      # at least that hard (W99 may brake harder)
+            # at least that hard (W99 may brake harder), unless that would stop the car within
+            # the reaction: SUMO then spreads the braking to standstill over the duration
+            floor = max(rx.accel, -before[1] / CL.reaction_duration_s)
+            assert after[0] <= floor + 1e-6
             checked["brake"] += after[0] == pytest.approx(rx.accel, abs=1e-6)
         else:
             assert 0 <= rx.accel <= rx.accel_drawn  # accelerate for a rear warning, into room
@@ -98,6 +107,17 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path)
                 assert after[0] == pytest.approx(rx.accel, abs=1e-6)
                 checked["accel"] += 1
     assert min(checked.values()) > 3, checked
+    # the shortened response time: scope lc reverts the vType when the LC process is over
+    # (the ego is asked about no more), scope trip keeps it
+    first_short = reactions[reactions["kind"] == "response_time"].groupby("vehicle")["time"].min()
+    reverted = {vid for (t, vid), state in seen.items() if vid in first_short.index
+                and state[2] == "car" and t > first_short[vid] + 0.15}
+    shortened = set(first_short.index)
+    assert r.summary["short_type_vehicle_s"] > 0
+    if scope == "lc":
+        assert len(reverted) >= len(shortened) // 2 > 0
+    else:
+        assert not reverted
 
 
 def test_an_acceleration_is_capped_by_the_room_ahead():
@@ -140,6 +160,27 @@ def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
     assert len(pd.read_parquet(out / "per_vehicle.parquet")) == summary["lc_vehicles"]
     runs = mlflow.search_runs(experiment_names=["test-sim/simulate"], output_format="list")
     assert [r.data.tags["warning"] for r in runs] == ["ttc"]
+
+
+def test_placebo_cell_warns_at_the_measured_lcew_rate(extracted, mlflow_store, tmp_path, compose):
+    """`python -m lcew.simulate warning=placebo` reads LCEW's rate from its cell's summary."""
+    import json
+
+    from lcew.simulate import run
+
+    folder, _ = extracted
+    lcew = tmp_path / "lcew.json"
+    lcew.write_text(json.dumps({"warn_rate_per_ego_step": 0.2, "warn_front_share": 0.7}))
+    summary = run(compose("simulate", [
+        "warning=placebo", "penetration=0.9", "seed=3", "sim.warmup_min=0.5",
+        "closed_loop.measured_min=1.0", f"extracted_dir={folder / 'extracted'}",
+        f"placebo_rate_from={lcew}", f"out_dir={tmp_path / 'cell'}",
+        f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-placebo",
+        "progress=false"]))
+    assert summary["placebo_rate"] == 0.2 and summary["ego_steps"] > 50
+    sd = (0.2 * 0.8 / summary["ego_steps"]) ** 0.5
+    assert abs(summary["warn_rate_per_ego_step"] - 0.2) < 4 * sd
+    assert summary["reactions"] > 0
 
 
 def test_recording_seed_is_refused(compose):
@@ -224,13 +265,13 @@ def test_hydra_multirun_runs_cells_in_parallel_processes(extracted, mlflow_store
            "hydra.launcher.n_jobs=2", "warning=none,ttc", "penetration=0.5", "seed=4",
            "sim.warmup_min=0.5", "closed_loop.measured_min=0.5",
            f"extracted_dir={folder / 'extracted'}", f"tracking.store_dir={mlflow_store}",
-           "tracking.experiment_prefix=test-multirun", f"out_dir={tmp_path}/cells/${{warning}}",
+           "tracking.experiment_prefix=test-multirun", f"out_dir={tmp_path}/cells/${{warning.kind}}",
            f"hydra.sweep.dir={tmp_path}/multirun", "progress=false"]
     done = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     summaries = {w: json.loads((tmp_path / "cells" / w / "summary.json").read_text())
                  for w in ("none", "ttc")}
-    assert summaries["none"]["warnings"] == 0 and summaries["ttc"]["warnings"] > 0
+    assert summaries["none"]["reactions"] == 0 and summaries["ttc"]["reactions"] > 0
     runs = mlflow.search_runs(experiment_names=["test-multirun/simulate"], output_format="list")
     assert sorted(r.data.tags["warning"] for r in runs) == ["none", "ttc"]
     assert {r.info.status for r in runs} == {"FINISHED"}

@@ -11,8 +11,8 @@ from lcew.errors import DataError
 from lcew.models.baselines import constant_velocity
 from lcew.risk.obb import drac, extend_forward, heading_from_path, obb_overlap, ttc
 from lcew.risk.warner import Warner, WarnerConfig
-from lcew.risk.warnings import (DT, RoiState, WarningConfig, lcew_warning, pairwise_collisions,
-                                ttc_warning)
+from lcew.risk.warnings import (DT, RoiState, WarningConfig, lcew_warning, pair_conflicts,
+                                placebo_warning, ttc_warning)
 
 
 def box(cx, cy, psi, length, width):
@@ -63,21 +63,24 @@ def test_rear_box_extension_of_eq5():
     np.testing.assert_allclose(c, [0.0, 3.0], atol=1e-12)
 
 
-def test_pairwise_collisions_broad_phase_keeps_every_dense_verdict():
+def test_pair_test_broad_phase_keeps_every_dense_verdict():
     """The distance pre-filter skips pairs, never a collision: same verdicts as testing every
     (pair, frame) with the separating-axis test, rear box lengthened (eq. 5)."""
+    from lcew.risk.compiled import obb_pair_hits
+
     rng = np.random.default_rng(7)
     n, f = 40, 20
     start = np.stack([rng.uniform(0, 150, n), rng.integers(0, 3, n) * 3.5], axis=1)
     v = np.stack([rng.uniform(0, 8, n), rng.normal(0, 0.4, n)], axis=1)
     paths = start[:, None] + v[:, None] * DT * np.arange(f + 1)[None, :, None]
     length, width = rng.uniform(4, 12, n), rng.uniform(1.7, 2.6, n)
-    pairs, hit = pairwise_collisions(paths, length, width, np.zeros(n), 0.6)
-
     psi = heading_from_path(paths, np.zeros(n))
     speed = np.linalg.norm(np.diff(paths, axis=1), axis=-1) / DT
+    i, j = np.triu_indices(n, 1)
+    hit = obb_pair_hits(np.ascontiguousarray(paths[:, 1:]), psi, speed, length, width,
+                        np.full(len(i), 0.6), i, j)
     dense = np.zeros_like(hit)
-    for p, (a, b) in enumerate(pairs):
+    for p, (a, b) in enumerate(zip(i, j)):
         for k in range(f):
             r, q = (a, b) if paths[a, k + 1, 0] <= paths[b, k + 1, 0] else (b, a)
             c, lo = extend_forward(paths[r, k + 1], psi[r, k], length[r], speed[r, k], 0.6)
@@ -266,3 +269,76 @@ def test_compiled_pair_test_equals_the_numpy_oracle_and_shapely():
             ref = box(*c_rear, psi[a, k], l_rear, width[a]).intersects(
                 box(*centre[b, k], psi[b, k], length[b], width[b]))
             assert fast[p, k] == ref
+
+
+# -- the conflict / onset definition (one for truth, predictions, the Warner, the closed loop) --
+
+def _cv_past(roi, frames):
+    k = np.arange(-frames, 0)[None, :]
+    return np.stack([roi.s[:, None] + roi.v_s[:, None] * 0.1 * k,
+                     roi.d[:, None] + roi.v_d[:, None] * 0.1 * k], axis=-1)
+
+
+def _first_overlap_shapely(path_r, psi_r, len_r, path_f, psi_f, len_f, extra):
+    """First frame (1-based) where the rear box, lengthened forward by ``extra``, meets the front one."""
+    for f in range(path_r.shape[0]):
+        u = np.array([np.cos(psi_r[f]), np.sin(psi_r[f])])
+        c = path_r[f] + 0.5 * extra * u
+        if box(*c, psi_r[f], len_r + extra, 1.8).intersects(box(*path_f[f], psi_f[f], len_f, 1.8)):
+            return f + 1
+    return None
+
+
+def test_a_conflict_already_present_at_t0_is_ongoing_not_a_warning():
+    # two cars side by side, boxes overlapping laterally (a sublane graze), both keep going
+    roi = _roi([(1, 0.0, -1.75, 5.0, 0.0, 0), (2, 1.0, -3.2, 5.0, 0.0, 1)])
+    w = lcew_warning(roi, _cv_future(roi, 20), past=_cv_past(roi, 5))
+    assert not w.warn and w.ongoing == 1
+    # one that conflicted only 0.3 s ago (in the look-back) is ongoing too
+    roi = _roi([(1, 0.0, -1.75, 5.0, 0.0, 0), (2, 1.0, -3.6, 5.0, -1.0, 1)])
+    past = _cv_past(roi, 5)
+    assert pair_conflicts(np.concatenate([past, np.stack([roi.s, roi.d], -1)[:, None]], 1), 5,
+                          roi.length, roi.width, roi.psi_rel, roi.v_s, roi.lane,
+                          WarningConfig()).hit[0, :5].any()
+    assert not lcew_warning(roi, _cv_future(roi, 20), past=past).warn
+
+
+def test_staged_cut_in_ahead_of_a_target_lane_follower_is_a_rear_onset_at_the_right_frame():
+    # the ego (lane 0) moves right into lane 1 just ahead of a faster follower there
+    roi = _roi([(1, 0.0, -2.2, 8.0, -1.2, 0), (2, -11.0, -5.25, 10.0, 0.0, 1)])
+    future = _cv_future(roi, 20)
+    w = lcew_warning(roi, future, past=_cv_past(roi, 5))
+    psi_ego = np.full(20, np.arctan2(-1.2, 8.0))
+    expected = _first_overlap_shapely(future[1], np.zeros(20), 4.5, future[0], psi_ego, 4.5,
+                                      extra=10.0 * 0.6)     # the follower's current speed x THW
+    assert expected is not None and 1 < expected <= 20
+    assert w.warn and w.location == "rear" and w.first_frame == expected and w.pair == (1, 2)
+
+
+def test_closing_on_a_slower_leader_in_the_same_lane_is_a_front_onset_on_physical_overlap():
+    roi = _roi([(1, 0.0, -1.75, 12.0, 0.0, 0), (2, 10.0, -1.75, 4.0, 0.0, 0)])
+    w = lcew_warning(roi, _cv_future(roi, 20), past=_cv_past(roi, 5))
+    # same lane, nobody changes lane: no buffer; the 5.5 m bumper gap closes at 8 m/s
+    assert w.warn and w.location == "front" and w.direct
+    assert w.first_frame == int(np.ceil(5.5 / 8.0 / 0.1))
+
+
+def test_buffer_scope_all_is_the_literal_reading_for_comparison():
+    # same-lane following 7.5 m behind at +2 m/s: physically 3.75 s away, with the 6 m buffer 0.75 s
+    roi = _roi([(1, 0.0, -1.75, 10.0, 0.0, 0), (2, 12.0, -1.75, 8.0, 0.0, 0)])
+    lateral = lcew_warning(roi, _cv_future(roi, 20), past=_cv_past(roi, 5))
+    literal = lcew_warning(roi, _cv_future(roi, 20), WarningConfig(buffer_scope="all"),
+                           past=_cv_past(roi, 5))
+    assert not lateral.warn
+    assert literal.warn and literal.first_frame == int(np.ceil(1.5 / 2.0 / 0.1))
+
+
+def test_placebo_warns_at_its_rate_independently_of_who_else_is_asked():
+    cfg = WarningConfig(kind="placebo", placebo_rate=0.07, placebo_front_share=0.3, placebo_seed=4)
+    roi = _roi([(5, 0.0, -1.75, 10.0, 0.0, 0)])
+    draws = [placebo_warning(roi, cfg, frame) for frame in range(20_000)]
+    rate = np.mean([w.warn for w in draws])
+    assert abs(rate - 0.07) < 4 * np.sqrt(0.07 * 0.93 / 20_000)
+    front = np.mean([w.location == "front" for w in draws if w.warn])
+    assert abs(front - 0.3) < 0.05
+    assert placebo_warning(roi, cfg, 123) == draws[123]           # seeded by (seed, ego, frame)

@@ -114,7 +114,8 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
         f"models_dir={models}", f"extracted_dir={extracted_dir}", f"adjacency_file={adj_file}",
         f"out_dir={tmp_path / 'table2'}", f"metrics_file={tmp_path / 't2.json'}",
         f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-eval",
-        "warnings.horizon=15", f"warnings.metrics_file={tmp_path / 'warn.json'}"]))
+        "warning.horizon=15", f"warnings.metrics_file={tmp_path / 'warn.json'}",
+        f"warnings.curves_file={tmp_path / 'pr.csv'}"]))
     t2 = pd.read_csv(tmp_path / "table2" / "table2.csv")
     assert set(t2["model"]) == {"stgcnn_mi", "stgcnn", "cv", "ca"}
     assert set(t2["vehicles"]) == {"all", "ego"}
@@ -126,13 +127,24 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     verdict = pd.read_csv(tmp_path / "table2" / "stgcnn_mi_verdict.csv")
     assert {"mi_beats_cv", "mi_beats_stgcnn"} <= set(verdict.columns)
     # offline warnings at the trained horizon: every warner decided on every test sample
-    warn = pd.read_csv(tmp_path / "table2" / "warnings.csv").set_index("warner")
-    assert set(warn.index) == {"stgcnn_mi", "stgcnn", "cv", "ttc"}
-    n_test = warn[["tp", "fp", "fn", "tn"]].sum(axis=1)
-    assert n_test.nunique() == 1 and n_test.iloc[0] > 0
-    positives = warn["tp"] + warn["fn"]
-    assert positives.nunique() == 1                       # one truth for all warners
-    assert json.loads((tmp_path / "warn.json").read_text())["ttc/tp"] == warn.loc["ttc", "tp"]
+    table = pd.read_csv(tmp_path / "table2" / "warnings.csv")
+    ego = table[(table["level"] == "ego") & (table["stratum"] == "all")].set_index("warner")
+    assert set(ego.index) == {"stgcnn_mi", "stgcnn", "cv", "ttc"}
+    n_test = ego[["tp", "fp", "fn", "tn"]].sum(axis=1)
+    assert n_test.nunique() == 1 and (n_test == ego["n"]).all()
+    assert ego["positives"].nunique() == 1                # one truth for all warners
+    # the truth is not degenerate: some samples have a new conflict within the horizon, some not
+    assert 0 < ego["prevalence"].iloc[0] < 1
+    pair = table[(table["level"] == "pair") & (table["stratum"] == "all")].set_index("warner")
+    assert (pair["tn"] > 0).all() and (pair["positives"] > 0).all()
+    assert set(table["stratum"]) == {"all", "direct", "indirect_forward", "indirect_rear"}
+    flat = json.loads((tmp_path / "warn.json").read_text())
+    assert flat["ttc/ego/all/tp"] == ego.loc["ttc", "tp"]
+    # precision-recall points: a higher TTC threshold warns on a superset, so recall cannot drop
+    pr = pd.read_csv(tmp_path / "pr.csv")
+    ttc = pr[pr["warner"] == "ttc"].sort_values("value")
+    assert len(ttc) == 5 and ttc["recall"].is_monotonic_increasing
+    assert set(pr.loc[pr["warner"] == "cv", "value"]) == {0.0, 0.3, 0.6}
 
 
 def test_tune_study_persists_and_resumes(adjacency, mlflow_store, tmp_path, compose):

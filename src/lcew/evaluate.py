@@ -15,15 +15,13 @@ from lcew.risk.warnings import WarningConfig
 
 def run(cfg: DictConfig) -> dict:
     plain = stages.resolved(cfg)
-    warning_cfg = from_mapping(WarningConfig, {k: v for k, v in plain["warnings"].items()
-                                               if k not in ("horizon", "metrics_file")}, "warnings")
+    warning_cfg = from_mapping(WarningConfig, plain["warning"], "warning")
     return evaluate_stage(Path(cfg.models_dir), Path(cfg.extracted_dir), Path(cfg.adjacency_file),
                           Path(cfg.out_dir), Path(cfg.metrics_file), store_dir=cfg.tracking.store_dir,
                           experiment=stages.experiment_name(cfg, "evaluate"),
                           params=stages.resolved(cfg), figure_model=cfg.figures.model,
                           figure_samples=cfg.figures.samples, warning_cfg=warning_cfg,
-                          warning_horizon=int(cfg.warnings.horizon),
-                          warnings_metrics_file=Path(cfg.warnings.metrics_file))
+                          warnings_cfg=plain["warnings"])
 
 
 @hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="evaluate")

@@ -25,6 +25,7 @@ from omegaconf import DictConfig
 from lcew import stages
 from lcew.config import from_mapping
 from lcew.errors import ConfigError
+from lcew.risk.warnings import WarningConfig
 
 
 def run(cfg: DictConfig) -> dict:
@@ -42,29 +43,29 @@ def run(cfg: DictConfig) -> dict:
     sim = from_mapping(SimConfig, plain["sim"], "sim")
     if sim.seed == cfg.record_seed:
         raise ConfigError("seed", f"{sim.seed} is the recording's seed: evaluate on other seeds")
-    if cfg.warning not in ("none", "ttc", "lcew"):
-        raise ConfigError("warning", f"must be none, ttc or lcew, got {cfg.warning!r}")
+    kind = from_mapping(WarningConfig, plain["warning"], "warning").kind
     accel, decel = fit_reactions(Path(cfg.extracted_dir))
     cl = dataclasses.replace(from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop"),
                              accel=accel, decel=decel)
+    if kind == "placebo" and not cfg.warning.placebo_rate:
+        cfg = placebo_from_lcew(cfg)
+        plain = stages.resolved(cfg)
     warner = None
-    if cfg.warning != "none":
+    if kind != "none":
         meta = read_extraction_meta(Path(cfg.extracted_dir))
-        warner = stages.make_warner(cfg.warning, {k: v for k, v in plain["warner"].items()
-                                                  if k != "horizon"},
-                                    checkpoint=cfg.checkpoint, mi_config_file=cfg.mi_config_file,
-                                    obs_frames=meta.obs_frames, horizon=int(cfg.warner.horizon))
+        warner = stages.make_warner(cfg, obs_frames=meta.obs_frames)
     out_dir = Path(cfg.out_dir)
     with stage_run(cfg.tracking.store_dir, stages.experiment_name(cfg, "simulate"), stage="simulate",
-                   params=plain, run_name=f"{cfg.warning}-p{sim.penetration}-seed{sim.seed}",
-                   tags={"warning": cfg.warning, "penetration": str(sim.penetration),
+                   params=plain, run_name=f"{kind}-p{sim.penetration}-seed{sim.seed}",
+                   tags={"warning": kind, "penetration": str(sim.penetration),
                          "seed": str(sim.seed)}):
         with atomic_dir(out_dir) as tmp:
             # SUMO's working files carry temporary paths and dates: not an output
             with tempfile.TemporaryDirectory(prefix="lcew-sumo-") as work:
                 result = run_closed_loop(scenario, sim, cl, warner, Path(work),
                                          progress=cfg.progress, ssm_check=cfg.ssm_check)
-            summary = {**result.summary, "warning": cfg.warning,
+            summary = {**result.summary, "warning": kind,
+                       "placebo_rate": float(cfg.warning.placebo_rate),
                        "accel_fit": dataclasses.asdict(accel), "decel_fit": dataclasses.asdict(decel)}
             result.per_vehicle.to_parquet(tmp / "per_vehicle.parquet", index=False)
             result.per_minute.to_csv(tmp / "per_minute.csv", index=False)
@@ -81,6 +82,25 @@ def run(cfg: DictConfig) -> dict:
                                step=int(row.minute))
         mlflow.log_artifacts(str(out_dir))
     return summary
+
+
+def placebo_from_lcew(cfg: DictConfig) -> DictConfig:
+    """The placebo warns at the rate and front share LCEW measured in its cell of the same
+    penetration and seed (``placebo_rate_from``)."""
+    import json
+
+    from omegaconf import OmegaConf
+
+    path = Path(cfg.placebo_rate_from)
+    if not path.exists():
+        raise ConfigError("placebo_rate_from", f"{path} does not exist: run the LCEW cell first "
+                          "(`dvc repro simulate_lcew`) or set warning.placebo_rate")
+    lcew = json.loads(path.read_text())
+    cfg = OmegaConf.create(stages.resolved(cfg))                 # a writable copy
+    cfg.warning.placebo_rate = float(lcew["warn_rate_per_ego_step"])
+    cfg.warning.placebo_front_share = float(lcew["warn_front_share"])
+    cfg.warning.placebo_seed = int(cfg.seed)
+    return cfg
 
 
 @hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="simulate")

@@ -20,13 +20,9 @@ log = logging.getLogger(__name__)
 
 
 def run(cfg: DictConfig) -> pd.DataFrame:
-    plain = stages.resolved(cfg)
     extracted = Path(cfg.extracted_dir)
     meta = read_extraction_meta(extracted)
-    warning = {k: v for k, v in plain["warning"].items() if k != "kind"}
-    warner = stages.make_warner(cfg.warning.kind, warning, checkpoint=cfg.checkpoint,
-                                mi_config_file=cfg.mi_config_file, obs_frames=meta.obs_frames,
-                                horizon=20)
+    warner = stages.make_warner(cfg, obs_frames=meta.obs_frames)
     tracks = pd.read_parquet(extracted / "tracks.parquet",
                              columns=["scene", "frame_id", *STATE_COLUMNS])
     events = pd.read_parquet(extracted / "events.parquet")

@@ -106,22 +106,41 @@ class Windows:
         return self.values[lo:hi], self.valid[lo:hi]
 
 
-def sample_windows(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame,
-                   before: int, after: int, columns: tuple[str, ...] = ("s", "d")) -> Windows:
+@dataclass
+class TrackIndex:
+    """Where each track's rows start in a tracks table, and the table's value columns as one
+    float array: built once, reused by every :func:`sample_windows` call over the same table."""
+
+    starts: pd.DataFrame    # scene, track_id, row0, frame0, n
+    table: np.ndarray       # (rows, C) float64
+    columns: tuple[str, ...]
+
+    @classmethod
+    def build(cls, tracks: pd.DataFrame, columns: tuple[str, ...] = ("s", "d")) -> "TrackIndex":
+        order = tracks.groupby(["scene", "track_id"], sort=False)
+        first_row = order.cumcount().to_numpy() == 0
+        starts = pd.DataFrame({
+            "scene": tracks["scene"].to_numpy()[first_row],
+            "track_id": tracks["track_id"].to_numpy()[first_row],
+            "row0": np.flatnonzero(first_row),
+            "frame0": tracks["frame_id"].to_numpy()[first_row],
+        })
+        starts["n"] = np.diff(np.append(starts["row0"].to_numpy(), len(tracks)))
+        return cls(starts, tracks[list(columns)].to_numpy(dtype=np.float64), tuple(columns))
+
+
+def sample_windows(tracks: pd.DataFrame | None, samples: pd.DataFrame, agents: pd.DataFrame,
+                   before: int, after: int, columns: tuple[str, ...] = ("s", "d"),
+                   index: TrackIndex | None = None) -> Windows:
     """Gather ``columns`` of each sample agent over frames ``t0 - before .. t0 + after``.
 
     Vectorised: tracks are contiguous in frames (the reader rejects gaps), so the row of
-    frame f of a track is its first row plus ``f - first_frame``.
+    frame f of a track is its first row plus ``f - first_frame``. Pass ``index`` (built once
+    from the same tracks) when calling many times.
     """
-    order = tracks.groupby(["scene", "track_id"], sort=False)
-    first_row = order.cumcount().to_numpy() == 0
-    starts = pd.DataFrame({
-        "scene": tracks["scene"].to_numpy()[first_row],
-        "track_id": tracks["track_id"].to_numpy()[first_row],
-        "row0": np.flatnonzero(first_row),
-        "frame0": tracks["frame_id"].to_numpy()[first_row],
-    })
-    starts["n"] = np.diff(np.append(starts["row0"].to_numpy(), len(tracks)))
+    index = index if index is not None else TrackIndex.build(tracks, columns)
+    columns = index.columns
+    starts = index.starts
     ag = agents.sort_values(["sample_id", "agent"]).merge(
         samples[["sample_id", "scene", "t0"]], on="sample_id").merge(
         starts, on=["scene", "track_id"], how="left")
@@ -134,9 +153,8 @@ def sample_windows(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataF
            - ag["frame0"].to_numpy()[:, None])                                   # (R, L)
     valid = (rel >= 0) & (rel < ag["n"].to_numpy()[:, None])
     rows = ag["row0"].to_numpy().astype(np.int64)[:, None] + np.clip(rel, 0, None)
-    rows = np.minimum(rows, len(tracks) - 1)
-    table = tracks[list(columns)].to_numpy(dtype=np.float64)
-    values = np.where(valid[..., None], table[rows], np.nan)
+    rows = np.minimum(rows, len(index.table) - 1)
+    values = np.where(valid[..., None], index.table[rows], np.nan)
     sample_ids, counts = np.unique(ag["sample_id"].to_numpy(), return_counts=True)
     return Windows(sample_ids=sample_ids, offsets=np.concatenate([[0], np.cumsum(counts)]),
                    values=values, valid=valid, columns=tuple(columns), before=before)

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from lcew.data.samples import sample_windows
+from lcew.data.samples import TrackIndex, sample_windows
 from lcew.kernels.adjacency import MiConfig, adjacency, mi_adjacency
 
 log = logging.getLogger(__name__)
@@ -74,6 +74,7 @@ def precompute(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame
                 values[k][i] = adjacency(k, pos, valid, steps).astype(np.float32)
 
     if "mi" in kernels:
+        index = TrackIndex.build(tracks, ("s", "d"))              # once, not once per event
         jobs = []
         for event_id, group in samples.groupby("event_id", sort=True):
             ev_agents = agents[agents["sample_id"].isin(group["sample_id"])]
@@ -83,7 +84,7 @@ def precompute(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame
             pseudo = pd.DataFrame({"sample_id": [0], "scene": [group["scene"].iloc[0]], "t0": [t_hi]})
             pseudo_agents = pd.DataFrame({"sample_id": 0, "agent": np.arange(len(union)),
                                           "track_id": union})
-            w = sample_windows(tracks, pseudo, pseudo_agents, before=look, after=0)
+            w = sample_windows(None, pseudo, pseudo_agents, before=look, after=0, index=index)
             steps = np.arange(mi_cfg.window - 1, look + 1)          # frames t_lo .. t_hi
             # only the (step, i, j) that some sample of the event uses
             need = np.zeros((len(steps), len(union), len(union)), dtype=bool)

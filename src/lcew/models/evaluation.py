@@ -152,25 +152,52 @@ def prediction_figure(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: 
     return fig
 
 
-def warning_table(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path, horizon: int,
-                  warning_cfg) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Offline warnings of each model trained at ``horizon`` (first seed), CV and TTC."""
+def warning_table(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path, warning_cfg,
+                  options: dict):
+    """Offline warnings of each model trained at the warning horizon (first seed), CV and TTC."""
     from lcew.risk.evaluation import evaluate_warnings
 
+    horizon = warning_cfg.horizon
     at_h = cells[cells["horizon"] == horizon].sort_values(["model", "seed"]).groupby("model").first()
     predictors = {}
     for model_name, row in at_h.iterrows():
         model = load_predictor(row["checkpoint"])
         predictors[model_name] = (model, model.hparams.kernel)
     predictors["cv"] = (None, "l2")
-    return evaluate_warnings(predictors, extracted_dir, adjacency_file, horizon, warning_cfg)
+    return evaluate_warnings(predictors, extracted_dir, adjacency_file, warning_cfg,
+                             match_tolerance_frames=int(options["match_tolerance_frames"]),
+                             pr_thw_buffers=tuple(options["pr_thw_buffers"]),
+                             pr_ttc_thresholds=tuple(options["pr_ttc_thresholds"]))
+
+
+def pr_figure(curves: pd.DataFrame):
+    """Precision against recall (ego level) of each warner over its parameter."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    for name, g in curves.groupby("warner", sort=False):
+        g = g.sort_values("value")
+        ax.plot(g["recall"], g["precision"], marker="o", label=f"{name} ({g['parameter'].iloc[0]})")
+        for r in g.itertuples():
+            ax.annotate(f"{r.value:g}", (r.recall, r.precision), fontsize=7,
+                        textcoords="offset points", xytext=(3, 3))
+    ax.set_xlabel("recall (ego level)")
+    ax.set_ylabel("precision (ego level)")
+    ax.set_xlim(0, 1.02)
+    ax.set_ylim(0, 1.02)
+    ax.set_title("Warnings on the test split: conflict onsets within the horizon", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
 
 
 def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, out_dir: Path,
                    metrics_file: Path, store_dir, experiment: str, params: dict,
                    figure_model: str = "stgcnn_mi", figure_samples: int = 2,
-                   warning_cfg=None, warning_horizon: int = 20,
-                   warnings_metrics_file: Path | None = None) -> dict:
+                   warning_cfg=None, warnings_cfg: dict | None = None) -> dict:
     import mlflow
 
     from lcew.errors import DataError
@@ -185,14 +212,17 @@ def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, 
         long = evaluate_cells(cells, extracted_dir, adjacency_file)
         t2 = table2(long)
         verdict = best_vs(t2)
-        warn_rows = warn_table = None
-        if warning_cfg is not None and warning_horizon in set(cells["horizon"]):
-            warn_rows, warn_table = warning_table(cells, extracted_dir, adjacency_file,
-                                                  warning_horizon, warning_cfg)
+        warn_table = curves = None
+        if warning_cfg is not None and warning_cfg.horizon in set(cells["horizon"]):
+            warn_pairs, warn_egos, warn_table, curves = warning_table(
+                cells, extracted_dir, adjacency_file, warning_cfg, warnings_cfg)
         with atomic_dir(out_dir) as tmp:
             if warn_table is not None:
-                warn_rows.to_csv(tmp / "warnings_per_sample.csv", index=False)
+                warn_pairs.to_parquet(tmp / "warnings_pairs.parquet", index=False)
+                warn_egos.to_csv(tmp / "warnings_per_sample.csv", index=False)
                 warn_table.to_csv(tmp / "warnings.csv", index=False)
+                (tmp / "warnings.md").write_text(warn_table.to_markdown(index=False, floatfmt=".3f"))
+                curves.to_csv(tmp / "warning_pr.csv", index=False)
             long.to_csv(tmp / "errors_long.csv", index=False)
             t2.to_csv(tmp / "table2.csv", index=False)
             verdict.to_csv(tmp / "stgcnn_mi_verdict.csv", index=False)
@@ -203,14 +233,20 @@ def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, 
         write_json(metrics_file, flat)
         if warn_table is not None:
             mlflow.log_table(warn_table, artifact_file="warnings.json")
-            warn_flat = {f"{r['warner']}/{k}": (None if pd.isna(r[k]) else float(r[k]))
+            warn_flat = {f"{r['warner']}/{r['level']}/{r['stratum']}/{k}":
+                         (None if pd.isna(r[k]) else float(r[k]))
                          for r in warn_table.to_dict("records") for k in
-                         ("precision", "recall", "lead_time_s_mean", "tp", "fp", "fn", "tn")}
-            if warnings_metrics_file is not None:
-                write_json(warnings_metrics_file, warn_flat)
+                         ("prevalence", "precision", "recall", "f1", "lead_time_s_mean",
+                          "timing_error_s_mean", "location_match", "tp", "fp", "fn", "tn")}
+            write_json(Path(warnings_cfg["metrics_file"]), warn_flat)
+            curves_file = Path(warnings_cfg["curves_file"])
+            curves_file.parent.mkdir(parents=True, exist_ok=True)
+            curves.to_csv(curves_file, index=False)
             mlflow.log_metrics({f"warn_{k.replace('/', '_')}": v for k, v in warn_flat.items()
-                                if v is not None})
-            log.info("offline warnings at h=%d:\n%s", warning_horizon, warn_table.to_string(index=False))
+                                if v is not None and "/all/" in k})
+            mlflow.log_figure(pr_figure(curves), "warning_pr.png")
+            log.info("offline warnings at h=%d:\n%s", warning_cfg.horizon,
+                     warn_table[warn_table["stratum"] == "all"].to_string(index=False))
         mlflow.log_metrics({k.replace("/", "_"): v for k, v in flat.items()})
         mlflow.log_table(t2, artifact_file="table2.json")
         mlflow.log_artifacts(str(out_dir))

@@ -1,4 +1,4 @@
-"""Compiled (numba) all-pairs OBB conflict test; :func:`lcew.risk.warnings.pairwise_collisions_numpy`
+"""Compiled (numba) all-pairs OBB conflict test; :func:`lcew.risk.warnings.pair_hits_numpy`
 is its numpy oracle (same arithmetic in the same order, so identical verdicts), and the tests
 hold both to shapely.
 

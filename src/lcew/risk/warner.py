@@ -243,18 +243,24 @@ class Warner:
                                                    ("s", "d", "v_s", "v_d", "psi_rel", "length", "width")),
                                       lane=cols["lane"][rows]))
             self.last_roi[ego] = ids[rows]
-        futures = self._predict(rois) if self.cfg.warning.kind == "lcew" else [None] * len(egos)
+        if self.cfg.warning.kind == "lcew":
+            futures, pasts = self._predict(rois)
+        else:
+            futures = pasts = [None] * len(egos)
         t_decide = clock() if clock else 0.0
-        out = {ego: decide(self.cfg.warning, st, fut)
-               for ego, st, fut in zip(egos.tolist(), states_of, futures)}
+        out = {ego: decide(self.cfg.warning, st, fut, past, self.frame)
+               for ego, st, fut, past in zip(egos.tolist(), states_of, futures, pasts)}
         if clock:
             t_end = clock()
             self.last_timing["decide"] = t_end - t_decide
             self.last_timing["total"] = t_end - t_start
         return out
 
-    def _predict(self, rois: list[np.ndarray]) -> list[np.ndarray]:
+    def _predict(self, rois: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Predicted futures (N, F, 2) per ROI, and the observed positions of the warning's
+        look-back before the current frame (N, P, 2)."""
         t_obs, w = self.cfg.obs_frames, self.cfg.mi.window
+        n_past = min(self.cfg.warning.lookback_frames, t_obs - 1)
         union = np.unique(np.concatenate(rois))
         frames = t_obs + w - 1 if self.cfg.kernel == "mi" else t_obs
         union_pos = self._positions(union, frames)
@@ -264,10 +270,11 @@ class Warner:
             adjs = self._mi_sequences(rois, union, union_pos)
             if clock:
                 self.last_timing["mi"] = clock() - t0
-        obs, adj, origins = [], [], []
+        obs, adj, origins, pasts = [], [], [], []
         for k, ids in enumerate(rois):
             at = np.searchsorted(union, ids)
             pos, valid = union_pos[0][at, -t_obs:], union_pos[1][at, -t_obs:]
+            pasts.append(pos[:, t_obs - 1 - n_past:t_obs - 1])
             if self.cfg.kernel != "mi":
                 a = adjacency(self.cfg.kernel, pos, valid, np.arange(t_obs))
             else:
@@ -283,5 +290,6 @@ class Warner:
             pred = self.predictor(b["x"], b["a"], b["mask"]).numpy()       # (B, 2, F, N)
         if clock:
             self.last_timing["model"] = clock() - t0
-        return [pred[k, :, :, :len(ids)].transpose(2, 1, 0) + origins[k][:, None]
-                for k, ids in enumerate(rois)]
+        futures = [pred[k, :, :, :len(ids)].transpose(2, 1, 0) + origins[k][:, None]
+                   for k, ids in enumerate(rois)]
+        return futures, pasts

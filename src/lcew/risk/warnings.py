@@ -16,6 +16,9 @@ from lcew.risk.obb import extend_forward, heading_from_path, obb_overlap, ttc
 
 DT = 0.1  # s per frame (10 Hz)
 
+#: Table 1 classes of a pair relative to the ego
+RISK_STRATA = ("direct", "indirect_forward", "indirect_rear")
+
 
 @dataclass(frozen=True)
 class RoiState:
@@ -50,41 +53,76 @@ class Warning:
     warn: bool
     location: str | None = None          # "front" | "rear"
     horizon: int | None = None           # frames the prediction covered
-    first_frame: int | None = None       # 1-based predicted frame of the first collision
-    pair: tuple[int, int] | None = None  # the colliding vehicles (track ids)
+    first_frame: int | None = None       # 1-based predicted frame of the conflict onset
+    pair: tuple[int, int] | None = None  # the vehicles of the earliest onset (track ids)
     direct: bool | None = None           # the ego is one of them (recorded, not signalled)
     source: str = "lcew"
+    ongoing: int = 0                     # pairs already in conflict (reported, not warned)
 
 
-def pairwise_collisions(paths: np.ndarray, length: np.ndarray, width: np.ndarray,
-                        psi0: np.ndarray, thw_buffer: float = 0.6,
-                        backend: str = "numba") -> tuple[np.ndarray, np.ndarray]:
-    """OBB collisions of every vehicle pair at every predicted frame.
+@dataclass(frozen=True)
+class PairConflicts:
+    """Conflicts of every ROI pair (i < j) over observed-then-predicted frames (see
+    :func:`pair_conflicts`)."""
 
-    ``paths (N, F + 1, 2)``: the last observed position, then F predicted ones. The rear vehicle
-    of a pair (smaller s at that frame) gets its box lengthened forward by speed x THW_buffer
-    (eq. 5). Returns ``pairs (P, 2)`` (i < j) and ``collide (P, F)``. ``backend``: ``numba``
-    (:func:`lcew.risk.compiled.obb_pair_hits`) or ``numpy`` (its oracle); identical verdicts.
+    pairs: np.ndarray      # (P, 2) row indices
+    lateral: np.ndarray    # (P,) the pair is in a lateral interaction (gets the eq. 5 buffer)
+    hit: np.ndarray        # (P, n_past + 1 + F) conflict per frame, t0 at column n_past
+    ongoing: np.ndarray    # (P,) in conflict at t0 or in the observed look-back
+    onset: np.ndarray      # (P,) first predicted frame (1..F) of a new conflict, 0 if none
+
+
+def lane_changers(d_path: np.ndarray, min_move_m: float) -> np.ndarray:
+    """Vehicles that change lane within the horizon: ``d_path (N, F + 1)`` (t0 first) moves
+    laterally by at least ``min_move_m`` from its t0 offset at some frame."""
+    return (np.abs(d_path - d_path[:, :1]) >= min_move_m).any(axis=1)
+
+
+def pair_conflicts(paths: np.ndarray, n_past: int, length: np.ndarray, width: np.ndarray,
+                   psi0: np.ndarray, speed0: np.ndarray, lane0: np.ndarray,
+                   cfg: "WarningConfig") -> PairConflicts:
+    """The one definition of a *conflict* and its *onset* (README "Conflicts and warnings").
+
+    ``paths (N, n_past + 1 + F, 2)``: (s, d) at the observed frames t0 - n_past .. t0, then
+    F future (predicted or true) frames. A pair conflicts at a frame when the boxes overlap,
+    the rear vehicle's box lengthened forward by ``speed0 x thw_buffer_s`` (eq. 5, its current
+    speed at t0) — but only for pairs in a lateral interaction (different lanes at t0, or
+    either vehicle changing lane within the horizon, :func:`lane_changers`); other pairs
+    conflict on physical overlap only (``buffer_scope="all"`` buffers every pair, the literal
+    reading). An *onset* is a conflict at a future frame of a pair not in conflict at t0 nor
+    at the observed frames before it.
     """
-    n, f1, _ = paths.shape
-    i, j = np.triu_indices(n, 1)
-    if len(i) == 0:
-        return np.zeros((0, 2), dtype=np.int64), np.zeros((0, f1 - 1), dtype=bool)
-    psi = heading_from_path(paths, psi0)                                   # (N, F)
-    speed = np.linalg.norm(np.diff(paths, axis=1), axis=-1) / DT           # (N, F)
-    centre = np.ascontiguousarray(paths[:, 1:], dtype=np.float64)          # (N, F, 2)
-    thw = np.full(len(i), float(thw_buffer))
-    length = np.asarray(length, dtype=np.float64)
-    width = np.asarray(width, dtype=np.float64)
-    if backend == "numba":
-        from lcew.risk.compiled import obb_pair_hits
+    from lcew.risk.compiled import obb_pair_hits
 
-        hit = obb_pair_hits(centre, np.ascontiguousarray(psi, dtype=np.float64),
-                            np.ascontiguousarray(speed), length, width, thw,
-                            i.astype(np.int64), j.astype(np.int64))
-    else:
-        hit = pair_hits_numpy(centre, psi, speed, length, width, thw, i, j)
-    return np.stack([i, j], axis=1), hit
+    n, frames, _ = paths.shape
+    i, j = np.triu_indices(n, 1)
+    psi = np.empty((n, frames))
+    psi[:, 0] = psi0
+    if frames > 1:
+        psi[:, 1:] = heading_from_path(paths, psi0)
+    psi[:, n_past] = psi0                                    # t0: the measured heading
+    moving = lane_changers(paths[:, n_past:, 1], cfg.lateral_move_m)
+    lateral = (lane0[i] != lane0[j]) | moving[i] | moving[j]
+    buffered = lateral if cfg.buffer_scope == "lateral" else np.ones(len(i), dtype=bool)
+    thw = np.where(buffered, cfg.thw_buffer_s, 0.0)
+    speed = np.repeat(np.asarray(speed0, dtype=np.float64)[:, None], frames, axis=1)
+    hit = obb_pair_hits(np.ascontiguousarray(paths, dtype=np.float64), psi, speed,
+                        np.asarray(length, dtype=np.float64), np.asarray(width, dtype=np.float64),
+                        thw, i.astype(np.int64), j.astype(np.int64))
+    ongoing = hit[:, :n_past + 1].any(axis=1)
+    future = hit[:, n_past + 1:]
+    new = ~ongoing & future.any(axis=1)
+    onset = np.where(new, future.argmax(axis=1) + 1, 0) if future.shape[1] else np.zeros(len(i), int)
+    return PairConflicts(np.stack([i, j], axis=1), lateral, hit, ongoing, onset)
+
+
+def pair_classes(s0: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Table 1 class of each pair relative to the ego (row 0) at t0: direct (with the ego),
+    indirect_forward (both ahead of it), indirect_rear (otherwise)."""
+    a, b = pairs[:, 0], pairs[:, 1]
+    ahead = (s0[a] > s0[0]) & (s0[b] > s0[0])
+    return np.where((a == 0) | (b == 0), "direct",
+                    np.where(ahead, "indirect_forward", "indirect_rear"))
 
 
 def pair_hits_numpy(centre, psi, speed, length, width, thw, i, j) -> np.ndarray:
@@ -110,27 +148,44 @@ def pair_hits_numpy(centre, psi, speed, length, width, thw, i, j) -> np.ndarray:
     return hit
 
 
-def lcew_warning(roi: RoiState, future: np.ndarray, thw_buffer: float = 0.6) -> Warning:
-    """Warning of the ego (index 0) from predicted ``future (N, F, 2)`` positions (s, d)."""
-    paths = np.concatenate([np.stack([roi.s, roi.d], axis=-1)[:, None], future], axis=1)
-    pairs, hit = pairwise_collisions(paths, np.asarray(roi.length, float),
-                                     np.asarray(roi.width, float), np.asarray(roi.psi_rel, float),
-                                     thw_buffer)
+def lcew_warning(roi: RoiState, future: np.ndarray, cfg: "WarningConfig | None" = None,
+                 past: np.ndarray | None = None) -> Warning:
+    """Warning of the ego (index 0) from ``future (N, F, 2)`` positions (s, d): the earliest
+    conflict onset over all ROI pairs (:func:`pair_conflicts`). ``past (N, P, 2)``: the observed
+    positions of the ``P`` frames before t0 (ongoing conflicts there are no onsets)."""
+    cfg = cfg or WarningConfig()
+    now = np.stack([roi.s, roi.d], axis=-1)[:, None]
+    past = np.zeros((len(roi.s), 0, 2)) if past is None else past
+    paths = np.concatenate([past, now, future], axis=1)
+    n_past = past.shape[1]
+    c = pair_conflicts(paths, n_past, roi.length, roi.width, roi.psi_rel, roi.v_s, roi.lane, cfg)
     horizon = future.shape[1]
     ego = int(roi.ids[0])
-    if not hit.any():
-        return Warning(ego, False, horizon=horizon)
-    first = np.where(hit.any(axis=1), hit.argmax(axis=1), horizon)
-    p = int(np.argmin(first))                       # earliest colliding pair (ties: first listed)
+    ongoing = int(c.ongoing.sum())
+    if not c.onset.any():
+        return Warning(ego, False, horizon=horizon, ongoing=ongoing)
+    first = np.where(c.onset > 0, c.onset, horizon + 1)
+    p = int(np.argmin(first))                       # earliest onset (ties: first listed pair)
     k = int(first[p])
-    a, b = pairs[p]
-    where = 0.5 * (paths[a, k + 1, 0] + paths[b, k + 1, 0])
+    a, b = c.pairs[p]
+    at = n_past + k                                 # the onset's column in paths
+    where = 0.5 * (paths[a, at, 0] + paths[b, at, 0])
     if a == 0 or b == 0:                            # direct: where the other vehicle is
-        other = b if a == 0 else a
-        where = paths[other, k + 1, 0]
-    location = "front" if where > paths[0, k + 1, 0] else "rear"
-    return Warning(ego, True, location, horizon, k + 1, (int(roi.ids[a]), int(roi.ids[b])),
-                   bool(a == 0 or b == 0))
+        where = paths[b if a == 0 else a, at, 0]
+    location = "front" if where > paths[0, at, 0] else "rear"
+    return Warning(ego, True, location, horizon, k, (int(roi.ids[a]), int(roi.ids[b])),
+                   bool(a == 0 or b == 0), ongoing=ongoing)
+
+
+def placebo_warning(roi: RoiState, cfg: "WarningConfig", frame: int) -> Warning:
+    """Warns at random, ``placebo_rate`` per ego-step, front with ``placebo_front_share``:
+    seeded by (placebo_seed, ego, frame), so independent of who else is asked."""
+    ego = int(roi.ids[0])
+    u = np.random.default_rng([cfg.placebo_seed, ego, frame]).random(2)
+    if u[0] >= cfg.placebo_rate:
+        return Warning(ego, False, source="placebo")
+    return Warning(ego, True, "front" if u[1] < cfg.placebo_front_share else "rear",
+                   source="placebo")
 
 
 def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float = 0.2) -> Warning:
@@ -172,26 +227,58 @@ def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float 
     return Warning(ego, False, source="ttc")
 
 
+WARNING_KINDS = ("none", "ttc", "lcew", "placebo")
+
+
 @dataclass(frozen=True)
 class WarningConfig:
-    kind: str = "lcew"            # none | ttc | lcew
+    """One warning definition for ``evaluate``, ``warn`` and ``simulate`` (conf/warning/)."""
+
+    kind: str = "lcew"            # none | ttc | lcew | placebo
+    horizon: int = 20             # frames predicted and checked (2 s, paper §4)
     thw_buffer_s: float = 0.6     # eq. 5 (Lyu et al. 2022)
+    buffer_scope: str = "lateral" # lateral: the buffer only for laterally interacting pairs; all
+    lateral_move_m: float = 1.0   # moving this far sideways within the horizon = changing lane
+    ongoing_lookback_s: float = 0.5   # a conflict in this observed look-back is ongoing, no onset
     ttc_threshold_s: float = 3.0
     v_lat_threshold: float = 0.2
+    placebo_rate: float = 0.0     # placebo: warnings per ego-step (LCEW's measured rate)
+    placebo_front_share: float = 0.5
+    placebo_seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.kind not in ("none", "ttc", "lcew"):
-            raise ConfigError("warning.kind", f"must be none, ttc or lcew, got {self.kind!r}")
-        if self.thw_buffer_s < 0 or self.ttc_threshold_s <= 0:
-            raise ConfigError("warning", "thw_buffer_s must be >= 0 and ttc_threshold_s > 0")
+        if self.kind not in WARNING_KINDS:
+            raise ConfigError("warning.kind", f"must be one of {', '.join(WARNING_KINDS)}, got {self.kind!r}")
+        if self.buffer_scope not in ("lateral", "all"):
+            raise ConfigError("warning.buffer_scope", f"must be 'lateral' or 'all', got {self.buffer_scope!r}")
+        if not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ConfigError("warning.horizon", f"must be an integer >= 1, got {self.horizon!r}")
+        if self.thw_buffer_s < 0:
+            raise ConfigError("warning.thw_buffer_s", f"must be >= 0, got {self.thw_buffer_s}")
+        if self.ttc_threshold_s <= 0:
+            raise ConfigError("warning.ttc_threshold_s", f"must be > 0, got {self.ttc_threshold_s}")
+        if self.lateral_move_m <= 0:
+            raise ConfigError("warning.lateral_move_m", f"must be > 0, got {self.lateral_move_m}")
+        if self.ongoing_lookback_s < 0:
+            raise ConfigError("warning.ongoing_lookback_s", f"must be >= 0, got {self.ongoing_lookback_s}")
+        for name in ("placebo_rate", "placebo_front_share"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ConfigError(f"warning.{name}", f"must lie in [0, 1], got {getattr(self, name)}")
+
+    @property
+    def lookback_frames(self) -> int:
+        return int(round(self.ongoing_lookback_s / DT))
 
 
-def decide(cfg: WarningConfig, roi: RoiState, future: np.ndarray | None) -> Warning:
+def decide(cfg: WarningConfig, roi: RoiState, future: np.ndarray | None,
+           past: np.ndarray | None = None, frame: int = 0) -> Warning:
     """The configured warner's decision for one ego."""
     if cfg.kind == "none":
         return Warning(int(roi.ids[0]), False, source="none")
     if cfg.kind == "ttc":
         return ttc_warning(roi, cfg.ttc_threshold_s, cfg.v_lat_threshold)
+    if cfg.kind == "placebo":
+        return placebo_warning(roi, cfg, frame)
     if future is None:
         raise ConfigError("warning.kind", "the lcew warner needs predicted trajectories")
-    return lcew_warning(roi, future, cfg.thw_buffer_s)
+    return lcew_warning(roi, future, cfg, past)

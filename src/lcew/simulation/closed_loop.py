@@ -36,7 +36,7 @@ from lcew.simulation.reactions import (Reaction, TruncNormal, apply_reaction, dr
                                        end_speed_reaction)
 from lcew.simulation.recorder import lane_from_median, per_minute_traffic
 from lcew.simulation.runner import SumoRun
-from lcew.simulation.scenario import build_scenario
+from lcew.simulation.scenario import FLOW_RAMP, build_scenario
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +52,10 @@ class ClosedLoopConfig:
     decel: TruncNormal = field(default_factory=lambda: TruncNormal(0.8, 0.5, 0.05, 3.0))
     jerk_window_s: float = 1.0
     exit_margin_m: float = 10.0          # states kept past the segment end: throughput crossings
+    #: how long the shortened response time lasts: "lc" until the LC process ends, "trip"
+    response_time_scope: str = "lc"
+    #: the LC kinds whose vehicles are egos (those the predictor was trained on)
+    ego_kinds: tuple[str, ...] = ("mainline",)
     ssm_drac_threshold: float = 0.5      # the SSM device logs conflicts above this (cross-check)
 
     def __post_init__(self) -> None:
@@ -61,6 +65,12 @@ class ClosedLoopConfig:
             raise ConfigError("closed_loop.speed_reaction_share", "must lie in [0, 1]")
         if self.reaction_duration_s <= 0:
             raise ConfigError("closed_loop.reaction_duration_s", "must be > 0")
+        if self.response_time_scope not in ("lc", "trip"):
+            raise ConfigError("closed_loop.response_time_scope",
+                              f"must be 'lc' or 'trip', got {self.response_time_scope!r}")
+        if not self.ego_kinds or set(self.ego_kinds) - {"mainline", "ramp"}:
+            raise ConfigError("closed_loop.ego_kinds",
+                              f"must be a non-empty subset of [mainline, ramp], got {list(self.ego_kinds)}")
 
 
 @dataclass
@@ -73,6 +83,11 @@ class ClosedLoopResult:
     per_minute: pd.DataFrame
     reactions: pd.DataFrame
     ssm_check: dict | None = None
+
+
+def origin_kind(vid: str) -> str:
+    """'ramp' for a vehicle of the ramp flow, else 'mainline' (SUMO flow ids are the prefix)."""
+    return "ramp" if vid.split(".", 1)[0] == FLOW_RAMP else "mainline"
 
 
 def _draw(seed: int, vid: str, *salt: int) -> np.random.Generator:
@@ -109,6 +124,10 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
     reactions: list[Reaction] = []
     int_id: dict[str, int] = {}
     name_of: dict[int, str] = {}
+    ego_kind_ok: dict[str, bool] = {}
+    short_type: dict[str, str] = {}        # vehicles under the warned vType -> their own type
+    counts = {"ego_steps": 0, "ego_steps_warned": 0, "ego_steps_warned_front": 0,
+              "short_type_vehicle_s": 0.0}
     rows = []
     wall = {"sumo_s": 0.0, "warner_s": 0.0}
     x_keep = scenario.segment_length + cfg.exit_margin_m
@@ -126,20 +145,19 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
                 if vid not in equipped:
                     equipped[vid] = bool(sim.penetration > 0 and
                                          _draw(sim.seed, vid).random() < sim.penetration)
+                    ego_kind_ok[vid] = origin_kind(vid) in cfg.ego_kinds
             inside = (st.x >= 0) & (st.x <= scenario.segment_length)
             lane = lane_from_median(st.y, scenario.lane_width, scenario.merge_lanes)
             v_d = st.speed * np.sin(st.psi)
             ids = np.array(st.ids, dtype=object)
             for vid in ids[inside & (np.abs(v_d) > cfg.lc_v_lat_threshold)]:
                 lc_until[vid] = t + cfg.lc_hold_s
+            eq = np.fromiter((equipped[v] for v in st.ids), dtype=bool, count=len(st.ids))
             if k >= warm:
                 keep = (st.x >= 0) & (st.x <= x_keep)
-                rows.append(pd.DataFrame({"time": t, "vehicle": ids[keep], "x": st.x[keep],
-                                          "y": st.y[keep], "speed": st.speed[keep],
-                                          "accel": st.accel[keep], "length": st.length[keep],
-                                          "width": st.width[keep], "lane": lane[keep],
-                                          "inside": inside[keep],
-                                          "equipped": [equipped[v] for v in ids[keep]]}))
+                rows.append((np.full(int(keep.sum()), t), ids[keep], st.x[keep], st.y[keep],
+                             st.speed[keep], st.accel[keep], st.length[keep], st.width[keep],
+                             lane[keep], inside[keep], eq[keep]))
             if warner is None or k < warner_on:
                 continue
             t0 = wallclock.perf_counter()
@@ -149,26 +167,48 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
                     del speed_reacting[vid]
                     if vid in present:
                         end_speed_reaction(traci, vid)
+            # the shortened response time lasts for the LC process (scope lc; not while a speed
+            # reaction is still held: a vType change cancels it in SUMO) or the trip
+            for vid in list(short_type):
+                if vid not in present:
+                    del short_type[vid]
+                elif (cfg.response_time_scope == "lc" and lc_until.get(vid, -1) < t
+                      and reacting_until.get(vid, -1) < t):
+                    traci.vehicle.setType(vid, short_type.pop(vid))
+            if k >= warm:
+                counts["short_type_vehicle_s"] += step * len(short_type)
             on_road = inside & (lane >= 0)
-            states = pd.DataFrame({
-                "track_id": 0, "s": st.x[on_road], "d": st.y[on_road],
-                "v_s": (st.speed * np.cos(st.psi))[on_road], "v_d": v_d[on_road],
-                "psi_rel": st.psi[on_road], "length": st.length[on_road],
-                "width": st.width[on_road], "lane": lane[on_road]})
             # the Warner keys vehicles by integer: SUMO ids get one for the whole run
             for vid in ids[on_road]:
                 if vid not in int_id:
                     int_id[vid] = len(int_id) + 1
                     name_of[int_id[vid]] = vid
-            states["track_id"] = [int_id[v] for v in ids[on_road]]
-            egos = [int_id[v] for v in ids[on_road] if equipped[v] and lc_until.get(v, -1) >= t]
-            for ego, w in warner.step(states, egos).items():
+            road_ids = ids[on_road]
+            states = {"track_id": np.fromiter((int_id[v] for v in road_ids), dtype=np.int64,
+                                              count=len(road_ids)),
+                      "s": st.x[on_road], "d": st.y[on_road],
+                      "v_s": (st.speed * np.cos(st.psi))[on_road], "v_d": v_d[on_road],
+                      "psi_rel": st.psi[on_road], "length": st.length[on_road],
+                      "width": st.width[on_road], "lane": lane[on_road]}
+            egos = [int_id[v] for v in road_ids
+                    if equipped[v] and ego_kind_ok[v] and lc_until.get(v, -1) >= t]
+            decisions = warner.step(states, egos)
+            if k >= warm:
+                counts["ego_steps"] += len(decisions)
+            for ego, w in decisions.items():
                 vid = name_of[ego]
-                if not w.warn or reacting_until.get(vid, -1) >= t:
+                if not w.warn:
+                    continue
+                if k >= warm:
+                    counts["ego_steps_warned"] += 1
+                    counts["ego_steps_warned_front"] += w.location == "front"
+                if reacting_until.get(vid, -1) >= t:
                     continue
                 n_warn[vid] = n_warn.get(vid, 0) + 1
                 kind, accel = draw_reaction(_draw(sim.seed, vid, n_warn[vid]), w.location,
                                             cfg.speed_reaction_share, cfg.accel, cfg.decel)
+                if kind == "response_time" and vid not in short_type:
+                    short_type[vid] = traci.vehicle.getTypeID(vid)
                 applied = apply_reaction(traci, vid, kind, accel, cfg.reaction_duration_s,
                                          scenario.drivers.headway_warned)
                 reactions.append(Reaction(t, vid, w.location, kind, accel, applied))
@@ -177,10 +217,17 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
                     speed_reacting[vid] = t + cfg.reaction_duration_s
             wall["warner_s"] += wallclock.perf_counter() - t0
         counters = run.counters.as_dict()
-    states = pd.concat(rows, ignore_index=True)
+    columns = ("time", "vehicle", "x", "y", "speed", "accel", "length", "width", "lane", "inside",
+               "equipped")
+    states = pd.DataFrame({c: np.concatenate([r[n] for r in rows]) for n, c in enumerate(columns)})
     reaction_table = pd.DataFrame([r.__dict__ for r in reactions],
                                   columns=list(Reaction.__dataclass_fields__))
     result = summarize_run(states, counters, scenario, sim, cfg, n_warn, reaction_table, warm * step)
+    result.summary.update(counts)
+    result.summary["warn_rate_per_ego_step"] = (counts["ego_steps_warned"] / counts["ego_steps"]
+                                                if counts["ego_steps"] else 0.0)
+    result.summary["warn_front_share"] = (counts["ego_steps_warned_front"] / counts["ego_steps_warned"]
+                                          if counts["ego_steps_warned"] else 0.5)
     result.summary.update({f"wall_{k}": round(v, 2) for k, v in wall.items()})
     if ssm_check:
         result.ssm_check = drac_cross_check(result.per_vehicle,
@@ -202,7 +249,7 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
     per_vehicle = per_vehicle_metrics(states, lc_vehicles, sim.step_length, cfg.jerk_window_s)
     eq = states.groupby("vehicle")["equipped"].first()
     per_vehicle["equipped"] = per_vehicle["vehicle"].map(eq)
-    per_vehicle["warnings"] = per_vehicle["vehicle"].map(n_warn).fillna(0).astype(int)
+    per_vehicle["reactions"] = per_vehicle["vehicle"].map(n_warn).fillna(0).astype(int)
     per_minute = per_minute_traffic(
         states.assign(track_id=key, frame_id=np.round((states["time"] - t_start) / sim.step_length)
                       .astype(int)), scenario)
@@ -213,7 +260,7 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
         "equipped_share": float(eq.mean()) if len(eq) else 0.0,
         # the paper's penetration: equipped LC vehicles among all vehicles
         "equipped_lc_share": float(per_vehicle["equipped"].sum() / max(n_vehicles, 1)),
-        "warnings": int(sum(n_warn.values())),
+        "reactions": int(sum(n_warn.values())),
         "warned_vehicles": int(len(n_warn)),
         "reactions_speed": int((reactions["kind"] == "speed").sum()),
         "reactions_response_time": int((reactions["kind"] == "response_time").sum()),
