@@ -27,6 +27,9 @@ closed_loop:
   jerk_window_s: 1.0
   exit_margin_m: 10.0        # states kept past the segment end (throughput crossings)
   ssm_drac_threshold: 0.5    # SSM device: conflicts logged above this DRAC (m/s^2)
+  response_time_scope: lc    # lc: the 1.3 s response time lasts for the LC process; trip: for the rest of the trip
+  ego_kinds: [mainline]      # whose LC processes are warned: the LC kinds the predictor was trained on
+  min_lateral_overlap_m: 0.5 # DRAC: a leader overlaps the follower laterally by at least this
 ssm_check: false             # also run SUMO's SSM device and compare its DRAC with ours
 checkpoint: models/stgcnn_mi/h${warning.horizon}/seed0/best.ckpt
 # placebo: warns at the measured rate (and front share) of LCEW's cell of the same penetration

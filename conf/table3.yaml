@@ -7,3 +7,4 @@ simulations_dir: simulations
 out_dir: reports/table3
 metrics_file: metrics/table3.json
 ssm_check_dir: reports/ssm_check   # the no-warning run with SUMO's SSM device (optional)
+ego_kinds: [mainline]        # the primary population's LC kinds (as simulate's closed_loop.ego_kinds)

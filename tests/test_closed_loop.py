@@ -137,7 +137,9 @@ def test_ssm_device_is_passive_and_agrees_with_our_drac(baseline, tmp_path):
     c = r.ssm_check
     assert c["vehicles"] == len(baseline.per_vehicle)
     assert c["ours_above"] > 0 and c["ssm_above"] > 0
-    assert c["agreement"] > 0.7
+    # flagged-or-not on 20 vehicles, and where both flag a vehicle, the values themselves
+    assert c["agreement"] >= 0.7
+    assert c["spearman_both"] > 0.8 and 0.8 < c["median_ratio_both"] < 1.25
 
 
 def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
@@ -158,6 +160,11 @@ def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
     assert json.loads((out / "summary.json").read_text())["throughput"] == summary["throughput"]
     assert summary["accel_fit"]["mean"] > 0 and summary["decel_fit"]["std"] > 0
     assert len(pd.read_parquet(out / "per_vehicle.parquet")) == summary["lc_vehicles"]
+    every = pd.read_parquet(out / "all_vehicles.parquet")
+    assert every["lc"].sum() == summary["lc_vehicles"] and len(every) > summary["lc_vehicles"]
+    assert ((every["equip_draw"] < 0.5) == every["equipped"]).all()
+    ins = pd.read_parquet(out / "insertions.parquet")
+    assert set(every["vehicle"]) <= set(ins["vehicle"]) and ins["vehicle"].is_unique
     runs = mlflow.search_runs(experiment_names=["test-sim/simulate"], output_format="list")
     assert [r.data.tags["warning"] for r in runs] == ["ttc"]
 
@@ -191,35 +198,81 @@ def test_recording_seed_is_refused(compose):
         run(compose("simulate", ["seed=12345"]))
 
 
-def test_table3_pairs_seeds(tmp_path):
-    from lcew.simulation.table3 import safety_table, table3
-
+def _cell_rows():
     rows = []
     for seed, base in ((1, 600), (2, 700), (3, 650)):      # seed-to-seed spread >> the effect
         # no warning runs once per seed at penetration 0 and pairs with every penetration
         rows.append({"warning": "none", "penetration": 0.0, "seed": seed, "throughput": base,
                      "equipped_lc_share": 0.0})
         for pen, extra in ((0.05, 0), (0.15, 2 * seed)):
-            for m, gain in (("ttc", 5), ("lcew", 12 + extra)):
+            for m, gain in (("placebo", 4), ("ttc", 5), ("lcew", 12 + extra)):
                 rows.append({"warning": m, "penetration": pen, "seed": seed,
                              "throughput": base + gain, "equipped_lc_share": 0.03})
-    t = table3(pd.DataFrame(rows)).set_index("penetration")
+    return pd.DataFrame(rows)
+
+
+def test_table3_pairs_seeds():
+    from scipy import stats
+
+    from lcew.simulation.table3 import table3
+
+    t = table3(_cell_rows()).set_index("penetration")
     assert list(t.index) == [0.05, 0.15] and (t["seeds"] == 3).all()
     assert t.loc[0.05, "lcew_minus_none"] == pytest.approx(12.0)
     assert t.loc[0.05, "lcew_minus_none_ci95"] == pytest.approx(0.0)
     assert t.loc[0.05, "lcew_minus_ttc"] == pytest.approx(7.0)
+    assert t.loc[0.05, "lcew_minus_placebo"] == pytest.approx(8.0)
+    assert t.loc[0.05, "placebo_minus_none"] == pytest.approx(4.0)
     assert t.loc[0.05, "throughput_none"] == pytest.approx(650.0)
     # paired differences 14, 16, 18: mean 16, t(0.975, 2) * 2 / sqrt(3)
     assert t.loc[0.15, "lcew_minus_none"] == pytest.approx(16.0)
     assert t.loc[0.15, "lcew_minus_none_ci95"] == pytest.approx(4.302653 * 2 / 3 ** 0.5, rel=1e-5)
+    mde = (stats.t.ppf(0.975, 2) + stats.t.ppf(0.8, 2)) * 2 / 3 ** 0.5
+    assert t.loc[0.15, "lcew_minus_none_mde"] == pytest.approx(mde)
     assert t.loc[0.15, "equipped_lc_share"] == pytest.approx(0.03)
-    vehicles = pd.DataFrame({"warning": ["lcew", "lcew", "none"], "max_drac": [1.0, 3.5, 2.5],
-                             "max_jerk": 1.0, "max_decel": 1.0})
-    cells = pd.DataFrame({"warning": ["lcew", "none"], "collisions": [0, 1], "teleports": [0, 0],
-                          "emergency_brakes": [0, 0], "warnings": [3, 0]})
-    s = safety_table(cells, vehicles).set_index("warning")
-    assert s.loc["lcew", "drac_above_3"] == 0.5 and s.loc["none", "drac_above_2_4"] == 1.0
-    assert s.loc["none", "collisions"] == 1
+
+
+def test_table3_refuses_unpaired_cells():
+    from lcew.errors import DataError
+    from lcew.simulation.table3 import check_pairing
+
+    ins = pd.DataFrame({"vehicle": ["main.0", "ramp.0"], "depart_s": [0.1, 0.4],
+                        "depart_lane": ["main_in_0", "ramp_1"], "speed_factor": [1.02, 0.97]})
+    assert check_pairing({("none", 0.0, 1): ins, ("lcew", 0.05, 1): ins.copy()})["cells_checked"] == 2
+    late = ins.assign(depart_s=[0.1, 0.5])
+    with pytest.raises(DataError, match="seed 1: the insertions of lcew p0.05 differ.*ramp.0"):
+        check_pairing({("none", 0.0, 1): ins, ("lcew", 0.05, 1): late})
+
+
+def _vehicles(drac):
+    """a: equipped at 5 % and changes lane (primary); b: not equipped at 5 %; c: no LC in the
+    no-warning run; d: a ramp merge."""
+    return pd.DataFrame({"vehicle": ["a", "b", "c", "d"], "max_drac": drac,
+                         "max_drac_as_leader": [0.0, 0.0, 0.0, 0.0], "max_decel": 1.0,
+                         "max_jerk": 1.0, "lc": [True, True, False, True],
+                         "equip_draw": [0.01, 0.9, 0.02, 0.01],
+                         "origin": ["mainline", "mainline", "mainline", "ramp"]})
+
+
+def test_primary_population_is_fixed_by_the_no_warning_run_and_paired_by_id():
+    from lcew.simulation.table3 import primary_population, safety_tables
+
+    vehicles = {}
+    for seed in (1, 2):
+        vehicles[("none", 0.0, seed)] = _vehicles([3.5, 0.0, 0.0, 0.0])
+        # under LCEW vehicle a no longer changes lane (and its DRAC drops): it stays in the
+        # population, while b's and d's high DRAC must not count
+        vehicles[("lcew", 0.05, seed)] = _vehicles([1.0, 5.0, 5.0, 5.0]).assign(lc=[False, True, True, True])
+    assert list(primary_population(vehicles, 1, 0.05)) == ["a"]
+    cells = pd.DataFrame([{"warning": w, "penetration": p, "seed": s}
+                          for s in (1, 2) for w, p in (("none", 0.0), ("lcew", 0.05))])
+    primary, secondary = safety_tables(cells, vehicles)
+    row = primary[(primary["measure"] == "drac_follower_above_3")
+                  & (primary["comparison"] == "lcew - none")].iloc[0]
+    assert row["difference"] == -1.0 and row["seeds"] == 2
+    sec = secondary.set_index("warning")
+    assert sec.loc["lcew", "secondary_drac_follower_above_3"] == 1.0      # all LC vehicles of the run
+    assert sec.loc["none", "primary_population_mean"] == 1.0
 
 
 def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose):
@@ -227,26 +280,31 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
 
     from lcew.table3 import run
 
-    for m, thr in (("none", 600), ("ttc", 605), ("lcew", 612)):
-        cell = tmp_path / "sims" / m / "p0.15" / "seed1"
+    ins = pd.DataFrame({"vehicle": ["a", "b", "c", "d"], "depart_s": [0.1, 0.2, 0.3, 0.4],
+                        "depart_lane": "main_in_0", "speed_factor": 1.0})
+    for m, thr, pen in (("none", 600, 0.0), ("placebo", 603, 0.15), ("ttc", 605, 0.15),
+                        ("lcew", 612, 0.15)):
+        cell = tmp_path / "sims" / m / f"p{pen}" / "seed1"
         cell.mkdir(parents=True)
         (cell / "summary.json").write_text(json.dumps({
-            "warning": m, "penetration": 0.15, "seed": 1, "throughput": thr, "collisions": 0,
-            "teleports": 0, "emergency_brakes": 0, "warnings": 0, "equipped_lc_share": 0.02,
-            "max_drac_share_above_2_4": 0.5, "max_drac_share_above_3": 0.0,
-            "accel_fit": {"mean": 1.0}}))
-        pd.DataFrame({"vehicle": ["a", "b"], "max_drac": [0.5, 2.6], "max_jerk": [1.0, 2.0],
-                      "max_decel": [0.5, 1.0]}).to_parquet(cell / "per_vehicle.parquet")
+            "warning": m, "penetration": pen, "seed": 1, "throughput": thr, "collisions": 0,
+            "teleports": 0, "emergency_brakes": 0, "reactions": 0, "ego_steps": 100,
+            "ego_steps_warned": 7, "equipped_lc_share": 0.02, "accel_fit": {"mean": 1.0}}))
+        _vehicles([0.5, 2.6, 0.1, 0.2]).to_parquet(cell / "all_vehicles.parquet")
+        ins.to_parquet(cell / "insertions.parquet")
     flat = run(compose("table3", [f"simulations_dir={tmp_path / 'sims'}",
                                   f"out_dir={tmp_path / 'out'}", f"metrics_file={tmp_path / 'm.json'}",
                                   f"tracking.store_dir={mlflow_store}",
                                   "tracking.experiment_prefix=test-t3"]))
-    assert flat["p0.15/lcew_minus_none"] == 12.0
+    assert flat["p0.15/lcew_minus_none"] == 12.0 and flat["p0.15/lcew_minus_placebo"] == 9.0
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
-        "fig14_max_drac.png", "fig15_decel_jerk.png", "safety.csv", "safety_paired.csv",
-        "table3.csv", "table3.md"]
+        "counts.csv", "fig14_max_drac.png", "fig15_decel_jerk.png", "safety.csv",
+        "safety_primary.csv", "table3.csv", "table3.md"]
+    counts = pd.read_csv(tmp_path / "out" / "counts.csv").set_index("warning")
+    assert counts.loc["lcew", "warn_rate_per_ego_step"] == pytest.approx(0.07)
     metrics = json.loads((tmp_path / "m.json").read_text())
     assert metrics["p0.15/lcew_minus_none"] == 12.0 and "p0.15/lcew_minus_none_ci95" not in metrics
+    assert "Pairing checked: 4 cells of 1 seeds" in (tmp_path / "out" / "table3.md").read_text()
 
 
 def test_hydra_multirun_runs_cells_in_parallel_processes(extracted, mlflow_store, tmp_path):

@@ -4,8 +4,12 @@ Writes to ``<out_dir>/`` (all logged to MLflow):
 
 * ``summary.json``: throughput, DRAC tail shares, warnings, reactions, collisions, emergency
   brakes, teleports, the achieved share of equipped LC vehicles, wall times, reaction fits;
-* ``per_vehicle.parquet``: per LC vehicle ``vehicle, max_drac, box_overlap_steps, max_jerk,
-  max_decel, equipped, warnings``;
+* ``per_vehicle.parquet``: per LC vehicle ``vehicle, max_drac`` (as follower),
+  ``max_drac_as_leader`` (of its follower), ``box_overlap_steps, max_jerk, max_decel,
+  equipped, lc, origin, equip_draw, reactions``; ``all_vehicles.parquet``: the same for every
+  vehicle on the segment (Table 3's primary population is drawn from it);
+* ``insertions.parquet``: ``vehicle, depart_s, depart_lane, speed_factor`` of every inserted
+  vehicle (``table3`` checks them identical under every method of a seed);
 * ``per_minute.csv``: per measured minute ``minute, mean_speed_mps, density_veh_per_km,
   density_veh_per_km_lane, outflow_veh_per_h`` in the merge area (is it congested throughout?);
 * ``reactions.parquet``: ``time, vehicle, location, kind, accel_drawn, accel`` (commanded)
@@ -68,6 +72,8 @@ def run(cfg: DictConfig) -> dict:
                        "placebo_rate": float(cfg.warning.placebo_rate),
                        "accel_fit": dataclasses.asdict(accel), "decel_fit": dataclasses.asdict(decel)}
             result.per_vehicle.to_parquet(tmp / "per_vehicle.parquet", index=False)
+            result.every.to_parquet(tmp / "all_vehicles.parquet", index=False)
+            result.insertions.to_parquet(tmp / "insertions.parquet", index=False)
             result.per_minute.to_csv(tmp / "per_minute.csv", index=False)
             result.reactions.to_parquet(tmp / "reactions.parquet", index=False)
             if result.ssm_check is not None:

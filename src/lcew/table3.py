@@ -1,5 +1,6 @@
-"""``python -m lcew.table3``: Table 3 (throughput, paired improvements of LCEW with 95 %
-intervals), DRAC tail shares and Figs. 14-15 over the closed-loop cells."""
+"""``python -m lcew.table3``: Table 3 (throughput and the paired comparisons of none / placebo /
+TTC / LCEW with 95 % intervals), the safety tables (fixed primary population; all LC vehicles
+as secondary), per-cell counts, the SSM cross-check and Figs. 14-15 over the closed-loop cells."""
 
 from __future__ import annotations
 
@@ -17,45 +18,54 @@ def run(cfg: DictConfig) -> dict:
     import pandas as pd
 
     from lcew.io import atomic_dir, write_json
-    from lcew.simulation.table3 import (distribution_figures, load_cells, paired_safety,
-                                        safety_table, ssm_section, table3)
+    from lcew.simulation.table3 import (check_pairing, count_table, distribution_figures,
+                                        load_cells, safety_tables, ssm_section, table3)
     from lcew.tracking import stage_run
 
-    cells, vehicles = load_cells(Path(cfg.simulations_dir))
-    t3, safety = table3(cells), safety_table(cells, vehicles)
-    paired = pd.concat([paired_safety(cells, c) for c in
-                        ("max_drac_share_above_2_4", "max_drac_share_above_3", "collisions")],
-                       ignore_index=True)
+    cells, vehicles, insertions = load_cells(Path(cfg.simulations_dir))
+    pairing = check_pairing(insertions)
+    ego_kinds = tuple(cfg.ego_kinds)
+    t3 = table3(cells)
+    primary, secondary = safety_tables(cells, vehicles, ego_kinds)
+    counts = count_table(cells)
     ssm = ssm_section(Path(cfg.ssm_check_dir), cells)
-    ssm_md = ("" if ssm is None else "\n\n## DRAC against SUMO's SSM device (one run)\n\n"
-              + pd.DataFrame([ssm]).T.rename(columns={0: "value"}).to_markdown() + "\n")
+    md = ("## Table 3: throughput (vehicles leaving the segment in 15 min), paired by seed\n\n"
+          "Differences are means of per-seed differences with 95 % t intervals; `_mde` is the "
+          "smallest difference these seeds detect (5 %, power 80 %).\n\n"
+          + t3.to_markdown(index=False, floatfmt=".3g")
+          + "\n\n## Safety, primary population (equipped LC vehicles of the no-warning run, "
+          "paired by id)\n\n" + primary.to_markdown(index=False, floatfmt=".3g")
+          + "\n\n## Safety per method: primary and secondary (all LC vehicles of each run)\n\n"
+          + secondary.to_markdown(index=False, floatfmt=".3g")
+          + "\n\n## Per-cell counts (means with 95 % intervals)\n\n"
+          + counts.to_markdown(index=False, floatfmt=".3g") + "\n"
+          + ("" if ssm is None else "\n## DRAC against SUMO's SSM device (one run)\n\n"
+             + pd.DataFrame([ssm]).T.rename(columns={0: "value"}).to_markdown() + "\n")
+          + f"\nPairing checked: {pairing['cells_checked']} cells of {pairing['seeds_checked']} "
+          "seeds have identical insertion lists per seed.\n")
     with stage_run(cfg.tracking.store_dir, stages.experiment_name(cfg, "table3"), stage="table3",
                    params=stages.resolved(cfg), run_name="table3"):
         with atomic_dir(Path(cfg.out_dir)) as tmp:
             t3.to_csv(tmp / "table3.csv", index=False)
-            safety.to_csv(tmp / "safety.csv", index=False)
-            paired.to_csv(tmp / "safety_paired.csv", index=False)
-            (tmp / "table3.md").write_text(
-                "## Table 3 (throughput, paired differences over seeds, 95 % t intervals)\n\n"
-                + t3.to_markdown(index=False) + "\n\n## Safety per method (all cells)\n\n"
-                + safety.to_markdown(index=False)
-                + "\n\n## Safety, paired differences LCEW - other per cell\n\n"
-                + paired.to_markdown(index=False) + "\n" + ssm_md)
-            for name, fig in distribution_figures(vehicles).items():
+            primary.to_csv(tmp / "safety_primary.csv", index=False)
+            secondary.to_csv(tmp / "safety.csv", index=False)
+            counts.to_csv(tmp / "counts.csv", index=False)
+            (tmp / "table3.md").write_text(md)
+            for name, fig in distribution_figures(cells, vehicles, ego_kinds).items():
                 fig.savefig(tmp / name, dpi=120)
         flat = {f"p{r['penetration']}/{k}": float(v) for r in t3.to_dict("records")
-                for k, v in r.items() if k != "penetration"}
-        flat.update({f"{r['warning']}/{k}": float(v) for r in safety.to_dict("records")
-                     for k, v in r.items() if k != "warning"})
+                for k, v in r.items() if k != "penetration" and not k.endswith(("_ci95", "_mde"))}
+        flat.update({f"p{r['penetration']}/{r['measure']}/{r['comparison'].replace(' ', '')}":
+                     float(r["difference"]) for r in primary.to_dict("records")})
         if ssm is not None:
             flat.update({f"ssm_check/{k}": float(v) for k, v in ssm.items()})
         # dvc metrics and MLflow take finite numbers (a missing pairing gives NaN)
         flat = {k: v for k, v in flat.items() if math.isfinite(v)}
         write_json(cfg.metrics_file, flat)
-        mlflow.log_metrics(flat)
-        mlflow.log_table(t3, artifact_file="table3.json")
-        mlflow.log_table(safety, artifact_file="safety.json")
-        mlflow.log_table(paired, artifact_file="safety_paired.json")
+        mlflow.log_metrics({k.replace("/", "_").replace("-", "_minus_"): v for k, v in flat.items()})
+        for name, table in (("table3", t3), ("safety_primary", primary), ("safety", secondary),
+                            ("counts", counts)):
+            mlflow.log_table(table, artifact_file=f"{name}.json")
         mlflow.log_artifacts(cfg.out_dir)
     return flat
 

@@ -56,6 +56,8 @@ class ClosedLoopConfig:
     response_time_scope: str = "lc"
     #: the LC kinds whose vehicles are egos (those the predictor was trained on)
     ego_kinds: tuple[str, ...] = ("mainline",)
+    #: DRAC: a leader overlaps the follower laterally by at least this (m)
+    min_lateral_overlap_m: float = 0.5
     ssm_drac_threshold: float = 0.5      # the SSM device logs conflicts above this (cross-check)
 
     def __post_init__(self) -> None:
@@ -79,10 +81,12 @@ class ClosedLoopResult:
     reaction, and the SSM cross-check when it was asked for."""
 
     summary: dict
-    per_vehicle: pd.DataFrame
+    per_vehicle: pd.DataFrame          # the LC vehicles of this run
     per_minute: pd.DataFrame
     reactions: pd.DataFrame
     ssm_check: dict | None = None
+    every: pd.DataFrame | None = None   # every vehicle on the segment (lc, equip_draw flags)
+    insertions: pd.DataFrame | None = None
 
 
 def origin_kind(vid: str) -> str:
@@ -224,6 +228,8 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
                                   columns=list(Reaction.__dataclass_fields__))
     result = summarize_run(states, counters, scenario, sim, cfg, n_warn, reaction_table, warm * step)
     result.summary.update(counts)
+    result.insertions = pd.DataFrame(run.insertions, columns=["vehicle", "depart_s", "depart_lane",
+                                                              "speed_factor"])
     result.summary["warn_rate_per_ego_step"] = (counts["ego_steps_warned"] / counts["ego_steps"]
                                                 if counts["ego_steps"] else 0.0)
     result.summary["warn_front_share"] = (counts["ego_steps_warned_front"] / counts["ego_steps_warned"]
@@ -246,10 +252,18 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
     key = pd.factorize(states["vehicle"])[0]
     cross = lane_crossings(key, states["lane"].to_numpy(), round(1.0 / sim.step_length))
     lc_vehicles = np.unique(states["vehicle"].to_numpy()[cross["row"].to_numpy()])
-    per_vehicle = per_vehicle_metrics(states, lc_vehicles, sim.step_length, cfg.jerk_window_s)
+    # every vehicle on the segment: Table 3's primary population is fixed before treatment
+    # (from the no-warning run) and measured in every method's run, LC or not there
+    every = per_vehicle_metrics(states, None, sim.step_length, cfg.jerk_window_s,
+                                cfg.min_lateral_overlap_m)
     eq = states.groupby("vehicle")["equipped"].first()
-    per_vehicle["equipped"] = per_vehicle["vehicle"].map(eq)
-    per_vehicle["reactions"] = per_vehicle["vehicle"].map(n_warn).fillna(0).astype(int)
+    every["equipped"] = every["vehicle"].map(eq)
+    every["lc"] = every["vehicle"].isin(lc_vehicles)
+    every["origin"] = every["vehicle"].map(origin_kind)
+    # the equipment draw: equipped at penetration p iff equip_draw < p (any p, same seed)
+    every["equip_draw"] = [float(_draw(sim.seed, v).random()) for v in every["vehicle"]]
+    every["reactions"] = every["vehicle"].map(n_warn).fillna(0).astype(int)
+    per_vehicle = every[every["lc"]]
     per_minute = per_minute_traffic(
         states.assign(track_id=key, frame_id=np.round((states["time"] - t_start) / sim.step_length)
                       .astype(int)), scenario)
@@ -269,6 +283,8 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
         "max_drac_mean": float(per_vehicle["max_drac"].mean()),
         "max_drac_share_above_2_4": float((per_vehicle["max_drac"] > 2.4).mean()),
         "max_drac_share_above_3": float((per_vehicle["max_drac"] > 3.0).mean()),
+        "max_drac_as_leader_share_above_2_4": float((per_vehicle["max_drac_as_leader"] > 2.4).mean()),
+        "max_drac_as_leader_share_above_3": float((per_vehicle["max_drac_as_leader"] > 3.0).mean()),
         "box_overlap_vehicles": int((per_vehicle["box_overlap_steps"] > 0).sum()),
         "max_jerk_mean": float(per_vehicle["max_jerk"].mean()),
         "max_decel_mean": float(per_vehicle["max_decel"].mean()),
@@ -277,4 +293,4 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
         "mean_density_merge_area_veh_per_km_lane": float(per_minute["density_veh_per_km_lane"].mean()),
         **counters, "seed": sim.seed, "penetration": sim.penetration,
     }
-    return ClosedLoopResult(summary, per_vehicle, per_minute, reactions)
+    return ClosedLoopResult(summary, per_vehicle, per_minute, reactions, every=every)

@@ -5,8 +5,12 @@ States are a long table ``time, vehicle, x, y, speed, accel, length, width`` at 
 
 * DRAC (Fu & Sayed 2021): ``(v_f - v_l)^2 / (2 gap)`` with a bumper-to-bumper gap, for a
   follower faster than its leader. The leader is the *nearest vehicle ahead that overlaps the
-  follower laterally* and is ahead by a positive bumper-to-bumper gap (SUMO's own leader
-  counts side-by-side sublane cars 0.2 m apart and gives a huge, meaningless tail; STACK.md).
+  follower laterally by at least* ``min_overlap_m`` (0.5 m) and is ahead by a positive
+  bumper-to-bumper gap (SUMO's own leader counts side-by-side sublane cars 0.2 m apart, and
+  a few centimetres of lateral overlap in a sublane graze gave a tail of 4-4000 m/s^2 that
+  is no braking demand). A vehicle has DRAC in two roles: as follower (behind its leader)
+  and as leader (the DRAC of the vehicle behind it: after a cut-in, the target-lane follower
+  the LC vehicle put at risk).
   A laterally overlapping car whose box already overlaps the follower's (gap <= 0, which
   SUMO's sublane model allows without reporting a collision) is no leader: DRAC is undefined
   there. Such vehicle-steps are flagged ``box_overlap`` and counted, not hidden.
@@ -24,7 +28,7 @@ import pandas as pd
 from lcew.risk.obb import drac
 
 
-def leader_drac(states: pd.DataFrame) -> pd.DataFrame:
+def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5) -> pd.DataFrame:
     """DRAC of every vehicle-step against its laterally overlapping leader (0 without one).
 
     Returns ``time, vehicle, leader, gap, drac, box_overlap``.
@@ -38,7 +42,7 @@ def leader_drac(states: pd.DataFrame) -> pd.DataFrame:
         v = g["speed"].to_numpy()
         ids = g["vehicle"].to_numpy()
         ahead = x[None, :] > x[:, None]                                    # j ahead of i
-        overlap = np.abs(y[None, :] - y[:, None]) < (half_w[None, :] + half_w[:, None])
+        overlap = (half_w[None, :] + half_w[:, None]) - np.abs(y[None, :] - y[:, None]) >= min_overlap_m
         gap = x[None, :] - x[:, None] - half_l[None, :] - half_l[:, None]
         beside = ahead & overlap
         boxed = (beside & (gap <= 0)).any(axis=1)
@@ -67,19 +71,23 @@ def windowed_jerk(states: pd.DataFrame, step_s: float, window_s: float = 1.0) ->
     return pd.Series(jerk, index=s.index).groupby(veh).max().rename("max_jerk")
 
 
-def per_vehicle_metrics(states: pd.DataFrame, vehicles: np.ndarray, step_s: float,
-                        jerk_window_s: float = 1.0) -> pd.DataFrame:
-    """Max DRAC, max jerk, max deceleration of ``vehicles`` (e.g. the LC vehicles), and their
+def per_vehicle_metrics(states: pd.DataFrame, vehicles: np.ndarray | None, step_s: float,
+                        jerk_window_s: float = 1.0, min_overlap_m: float = 0.5) -> pd.DataFrame:
+    """Per vehicle of ``vehicles`` (None: all): max DRAC as follower (``max_drac``) and as
+    leader (``max_drac_as_leader``, of whoever follows it), max jerk, max deceleration, and its
     steps in box overlap with a car ahead (where DRAC is undefined)."""
-    sub = states[states["vehicle"].isin(vehicles)]
-    d = leader_drac(states)
-    d = d[d["vehicle"].isin(vehicles)]
+    sub = states if vehicles is None else states[states["vehicle"].isin(vehicles)]
+    d = leader_drac(states, min_overlap_m)
+    as_leader = d[d["leader"].notna()].groupby("leader")["drac"].max()
+    if vehicles is not None:
+        d = d[d["vehicle"].isin(vehicles)]
     out = pd.DataFrame({
         "max_drac": d.groupby("vehicle")["drac"].max(),
         "box_overlap_steps": d.groupby("vehicle")["box_overlap"].sum().astype(int),
         "max_jerk": windowed_jerk(sub, step_s, jerk_window_s),
         "max_decel": (-sub.groupby("vehicle")["accel"].min()).clip(lower=0.0),
     })
+    out["max_drac_as_leader"] = as_leader.reindex(out.index).fillna(0.0)
     out.index.name = "vehicle"
     return out.reset_index()
 

@@ -1,12 +1,21 @@
 """Table 3 and Figs. 14-15 from closed-loop cells ``simulations/<warning>/p<pen>/seed<seed>/``.
 
-Throughput per method and penetration (mean over seeds) and the improvement of LCEW over no
-warning and over TTC as the mean of *paired* differences (same seed = same demand and
-insertions) with a 95 % t interval; DRAC tail shares, collisions and teleports per method.
+Methods are compared on **paired seeds**: a seed fixes the demand and the insertions (checked:
+the insertion list — id, depart time, lane, speed factor — must be identical under every
+method of a seed) and which vehicles are equipped at each penetration. Every comparison is the
+mean of per-seed differences with a 95 % t interval, and for throughput also the minimum
+detectable difference (two-sided 5 %, power 80 %) at the seeds used.
 
-``none`` warns nobody, so its penetration does not matter: a ``none`` cell at the same
-penetration is used when there is one, else the cell at penetration 0 pairs with every
-penetration.
+* ``none`` warns nobody: its cell at penetration 0 pairs with every penetration.
+* comparisons: LCEW - none, LCEW - TTC, LCEW - placebo, TTC - placebo, placebo - none
+  (the placebo warns at LCEW's rate: LCEW - placebo is what the warning *says*, placebo - none
+  what reacting *does*).
+* **primary population** (safety): fixed before treatment — the equipped vehicles (at that
+  penetration, the same ids under every method) that change lane in the seed's no-warning
+  run, measured over their whole time on the segment in every method's run and paired by id.
+  The **secondary** population is all LC vehicles of each run (it selects on an outcome).
+* per-cell counts (collisions, teleports, emergency brakes, warned ego-steps, reactions,
+  time under the shortened response time) as per-cell means with intervals, per penetration.
 """
 
 from __future__ import annotations
@@ -17,99 +26,178 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-METHODS = ("lcew", "none", "ttc")
-DRAC_FIGURE_CAP = 5.0      # m/s^2: the x range of Fig. 14; the thresholds 2.4 and 3 lie inside
+from lcew.errors import DataError
+
+METHODS = ("none", "placebo", "ttc", "lcew")
+COMPARISONS = (("lcew", "none"), ("lcew", "ttc"), ("lcew", "placebo"), ("ttc", "placebo"),
+               ("placebo", "none"))
+DRAC_FIGURE_CAP = 5.0      # m/s^2: the x range of Fig. 14; the thresholds lie inside
+COUNTS = ("collisions", "teleports", "emergency_brakes", "ego_steps", "ego_steps_warned",
+          "reactions", "short_type_vehicle_s")
 
 
-def load_cells(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
-    summaries, vehicles = [], []
+def load_cells(root: Path) -> tuple[pd.DataFrame, dict, dict]:
+    """Cell summaries, and per cell (warning, penetration, seed) its vehicles and insertions."""
+    summaries, vehicles, insertions = [], {}, {}
     for f in sorted(Path(root).glob("*/p*/seed*/summary.json")):
         s = json.loads(f.read_text())
         summaries.append({k: v for k, v in s.items() if not isinstance(v, dict)})
-        pv = pd.read_parquet(f.parent / "per_vehicle.parquet")
-        vehicles.append(pv.assign(warning=s["warning"], penetration=s["penetration"], seed=s["seed"]))
+        key = (s["warning"], float(s["penetration"]), int(s["seed"]))
+        every = f.parent / "all_vehicles.parquet"
+        vehicles[key] = pd.read_parquet(every if every.exists() else f.parent / "per_vehicle.parquet")
+        ins = f.parent / "insertions.parquet"
+        if ins.exists():
+            insertions[key] = pd.read_parquet(ins)
     if not summaries:
-        raise FileNotFoundError(f"no closed-loop cells under {root}")
-    return pd.DataFrame(summaries), pd.concat(vehicles, ignore_index=True)
+        raise DataError("no closed-loop cells (run `dvc repro simulate_none` first)", file=str(root))
+    return pd.DataFrame(summaries), vehicles, insertions
 
 
-def _mean_ci(x: np.ndarray) -> tuple[float, float]:
+def check_pairing(insertions: dict) -> dict:
+    """Every method's insertion list of a seed equals the no-warning run's; else a DataError
+    naming the seed, the cell and the first vehicle that differs."""
+    by_seed: dict[int, list] = {}
+    for key, ins in insertions.items():
+        by_seed.setdefault(key[2], []).append((key, ins.sort_values("vehicle", ignore_index=True)))
+    for seed, cells in by_seed.items():
+        ref_key, ref = next(((k, v) for k, v in cells if k[0] == "none"), cells[0])
+        for key, ins in cells:
+            if len(ins) == len(ref) and ins.equals(ref):
+                continue
+            m = ins.merge(ref, on="vehicle", how="outer", suffixes=("", "_ref"), indicator=True)
+            bad = m[(m["_merge"] != "both") | (m["depart_s"] != m["depart_s_ref"])
+                    | (m["depart_lane"] != m["depart_lane_ref"])
+                    | (m["speed_factor"] != m["speed_factor_ref"])].iloc[0]
+            raise DataError(f"seed {seed}: the insertions of {key[0]} p{key[1]} differ from "
+                            f"{ref_key[0]} p{ref_key[1]} (first: vehicle {bad['vehicle']}); the "
+                            "cells are not paired", field="insertions")
+    return {"seeds_checked": len(by_seed), "cells_checked": len(insertions)}
+
+
+def mean_ci(x) -> tuple[float, float]:
+    from scipy import stats
+
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if len(x) < 2:
+        return (float(x.mean()) if len(x) else np.nan), np.nan
+    return float(x.mean()), float(stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
+
+
+def min_detectable(x) -> float:
+    """Smallest true mean difference a paired t test on these seeds detects (5 %, 80 %)."""
     from scipy import stats
 
     x = np.asarray(x, dtype=float)
     if len(x) < 2:
-        return float(x.mean()) if len(x) else np.nan, np.nan
-    return float(x.mean()), float(stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
+        return np.nan
+    n = len(x)
+    return float((stats.t.ppf(0.975, n - 1) + stats.t.ppf(0.8, n - 1)) * x.std(ddof=1) / np.sqrt(n))
 
 
-def _with_baseline(cells: pd.DataFrame) -> pd.DataFrame:
-    """Cells per warned penetration, the ``none`` cells at penetration 0 copied into every
-    penetration that has no ``none`` cell of its own."""
-    warned = sorted(set(cells.loc[cells["warning"] != "none", "penetration"]))
-    base = cells[(cells["warning"] == "none") & (cells["penetration"] == 0)]
-    extra = [base.assign(penetration=p) for p in warned
-             if not ((cells["warning"] == "none") & (cells["penetration"] == p)).any()]
-    out = pd.concat([cells[cells["penetration"] > 0], *extra], ignore_index=True)
-    return out if len(out) else cells
+def _per_penetration(cells: pd.DataFrame):
+    """(penetration, cells of that penetration with the seed's no-warning cell added)."""
+    base = cells[cells["warning"] == "none"]
+    for pen in sorted(set(cells.loc[cells["warning"] != "none", "penetration"])):
+        g = cells[(cells["penetration"] == pen) & (cells["warning"] != "none")]
+        yield pen, pd.concat([g, base.assign(penetration=pen)], ignore_index=True)
 
 
-def _paired_by_seed(cells: pd.DataFrame, column: str):
-    """Per penetration: (penetration, cells, the per-seed table of ``column`` by warning, and
-    for each of none / TTC present beside LCEW the paired per-seed differences LCEW - other)."""
-    for pen, g in _with_baseline(cells).groupby("penetration"):
-        by = g.pivot_table(index="seed", columns="warning", values=column)
-        diffs = {other: (by["lcew"] - by[other]).dropna() for other in ("none", "ttc")
-                 if "lcew" in by and other in by}
-        yield pen, g, by, diffs
+def _paired(by: pd.DataFrame) -> dict:
+    """``by``: seeds x methods of one measure -> per comparison the per-seed differences."""
+    return {(a, b): (by[a] - by[b]).dropna() for a, b in COMPARISONS if a in by and b in by}
 
 
 def table3(cells: pd.DataFrame) -> pd.DataFrame:
+    """Throughput per method and penetration, and the paired comparisons."""
     rows = []
-    for pen, g, by, diffs in _paired_by_seed(cells, "throughput"):
-        row = {"penetration": pen, "seeds": int(len(by))}
+    for pen, g in _per_penetration(cells):
+        by = g.pivot_table(index="seed", columns="warning", values="throughput")
+        row = {"penetration": pen, "seeds": int(by.dropna().shape[0])}
         for m in METHODS:
             row[f"throughput_{m}"] = float(by[m].mean()) if m in by else np.nan
-        for other, paired in diffs.items():
-            mean, ci = _mean_ci(paired.to_numpy())
-            rel = _mean_ci((paired / by[other].loc[paired.index] * 100).to_numpy())
-            row.update({f"lcew_minus_{other}": mean, f"lcew_minus_{other}_ci95": ci,
-                        f"lcew_vs_{other}_pct": rel[0], f"lcew_vs_{other}_pct_ci95": rel[1]})
+        for (a, b), d in _paired(by).items():
+            mean, ci = mean_ci(d)
+            row.update({f"{a}_minus_{b}": mean, f"{a}_minus_{b}_ci95": ci,
+                        f"{a}_minus_{b}_mde": min_detectable(d)})
         warned = g[g["warning"] != "none"]
         row["equipped_lc_share"] = float(warned["equipped_lc_share"].mean()) if len(warned) else np.nan
         rows.append(row)
     return pd.DataFrame(rows)
 
 
-def paired_safety(cells: pd.DataFrame, column: str) -> pd.DataFrame:
-    """Paired differences (LCEW - other) of a per-cell measure over seeds, per penetration."""
+SAFETY_MEASURES = {
+    "drac_follower_above_2_4": lambda v: (v["max_drac"] > 2.4).mean(),
+    "drac_follower_above_3": lambda v: (v["max_drac"] > 3.0).mean(),
+    "drac_leader_above_2_4": lambda v: (v["max_drac_as_leader"] > 2.4).mean(),
+    "drac_leader_above_3": lambda v: (v["max_drac_as_leader"] > 3.0).mean(),
+    "max_decel_mean": lambda v: v["max_decel"].mean(),
+    "max_jerk_mean": lambda v: v["max_jerk"].mean(),
+}
+
+
+def primary_population(vehicles: dict, seed: int, pen: float, ego_kinds=("mainline",)) -> np.ndarray:
+    """Equipped vehicles (at ``pen``) that change lane in the seed's no-warning run."""
+    base = vehicles.get(("none", 0.0, seed))
+    if base is None or "equip_draw" not in base:
+        return np.array([], dtype=object)
+    sel = base["lc"] & (base["equip_draw"] < pen) & base["origin"].isin(ego_kinds)
+    return base.loc[sel, "vehicle"].to_numpy()
+
+
+def safety_tables(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",)):
+    """(primary: paired differences over the fixed population, secondary: all LC vehicles of
+    each run, per method and penetration)."""
+    primary, secondary = [], []
+    for pen, g in _per_penetration(cells):
+        per_seed = []
+        for r in g.itertuples():
+            v = vehicles[(r.warning, 0.0 if r.warning == "none" else pen, int(r.seed))]
+            pop = primary_population(vehicles, int(r.seed), pen, ego_kinds)
+            fixed = v[v["vehicle"].isin(pop)]
+            lc = v[v["lc"]] if "lc" in v else v
+            per_seed.append({"seed": int(r.seed), "warning": r.warning, "population": len(fixed),
+                             **{f"p_{k}": f(fixed) if len(fixed) else np.nan
+                                for k, f in SAFETY_MEASURES.items()},
+                             **{f"s_{k}": f(lc) if len(lc) else np.nan
+                                for k, f in SAFETY_MEASURES.items()}})
+        t = pd.DataFrame(per_seed)
+        for k in SAFETY_MEASURES:
+            by = t.pivot_table(index="seed", columns="warning", values=f"p_{k}")
+            for (a, b), d in _paired(by).items():
+                mean, ci = mean_ci(d)
+                primary.append({"penetration": pen, "measure": k, "comparison": f"{a} - {b}",
+                                "seeds": len(d), "difference": mean, "ci95": ci})
+        pop = t[t["warning"] == "none"]["population"]
+        for m, tm in t.groupby("warning"):
+            row = {"penetration": pen, "warning": m, "cells": len(tm),
+                   "primary_population_mean": float(pop.mean()) if len(pop) else np.nan}
+            for k in SAFETY_MEASURES:
+                row[f"primary_{k}"], row[f"primary_{k}_ci95"] = mean_ci(tm[f"p_{k}"])
+                row[f"secondary_{k}"], row[f"secondary_{k}_ci95"] = mean_ci(tm[f"s_{k}"])
+            secondary.append(row)
+    return pd.DataFrame(primary), pd.DataFrame(secondary)
+
+
+def count_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Per method and penetration: per-cell means of the counts, with 95 % intervals."""
     rows = []
-    for pen, _, _, diffs in _paired_by_seed(cells, column):
-        for other, paired in diffs.items():
-            mean, ci = _mean_ci(paired.to_numpy())
-            rows.append({"penetration": pen, "measure": column, "versus": other,
-                         "lcew_minus_other": mean, "ci95": ci})
+    for pen, g in _per_penetration(cells):
+        for m, gm in g.groupby("warning"):
+            row = {"penetration": pen, "warning": m, "cells": len(gm)}
+            for c in COUNTS:
+                if c in gm:
+                    row[c], row[f"{c}_ci95"] = mean_ci(gm[c])
+            if {"ego_steps", "ego_steps_warned"} <= set(gm):
+                rate = gm["ego_steps_warned"] / gm["ego_steps"].where(gm["ego_steps"] > 0)
+                row["warn_rate_per_ego_step"], row["warn_rate_per_ego_step_ci95"] = mean_ci(rate)
+            if "mean_speed_merge_area_mps" in gm:     # congested throughout the 15 min?
+                row["merge_speed_mps"] = float(gm["mean_speed_merge_area_mps"].mean())
+                row["max_minute_speed_mps"] = float(gm["max_minute_speed_merge_area_mps"].max())
+            if "wall_sumo_s" in gm:
+                row["wall_s_mean"] = float((gm["wall_sumo_s"] + gm["wall_warner_s"]).mean())
+            rows.append(row)
     return pd.DataFrame(rows)
-
-
-def safety_table(cells: pd.DataFrame, vehicles: pd.DataFrame) -> pd.DataFrame:
-    v = vehicles.groupby("warning").agg(lc_vehicles=("max_drac", "size"),
-                                        drac_above_2_4=("max_drac", lambda x: float((x > 2.4).mean())),
-                                        drac_above_3=("max_drac", lambda x: float((x > 3.0).mean())),
-                                        max_jerk_median=("max_jerk", "median"),
-                                        max_decel_median=("max_decel", "median"))
-    c = cells.groupby("warning").agg(
-        cells=("collisions", "size"), collisions=("collisions", "sum"), teleports=("teleports", "sum"),
-        emergency_brakes=("emergency_brakes", "sum"), warnings=("warnings", "sum"))
-    if "mean_speed_merge_area_mps" in cells:        # congested throughout the measured 15 min?
-        c = c.join(cells.groupby("warning").agg(
-            merge_speed_mps=("mean_speed_merge_area_mps", "mean"),
-            max_minute_speed_mps=("max_minute_speed_merge_area_mps", "max"),
-            density_veh_per_km_lane=("mean_density_merge_area_veh_per_km_lane", "mean")))
-    if "wall_sumo_s" in cells:
-        wall = cells["wall_sumo_s"] + cells["wall_warner_s"]
-        c = c.join(cells.assign(wall=wall, ratio=wall / cells["wall_sumo_s"]).groupby("warning")
-                   .agg(wall_s_mean=("wall", "mean"), wall_over_sumo=("ratio", "mean")))
-    return v.join(c).reset_index()
 
 
 def ssm_section(ssm_dir: Path, cells: pd.DataFrame) -> dict | None:
@@ -127,19 +215,29 @@ def ssm_section(ssm_dir: Path, cells: pd.DataFrame) -> dict | None:
     return out
 
 
-def distribution_figures(vehicles: pd.DataFrame) -> dict:
-    """Fig. 14 (max DRAC) and Fig. 15 (max deceleration, max jerk) per method, over all cells."""
+def distribution_figures(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",)) -> dict:
+    """Fig. 14 (max DRAC, both roles) and Fig. 15 (max deceleration, max jerk) per method over
+    the primary population of every (seed, penetration)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    parts = []
+    for pen, g in _per_penetration(cells):
+        for r in g.itertuples():
+            v = vehicles[(r.warning, 0.0 if r.warning == "none" else pen, int(r.seed))]
+            pop = primary_population(vehicles, int(r.seed), pen, ego_kinds)
+            parts.append(v[v["vehicle"].isin(pop)].assign(warning=r.warning))
+    pool = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(
+        columns=["warning", "max_drac", "max_drac_as_leader", "max_decel", "max_jerk"])
+
     def panel(ax, col, label, cap=None, log=False):
         # values beyond ``cap`` fall into the last bin (DRAC has a tail of near-zero gaps)
-        hi = cap or float(np.nanpercentile(vehicles[col], 99.5)) or 1.0
+        hi = cap or (float(np.nanpercentile(pool[col], 99.5)) if len(pool) else 1.0) or 1.0
         bins = np.linspace(0, hi, 31)
-        for m in ("none", "ttc", "lcew"):
-            x = vehicles.loc[vehicles["warning"] == m, col].dropna()
+        for m in METHODS:
+            x = pool.loc[pool["warning"] == m, col].dropna()
             if len(x):
                 ax.hist(x.clip(upper=hi), bins=bins, histtype="step", density=True, lw=1.5,
                         label=f"{m} (n={len(x)})")
@@ -147,17 +245,19 @@ def distribution_figures(vehicles: pd.DataFrame) -> dict:
         ax.set_ylabel("density")
         if log:
             ax.set_yscale("log")
-        ax.legend()
+        ax.legend(fontsize=7)
 
-    fig14, ax = plt.subplots(figsize=(6, 4))
-    panel(ax, "max_drac", "max DRAC per LC vehicle [m/s²]", cap=DRAC_FIGURE_CAP, log=True)
-    for thr in (2.4, 3.0):
-        ax.axvline(thr, color="grey", ls=":", lw=1)
-    ax.set_title("Fig. 14: max DRAC")
+    fig14, axes = plt.subplots(1, 2, figsize=(11, 4))
+    panel(axes[0], "max_drac", "max DRAC as follower [m/s²]", cap=DRAC_FIGURE_CAP, log=True)
+    panel(axes[1], "max_drac_as_leader", "max DRAC of its follower [m/s²]", cap=DRAC_FIGURE_CAP, log=True)
+    for ax in axes:
+        for thr in (2.4, 3.0):
+            ax.axvline(thr, color="grey", ls=":", lw=1)
+    fig14.suptitle("Fig. 14: max DRAC, primary population (equipped LC vehicles of the no-warning run)")
     fig14.tight_layout()
     fig15, axes = plt.subplots(1, 2, figsize=(11, 4))
-    panel(axes[0], "max_decel", "max deceleration per LC vehicle [m/s²]")
-    panel(axes[1], "max_jerk", "max jerk per LC vehicle [m/s³]")
-    fig15.suptitle("Fig. 15: max deceleration and max jerk")
+    panel(axes[0], "max_decel", "max deceleration [m/s²]")
+    panel(axes[1], "max_jerk", "max jerk [m/s³]")
+    fig15.suptitle("Fig. 15: max deceleration and max jerk, primary population")
     fig15.tight_layout()
     return {"fig14_max_drac.png": fig14, "fig15_decel_jerk.png": fig15}
