@@ -57,24 +57,37 @@ stages:
       - src/lcew/mi.py
       - src/lcew/kernels
       - src/lcew/data/samples.py
-    params:
+      - src/lcew/data/extraction.py
+      - src/lcew/io.py
+      - src/lcew/tracking.py
+    params:  # only what changes the adjacency (not batch, backend, n_jobs: results do not depend on them)
       - conf/mi.yaml:
+          - mi.window
+          - mi.estimator
+          - mi.k
+          - mi.bins
+          - mi.signal
+          - mi.min_samples
+          - kernels
     outs:
       - data/adjacency/sumo_merge
     metrics:
       - metrics/sumo_merge/mi_summary.json:
           cache: false
 
+  # The training grid: one Hydra multirun, its cells spread over ${grids.jobs} processes by the
+  # joblib launcher (a cluster launcher takes its place without code changes). A finished cell
+  # of the same config, code and inputs is kept, an interrupted one resumes (persist).
   train:
-    matrix:
-      model: ${grids.models}
-      horizon: ${grids.horizons}
-      seed: ${grids.train_seeds}
-    cmd: python -m lcew.train model=${item.model} horizon=${item.horizon} seed=${item.seed} progress=false
+    cmd: >-
+      python -m lcew.train --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      hydra.sweep.dir=logs/multirun/train threads=1 progress=false
+      model=${grids.models} horizon=${grids.horizons} seed=${grids.train_seeds}
     deps:  # the code training runs (not the evaluation code beside it)
       - data/extracted/sumo_merge
       - data/adjacency/sumo_merge
       - src/lcew/train.py
+      - src/lcew/stages.py
       - src/lcew/models/stgcnn.py
       - src/lcew/models/module.py
       - src/lcew/models/data.py
@@ -84,13 +97,16 @@ stages:
       - src/lcew/kernels/precompute.py
       - src/lcew/data/samples.py
       - src/lcew/data/extraction.py
+      - conf/model
     params:
+      - grids.models
+      - grids.horizons
+      - grids.train_seeds
       - conf/train.yaml:
-      - conf/model/base.yaml:
-      - conf/model/${item.model}.yaml:
+          - batch_size
+          - trainer
     outs:
-      # persist: an interrupted cell resumes from its last checkpoint (only if its config is unchanged)
-      - models/${item.model}/h${item.horizon}/seed${item.seed}:
+      - models:
           persist: true
 
   evaluate:
@@ -102,6 +118,7 @@ stages:
       - src/lcew/evaluate.py
       - src/lcew/models
       - src/lcew/risk
+      - conf/warning
     params:
       - conf/evaluate.yaml:
     outs:
@@ -111,106 +128,118 @@ stages:
           cache: false
       - metrics/sumo_merge/warnings.json:
           cache: false
+    plots:
+      - metrics/sumo_merge/warning_pr.csv:
+          x: recall
+          y: precision
+          cache: false
 
-  # Closed-loop evaluation (paper §4), one SUMO run per cell. DESIGN.md's matrix
-  # warning x penetration x seed, split by warning so that each cell depends on what it uses:
-  # no warning ignores the penetration (one run per seed), only LCEW reads the checkpoint.
+  # Closed-loop evaluation (paper §4), one SUMO run per cell, cells in parallel processes (one
+  # libsumo each). DESIGN.md's matrix warning x penetration x seed, one stage per warner so that
+  # each depends on what it uses: no warning ignores the penetration (one run per seed), only
+  # LCEW reads the checkpoint, the placebo reads LCEW's measured warning rate.
   simulate_none:
-    matrix:
-      seed: ${grids.eval_seeds}
-    cmd: python -m lcew.simulate warning=none penetration=0.0 seed=${item.seed} progress=false
-    deps:
+    cmd: >-
+      python -m lcew.simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      hydra.sweep.dir=logs/multirun/simulate_none progress=false
+      warning=none penetration=0.0 seed=${grids.eval_seeds}
+    deps: &closed_loop_deps
       - data/extracted/sumo_merge
       - src/lcew/simulate.py
       - src/lcew/stages.py
-      - src/lcew/simulation/closed_loop.py
-      - src/lcew/simulation/reactions.py
-      - src/lcew/simulation/metrics.py
-      - src/lcew/simulation/runner.py
-      - src/lcew/simulation/scenario.py
-      - src/lcew/simulation/config.py
-      - src/lcew/simulation/recorder.py
+      - src/lcew/simulation
       - src/lcew/data/lane_changes.py
-    params:
+      - src/lcew/risk
+      - src/lcew/data/roi.py
+      - conf/warning
+      - conf/roi
+    params: &closed_loop_params
+      - grids.eval_seeds
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
     outs:
-      - simulations/none/p0.0/seed${item.seed}
+      - simulations/none:
+          persist: true
 
   simulate_ttc:
-    matrix:
-      penetration: ${grids.penetrations}
-      seed: ${grids.eval_seeds}
-    cmd: python -m lcew.simulate warning=ttc penetration=${item.penetration} seed=${item.seed} progress=false
-    deps:
-      - data/extracted/sumo_merge
-      - src/lcew/simulate.py
-      - src/lcew/stages.py
-      - src/lcew/simulation/closed_loop.py
-      - src/lcew/simulation/reactions.py
-      - src/lcew/simulation/metrics.py
-      - src/lcew/simulation/runner.py
-      - src/lcew/simulation/scenario.py
-      - src/lcew/simulation/config.py
-      - src/lcew/simulation/recorder.py
-      - src/lcew/data/lane_changes.py
-      - src/lcew/risk
-      - src/lcew/data/roi.py
+    cmd: >-
+      python -m lcew.simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      hydra.sweep.dir=logs/multirun/simulate_ttc progress=false
+      warning=ttc penetration=${grids.penetrations} seed=${grids.eval_seeds}
+    deps: *closed_loop_deps
     params:
+      - grids.eval_seeds
+      - grids.penetrations
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
     outs:
-      - simulations/ttc/p${item.penetration}/seed${item.seed}
+      - simulations/ttc:
+          persist: true
 
   simulate_lcew:
-    matrix:
-      penetration: ${grids.penetrations}
-      seed: ${grids.eval_seeds}
-    cmd: python -m lcew.simulate warning=lcew penetration=${item.penetration} seed=${item.seed} progress=false
+    cmd: >-
+      python -m lcew.simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      hydra.sweep.dir=logs/multirun/simulate_lcew progress=false
+      warning=lcew penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps:
       - data/extracted/sumo_merge
       - src/lcew/simulate.py
       - src/lcew/stages.py
-      - src/lcew/simulation/closed_loop.py
-      - src/lcew/simulation/reactions.py
-      - src/lcew/simulation/metrics.py
-      - src/lcew/simulation/runner.py
-      - src/lcew/simulation/scenario.py
-      - src/lcew/simulation/config.py
-      - src/lcew/simulation/recorder.py
+      - src/lcew/simulation
       - src/lcew/data/lane_changes.py
       - src/lcew/risk
       - src/lcew/data/roi.py
+      - conf/warning
+      - conf/roi
       - src/lcew/kernels
       - src/lcew/models
       - models/stgcnn_mi/h20/seed0/best.ckpt
       - conf/mi.yaml
     params:
+      - grids.eval_seeds
+      - grids.penetrations
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
     outs:
-      - simulations/lcew/p${item.penetration}/seed${item.seed}
+      - simulations/lcew:
+          persist: true
+
+  simulate_placebo:
+    cmd: >-
+      python -m lcew.simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      hydra.sweep.dir=logs/multirun/simulate_placebo progress=false
+      warning=placebo penetration=${grids.penetrations} seed=${grids.eval_seeds}
+    deps:
+      - data/extracted/sumo_merge
+      - src/lcew/simulate.py
+      - src/lcew/stages.py
+      - src/lcew/simulation
+      - src/lcew/data/lane_changes.py
+      - src/lcew/risk
+      - src/lcew/data/roi.py
+      - conf/warning
+      - conf/roi
+      - simulations/lcew
+    params:
+      - grids.eval_seeds
+      - grids.penetrations
+      - conf/simulate.yaml:
+      - conf/scenario/on_ramp_merge.yaml:
+      - conf/sim/default.yaml:
+    outs:
+      - simulations/placebo:
+          persist: true
 
   # the no-warning run of one seed again, with SUMO's SSM device logging DRAC (passive: the
   # same dynamics), to cross-check our DRAC definition
   ssm_check:
     cmd: python -m lcew.simulate warning=none penetration=0.0 seed=${grids.ssm_check_seed} ssm_check=true out_dir=reports/ssm_check progress=false
-    deps:
-      - data/extracted/sumo_merge
-      - src/lcew/simulate.py
-      - src/lcew/stages.py
-      - src/lcew/simulation/closed_loop.py
-      - src/lcew/simulation/reactions.py
-      - src/lcew/simulation/metrics.py
-      - src/lcew/simulation/runner.py
-      - src/lcew/simulation/scenario.py
-      - src/lcew/simulation/config.py
-      - src/lcew/simulation/recorder.py
-      - src/lcew/data/lane_changes.py
+    deps: *closed_loop_deps
     params:
+      - grids.ssm_check_seed
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
@@ -220,7 +249,10 @@ stages:
   table3:
     cmd: python -m lcew.table3
     deps:
-      - simulations
+      - simulations/none
+      - simulations/ttc
+      - simulations/lcew
+      - simulations/placebo
       - reports/ssm_check
       - src/lcew/table3.py
       - src/lcew/simulation/table3.py

@@ -152,11 +152,11 @@ def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
 
     folder, _ = extracted
     out = tmp_path / "cell"
-    summary = run(compose("simulate", [
-        "warning=ttc", "penetration=0.5", "seed=3", "sim.warmup_min=0.5",
-        "closed_loop.measured_min=1.0", f"extracted_dir={folder / 'extracted'}",
-        f"out_dir={out}", f"tracking.store_dir={mlflow_store}",
-        "tracking.experiment_prefix=test-sim", "progress=false"]))
+    overrides = ["warning=ttc", "penetration=0.5", "seed=3", "sim.warmup_min=0.5",
+                 "closed_loop.measured_min=1.0", f"extracted_dir={folder / 'extracted'}",
+                 f"out_dir={out}", f"tracking.store_dir={mlflow_store}",
+                 "tracking.experiment_prefix=test-sim", "progress=false"]
+    summary = run(compose("simulate", overrides))
     assert json.loads((out / "summary.json").read_text())["throughput"] == summary["throughput"]
     assert summary["accel_fit"]["mean"] > 0 and summary["decel_fit"]["std"] > 0
     assert len(pd.read_parquet(out / "per_vehicle.parquet")) == summary["lc_vehicles"]
@@ -167,6 +167,14 @@ def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
     assert set(every["vehicle"]) <= set(ins["vehicle"]) and ins["vehicle"].is_unique
     runs = mlflow.search_runs(experiment_names=["test-sim/simulate"], output_format="list")
     assert [r.data.tags["warning"] for r in runs] == ["ttc"]
+    # a finished cell of the same config, code and inputs is not run again (an interrupted
+    # grid resumes); any config change runs it
+    again = run(compose("simulate", overrides))
+    assert again == summary
+    assert len(mlflow.search_runs(experiment_names=["test-sim/simulate"], output_format="list")) == 1
+    changed = run(compose("simulate", overrides + ["closed_loop.reaction_duration_s=1.5"]))
+    assert changed["throughput"] > 0
+    assert len(mlflow.search_runs(experiment_names=["test-sim/simulate"], output_format="list")) == 2
 
 
 def test_placebo_cell_warns_at_the_measured_lcew_rate(extracted, mlflow_store, tmp_path, compose):

@@ -20,6 +20,7 @@ Writes to ``<out_dir>/`` (all logged to MLflow):
 from __future__ import annotations
 
 import dataclasses
+import logging
 import tempfile
 from pathlib import Path
 
@@ -30,6 +31,8 @@ from lcew import stages
 from lcew.config import from_mapping
 from lcew.errors import ConfigError
 from lcew.risk.warnings import WarningConfig
+
+log = logging.getLogger(__name__)
 
 
 def run(cfg: DictConfig) -> dict:
@@ -54,11 +57,19 @@ def run(cfg: DictConfig) -> dict:
     if kind == "placebo" and not cfg.warning.placebo_rate:
         cfg = placebo_from_lcew(cfg)
         plain = stages.resolved(cfg)
+    out_dir = Path(cfg.out_dir)
+    inputs = [Path(cfg.extracted_dir)] + ([Path(cfg.checkpoint)] if kind == "lcew" else []) \
+        + ([Path(cfg.placebo_rate_from)] if kind == "placebo" and Path(cfg.placebo_rate_from).exists() else [])
+    identity = stages.cell_identity(plain, code=("simulation", "risk", "kernels", "models", "data"),
+                                    inputs=tuple(inputs))
+    done = finished_cell(out_dir, identity)
+    if done is not None:
+        log.info("%s p%s seed %s is complete; not rerun (%s)", kind, sim.penetration, sim.seed, out_dir)
+        return done
     warner = None
     if kind != "none":
         meta = read_extraction_meta(Path(cfg.extracted_dir))
         warner = stages.make_warner(cfg, obs_frames=meta.obs_frames)
-    out_dir = Path(cfg.out_dir)
     with stage_run(cfg.tracking.store_dir, stages.experiment_name(cfg, "simulate"), stage="simulate",
                    params=plain, run_name=f"{kind}-p{sim.penetration}-seed{sim.seed}",
                    tags={"warning": kind, "penetration": str(sim.penetration),
@@ -80,6 +91,7 @@ def run(cfg: DictConfig) -> dict:
                 write_json(tmp / "ssm_check.json", result.ssm_check)
                 summary["ssm_check"] = result.ssm_check
             write_json(tmp / "summary.json", summary)
+            write_json(tmp / "identity.json", identity)
         mlflow.log_metrics({k: float(v) for k, v in summary.items()
                             if isinstance(v, (int, float)) and not isinstance(v, bool)})
         for row in result.per_minute.itertuples():
@@ -87,7 +99,22 @@ def run(cfg: DictConfig) -> dict:
                                 "minute_density_veh_per_km_lane": row.density_veh_per_km_lane},
                                step=int(row.minute))
         mlflow.log_artifacts(str(out_dir))
+    log.info("%s p%s seed %s: throughput %d, %d ego-steps (%d warned), %d reactions, "
+             "%.0f s SUMO + %.0f s warner", kind, sim.penetration, sim.seed, summary["throughput"],
+             summary["ego_steps"], summary["ego_steps_warned"], summary["reactions"],
+             summary["wall_sumo_s"], summary["wall_warner_s"])
     return summary
+
+
+def finished_cell(out_dir: Path, identity: dict) -> dict | None:
+    """The summary of a complete cell computed from the same config, code and inputs."""
+    import json
+
+    ident, summary = out_dir / "identity.json", out_dir / "summary.json"
+    if ident.exists() and summary.exists() and \
+            json.loads(ident.read_text()) == json.loads(json.dumps(identity)):
+        return json.loads(summary.read_text())
+    return None
 
 
 def placebo_from_lcew(cfg: DictConfig) -> DictConfig:

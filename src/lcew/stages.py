@@ -17,6 +17,23 @@ def resolved(cfg: DictConfig) -> dict[str, Any]:
     return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
 
 
+#: config keys that do not change a cell's result (output only, parallelism, where runs go)
+VOLATILE_KEYS = ("progress", "threads", "n_jobs", "tracking", "resume")
+
+
+def cell_identity(plain: dict, code: tuple[str, ...], inputs: tuple = ()) -> dict:
+    """What a finished grid cell was computed from: its config (less :data:`VOLATILE_KEYS`),
+    the source of the ``code`` subpackages of lcew, and the content of its input files. A cell
+    whose stored identity equals this is complete and is not computed again; any change to
+    one of them recomputes it (DVC then reruns the grid stage, which skips the others)."""
+    from lcew.tracking import hash_paths
+
+    package = Path(__file__).resolve().parent
+    return {"config": {k: v for k, v in plain.items() if k not in VOLATILE_KEYS},
+            "code": hash_paths(*(package / c for c in code), pattern="*.py"),
+            "inputs": hash_paths(*inputs) if inputs else None}
+
+
 def experiment_name(cfg: DictConfig, stage: str) -> str:
     return f"{cfg.tracking.experiment_prefix}/{stage}"
 

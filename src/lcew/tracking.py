@@ -80,12 +80,14 @@ def git_commit() -> str:
         return "unknown"
 
 
-def hash_paths(*paths: str | os.PathLike) -> str:
-    """Short content hash of files (directories: every file inside, in sorted order)."""
+def hash_paths(*paths: str | os.PathLike, pattern: str = "*") -> str:
+    """Short content hash of files (directories: every file inside matching ``pattern``, in
+    sorted order)."""
     digest = hashlib.sha256()
     for root in paths:
         root = Path(root)
-        files = sorted(p for p in root.rglob("*") if p.is_file()) if root.is_dir() else [root]
+        files = (sorted(p for p in root.rglob(pattern) if p.is_file() and "__pycache__" not in p.parts)
+                 if root.is_dir() else [root])
         for f in files:
             digest.update(str(f.relative_to(root.parent)).encode())
             with open(f, "rb") as fh:

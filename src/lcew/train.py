@@ -24,7 +24,10 @@ def run(cfg: DictConfig, callbacks: list | None = None, experiment_stage: str = 
                       out_dir=Path(cfg.out_dir), resume=bool(cfg.resume), progress=bool(cfg.progress),
                       store_dir=cfg.tracking.store_dir,
                       experiment=stages.experiment_name(cfg, experiment_stage), params=plain,
-                      callbacks=callbacks, tags=tags, threads=int(cfg.threads))
+                      callbacks=callbacks, tags=tags, threads=int(cfg.threads),
+                      identity=stages.cell_identity(
+                          plain, code=("models", "kernels", "data"),
+                          inputs=(Path(cfg.extracted_dir), Path(cfg.adjacency_file))))
 
 
 @hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="train")

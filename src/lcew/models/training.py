@@ -4,7 +4,7 @@ Cell folder (``out_dir``)::
 
     best.ckpt            the checkpoint with the lowest validation loss (weights_only-loadable)
     checkpoints/last.ckpt  for resuming an interrupted run
-    config.json          the resolved config the cell was trained with; resume only if equal
+    config.json          the cell's identity (config, code, inputs: stages.cell_identity); resume only if equal
     train_summary.json   best validation metrics, epochs, wall time, MLflow run id
 """
 
@@ -38,8 +38,12 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
                extracted_dir: Path, adjacency_file: Path, out_dir: Path, resume: bool,
                progress: bool, store_dir, experiment: str, params: dict,
                callbacks: list | None = None, tags: dict[str, str] | None = None,
-               threads: int = 0) -> dict[str, Any]:
-    """Fit one cell; returns its summary (best val metrics). ``params`` is the resolved config."""
+               threads: int = 0, identity: dict | None = None) -> dict[str, Any]:
+    """Fit one cell; returns its summary (best val metrics). ``params`` is the resolved config;
+    ``identity`` (:func:`lcew.stages.cell_identity`, default ``params``) what makes a stored
+    cell the same one: a finished cell of the same identity is returned as it is, an
+    interrupted one resumes."""
+    identity = params if identity is None else identity
     import lightning.pytorch as pl
     import mlflow
     from hydra.utils import instantiate
@@ -52,7 +56,7 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
 
     out_dir = Path(out_dir)
     done = out_dir / "train_summary.json"
-    if resume and done.exists() and (out_dir / "best.ckpt").exists() and _same_config(out_dir, params):
+    if resume and done.exists() and (out_dir / "best.ckpt").exists() and _same_config(out_dir, identity):
         # a finished cell of this very config: training it again (Lightning would repeat its
         # last epoch) could only change it
         log.info("%s h=%d seed=%d is complete; not retrained", model_cfg["name"], horizon, seed)
@@ -68,11 +72,11 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
 
     ckpt_dir = out_dir / "checkpoints"
     last = ckpt_dir / "last.ckpt"
-    resume_from = str(last) if resume and last.exists() and _same_config(out_dir, params) else None
+    resume_from = str(last) if resume and last.exists() and _same_config(out_dir, identity) else None
     if resume_from is None and out_dir.exists():
         shutil.rmtree(out_dir)                # stale cell of another config: start over
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.json").write_text(json.dumps(params, indent=2, sort_keys=True))
+    (out_dir / "config.json").write_text(json.dumps(identity, indent=2, sort_keys=True))
 
     ensure_experiment(store_dir, experiment)
     run_id = None

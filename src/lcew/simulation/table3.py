@@ -97,7 +97,7 @@ def min_detectable(x) -> float:
 
 def _per_penetration(cells: pd.DataFrame):
     """(penetration, cells of that penetration with the seed's no-warning cell added)."""
-    base = cells[cells["warning"] == "none"]
+    base = cells[cells["warning"] == "none"].drop_duplicates("seed")   # it ignores the penetration
     for pen in sorted(set(cells.loc[cells["warning"] != "none", "penetration"])):
         g = cells[(cells["penetration"] == pen) & (cells["warning"] != "none")]
         yield pen, pd.concat([g, base.assign(penetration=pen)], ignore_index=True)
@@ -136,9 +136,17 @@ SAFETY_MEASURES = {
 }
 
 
+def _cell_vehicles(vehicles: dict, warning: str, pen: float, seed: int) -> pd.DataFrame | None:
+    """The vehicles of a cell; a no-warning cell of the seed at any penetration will do."""
+    if warning != "none":
+        return vehicles.get((warning, pen, seed))
+    keys = sorted(k for k in vehicles if k[0] == "none" and k[2] == seed)
+    return vehicles[keys[0]] if keys else None
+
+
 def primary_population(vehicles: dict, seed: int, pen: float, ego_kinds=("mainline",)) -> np.ndarray:
     """Equipped vehicles (at ``pen``) that change lane in the seed's no-warning run."""
-    base = vehicles.get(("none", 0.0, seed))
+    base = _cell_vehicles(vehicles, "none", pen, seed)
     if base is None or "equip_draw" not in base:
         return np.array([], dtype=object)
     sel = base["lc"] & (base["equip_draw"] < pen) & base["origin"].isin(ego_kinds)
@@ -152,7 +160,7 @@ def safety_tables(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",)):
     for pen, g in _per_penetration(cells):
         per_seed = []
         for r in g.itertuples():
-            v = vehicles[(r.warning, 0.0 if r.warning == "none" else pen, int(r.seed))]
+            v = _cell_vehicles(vehicles, r.warning, pen, int(r.seed))
             pop = primary_population(vehicles, int(r.seed), pen, ego_kinds)
             fixed = v[v["vehicle"].isin(pop)]
             lc = v[v["lc"]] if "lc" in v else v
@@ -226,7 +234,7 @@ def distribution_figures(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainli
     parts = []
     for pen, g in _per_penetration(cells):
         for r in g.itertuples():
-            v = vehicles[(r.warning, 0.0 if r.warning == "none" else pen, int(r.seed))]
+            v = _cell_vehicles(vehicles, r.warning, pen, int(r.seed))
             pop = primary_population(vehicles, int(r.seed), pen, ego_kinds)
             parts.append(v[v["vehicle"].isin(pop)].assign(warning=r.warning))
     pool = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(
