@@ -103,6 +103,55 @@ def _ksg(dx, dy, n, k, table, best, vbuf, cnt):
 
 
 @njit(cache=True, nogil=True)
+def _ksg4_k3(dist, n, table, best, cnt):
+    """max over the 4 combinations (s_i, d_i) x (s_j, d_j) of the KSG estimate, k = 3, in one
+    pass over the neighbours: the four marginal rows of a neighbour are loaded once.
+    ``dist (2, 2, w, w)``: vehicle, variable; ``best (4, 3, w)``, ``cnt (4, 2, w)``."""
+    for c in range(4):
+        for m in range(3):
+            for p in range(n):
+                best[c, m, p] = np.inf
+    for q in range(n):
+        xs, xd, ys, yd = dist[0, 0, q], dist[0, 1, q], dist[1, 0, q], dist[1, 1, q]
+        for c in range(4):
+            rx = xs if c < 2 else xd
+            ry = ys if c % 2 == 0 else yd
+            b0, b1, b2 = best[c, 0], best[c, 1], best[c, 2]
+            for p in range(n):
+                v = max(rx[p], ry[p])
+                lo = min(b0[p], v)
+                v = max(b0[p], v)
+                b0[p] = lo
+                lo = min(b1[p], v)
+                v = max(b1[p], v)
+                b1[p] = lo
+                b2[p] = min(b2[p], v)
+    for c in range(4):
+        for p in range(n):
+            cnt[c, 0, p] = 0
+            cnt[c, 1, p] = 0
+    for q in range(n):
+        xs, xd, ys, yd = dist[0, 0, q], dist[0, 1, q], dist[1, 0, q], dist[1, 1, q]
+        for c in range(4):
+            rx = xs if c < 2 else xd
+            ry = ys if c % 2 == 0 else yd
+            eps = best[c, 2]
+            cx, cy = cnt[c, 0], cnt[c, 1]
+            for p in range(n):
+                cx[p] += (rx[p] < eps[p]) | (rx[p] == 0.0)
+                cy[p] += (ry[p] < eps[p]) | (ry[p] == 0.0)
+    top = 0.0
+    for c in range(4):
+        acc = 0.0
+        for p in range(n):
+            acc += table[cnt[c, 0, p] + 1] + table[cnt[c, 1, p] + 1]
+        mi = table[n] + table[3] - acc / n
+        if mi > top:
+            top = mi
+    return top
+
+
+@njit(cache=True, nogil=True)
 def ksg_adjacency_entries(sig, ok, ends, ti, ii, jj, keys, window, k, min_samples, noise, table):
     """MI entry (max over the 4 variable combinations) of each (step, i, j) triple.
 
@@ -120,6 +169,8 @@ def ksg_adjacency_entries(sig, ok, ends, ti, ii, jj, keys, window, k, min_sample
     best = np.empty((k, window))
     vbuf = np.empty(window)
     cnt = np.empty((2, window), dtype=np.int64)
+    best4 = np.empty((4, 3, window))
+    cnt4 = np.empty((4, 2, window), dtype=np.int64)
     need = max(min_samples, k + 1)
     for p in range(n_pairs):
         end = ends[ti[p]]
@@ -142,6 +193,9 @@ def ksg_adjacency_entries(sig, ok, ends, ti, ii, jj, keys, window, k, min_sample
             for v in range(2):
                 if flag[v, c]:
                     _distances(std[v, c], n, dist[v, c])
+        if k == 3 and flag[0, 0] and flag[0, 1] and flag[1, 0] and flag[1, 1]:
+            out[p] = _ksg4_k3(dist, n, table, best4, cnt4)
+            continue
         top = 0.0
         for a in range(2):
             if not flag[0, a]:
