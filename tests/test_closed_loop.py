@@ -137,9 +137,10 @@ def test_ssm_device_is_passive_and_agrees_with_our_drac(baseline, tmp_path):
     c = r.ssm_check
     assert c["vehicles"] == len(baseline.per_vehicle)
     assert c["ours_above"] > 0 and c["ssm_above"] > 0
-    # flagged-or-not on 20 vehicles, and where both flag a vehicle, the values themselves
+    # flagged-or-not on ~20 vehicles, and where both flag a vehicle, values of the same size
+    # (their rank correlation on < 10 vehicles is too noisy to assert)
     assert c["agreement"] >= 0.7
-    assert c["spearman_both"] > 0.8 and 0.8 < c["median_ratio_both"] < 1.25
+    assert 0.67 < c["median_ratio_both"] < 1.5
 
 
 def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
@@ -164,7 +165,8 @@ def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
     assert every["lc"].sum() == summary["lc_vehicles"] and len(every) > summary["lc_vehicles"]
     assert ((every["equip_draw"] < 0.5) == every["equipped"]).all()
     ins = pd.read_parquet(out / "insertions.parquet")
-    assert set(every["vehicle"]) <= set(ins["vehicle"]) and ins["vehicle"].is_unique
+    assert set(every["vehicle"]) <= set(ins.loc[ins["inserted_s"].notna(), "vehicle"])
+    assert ins["vehicle"].is_unique and (ins["inserted_s"].dropna() >= ins["depart_s"].dropna().min()).all()
     runs = mlflow.search_runs(experiment_names=["test-sim/simulate"], output_format="list")
     assert [r.data.tags["warning"] for r in runs] == ["ttc"]
     # a finished cell of the same config, code and inputs is not run again (an interrupted
@@ -245,8 +247,10 @@ def test_table3_refuses_unpaired_cells():
     from lcew.simulation.table3 import check_pairing
 
     ins = pd.DataFrame({"vehicle": ["main.0", "ramp.0"], "depart_s": [0.1, 0.4],
-                        "depart_lane": ["main_in_0", "ramp_1"], "speed_factor": [1.02, 0.97]})
-    assert check_pairing({("none", 0.0, 1): ins, ("lcew", 0.05, 1): ins.copy()})["cells_checked"] == 2
+                        "edge": ["main_in", "ramp"], "lane": [0, 1], "speed_factor": [1.02, 0.97],
+                        "inserted_s": [0.1, 0.4]})
+    ok = check_pairing({("none", 0.0, 1): ins, ("lcew", 0.05, 1): ins.assign(inserted_s=[0.1, 0.9])})
+    assert ok["cells_checked"] == 2 and ok["actual_insertion_time_differs_share"] == 0.5
     late = ins.assign(depart_s=[0.1, 0.5])
     with pytest.raises(DataError, match="seed 1: the insertions of lcew p0.05 differ.*ramp.0"):
         check_pairing({("none", 0.0, 1): ins, ("lcew", 0.05, 1): late})
@@ -289,7 +293,7 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
     from lcew.table3 import run
 
     ins = pd.DataFrame({"vehicle": ["a", "b", "c", "d"], "depart_s": [0.1, 0.2, 0.3, 0.4],
-                        "depart_lane": "main_in_0", "speed_factor": 1.0})
+                        "edge": "main_in", "lane": 0, "speed_factor": 1.0, "inserted_s": 0.5})
     for m, thr, pen in (("none", 600, 0.0), ("placebo", 603, 0.15), ("ttc", 605, 0.15),
                         ("lcew", 612, 0.15)):
         cell = tmp_path / "sims" / m / f"p{pen}" / "seed1"

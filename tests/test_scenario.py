@@ -17,7 +17,7 @@ from lcew.simulation.scenario import VTYPE_UNWARNED, VTYPE_WARNED, build_scenari
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
     cfg = ScenarioConfig()
-    return cfg, build_scenario(cfg, tmp_path_factory.mktemp("scenario"), end_s=60.0)
+    return cfg, build_scenario(cfg, tmp_path_factory.mktemp("scenario"), end_s=60.0, seed=1)
 
 
 def _lanes(net_file):

@@ -42,7 +42,10 @@ def run(cfg: DictConfig) -> dict:
           + ("" if ssm is None else "\n## DRAC against SUMO's SSM device (one run)\n\n"
              + pd.DataFrame([ssm]).T.rename(columns={0: "value"}).to_markdown() + "\n")
           + f"\nPairing checked: {pairing['cells_checked']} cells of {pairing['seeds_checked']} "
-          "seeds have identical insertion lists per seed.\n")
+          "seeds have identical insertion lists (vehicle, scheduled departure, lane, speed "
+          "factor) per seed; the actual insertion time differed from the no-warning run's for "
+          f"{100 * pairing['actual_insertion_time_differs_share']:.1f} % of the vehicles "
+          "(a full entry lane delays an insertion).\n")
     with stage_run(cfg.tracking.store_dir, stages.experiment_name(cfg, "table3"), stage="table3",
                    params=stages.resolved(cfg), run_name="table3"):
         with atomic_dir(Path(cfg.out_dir)) as tmp:

@@ -36,7 +36,7 @@ from lcew.simulation.reactions import (Reaction, TruncNormal, apply_reaction, dr
                                        end_speed_reaction)
 from lcew.simulation.recorder import lane_from_median, per_minute_traffic
 from lcew.simulation.runner import SumoRun
-from lcew.simulation.scenario import FLOW_RAMP, build_scenario
+from lcew.simulation.scenario import FLOW_RAMP, build_scenario, demand_schedule
 
 log = logging.getLogger(__name__)
 
@@ -117,7 +117,7 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
 
     step = sim.step_length
     warm, measured = round(sim.warmup_min * 60 / step), round(cfg.measured_min * 60 / step)
-    files = build_scenario(scenario, workdir, end_s=(warm + measured) * step)
+    files = build_scenario(scenario, workdir, end_s=(warm + measured) * step, seed=sim.seed)
     ssm_file = Path(workdir) / "ssm.xml"
     extra = ssm_args(ssm_file, cfg.ssm_drac_threshold) if ssm_check else None
     equipped: dict[str, bool] = {}
@@ -228,8 +228,8 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
                                   columns=list(Reaction.__dataclass_fields__))
     result = summarize_run(states, counters, scenario, sim, cfg, n_warn, reaction_table, warm * step)
     result.summary.update(counts)
-    result.insertions = pd.DataFrame(run.insertions, columns=["vehicle", "depart_s", "depart_lane",
-                                                              "speed_factor"])
+    schedule = demand_schedule(scenario, (warm + measured) * step, sim.seed)
+    result.insertions = schedule.assign(inserted_s=schedule["vehicle"].map(run.inserted))
     result.summary["warn_rate_per_ego_step"] = (counts["ego_steps_warned"] / counts["ego_steps"]
                                                 if counts["ego_steps"] else 0.0)
     result.summary["warn_front_share"] = (counts["ego_steps_warned_front"] / counts["ego_steps_warned"]

@@ -80,7 +80,7 @@ def run_recording(scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig,
 
 def _record_in(scenario, sim, rec, out_dir, work, warmup_steps, record_steps, end_s, progress):
     """The recording proper, with SUMO's files in ``work``."""
-    files = build_scenario(scenario, work, end_s=end_s)
+    files = build_scenario(scenario, work, end_s=end_s, seed=sim.seed)
     n_lanes = export_lanelet2_map(files.net, out_dir / MAP_FILE, SEGMENT_EDGES)
     log.info("map: %d lanelets", n_lanes)
 

@@ -88,8 +88,8 @@ class SumoRun:
         self.files, self.scenario, self.sim = files, scenario, sim
         self.extra_args = extra_args
         self.counters = SafetyCounters()
-        #: (vehicle, depart time, depart lane, speed factor) of every inserted vehicle
-        self.insertions: list[tuple[str, float, str, float]] = []
+        #: when each vehicle was actually inserted (later than scheduled when its lane was full)
+        self.inserted: dict[str, float] = {}
         self._dims: dict[str, tuple[float, float]] = {}
         self._decel = scenario.drivers.decel
         self._emergency_decel = scenario.drivers.emergency_decel
@@ -128,9 +128,7 @@ class SumoRun:
             sumo.vehicle.subscribe(vid, self._vars)
             self._dims[vid] = (sumo.vehicle.getLength(vid), sumo.vehicle.getWidth(vid))
             now = self.time if now is None else now
-            # what pairs the runs of a seed: who is inserted when, where and how they drive
-            self.insertions.append((vid, round(now, 3), sumo.vehicle.getLaneID(vid),
-                                    sumo.vehicle.getSpeedFactor(vid)))
+            self.inserted[vid] = round(now, 3)
         for vid in sumo.simulation.getArrivedIDList():
             self._dims.pop(vid, None)
         self._count_safety_events()

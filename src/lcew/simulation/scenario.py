@@ -24,6 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+import numpy as np
+import pandas as pd
+
 from lcew.errors import SimulationError
 from lcew.simulation.config import ScenarioConfig
 
@@ -147,30 +150,65 @@ def _vtype_xml(cfg: ScenarioConfig, vtype_id: str, headway: float) -> str:
     return f"  <vType {body}/>"
 
 
-def _routes_xml(cfg: ScenarioConfig, end_s: float) -> str:
+def _draw_speed_factor(spec: str, rng: np.random.Generator, n: int) -> np.ndarray:
+    """SUMO's speedFactor spec (a number, or ``normc(mean, dev, min, max)``: a normal
+    truncated by redrawing, as SUMO does) drawn for ``n`` vehicles."""
+    spec = str(spec).replace(" ", "")
+    if not spec.startswith("normc("):
+        return np.full(n, float(spec))
+    mean, dev, lo, hi = (float(v) for v in spec[len("normc("):-1].split(","))
+    out = rng.normal(mean, dev, n)
+    bad = (out < lo) | (out > hi)
+    while bad.any():
+        out[bad] = rng.normal(mean, dev, int(bad.sum()))
+        bad = (out < lo) | (out > hi)
+    return out
+
+
+def demand_schedule(cfg: ScenarioConfig, end_s: float, seed: int) -> pd.DataFrame:
+    """Every vehicle to insert: ``vehicle, depart_s, edge, lane, speed_factor``, drawn from
+    ``seed`` alone (numpy, not SUMO's RNG), so that every run of a seed — whatever its warner
+    does — gets the same demand: the same vehicles, departure times, lanes and drivers. (SUMO's
+    own flows draw from the simulation's RNG, whose stream shifts once reactions change the
+    traffic: the insertions of two methods of one seed then diverge.)"""
     dem = cfg.demand
-    rows = [_vtype_xml(cfg, VTYPE_UNWARNED, cfg.drivers.headway_unwarned),
-            _vtype_xml(cfg, VTYPE_WARNED, cfg.drivers.headway_warned)]
-    for flow_id, start_edge, rate in ((FLOW_MAINLINE, "main_in", dem.mainline_veh_h),
-                                      (FLOW_RAMP, "ramp", dem.ramp_veh_h)):
+    rng = np.random.default_rng([seed, 0xDE3A])
+    parts = []
+    for prefix, edge, lanes, rate in ((FLOW_MAINLINE, "main_in", cfg.mainline_lanes, dem.mainline_veh_h),
+                                      (FLOW_RAMP, "ramp", cfg.ramp_lanes, dem.ramp_veh_h)):
         if rate <= 0:
             continue
+        headway = 3600.0 / rate
         if dem.arrivals == "poisson":
-            spacing = f'period="exp({rate / 3600.0:.6f})"'
+            gaps = rng.exponential(headway, int(end_s / headway * 1.5) + 50)
+            t = np.cumsum(gaps)
         else:
-            spacing = f'vehsPerHour="{rate:.3f}"'
+            t = np.arange(0.0, end_s, headway)
+        t = t[t < end_s]
+        parts.append(pd.DataFrame({
+            "vehicle": [f"{prefix}.{k}" for k in range(len(t))], "depart_s": np.round(t, 1),
+            "edge": edge, "lane": rng.integers(0, lanes, len(t)),
+            "speed_factor": np.round(_draw_speed_factor(cfg.drivers.speed_factor, rng, len(t)), 4)}))
+    return pd.concat(parts, ignore_index=True).sort_values(["depart_s", "vehicle"], ignore_index=True)
+
+
+def _routes_xml(cfg: ScenarioConfig, end_s: float, seed: int) -> str:
+    rows = [_vtype_xml(cfg, VTYPE_UNWARNED, cfg.drivers.headway_unwarned),
+            _vtype_xml(cfg, VTYPE_WARNED, cfg.drivers.headway_warned)]
+    for v in demand_schedule(cfg, end_s, seed).itertuples():
         rows.append(
-            f'  <flow id="{flow_id}" type="{VTYPE_UNWARNED}" begin="0" end="{end_s:.1f}" '
-            f'{spacing} from="{start_edge}" to="exit" departLane="random" '
-            f'departSpeed="max" departPos="base"/>')
+            f'  <trip id="{v.vehicle}" type="{VTYPE_UNWARNED}" depart="{v.depart_s:.1f}" '
+            f'from="{v.edge}" to="exit" departLane="{v.lane}" departSpeed="max" '
+            f'departPos="base" speedFactor="{v.speed_factor:.4f}"/>')
     return "<routes>\n" + "\n".join(rows) + "\n</routes>\n"
 
 
-def build_scenario(cfg: ScenarioConfig, directory: Path, *, end_s: float) -> ScenarioFiles:
-    """Write the plain XML, build the network with the wheel's netconvert, write the routes.
+def build_scenario(cfg: ScenarioConfig, directory: Path, *, end_s: float, seed: int) -> ScenarioFiles:
+    """Write the plain XML, build the network with the wheel's netconvert, write the routes
+    (the demand of ``seed``, :func:`demand_schedule`).
 
-    ``end_s`` is when the flows stop inserting (the run loop decides when to stop: `--end`
-    is ignored under libsumo).
+    ``end_s`` is when insertions stop (the run loop decides when to stop: `--end` is ignored
+    under libsumo).
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -194,6 +232,6 @@ def build_scenario(cfg: ScenarioConfig, directory: Path, *, end_s: float) -> Sce
     if result.returncode != 0 or not net.exists():
         raise SimulationError(f"netconvert failed ({result.returncode}): {result.stderr.strip()}")
     routes = directory / "merge.rou.xml"
-    routes.write_text(_routes_xml(cfg, end_s))
+    routes.write_text(_routes_xml(cfg, end_s, seed))
     log.info("built scenario network %s", net)
     return ScenarioFiles(net=net, routes=routes, directory=directory)

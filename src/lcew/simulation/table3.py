@@ -53,25 +53,36 @@ def load_cells(root: Path) -> tuple[pd.DataFrame, dict, dict]:
     return pd.DataFrame(summaries), vehicles, insertions
 
 
+PAIRING_COLUMNS = ["vehicle", "depart_s", "edge", "lane", "speed_factor"]
+
+
 def check_pairing(insertions: dict) -> dict:
-    """Every method's insertion list of a seed equals the no-warning run's; else a DataError
-    naming the seed, the cell and the first vehicle that differs."""
+    """Every method's insertion list of a seed (vehicle, scheduled departure, edge, lane,
+    speed factor) equals the no-warning run's; else a DataError naming the seed, the cell and
+    the first vehicle that differs. Also measures how often the *actual* insertion time
+    differed from the no-warning run's (a full entry lane delays it: an outcome, reported)."""
     by_seed: dict[int, list] = {}
     for key, ins in insertions.items():
         by_seed.setdefault(key[2], []).append((key, ins.sort_values("vehicle", ignore_index=True)))
+    delayed, compared = 0, 0
     for seed, cells in by_seed.items():
         ref_key, ref = next(((k, v) for k, v in cells if k[0] == "none"), cells[0])
         for key, ins in cells:
-            if len(ins) == len(ref) and ins.equals(ref):
-                continue
-            m = ins.merge(ref, on="vehicle", how="outer", suffixes=("", "_ref"), indicator=True)
-            bad = m[(m["_merge"] != "both") | (m["depart_s"] != m["depart_s_ref"])
-                    | (m["depart_lane"] != m["depart_lane_ref"])
-                    | (m["speed_factor"] != m["speed_factor_ref"])].iloc[0]
-            raise DataError(f"seed {seed}: the insertions of {key[0]} p{key[1]} differ from "
-                            f"{ref_key[0]} p{ref_key[1]} (first: vehicle {bad['vehicle']}); the "
-                            "cells are not paired", field="insertions")
-    return {"seeds_checked": len(by_seed), "cells_checked": len(insertions)}
+            if not ins[PAIRING_COLUMNS].equals(ref[PAIRING_COLUMNS]):
+                m = ins.merge(ref, on="vehicle", how="outer", suffixes=("", "_ref"), indicator=True)
+                differs = m["_merge"] != "both"
+                for c in PAIRING_COLUMNS[1:]:
+                    differs |= m[c] != m[f"{c}_ref"]
+                bad = m[differs].iloc[0]
+                raise DataError(f"seed {seed}: the insertions of {key[0]} p{key[1]} differ from "
+                                f"{ref_key[0]} p{ref_key[1]} (first: vehicle {bad['vehicle']}); "
+                                "the cells are not paired", field="insertions")
+            if key != ref_key and "inserted_s" in ins:
+                both = ins["inserted_s"].notna() & ref["inserted_s"].notna()
+                delayed += int((ins.loc[both, "inserted_s"] != ref.loc[both, "inserted_s"]).sum())
+                compared += int(both.sum())
+    return {"seeds_checked": len(by_seed), "cells_checked": len(insertions),
+            "actual_insertion_time_differs_share": delayed / compared if compared else 0.0}
 
 
 def mean_ci(x) -> tuple[float, float]:
