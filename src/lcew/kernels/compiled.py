@@ -51,7 +51,8 @@ def _distances(v, n, out):
 
 @njit(cache=True, nogil=True)
 def _ksg(dx, dy, n, k, table, best, vbuf, cnt):
-    """KSG estimate (nats, clipped at 0) from symmetric marginal distance matrices ``dx, dy``.
+    """KSG estimate (nats, clipped at 0) from symmetric marginal distance matrices ``dx, dy``
+    (any k; :func:`_ksg4_k3` is the fused path of the default k = 3).
 
     The loops run over neighbours q outside and points p inside, so that every inner loop is
     branch-free over contiguous memory (SIMD): ``best (k, n)`` is each point's running sorted
@@ -60,30 +61,16 @@ def _ksg(dx, dy, n, k, table, best, vbuf, cnt):
     for m in range(k):
         for p in range(n):
             best[m, p] = np.inf
-    if k == 3:                                    # the default, one fused pass per q
-        b0, b1, b2 = best[0], best[1], best[2]
-        for q in range(n):
-            rx, ry = dx[q], dy[q]                 # = column q: the matrices are symmetric
+    for q in range(n):
+        rx, ry = dx[q], dy[q]                     # = column q: the matrices are symmetric
+        for p in range(n):
+            vbuf[p] = max(rx[p], ry[p])
+        for m in range(k):                        # insertion by a sorting network
+            bm = best[m]
             for p in range(n):
-                v = max(rx[p], ry[p])
-                lo = min(b0[p], v)
-                v = max(b0[p], v)
-                b0[p] = lo
-                lo = min(b1[p], v)
-                v = max(b1[p], v)
-                b1[p] = lo
-                b2[p] = min(b2[p], v)
-    else:
-        for q in range(n):
-            rx, ry = dx[q], dy[q]
-            for p in range(n):
-                vbuf[p] = max(rx[p], ry[p])
-            for m in range(k):                    # insertion by a sorting network
-                bm = best[m]
-                for p in range(n):
-                    lo = min(bm[p], vbuf[p])
-                    vbuf[p] = max(bm[p], vbuf[p])
-                    bm[p] = lo
+                lo = min(bm[p], vbuf[p])
+                vbuf[p] = max(bm[p], vbuf[p])
+                bm[p] = lo
     eps = best[k - 1]
     for p in range(n):
         cnt[0, p] = 0
