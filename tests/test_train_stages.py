@@ -80,9 +80,10 @@ def test_crash_is_failed_in_mlflow_and_the_rerun_resumes(adjacency, mlflow_store
                                  ["model=stgcnn_l", "horizon=15", "trainer.max_epochs=4"])
     with pytest.raises(RuntimeError, match="simulated crash"):
         run(compose("train", overrides), callbacks=[_Crash()])
-    run_id = (tmp_path / "cell" / "mlflow_run_id").read_text().strip()
+    work = tmp_path / ".cell.training"              # the cell appears only when finished
+    run_id = (work / "mlflow_run_id").read_text().strip()
     assert mlflow.get_run(run_id).info.status == "FAILED"
-    assert (tmp_path / "cell" / "checkpoints" / "last.ckpt").exists()
+    assert (work / "checkpoints" / "last.ckpt").exists() and not (tmp_path / "cell").exists()
     summary = run(compose("train", overrides))
     assert summary["resumed"] and summary["epochs"] == 4
     assert summary["mlflow_run_id"] == run_id
@@ -91,9 +92,14 @@ def test_crash_is_failed_in_mlflow_and_the_rerun_resumes(adjacency, mlflow_store
     before = (tmp_path / "cell" / "best.ckpt").read_bytes()
     again = run(compose("train", overrides))
     assert again == summary and (tmp_path / "cell" / "best.ckpt").read_bytes() == before
+    # a run that fails (here a learning rate torch refuses) leaves the trained cell as it was
+    with pytest.raises(Exception):
+        run(compose("train", overrides + ["model.lr=-1.0"]))
+    assert (tmp_path / "cell" / "best.ckpt").read_bytes() == before
+    assert json.loads((tmp_path / "cell" / "train_summary.json").read_text()) == summary
     # a changed config does not resume from the old cell
     changed = run(compose("train", overrides[:-1] + ["trainer.max_epochs=1"]))
-    assert not changed["resumed"]
+    assert not changed["resumed"] and not work.exists()
 
 
 def test_horizon_longer_than_the_data_is_refused(adjacency, mlflow_store, tmp_path, compose):

@@ -70,11 +70,15 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
     module = instantiate({k: v for k, v in model_cfg.items() if k != "name"},
                          obs_frames=meta.obs_frames, horizon=horizon)
 
+    # train in a work folder beside the cell; it replaces the cell only when training has
+    # finished, so a failed run (a bad override, a crash) never loses a trained model, and an
+    # interrupted one resumes from the work folder's last checkpoint
+    final_dir, out_dir = out_dir, out_dir.parent / f".{out_dir.name}.training"
     ckpt_dir = out_dir / "checkpoints"
     last = ckpt_dir / "last.ckpt"
     resume_from = str(last) if resume and last.exists() and _same_config(out_dir, identity) else None
     if resume_from is None and out_dir.exists():
-        shutil.rmtree(out_dir)                # stale cell of another config: start over
+        shutil.rmtree(out_dir)                # a partial run of another config: start over
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "config.json").write_text(json.dumps(identity, indent=2, sort_keys=True))
 
@@ -120,6 +124,8 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
                "wall_time_s": round(wall, 1), "resumed": resume_from is not None,
                "mlflow_run_id": logger.run_id, **{f"last_{k}": v for k, v in metrics.items()}}
     write_json(out_dir / "train_summary.json", summary)
+    _replace(final_dir, out_dir)
+    out_dir = final_dir
     client = mlflow.MlflowClient(tracking_uri(store_dir))
     client.log_artifact(logger.run_id, str(out_dir / "best.ckpt"))
     client.log_metric(logger.run_id, "wall_time_s", wall)
@@ -127,6 +133,17 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
              model_cfg["name"], horizon, seed, summary["best_val_loss"] or float("nan"),
              summary["epochs"], wall)
     return summary
+
+
+def _replace(target: Path, new: Path) -> None:
+    """``new`` takes ``target``'s place (the old one is removed only after the swap)."""
+    import os
+
+    old = target.parent / f".{target.name}.old-{os.getpid()}"
+    if target.exists():
+        os.replace(target, old)
+    os.replace(new, target)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def load_predictor(checkpoint: Path):
