@@ -138,9 +138,13 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
     warner_on = warm - (warner.history_frames if warner is not None else 0)
     with SumoRun(files, scenario, sim, extra_args=extra) as run:
         traci = run.traci
+        every = round(300 / step)                      # without a bar: a line per 5 simulated min
         for k in tqdm(range(warm + measured), desc="closed loop", disable=not progress, mininterval=2):
             t0 = wallclock.perf_counter()
             st = run.step()
+            if not progress and k and k % every == 0:
+                log.info("seed %d p%s: %.0f of %.0f min simulated", sim.seed, sim.penetration,
+                         k * step / 60, (warm + measured) * step / 60)
             wall["sumo_s"] += wallclock.perf_counter() - t0
             t = st.time
             if probe is not None:

@@ -91,9 +91,13 @@ def _record_in(scenario, sim, rec, out_dir, work, warmup_steps, record_steps, en
     with SumoRun(files, scenario, sim) as run:
         for _ in tqdm(range(warmup_steps), desc="warm-up", disable=not progress, mininterval=2):
             run.step()
+        every = round(300 / sim.step_length)         # without a bar: a line per 5 simulated min
         for frame in tqdm(range(1, record_steps + 1), desc="recording", disable=not progress,
                           mininterval=2):
             st = run.step()
+            if not progress and frame % every == 0:
+                log.info("recording: %.0f of %.0f min, %d vehicles so far", frame * sim.step_length / 60,
+                         record_steps * sim.step_length / 60, len(ids))
             inside = np.flatnonzero((st.x >= 0.0) & (st.x <= scenario.segment_length))
             if not len(inside):
                 continue
