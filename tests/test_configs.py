@@ -1,0 +1,62 @@
+"""Every stage config composes with Hydra and builds the library's validated dataclasses: a
+key renamed in a YAML file or a dataclass (drift between the two) fails here, not mid-run."""
+
+from __future__ import annotations
+
+import pytest
+
+from lcew.config import from_mapping
+from lcew.data.roi import RoiConfig
+from lcew.kernels.adjacency import MiConfig
+from lcew.risk.warnings import WARNING_KINDS, WarningConfig
+from lcew.simulation.closed_loop import ClosedLoopConfig
+from lcew.simulation.config import ScenarioConfig, SimConfig
+from lcew.stages import resolved
+
+WARNING_STAGES = ("evaluate", "warn", "simulate")
+
+
+def test_extract_and_record_sections_build(compose):
+    from lcew.extract import typed_configs as extract_typed
+    from lcew.record import typed_configs as record_typed
+
+    data, lc, roi, samples = extract_typed(compose("extract", []))
+    assert roi == from_mapping(RoiConfig, resolved(compose("warn", []))["roi"], "roi")
+    assert samples.obs_frames > 0 and lc.persist_s > 0 and data.name
+    scenario, sim, rec = record_typed(compose("record", []))
+    assert scenario.segment_length > 0 and sim.step_length > 0 and rec is not None
+
+
+def test_mi_section_builds(compose):
+    from lcew.mi import typed_configs
+
+    mi_cfg, kernels = typed_configs(compose("mi", []))
+    assert isinstance(mi_cfg, MiConfig) and set(kernels) == {"mi", "l2", "l"}
+
+
+@pytest.mark.parametrize("stage", WARNING_STAGES)
+@pytest.mark.parametrize("kind", WARNING_KINDS)
+def test_one_warning_group_for_every_stage_that_warns(compose, stage, kind):
+    plain = resolved(compose(stage, [f"warning={kind}"]))
+    cfg = from_mapping(WarningConfig, plain["warning"], "warning")
+    assert cfg.kind == kind
+    # the same definition everywhere: only the kind differs between the group's files
+    base = from_mapping(WarningConfig, resolved(compose("evaluate", []))["warning"], "warning")
+    assert cfg.thw_buffer_s == base.thw_buffer_s and cfg.horizon == base.horizon
+
+
+def test_simulate_sections_build(compose):
+    plain = resolved(compose("simulate", []))
+    from_mapping(ScenarioConfig, plain["scenario"], "scenario")
+    from_mapping(SimConfig, plain["sim"], "sim")
+    cl = from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop")
+    assert cl.response_time_scope == "lc" and cl.ego_kinds == ("mainline",)
+    assert from_mapping(RoiConfig, plain["roi"], "roi") == RoiConfig()
+
+
+def test_a_misspelt_key_is_refused(compose):
+    from lcew.errors import ConfigError
+
+    plain = resolved(compose("simulate", ["+closed_loop.reponse_time_scope=trip"]))
+    with pytest.raises(ConfigError, match="closed_loop.reponse_time_scope"):
+        from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop")
