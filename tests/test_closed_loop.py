@@ -282,6 +282,9 @@ def test_primary_population_is_fixed_by_the_no_warning_run_and_paired_by_id():
     row = primary[(primary["measure"] == "drac_follower_above_3")
                   & (primary["comparison"] == "lcew - none")].iloc[0]
     assert row["difference"] == -1.0 and row["seeds"] == 2
+    med = primary[(primary["measure"] == "drac_follower_median")
+                  & (primary["comparison"] == "lcew - none")].iloc[0]
+    assert med["difference"] == pytest.approx(1.0 - 3.5)          # vehicle a alone
     sec = secondary.set_index("warning")
     assert sec.loc["lcew", "secondary_drac_follower_above_3"] == 1.0      # all LC vehicles of the run
     assert sec.loc["none", "primary_population_mean"] == 1.0

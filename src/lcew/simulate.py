@@ -51,9 +51,7 @@ def run(cfg: DictConfig) -> dict:
     if sim.seed == cfg.record_seed:
         raise ConfigError("seed", f"{sim.seed} is the recording's seed: evaluate on other seeds")
     kind = from_mapping(WarningConfig, plain["warning"], "warning").kind
-    accel, decel = fit_reactions(Path(cfg.extracted_dir))
-    cl = dataclasses.replace(from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop"),
-                             accel=accel, decel=decel)
+    cl = from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop")
     if kind == "placebo" and not cfg.warning.placebo_rate:
         cfg = placebo_from_lcew(cfg)
         plain = stages.resolved(cfg)
@@ -66,6 +64,8 @@ def run(cfg: DictConfig) -> dict:
     if done is not None:
         log.info("%s p%s seed %s is complete; not rerun (%s)", kind, sim.penetration, sim.seed, out_dir)
         return done
+    accel, decel = fit_reactions(Path(cfg.extracted_dir))     # only for a cell that runs
+    cl = dataclasses.replace(cl, accel=accel, decel=decel)
     warner = None
     if kind != "none":
         meta = read_extraction_meta(Path(cfg.extracted_dir))

@@ -25,6 +25,12 @@ from lcew.errors import ConfigError, DataError
 RISK_CLASSES = ("direct", "indirect_forward", "indirect_rear")
 
 
+def risk_class(direct: np.ndarray, both_ahead: np.ndarray) -> np.ndarray:
+    """Table 1 class of pairs: direct (the ego is in the pair), indirect_forward (both ahead of
+    the ego), indirect_rear (otherwise). One rule for Table 1 and the warning strata."""
+    return np.where(direct, "direct", np.where(both_ahead, "indirect_forward", "indirect_rear"))
+
+
 @dataclass(frozen=True)
 class RoiConfig:
     front_thw_s: float = 5.0
@@ -136,8 +142,7 @@ def risk_pairs(road_tracks: pd.DataFrame, roi: pd.DataFrame, events: pd.DataFram
         ttc = np.where(gap <= 0, np.nan, ttc)
     ego_f, ego_l = rows["is_ego"].to_numpy()[f], rows["is_ego"].to_numpy()[l]
     ds_f, ds_l = rows["ds"].to_numpy()[f], rows["ds"].to_numpy()[l]
-    cls = np.where(ego_f | ego_l, "direct",
-                   np.where((ds_f > 0) & (ds_l > 0), "indirect_forward", "indirect_rear"))
+    cls = risk_class(ego_f | ego_l, (ds_f > 0) & (ds_l > 0))
     return pd.DataFrame({
         "event_id": rows["event_id"].to_numpy()[f], "frame_id": rows["frame_id"].to_numpy()[f],
         "lane_rel": rows["lane_rel"].to_numpy()[f],

@@ -26,10 +26,11 @@ import numpy as np
 import pandas as pd
 import torch
 
+from lcew.data.roi import RISK_CLASSES as RISK_STRATA
 from lcew.data.samples import sample_windows
 from lcew.models.baselines import constant_velocity
 from lcew.models.data import bucketed_batches, load_samples
-from lcew.risk.warnings import (DT, RISK_STRATA, RoiState, WarningConfig, pair_classes,
+from lcew.risk.warnings import (DT, RoiState, WarningConfig, pair_classes,
                                 pair_conflicts, ttc_warning)
 
 #: state columns read at t0 for each sample agent
@@ -174,41 +175,44 @@ def evaluate_warnings(predictors: dict[str, tuple[object, str]], extracted_dir: 
         order = {int(s): i for i, s in enumerate(test.sample_id)}
         for thw in sorted(set(pr_thw_buffers) | {cfg.thw_buffer_s}):
             c_thw = dataclasses.replace(cfg, thw_buffer_s=float(thw))
-            egos_thw = []
+            main = thw == cfg.thw_buffer_s               # the configured warner: all tables
+            egos_all = []
             for sid, scene in scenes.items():
                 future = preds[sid] + test.origin[order[sid]][:, None]
                 c = _onsets(scene, future, c_thw)
-                if thw == cfg.thw_buffer_s:
+                rows = [_ego_row(name, sid, scene, c.onset, c.pairs, future, st)
+                        for st in (("all", *RISK_STRATA) if main else ("all",))]
+                egos_all.append(rows[0])
+                if main:
                     pair_rows.append(_pair_rows(name, sid, scene, c.onset, match_tolerance_frames))
-                    ego_rows += [_ego_row(name, sid, scene, c.onset, c.pairs, future, s)
-                                 for s in ("all", *RISK_STRATA)]
-                egos_thw.append(_ego_row(name, sid, scene, c.onset, c.pairs, future, "all"))
-            curve_rows.append({"warner": name, "parameter": "thw_buffer_s", "value": float(thw),
-                               **_scores(pd.DataFrame(egos_thw))})
+                    ego_rows += rows
+            curve_rows.append(_curve_point(name, "thw_buffer_s", thw, egos_all))
     for threshold in sorted(set(pr_ttc_thresholds) | {cfg.ttc_threshold_s}):
-        egos_thr = []
+        main = threshold == cfg.ttc_threshold_s
+        egos_all = []
         for sid, scene in scenes.items():
             pairs = np.stack(np.triu_indices(len(scene.roi.ids), 1), axis=1)
             onset, loc = _ttc_onsets(scene, pairs, threshold, cfg)
-            if threshold == cfg.ttc_threshold_s:
+            rows = [_ego_row("ttc", sid, scene, onset, pairs, None, st, loc)
+                    for st in (("all", *RISK_STRATA) if main else ("all",))]
+            egos_all.append(rows[0])
+            if main:
                 pair_rows.append(_pair_rows("ttc", sid, scene, onset, 0, any_frame=True))
-                ego_rows += [_ego_row("ttc", sid, scene, onset, pairs, None, s, loc)
-                             for s in ("all", *RISK_STRATA)]
-            egos_thr.append(_ego_row("ttc", sid, scene, onset, pairs, None, "all", loc))
-        curve_rows.append({"warner": "ttc", "parameter": "ttc_threshold_s", "value": float(threshold),
-                           **_scores(pd.DataFrame(egos_thr))})
+                ego_rows += rows
+        curve_rows.append(_curve_point("ttc", "ttc_threshold_s", threshold, egos_all))
     pairs = pd.concat(pair_rows, ignore_index=True)
     egos = pd.DataFrame(ego_rows)
     return pairs, egos, summarize_warnings(pairs, egos), pd.DataFrame(curve_rows)
 
 
-def _scores(egos: pd.DataFrame) -> dict:
-    warn, true = egos["warn"].to_numpy(bool), egos["true_onset"].to_numpy(bool)
-    tp, fp, fn = int((warn & true).sum()), int((warn & ~true).sum()), int((~warn & true).sum())
-    precision = tp / (tp + fp) if tp + fp else np.nan
-    recall = tp / (tp + fn) if tp + fn else np.nan
-    f1 = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else np.nan
-    return {"precision": precision, "recall": recall, "f1": f1}
+def _curve_point(warner: str, parameter: str, value: float, egos: list[dict]) -> dict:
+    """Ego-level precision, recall and F1 of one warner setting (a precision-recall point)."""
+    g = pd.DataFrame(egos)
+    warn, true = g["warn"].to_numpy(bool), g["true_onset"].to_numpy(bool)
+    c = _counts(int((warn & true).sum()), int((warn & ~true).sum()), int((~warn & true).sum()),
+                int((~warn & ~true).sum()))
+    return {"warner": warner, "parameter": parameter, "value": float(value),
+            "precision": c["precision"], "recall": c["recall"], "f1": c["f1"]}
 
 
 def summarize_warnings(pairs: pd.DataFrame, egos: pd.DataFrame) -> pd.DataFrame:

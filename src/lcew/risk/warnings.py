@@ -11,13 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lcew.data.roi import risk_class
 from lcew.errors import ConfigError, DataError
 from lcew.risk.obb import extend_forward, heading_from_path, obb_overlap, ttc
 
 DT = 0.1  # s per frame (10 Hz)
 
-#: Table 1 classes of a pair relative to the ego
-RISK_STRATA = ("direct", "indirect_forward", "indirect_rear")
 
 
 @dataclass(frozen=True)
@@ -120,9 +119,7 @@ def pair_classes(s0: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """Table 1 class of each pair relative to the ego (row 0) at t0: direct (with the ego),
     indirect_forward (both ahead of it), indirect_rear (otherwise)."""
     a, b = pairs[:, 0], pairs[:, 1]
-    ahead = (s0[a] > s0[0]) & (s0[b] > s0[0])
-    return np.where((a == 0) | (b == 0), "direct",
-                    np.where(ahead, "indirect_forward", "indirect_rear"))
+    return risk_class((a == 0) | (b == 0), (s0[a] > s0[0]) & (s0[b] > s0[0]))
 
 
 def pair_hits_numpy(centre, psi, speed, length, width, thw, i, j) -> np.ndarray:

@@ -129,6 +129,7 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
     int_id: dict[str, int] = {}
     name_of: dict[int, str] = {}
     ego_kind_ok: dict[str, bool] = {}
+    equip_draw: dict[str, float] = {}      # equipped at penetration p iff draw < p
     short_type: dict[str, str] = {}        # vehicles under the warned vType -> their own type
     counts = {"ego_steps": 0, "ego_steps_warned": 0, "ego_steps_warned_front": 0,
               "short_type_vehicle_s": 0.0}
@@ -151,8 +152,8 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
                 probe(traci, t)
             for vid in st.ids:
                 if vid not in equipped:
-                    equipped[vid] = bool(sim.penetration > 0 and
-                                         _draw(sim.seed, vid).random() < sim.penetration)
+                    equip_draw[vid] = float(_draw(sim.seed, vid).random())
+                    equipped[vid] = bool(sim.penetration > 0 and equip_draw[vid] < sim.penetration)
                     ego_kind_ok[vid] = origin_kind(vid) in cfg.ego_kinds
             inside = (st.x >= 0) & (st.x <= scenario.segment_length)
             lane = lane_from_median(st.y, scenario.lane_width, scenario.merge_lanes)
@@ -230,7 +231,8 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
     states = pd.DataFrame({c: np.concatenate([r[n] for r in rows]) for n, c in enumerate(columns)})
     reaction_table = pd.DataFrame([r.__dict__ for r in reactions],
                                   columns=list(Reaction.__dataclass_fields__))
-    result = summarize_run(states, counters, scenario, sim, cfg, n_warn, reaction_table, warm * step)
+    result = summarize_run(states, counters, scenario, sim, cfg, n_warn, reaction_table, warm * step,
+                           equip_draw)
     result.summary.update(counts)
     schedule = demand_schedule(scenario, (warm + measured) * step, sim.seed)
     result.insertions = schedule.assign(inserted_s=schedule["vehicle"].map(run.inserted))
@@ -248,7 +250,7 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
 
 def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig, sim: SimConfig,
                   cfg: ClosedLoopConfig, n_warn: dict, reactions: pd.DataFrame,
-                  t_start: float) -> ClosedLoopResult:
+                  t_start: float, equip_draw: dict) -> ClosedLoopResult:
     """Metrics of one run from its measured states (``inside``: within the analysis segment)."""
     t_end = t_start + cfg.measured_min * 60
     flow = throughput(states, scenario.segment_length, t_start, t_end)
@@ -265,7 +267,7 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
     every["lc"] = every["vehicle"].isin(lc_vehicles)
     every["origin"] = every["vehicle"].map(origin_kind)
     # the equipment draw: equipped at penetration p iff equip_draw < p (any p, same seed)
-    every["equip_draw"] = [float(_draw(sim.seed, v).random()) for v in every["vehicle"]]
+    every["equip_draw"] = every["vehicle"].map(equip_draw)
     every["reactions"] = every["vehicle"].map(n_warn).fillna(0).astype(int)
     per_vehicle = every[every["lc"]]
     per_minute = per_minute_traffic(

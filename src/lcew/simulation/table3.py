@@ -138,6 +138,11 @@ def table3(cells: pd.DataFrame) -> pd.DataFrame:
 
 
 SAFETY_MEASURES = {
+    # the tail shares are the paper's measures, but with a few to 17 primary vehicles per
+    # seed and a tail of ~0.5 % they are 0 for nearly every cell: the medians of the
+    # per-vehicle max DRAC are what can show a difference between methods at all
+    "drac_follower_median": lambda v: v["max_drac"].median(),
+    "drac_leader_median": lambda v: v["max_drac_as_leader"].median(),
     "drac_follower_above_2_4": lambda v: (v["max_drac"] > 2.4).mean(),
     "drac_follower_above_3": lambda v: (v["max_drac"] > 3.0).mean(),
     "drac_leader_above_2_4": lambda v: (v["max_drac_as_leader"] > 2.4).mean(),
