@@ -1,0 +1,37 @@
+"""The README's benchmark commands run as scripts (subprocess, small sizes, output to a
+temporary file) and write the figures the README table quotes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(script: str, *args: str) -> None:
+    done = subprocess.run([sys.executable, f"benchmarks/{script}", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+
+def test_bench_mi_writes_ratios_and_equal_values(tmp_path):
+    out = tmp_path / "mi.json"
+    _run("bench_mi.py", "--vehicles", "6", "--steps", "2", "--repeats", "3", "--out", str(out))
+    r = json.loads(out.read_text())
+    assert r["max_abs_difference_vs_sklearn_nats"] < 1e-10
+    assert r["max_abs_difference_numba_vs_numpy_nats"] < 1e-10
+    assert r["ratio_vs_sklearn_loop"] > 1 and set(r["newest_step_latency"]) == {"10", "20", "40", "80"}
+
+
+def test_bench_risk_writes_verdict_agreement_and_latency_breakdown(tmp_path):
+    out = tmp_path / "risk.json"
+    _run("bench_risk.py", "--pairs", "3000", "--steps", "20", "--curve-steps", "5", "--out", str(out))
+    r = json.loads(out.read_text())
+    assert r["obb"]["numba_agreement"] == 1.0 and r["obb"]["numpy_agreement"] == 1.0
+    step = r["warner_step_40"]
+    assert step["roi_size"] == 40 and step["p99_ms"] >= step["p50_ms"] > 0
+    assert set(step["breakdown_p50_ms"]) == {"mi", "model", "obb_and_decision", "bookkeeping"}
+    assert [c["roi_size"] for c in r["warner_curve"]] == [10, 20, 40, 60, 80]
