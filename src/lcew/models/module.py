@@ -42,8 +42,9 @@ class TrajectoryPredictor(pl.LightningModule):
         scale = self.hparams.position_scale
         return self.net(self.features(x) / scale, a, mask) * scale
 
-    def _loss(self, batch) -> torch.Tensor:
-        pred = self(batch["x"], batch["a"], batch["mask"])
+    def _loss(self, batch, pred: torch.Tensor | None = None) -> torch.Tensor:
+        if pred is None:
+            pred = self(batch["x"], batch["a"], batch["mask"])
         m = batch["mask"][:, None, None, :].to(pred.dtype)
         scale = self.hparams.position_scale
         sq = (((pred - batch["y"]) / scale) ** 2) * m
@@ -55,9 +56,9 @@ class TrajectoryPredictor(pl.LightningModule):
         return loss
 
     def validation_step(self, batch, batch_idx):
-        loss = self._loss(batch)
+        pred = self(batch["x"], batch["a"], batch["mask"])     # one forward for loss and metrics
+        loss = self._loss(batch, pred)
         self.log("val_loss", loss, on_epoch=True, batch_size=int(batch["mask"].sum()), prog_bar=True)
-        pred = self(batch["x"], batch["a"], batch["mask"])
         self._val_sums = accumulate(self._val_sums, error_sums(pred, batch["y"], batch["mask"]))
 
     def on_validation_epoch_end(self) -> None:

@@ -17,6 +17,7 @@ One of two reactions, drawn uniformly:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,7 +77,21 @@ def lc_accelerations(extracted_dir: Path) -> np.ndarray:
 
 def fit_reactions(extracted_dir: Path, high_accel: float = 3.0, high_decel: float = 4.5,
                   min_magnitude: float = 0.05) -> tuple[TruncNormal, TruncNormal]:
-    acc = lc_accelerations(extracted_dir)
+    """Fig. 13's truncated normals of the LC accelerations (positive) and decelerations.
+
+    Cached per process on the extraction's files and their modification times: the joblib
+    workers of a simulate grid run many cells on the same extraction, and reading its tracks
+    costs 2-3 s a cell."""
+    folder = Path(extracted_dir).resolve()
+    stamp = tuple((f.name, f.stat().st_mtime_ns, f.stat().st_size)
+                  for f in (folder / "tracks.parquet", folder / "events.parquet") if f.exists())
+    return _fit_reactions_cached(str(folder), stamp, high_accel, high_decel, min_magnitude)
+
+
+@functools.lru_cache(maxsize=4)
+def _fit_reactions_cached(folder: str, stamp: tuple, high_accel: float, high_decel: float,
+                          min_magnitude: float) -> tuple[TruncNormal, TruncNormal]:
+    acc = lc_accelerations(Path(folder))
     return (fit_truncnorm(acc[acc > 0], min_magnitude, high_accel),
             fit_truncnorm(-acc[acc < 0], min_magnitude, high_decel))
 
