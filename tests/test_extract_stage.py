@@ -98,8 +98,9 @@ def test_bad_input_writes_nothing(short_recording, mlflow_store, tmp_path, compo
     with pytest.raises(DataError, match=r"row 101, field 'vx'"):
         run(cfg)
     assert not (tmp_path / "extracted").exists() and not (tmp_path / "summary.json").exists()
+    # the input is read and validated before the MLflow run starts: no FAILED run without a reason
     runs = mlflow.search_runs(experiment_names=["test-extract-bad/extract"], output_format="list")
-    assert [r.info.status for r in runs] == ["FAILED"]
+    assert runs == []
 
 
 def test_missing_map_is_a_clear_error(short_recording, mlflow_store, tmp_path, compose):

@@ -2,6 +2,17 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+
+def show(value: Any) -> str:
+    """A value as a user reads it: numpy scalars as plain Python (``nan``, not
+    ``np.float64(nan)``), strings quoted."""
+    item = getattr(value, "item", None)
+    if callable(item) and getattr(value, "shape", None) == ():
+        value = item()
+    return repr(value)
+
 
 class LcewError(Exception):
     """Base class of every error lcew raises on purpose."""
@@ -31,3 +42,22 @@ class DataError(LcewError, ValueError):
 
 class SimulationError(LcewError, RuntimeError):
     """SUMO failed or reported a state that invalidates the run."""
+
+
+class MissingUpstreamError(LcewError, FileNotFoundError):
+    """An input another stage writes does not exist yet."""
+
+    def __init__(self, path, stage: str):
+        self.path, self.stage = str(path), stage
+        super().__init__(f"'{path}' does not exist: run `dvc repro {stage}` first "
+                         f"(or `python -m lcew.{stage}`)")
+
+
+def require_upstream(path, stage: str):
+    """``path`` (a Path) if it exists, else :class:`MissingUpstreamError` naming ``stage``."""
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.exists():
+        raise MissingUpstreamError(path, stage)
+    return path

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from lcew import stages
 from lcew.config import from_mapping
+from lcew.errors import require_upstream
 from lcew.models.evaluation import evaluate_stage
 from lcew.risk.warnings import WarningConfig
 
@@ -16,6 +16,9 @@ from lcew.risk.warnings import WarningConfig
 def run(cfg: DictConfig) -> dict:
     plain = stages.resolved(cfg)
     warning_cfg = from_mapping(WarningConfig, plain["warning"], "warning")
+    for path, stage in ((cfg.extracted_dir, "extract"), (cfg.adjacency_file, "mi"),
+                        (cfg.models_dir, "train")):
+        require_upstream(path, stage)
     return evaluate_stage(Path(cfg.models_dir), Path(cfg.extracted_dir), Path(cfg.adjacency_file),
                           Path(cfg.out_dir), Path(cfg.metrics_file), store_dir=cfg.tracking.store_dir,
                           experiment=stages.experiment_name(cfg, "evaluate"),
@@ -24,7 +27,7 @@ def run(cfg: DictConfig) -> dict:
                           warnings_cfg=plain["warnings"])
 
 
-@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="evaluate")
+@stages.stage_main("evaluate")
 def main(cfg: DictConfig) -> dict:
     return run(cfg)
 

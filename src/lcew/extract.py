@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from lcew import stages
@@ -36,7 +35,7 @@ def run(cfg: DictConfig) -> dict:
                          figure_seed=cfg.figures.seed)
 
 
-@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="extract")
+@stages.stage_main("extract")
 def main(cfg: DictConfig) -> dict:
     return run(cfg)
 

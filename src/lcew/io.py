@@ -15,12 +15,25 @@ from pathlib import Path
 from typing import Any, Iterator
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def follow_umask(path: Path, *, directory: bool) -> None:
+    """``mkdtemp`` / ``mkstemp`` create 0700 / 0600 (private to the user); an output takes
+    the modes any other file would get (the umask), so others on a shared machine can read."""
+    os.chmod(path, (0o777 if directory else 0o666) & ~_umask())
+
+
 @contextlib.contextmanager
 def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a fresh temporary directory that replaces ``path`` when the block succeeds."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    follow_umask(tmp, directory=True)
     try:
         yield tmp
     except BaseException:
@@ -43,6 +56,7 @@ def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
     os.close(fd)
     tmp = Path(tmp)
+    follow_umask(tmp, directory=False)
     try:
         yield tmp
     except BaseException:

@@ -5,12 +5,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from lcew import stages
 from lcew.config import from_mapping
-from lcew.errors import ConfigError
+from lcew.errors import ConfigError, require_upstream
 from lcew.kernels.adjacency import KERNELS, MiConfig
 from lcew.kernels.precompute import precompute_stage
 
@@ -26,6 +25,7 @@ def typed_configs(cfg: DictConfig) -> tuple[MiConfig, tuple[str, ...]]:
 
 def run(cfg: DictConfig) -> dict:
     mi_cfg, kernels = typed_configs(cfg)
+    require_upstream(cfg.extracted_dir, "extract")
     return precompute_stage(Path(cfg.extracted_dir), Path(cfg.out_file), Path(cfg.summary_file),
                             kernels, mi_cfg, n_jobs=cfg.n_jobs, progress=cfg.progress,
                             store_dir=cfg.tracking.store_dir,
@@ -34,7 +34,7 @@ def run(cfg: DictConfig) -> dict:
                             figure_seed=cfg.figures.seed)
 
 
-@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="mi")
+@stages.stage_main("mi")
 def main(cfg: DictConfig) -> dict:
     return run(cfg)
 

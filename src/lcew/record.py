@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from lcew import stages
@@ -32,7 +31,7 @@ def run(cfg: DictConfig) -> dict:
                   params=stages.resolved(cfg), progress=cfg.progress)
 
 
-@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="record")
+@stages.stage_main("record")
 def main(cfg: DictConfig) -> dict:
     return run(cfg)
 

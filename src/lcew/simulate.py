@@ -24,12 +24,11 @@ import logging
 import tempfile
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from lcew import stages
-from lcew.config import from_mapping
-from lcew.errors import ConfigError
+from lcew.config import check_int, check_number, from_mapping
+from lcew.errors import ConfigError, require_upstream
 from lcew.risk.warnings import WarningConfig
 
 log = logging.getLogger(__name__)
@@ -46,6 +45,10 @@ def run(cfg: DictConfig) -> dict:
     from lcew.tracking import stage_run
 
     plain = stages.resolved(cfg)
+    # the top-level values the user types (sim.* interpolates them): named as typed
+    check_number("penetration", plain["penetration"], low=0.0, high=1.0)
+    check_int("seed", plain["seed"], minimum=0)
+    require_upstream(cfg.extracted_dir, "extract")
     scenario = from_mapping(ScenarioConfig, plain["scenario"], "scenario")
     sim = from_mapping(SimConfig, plain["sim"], "sim")
     if sim.seed == cfg.record_seed:
@@ -55,6 +58,8 @@ def run(cfg: DictConfig) -> dict:
     if kind == "placebo" and not cfg.warning.placebo_rate:
         cfg = placebo_from_lcew(cfg)
         plain = stages.resolved(cfg)
+    if kind == "lcew":
+        require_upstream(cfg.checkpoint, "train")
     out_dir = Path(cfg.out_dir)
     inputs = [Path(cfg.extracted_dir)] + ([Path(cfg.checkpoint)] if kind == "lcew" else []) \
         + ([Path(cfg.placebo_rate_from)] if kind == "placebo" and Path(cfg.placebo_rate_from).exists() else [])
@@ -136,7 +141,7 @@ def placebo_from_lcew(cfg: DictConfig) -> DictConfig:
     return cfg
 
 
-@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="simulate")
+@stages.stage_main("simulate")
 def main(cfg: DictConfig) -> None:
     run(cfg)
 

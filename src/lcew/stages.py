@@ -2,14 +2,55 @@
 
 from __future__ import annotations
 
+import functools
+import logging
+import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from omegaconf import DictConfig, OmegaConf
+
+from lcew.errors import ConfigError, LcewError
 
 #: conf/ at the repository root (the package is installed in editable mode from src/)
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 HYDRA_VERSION = "1.3"
+
+
+def stage_main(config_name: str) -> Callable:
+    """``@hydra.main`` of a stage, with the error rule of every lcew command: a value that is
+    required but not set, or any :class:`~lcew.errors.LcewError` (bad config, bad input,
+    missing upstream output, SUMO failure), ends the command with one line on stderr and exit
+    status 2, no traceback. Validation runs before outputs or MLflow runs are touched, so
+    nothing is left behind."""
+    import hydra
+
+    def decorate(task: Callable[[DictConfig], Any]) -> Callable:
+        @functools.wraps(task)
+        def guarded(cfg: DictConfig) -> Any:
+            try:
+                missing = sorted(OmegaConf.missing_keys(cfg))
+                if missing:
+                    raise ConfigError(missing[0], f"is required but not set: add {missing[0]}=... "
+                                                  "on the command line")
+                return task(cfg)
+            except LcewError as exc:
+                _log_to_files(task.__module__, exc)
+                print(f"error: {exc}", file=sys.stderr, flush=True)
+                raise SystemExit(2) from None
+
+        return hydra.main(version_base=HYDRA_VERSION, config_path=CONF_DIR,
+                          config_name=config_name)(guarded)
+
+    return decorate
+
+
+def _log_to_files(name: str, exc: Exception) -> None:
+    """The error into the job's log file (Hydra's), not a second time onto the console."""
+    record = logging.LogRecord(name, logging.ERROR, __file__, 0, "%s", (exc,), None)
+    for handler in logging.getLogger().handlers:
+        if isinstance(handler, logging.FileHandler):
+            handler.handle(record)
 
 
 def resolved(cfg: DictConfig) -> dict[str, Any]:
@@ -60,7 +101,9 @@ def make_warner(cfg: DictConfig, *, obs_frames: int, profile: bool = False):
     if warning.kind == "lcew":
         from lcew.models.training import load_predictor
 
-        model = load_predictor(Path(cfg.checkpoint))
+        from lcew.errors import require_upstream
+
+        model = load_predictor(require_upstream(cfg.checkpoint, "train"))
         kernel = model.hparams.kernel
         if int(model.hparams.horizon) != warning.horizon:
             raise ConfigError("warning.horizon", f"{warning.horizon} frames, but checkpoint "

@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from lcew import stages
@@ -73,7 +72,7 @@ def run(cfg: DictConfig) -> dict:
     return flat
 
 
-@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="table3")
+@stages.stage_main("table3")
 def main(cfg: DictConfig) -> None:
     run(cfg)
 

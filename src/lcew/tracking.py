@@ -129,7 +129,22 @@ def stage_run(store_dir: str | os.PathLike, experiment: str, *, stage: str,
                                              run_name=run_name or stage, tags=all_tags) as run:
         flat = {k: ("" if v is None else str(v))[:6000] for k, v in flatten(params).items()}
         mlflow.log_params(flat)
-        yield run
+        try:
+            yield run
+        except BaseException as exc:
+            record_failure(mlflow.MlflowClient(), run.info.run_id, exc)
+            raise
+
+
+def record_failure(client, run_id: str, exc: BaseException) -> None:
+    """A failed run says why: the error as tag ``lcew.error`` and as the run's description
+    (the note the MLflow UI shows on the run page)."""
+    text = f"{type(exc).__name__}: {exc}"[:5000]
+    try:
+        client.set_tag(run_id, "lcew.error", text)
+        client.set_tag(run_id, "mlflow.note.content", f"Failed: {text}")
+    except Exception:  # the store itself failed: the original error matters more
+        pass
 
 
 try:

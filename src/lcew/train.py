@@ -8,29 +8,51 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from lcew import stages
 from lcew.models.training import train_cell
 
 
+def validate(cfg: DictConfig) -> dict:
+    """Every value training uses, checked before a folder or an MLflow run is touched."""
+    from lcew.config import check_int
+    from lcew.data.extraction import read_extraction_meta
+    from lcew.errors import ConfigError, require_upstream
+    from lcew.models.module import check_model_config
+
+    plain = stages.resolved(cfg)
+    check_model_config(plain["model"])
+    values = {"horizon": check_int("horizon", plain["horizon"], minimum=1),
+              "seed": check_int("seed", plain["seed"], minimum=0),
+              "batch_size": check_int("batch_size", plain["batch_size"], minimum=1),
+              "threads": check_int("threads", plain["threads"], minimum=0)}
+    check_int("trainer.max_epochs", plain["trainer"].get("max_epochs", 1), minimum=1)
+    meta = read_extraction_meta(require_upstream(cfg.extracted_dir, "extract"))
+    if values["horizon"] > meta.future_frames:
+        raise ConfigError("horizon", f"{values['horizon']} frames is longer than the extracted "
+                          f"futures ({meta.future_frames} frames, samples.future_frames)")
+    require_upstream(cfg.adjacency_file, "mi")
+    return values
+
+
 def run(cfg: DictConfig, callbacks: list | None = None, experiment_stage: str = "train",
         tags: dict[str, str] | None = None) -> dict:
+    values = validate(cfg)
     plain = stages.resolved(cfg)
-    return train_cell(model_cfg=plain["model"], horizon=int(cfg.horizon), seed=int(cfg.seed),
-                      batch_size=int(cfg.batch_size), trainer_cfg=plain["trainer"],
+    return train_cell(model_cfg=plain["model"], horizon=values["horizon"], seed=values["seed"],
+                      batch_size=values["batch_size"], trainer_cfg=plain["trainer"],
                       extracted_dir=Path(cfg.extracted_dir), adjacency_file=Path(cfg.adjacency_file),
                       out_dir=Path(cfg.out_dir), resume=bool(cfg.resume), progress=bool(cfg.progress),
                       store_dir=cfg.tracking.store_dir,
                       experiment=stages.experiment_name(cfg, experiment_stage), params=plain,
-                      callbacks=callbacks, tags=tags, threads=int(cfg.threads),
+                      callbacks=callbacks, tags=tags, threads=values["threads"],
                       identity=stages.cell_identity(
                           plain, code=("models", "kernels", "data"),
                           inputs=(Path(cfg.extracted_dir), Path(cfg.adjacency_file))))
 
 
-@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="train")
+@stages.stage_main("train")
 def main(cfg: DictConfig) -> float:
     summary = run(cfg)
     return summary["best_val_loss"]

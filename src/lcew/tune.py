@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from lcew import stages
@@ -110,7 +109,7 @@ def run(cfg: DictConfig):
     return study
 
 
-@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="tune")
+@stages.stage_main("tune")
 def main(cfg: DictConfig) -> None:
     import logging
 

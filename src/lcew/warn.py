@@ -6,7 +6,6 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import hydra
 import pandas as pd
 from omegaconf import DictConfig
 
@@ -36,7 +35,7 @@ def run(cfg: DictConfig) -> pd.DataFrame:
     return out
 
 
-@hydra.main(version_base=stages.HYDRA_VERSION, config_path=stages.CONF_DIR, config_name="warn")
+@stages.stage_main("warn")
 def main(cfg: DictConfig) -> None:
     run(cfg)
 

@@ -38,11 +38,12 @@ from lcew.data.lanelet2 import read_lanelet2
 from lcew.data.road import RoadModel
 from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
 from lcew.data.samples import SampleConfig, build_samples
-from lcew.errors import ConfigError, DataError
+from lcew.errors import ConfigError, DataError, MissingUpstreamError
 
 log = logging.getLogger(__name__)
 
 MAP_SUFFIXES = (".osm", ".osm_xy")
+RECORDED_SOURCE = "sumo_merge"   # the data set the record stage writes (conf/data/sumo_merge.yaml)
 TRACK_OUT_COLUMNS = ["scene", "track_id", "frame_id", "x", "y", "vx", "vy", "psi_rad", "length",
                      "width", "s", "d", "psi_rel", "v_s", "v_d", "lane", "lanelet", "road_kind", "d_lane_centre"]
 
@@ -81,6 +82,8 @@ class Extraction:
 
 def resolve_inputs(src: DataSourceConfig) -> tuple[list[Path], Path]:
     folder = Path(src.path)
+    if not folder.exists() and src.name == RECORDED_SOURCE:
+        raise MissingUpstreamError(folder, "record")
     if src.tracks_glob:
         files = sorted(folder.glob(src.tracks_glob))
         if not files:
@@ -227,12 +230,18 @@ def extract_stage(src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfi
     from lcew.tracking import hash_paths, stage_run
 
     files, map_file = resolve_inputs(src)
+    # read, validate and extract before the MLflow run starts: bad input leaves no run behind
+    t0 = time.perf_counter()
+    result = extract(src, lc, roi_cfg, sample_cfg)
+    if result.samples.empty:
+        raise DataError(f"no samples: no LC event has {sample_cfg.obs_frames} observed and "
+                        f"{sample_cfg.future_frames} future frames inside its track "
+                        f"({len(result.events)} LC events); lower samples.obs_frames / "
+                        "samples.future_frames for short recordings", file=str(src.path))
     with stage_run(store_dir, experiment, stage="extract", params=params,
                    run_name=f"extract-{src.name}",
                    tags={"data.source": src.name,
                          "data.hash": hash_paths(*files, map_file)}):
-        t0 = time.perf_counter()
-        result = extract(src, lc, roi_cfg, sample_cfg)
         with atomic_dir(out_dir) as tmp:
             write_extraction(result, tmp)
         summary = summarize(result)

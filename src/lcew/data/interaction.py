@@ -14,6 +14,7 @@ Rows are numbered as in the file: ``row`` in an error is the 1-based data row (h
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 from typing import Iterable
@@ -21,7 +22,9 @@ from typing import Iterable
 import numpy as np
 import pandas as pd
 
-from lcew.errors import DataError
+from lcew.errors import DataError, show
+
+log = logging.getLogger(__name__)
 
 TRACK_COLUMNS = ["track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy",
                  "psi_rad", "length", "width"]
@@ -33,8 +36,12 @@ TRACK_SUFFIXES = (".csv", ".parquet")
 def find_trackfiles(directory: str | os.PathLike) -> list[Path]:
     """Trackfiles of a folder (recorded or competition), sorted by name."""
     directory = Path(directory)
+    if directory.is_file():
+        raise DataError("is a file, not a folder: data.path names the folder of the trackfiles "
+                        "and the map (data.tracks_glob picks files in it)", file=str(directory),
+                        field="data.path")
     if not directory.is_dir():
-        raise DataError("data folder does not exist", file=str(directory))
+        raise DataError("data folder does not exist", file=str(directory), field="data.path")
     files = sorted(p for p in directory.iterdir()
                    if p.suffix in TRACK_SUFFIXES and not p.name.startswith("."))
     if not files:
@@ -43,13 +50,29 @@ def find_trackfiles(directory: str | os.PathLike) -> list[Path]:
     return files
 
 
+INTEGER_COLUMNS = ["track_id", "frame_id", "timestamp_ms"]
+#: typical frame spacing of a 10 Hz track in other time units -> the unit's name
+_OTHER_TIME_UNITS = {0.1: "seconds", 1e5: "microseconds", 1e8: "nanoseconds"}
+
+
 def _load(path: Path) -> pd.DataFrame:
     try:
         if path.suffix == ".parquet":
-            return pd.read_parquet(path)
-        return pd.read_csv(path)
+            raw = pd.read_parquet(path)
+        else:
+            raw = pd.read_csv(path)
+    except pd.errors.EmptyDataError:
+        raise DataError("the file is empty (no header, no rows)", file=str(path)) from None
     except Exception as exc:  # pandas raises many kinds
         raise DataError(f"cannot read trackfile: {exc}", file=str(path)) from exc
+    if len(raw.columns) == 1:
+        header = str(raw.columns[0])
+        for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+            if sep in header:
+                raise DataError(f"the columns are separated by {name}, not commas (header "
+                                f"{header[:60]!r}); INTERACTION trackfiles are comma-separated",
+                                file=str(path), row=0)
+    return raw
 
 
 def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("car",)) -> pd.DataFrame:
@@ -62,11 +85,21 @@ def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("ca
         raise DataError(f"missing column(s) {', '.join(missing)}; expected "
                         f"{'case_id, ' if competition else ''}{', '.join(TRACK_COLUMNS)}",
                         file=str(path), field=missing[0])
+    if raw.empty:
+        raise DataError("the file has a header but no data rows", file=str(path))
     raw = raw.reset_index(drop=True)
     raw["_row"] = np.arange(1, len(raw) + 1)
     df = raw[raw["agent_type"].isin(list(agent_types))]
-    _check_numeric(df, path, ["track_id", "frame_id", "timestamp_ms"]
-                   + (["case_id"] if competition else []) + NUMERIC_COLUMNS)
+    if df.empty:
+        found = raw["agent_type"].astype(str).value_counts()
+        listing = ", ".join(f"{t!r} ({n} rows)" for t, n in found.head(6).items())
+        raise NoAgentRows(f"no rows of agent types {list(agent_types)}; the file has {listing} "
+                          "(agent types are case-sensitive; set data.agent_types)",
+                          file=str(path), field="agent_type")
+    integers = INTEGER_COLUMNS + (["case_id"] if competition else [])
+    _check_numeric(df, path, integers + NUMERIC_COLUMNS)
+    _check_time_unit(df, path)
+    _check_integers(df, path, integers)
     if (df["length"] <= 0).any() or (df["width"] <= 0).any():
         bad = df[(df["length"] <= 0) | (df["width"] <= 0)].iloc[0]
         field = "length" if bad["length"] <= 0 else "width"
@@ -85,14 +118,50 @@ def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("ca
     return out.drop(columns="_row")
 
 
+class NoAgentRows(DataError):
+    """A trackfile without rows of the agent types asked for."""
+
+
 def _check_numeric(df: pd.DataFrame, path: Path, columns: list[str]) -> None:
     for col in columns:
         values = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=float)
         bad = ~np.isfinite(values)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise DataError(f"value {df[col].iloc[i]!r} is not a finite number",
+            raise DataError(f"value {show(df[col].iloc[i])} is not a finite number",
                             file=str(path), row=int(df["_row"].iloc[i]), field=col)
+
+
+def _check_integers(df: pd.DataFrame, path: Path, columns: list[str]) -> None:
+    """Ids and frame numbers must be whole numbers: 50.5 is refused, not truncated to 50."""
+    for col in columns:
+        values = pd.to_numeric(df[col]).to_numpy(dtype=float)
+        bad = values != np.round(values)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise DataError(f"value {show(values[i])} is not an integer", file=str(path),
+                            row=int(df["_row"].iloc[i]), field=col)
+
+
+def _check_time_unit(df: pd.DataFrame, path: Path) -> None:
+    """``timestamp_ms`` in another unit (seconds: 0.1 apart at 10 Hz) is named as such."""
+    keys = [c for c in ("case_id", "track_id") if c in df.columns]
+    order = df.sort_values([*keys, "frame_id"], kind="stable")
+    ts = pd.to_numeric(order["timestamp_ms"]).to_numpy(dtype=float)
+    same = np.ones(len(order) - 1, dtype=bool) if len(order) > 1 else np.zeros(0, dtype=bool)
+    for c in keys:
+        v = order[c].to_numpy()
+        same &= v[1:] == v[:-1]
+    step = pd.to_numeric(order["frame_id"]).to_numpy(dtype=float)
+    one_frame = same & (np.diff(step) == 1)
+    if not one_frame.any():
+        return
+    spacing = float(np.median(np.diff(ts)[one_frame]))
+    for typical, unit in _OTHER_TIME_UNITS.items():
+        if abs(spacing - typical) <= 0.02 * typical:
+            raise DataError(f"timestamps look like {unit} (consecutive frames {spacing:g} apart); "
+                            f"the field is in milliseconds ({FRAME_MS} apart at 10 Hz)",
+                            file=str(path), field="timestamp_ms")
 
 
 def _check_keys_and_rate(df: pd.DataFrame, path: Path) -> None:
@@ -121,10 +190,18 @@ def _check_keys_and_rate(df: pd.DataFrame, path: Path) -> None:
 
 def read_tracks(paths: Iterable[str | os.PathLike], *, agent_types: Iterable[str] = ("car",)) -> pd.DataFrame:
     """Read several trackfiles into one table; each file (or case) stays its own scene."""
-    frames = [read_trackfile(p, agent_types=agent_types) for p in paths]
+    frames, without = [], []
+    for p in paths:
+        try:
+            frames.append(read_trackfile(p, agent_types=agent_types))
+        except NoAgentRows as exc:   # another agent kind's file beside the vehicles' ones
+            without.append(exc)
+    if not frames and without:
+        raise without[0] if len(without) == 1 else DataError(
+            f"none of the {len(without)} trackfiles has rows of agent types {list(agent_types)} "
+            f"(first: {without[0]})")
     if not frames:
         raise DataError("no trackfiles given")
-    tracks = pd.concat(frames, ignore_index=True)
-    if tracks.empty:
-        raise DataError(f"no rows of agent types {list(agent_types)} in the trackfiles")
-    return tracks
+    for exc in without:
+        log.warning("skipped: %s", exc)
+    return pd.concat(frames, ignore_index=True)

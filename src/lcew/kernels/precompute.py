@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from lcew.data.samples import TrackIndex, sample_windows
+from lcew.progress import StatusLine
 from lcew.kernels.adjacency import MiConfig, adjacency, mi_adjacency
 
 log = logging.getLogger(__name__)
@@ -97,9 +98,12 @@ def precompute(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame
             delayed(mi_adjacency)(vals, valid, steps, mi_cfg, need=need, keys=union)
             for (_, _, union, _, vals, valid, steps, need) in jobs)
         index = {sid: i for i, sid in enumerate(samples["sample_id"].to_numpy())}
-        for (group, ev_agents, union, t_lo, *_), a_event in tqdm(
+        status = StatusLine(log, every_s=30.0)
+        for done, ((group, ev_agents, union, t_lo, *_), a_event) in enumerate(tqdm(
                 zip(jobs, run), total=len(jobs), desc="MI per LC event", disable=not progress,
-                mininterval=2):
+                mininterval=2), start=1):
+            if not progress:
+                status("MI: %d of %d LC events", done, len(jobs))
             for sid, t0 in zip(group["sample_id"], group["t0"]):
                 tids = ev_agents.loc[ev_agents["sample_id"] == sid, "track_id"].to_numpy()
                 idx = np.searchsorted(union, tids)

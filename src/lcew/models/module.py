@@ -12,6 +12,38 @@ from lcew.models.metrics import accumulate, error_sums, finalize
 from lcew.models.stgcnn import SocialSTGCNN
 
 
+def check_model_config(model_cfg: dict, prefix: str = "model") -> None:
+    """Types and ranges of a model config (conf/model/) before anything is built or written:
+    ``model.lr=abc`` is refused naming the field, not inside torch's SGD."""
+    import inspect
+    import typing
+
+    from lcew.config import check_int, check_number, checked_value
+    from lcew.errors import ConfigError
+
+    hints = typing.get_type_hints(TrajectoryPredictor.__init__)
+    known = set(inspect.signature(TrajectoryPredictor.__init__).parameters) - {"self"}
+    for key, value in model_cfg.items():
+        if key in ("_target_", "name"):
+            continue
+        if key not in known or key in ("obs_frames", "horizon"):
+            raise ConfigError(f"{prefix}.{key}", f"unknown model parameter; known: "
+                              f"{', '.join(sorted(known - {'obs_frames', 'horizon'}))}")
+        checked_value(f"{prefix}.{key}", value, hints.get(key))
+    get = lambda k, d: model_cfg.get(k, d)  # noqa: E731
+    for key in ("hidden", "n_stgcnn", "n_txpcnn", "kernel_t"):
+        check_int(f"{prefix}.{key}", get(key, 1), minimum=1)
+    check_int(f"{prefix}.lr_drop_epoch", get("lr_drop_epoch", 50), minimum=0)
+    for key in ("lr", "lr_after", "position_scale"):
+        check_number(f"{prefix}.{key}", get(key, 1.0), low=0.0, low_open=True)
+    for key in ("momentum", "weight_decay"):
+        check_number(f"{prefix}.{key}", get(key, 0.0), low=0.0)
+    check_number(f"{prefix}.dropout", get("dropout", 0.0), low=0.0, high=0.99)
+    if get("inputs", "both") not in ("position", "displacement", "both"):
+        raise ConfigError(f"{prefix}.inputs", f"must be position, displacement or both, got "
+                          f"{get('inputs', 'both')!r}")
+
+
 class TrajectoryPredictor(pl.LightningModule):
     def __init__(self, kernel: str, obs_frames: int, horizon: int, hidden: int = 16,
                  n_stgcnn: int = 1, n_txpcnn: int = 5, kernel_t: int = 3, dropout: float = 0.0,

@@ -45,6 +45,10 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
     interrupted one resumes."""
     identity = params if identity is None else identity
     import lightning.pytorch as pl
+
+    from lcew.progress import one_handler_for_lightning
+
+    one_handler_for_lightning()
     import mlflow
     from hydra.utils import instantiate
     from lightning.pytorch.callbacks import ModelCheckpoint
@@ -52,7 +56,8 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
 
     from lcew.data.extraction import read_extraction_meta
     from lcew.io import write_json
-    from lcew.tracking import artifact_root, ensure_experiment, flatten, git_commit, tracking_uri
+    from lcew.tracking import (artifact_root, ensure_experiment, flatten, git_commit,
+                                record_failure, tracking_uri)
 
     out_dir = Path(out_dir)
     done = out_dir / "train_summary.json"
@@ -98,7 +103,8 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
                                 for k, v in flatten(params).items()})
     checkpoint = ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor="val_loss",
                                  mode="min", save_top_k=1, save_last=True)
-    trainer = pl.Trainer(logger=logger, callbacks=[checkpoint, *(callbacks or [])],
+    status = [] if progress else [EpochStatus(f"{model_cfg['name']} h={horizon} seed={seed}")]
+    trainer = pl.Trainer(logger=logger, callbacks=[checkpoint, *status, *(callbacks or [])],
                          enable_progress_bar=progress, enable_model_summary=False,
                          default_root_dir=str(out_dir), **trainer_cfg)
     t0 = time.perf_counter()
@@ -107,7 +113,10 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
     except BaseException as exc:
         # an Optuna-pruned trial was stopped on purpose; anything else is a failure
         status = "KILLED" if type(exc).__name__ == "TrialPruned" else "FAILED"
-        mlflow.MlflowClient(tracking_uri(store_dir)).set_terminated(logger.run_id, status)
+        client = mlflow.MlflowClient(tracking_uri(store_dir))
+        if status == "FAILED":
+            record_failure(client, logger.run_id, exc)
+        client.set_terminated(logger.run_id, status)
         raise
     wall = time.perf_counter() - t0
     score = checkpoint.best_model_score
@@ -133,6 +142,27 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
              model_cfg["name"], horizon, seed, summary["best_val_loss"] or float("nan"),
              summary["epochs"], wall)
     return summary
+
+
+def EpochStatus(cell: str, every_s: float = 60.0):
+    """Lightning callback: without a progress bar, one line per minute (epoch, losses)."""
+    import lightning.pytorch as pl
+
+    from lcew.progress import StatusLine
+
+    class _EpochStatus(pl.Callback):
+        def __init__(self) -> None:
+            self.status = StatusLine(log, every_s)
+
+        def on_validation_epoch_end(self, trainer, module) -> None:
+            if trainer.sanity_checking:
+                return
+            m = trainer.callback_metrics
+            self.status("%s: epoch %d of %d, train loss %.4f, val loss %.4f", cell,
+                        trainer.current_epoch + 1, trainer.max_epochs,
+                        float(m.get("train_loss", float("nan"))), float(m.get("val_loss", float("nan"))))
+
+    return _EpochStatus()
 
 
 def _replace(target: Path, new: Path) -> None:
