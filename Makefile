@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha1
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 
-.PHONY: venv repro test test-all ui bench clean-venv
+.PHONY: venv repro test test-all ui dashboard bench clean-venv
 
 venv: $(STAMP)
 
@@ -40,6 +40,12 @@ ui: $(STAMP)
 	mkdir -p mlruns
 	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlruns/mlflow.db \
 	  --default-artifact-root $(CURDIR)/mlruns/artifacts --host 127.0.0.1 --port 5000
+
+## the Optuna study of `python -m lcew.tune` on 127.0.0.1:8080 (DASHBOARD_PORT=...)
+DASHBOARD_PORT ?= 8080
+DASHBOARD_STORAGE ?= sqlite:///$(CURDIR)/optuna/studies.db
+dashboard: $(STAMP)
+	$(BIN)/optuna-dashboard $(DASHBOARD_STORAGE) --host 127.0.0.1 --port $(DASHBOARD_PORT)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done

@@ -172,7 +172,10 @@ def test_tune_study_persists_and_resumes(adjacency, mlflow_store, tmp_path, comp
     study = optuna.load_study(study_name="t", storage=storage)
     assert len(study.trials) == 3 and [t.params for t in study.trials[:2]] == first
     runs = mlflow.search_runs(experiment_names=["test-tune/tune"], output_format="list")
-    assert len(runs) == 3 and all(r.data.tags["optuna.study"] == "t" for r in runs)
+    trials = [r for r in runs if "optuna.trial" in r.data.tags]
+    studies = [r for r in runs if "optuna.trial" not in r.data.tags]   # one per invocation
+    assert len(trials) == 3 and all(r.data.tags["optuna.study"] == "t" for r in runs)
+    assert len(studies) == 2
 
 
 def test_tune_rebuilds_adjacency_for_upstream_parameters(adjacency, extracted, mlflow_store,
@@ -229,3 +232,78 @@ with stage_run({str(mlflow_store)!r}, "test-sigterm/stage", stage="stage", param
     assert list(tmp_path.iterdir()) == []                    # neither out/ nor .out.tmp-*
     runs = mlflow.search_runs(experiment_names=["test-sigterm/stage"], output_format="list")
     assert [r.info.status for r in runs] == ["FAILED"]
+
+
+def test_readme_tune_command_runs_trials_as_children_of_one_study_run(adjacency, mlflow_store,
+                                                                     tmp_path):
+    """`python -m lcew.tune n_trials=...` as the README types it (inside its own Hydra app),
+    from a checkout whose data/ holds the extraction and adjacency, with a tiny budget."""
+    import os
+    import subprocess
+    import sys
+
+    import optuna
+
+    from lcew.tracking import tracking_uri
+
+    extracted_dir, adj_file, _ = adjacency
+    (tmp_path / "data" / "extracted").mkdir(parents=True)
+    (tmp_path / "data" / "adjacency" / "sumo_merge").mkdir(parents=True)
+    (tmp_path / "data" / "extracted" / "sumo_merge").symlink_to(extracted_dir)
+    (tmp_path / "data" / "adjacency" / "sumo_merge" / "adjacency.pt").symlink_to(adj_file)
+    done = subprocess.run(
+        [sys.executable, "-m", "lcew.tune", "n_trials=2", f"tracking.store_dir={mlflow_store}",
+         "tracking.experiment_prefix=test-readme-tune",
+         "train_overrides=['model=stgcnn_mi','horizon=15','trainer.max_epochs=2']"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=600,
+        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"})
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "GlobalHydra" not in done.stderr
+    study = optuna.load_study(study_name="stgcnn_mi_h20",
+                              storage=f"sqlite:///{tmp_path / 'optuna' / 'studies.db'}")
+    assert [t.state.name for t in study.trials] == ["COMPLETE", "COMPLETE"]
+    assert "best" in (done.stdout + done.stderr)
+    client = mlflow.MlflowClient(tracking_uri(mlflow_store))
+    exp = client.get_experiment_by_name("test-readme-tune/tune")
+    runs = client.search_runs([exp.experiment_id])
+    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    children = [r for r in runs if "mlflow.parentRunId" in r.data.tags]
+    assert len(parents) == 1 and parents[0].info.run_name == "study-stgcnn_mi_h20"
+    assert sorted(r.info.run_name for r in children) == ["trial-0", "trial-1"]
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
+    assert parents[0].data.metrics["best_val_loss"] == pytest.approx(study.best_value)
+    _dashboard_serves(tmp_path / "optuna" / "studies.db", "stgcnn_mi_h20")
+
+
+def _dashboard_serves(db, study_name: str) -> None:
+    """`make dashboard` (the README's command) serves the study over HTTP on 127.0.0.1."""
+    import json
+    import socket
+    import subprocess
+    import time
+    import urllib.request
+    from pathlib import Path
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    repo = Path(__file__).resolve().parents[1]
+    proc = subprocess.Popen(["make", "-s", "dashboard", f"DASHBOARD_STORAGE=sqlite:///{db}",
+                             f"DASHBOARD_PORT={port}"], cwd=repo, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline, body = time.monotonic() + 60, None
+        while time.monotonic() < deadline and body is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies", timeout=5) as r:
+                    body = json.loads(r.read())
+            except OSError:
+                assert proc.poll() is None, proc.stderr.read()
+                time.sleep(0.5)
+        assert body is not None, "the dashboard did not answer within 60 s"
+        assert [s["study_name"] for s in body["study_summaries"]] == [study_name]
+    finally:
+        import os
+        import signal
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)

@@ -53,6 +53,18 @@ def _log_to_files(name: str, exc: Exception) -> None:
             handler.handle(record)
 
 
+def compose_stage(config_name: str, overrides: list[str]) -> DictConfig:
+    """Another stage's config, composed from conf/ — inside a running Hydra app (``tune``'s
+    trials) with the app's GlobalHydra, outside one (tests, notebooks) with a fresh one."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name=config_name, overrides=overrides)
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=HYDRA_VERSION):
+        return compose(config_name=config_name, overrides=overrides)
+
+
 def resolved(cfg: DictConfig) -> dict[str, Any]:
     """The config as plain containers, interpolations resolved (what MLflow logs)."""
     return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]

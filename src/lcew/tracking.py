@@ -125,7 +125,9 @@ def stage_run(store_dir: str | os.PathLike, experiment: str, *, stage: str,
     experiment_id = ensure_experiment(store_dir, experiment)
     all_tags = {"lcew.stage": stage, "dvc.stage": os.environ.get("DVC_STAGE", stage),
                 "git.commit": git_commit(), **(tags or {})}
-    with sigterm_unwinds(), mlflow.start_run(experiment_id=experiment_id,
+    # inside another stage's run (tune rebuilding a trial's adjacency): a child of that run
+    nested = mlflow.active_run() is not None
+    with sigterm_unwinds(), mlflow.start_run(experiment_id=experiment_id, nested=nested,
                                              run_name=run_name or stage, tags=all_tags) as run:
         flat = {k: ("" if v is None else str(v))[:6000] for k, v in flatten(params).items()}
         mlflow.log_params(flat)

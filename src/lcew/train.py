@@ -37,7 +37,7 @@ def validate(cfg: DictConfig) -> dict:
 
 
 def run(cfg: DictConfig, callbacks: list | None = None, experiment_stage: str = "train",
-        tags: dict[str, str] | None = None) -> dict:
+        tags: dict[str, str] | None = None, run_name: str | None = None) -> dict:
     values = validate(cfg)
     plain = stages.resolved(cfg)
     return train_cell(model_cfg=plain["model"], horizon=values["horizon"], seed=values["seed"],
@@ -46,7 +46,7 @@ def run(cfg: DictConfig, callbacks: list | None = None, experiment_stage: str = 
                       out_dir=Path(cfg.out_dir), resume=bool(cfg.resume), progress=bool(cfg.progress),
                       store_dir=cfg.tracking.store_dir,
                       experiment=stages.experiment_name(cfg, experiment_stage), params=plain,
-                      callbacks=callbacks, tags=tags, threads=values["threads"],
+                      callbacks=callbacks, tags=tags, run_name=run_name, threads=values["threads"],
                       identity=stages.cell_identity(
                           plain, code=("models", "kernels", "data"),
                           inputs=(Path(cfg.extracted_dir), Path(cfg.adjacency_file))))

@@ -38,6 +38,7 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
                extracted_dir: Path, adjacency_file: Path, out_dir: Path, resume: bool,
                progress: bool, store_dir, experiment: str, params: dict,
                callbacks: list | None = None, tags: dict[str, str] | None = None,
+               run_name: str | None = None,
                threads: int = 0, identity: dict | None = None) -> dict[str, Any]:
     """Fit one cell; returns its summary (best val metrics). ``params`` is the resolved config;
     ``identity`` (:func:`lcew.stages.cell_identity`, default ``params``) what makes a stored
@@ -93,7 +94,7 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
         run_id = (out_dir / "mlflow_run_id").read_text().strip()
     logger = MLFlowLogger(experiment_name=experiment, tracking_uri=tracking_uri(store_dir),
                           artifact_location=f"{artifact_root(store_dir)}/{experiment}",
-                          run_name=f"{model_cfg['name']}-h{horizon}-seed{seed}", run_id=run_id,
+                          run_name=run_name or f"{model_cfg['name']}-h{horizon}-seed{seed}", run_id=run_id,
                           tags={"model": model_cfg["name"], "horizon": str(horizon),
                                 "seed": str(seed), "kernel": model_cfg["kernel"],
                                 "lcew.stage": "train", "git.commit": git_commit(), **(tags or {})})
