@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha1
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 
-.PHONY: venv repro test test-all ui dashboard bench clean-venv
+.PHONY: venv repro test test-all ui dashboard browser bench clean-venv
 
 venv: $(STAMP)
 
@@ -27,19 +27,28 @@ $(STAMP): requirements.lock pyproject.toml
 repro: $(STAMP)
 	dvc repro
 
-## fast tests (default CI run)
-test: $(STAMP)
+## fast tests (default CI run), the real-browser checks of the MLflow UI and the report included
+test: $(STAMP) browser
 	$(BIN)/python -m pytest
 
 ## all tests, the slow ones included
-test-all: $(STAMP)
+test-all: $(STAMP) browser
 	$(BIN)/python -m pytest -m ''
 
-## MLflow UI on 127.0.0.1:5000 over the project's store
+## MLflow UI over the project's store on 127.0.0.1:$(UI_PORT) (one worker: it starts in seconds)
+UI_PORT ?= 5000
+UI_STORE ?= $(CURDIR)/mlruns
 ui: $(STAMP)
-	mkdir -p mlruns
-	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlruns/mlflow.db \
-	  --default-artifact-root $(CURDIR)/mlruns/artifacts --host 127.0.0.1 --port 5000
+	mkdir -p $(UI_STORE)
+	@echo "MLflow UI: http://127.0.0.1:$(UI_PORT)/#/experiments?workflowType=machine_learning (the Model training view)"
+	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(UI_STORE)/mlflow.db \
+	  --default-artifact-root $(UI_STORE)/artifacts --host 127.0.0.1 --port $(UI_PORT) --workers 1
+
+## Debian's Chromium for the browser tests (Playwright drives it; its own download cannot reach its host)
+browser:
+	@test -x /usr/bin/chromium || { echo "installing Debian's chromium (apt-get)"; \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null || \
+	  { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null; }; }
 
 ## the Optuna study of `python -m lcew.tune` on 127.0.0.1:8080 (DASHBOARD_PORT=...)
 DASHBOARD_PORT ?= 8080

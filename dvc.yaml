@@ -263,3 +263,27 @@ stages:
     metrics:
       - metrics/table3.json:
           cache: false
+
+  # the study on one self-contained page (images embedded, no network), logged to MLflow
+  report:
+    cmd: python -m lcew.report
+    deps:
+      - metrics/record_summary.json
+      - metrics/record_per_minute.csv
+      - metrics/sumo_merge/table1.csv
+      - metrics/sumo_merge/extract_summary.json
+      - metrics/sumo_merge/mi_summary.json
+      - metrics/sumo_merge/warning_pr.csv
+      - data/extracted/sumo_merge
+      - data/adjacency/sumo_merge
+      - models
+      - reports/sumo_merge/table2
+      - reports/table3
+      - reports/ssm_check
+      - simulations/lcew
+      - src/lcew/report.py
+      - src/lcew/reporting
+    params:
+      - conf/report.yaml:
+    outs:
+      - reports/index.html

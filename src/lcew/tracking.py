@@ -42,15 +42,25 @@ def ensure_store(store_dir: str | os.PathLike) -> str:
     return uri
 
 
+#: MLflow 3's UI opens an experiment by its kind: without this tag it guesses "GenAI" and shows
+#: a traces page; "custom_model_development" opens the runs table (model training)
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
+EXPERIMENT_KIND = "custom_model_development"
+
+
 def ensure_experiment(store_dir: str | os.PathLike, name: str) -> str:
     import mlflow
 
     ensure_store(store_dir)
     exp = mlflow.get_experiment_by_name(name)
     if exp is not None:
+        if exp.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:   # a store from before the tag
+            mlflow.MlflowClient().set_experiment_tag(exp.experiment_id, EXPERIMENT_KIND_TAG,
+                                                     EXPERIMENT_KIND)
         return exp.experiment_id
     try:
-        return mlflow.create_experiment(name, artifact_location=f"{artifact_root(store_dir)}/{name}")
+        return mlflow.create_experiment(name, artifact_location=f"{artifact_root(store_dir)}/{name}",
+                                        tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND})
     except Exception:  # created concurrently by a parallel job
         exp = mlflow.get_experiment_by_name(name)
         if exp is None:
@@ -69,15 +79,29 @@ def flatten(cfg: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+#: files ``dvc repro`` itself rewrites while it runs: not a change of the code
+PIPELINE_STATE_FILES = ("dvc.lock",)
+
+
 def git_commit() -> str:
+    """The commit of the code, ``-dirty`` if a tracked file other than the pipeline's own
+    state (``dvc.lock``, rewritten after every stage of a ``dvc repro``) has changed."""
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                *(f":(exclude){f}" for f in PIPELINE_STATE_FILES)],
                                capture_output=True, text=True, check=True).stdout.strip()
         return f"{sha}{'-dirty' if dirty else ''}"
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+
+
+def lock_state() -> str:
+    """Short hash of ``dvc.lock`` as it is now (which outputs the pipeline had produced), the
+    tag ``dvc.lock`` beside ``git.commit``; "none" without a lock."""
+    path = Path(PIPELINE_STATE_FILES[0])
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:12] if path.exists() else "none"
 
 
 def hash_paths(*paths: str | os.PathLike, pattern: str = "*") -> str:
@@ -124,7 +148,7 @@ def stage_run(store_dir: str | os.PathLike, experiment: str, *, stage: str,
 
     experiment_id = ensure_experiment(store_dir, experiment)
     all_tags = {"lcew.stage": stage, "dvc.stage": os.environ.get("DVC_STAGE", stage),
-                "git.commit": git_commit(), **(tags or {})}
+                "git.commit": git_commit(), "dvc.lock": lock_state(), **(tags or {})}
     # inside another stage's run (tune rebuilding a trial's adjacency): a child of that run
     nested = mlflow.active_run() is not None
     with sigterm_unwinds(), mlflow.start_run(experiment_id=experiment_id, nested=nested,
