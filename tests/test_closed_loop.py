@@ -346,5 +346,10 @@ def test_hydra_multirun_runs_cells_in_parallel_processes(extracted, mlflow_store
                  for w in ("none", "ttc")}
     assert summaries["none"]["reactions"] == 0 and summaries["ttc"]["reactions"] > 0
     runs = mlflow.search_runs(experiment_names=["test-multirun/simulate"], output_format="list")
-    assert sorted(r.data.tags["warning"] for r in runs) == ["none", "ttc"]
+    cells = [r for r in runs if "warning" in r.data.tags]
+    (sweep,) = [r for r in runs if "warning" not in r.data.tags]     # the multirun's parent run
+    assert sorted(r.data.tags["warning"] for r in cells) == ["none", "ttc"]
     assert {r.info.status for r in runs} == {"FINISHED"}
+    assert sweep.info.run_name == "sweep-simulate" and "warning=none,ttc" in sweep.data.tags["lcew.sweep"]
+    assert {r.data.tags["mlflow.parentRunId"] for r in cells} == {sweep.info.run_id}
+    assert {d.dataset.name for r in cells for d in r.inputs.dataset_inputs} == {"extraction"}

@@ -51,6 +51,19 @@ def test_train_writes_a_cell_and_one_mlflow_run_per_cell(trained):
         assert len(history) == 2                                  # one per epoch
         arts = {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id)}
         assert "best.ckpt" in arts
+        # the resolved config once (no Lightning copy of the model's hparams beside model.*)
+        assert "model.hidden" in run.data.params and "hidden" not in run.data.params
+        assert {"dvc.stage", "dvc.lock", "data.hash", "git.commit"} <= set(run.data.tags)
+        assert not run.data.tags["git.commit"].endswith("-dirty") or _code_changed()
+        assert {d.dataset.name for d in run.inputs.dataset_inputs} == {"samples", "adjacency"}
+
+
+def _code_changed() -> bool:
+    """Tracked files other than dvc.lock differ from HEAD (a developer's working tree)."""
+    import subprocess
+
+    return bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":(exclude)dvc.lock"], capture_output=True, text=True).stdout.strip())
 
 
 def test_same_seed_same_weights(trained, adjacency, mlflow_store, tmp_path, compose):

@@ -78,7 +78,10 @@ def run(cfg: DictConfig) -> dict:
     with stage_run(cfg.tracking.store_dir, stages.experiment_name(cfg, "simulate"), stage="simulate",
                    params=plain, run_name=f"{kind}-p{sim.penetration}-seed{sim.seed}",
                    tags={"warning": kind, "penetration": str(sim.penetration),
-                         "seed": str(sim.seed)}):
+                         "seed": str(sim.seed), "data.hash": identity["inputs"] or ""},
+                   datasets={"extraction": (Path(cfg.extracted_dir), "reactions",
+                                            identity["inputs"]),
+                             **({"predictor": (Path(cfg.checkpoint), "warner")} if kind == "lcew" else {})}):
         with atomic_dir(out_dir) as tmp:
             # SUMO's working files carry temporary paths and dates: not an output
             with tempfile.TemporaryDirectory(prefix="lcew-sumo-") as work:

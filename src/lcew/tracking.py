@@ -142,19 +142,24 @@ def sigterm_unwinds() -> Iterator[None]:
 @contextlib.contextmanager
 def stage_run(store_dir: str | os.PathLike, experiment: str, *, stage: str,
               params: Mapping[str, Any], run_name: str | None = None,
-              tags: Mapping[str, str] | None = None) -> Iterator[Any]:
-    """An MLflow run for one stage: resolved config as params, provenance as tags."""
+              tags: Mapping[str, str] | None = None,
+              datasets: Mapping[str, tuple[str | os.PathLike, str]] | None = None) -> Iterator[Any]:
+    """An MLflow run for one stage: resolved config as params, provenance as tags, its inputs
+    as datasets (``{name: (path, context)}``, :func:`log_datasets`)."""
     import mlflow
 
     experiment_id = ensure_experiment(store_dir, experiment)
     all_tags = {"lcew.stage": stage, "dvc.stage": os.environ.get("DVC_STAGE", stage),
-                "git.commit": git_commit(), "dvc.lock": lock_state(), **(tags or {})}
+                "git.commit": git_commit(), "dvc.lock": lock_state(), **parent_tags(),
+                **(tags or {})}
     # inside another stage's run (tune rebuilding a trial's adjacency): a child of that run
     nested = mlflow.active_run() is not None
     with sigterm_unwinds(), mlflow.start_run(experiment_id=experiment_id, nested=nested,
                                              run_name=run_name or stage, tags=all_tags) as run:
         flat = {k: ("" if v is None else str(v))[:6000] for k, v in flatten(params).items()}
         mlflow.log_params(flat)
+        if datasets:
+            log_datasets(run.info.run_id, datasets, store_dir)
         try:
             yield run
         except BaseException as exc:
@@ -179,13 +184,68 @@ except ImportError:  # pragma: no cover - hydra is a dependency
     _HydraCallback = object
 
 
+def log_datasets(run_id: str, datasets: Mapping[str, tuple[str | os.PathLike, str]],
+                 store_dir: str | os.PathLike) -> None:
+    """Record a run's inputs as MLflow datasets (the UI's Datasets column): ``{name: (path,
+    context[, digest])}``, the digest by default the content hash of the files."""
+    import mlflow
+    from mlflow.data.sources import LocalArtifactDatasetSource
+    from mlflow.data.meta_dataset import MetaDataset
+    from mlflow.entities import DatasetInput, InputTag
+
+    inputs = []
+    for name, (path, context, *digest) in datasets.items():   # (path, context[, digest])
+        if not Path(path).exists():
+            continue
+        source = LocalArtifactDatasetSource(Path(path).resolve().as_uri())
+        ds = MetaDataset(source=source, name=name, digest=digest[0] if digest else hash_paths(path))
+        inputs.append(DatasetInput(ds._to_mlflow_entity(),
+                                   tags=[InputTag("mlflow.data.context", context)]))
+    if inputs:
+        mlflow.MlflowClient(tracking_uri(store_dir)).log_inputs(run_id, datasets=inputs)
+
+
+#: the sweep's parent run, passed to the multirun's jobs (joblib workers inherit the environment)
+PARENT_RUN_ENV = "LCEW_PARENT_RUN_ID"
+
+
+def parent_tags() -> dict[str, str]:
+    """``mlflow.parentRunId`` of the running sweep, if any: the MLflow UI nests a sweep's cells
+    under it."""
+    parent = os.environ.get(PARENT_RUN_ENV)
+    return {"mlflow.parentRunId": parent} if parent else {}
+
+
 class EnsureStoreCallback(_HydraCallback):
-    """Hydra callback: create the MLflow store once in the launching process, before a
-    multirun starts its (possibly parallel) jobs — concurrent first-time migrations of one
-    sqlite file crash (STACK.md)."""
+    """Hydra callback of every stage: before a multirun starts its (possibly parallel) jobs,
+    create the MLflow store once in the launching process — concurrent first-time migrations
+    of one sqlite file crash (STACK.md) — and one parent run for the sweep
+    (``sweep-<stage>``, its overrides as a tag) whose children are the cells."""
 
     def __init__(self, store_dir: str) -> None:
         self.store_dir = store_dir
+        self.parent_run_id: str | None = None
 
     def on_multirun_start(self, config, **kwargs) -> None:
+        import mlflow
+
         ensure_store(self.store_dir)
+        stage = config.hydra.job.name
+        experiment = f"{config.tracking.experiment_prefix}/{stage}"
+        overrides = " ".join(config.hydra.overrides.task)
+        client = mlflow.MlflowClient(tracking_uri(self.store_dir))
+        run = client.create_run(ensure_experiment(self.store_dir, experiment),
+                                run_name=f"sweep-{stage}",
+                                tags={"lcew.stage": stage, "lcew.sweep": overrides[:5000],
+                                      "dvc.stage": os.environ.get("DVC_STAGE", stage),
+                                      "git.commit": git_commit(), "dvc.lock": lock_state()})
+        self.parent_run_id = run.info.run_id
+        os.environ[PARENT_RUN_ENV] = self.parent_run_id
+
+    def on_multirun_end(self, config, **kwargs) -> None:
+        import mlflow
+
+        if self.parent_run_id is not None:
+            mlflow.MlflowClient(tracking_uri(self.store_dir)).set_terminated(self.parent_run_id,
+                                                                             "FINISHED")
+            os.environ.pop(PARENT_RUN_ENV, None)

@@ -241,7 +241,8 @@ def extract_stage(src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfi
     with stage_run(store_dir, experiment, stage="extract", params=params,
                    run_name=f"extract-{src.name}",
                    tags={"data.source": src.name,
-                         "data.hash": hash_paths(*files, map_file)}):
+                         "data.hash": hash_paths(*files, map_file)},
+                   datasets={f"{src.name}-trackfiles": (Path(src.path), "raw")}):
         with atomic_dir(out_dir) as tmp:
             write_extraction(result, tmp)
         summary = summarize(result)

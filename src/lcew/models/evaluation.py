@@ -208,7 +208,13 @@ def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, 
     if cells.empty:
         raise DataError("no trained cells (models/<model>/h<horizon>/seed<seed>/best.ckpt)",
                         file=str(models_dir))
-    with stage_run(store_dir, experiment, stage="evaluate", params=params, run_name="table2"):
+    from lcew.tracking import hash_paths
+
+    with stage_run(store_dir, experiment, stage="evaluate", params=params, run_name="table2",
+                   tags={"data.hash": hash_paths(extracted_dir, adjacency_file)},
+                   datasets={"samples": (extracted_dir, "evaluation"),
+                             "adjacency": (adjacency_file, "evaluation"),
+                             "models": (models_dir, "evaluation")}):
         long = evaluate_cells(cells, extracted_dir, adjacency_file)
         t2 = table2(long)
         verdict = best_vs(t2)

@@ -53,7 +53,8 @@ class TrajectoryPredictor(pl.LightningModule):
         super().__init__()
         if inputs not in ("position", "displacement", "both"):
             raise ValueError(f"model.inputs must be position, displacement or both, got {inputs!r}")
-        self.save_hyperparameters()
+        # not to the logger: the stage logs the resolved config (model.* included) once
+        self.save_hyperparameters(logger=False)
         self.net = SocialSTGCNN(obs_frames, horizon, in_channels=4 if inputs == "both" else 2,
                                 hidden=hidden, n_stgcnn=n_stgcnn, n_txpcnn=n_txpcnn,
                                 kernel_t=kernel_t, dropout=dropout)

@@ -11,6 +11,7 @@ Cell folder (``out_dir``)::
 from __future__ import annotations
 
 import json
+import os
 import logging
 import shutil
 import time
@@ -58,7 +59,8 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
     from lcew.data.extraction import read_extraction_meta
     from lcew.io import write_json
     from lcew.tracking import (artifact_root, ensure_experiment, flatten, git_commit,
-                                record_failure, tracking_uri)
+                                lock_state, log_datasets, parent_tags, record_failure,
+                                tracking_uri)
 
     out_dir = Path(out_dir)
     done = out_dir / "train_summary.json"
@@ -97,9 +99,15 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
                           run_name=run_name or f"{model_cfg['name']}-h{horizon}-seed{seed}", run_id=run_id,
                           tags={"model": model_cfg["name"], "horizon": str(horizon),
                                 "seed": str(seed), "kernel": model_cfg["kernel"],
-                                "lcew.stage": "train", "git.commit": git_commit(), **(tags or {})})
+                                "lcew.stage": "train", "git.commit": git_commit(),
+                                "dvc.lock": lock_state(),
+                                "dvc.stage": os.environ.get("DVC_STAGE", "train"),
+                                "data.hash": (identity.get("inputs") or "") if isinstance(identity, dict) else "",
+                                **parent_tags(), **(tags or {})})
     (out_dir / "mlflow_run_id").write_text(logger.run_id)
     if run_id is None:
+        log_datasets(logger.run_id, {"samples": (extracted_dir, "training"),
+                                     "adjacency": (adjacency_file, "training")}, store_dir)
         logger.log_hyperparams({k: ("" if v is None else str(v))[:6000]
                                 for k, v in flatten(params).items()})
     checkpoint = ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor="val_loss",
