@@ -5,7 +5,7 @@ defaults:
   - warning: lcew
   - _self_
 
-batch_size: 32
+batch_size: 32                # inference batches (speed only: results do not depend on it)
 figures:
   model: stgcnn_mi           # Fig. 8a/9a-style predictions of this model (shortest horizon)
   samples: 2

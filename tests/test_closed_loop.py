@@ -10,7 +10,7 @@ import pytest
 
 from lcew.models.baselines import constant_velocity
 from lcew.risk.warner import Warner, WarnerConfig
-from lcew.risk.warnings import Warning, WarningConfig
+from lcew.risk.warnings import WarningConfig, WarningDecision
 from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.scenario import VTYPE_WARNED
@@ -65,7 +65,7 @@ class ForcedWarner:
     history_frames = 0
 
     def step(self, states, egos):
-        return {e: Warning(e, True, "front" if e % 2 == 0 else "rear", 20, 1) for e in egos}
+        return {e: WarningDecision(e, True, "front" if e % 2 == 0 else "rear", 20, 1) for e in egos}
 
 
 @pytest.mark.parametrize("scope", ["lc", "trip"])

@@ -7,7 +7,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from lcew import stages
-from lcew.config import from_mapping
+from lcew.config import check_int, from_mapping
 from lcew.errors import require_upstream
 from lcew.models.evaluation import evaluate_stage
 from lcew.risk.warnings import WarningConfig
@@ -24,7 +24,8 @@ def run(cfg: DictConfig) -> dict:
                           experiment=stages.experiment_name(cfg, "evaluate"),
                           params=stages.resolved(cfg), figure_model=cfg.figures.model,
                           figure_samples=cfg.figures.samples, warning_cfg=warning_cfg,
-                          warnings_cfg=plain["warnings"])
+                          warnings_cfg=plain["warnings"],
+                          batch_size=check_int("batch_size", plain["batch_size"], minimum=1))
 
 
 @stages.stage_main("evaluate")

@@ -153,7 +153,7 @@ def prediction_figure(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: 
 
 
 def warning_table(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path, warning_cfg,
-                  options: dict):
+                  options: dict, batch_size: int = 32):
     """Offline warnings of each model trained at the warning horizon (first seed), CV and TTC."""
     from lcew.risk.evaluation import evaluate_warnings
 
@@ -167,7 +167,8 @@ def warning_table(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path
     return evaluate_warnings(predictors, extracted_dir, adjacency_file, warning_cfg,
                              match_tolerance_frames=int(options["match_tolerance_frames"]),
                              pr_thw_buffers=tuple(options["pr_thw_buffers"]),
-                             pr_ttc_thresholds=tuple(options["pr_ttc_thresholds"]))
+                             pr_ttc_thresholds=tuple(options["pr_ttc_thresholds"]),
+                             batch_size=batch_size)
 
 
 def pr_figure(curves: pd.DataFrame):
@@ -197,7 +198,7 @@ def pr_figure(curves: pd.DataFrame):
 def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, out_dir: Path,
                    metrics_file: Path, store_dir, experiment: str, params: dict,
                    figure_model: str = "stgcnn_mi", figure_samples: int = 2,
-                   warning_cfg=None, warnings_cfg: dict | None = None) -> dict:
+                   warning_cfg=None, warnings_cfg: dict | None = None, batch_size: int = 32) -> dict:
     import mlflow
 
     from lcew.errors import DataError
@@ -215,13 +216,14 @@ def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, 
                    datasets={"samples": (extracted_dir, "evaluation"),
                              "adjacency": (adjacency_file, "evaluation"),
                              "models": (models_dir, "evaluation")}):
-        long = evaluate_cells(cells, extracted_dir, adjacency_file)
+        # inference only: the batch size changes speed, not results (eval-mode batch norm, masks)
+        long = evaluate_cells(cells, extracted_dir, adjacency_file, batch_size)
         t2 = table2(long)
         verdict = best_vs(t2)
         warn_table = curves = None
         if warning_cfg is not None and warning_cfg.horizon in set(cells["horizon"]):
             warn_pairs, warn_egos, warn_table, curves = warning_table(
-                cells, extracted_dir, adjacency_file, warning_cfg, warnings_cfg)
+                cells, extracted_dir, adjacency_file, warning_cfg, warnings_cfg, batch_size)
         with atomic_dir(out_dir) as tmp:
             if warn_table is not None:
                 warn_pairs.to_parquet(tmp / "warnings_pairs.parquet", index=False)

@@ -121,7 +121,7 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
         trainer.fit(module, datamodule=datamodule, ckpt_path=resume_from)
     except BaseException as exc:
         # an Optuna-pruned trial was stopped on purpose; anything else is a failure
-        status = "KILLED" if type(exc).__name__ == "TrialPruned" else "FAILED"
+        status = "KILLED" if _is_pruned(exc) else "FAILED"
         client = mlflow.MlflowClient(tracking_uri(store_dir))
         if status == "FAILED":
             record_failure(client, logger.run_id, exc)
@@ -151,6 +151,15 @@ def train_cell(*, model_cfg: dict, horizon: int, seed: int, batch_size: int, tra
              model_cfg["name"], horizon, seed, summary["best_val_loss"] or float("nan"),
              summary["epochs"], wall)
     return summary
+
+
+def _is_pruned(exc: BaseException) -> bool:
+    """An Optuna trial stopped by its pruner (optuna is only imported where it is installed)."""
+    try:
+        from optuna import TrialPruned
+    except ImportError:  # pragma: no cover - optuna is a dependency
+        return False
+    return isinstance(exc, TrialPruned)
 
 
 def EpochStatus(cell: str, every_s: float = 60.0):

@@ -65,11 +65,11 @@ def _states_at_t0(extracted_dir: Path, sample_ids: np.ndarray) -> dict[int, tupl
     return out
 
 
-def _predictions(model, test, horizon: int) -> dict[int, np.ndarray]:
+def _predictions(model, test, horizon: int, batch_size: int = 32) -> dict[int, np.ndarray]:
     """Predicted future positions relative to each agent's last observed one, per sample."""
     order = {int(s): i for i, s in enumerate(test.sample_id)}
     preds = {}
-    for b in bucketed_batches(test, 32, seed=0):
+    for b in bucketed_batches(test, batch_size, seed=0):
         with torch.no_grad():
             out = constant_velocity(b["x"], horizon) if model is None else model(b["x"], b["a"], b["mask"])
         for k, sid in enumerate(b["sample_id"].tolist()):
@@ -158,7 +158,8 @@ def build_scenes(extracted_dir: Path, test, cfg: WarningConfig) -> dict[int, Sam
 
 def evaluate_warnings(predictors: dict[str, tuple[object, str]], extracted_dir: Path,
                       adjacency_file: Path, cfg: WarningConfig, *, match_tolerance_frames: int = 10,
-                      pr_thw_buffers=(0.0, 0.3, 0.6), pr_ttc_thresholds=(1.0, 2.0, 3.0, 4.0, 5.0)):
+                      pr_thw_buffers=(0.0, 0.3, 0.6), pr_ttc_thresholds=(1.0, 2.0, 3.0, 4.0, 5.0),
+                      batch_size: int = 32):
     """``predictors``: name -> (model or None for constant velocity, kernel for its adjacency).
 
     Returns ``(pairs, egos, summary, curves)``: the pair-level and ego-level rows, the table
@@ -171,7 +172,7 @@ def evaluate_warnings(predictors: dict[str, tuple[object, str]], extracted_dir: 
         test = load_samples(extracted_dir, adjacency_file, kernel, horizon, splits=("test",))["test"]
         if scenes is None:
             scenes = build_scenes(extracted_dir, test, cfg)
-        preds = _predictions(model, test, horizon)
+        preds = _predictions(model, test, horizon, batch_size)
         order = {int(s): i for i, s in enumerate(test.sample_id)}
         for thw in sorted(set(pr_thw_buffers) | {cfg.thw_buffer_s}):
             c_thw = dataclasses.replace(cfg, thw_buffer_s=float(thw))

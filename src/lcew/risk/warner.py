@@ -33,7 +33,7 @@ from lcew.data.roi import RoiConfig, in_roi
 from lcew.errors import DataError
 from lcew.kernels.adjacency import MiConfig, _signal, adjacency, mi_entries, normalize
 from lcew.models.data import pad_batch
-from lcew.risk.warnings import RoiState, Warning, WarningConfig, decide
+from lcew.risk.warnings import RoiState, WarningConfig, WarningDecision, decide
 
 STATE_COLUMNS = ("track_id", "s", "d", "v_s", "v_d", "psi_rel", "length", "width", "lane")
 _NUMERIC = STATE_COLUMNS[1:]
@@ -210,7 +210,7 @@ class Warner:
 
     # -- the step -------------------------------------------------------------------------
 
-    def step(self, states, egos: Iterable[int]) -> dict[int, Warning]:
+    def step(self, states, egos: Iterable[int]) -> dict[int, WarningDecision]:
         """Advance one frame; returns a warning per asked ego that is present in ``states``."""
         self.frame += 1
         clock = time.perf_counter if self.profile else None

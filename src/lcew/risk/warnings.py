@@ -47,7 +47,7 @@ class RoiState:
 
 
 @dataclass(frozen=True)
-class Warning:
+class WarningDecision:
     ego: int
     warn: bool
     location: str | None = None          # "front" | "rear"
@@ -146,7 +146,7 @@ def pair_hits_numpy(centre, psi, speed, length, width, thw, i, j) -> np.ndarray:
 
 
 def lcew_warning(roi: RoiState, future: np.ndarray, cfg: "WarningConfig | None" = None,
-                 past: np.ndarray | None = None) -> Warning:
+                 past: np.ndarray | None = None) -> WarningDecision:
     """Warning of the ego (index 0) from ``future (N, F, 2)`` positions (s, d): the earliest
     conflict onset over all ROI pairs (:func:`pair_conflicts`). ``past (N, P, 2)``: the observed
     positions of the ``P`` frames before t0 (ongoing conflicts there are no onsets)."""
@@ -160,7 +160,7 @@ def lcew_warning(roi: RoiState, future: np.ndarray, cfg: "WarningConfig | None" 
     ego = int(roi.ids[0])
     ongoing = int(c.ongoing.sum())
     if not c.onset.any():
-        return Warning(ego, False, horizon=horizon, ongoing=ongoing)
+        return WarningDecision(ego, False, horizon=horizon, ongoing=ongoing)
     first = np.where(c.onset > 0, c.onset, horizon + 1)
     p = int(np.argmin(first))                       # earliest onset (ties: first listed pair)
     k = int(first[p])
@@ -170,22 +170,22 @@ def lcew_warning(roi: RoiState, future: np.ndarray, cfg: "WarningConfig | None" 
     if a == 0 or b == 0:                            # direct: where the other vehicle is
         where = paths[b if a == 0 else a, at, 0]
     location = "front" if where > paths[0, at, 0] else "rear"
-    return Warning(ego, True, location, horizon, k, (int(roi.ids[a]), int(roi.ids[b])),
+    return WarningDecision(ego, True, location, horizon, k, (int(roi.ids[a]), int(roi.ids[b])),
                    bool(a == 0 or b == 0), ongoing=ongoing)
 
 
-def placebo_warning(roi: RoiState, cfg: "WarningConfig", frame: int) -> Warning:
+def placebo_warning(roi: RoiState, cfg: "WarningConfig", frame: int) -> WarningDecision:
     """Warns at random, ``placebo_rate`` per ego-step, front with ``placebo_front_share``:
     seeded by (placebo_seed, ego, frame), so independent of who else is asked."""
     ego = int(roi.ids[0])
     u = np.random.default_rng([cfg.placebo_seed, ego, frame]).random(2)
     if u[0] >= cfg.placebo_rate:
-        return Warning(ego, False, source="placebo")
-    return Warning(ego, True, "front" if u[1] < cfg.placebo_front_share else "rear",
+        return WarningDecision(ego, False, source="placebo")
+    return WarningDecision(ego, True, "front" if u[1] < cfg.placebo_front_share else "rear",
                    source="placebo")
 
 
-def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float = 0.2) -> Warning:
+def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float = 0.2) -> WarningDecision:
     """TTC baseline: the ego against its leader and follower in the current and target lane.
 
     The target lane is the adjacent lane the ego moves towards (lateral velocity beyond
@@ -220,8 +220,8 @@ def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float 
                 best = (t, location, other)
     t, location, other = best
     if t < threshold_s:
-        return Warning(ego, True, location, pair=(ego, int(roi.ids[other])), direct=True, source="ttc")
-    return Warning(ego, False, source="ttc")
+        return WarningDecision(ego, True, location, pair=(ego, int(roi.ids[other])), direct=True, source="ttc")
+    return WarningDecision(ego, False, source="ttc")
 
 
 WARNING_KINDS = ("none", "ttc", "lcew", "placebo")
@@ -268,10 +268,10 @@ class WarningConfig:
 
 
 def decide(cfg: WarningConfig, roi: RoiState, future: np.ndarray | None,
-           past: np.ndarray | None = None, frame: int = 0) -> Warning:
+           past: np.ndarray | None = None, frame: int = 0) -> WarningDecision:
     """The configured warner's decision for one ego."""
     if cfg.kind == "none":
-        return Warning(int(roi.ids[0]), False, source="none")
+        return WarningDecision(int(roi.ids[0]), False, source="none")
     if cfg.kind == "ttc":
         return ttc_warning(roi, cfg.ttc_threshold_s, cfg.v_lat_threshold)
     if cfg.kind == "placebo":
