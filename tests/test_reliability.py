@@ -200,3 +200,13 @@ def test_outputs_follow_the_umask(tmp_path):
     assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o755
     assert stat.S_IMODE((tmp_path / "out" / "a.txt").stat().st_mode) == 0o644
     assert stat.S_IMODE((tmp_path / "summary.json").stat().st_mode) == 0o644
+
+
+def test_a_multirun_with_a_bad_cell_exits_2_and_its_sweep_run_is_failed(tmp_path):
+    store = tmp_path / "mlruns"
+    done = _run("simulate", "--multirun", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+                "warning=none", "seed=-1,-2", f"tracking.store_dir={store}",
+                f"hydra.sweep.dir={tmp_path / 'sweep'}")
+    _assert_one_line_error(done, "config field 'seed': must be >= 0")
+    runs = _runs(store, "lcew/simulate")
+    assert [(r.info.run_name, r.info.status) for r in runs] == [("sweep-simulate", "FAILED")]

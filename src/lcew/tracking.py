@@ -10,6 +10,7 @@ exception instead of killing Python on the spot.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import hashlib
 import logging
@@ -241,11 +242,17 @@ class EnsureStoreCallback(_HydraCallback):
                                       "git.commit": git_commit(), "dvc.lock": lock_state()})
         self.parent_run_id = run.info.run_id
         os.environ[PARENT_RUN_ENV] = self.parent_run_id
+        # Hydra skips on_multirun_end when a job fails: the sweep then ends FAILED at exit
+        atexit.register(self._end, "FAILED")
 
     def on_multirun_end(self, config, **kwargs) -> None:
+        self._end("FINISHED")
+
+    def _end(self, status: str) -> None:
         import mlflow
 
         if self.parent_run_id is not None:
             mlflow.MlflowClient(tracking_uri(self.store_dir)).set_terminated(self.parent_run_id,
-                                                                             "FINISHED")
+                                                                             status)
+            self.parent_run_id = None
             os.environ.pop(PARENT_RUN_ENV, None)
