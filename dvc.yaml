@@ -116,6 +116,7 @@ stages:
       - data/extracted/sumo_merge
       - data/adjacency/sumo_merge
       - src/lcew/evaluate.py
+      - src/lcew/registry.py
       - src/lcew/models
       - src/lcew/risk
       - conf/warning

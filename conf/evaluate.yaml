@@ -18,6 +18,12 @@ warnings:                    # offline warnings on the test split (conflict onse
   metrics_file: metrics/${data.name}/warnings.json
   curves_file: metrics/${data.name}/warning_pr.csv
 
+registry:                    # trained predictors as MLflow models (of their training runs)
+  enabled: true
+  model: stgcnn_mi           # ... this one at warning.horizon registered as name@alias, which
+  name: lcew-stgcnn-mi       # simulate / warn load with checkpoint=models:/lcew-stgcnn-mi@warning
+  alias: warning
+
 models_dir: models
 extracted_dir: data/extracted/${data.name}
 adjacency_file: data/adjacency/${data.name}/adjacency.pt

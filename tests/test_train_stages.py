@@ -164,6 +164,37 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     ttc = pr[pr["warner"] == "ttc"].sort_values("value")
     assert len(ttc) == 5 and ttc["recall"].is_monotonic_increasing
     assert set(pr.loc[pr["warner"] == "cv", "value"]) == {0.0, 0.3, 0.6}
+    _registered_predictor_loads_back(models, adjacency, mlflow_store)
+
+
+def _registered_predictor_loads_back(models, adjacency, store):
+    """evaluate logged each cell as an MLflow model and registered STGCNN-MI at the warning
+    horizon as lcew-stgcnn-mi@warning; the URI gives back the same checkpoint and predictions."""
+    import torch
+
+    from lcew.models.data import bucketed_batches, load_samples
+    from lcew.models.training import load_predictor
+    from lcew.registry import example_batch, resolve_checkpoint
+    from lcew.tracking import tracking_uri
+
+    uri = "models:/lcew-stgcnn-mi@warning"
+    ckpt = resolve_checkpoint(uri, store)
+    cell = models / "stgcnn_mi" / "h15" / "seed0" / "best.ckpt"
+    assert ckpt.read_bytes() == cell.read_bytes()
+    mlflow.set_tracking_uri(tracking_uri(store))
+    pyfunc = mlflow.pyfunc.load_model(uri)
+    assert set(pyfunc.metadata.get_input_schema().input_names()) == {"x", "a", "mask"}
+    extracted_dir, adj_file, _ = adjacency
+    test = load_samples(extracted_dir, adj_file, "mi", 15, splits=("test",))["test"]
+    batch = example_batch(bucketed_batches(test, 2, seed=0)[-1])
+    with torch.no_grad():
+        expected = load_predictor(cell)(*(torch.as_tensor(batch[k]) for k in ("x", "a", "mask")))
+    np.testing.assert_allclose(pyfunc.predict(batch), expected.numpy(), rtol=1e-6, atol=1e-6)
+    version = mlflow.MlflowClient().get_model_version_by_alias("lcew-stgcnn-mi", "warning")
+    run = mlflow.get_run(version.run_id)
+    assert run.data.tags["model"] == "stgcnn_mi" and run.data.tags["horizon"] == "15"
+    with pytest.raises(Exception, match="cannot load models:/lcew-stgcnn-mi@nope"):
+        resolve_checkpoint("models:/lcew-stgcnn-mi@nope", store)
 
 
 def test_tune_study_persists_and_resumes(adjacency, mlflow_store, tmp_path, compose):

@@ -29,6 +29,7 @@ from omegaconf import DictConfig
 from lcew import stages
 from lcew.config import check_int, check_number, from_mapping
 from lcew.errors import ConfigError, require_upstream
+from lcew.registry import resolve_checkpoint
 from lcew.risk.warnings import WarningConfig
 
 log = logging.getLogger(__name__)
@@ -58,10 +59,12 @@ def run(cfg: DictConfig) -> dict:
     if kind == "placebo" and not cfg.warning.placebo_rate:
         cfg = placebo_from_lcew(cfg)
         plain = stages.resolved(cfg)
-    if kind == "lcew":
-        require_upstream(cfg.checkpoint, "train")
+    checkpoint = None
+    if kind == "lcew":          # a file, or a registered model: models:/lcew-stgcnn-mi@warning
+        checkpoint = require_upstream(resolve_checkpoint(cfg.checkpoint, cfg.tracking.store_dir),
+                                      "train")
     out_dir = Path(cfg.out_dir)
-    inputs = [Path(cfg.extracted_dir)] + ([Path(cfg.checkpoint)] if kind == "lcew" else []) \
+    inputs = [Path(cfg.extracted_dir)] + ([checkpoint] if kind == "lcew" else []) \
         + ([Path(cfg.placebo_rate_from)] if kind == "placebo" and Path(cfg.placebo_rate_from).exists() else [])
     identity = stages.cell_identity(plain, code=("simulation", "risk", "kernels", "models", "data"),
                                     inputs=tuple(inputs))
@@ -81,7 +84,7 @@ def run(cfg: DictConfig) -> dict:
                          "seed": str(sim.seed), "data.hash": identity["inputs"] or ""},
                    datasets={"extraction": (Path(cfg.extracted_dir), "reactions",
                                             identity["inputs"]),
-                             **({"predictor": (Path(cfg.checkpoint), "warner")} if kind == "lcew" else {})}):
+                             **({"predictor": (checkpoint, "warner")} if kind == "lcew" else {})}):
         with atomic_dir(out_dir) as tmp:
             # SUMO's working files carry temporary paths and dates: not an output
             with tempfile.TemporaryDirectory(prefix="lcew-sumo-") as work:

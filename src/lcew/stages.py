@@ -114,8 +114,10 @@ def make_warner(cfg: DictConfig, *, obs_frames: int, profile: bool = False):
         from lcew.models.training import load_predictor
 
         from lcew.errors import require_upstream
+        from lcew.registry import resolve_checkpoint
 
-        model = load_predictor(require_upstream(cfg.checkpoint, "train"))
+        model = load_predictor(require_upstream(resolve_checkpoint(cfg.checkpoint,
+                                                                   cfg.tracking.store_dir), "train"))
         kernel = model.hparams.kernel
         if int(model.hparams.horizon) != warning.horizon:
             raise ConfigError("warning.horizon", f"{warning.horizon} frames, but checkpoint "
