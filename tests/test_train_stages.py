@@ -351,3 +351,29 @@ def _dashboard_serves(db, study_name: str) -> None:
         import signal
         os.killpg(proc.pid, signal.SIGTERM)
         proc.wait(timeout=30)
+
+
+def test_readme_simulate_with_a_registered_predictor(trained, adjacency, mlflow_store, tmp_path):
+    """The README's `python -m lcew.simulate warning=lcew ... checkpoint=models:/lcew-stgcnn-mi@warning`
+    in a subprocess (a short run), after the predictor was published as `evaluate` does."""
+    import os
+    import subprocess
+    import sys
+
+    from lcew.registry import publish_predictors
+
+    models, _ = trained
+    extracted_dir, adj_file, _ = adjacency
+    publish_predictors(models, extracted_dir, adj_file, store_dir=mlflow_store,
+                       register_model="stgcnn_mi", register_horizon=15,
+                       name="lcew-stgcnn-mi", alias="warning")
+    done = subprocess.run(
+        [sys.executable, "-m", "lcew.simulate", "warning=lcew", "penetration=0.15", "seed=2",
+         "checkpoint=models:/lcew-stgcnn-mi@warning", "warning.horizon=15",
+         f"extracted_dir={extracted_dir}", f"tracking.store_dir={mlflow_store}",
+         "tracking.experiment_prefix=test-registry", "sim.warmup_min=0.3",
+         "closed_loop.measured_min=0.5", f"out_dir={tmp_path / 'cell'}", "progress=false"],
+        capture_output=True, text=True, timeout=600, env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"})
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads((tmp_path / "cell" / "summary.json").read_text())
+    assert summary["warning"] == "lcew" and summary["wall_warner_s"] > 0   # the warner ran
