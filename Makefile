@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha1
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 
-.PHONY: venv repro test test-all ui dashboard browser bench clean-venv
+.PHONY: venv repro test test-all lint ui dashboard browser bench clean-venv
 
 venv: $(STAMP)
 
@@ -28,8 +28,13 @@ repro: $(STAMP)
 	dvc repro
 
 ## fast tests (default CI run), the real-browser checks of the MLflow UI and the report included
-test: $(STAMP) browser
+test: $(STAMP) browser lint
 	$(BIN)/python -m pytest
+
+## ruff: the lint rules and the format of pyproject.toml (`ruff format` fixes the format)
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
 
 ## all tests, the slow ones included
 test-all: $(STAMP) browser

@@ -49,9 +49,16 @@ def main() -> None:
     rows = {}
     for kind in args.warners.split(","):
         with initialize_config_dir(config_dir=stages.CONF_DIR, version_base=stages.HYDRA_VERSION):
-            cfg = compose("simulate", [f"warning={kind}", f"penetration={args.penetration}",
-                                       f"seed={args.seed}", f"sim.warmup_min={args.warmup_min}",
-                                       f"closed_loop.measured_min={args.measured_min}"])
+            cfg = compose(
+                "simulate",
+                [
+                    f"warning={kind}",
+                    f"penetration={args.penetration}",
+                    f"seed={args.seed}",
+                    f"sim.warmup_min={args.warmup_min}",
+                    f"closed_loop.measured_min={args.measured_min}",
+                ],
+            )
         plain = stages.resolved(cfg)
         scenario = from_mapping(ScenarioConfig, plain["scenario"], "scenario")
         sim = from_mapping(SimConfig, plain["sim"], "sim")
@@ -60,20 +67,30 @@ def main() -> None:
         warner = None if kind == "none" else stages.make_warner(cfg, obs_frames=meta.obs_frames)
         with tempfile.TemporaryDirectory() as work:
             t0 = time.perf_counter()
-            r = run_closed_loop(scenario, sim, dataclasses.replace(cl), warner, Path(work),
-                                progress=False)
+            r = run_closed_loop(scenario, sim, dataclasses.replace(cl), warner, Path(work), progress=False)
             wall = time.perf_counter() - t0
         s = r.summary
-        rows[kind] = {"wall_s": round(wall, 2), "sumo_s": s["wall_sumo_s"],
-                      "warner_s": s["wall_warner_s"], "ego_steps": s["ego_steps"],
-                      "ego_steps_warned": s["ego_steps_warned"], "reactions": s["reactions"],
-                      "throughput": s["throughput"],
-                      "warner_ms_per_ego_step": round(1e3 * s["wall_warner_s"] / max(s["ego_steps"], 1), 3)}
+        rows[kind] = {
+            "wall_s": round(wall, 2),
+            "sumo_s": s["wall_sumo_s"],
+            "warner_s": s["wall_warner_s"],
+            "ego_steps": s["ego_steps"],
+            "ego_steps_warned": s["ego_steps_warned"],
+            "reactions": s["reactions"],
+            "throughput": s["throughput"],
+            "warner_ms_per_ego_step": round(1e3 * s["wall_warner_s"] / max(s["ego_steps"], 1), 3),
+        }
     base = rows["none"]["wall_s"] if "none" in rows else None
     for row in rows.values():
         row["ratio_to_none"] = round(row["wall_s"] / base, 3) if base else None
-    out = {"warmup_min": args.warmup_min, "measured_min": args.measured_min,
-           "penetration": args.penetration, "seed": args.seed, "runs": rows, "target_ratio": 1.5}
+    out = {
+        "warmup_min": args.warmup_min,
+        "measured_min": args.measured_min,
+        "penetration": args.penetration,
+        "seed": args.seed,
+        "runs": rows,
+        "target_ratio": 1.5,
+    }
     text = json.dumps(out, indent=2)
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)

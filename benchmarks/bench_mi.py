@@ -34,27 +34,33 @@ def roi_history(n_vehicles: int, frames: int, seed: int) -> tuple[np.ndarray, np
     rng = np.random.default_rng(seed)
     speed = np.clip(3.0 + np.cumsum(rng.normal(0, 0.3, size=(n_vehicles, frames)), axis=1), 0, None)
     s = 800 + np.cumsum(0.1 * speed, axis=1) + rng.uniform(-150, 30, size=(n_vehicles, 1))
-    d = -1.75 - 3.5 * rng.integers(0, 3, size=(n_vehicles, 1)) + np.cumsum(
-        rng.normal(0, 0.02, size=(n_vehicles, frames)), axis=1)
+    d = (
+        -1.75
+        - 3.5 * rng.integers(0, 3, size=(n_vehicles, 1))
+        + np.cumsum(rng.normal(0, 0.02, size=(n_vehicles, frames)), axis=1)
+    )
     return np.round(np.stack([s, d], axis=-1), 2), np.ones((n_vehicles, frames), dtype=bool)
 
 
 def sklearn_adjacency(pos: np.ndarray, end: int, cfg: MiConfig) -> np.ndarray:
     """The per-pair reference: 4 `mutual_info_regression` calls per pair, max of them."""
     n = pos.shape[0]
-    w = pos[:, end - cfg.window + 1:end + 1, :]
+    w = pos[:, end - cfg.window + 1 : end + 1, :]
     a = np.zeros((n, n))
     for i in range(n):
         for j in range(i + 1, n):
             a[i, j] = a[j, i] = max(
-                mutual_info_regression(w[i, :, u].reshape(-1, 1), w[j, :, v],
-                                       n_neighbors=cfg.k, random_state=0)[0]
-                for u in (0, 1) for v in (0, 1))
+                mutual_info_regression(
+                    w[i, :, u].reshape(-1, 1), w[j, :, v], n_neighbors=cfg.k, random_state=0
+                )[0]
+                for u in (0, 1)
+                for v in (0, 1)
+            )
     return a
 
 
 def timed(fn, repeats: int) -> tuple[float, object]:
-    out = fn()                                            # warm-up (JIT from the cache)
+    out = fn()  # warm-up (JIT from the cache)
     t0 = time.perf_counter()
     for _ in range(repeats):
         out = fn()
@@ -78,7 +84,7 @@ def main() -> None:
     t_numpy, slow = timed(lambda: mi_adjacency(pos, valid, steps, MiConfig(backend="numpy")), 1)
     t_legacy, _ = timed(lambda: legacy_mi_adjacency(pos, valid, steps), 1)
     t0 = time.perf_counter()
-    ref = [sklearn_adjacency(pos, int(e), cfg) for e in steps[:args.sklearn_steps]]
+    ref = [sklearn_adjacency(pos, int(e), cfg) for e in steps[: args.sklearn_steps]]
     t_sklearn = (time.perf_counter() - t0) / args.sklearn_steps * args.steps
 
     latency = {}
@@ -91,19 +97,29 @@ def main() -> None:
             t0 = time.perf_counter()
             mi_adjacency(p, v, last, cfg)
             times.append(time.perf_counter() - t0)
-        latency[n] = {"p50_ms": round(1e3 * float(np.percentile(times, 50)), 3),
-                      "p99_ms": round(1e3 * float(np.percentile(times, 99)), 3)}
+        latency[n] = {
+            "p50_ms": round(1e3 * float(np.percentile(times, 50)), 3),
+            "p99_ms": round(1e3 * float(np.percentile(times, 99)), 3),
+        }
 
     result = {
-        "vehicles": args.vehicles, "steps": args.steps, "window": cfg.window, "k": cfg.k,
+        "vehicles": args.vehicles,
+        "steps": args.steps,
+        "window": cfg.window,
+        "k": cfg.k,
         "pair_steps": pair_steps,
-        "seconds": {"numba": t_numba, "numpy_oracle": t_numpy, "landed_numpy": t_legacy,
-                    "sklearn_loop_extrapolated": t_sklearn},
+        "seconds": {
+            "numba": t_numba,
+            "numpy_oracle": t_numpy,
+            "landed_numpy": t_legacy,
+            "sklearn_loop_extrapolated": t_sklearn,
+        },
         "ratio_vs_landed_numpy": t_legacy / t_numba,
         "ratio_vs_numpy_oracle": t_numpy / t_numba,
         "ratio_vs_sklearn_loop": t_sklearn / t_numba,
-        "max_abs_difference_vs_sklearn_nats": float(max(np.abs(fast[k] - r).max()
-                                                        for k, r in enumerate(ref))),
+        "max_abs_difference_vs_sklearn_nats": float(
+            max(np.abs(fast[k] - r).max() for k, r in enumerate(ref))
+        ),
         "max_abs_difference_numba_vs_numpy_nats": float(np.abs(fast - slow).max()),
         "newest_step_latency": latency,
     }

@@ -35,16 +35,25 @@ from lcew.risk.warner import Warner, WarnerConfig  # noqa: E402
 def corners(c, psi, length, width):
     u = np.stack([np.cos(psi), np.sin(psi)], -1)
     n = np.stack([-u[:, 1], u[:, 0]], -1)
-    return np.stack([c + sl * length[:, None] / 2 * u + sw * width[:, None] / 2 * n
-                     for sl, sw in ((1, 1), (1, -1), (-1, -1), (-1, 1))], axis=1)
+    return np.stack(
+        [
+            c + sl * length[:, None] / 2 * u + sw * width[:, None] / 2 * n
+            for sl, sw in ((1, 1), (1, -1), (-1, -1), (-1, 1))
+        ],
+        axis=1,
+    )
 
 
 def bench_obb(n: int) -> dict:
     rng = np.random.default_rng(0)
     ca, cb = rng.uniform(-3, 3, (n, 2)), rng.uniform(-3, 3, (n, 2))
     pa, pb = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
-    la, lb, wa, wb = (rng.uniform(1, 6, n), rng.uniform(1, 6, n), rng.uniform(0.5, 3, n),
-                      rng.uniform(0.5, 3, n))
+    la, lb, wa, wb = (
+        rng.uniform(1, 6, n),
+        rng.uniform(1, 6, n),
+        rng.uniform(0.5, 3, n),
+        rng.uniform(0.5, 3, n),
+    )
     qa, qb = corners(ca, pa, la, wa), corners(cb, pb, lb, wb)
     t0 = time.perf_counter()
     ref = np.array([shapely.Polygon(qa[k]).intersects(shapely.Polygon(qb[k])) for k in range(n)])
@@ -59,27 +68,48 @@ def bench_obb(n: int) -> dict:
     psi[0::2, 0], psi[1::2, 0] = pa, pb
     length, width = np.empty(2 * n), np.empty(2 * n)
     length[0::2], length[1::2], width[0::2], width[1::2] = la, lb, wa, wb
-    args = (centre, psi, np.zeros((2 * n, 1)), length, width, np.zeros(n),
-            np.arange(0, 2 * n, 2), np.arange(1, 2 * n, 2))
-    obb_pair_hits(*args)                                  # JIT (cached) outside the timing
+    args = (
+        centre,
+        psi,
+        np.zeros((2 * n, 1)),
+        length,
+        width,
+        np.zeros(n),
+        np.arange(0, 2 * n, 2),
+        np.arange(1, 2 * n, 2),
+    )
+    obb_pair_hits(*args)  # JIT (cached) outside the timing
     t0 = time.perf_counter()
     compiled = obb_pair_hits(*args)[:, 0]
     t_numba = time.perf_counter() - t0
-    return {"pairs": n, "shapely_s": t_shapely, "numpy_s": t_numpy, "numba_s": t_numba,
-            "numpy_ratio": t_shapely / t_numpy, "numba_ratio": t_shapely / t_numba,
-            "numpy_agreement": float((ours == ref).mean()),
-            "numba_agreement": float((compiled == ref).mean()),
-            "collision_share": float(ref.mean())}
+    return {
+        "pairs": n,
+        "shapely_s": t_shapely,
+        "numpy_s": t_numpy,
+        "numba_s": t_numba,
+        "numpy_ratio": t_shapely / t_numpy,
+        "numba_ratio": t_shapely / t_numba,
+        "numpy_agreement": float((ours == ref).mean()),
+        "numba_agreement": float((compiled == ref).mean()),
+        "collision_share": float(ref.mean()),
+    }
 
 
 def congested_frame(n: int, t: int, rng) -> dict[str, np.ndarray]:
     """n vehicles in 3 lanes, 7.5 m apart, creeping at 3 m/s (a mapping of columns)."""
     lane = np.arange(n) % 3
     s = -200.0 + (np.arange(n) // 3) * 7.5 + 0.3 * t
-    return {"track_id": np.arange(1, n + 1), "s": s + rng.normal(0, 0.05, n),
-            "d": -1.75 - 3.5 * lane + rng.normal(0, 0.05, n), "v_s": np.full(n, 3.0),
-            "v_d": np.zeros(n), "psi_rel": np.zeros(n), "length": np.full(n, 4.5),
-            "width": np.full(n, 1.8), "lane": lane}
+    return {
+        "track_id": np.arange(1, n + 1),
+        "s": s + rng.normal(0, 0.05, n),
+        "d": -1.75 - 3.5 * lane + rng.normal(0, 0.05, n),
+        "v_s": np.full(n, 3.0),
+        "v_d": np.zeros(n),
+        "psi_rel": np.zeros(n),
+        "length": np.full(n, 4.5),
+        "width": np.full(n, 1.8),
+        "lane": lane,
+    }
 
 
 def bench_warner(n_roi: int, horizon: int, steps: int) -> dict:
@@ -101,7 +131,7 @@ def bench_warner(n_roi: int, horizon: int, steps: int) -> dict:
         f = congested_frame(n, t, rng)
         return {c: v[keep] for c, v in f.items()}
 
-    for t in range(cfg.obs_frames + cfg.mi.window):     # warm-up: fill history and MI cache
+    for t in range(cfg.obs_frames + cfg.mi.window):  # warm-up: fill history and MI cache
         warner.step(frame(t), egos=[ego])
     parts = {k: [] for k in ("total", "mi", "model", "decide")}
     sizes = []
@@ -115,12 +145,20 @@ def bench_warner(n_roi: int, horizon: int, steps: int) -> dict:
         sizes.append(len(warner.last_roi[ego]))
     total = np.array(parts["total"])
     book = total - sum(np.array(parts[k]) for k in ("mi", "model", "decide"))
-    ms = lambda a, q: round(1e3 * float(np.percentile(a, q)), 3)   # noqa: E731
-    return {"roi_size": int(np.median(sizes)), "horizon": horizon, "steps": steps,
-            "p50_ms": ms(total, 50), "p99_ms": ms(total, 99),
-            "breakdown_p50_ms": {"mi": ms(parts["mi"], 50), "model": ms(parts["model"], 50),
-                                 "obb_and_decision": ms(parts["decide"], 50),
-                                 "bookkeeping": ms(book, 50)}}
+    ms = lambda a, q: round(1e3 * float(np.percentile(a, q)), 3)  # noqa: E731
+    return {
+        "roi_size": int(np.median(sizes)),
+        "horizon": horizon,
+        "steps": steps,
+        "p50_ms": ms(total, 50),
+        "p99_ms": ms(total, 99),
+        "breakdown_p50_ms": {
+            "mi": ms(parts["mi"], 50),
+            "model": ms(parts["model"], 50),
+            "obb_and_decision": ms(parts["decide"], 50),
+            "bookkeeping": ms(book, 50),
+        },
+    }
 
 
 def main() -> None:
@@ -130,9 +168,11 @@ def main() -> None:
     parser.add_argument("--curve-steps", type=int, default=300)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/risk.json"))
     args = parser.parse_args()
-    out = {"obb": bench_obb(args.pairs),
-           "warner_step_40": bench_warner(40, 40, args.steps),
-           "warner_curve": [bench_warner(n, 40, args.curve_steps) for n in (10, 20, 40, 60, 80)]}
+    out = {
+        "obb": bench_obb(args.pairs),
+        "warner_step_40": bench_warner(40, 40, args.steps),
+        "warner_curve": [bench_warner(n, 40, args.curve_steps) for n in (10, 20, 40, 60, 80)],
+    }
     text = json.dumps(out, indent=2)
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -22,7 +22,7 @@ def _scaled(x, valid):
 def _ksg(dx, dy, valid, k):
     n = dx.shape[1]
     dz = np.maximum(dx, dy) + np.where(np.eye(n, dtype=bool), np.inf, 0.0).astype(dx.dtype)
-    eps = np.partition(dz, k - 1, axis=2)[:, :, k - 1:k]
+    eps = np.partition(dz, k - 1, axis=2)[:, :, k - 1 : k]
     nx = np.count_nonzero(dx < eps, axis=2) - 1
     ny = np.count_nonzero(dy < eps, axis=2) - 1
     table = digamma(np.arange(1, n + 2, dtype=np.float64))
@@ -50,9 +50,8 @@ def legacy_mi_adjacency(pos, valid, steps, window=30, k=3, min_samples=10, batch
     mi = np.zeros(len(ct))
     todo = np.flatnonzero(usable)
     for lo in range(0, len(todo), batch):
-        sel = todo[lo:lo + batch]
-        mi[sel] = _ksg(dist[ct[sel], ci[sel], va[sel]], dist[ct[sel], cj[sel], vb[sel]],
-                       pair_ok[sel], k)
+        sel = todo[lo : lo + batch]
+        mi[sel] = _ksg(dist[ct[sel], ci[sel], va[sel]], dist[ct[sel], cj[sel], vb[sel]], pair_ok[sel], k)
     out = np.zeros((len(steps), n_veh, n_veh))
     best = mi.reshape(-1, 4).max(axis=1)
     out[ti, ii, jj] = best

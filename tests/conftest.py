@@ -41,17 +41,29 @@ def short_recording(tmp_path_factory):
     from lcew.simulation.recorder import RecordConfig, run_recording
 
     out = tmp_path_factory.mktemp("short_recording")
-    run_recording(ScenarioConfig(), SimConfig(seed=11, warmup_min=1.0),
-                  RecordConfig(duration_min=3.0), out, progress=False)
+    run_recording(
+        ScenarioConfig(),
+        SimConfig(seed=11, warmup_min=1.0),
+        RecordConfig(duration_min=3.0),
+        out,
+        progress=False,
+    )
     return out
 
 
 def extract_overrides(tmp_path, store, data_path, prefix, extra=()):
-    return [f"data.path={data_path}", f"out_dir={tmp_path / 'extracted'}",
-            f"summary_file={tmp_path / 'summary.json'}", f"table1_file={tmp_path / 'table1.csv'}",
-            f"tracking.store_dir={store}", f"tracking.experiment_prefix={prefix}",
-            # a 3-minute recording has few complete LCs in the merge area: take all of them
-            "lc.crossing_s_range=null", "lc.kinds=[mainline,ramp]", *extra]
+    return [
+        f"data.path={data_path}",
+        f"out_dir={tmp_path / 'extracted'}",
+        f"summary_file={tmp_path / 'summary.json'}",
+        f"table1_file={tmp_path / 'table1.csv'}",
+        f"tracking.store_dir={store}",
+        f"tracking.experiment_prefix={prefix}",
+        # a 3-minute recording has few complete LCs in the merge area: take all of them
+        "lc.crossing_s_range=null",
+        "lc.kinds=[mainline,ramp]",
+        *extra,
+    ]
 
 
 @pytest.fixture(scope="session")
@@ -79,7 +91,16 @@ def adjacency(extracted, mlflow_store, tmp_path_factory):
     folder, _ = extracted
     tmp = tmp_path_factory.mktemp("mi")
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = compose("mi", [f"extracted_dir={folder / 'extracted'}", f"out_file={tmp / 'adj.pt'}",
-                             f"summary_file={tmp / 'mi.json'}", f"tracking.store_dir={mlflow_store}",
-                             "tracking.experiment_prefix=test-mi", "n_jobs=2", "progress=false"])
+        cfg = compose(
+            "mi",
+            [
+                f"extracted_dir={folder / 'extracted'}",
+                f"out_file={tmp / 'adj.pt'}",
+                f"summary_file={tmp / 'mi.json'}",
+                f"tracking.store_dir={mlflow_store}",
+                "tracking.experiment_prefix=test-mi",
+                "n_jobs=2",
+                "progress=false",
+            ],
+        )
     return folder / "extracted", tmp / "adj.pt", run(cfg)

@@ -13,8 +13,10 @@ W = 3.5  # lane width
 def straight_two_lane_map(path, length=400.0, n_lanes=2):
     """Lanes along +x, median border on y = 0, lanes to the right (like the SUMO scenario)."""
     xs = np.linspace(0.0, length, 9)
-    boundaries = {k + 1: (np.column_stack([xs, np.full_like(xs, -k * W)]),
-                          {"type": "line_thin", "subtype": "dashed"}) for k in range(n_lanes + 1)}
+    boundaries = {
+        k + 1: (np.column_stack([xs, np.full_like(xs, -k * W)]), {"type": "line_thin", "subtype": "dashed"})
+        for k in range(n_lanes + 1)
+    }
     lanelets = [(k + 1, k + 2, {"subtype": "highway"}) for k in range(n_lanes)]
     write_lanelet2(lanelets, boundaries, path)
     return path
@@ -29,8 +31,10 @@ def curved_two_lane_map(path, radius=200.0, angle=1.2, xy_attributes=False):
     """Two lanes curving left; the left border (reference) has radius ``radius``.
     Lanes to the right of it, i.e. at larger radii."""
     theta = np.linspace(0.0, angle, 60)
-    boundaries = {k + 1: (arc_points(radius + k * W, theta) + np.array([0.0, -k * W]),
-                          {"type": "line_thin"}) for k in range(3)}
+    boundaries = {
+        k + 1: (arc_points(radius + k * W, theta) + np.array([0.0, -k * W]), {"type": "line_thin"})
+        for k in range(3)
+    }
     lanelets = [(1, 2, {}), (2, 3, {})]
     write_lanelet2(lanelets, boundaries, path)
     if xy_attributes:  # the .osm_xy variant: x / y attributes instead of local_x / local_y tags
@@ -49,14 +53,26 @@ def curved_two_lane_map(path, radius=200.0, angle=1.2, xy_attributes=False):
 
 def track_rows(track_id, frames, x, y, vx, vy, length=4.5, width=1.8):
     frames = np.asarray(frames)
-    return pd.DataFrame({
-        "track_id": track_id, "frame_id": frames, "timestamp_ms": frames * 100,
-        "agent_type": "car", "x": x, "y": y, "vx": vx, "vy": vy,
-        "psi_rad": np.arctan2(vy, vx), "length": length, "width": width})
+    return pd.DataFrame(
+        {
+            "track_id": track_id,
+            "frame_id": frames,
+            "timestamp_ms": frames * 100,
+            "agent_type": "car",
+            "x": x,
+            "y": y,
+            "vx": vx,
+            "vy": vy,
+            "psi_rad": np.arctan2(vy, vx),
+            "length": length,
+            "width": width,
+        }
+    )
 
 
-def lane_change_track(track_id=1, n_frames=160, speed=10.0, start=50, lat_speed=0.8,
-                      from_lane=0, direction=-1, x0=0.0):
+def lane_change_track(
+    track_id=1, n_frames=160, speed=10.0, start=50, lat_speed=0.8, from_lane=0, direction=-1, x0=0.0
+):
     """A straight-road lane change with a rectangular lateral-speed profile.
 
     Lateral motion starts after frame ``start`` and stops once the vehicle reaches the

@@ -5,7 +5,6 @@ written next to the test's files (``screenshots/``)."""
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import socket
@@ -21,15 +20,27 @@ REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = Path("/usr/bin/chromium")
 # flags Debian's Chromium needs here: no sandbox as root, and no background connections (the
 # closed network refuses them, many at a time)
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 ENV = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
 PREFIX = "test-ui"
 
 
 def _stage(module: str, *overrides: str) -> None:
-    done = subprocess.run([sys.executable, "-m", f"lcew.{module}", *overrides], capture_output=True,
-                          text=True, env=ENV, cwd=REPO, timeout=600)
+    done = subprocess.run(
+        [sys.executable, "-m", f"lcew.{module}", *overrides],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        cwd=REPO,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
 
 
@@ -41,27 +52,48 @@ def pipeline(adjacency, extracted, tmp_path_factory):
     root = tmp_path_factory.mktemp("ui")
     store = root / "mlruns"
     track = [f"tracking.store_dir={store}", f"tracking.experiment_prefix={PREFIX}"]
-    _stage("train", f"extracted_dir={extracted_dir}", f"adjacency_file={adj_file}",
-           f"out_dir={root / 'models' / 'stgcnn_mi' / 'h15' / 'seed0'}", "horizon=15",
-           "trainer.max_epochs=2", "progress=false", *track)
-    _stage("evaluate", f"models_dir={root / 'models'}", f"extracted_dir={extracted_dir}",
-           f"adjacency_file={adj_file}", f"out_dir={root / 'table2'}",
-           f"metrics_file={root / 't2.json'}", "warning.horizon=15",
-           f"warnings.metrics_file={root / 'warn.json'}", f"warnings.curves_file={root / 'pr.csv'}",
-           *track)
+    _stage(
+        "train",
+        f"extracted_dir={extracted_dir}",
+        f"adjacency_file={adj_file}",
+        f"out_dir={root / 'models' / 'stgcnn_mi' / 'h15' / 'seed0'}",
+        "horizon=15",
+        "trainer.max_epochs=2",
+        "progress=false",
+        *track,
+    )
+    _stage(
+        "evaluate",
+        f"models_dir={root / 'models'}",
+        f"extracted_dir={extracted_dir}",
+        f"adjacency_file={adj_file}",
+        f"out_dir={root / 'table2'}",
+        f"metrics_file={root / 't2.json'}",
+        "warning.horizon=15",
+        f"warnings.metrics_file={root / 'warn.json'}",
+        f"warnings.curves_file={root / 'pr.csv'}",
+        *track,
+    )
     mi_summary = adj_file.parent / "mi.json"
-    _stage("report", f"inputs.extracted_dir={extracted_dir}", f"inputs.adjacency_file={adj_file}",
-           f"inputs.mi_summary={mi_summary}", f"inputs.models_dir={root / 'models'}",
-           f"inputs.table2_dir={root / 'table2'}", f"inputs.warnings_pr={root / 'pr.csv'}",
-           f"inputs.extract_summary={extract_root / 'summary.json'}",
-           f"inputs.table1={extract_root / 'table1.csv'}",
-           # not run here: their sections must say which stage makes them
-           f"inputs.record_summary={root / 'absent' / 'record_summary.json'}",
-           f"inputs.record_per_minute={root / 'absent' / 'per_minute.csv'}",
-           f"inputs.table3_dir={root / 'absent' / 'table3'}",
-           f"inputs.ssm_check_dir={root / 'absent' / 'ssm'}",
-           f"inputs.simulations_dir={root / 'absent' / 'simulations'}",
-           f"out_file={root / 'index.html'}", *track)
+    _stage(
+        "report",
+        f"inputs.extracted_dir={extracted_dir}",
+        f"inputs.adjacency_file={adj_file}",
+        f"inputs.mi_summary={mi_summary}",
+        f"inputs.models_dir={root / 'models'}",
+        f"inputs.table2_dir={root / 'table2'}",
+        f"inputs.warnings_pr={root / 'pr.csv'}",
+        f"inputs.extract_summary={extract_root / 'summary.json'}",
+        f"inputs.table1={extract_root / 'table1.csv'}",
+        # not run here: their sections must say which stage makes them
+        f"inputs.record_summary={root / 'absent' / 'record_summary.json'}",
+        f"inputs.record_per_minute={root / 'absent' / 'per_minute.csv'}",
+        f"inputs.table3_dir={root / 'absent' / 'table3'}",
+        f"inputs.ssm_check_dir={root / 'absent' / 'ssm'}",
+        f"inputs.simulations_dir={root / 'absent' / 'simulations'}",
+        f"out_file={root / 'index.html'}",
+        *track,
+    )
     shots = root / "screenshots"
     shots.mkdir()
     return {"root": root, "store": store, "report": root / "index.html", "shots": shots}
@@ -85,9 +117,15 @@ def mlflow_ui(pipeline):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = subprocess.Popen(["make", "-s", "ui", f"UI_STORE={pipeline['store']}", f"UI_PORT={port}"],
-                            cwd=REPO, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        ["make", "-s", "ui", f"UI_STORE={pipeline['store']}", f"UI_PORT={port}"],
+        cwd=REPO,
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 120
@@ -111,7 +149,7 @@ def _experiment_id(store: Path, name: str) -> str:
     from lcew.tracking import EXPERIMENT_KIND, EXPERIMENT_KIND_TAG, tracking_uri
 
     exp = mlflow.MlflowClient(tracking_uri(store)).get_experiment_by_name(name)
-    assert exp.tags.get(EXPERIMENT_KIND_TAG) == EXPERIMENT_KIND      # a model-training experiment
+    assert exp.tags.get(EXPERIMENT_KIND_TAG) == EXPERIMENT_KIND  # a model-training experiment
     return exp.experiment_id
 
 
@@ -144,11 +182,12 @@ def test_mlflow_ui_shows_runs_metrics_and_the_table2_artifact(pipeline, browser,
 
     client = mlflow.MlflowClient(tracking_uri(pipeline["store"]))
     (run,) = client.search_runs([eval_id])
-    page.goto(f"{mlflow_ui}/#/experiments/{eval_id}/runs/{run.info.run_id}/artifacts"
-              "?workflowType=machine_learning")
+    page.goto(
+        f"{mlflow_ui}/#/experiments/{eval_id}/runs/{run.info.run_id}/artifacts?workflowType=machine_learning"
+    )
     page.get_by_text("table2.md").first.wait_for(timeout=60_000)
     page.get_by_text("table2.md").first.click()
-    page.get_by_text("STGCNN-MI").first.wait_for(timeout=60_000)    # the table's content shows
+    page.get_by_text("STGCNN-MI").first.wait_for(timeout=60_000)  # the table's content shows
     page.screenshot(path=str(pipeline["shots"] / "4_table2_artifact.png"))
     assert errors == []
     page.close()
@@ -165,9 +204,15 @@ def test_report_page_loads_every_image_without_console_errors(pipeline, browser)
     images = page.evaluate("Array.from(document.images).map(i => [i.alt, i.complete && i.naturalWidth > 0])")
     assert len(images) >= 3 and all(ok for _, ok in images), images
     titles = page.eval_on_selector_all("section h2", "els => els.map(e => e.textContent)")
-    assert titles == ["Recording", "Table 1 and the extracted LC events", "Adjacency kernels",
-                      "Table 2: trajectory prediction", "Offline warnings",
-                      "Table 3 and closed-loop safety", "Reactions (Fig. 13)"]
+    assert titles == [
+        "Recording",
+        "Table 1 and the extracted LC events",
+        "Adjacency kernels",
+        "Table 2: trajectory prediction",
+        "Offline warnings",
+        "Table 3 and closed-loop safety",
+        "Reactions (Fig. 13)",
+    ]
     # sections without inputs say which stage makes them
     assert "dvc repro record" in page.inner_text("#recording")
     assert "dvc repro table3" in page.inner_text("#table3")

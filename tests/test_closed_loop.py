@@ -24,8 +24,9 @@ def _run(tmp_path, kind, penetration, seed=21, cl=CL, **kw):
         cfg = WarnerConfig(obs_frames=10, horizon=20, kernel="l2", warning=WarningConfig(kind=kind))
         warner = Warner(cfg, predictor=lambda x, a, m: constant_velocity(x, 20) * m[:, None, None, :])
     sim = SimConfig(seed=seed, warmup_min=1.0, penetration=penetration)
-    return run_closed_loop(ScenarioConfig(), sim, cl, warner, tmp_path / f"{kind}{penetration}",
-                           progress=False, **kw)
+    return run_closed_loop(
+        ScenarioConfig(), sim, cl, warner, tmp_path / f"{kind}{penetration}", progress=False, **kw
+    )
 
 
 @pytest.fixture(scope="module")
@@ -51,8 +52,8 @@ def test_warners_run_warn_and_react(baseline, tmp_path, kind):
     assert s["ego_steps"] > s["ego_steps_warned"] >= s["reactions"]
     assert 0 < s["warn_rate_per_ego_step"] < 1
     warned = r.per_vehicle.loc[r.per_vehicle["reactions"] > 0]
-    assert warned["equipped"].all()                 # only equipped vehicles are warned
-    assert not r.reactions["vehicle"].str.startswith("ramp.").any()   # egos: mainline LCs
+    assert warned["equipped"].all()  # only equipped vehicles are warned
+    assert not r.reactions["vehicle"].str.startswith("ramp.").any()  # egos: mainline LCs
     assert 0 < s["equipped_lc_share"] < s["equipped_share"] <= 1
     assert s["lc_vehicles"] > 0 and (r.per_vehicle["max_drac"] >= 0).all()
     assert np.isfinite(r.per_vehicle["max_drac"]).all()
@@ -72,15 +73,19 @@ class ForcedWarner:
 def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path, scope):
     seen = {}
 
-    def probe(traci, t):                            # what SUMO says each vehicle does
+    def probe(traci, t):  # what SUMO says each vehicle does
         for vid in traci.vehicle.getIDList():
-            seen[round(t, 1), vid] = (traci.vehicle.getAcceleration(vid),
-                                      traci.vehicle.getSpeed(vid), traci.vehicle.getTypeID(vid))
+            seen[round(t, 1), vid] = (
+                traci.vehicle.getAcceleration(vid),
+                traci.vehicle.getSpeed(vid),
+                traci.vehicle.getTypeID(vid),
+            )
 
     sim = SimConfig(seed=5, warmup_min=1.0, penetration=0.9)
     cl = dataclasses.replace(CL, response_time_scope=scope)
-    r = run_closed_loop(ScenarioConfig(), sim, cl, ForcedWarner(), tmp_path / "forced",
-                        progress=False, probe=probe)
+    r = run_closed_loop(
+        ScenarioConfig(), sim, cl, ForcedWarner(), tmp_path / "forced", progress=False, probe=probe
+    )
     reactions = r.reactions
     assert len(reactions) > 20 and set(reactions["kind"]) == {"speed", "response_time"}
     assert set(reactions["location"]) == {"front", "rear"}
@@ -90,12 +95,12 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path,
     for rx in reactions.itertuples():
         before, after = seen[round(rx.time, 1), rx.vehicle], seen.get((round(rx.time + 0.1, 1), rx.vehicle))
         if after is None:
-            continue                                # left the network
+            continue  # left the network
         if rx.kind == "response_time":
             assert after[2] == VTYPE_WARNED
             checked["type"] += 1
         elif rx.location == "front":
-            assert rx.accel == rx.accel_drawn < 0   # decelerate for a front warning
+            assert rx.accel == rx.accel_drawn < 0  # decelerate for a front warning
             # at least that hard (W99 may brake harder), unless that would stop the car within
             # the reaction: SUMO then spreads the braking to standstill over the duration
             floor = max(rx.accel, -before[1] / CL.reaction_duration_s)
@@ -110,8 +115,11 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path,
     # the shortened response time: scope lc reverts the vType when the LC process is over
     # (the ego is asked about no more), scope trip keeps it
     first_short = reactions[reactions["kind"] == "response_time"].groupby("vehicle")["time"].min()
-    reverted = {vid for (t, vid), state in seen.items() if vid in first_short.index
-                and state[2] == "car" and t > first_short[vid] + 0.15}
+    reverted = {
+        vid
+        for (t, vid), state in seen.items()
+        if vid in first_short.index and state[2] == "car" and t > first_short[vid] + 0.15
+    }
     shortened = set(first_short.index)
     assert r.summary["short_type_vehicle_s"] > 0
     if scope == "lc":
@@ -126,12 +134,11 @@ def test_an_acceleration_is_capped_by_the_room_ahead():
     # 20 m gap, both at 5 m/s, 1 s at a, headway 1.3 s: a <= (20 - 6.5) / 1.8 = 7.5
     assert leader_capped_accel(1.0, 5.0, 5.0, 20.0, 1.0, 1.3) == 1.0
     assert leader_capped_accel(1.0, 5.0, 5.0, 8.0, 1.0, 1.3) == pytest.approx(1.5 / 1.8)
-    assert leader_capped_accel(1.0, 5.0, 3.0, 4.0, 1.0, 1.3) == 0.0     # closing, no room
+    assert leader_capped_accel(1.0, 5.0, 3.0, 4.0, 1.0, 1.3) == 0.0  # closing, no room
 
 
 def test_ssm_device_is_passive_and_agrees_with_our_drac(baseline, tmp_path):
-    r = _run(tmp_path, "none", 0.0, cl=dataclasses.replace(CL, ssm_drac_threshold=0.3),
-             ssm_check=True)
+    r = _run(tmp_path, "none", 0.0, cl=dataclasses.replace(CL, ssm_drac_threshold=0.3), ssm_check=True)
     assert r.summary["throughput"] == baseline.summary["throughput"]
     pd.testing.assert_frame_equal(r.per_vehicle, baseline.per_vehicle)
     c = r.ssm_check
@@ -153,10 +160,18 @@ def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
 
     folder, _ = extracted
     out = tmp_path / "cell"
-    overrides = ["warning=ttc", "penetration=0.5", "seed=3", "sim.warmup_min=0.5",
-                 "closed_loop.measured_min=1.0", f"extracted_dir={folder / 'extracted'}",
-                 f"out_dir={out}", f"tracking.store_dir={mlflow_store}",
-                 "tracking.experiment_prefix=test-sim", "progress=false"]
+    overrides = [
+        "warning=ttc",
+        "penetration=0.5",
+        "seed=3",
+        "sim.warmup_min=0.5",
+        "closed_loop.measured_min=1.0",
+        f"extracted_dir={folder / 'extracted'}",
+        f"out_dir={out}",
+        f"tracking.store_dir={mlflow_store}",
+        "tracking.experiment_prefix=test-sim",
+        "progress=false",
+    ]
     summary = run(compose("simulate", overrides))
     assert json.loads((out / "summary.json").read_text())["throughput"] == summary["throughput"]
     assert summary["accel_fit"]["mean"] > 0 and summary["decel_fit"]["std"] > 0
@@ -188,12 +203,24 @@ def test_placebo_cell_warns_at_the_measured_lcew_rate(extracted, mlflow_store, t
     folder, _ = extracted
     lcew = tmp_path / "lcew.json"
     lcew.write_text(json.dumps({"warn_rate_per_ego_step": 0.2, "warn_front_share": 0.7}))
-    summary = run(compose("simulate", [
-        "warning=placebo", "penetration=0.9", "seed=3", "sim.warmup_min=0.5",
-        "closed_loop.measured_min=1.0", f"extracted_dir={folder / 'extracted'}",
-        f"placebo_rate_from={lcew}", f"out_dir={tmp_path / 'cell'}",
-        f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-placebo",
-        "progress=false"]))
+    summary = run(
+        compose(
+            "simulate",
+            [
+                "warning=placebo",
+                "penetration=0.9",
+                "seed=3",
+                "sim.warmup_min=0.5",
+                "closed_loop.measured_min=1.0",
+                f"extracted_dir={folder / 'extracted'}",
+                f"placebo_rate_from={lcew}",
+                f"out_dir={tmp_path / 'cell'}",
+                f"tracking.store_dir={mlflow_store}",
+                "tracking.experiment_prefix=test-placebo",
+                "progress=false",
+            ],
+        )
+    )
     assert summary["placebo_rate"] == 0.2 and summary["ego_steps"] > 50
     sd = (0.2 * 0.8 / summary["ego_steps"]) ** 0.5
     assert abs(summary["warn_rate_per_ego_step"] - 0.2) < 4 * sd
@@ -210,14 +237,28 @@ def test_recording_seed_is_refused(compose):
 
 def _cell_rows():
     rows = []
-    for seed, base in ((1, 600), (2, 700), (3, 650)):      # seed-to-seed spread >> the effect
+    for seed, base in ((1, 600), (2, 700), (3, 650)):  # seed-to-seed spread >> the effect
         # no warning runs once per seed at penetration 0 and pairs with every penetration
-        rows.append({"warning": "none", "penetration": 0.0, "seed": seed, "throughput": base,
-                     "equipped_lc_share": 0.0})
+        rows.append(
+            {
+                "warning": "none",
+                "penetration": 0.0,
+                "seed": seed,
+                "throughput": base,
+                "equipped_lc_share": 0.0,
+            }
+        )
         for pen, extra in ((0.05, 0), (0.15, 2 * seed)):
             for m, gain in (("placebo", 4), ("ttc", 5), ("lcew", 12 + extra)):
-                rows.append({"warning": m, "penetration": pen, "seed": seed,
-                             "throughput": base + gain, "equipped_lc_share": 0.03})
+                rows.append(
+                    {
+                        "warning": m,
+                        "penetration": pen,
+                        "seed": seed,
+                        "throughput": base + gain,
+                        "equipped_lc_share": 0.03,
+                    }
+                )
     return pd.DataFrame(rows)
 
 
@@ -236,8 +277,8 @@ def test_table3_pairs_seeds():
     assert t.loc[0.05, "throughput_none"] == pytest.approx(650.0)
     # paired differences 14, 16, 18: mean 16, t(0.975, 2) * 2 / sqrt(3)
     assert t.loc[0.15, "lcew_minus_none"] == pytest.approx(16.0)
-    assert t.loc[0.15, "lcew_minus_none_ci95"] == pytest.approx(4.302653 * 2 / 3 ** 0.5, rel=1e-5)
-    mde = (stats.t.ppf(0.975, 2) + stats.t.ppf(0.8, 2)) * 2 / 3 ** 0.5
+    assert t.loc[0.15, "lcew_minus_none_ci95"] == pytest.approx(4.302653 * 2 / 3**0.5, rel=1e-5)
+    mde = (stats.t.ppf(0.975, 2) + stats.t.ppf(0.8, 2)) * 2 / 3**0.5
     assert t.loc[0.15, "lcew_minus_none_mde"] == pytest.approx(mde)
     assert t.loc[0.15, "equipped_lc_share"] == pytest.approx(0.03)
 
@@ -246,9 +287,16 @@ def test_table3_refuses_unpaired_cells():
     from lcew.errors import DataError
     from lcew.simulation.table3 import check_pairing
 
-    ins = pd.DataFrame({"vehicle": ["main.0", "ramp.0"], "depart_s": [0.1, 0.4],
-                        "edge": ["main_in", "ramp"], "lane": [0, 1], "speed_factor": [1.02, 0.97],
-                        "inserted_s": [0.1, 0.4]})
+    ins = pd.DataFrame(
+        {
+            "vehicle": ["main.0", "ramp.0"],
+            "depart_s": [0.1, 0.4],
+            "edge": ["main_in", "ramp"],
+            "lane": [0, 1],
+            "speed_factor": [1.02, 0.97],
+            "inserted_s": [0.1, 0.4],
+        }
+    )
     ok = check_pairing({("none", 0.0, 1): ins, ("lcew", 0.05, 1): ins.assign(inserted_s=[0.1, 0.9])})
     assert ok["cells_checked"] == 2 and ok["actual_insertion_time_differs_share"] == 0.5
     late = ins.assign(depart_s=[0.1, 0.5])
@@ -259,11 +307,18 @@ def test_table3_refuses_unpaired_cells():
 def _vehicles(drac):
     """a: equipped at 5 % and changes lane (primary); b: not equipped at 5 %; c: no LC in the
     no-warning run; d: a ramp merge."""
-    return pd.DataFrame({"vehicle": ["a", "b", "c", "d"], "max_drac": drac,
-                         "max_drac_as_leader": [0.0, 0.0, 0.0, 0.0], "max_decel": 1.0,
-                         "max_jerk": 1.0, "lc": [True, True, False, True],
-                         "equip_draw": [0.01, 0.9, 0.02, 0.01],
-                         "origin": ["mainline", "mainline", "mainline", "ramp"]})
+    return pd.DataFrame(
+        {
+            "vehicle": ["a", "b", "c", "d"],
+            "max_drac": drac,
+            "max_drac_as_leader": [0.0, 0.0, 0.0, 0.0],
+            "max_decel": 1.0,
+            "max_jerk": 1.0,
+            "lc": [True, True, False, True],
+            "equip_draw": [0.01, 0.9, 0.02, 0.01],
+            "origin": ["mainline", "mainline", "mainline", "ramp"],
+        }
+    )
 
 
 def test_primary_population_is_fixed_by_the_no_warning_run_and_paired_by_id():
@@ -276,17 +331,24 @@ def test_primary_population_is_fixed_by_the_no_warning_run_and_paired_by_id():
         # population, while b's and d's high DRAC must not count
         vehicles[("lcew", 0.05, seed)] = _vehicles([1.0, 5.0, 5.0, 5.0]).assign(lc=[False, True, True, True])
     assert list(primary_population(vehicles, 1, 0.05)) == ["a"]
-    cells = pd.DataFrame([{"warning": w, "penetration": p, "seed": s}
-                          for s in (1, 2) for w, p in (("none", 0.0), ("lcew", 0.05))])
+    cells = pd.DataFrame(
+        [
+            {"warning": w, "penetration": p, "seed": s}
+            for s in (1, 2)
+            for w, p in (("none", 0.0), ("lcew", 0.05))
+        ]
+    )
     primary, secondary = safety_tables(cells, vehicles)
-    row = primary[(primary["measure"] == "drac_follower_above_3")
-                  & (primary["comparison"] == "lcew - none")].iloc[0]
+    row = primary[
+        (primary["measure"] == "drac_follower_above_3") & (primary["comparison"] == "lcew - none")
+    ].iloc[0]
     assert row["difference"] == -1.0 and row["seeds"] == 2
-    med = primary[(primary["measure"] == "drac_follower_median")
-                  & (primary["comparison"] == "lcew - none")].iloc[0]
-    assert med["difference"] == pytest.approx(1.0 - 3.5)          # vehicle a alone
+    med = primary[
+        (primary["measure"] == "drac_follower_median") & (primary["comparison"] == "lcew - none")
+    ].iloc[0]
+    assert med["difference"] == pytest.approx(1.0 - 3.5)  # vehicle a alone
     sec = secondary.set_index("warning")
-    assert sec.loc["lcew", "secondary_drac_follower_above_3"] == 1.0      # all LC vehicles of the run
+    assert sec.loc["lcew", "secondary_drac_follower_above_3"] == 1.0  # all LC vehicles of the run
     assert sec.loc["none", "primary_population_mean"] == 1.0
 
 
@@ -295,26 +357,61 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
 
     from lcew.table3 import run
 
-    ins = pd.DataFrame({"vehicle": ["a", "b", "c", "d"], "depart_s": [0.1, 0.2, 0.3, 0.4],
-                        "edge": "main_in", "lane": 0, "speed_factor": 1.0, "inserted_s": 0.5})
-    for m, thr, pen in (("none", 600, 0.0), ("placebo", 603, 0.15), ("ttc", 605, 0.15),
-                        ("lcew", 612, 0.15)):
+    ins = pd.DataFrame(
+        {
+            "vehicle": ["a", "b", "c", "d"],
+            "depart_s": [0.1, 0.2, 0.3, 0.4],
+            "edge": "main_in",
+            "lane": 0,
+            "speed_factor": 1.0,
+            "inserted_s": 0.5,
+        }
+    )
+    for m, thr, pen in (("none", 600, 0.0), ("placebo", 603, 0.15), ("ttc", 605, 0.15), ("lcew", 612, 0.15)):
         cell = tmp_path / "sims" / m / f"p{pen}" / "seed1"
         cell.mkdir(parents=True)
-        (cell / "summary.json").write_text(json.dumps({
-            "warning": m, "penetration": pen, "seed": 1, "throughput": thr, "collisions": 0,
-            "teleports": 0, "emergency_brakes": 0, "reactions": 0, "ego_steps": 100,
-            "ego_steps_warned": 7, "equipped_lc_share": 0.02, "accel_fit": {"mean": 1.0}}))
+        (cell / "summary.json").write_text(
+            json.dumps(
+                {
+                    "warning": m,
+                    "penetration": pen,
+                    "seed": 1,
+                    "throughput": thr,
+                    "collisions": 0,
+                    "teleports": 0,
+                    "emergency_brakes": 0,
+                    "reactions": 0,
+                    "ego_steps": 100,
+                    "ego_steps_warned": 7,
+                    "equipped_lc_share": 0.02,
+                    "accel_fit": {"mean": 1.0},
+                }
+            )
+        )
         _vehicles([0.5, 2.6, 0.1, 0.2]).to_parquet(cell / "all_vehicles.parquet")
         ins.to_parquet(cell / "insertions.parquet")
-    flat = run(compose("table3", [f"simulations_dir={tmp_path / 'sims'}",
-                                  f"out_dir={tmp_path / 'out'}", f"metrics_file={tmp_path / 'm.json'}",
-                                  f"tracking.store_dir={mlflow_store}",
-                                  "tracking.experiment_prefix=test-t3"]))
+    flat = run(
+        compose(
+            "table3",
+            [
+                f"simulations_dir={tmp_path / 'sims'}",
+                f"out_dir={tmp_path / 'out'}",
+                f"metrics_file={tmp_path / 'm.json'}",
+                f"tracking.store_dir={mlflow_store}",
+                "tracking.experiment_prefix=test-t3",
+            ],
+        )
+    )
     assert flat["p0.15/lcew_minus_none"] == 12.0 and flat["p0.15/lcew_minus_placebo"] == 9.0
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
-        "counts.csv", "fig14_max_drac.png", "fig15_decel_jerk.png", "safety.csv",
-        "safety_primary.csv", "table3.csv", "table3.md"]
+        "counts.csv",
+        "fig14_max_drac.png",
+        "fig15_decel_jerk.png",
+        "safety.csv",
+        "safety_primary.csv",
+        "table3.csv",
+        "table3.md",
+    ]
     counts = pd.read_csv(tmp_path / "out" / "counts.csv").set_index("warning")
     assert counts.loc["lcew", "warn_rate_per_ego_step"] == pytest.approx(0.07)
     metrics = json.loads((tmp_path / "m.json").read_text())
@@ -334,20 +431,34 @@ def test_hydra_multirun_runs_cells_in_parallel_processes(extracted, mlflow_store
 
     folder, _ = extracted
     root = Path(__file__).resolve().parents[1]
-    cmd = [sys.executable, "-m", "lcew.simulate", "--multirun", "hydra/launcher=joblib",
-           "hydra.launcher.n_jobs=2", "warning=none,ttc", "penetration=0.5", "seed=4",
-           "sim.warmup_min=0.5", "closed_loop.measured_min=0.5",
-           f"extracted_dir={folder / 'extracted'}", f"tracking.store_dir={mlflow_store}",
-           "tracking.experiment_prefix=test-multirun", f"out_dir={tmp_path}/cells/${{warning.kind}}",
-           f"hydra.sweep.dir={tmp_path}/multirun", "progress=false"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "lcew.simulate",
+        "--multirun",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        "warning=none,ttc",
+        "penetration=0.5",
+        "seed=4",
+        "sim.warmup_min=0.5",
+        "closed_loop.measured_min=0.5",
+        f"extracted_dir={folder / 'extracted'}",
+        f"tracking.store_dir={mlflow_store}",
+        "tracking.experiment_prefix=test-multirun",
+        f"out_dir={tmp_path}/cells/${{warning.kind}}",
+        f"hydra.sweep.dir={tmp_path}/multirun",
+        "progress=false",
+    ]
     done = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    summaries = {w: json.loads((tmp_path / "cells" / w / "summary.json").read_text())
-                 for w in ("none", "ttc")}
+    summaries = {
+        w: json.loads((tmp_path / "cells" / w / "summary.json").read_text()) for w in ("none", "ttc")
+    }
     assert summaries["none"]["reactions"] == 0 and summaries["ttc"]["reactions"] > 0
     runs = mlflow.search_runs(experiment_names=["test-multirun/simulate"], output_format="list")
     cells = [r for r in runs if "warning" in r.data.tags]
-    (sweep,) = [r for r in runs if "warning" not in r.data.tags]     # the multirun's parent run
+    (sweep,) = [r for r in runs if "warning" not in r.data.tags]  # the multirun's parent run
     assert sorted(r.data.tags["warning"] for r in cells) == ["none", "ttc"]
     assert {r.info.status for r in runs} == {"FINISHED"}
     assert sweep.info.run_name == "sweep-simulate" and "warning=none,ttc" in sweep.data.tags["lcew.sweep"]

@@ -9,12 +9,19 @@ import mlflow
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import extract_overrides as _overrides
+
 from lcew.errors import DataError
 
-OUTPUTS = ["events.parquet", "meta.json", "roi.parquet", "sample_agents.parquet",
-           "samples.parquet", "table1.csv", "tracks.parquet"]
+OUTPUTS = [
+    "events.parquet",
+    "meta.json",
+    "roi.parquet",
+    "sample_agents.parquet",
+    "samples.parquet",
+    "table1.csv",
+    "tracks.parquet",
+]
 
 
 def test_stage_writes_its_tables_and_metrics(extracted):
@@ -36,8 +43,9 @@ def test_split_keeps_each_event_in_one_split(extracted):
     samples = pd.read_parquet(tmp / "extracted" / "samples.parquet")
     assert (samples.groupby("event_id")["split"].nunique() == 1).all()
     agents = pd.read_parquet(tmp / "extracted" / "sample_agents.parquet")
-    assert (agents.groupby("sample_id")["track_id"].nunique()
-            == samples.set_index("sample_id")["n_agents"]).all()
+    assert (
+        agents.groupby("sample_id")["track_id"].nunique() == samples.set_index("sample_id")["n_agents"]
+    ).all()
 
 
 def test_roi_is_variable_in_size(extracted):
@@ -65,8 +73,7 @@ def test_same_input_same_outputs(extracted, short_recording, mlflow_store, tmp_p
         assert (tmp / "extracted" / name).read_bytes() == (tmp_path / "extracted" / name).read_bytes(), name
 
 
-def test_interaction_config_runs_on_a_folder_of_csv_files(short_recording, mlflow_store, tmp_path,
-                                                          compose):
+def test_interaction_config_runs_on_a_folder_of_csv_files(short_recording, mlflow_store, tmp_path, compose):
     """`data=interaction data.path=DIR`: CSV trackfiles as INTERACTION ships them, map elsewhere."""
     from lcew.extract import run
     from lcew.simulation.recorder import MAP_FILE, TRACKS_FILE
@@ -77,8 +84,14 @@ def test_interaction_config_runs_on_a_folder_of_csv_files(short_recording, mlflo
     maps = tmp_path / "maps"
     maps.mkdir()
     shutil.copy(short_recording / MAP_FILE, maps / "DR_CHN_Merging_ZS.osm")
-    cfg = compose("extract", ["data=interaction", f"data.map_file={maps / 'DR_CHN_Merging_ZS.osm'}",
-                              *_overrides(tmp_path, mlflow_store, folder, "test-extract-csv")])
+    cfg = compose(
+        "extract",
+        [
+            "data=interaction",
+            f"data.map_file={maps / 'DR_CHN_Merging_ZS.osm'}",
+            *_overrides(tmp_path, mlflow_store, folder, "test-extract-csv"),
+        ],
+    )
     assert cfg.data.name == "interaction"
     summary = run(cfg)
     assert summary["lc_events"] > 0

@@ -7,8 +7,15 @@ import pytest
 from sklearn.feature_selection import mutual_info_regression
 
 from lcew.errors import ConfigError
-from lcew.kernels.adjacency import (MiConfig, adjacency, l2_adjacency, l_adjacency, mi_adjacency,
-                                    mi_adjacency_step, normalize)
+from lcew.kernels.adjacency import (
+    MiConfig,
+    adjacency,
+    l2_adjacency,
+    l_adjacency,
+    mi_adjacency,
+    mi_adjacency_step,
+    normalize,
+)
 from lcew.kernels.mi import histogram_mi, ksg_mi
 
 
@@ -26,16 +33,20 @@ def test_ksg_approaches_the_analytic_gaussian_mi(rho):
     for n in (50, 400):
         x, y = _gaussian_pairs(rho, n, batch=40, seed=1)
         errors.append(abs(ksg_mi(x, y, k=3).mean() - truth))
-    assert errors[1] < 0.03                      # close with 400 samples
-    assert errors[1] <= errors[0] + 0.01         # and no worse than with 50
+    assert errors[1] < 0.03  # close with 400 samples
+    assert errors[1] <= errors[0] + 0.01  # and no worse than with 50
 
 
 def test_ksg_matches_sklearn_mutual_info_regression():
     x, y = _gaussian_pairs(0.6, 30, batch=60, seed=2)
-    y = np.tanh(y) + 0.1 * x**2                  # nonlinear dependence too
+    y = np.tanh(y) + 0.1 * x**2  # nonlinear dependence too
     ours = ksg_mi(x, y, k=3)
-    ref = np.array([mutual_info_regression(x[b].reshape(-1, 1), y[b], n_neighbors=3,
-                                           random_state=0)[0] for b in range(len(x))])
+    ref = np.array(
+        [
+            mutual_info_regression(x[b].reshape(-1, 1), y[b], n_neighbors=3, random_state=0)[0]
+            for b in range(len(x))
+        ]
+    )
     np.testing.assert_allclose(ours, ref, atol=1e-9)
 
 
@@ -52,9 +63,13 @@ def test_adjacency_path_matches_sklearn_pairwise():
             if i == j:
                 assert a[i, j] == 0
                 continue
-            ref = max(mutual_info_regression(pos[i, :, u].reshape(-1, 1), pos[j, :, v],
-                                             n_neighbors=3, random_state=0)[0]
-                      for u in (0, 1) for v in (0, 1))
+            ref = max(
+                mutual_info_regression(
+                    pos[i, :, u].reshape(-1, 1), pos[j, :, v], n_neighbors=3, random_state=0
+                )[0]
+                for u in (0, 1)
+                for v in (0, 1)
+            )
             assert a[i, j] == pytest.approx(ref, abs=1e-12)
 
 
@@ -62,16 +77,16 @@ def test_mi_adjacency_is_symmetric_zero_diagonal_and_finite():
     rng = np.random.default_rng(4)
     pos = np.cumsum(rng.normal(size=(6, 50, 2)), axis=1)
     valid = np.ones((6, 50), dtype=bool)
-    valid[2, :35] = False                         # a track that starts late: 15 samples
-    valid[3, :45] = False                         # too few samples: weight 0
-    pos[4, :, :] = 7.0                            # a constant series: weight 0
+    valid[2, :35] = False  # a track that starts late: 15 samples
+    valid[3, :45] = False  # too few samples: weight 0
+    pos[4, :, :] = 7.0  # a constant series: weight 0
     a = mi_adjacency(pos, valid, np.array([40, 49]), MiConfig(window=30, min_samples=10))
     assert np.isfinite(a).all()
     np.testing.assert_array_equal(a, np.transpose(a, (0, 2, 1)))
     assert (np.diagonal(a, axis1=1, axis2=2) == 0).all()
     assert (a[:, 3, :] == 0).all() and (a[:, 4, :] == 0).all()
-    assert (a[0, 2, [0, 1, 5]] == 0).all()        # at step 40 vehicle 2 has only 6 samples
-    assert (a[1, 2, [0, 1, 5]] > 0).any()         # at step 49 it has 15
+    assert (a[0, 2, [0, 1, 5]] == 0).all()  # at step 40 vehicle 2 has only 6 samples
+    assert (a[1, 2, [0, 1, 5]] > 0).any()  # at step 49 it has 15
 
 
 def test_online_step_equals_the_batch_last_step():
@@ -113,7 +128,8 @@ def test_displacement_signal_ignores_a_common_trend():
 def test_histogram_mi_orders_dependence():
     weak, _ = _gaussian_pairs(0.0, 400, 20, 8)
     x, y = _gaussian_pairs(0.95, 400, 20, 9)
-    assert histogram_mi(x, y, bins=8).mean() > histogram_mi(weak, _gaussian_pairs(0.0, 400, 20, 10)[0], bins=8).mean() + 0.5
+    independent = _gaussian_pairs(0.0, 400, 20, 10)[0]
+    assert histogram_mi(x, y, bins=8).mean() > histogram_mi(weak, independent, bins=8).mean() + 0.5
 
 
 def test_distance_kernels_by_hand():
@@ -121,7 +137,7 @@ def test_distance_kernels_by_hand():
     valid = np.array([[True], [True], [True], [False]])
     a = l2_adjacency(pos, valid, np.array([0]))[0]
     assert a[0, 1] == pytest.approx(1 / 5) and a[1, 0] == pytest.approx(1 / 5)
-    assert a[1, 2] == 0                             # same position: 0, not inf
+    assert a[1, 2] == 0  # same position: 0, not inf
     assert (a[3] == 0).all() and (np.diag(a) == 0).all()
     b = l_adjacency(pos, valid, np.array([0]))[0]
     assert b[0, 1] == pytest.approx(1 / 3) and b[1, 2] == 0
@@ -137,10 +153,15 @@ def test_normalisation_of_eq3():
     assert (padded[2] == 0).all() and (padded[:, 2] == 0).all()
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    (dict(estimator="kde"), "mi.estimator"), (dict(signal="speed"), "mi.signal"),
-    (dict(k=0), "mi.k"), (dict(k=5, min_samples=5), "mi.min_samples"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(estimator="kde"), "mi.estimator"),
+        (dict(signal="speed"), "mi.signal"),
+        (dict(k=0), "mi.k"),
+        (dict(k=5, min_samples=5), "mi.min_samples"),
+    ],
+)
 def test_bad_mi_config(kwargs, field):
     with pytest.raises(ConfigError) as err:
         MiConfig(**kwargs)
@@ -154,20 +175,24 @@ def test_unknown_kernel():
 
 # -- ties, precision and the compiled kernel (against scikit-learn and the numpy oracle) -----
 
+
 def _sklearn_max4(pi, pj):
     """a_ij the slow way: max over the 4 (s, d) x (s, d) sklearn estimates, i as x."""
-    return max(mutual_info_regression(pi[:, u].reshape(-1, 1), pj[:, v], n_neighbors=3,
-                                      random_state=0)[0] for u in (0, 1) for v in (0, 1))
+    return max(
+        mutual_info_regression(pi[:, u].reshape(-1, 1), pj[:, v], n_neighbors=3, random_state=0)[0]
+        for u in (0, 1)
+        for v in (0, 1)
+    )
 
 
 def _stop_and_go(n_veh, frames, seed, hold=8, round_to=None, offset=0.0):
     """Cars that creep and then stand still for ``hold`` frames at the end of the window."""
     rng = np.random.default_rng(seed)
     v = np.abs(rng.normal(1.0, 0.5, size=(n_veh, frames)))
-    v[:, frames - hold:] = 0.0                              # everybody stops: exact ties
+    v[:, frames - hold :] = 0.0  # everybody stops: exact ties
     s = offset + np.cumsum(0.1 * v, axis=1) + 8.0 * np.arange(n_veh)[:, None]
     d = -1.75 + np.cumsum(rng.normal(0, 0.02, size=(n_veh, frames)), axis=1)
-    d[:, frames - hold:] = d[:, frames - hold - 1:frames - hold]
+    d[:, frames - hold :] = d[:, frames - hold - 1 : frames - hold]
     pos = np.stack([s, d], axis=-1)
     return np.round(pos / round_to) * round_to if round_to else pos
 
@@ -210,10 +235,10 @@ def test_compiled_kernel_equals_the_numpy_oracle_on_awkward_histories():
     n_veh, frames = 9, 60
     pos = _stop_and_go(n_veh, frames, seed=5, hold=12, round_to=0.01, offset=800.0)
     valid = np.ones((n_veh, frames), dtype=bool)
-    valid[0, :35] = False                                   # joins late: short common windows
-    valid[1, 20:24] = False                                 # a gap
-    valid[2, :50] = False                                   # too few samples -> 0
-    pos[3] = pos[3, :1]                                     # constant -> 0
+    valid[0, :35] = False  # joins late: short common windows
+    valid[1, 20:24] = False  # a gap
+    valid[2, :50] = False  # too few samples -> 0
+    pos[3] = pos[3, :1]  # constant -> 0
     keys = rng.permutation(100)[:n_veh]
     steps = np.arange(29, frames)
     for signal in ("position", "displacement"):

@@ -24,10 +24,10 @@ def test_every_sample_has_every_kernel(adjacency_run):
     folder, tmp, summary = adjacency_run
     samples = pd.read_parquet(folder / "extracted" / "samples.parquet")
     adj = load(tmp / "adj.pt")
-    assert set(adj.values) == {"mi"}             # L2 and L are recomputed where they are used
+    assert set(adj.values) == {"mi"}  # L2 and L are recomputed where they are used
     assert sorted(adj.sample_id) == sorted(samples["sample_id"])
     meta = json.loads((folder / "extracted" / "meta.json").read_text())
-    for k, per in adj.values.items():
+    for per in adj.values.values():
         for a, n in zip(per, adj.n_agents):
             assert a.shape == (meta["obs_frames"], n, n)
             assert np.isfinite(a).all() and (np.diagonal(a, axis1=1, axis2=2) == 0).all()
@@ -47,17 +47,19 @@ def test_event_sharing_gives_the_same_values_as_one_sample_alone(adjacency_run):
     samples = pd.read_parquet(ex / "samples.parquet")
     agents = pd.read_parquet(ex / "sample_agents.parquet")
     adj = load(tmp / "adj.pt")
-    k = int(np.argmax(adj.n_agents))                       # the largest sample
+    k = int(np.argmax(adj.n_agents))  # the largest sample
     sid = adj.sample_id[k]
     t_obs, cfg = adj.obs_frames, MiConfig()
     one = samples[samples["sample_id"] == sid]
-    win = sample_windows(tracks, one, agents[agents["sample_id"] == sid],
-                         before=t_obs - 1 + cfg.window - 1, after=0)
+    win = sample_windows(
+        tracks, one, agents[agents["sample_id"] == sid], before=t_obs - 1 + cfg.window - 1, after=0
+    )
     pos, valid = win.sample(0)
     steps = np.arange(cfg.window - 1, cfg.window - 1 + t_obs)
     tids = agents.loc[agents["sample_id"] == sid].sort_values("agent")["track_id"].to_numpy()
-    np.testing.assert_allclose(adj.values["mi"][k], mi_adjacency(pos, valid, steps, cfg, keys=tids),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        adj.values["mi"][k], mi_adjacency(pos, valid, steps, cfg, keys=tids), atol=1e-6
+    )
 
 
 @pytest.mark.parametrize("kernel", ["l2", "l"])
@@ -76,8 +78,13 @@ def test_closed_form_kernels_recomputed_at_load_equal_the_direct_computation(adj
     t_obs = load(tmp / "adj.pt").obs_frames
     k = int(np.argmax(sets.n_agents))
     sid = sets.sample_id[k]
-    win = sample_windows(tracks, samples[samples["sample_id"] == sid],
-                         agents[agents["sample_id"] == sid], before=t_obs - 1, after=0)
+    win = sample_windows(
+        tracks,
+        samples[samples["sample_id"] == sid],
+        agents[agents["sample_id"] == sid],
+        before=t_obs - 1,
+        after=0,
+    )
     pos, valid = win.sample(0)
     raw = adjacency(kernel, pos, valid, np.arange(t_obs))
     assert raw.max() > 0

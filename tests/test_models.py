@@ -23,7 +23,7 @@ def synthetic_set(n_samples: int, seed: int, noise: float = 0.0) -> SampleSet:
     obs, fut, adj, origin = [], [], [], []
     for _ in range(n_samples):
         n = int(rng.integers(2, 7))
-        speed = rng.uniform(0.2, 0.6, size=(n, 1))                 # metres per step
+        speed = rng.uniform(0.2, 0.6, size=(n, 1))  # metres per step
         t = np.arange(-(T_OBS - 1), F + 1)[None, :]
         s = speed * t + rng.uniform(-30, 30, size=(n, 1))
         d = np.repeat(-1.75 - 3.5 * rng.integers(0, 3, size=(n, 1)), t.shape[1], axis=1)
@@ -38,16 +38,20 @@ def synthetic_set(n_samples: int, seed: int, noise: float = 0.0) -> SampleSet:
 
 
 def _datamodule(seed=0):
-    sets = {"train": synthetic_set(48, seed), "val": synthetic_set(16, seed + 1),
-            "test": synthetic_set(16, seed + 2)}
+    sets = {
+        "train": synthetic_set(48, seed),
+        "val": synthetic_set(16, seed + 1),
+        "test": synthetic_set(16, seed + 2),
+    }
     return make_datamodule(sets, batch_size=8, seed=seed)
 
 
 @pytest.mark.parametrize("kernel", ["l2", "l", "mi"])
 def test_fast_dev_run_for_each_model(kernel):
     model = TrajectoryPredictor(kernel=kernel, obs_frames=T_OBS, horizon=F)
-    trainer = pl.Trainer(fast_dev_run=True, logger=False, enable_progress_bar=False,
-                         enable_model_summary=False)
+    trainer = pl.Trainer(
+        fast_dev_run=True, logger=False, enable_progress_bar=False, enable_model_summary=False
+    )
     trainer.fit(model, datamodule=_datamodule())
     assert np.isfinite(float(trainer.callback_metrics["train_loss"]))
 
@@ -58,8 +62,13 @@ def test_loss_falls_on_a_tiny_synthetic_set():
     dm = _datamodule()
     with torch.no_grad():
         before = float(torch.stack([model._loss(b) for b in dm.batches["val"]]).mean())
-    trainer = pl.Trainer(max_epochs=15, logger=False, enable_progress_bar=False,
-                         enable_checkpointing=False, enable_model_summary=False)
+    trainer = pl.Trainer(
+        max_epochs=15,
+        logger=False,
+        enable_progress_bar=False,
+        enable_checkpointing=False,
+        enable_model_summary=False,
+    )
     trainer.fit(model, datamodule=dm)
     with torch.no_grad():
         after = float(torch.stack([model._loss(b) for b in dm.batches["val"]]).mean())
@@ -74,8 +83,11 @@ def test_permuting_vehicles_permutes_predictions():
         data = synthetic_set(1, seed=int(data.n_agents[0]) + 6)
     b = pad_batch(data.obs, data.fut, data.adj)
     perm = torch.randperm(int(data.n_agents[0]))
-    bp = pad_batch([data.obs[0][perm.numpy()]], [data.fut[0][perm.numpy()]],
-                   [data.adj[0][:, perm.numpy()][:, :, perm.numpy()]])
+    bp = pad_batch(
+        [data.obs[0][perm.numpy()]],
+        [data.fut[0][perm.numpy()]],
+        [data.adj[0][:, perm.numpy()][:, :, perm.numpy()]],
+    )
     with torch.no_grad():
         y = model(b["x"], b["a"], b["mask"])
         yp = model(bp["x"], bp["a"], bp["mask"])
@@ -101,10 +113,11 @@ def test_constant_velocity_is_exact_on_constant_velocity_data():
     pred = constant_velocity(b["x"], F) * b["mask"][:, None, None, :]
     torch.testing.assert_close(pred, b["y"], atol=1e-4, rtol=0)
     # constant acceleration is exact too (zero acceleration), and on accelerating data
-    torch.testing.assert_close(constant_acceleration(b["x"], F) * b["mask"][:, None, None, :],
-                               b["y"], atol=1e-4, rtol=0)
+    torch.testing.assert_close(
+        constant_acceleration(b["x"], F) * b["mask"][:, None, None, :], b["y"], atol=1e-4, rtol=0
+    )
     k = torch.arange(-(T_OBS - 1), F + 1, dtype=torch.float32)
-    p = 0.3 * k + 0.05 * k ** 2
+    p = 0.3 * k + 0.05 * k**2
     x = (p[:T_OBS] - p[T_OBS - 1]).view(1, 1, T_OBS, 1).repeat(1, 2, 1, 1)
     y = (p[T_OBS:] - p[T_OBS - 1]).view(1, 1, F, 1).repeat(1, 2, 1, 1)
     torch.testing.assert_close(constant_acceleration(x, F), y, atol=1e-4, rtol=0)
@@ -115,9 +128,9 @@ def test_metrics_by_hand():
     # one sample, two vehicles (the third is padding), horizon 2
     truth = torch.zeros(1, 2, 2, 3)
     pred = torch.zeros(1, 2, 2, 3)
-    pred[0, 0, :, 0] = torch.tensor([3.0, 3.0])      # vehicle 0: 3 m off in x at both steps
-    pred[0, 1, 1, 1] = 4.0                           # vehicle 1: 4 m off in y at the last step
-    pred[0, :, :, 2] = 100.0                         # padding: must not count
+    pred[0, 0, :, 0] = torch.tensor([3.0, 3.0])  # vehicle 0: 3 m off in x at both steps
+    pred[0, 1, 1, 1] = 4.0  # vehicle 1: 4 m off in y at the last step
+    pred[0, :, :, 2] = 100.0  # padding: must not count
     mask = torch.tensor([[True, True, False]])
     m = finalize(error_sums(pred, truth, mask))
     assert m["ade"] == pytest.approx((3 + 3 + 0 + 4) / 4)

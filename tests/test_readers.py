@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from synthetic import curved_two_lane_map, lane_change_track, straight_two_lane_map, track_rows
 
 from lcew.data.interaction import read_trackfile, read_tracks
 from lcew.data.lanelet2 import read_lanelet2
 from lcew.errors import DataError
-
-from synthetic import curved_two_lane_map, lane_change_track, straight_two_lane_map, track_rows
 
 
 @pytest.fixture
@@ -26,8 +25,7 @@ def test_recorded_csv_and_parquet_read_alike(tmp_path, good_tracks):
     a = read_trackfile(tmp_path / "vehicle_tracks_000.csv")
     b = read_trackfile(tmp_path / "vehicle_tracks_001.parquet")
     assert set(a["scene"]) == {"vehicle_tracks_000"}
-    pd.testing.assert_frame_equal(a.drop(columns="scene"), b.drop(columns="scene"),
-                                  check_dtype=False)
+    pd.testing.assert_frame_equal(a.drop(columns="scene"), b.drop(columns="scene"), check_dtype=False)
     both = read_tracks([tmp_path / "vehicle_tracks_000.csv", tmp_path / "vehicle_tracks_001.parquet"])
     # the same track id in two recordings is two vehicles
     assert both.groupby(["scene", "track_id"]).ngroups == 4
@@ -45,7 +43,8 @@ def test_competition_file_with_two_cases_gives_two_scenes(tmp_path, good_tracks)
 
 def test_other_agent_types_are_dropped_before_validation(tmp_path, good_tracks):
     ped = track_rows(9, [1, 2], [0, 1], [5, 5], [1, 1], [0, 0]).assign(
-        agent_type="pedestrian/bicycle", length=np.nan, width=np.nan, psi_rad=np.nan)
+        agent_type="pedestrian/bicycle", length=np.nan, width=np.nan, psi_rad=np.nan
+    )
     pd.concat([good_tracks, ped]).to_csv(tmp_path / "t.csv", index=False)
     df = read_trackfile(tmp_path / "t.csv")
     assert 9 not in set(df["track_id"])
@@ -94,8 +93,10 @@ def test_bad_trackfile_names_file_row_and_field(tmp_path, kind):
 
 def test_map_without_lanelets_is_rejected(tmp_path):
     path = tmp_path / "empty.osm"
-    path.write_text("<?xml version='1.0'?><osm version='0.6'><node id='1' lat='0' lon='0'>"
-                    "<tag k='local_x' v='0'/><tag k='local_y' v='0'/></node></osm>")
+    path.write_text(
+        "<?xml version='1.0'?><osm version='0.6'><node id='1' lat='0' lon='0'>"
+        "<tag k='local_x' v='0'/><tag k='local_y' v='0'/></node></osm>"
+    )
     with pytest.raises(DataError, match="no lanelets") as err:
         read_lanelet2(path)
     assert str(path) in str(err.value)
@@ -112,6 +113,6 @@ def test_osm_and_osm_xy_maps_read_the_same(tmp_path):
 def test_written_map_round_trips(tmp_path):
     m = read_lanelet2(straight_two_lane_map(tmp_path / "s.osm"))
     assert len(m.lanelets) == 2
-    (l0, l1) = sorted(m.lanelets.values(), key=lambda l: l.id)
+    (l0, l1) = sorted(m.lanelets.values(), key=lambda lanelet: lanelet.id)
     assert l0.right.id == l1.left.id  # shared boundary way
     np.testing.assert_allclose(l0.left.points[:, 1], 0.0)

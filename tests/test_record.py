@@ -17,8 +17,15 @@ from shapely.ops import unary_union
 
 from lcew.data.lanelet2 import read_lanelet2
 from lcew.simulation.config import ScenarioConfig, SimConfig
-from lcew.simulation.recorder import (MAP_FILE, TRACK_COLUMNS, TRACKS_FILE, RecordConfig,
-                                      count_lane_changes, run_recording, summarize)
+from lcew.simulation.recorder import (
+    MAP_FILE,
+    TRACK_COLUMNS,
+    TRACKS_FILE,
+    RecordConfig,
+    count_lane_changes,
+    run_recording,
+    summarize,
+)
 
 SHORT = dict(warmup_min=1.0)
 REC = RecordConfig(duration_min=2.0)
@@ -51,7 +58,7 @@ def test_trackfile_is_in_the_interaction_schema(rec_a):
     df = pd.read_parquet(out / TRACKS_FILE)
     assert list(df.columns) == TRACK_COLUMNS
     assert df["track_id"].dtype.kind == "i" and df["frame_id"].dtype.kind == "i"
-    assert (df["timestamp_ms"] == df["frame_id"] * 100).all()         # 10 Hz
+    assert (df["timestamp_ms"] == df["frame_id"] * 100).all()  # 10 Hz
     assert set(df["agent_type"]) == {"car"}
     assert not df.duplicated(["track_id", "frame_id"]).any()
     assert np.isfinite(df[["x", "y", "vx", "vy", "psi_rad", "length", "width"]].to_numpy()).all()
@@ -74,7 +81,7 @@ def test_same_seed_same_recording_other_seed_differs(rec_a, rec_a_again, rec_b):
     a2 = pd.read_parquet(rec_a_again[0] / TRACKS_FILE)
     b = pd.read_parquet(rec_b[0] / TRACKS_FILE)
     pd.testing.assert_frame_equal(a, a2)
-    for name in (TRACKS_FILE, MAP_FILE):              # byte-identical outputs
+    for name in (TRACKS_FILE, MAP_FILE):  # byte-identical outputs
         assert (rec_a[0] / name).read_bytes() == (rec_a_again[0] / name).read_bytes()
     assert len(a) != len(b) or not np.allclose(a["x"], b["x"])
 
@@ -95,15 +102,18 @@ def test_map_parses_and_covers_the_recorded_positions(rec_a):
     out, _, _ = rec_a
     lanelet_map = read_lanelet2(out / MAP_FILE)
     cfg = ScenarioConfig()
-    assert len(lanelet_map.lanelets) == (cfg.mainline_lanes + cfg.ramp_lanes + cfg.merge_lanes
-                                         + cfg.downstream_lanes)
+    assert len(lanelet_map.lanelets) == (
+        cfg.mainline_lanes + cfg.ramp_lanes + cfg.merge_lanes + cfg.downstream_lanes
+    )
     # neighbouring lanes share one boundary way, as in lanelet2
-    lefts = {l.left.id for l in lanelet_map.lanelets.values()}
-    rights = {l.right.id for l in lanelet_map.lanelets.values()}
+    lefts = {ll.left.id for ll in lanelet_map.lanelets.values()}
+    rights = {ll.right.id for ll in lanelet_map.lanelets.values()}
     assert len(lefts & rights) == sum(
-        n - 1 for n in (cfg.mainline_lanes, cfg.ramp_lanes, cfg.merge_lanes, cfg.downstream_lanes))
-    road = unary_union([Polygon(np.vstack([l.left.points, l.right.points[::-1]]))
-                        for l in lanelet_map.lanelets.values()]).buffer(0.5)
+        n - 1 for n in (cfg.mainline_lanes, cfg.ramp_lanes, cfg.merge_lanes, cfg.downstream_lanes)
+    )
+    road = unary_union(
+        [Polygon(np.vstack([ll.left.points, ll.right.points[::-1]])) for ll in lanelet_map.lanelets.values()]
+    ).buffer(0.5)
     df = pd.read_parquet(out / TRACKS_FILE).sample(2000, random_state=0)
     inside = np.mean([road.contains(Point(x, y)) for x, y in zip(df["x"], df["y"])])
     assert inside > 0.99
@@ -111,9 +121,10 @@ def test_map_parses_and_covers_the_recorded_positions(rec_a):
 
 def test_lane_change_needs_the_new_lane_held():
     frames = np.arange(1, 41)
-    lane = np.array([1] * 10 + [0] * 3 + [1] * 10 + [0] * 17)   # a 3-frame flicker, then a change
-    tracks = pd.DataFrame({"track_id": 1, "frame_id": frames, "lane": lane, "origin": "mainline",
-                           "x": frames * 1.0})
+    lane = np.array([1] * 10 + [0] * 3 + [1] * 10 + [0] * 17)  # a 3-frame flicker, then a change
+    tracks = pd.DataFrame(
+        {"track_id": 1, "frame_id": frames, "lane": lane, "origin": "mainline", "x": frames * 1.0}
+    )
     lcs = count_lane_changes(tracks, persist_frames=10, region=(0, 1000))
     assert lcs[["frame_id", "from_lane", "to_lane"]].values.tolist() == [[24, 1, 0]]
 
@@ -122,21 +133,32 @@ def test_bad_config_fails_before_sumo_starts(tmp_path):
     out = tmp_path / "raw"
     t0 = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-m", "lcew.record", "scenario.demand.ramp_veh_h=-5",
-         f"out_dir={out}", f"tracking.store_dir={tmp_path / 'mlruns'}",
-         f"hydra.run.dir={tmp_path / 'hydra'}"],
-        capture_output=True, text=True)
+        [
+            sys.executable,
+            "-m",
+            "lcew.record",
+            "scenario.demand.ramp_veh_h=-5",
+            f"out_dir={out}",
+            f"tracking.store_dir={tmp_path / 'mlruns'}",
+            f"hydra.run.dir={tmp_path / 'hydra'}",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode != 0
     assert "config field 'scenario.demand.ramp_veh_h': must be >= 0" in proc.stderr
     assert not out.exists() and not (tmp_path / "mlruns").exists()
     assert time.perf_counter() - t0 < 60
 
 
-@pytest.mark.parametrize("override, field", [
-    ("scenario.drivers.car_following=Gipps", "scenario.drivers.car_following"),
-    ("sim.penetration=1.2", "sim.penetration"),
-    ("record.duration_min=0", "record.duration_min"),
-])
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("scenario.drivers.car_following=Gipps", "scenario.drivers.car_following"),
+        ("sim.penetration=1.2", "sim.penetration"),
+        ("record.duration_min=0", "record.duration_min"),
+    ],
+)
 def test_bad_config_from_the_command_line_names_the_field(compose, override, field):
     from lcew.errors import ConfigError
     from lcew.record import typed_configs
@@ -149,16 +171,31 @@ def test_bad_config_from_the_command_line_names_the_field(compose, override, fie
 def test_record_stage_writes_outputs_and_one_mlflow_run(compose, mlflow_store, tmp_path):
     from lcew.record import run
 
-    cfg = compose("record", [
-        "record.duration_min=1", "sim.warmup_min=0.5", "progress=false",
-        f"out_dir={tmp_path / 'raw'}", f"summary_file={tmp_path / 'summary.json'}",
-        f"per_minute_file={tmp_path / 'per_minute.csv'}", f"tracking.store_dir={mlflow_store}",
-        "tracking.experiment_prefix=test-record"])
+    cfg = compose(
+        "record",
+        [
+            "record.duration_min=1",
+            "sim.warmup_min=0.5",
+            "progress=false",
+            f"out_dir={tmp_path / 'raw'}",
+            f"summary_file={tmp_path / 'summary.json'}",
+            f"per_minute_file={tmp_path / 'per_minute.csv'}",
+            f"tracking.store_dir={mlflow_store}",
+            "tracking.experiment_prefix=test-record",
+        ],
+    )
     summary = run(cfg)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk == summary
-    assert {"vehicles", "lane_changes_mainline", "ramp_merges", "mean_speed_merge_area_mps",
-            "collisions", "teleports", "emergency_brakes"} <= set(on_disk)
+    assert {
+        "vehicles",
+        "lane_changes_mainline",
+        "ramp_merges",
+        "mean_speed_merge_area_mps",
+        "collisions",
+        "teleports",
+        "emergency_brakes",
+    } <= set(on_disk)
     assert sorted(p.name for p in (tmp_path / "raw").iterdir()) == [MAP_FILE, TRACKS_FILE]
     assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]
     runs = mlflow.search_runs(experiment_names=["test-record/record"], output_format="list")
@@ -175,11 +212,18 @@ def test_record_stage_writes_outputs_and_one_mlflow_run(compose, mlflow_store, t
 def test_crashed_stage_is_failed_in_mlflow_and_leaves_no_output(compose, mlflow_store, tmp_path):
     from lcew.record import run
 
-    cfg = compose("record", [
-        # 0.2 s steps are valid for SUMO but not 10 Hz frames: the recorder refuses them
-        "sim.step_length=0.2", "progress=false", f"out_dir={tmp_path / 'raw'}",
-        f"summary_file={tmp_path / 's.json'}", f"tracking.store_dir={mlflow_store}",
-        "tracking.experiment_prefix=test-crash"])
+    cfg = compose(
+        "record",
+        [
+            # 0.2 s steps are valid for SUMO but not 10 Hz frames: the recorder refuses them
+            "sim.step_length=0.2",
+            "progress=false",
+            f"out_dir={tmp_path / 'raw'}",
+            f"summary_file={tmp_path / 's.json'}",
+            f"tracking.store_dir={mlflow_store}",
+            "tracking.experiment_prefix=test-crash",
+        ],
+    )
     with pytest.raises(Exception, match="10 Hz"):
         run(cfg)
     runs = mlflow.search_runs(experiment_names=["test-crash/record"], output_format="list")

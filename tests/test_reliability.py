@@ -13,7 +13,6 @@ from pathlib import Path
 
 import mlflow
 import pytest
-
 from conftest import extract_overrides
 from synthetic import straight_two_lane_map
 from test_train_stages import _train_overrides
@@ -22,8 +21,14 @@ ENV = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
 
 
 def _run(module: str, *overrides: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", f"lcew.{module}", *overrides], capture_output=True,
-                          text=True, env=ENV, cwd=cwd, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", f"lcew.{module}", *overrides],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        cwd=cwd,
+        timeout=300,
+    )
 
 
 def _assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str) -> str:
@@ -41,8 +46,7 @@ def _runs(store: Path, prefix: str) -> list:
     from lcew.tracking import tracking_uri
 
     client = mlflow.MlflowClient(tracking_uri(store))
-    experiments = [e.experiment_id for e in client.search_experiments()
-                   if e.name.startswith(prefix)]
+    experiments = [e.experiment_id for e in client.search_experiments() if e.name.startswith(prefix)]
     return client.search_runs(experiments) if experiments else []
 
 
@@ -50,8 +54,10 @@ def _runs(store: Path, prefix: str) -> list:
 def trained_cell(adjacency, mlflow_store, tmp_path_factory):
     """One finished cell (1 epoch) that bad reruns must not touch."""
     cell = tmp_path_factory.mktemp("reliability") / "models" / "stgcnn_mi" / "h15" / "seed0"
-    done = _run("train", *_train_overrides(adjacency, mlflow_store, cell, "rel-good",
-                                           ["horizon=15", "trainer.max_epochs=1"]))
+    done = _run(
+        "train",
+        *_train_overrides(adjacency, mlflow_store, cell, "rel-good", ["horizon=15", "trainer.max_epochs=1"]),
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     return cell, done
 
@@ -70,25 +76,28 @@ BAD_TRAIN = [
 ]
 
 
-def test_bad_train_values_are_one_line_errors_before_any_output_or_run(
-        trained_cell, adjacency, mlflow_store):
+def test_bad_train_values_are_one_line_errors_before_any_output_or_run(trained_cell, adjacency, mlflow_store):
     cell, _ = trained_cell
     before = {p.name: p.read_bytes() for p in (cell / "best.ckpt", cell / "train_summary.json")}
     stamp = (cell / "best.ckpt").stat().st_mtime_ns
 
     def bad(case):
         override, _ = case
-        return _run("train", *_train_overrides(adjacency, mlflow_store, cell, "rel-bad",
-                                               ["horizon=15", "trainer.max_epochs=1", override]))
+        return _run(
+            "train",
+            *_train_overrides(
+                adjacency, mlflow_store, cell, "rel-bad", ["horizon=15", "trainer.max_epochs=1", override]
+            ),
+        )
 
     with ThreadPoolExecutor(2) as pool:
         results = list(pool.map(bad, BAD_TRAIN))
-    for (override, message), done in zip(BAD_TRAIN, results):
+    for (_, message), done in zip(BAD_TRAIN, results):
         _assert_one_line_error(done, message)
     assert {p: (cell / p).read_bytes() for p in before} == before
     assert (cell / "best.ckpt").stat().st_mtime_ns == stamp
     assert not (cell.parent / f".{cell.name}.training").exists()
-    assert _runs(mlflow_store, "rel-bad") == []          # validation errors create no run
+    assert _runs(mlflow_store, "rel-bad") == []  # validation errors create no run
 
 
 def test_missing_upstream_says_which_stage_to_run(tmp_path, mlflow_store):
@@ -97,8 +106,11 @@ def test_missing_upstream_says_which_stage_to_run(tmp_path, mlflow_store):
         ("train", [f"extracted_dir={tmp_path / 'nope'}", store], "run `dvc repro extract` first"),
         ("mi", [f"extracted_dir={tmp_path / 'nope'}", store], "run `dvc repro extract` first"),
         ("extract", ["data.path=" + str(tmp_path / "raw"), store], "run `dvc repro record` first"),
-        ("simulate", ["warning=lcew", f"checkpoint={tmp_path / 'none.ckpt'}", store],
-         "run `dvc repro train` first"),
+        (
+            "simulate",
+            ["warning=lcew", f"checkpoint={tmp_path / 'none.ckpt'}", store],
+            "run `dvc repro train` first",
+        ),
         ("extract", ["data=interaction", store], "config field 'data.path': is required"),
     ]
     with ThreadPoolExecutor(2) as pool:
@@ -109,9 +121,11 @@ def test_missing_upstream_says_which_stage_to_run(tmp_path, mlflow_store):
 
 def test_closed_loop_values_are_named_as_typed(mlflow_store):
     store = f"tracking.store_dir={mlflow_store}"
-    cases = [(["penetration=abc"], "config field 'penetration': must be a number, got 'abc'"),
-             (["penetration=1.5"], "config field 'penetration': must be <= 1"),
-             (["seed=-2"], "config field 'seed': must be >= 0")]
+    cases = [
+        (["penetration=abc"], "config field 'penetration': must be a number, got 'abc'"),
+        (["penetration=1.5"], "config field 'penetration': must be <= 1"),
+        (["seed=-2"], "config field 'seed': must be >= 0"),
+    ]
     with ThreadPoolExecutor(2) as pool:
         results = list(pool.map(lambda c: _run("simulate", "warning=none", store, *c[0]), cases))
     for (_, message), done in zip(cases, results):
@@ -121,26 +135,41 @@ def test_closed_loop_values_are_named_as_typed(mlflow_store):
 HEADER = "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n"
 
 
-def _rows(n=30, *, track="1", frame=lambda i: str(i + 1), ts=lambda i: str(100 * (i + 1)),
-          agent="car", sep=","):
-    return "".join(sep.join([track, frame(i), ts(i), agent, f"{1.0 * i:.1f}", "1.75", "10.0",
-                             "0.0", "0.0", "4.6", "1.8"]) + "\n" for i in range(n))
+def _rows(
+    n=30, *, track="1", frame=lambda i: str(i + 1), ts=lambda i: str(100 * (i + 1)), agent="car", sep=","
+):
+    return "".join(
+        sep.join(
+            [track, frame(i), ts(i), agent, f"{1.0 * i:.1f}", "1.75", "10.0", "0.0", "0.0", "4.6", "1.8"]
+        )
+        + "\n"
+        for i in range(n)
+    )
 
 
 BAD_FILES = {
-    "fractional_frame": (HEADER + _rows(frame=lambda i: "50.5" if i == 3 else str(i + 1)),
-                         "row 4, field 'frame_id': value 50.5 is not an integer"),
-    "fractional_track": (HEADER + _rows(track="3.7"),
-                         "row 1, field 'track_id': value 3.7 is not an integer"),
-    "seconds": (HEADER + _rows(ts=lambda i: f"{0.1 * (i + 1):.1f}"),
-                "field 'timestamp_ms': timestamps look like seconds (consecutive frames 0.1 apart)"),
+    "fractional_frame": (
+        HEADER + _rows(frame=lambda i: "50.5" if i == 3 else str(i + 1)),
+        "row 4, field 'frame_id': value 50.5 is not an integer",
+    ),
+    "fractional_track": (HEADER + _rows(track="3.7"), "row 1, field 'track_id': value 3.7 is not an integer"),
+    "seconds": (
+        HEADER + _rows(ts=lambda i: f"{0.1 * (i + 1):.1f}"),
+        "field 'timestamp_ms': timestamps look like seconds (consecutive frames 0.1 apart)",
+    ),
     "header_only": (HEADER, "the file has a header but no data rows"),
-    "capitalised_type": (HEADER + _rows(agent="Car"),
-                         "no rows of agent types ['car']; the file has 'Car' (30 rows)"),
-    "semicolons": (HEADER.replace(",", ";") + _rows(sep=";"),
-                   "the columns are separated by semicolons, not commas"),
-    "nan_width": (HEADER + _rows().replace(",1.8\n", ",nan\n", 1),
-                  "row 1, field 'width': value nan is not a finite number"),
+    "capitalised_type": (
+        HEADER + _rows(agent="Car"),
+        "no rows of agent types ['car']; the file has 'Car' (30 rows)",
+    ),
+    "semicolons": (
+        HEADER.replace(",", ";") + _rows(sep=";"),
+        "the columns are separated by semicolons, not commas",
+    ),
+    "nan_width": (
+        HEADER + _rows().replace(",1.8\n", ",nan\n", 1),
+        "row 1, field 'width': value nan is not a finite number",
+    ),
 }
 
 
@@ -154,8 +183,11 @@ def test_bad_trackfiles_name_file_row_and_field_and_create_no_run(tmp_path, mlfl
         folders[name] = folder
 
     def extract(name):
-        return _run("extract", "data=interaction", *extract_overrides(
-            tmp_path / f"out_{name}", mlflow_store, folders[name], "rel-extract"))
+        return _run(
+            "extract",
+            "data=interaction",
+            *extract_overrides(tmp_path / f"out_{name}", mlflow_store, folders[name], "rel-extract"),
+        )
 
     with ThreadPoolExecutor(2) as pool:
         results = dict(zip(BAD_FILES, pool.map(extract, BAD_FILES)))
@@ -184,7 +216,7 @@ def test_each_log_line_of_a_training_cell_prints_once(trained_cell):
     text = done.stdout + done.stderr
     assert text.count("Seed set to 0") == 1, text[-3000:]
     assert text.count("`Trainer.fit` stopped") == 1
-    assert "stgcnn_mi h=15 seed=0: best val loss" in text      # the cell's summary line
+    assert "stgcnn_mi h=15 seed=0: best val loss" in text  # the cell's summary line
 
 
 def test_outputs_follow_the_umask(tmp_path):
@@ -204,9 +236,16 @@ def test_outputs_follow_the_umask(tmp_path):
 
 def test_a_multirun_with_a_bad_cell_exits_2_and_its_sweep_run_is_failed(tmp_path):
     store = tmp_path / "mlruns"
-    done = _run("simulate", "--multirun", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
-                "warning=none", "seed=-1,-2", f"tracking.store_dir={store}",
-                f"hydra.sweep.dir={tmp_path / 'sweep'}")
+    done = _run(
+        "simulate",
+        "--multirun",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        "warning=none",
+        "seed=-1,-2",
+        f"tracking.store_dir={store}",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+    )
     _assert_one_line_error(done, "config field 'seed': must be >= 0")
     runs = _runs(store, "lcew/simulate")
     assert [(r.info.run_name, r.info.status) for r in runs] == [("sweep-simulate", "FAILED")]

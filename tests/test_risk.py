@@ -11,15 +11,24 @@ from lcew.errors import DataError
 from lcew.models.baselines import constant_velocity
 from lcew.risk.obb import drac, extend_forward, heading_from_path, obb_overlap, ttc
 from lcew.risk.warner import Warner, WarnerConfig
-from lcew.risk.warnings import (DT, RoiState, WarningConfig, lcew_warning, pair_conflicts,
-                                placebo_warning, ttc_warning)
+from lcew.risk.warnings import (
+    DT,
+    RoiState,
+    WarningConfig,
+    lcew_warning,
+    pair_conflicts,
+    placebo_warning,
+    ttc_warning,
+)
 
 
 def box(cx, cy, psi, length, width):
     u = np.array([np.cos(psi), np.sin(psi)])
     n = np.array([-u[1], u[0]])
     c = np.array([cx, cy])
-    corners = [c + sl * length / 2 * u + sw * width / 2 * n for sl, sw in ((1, 1), (1, -1), (-1, -1), (-1, 1))]
+    corners = [
+        c + sl * length / 2 * u + sw * width / 2 * n for sl, sw in ((1, 1), (1, -1), (-1, -1), (-1, 1))
+    ]
     return shapely.Polygon(corners)
 
 
@@ -27,17 +36,20 @@ def overlap(a, b):
     return bool(obb_overlap(np.array(a[:2]), a[2], a[3], a[4], np.array(b[:2]), b[2], b[3], b[4]))
 
 
-@pytest.mark.parametrize("a, b, expected", [
-    ((0, 0, 0, 4, 2), (3, 0, 0, 4, 2), True),               # overlapping, aligned
-    ((0, 0, 0, 4, 2), (5, 0, 0, 4, 2), False),              # separated along x
-    ((0, 0, 0, 4, 2), (0, 2.5, 0, 4, 2), False),            # separated along y
-    ((0, 0, 0, 4, 2), (4, 0, 0, 4, 2), True),               # touching end to end
-    ((0, 0, 0, 4, 2), (3.2, 1.8, np.pi / 4, 4, 2), True),   # rotated, corner inside
-    ((0, 0, 0, 4, 2), (3.6, 2.6, np.pi / 4, 4, 2), False),  # rotated, only the AABBs overlap
-])
+@pytest.mark.parametrize(
+    "a, b, expected",
+    [
+        ((0, 0, 0, 4, 2), (3, 0, 0, 4, 2), True),  # overlapping, aligned
+        ((0, 0, 0, 4, 2), (5, 0, 0, 4, 2), False),  # separated along x
+        ((0, 0, 0, 4, 2), (0, 2.5, 0, 4, 2), False),  # separated along y
+        ((0, 0, 0, 4, 2), (4, 0, 0, 4, 2), True),  # touching end to end
+        ((0, 0, 0, 4, 2), (3.2, 1.8, np.pi / 4, 4, 2), True),  # rotated, corner inside
+        ((0, 0, 0, 4, 2), (3.6, 2.6, np.pi / 4, 4, 2), False),  # rotated, only the AABBs overlap
+    ],
+)
 def test_obb_cases(a, b, expected):
     assert overlap(a, b) is expected
-    assert box(*a).intersects(box(*b)) is expected            # the cases mean what they say
+    assert box(*a).intersects(box(*b)) is expected  # the cases mean what they say
 
 
 def test_obb_agrees_with_shapely_on_random_boxes():
@@ -48,16 +60,17 @@ def test_obb_agrees_with_shapely_on_random_boxes():
     la, lb = rng.uniform(1, 6, n), rng.uniform(1, 6, n)
     wa, wb = rng.uniform(0.5, 3, n), rng.uniform(0.5, 3, n)
     ours = obb_overlap(ca, pa, la, wa, cb, pb, lb, wb)
-    ref = np.array([box(*ca[k], pa[k], la[k], wa[k]).intersects(box(*cb[k], pb[k], lb[k], wb[k]))
-                    for k in range(n)])
-    assert 0.2 < ref.mean() < 0.8                               # both outcomes well represented
+    ref = np.array(
+        [box(*ca[k], pa[k], la[k], wa[k]).intersects(box(*cb[k], pb[k], lb[k], wb[k])) for k in range(n)]
+    )
+    assert 0.2 < ref.mean() < 0.8  # both outcomes well represented
     np.testing.assert_array_equal(ours, ref)
 
 
 def test_rear_box_extension_of_eq5():
     c, length = extend_forward(np.array([10.0, 0.0]), 0.0, 4.5, 5.0, 0.6)
     assert length == pytest.approx(4.5 + 3.0)
-    np.testing.assert_allclose(c, [11.5, 0.0])                  # grows forward only
+    np.testing.assert_allclose(c, [11.5, 0.0])  # grows forward only
     assert box(*c, 0.0, length, 1.8).bounds[0] == pytest.approx(10.0 - 2.25)
     c, _ = extend_forward(np.array([0.0, 0.0]), np.pi / 2, 4.0, 10.0, 0.6)
     np.testing.assert_allclose(c, [0.0, 3.0], atol=1e-12)
@@ -77,16 +90,18 @@ def test_pair_test_broad_phase_keeps_every_dense_verdict():
     psi = heading_from_path(paths, np.zeros(n))
     speed = np.linalg.norm(np.diff(paths, axis=1), axis=-1) / DT
     i, j = np.triu_indices(n, 1)
-    hit = obb_pair_hits(np.ascontiguousarray(paths[:, 1:]), psi, speed, length, width,
-                        np.full(len(i), 0.6), i, j)
+    hit = obb_pair_hits(
+        np.ascontiguousarray(paths[:, 1:]), psi, speed, length, width, np.full(len(i), 0.6), i, j
+    )
     dense = np.zeros_like(hit)
     for p, (a, b) in enumerate(zip(i, j)):
         for k in range(f):
             r, q = (a, b) if paths[a, k + 1, 0] <= paths[b, k + 1, 0] else (b, a)
             c, lo = extend_forward(paths[r, k + 1], psi[r, k], length[r], speed[r, k], 0.6)
-            dense[p, k] = overlap((*c, psi[r, k], lo, width[r]),
-                                  (*paths[q, k + 1], psi[q, k], length[q], width[q]))
-    assert dense.sum() > 10 and (~dense).sum() > 1000        # both verdicts occur
+            dense[p, k] = overlap(
+                (*c, psi[r, k], lo, width[r]), (*paths[q, k + 1], psi[q, k], length[q], width[q])
+            )
+    assert dense.sum() > 10 and (~dense).sum() > 1000  # both verdicts occur
     np.testing.assert_array_equal(hit, dense)
 
 
@@ -110,15 +125,24 @@ def test_ttc_and_drac_by_hand():
 
 def _roi(rows):
     df = pd.DataFrame(rows, columns=["track_id", "s", "d", "v_s", "v_d", "lane"])
-    return RoiState(df["track_id"].to_numpy(), df["s"].to_numpy(float), df["d"].to_numpy(float),
-                    df["v_s"].to_numpy(float), df["v_d"].to_numpy(float), np.zeros(len(df)),
-                    np.full(len(df), 4.5), np.full(len(df), 1.8), df["lane"].to_numpy())
+    return RoiState(
+        df["track_id"].to_numpy(),
+        df["s"].to_numpy(float),
+        df["d"].to_numpy(float),
+        df["v_s"].to_numpy(float),
+        df["v_d"].to_numpy(float),
+        np.zeros(len(df)),
+        np.full(len(df), 4.5),
+        np.full(len(df), 1.8),
+        df["lane"].to_numpy(),
+    )
 
 
 def _cv_future(roi, horizon):
     k = np.arange(1, horizon + 1)[None, :]
-    return np.stack([roi.s[:, None] + roi.v_s[:, None] * 0.1 * k,
-                     roi.d[:, None] + roi.v_d[:, None] * 0.1 * k], axis=-1)
+    return np.stack(
+        [roi.s[:, None] + roi.v_s[:, None] * 0.1 * k, roi.d[:, None] + roi.v_d[:, None] * 0.1 * k], axis=-1
+    )
 
 
 def _first_hit_by_shapely(roi, future, thw=0.6):
@@ -147,17 +171,18 @@ def test_staged_cut_in_gives_a_front_warning_at_the_expected_frame():
 
 
 def test_indirect_collision_behind_the_ego_is_a_rear_warning():
-    roi = _roi([(1, 0.0, -1.75, 5.0, 0.0, 0), (2, -20.0, -5.25, 12.0, 0.0, 1),
-                (3, -14.0, -5.25, 4.0, 0.0, 1)])
+    roi = _roi(
+        [(1, 0.0, -1.75, 5.0, 0.0, 0), (2, -20.0, -5.25, 12.0, 0.0, 1), (3, -14.0, -5.25, 4.0, 0.0, 1)]
+    )
     w = lcew_warning(roi, _cv_future(roi, 30))
     assert w.warn and w.location == "rear" and not w.direct and w.pair == (2, 3)
 
 
 def test_ttc_warner_front_and_rear():
-    front = _roi([(1, 0.0, -1.75, 10.0, 0.0, 0), (2, 15.0, -1.75, 5.0, 0.0, 0)])   # TTC 2.1 s
+    front = _roi([(1, 0.0, -1.75, 10.0, 0.0, 0), (2, 15.0, -1.75, 5.0, 0.0, 0)])  # TTC 2.1 s
     w = ttc_warning(front, 3.0)
     assert w.warn and w.location == "front" and w.pair == (1, 2)
-    rear = _roi([(1, 0.0, -1.75, 5.0, -0.5, 0), (2, -15.0, -5.25, 10.0, 0.0, 1)])   # target lane
+    rear = _roi([(1, 0.0, -1.75, 5.0, -0.5, 0), (2, -15.0, -5.25, 10.0, 0.0, 1)])  # target lane
     w = ttc_warning(rear, 3.0)
     assert w.warn and w.location == "rear"
     calm = _roi([(1, 0.0, -1.75, 5.0, 0.0, 0), (2, 40.0, -1.75, 5.0, 0.0, 0)])
@@ -175,7 +200,7 @@ def test_warner_sees_a_vehicle_that_appears_mid_stream():
     for t in range(8):
         rows = [(1, 10.0 + t, -1.75, 10.0, 0)]
         if t >= 4:
-            rows.append((7, 5.0 + t, -5.25, 10.0, 1))          # appears at the 5th frame
+            rows.append((7, 5.0 + t, -5.25, 10.0, 1))  # appears at the 5th frame
         warner.step(_frame(rows), egos=[1])
         assert (7 in warner.last_roi[1]) == (t >= 4)
 
@@ -192,9 +217,17 @@ def test_warner_runs_the_predictor_batched_and_warns():
     out = {}
     for t in range(12):
         # ego 1 closes in on slow car 2 in its lane; ego 3 cruises alone far behind
-        out = warner.step(_frame([(1, 1.0 * t, -1.75, 10.0, 0), (2, 18.0 + 0.2 * t, -1.75, 2.0, 0),
-                                  (3, -200.0 + 1.0 * t, -5.25, 10.0, 1)]), egos=[1, 3])
-    assert set(calls) == {2}                                     # one batch for both egos
+        out = warner.step(
+            _frame(
+                [
+                    (1, 1.0 * t, -1.75, 10.0, 0),
+                    (2, 18.0 + 0.2 * t, -1.75, 2.0, 0),
+                    (3, -200.0 + 1.0 * t, -5.25, 10.0, 1),
+                ]
+            ),
+            egos=[1, 3],
+        )
+    assert set(calls) == {2}  # one batch for both egos
     assert out[1].warn and out[1].location == "front" and out[1].pair == (1, 2)
     assert not out[3].warn
 
@@ -213,14 +246,20 @@ def test_warner_incremental_mi_equals_a_full_recomputation():
     from lcew.kernels.adjacency import MiConfig, mi_adjacency
 
     rng = np.random.default_rng(3)
-    cfg = WarnerConfig(obs_frames=6, horizon=5, kernel="mi", mi=MiConfig(window=12, min_samples=5),
-                       warning=WarningConfig(kind="lcew"))
+    cfg = WarnerConfig(
+        obs_frames=6,
+        horizon=5,
+        kernel="mi",
+        mi=MiConfig(window=12, min_samples=5),
+        warning=WarningConfig(kind="lcew"),
+    )
     warner = Warner(cfg, predictor=lambda x, a, m: constant_velocity(x, 5) * m[:, None, None, :])
     walks = np.cumsum(rng.normal(0, 0.3, size=(30, 5, 2)), axis=0)
     for t in range(30):
-        present = [v for v in range(5) if not (v == 4 and t < 20)]      # vehicle 4 joins late
-        rows = [(v + 1, 10.0 * v + t + walks[t, v, 0], -1.75 + 0.1 * walks[t, v, 1], 10.0, 0)
-                for v in present]
+        present = [v for v in range(5) if not (v == 4 and t < 20)]  # vehicle 4 joins late
+        rows = [
+            (v + 1, 10.0 * v + t + walks[t, v, 0], -1.75 + 0.1 * walks[t, v, 1], 10.0, 0) for v in present
+        ]
         warner.step(_frame(rows), egos=[1])
     ids = warner.last_roi[1]
     got = warner._mi_sequences([ids])[0]
@@ -235,12 +274,21 @@ def test_offline_warn_command_over_a_recording(extracted, tmp_path, compose):
     from lcew.warn import run
 
     folder, summary = extracted
-    out = run(compose("warn", [f"extracted_dir={folder / 'extracted'}", "warning.kind=ttc",
-                               f"out_file={tmp_path / 'w.parquet'}", "progress=false",
-                               "max_events=3"]))
+    out = run(
+        compose(
+            "warn",
+            [
+                f"extracted_dir={folder / 'extracted'}",
+                "warning.kind=ttc",
+                f"out_file={tmp_path / 'w.parquet'}",
+                "progress=false",
+                "max_events=3",
+            ],
+        )
+    )
     events = pd.read_parquet(folder / "extracted" / "events.parquet").head(3)
     expected = int((events["end_frame"] - events["start_frame"] + 1).sum())
-    assert len(out) == expected                                  # one row per ego and frame
+    assert len(out) == expected  # one row per ego and frame
     assert set(out["source"]) == {"ttc"}
     assert set(out.loc[out["warn"], "location"]) <= {"front", "rear"}
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "w.parquet"), out)
@@ -262,21 +310,24 @@ def test_compiled_pair_test_equals_the_numpy_oracle_and_shapely():
     fast = obb_pair_hits(centre, psi, speed, length, width, thw, i, j)
     np.testing.assert_array_equal(fast, pair_hits_numpy(centre, psi, speed, length, width, thw, i, j))
     assert 0.01 < fast.mean() < 0.5
-    for p in rng.choice(len(i), 300, replace=False):            # shapely on the extended boxes
+    for p in rng.choice(len(i), 300, replace=False):  # shapely on the extended boxes
         for k in range(f):
             a, b = (i[p], j[p]) if centre[i[p], k, 0] <= centre[j[p], k, 0] else (j[p], i[p])
             c_rear, l_rear = extend_forward(centre[a, k], psi[a, k], length[a], speed[a, k], thw[p])
             ref = box(*c_rear, psi[a, k], l_rear, width[a]).intersects(
-                box(*centre[b, k], psi[b, k], length[b], width[b]))
+                box(*centre[b, k], psi[b, k], length[b], width[b])
+            )
             assert fast[p, k] == ref
 
 
 # -- the conflict / onset definition (one for truth, predictions, the Warner, the closed loop) --
 
+
 def _cv_past(roi, frames):
     k = np.arange(-frames, 0)[None, :]
-    return np.stack([roi.s[:, None] + roi.v_s[:, None] * 0.1 * k,
-                     roi.d[:, None] + roi.v_d[:, None] * 0.1 * k], axis=-1)
+    return np.stack(
+        [roi.s[:, None] + roi.v_s[:, None] * 0.1 * k, roi.d[:, None] + roi.v_d[:, None] * 0.1 * k], axis=-1
+    )
 
 
 def _first_overlap_shapely(path_r, psi_r, len_r, path_f, psi_f, len_f, extra):
@@ -297,9 +348,20 @@ def test_a_conflict_already_present_at_t0_is_ongoing_not_a_warning():
     # one that conflicted only 0.3 s ago (in the look-back) is ongoing too
     roi = _roi([(1, 0.0, -1.75, 5.0, 0.0, 0), (2, 1.0, -3.6, 5.0, -1.0, 1)])
     past = _cv_past(roi, 5)
-    assert pair_conflicts(np.concatenate([past, np.stack([roi.s, roi.d], -1)[:, None]], 1), 5,
-                          roi.length, roi.width, roi.psi_rel, roi.v_s, roi.lane,
-                          WarningConfig()).hit[0, :5].any()
+    assert (
+        pair_conflicts(
+            np.concatenate([past, np.stack([roi.s, roi.d], -1)[:, None]], 1),
+            5,
+            roi.length,
+            roi.width,
+            roi.psi_rel,
+            roi.v_s,
+            roi.lane,
+            WarningConfig(),
+        )
+        .hit[0, :5]
+        .any()
+    )
     assert not lcew_warning(roi, _cv_future(roi, 20), past=past).warn
 
 
@@ -309,8 +371,9 @@ def test_staged_cut_in_ahead_of_a_target_lane_follower_is_a_rear_onset_at_the_ri
     future = _cv_future(roi, 20)
     w = lcew_warning(roi, future, past=_cv_past(roi, 5))
     psi_ego = np.full(20, np.arctan2(-1.2, 8.0))
-    expected = _first_overlap_shapely(future[1], np.zeros(20), 4.5, future[0], psi_ego, 4.5,
-                                      extra=10.0 * 0.6)     # the follower's current speed x THW
+    expected = _first_overlap_shapely(
+        future[1], np.zeros(20), 4.5, future[0], psi_ego, 4.5, extra=10.0 * 0.6
+    )  # the follower's current speed x THW
     assert expected is not None and 1 < expected <= 20
     assert w.warn and w.location == "rear" and w.first_frame == expected and w.pair == (1, 2)
 
@@ -327,8 +390,7 @@ def test_buffer_scope_all_is_the_literal_reading_for_comparison():
     # same-lane following 7.5 m behind at +2 m/s: physically 3.75 s away, with the 6 m buffer 0.75 s
     roi = _roi([(1, 0.0, -1.75, 10.0, 0.0, 0), (2, 12.0, -1.75, 8.0, 0.0, 0)])
     lateral = lcew_warning(roi, _cv_future(roi, 20), past=_cv_past(roi, 5))
-    literal = lcew_warning(roi, _cv_future(roi, 20), WarningConfig(buffer_scope="all"),
-                           past=_cv_past(roi, 5))
+    literal = lcew_warning(roi, _cv_future(roi, 20), WarningConfig(buffer_scope="all"), past=_cv_past(roi, 5))
     assert not lateral.warn
     assert literal.warn and literal.first_frame == int(np.ceil(1.5 / 2.0 / 0.1))
 
@@ -341,4 +403,4 @@ def test_placebo_warns_at_its_rate_independently_of_who_else_is_asked():
     assert abs(rate - 0.07) < 4 * np.sqrt(0.07 * 0.93 / 20_000)
     front = np.mean([w.location == "front" for w in draws if w.warn])
     assert abs(front - 0.3) < 0.05
-    assert placebo_warning(roi, cfg, 123) == draws[123]           # seeded by (seed, ego, frame)
+    assert placebo_warning(roi, cfg, 123) == draws[123]  # seeded by (seed, ego, frame)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from synthetic import W, arc_points, curved_two_lane_map, lane_change_track, straight_two_lane_map
 
 from lcew.data.interaction import read_trackfile
 from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
@@ -13,14 +14,15 @@ from lcew.data.road import RoadModel
 from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
 from lcew.data.samples import SampleConfig, build_samples, split_events
 
-from synthetic import W, arc_points, curved_two_lane_map, lane_change_track, straight_two_lane_map
-
 
 @pytest.mark.parametrize("xy", [False, True])
 def test_curved_road_frenet_and_lane_index(tmp_path, xy):
     radius = 200.0
-    road = RoadModel(read_lanelet2(curved_two_lane_map(tmp_path / ("c.osm_xy" if xy else "c.osm"),
-                                                       radius=radius, xy_attributes=xy)))
+    road = RoadModel(
+        read_lanelet2(
+            curved_two_lane_map(tmp_path / ("c.osm_xy" if xy else "c.osm"), radius=radius, xy_attributes=xy)
+        )
+    )
     theta = np.array([0.1, 0.5, 0.9])
     # points 1 m and 5 m right of the left border (lanes 0 and 1), i.e. at larger radius
     for offset, lane in ((1.0, 0), (5.0, 1)):
@@ -30,7 +32,7 @@ def test_curved_road_frenet_and_lane_index(tmp_path, xy):
         np.testing.assert_allclose(d, -offset, atol=0.02)
         np.testing.assert_allclose(heading, theta, atol=0.02)
         lanelets = road.locate(pts)
-        assert [road.lane_of[l] for l in lanelets] == [lane] * 3
+        assert [road.lane_of[ll] for ll in lanelets] == [lane] * 3
 
 
 def _road_tracks(tmp_path, rows):
@@ -57,16 +59,16 @@ def test_lane_change_start_crossing_end_within_one_frame(tmp_path, direction, fr
 
 def test_flicker_across_a_line_is_no_lane_change(tmp_path):
     rows, *_ = lane_change_track()
-    y = np.full(len(rows), -W + 0.3)           # hugging the line inside lane 0
-    y[60:65] = -W - 0.3                          # 0.5 s across it, then back
+    y = np.full(len(rows), -W + 0.3)  # hugging the line inside lane 0
+    y[60:65] = -W - 0.3  # 0.5 s across it, then back
     rows = rows.assign(y=y, vy=0.0)
     ev = extract_lane_changes(_road_tracks(tmp_path, rows), LaneChangeConfig())
     assert ev.empty
 
 
 def test_lane_change_without_a_calm_start_is_incomplete(tmp_path):
-    rows, start, crossing, end = lane_change_track(start=5)   # starts before the track is 1 s old
-    rows = rows[rows["frame_id"] >= 10]                          # lateral motion already under way
+    rows, start, crossing, end = lane_change_track(start=5)  # starts before the track is 1 s old
+    rows = rows[rows["frame_id"] >= 10]  # lateral motion already under way
     tracks = _road_tracks(tmp_path, rows)
     assert extract_lane_changes(tracks, LaneChangeConfig()).empty
     all_ = extract_lane_changes(tracks, LaneChangeConfig(complete_only=False))
@@ -81,18 +83,21 @@ def _scene(rows):
 
 def test_roi_membership_of_a_hand_computed_scene():
     # ego in lane 1 at s = 100 at 10 m/s: front reach 5 s x 10 m/s = 50 m of bumper gap
-    tracks = _scene([
-        (1, 100.0, 1, 10.0),   # ego
-        (2, 154.0, 1, 10.0),   # gap 154 - 100 - 4.5 = 49.5 <= 50: in (front)
-        (3, 155.0, 0, 10.0),   # gap 50.5 > 50: out
-        (4, -140.0, 2, 10.0),  # 240 m behind: in (rear)
-        (5, -160.0, 2, 10.0),  # 260 m behind: out
-        (6, 100.0, 3, 10.0),   # two lanes away: out
-        (7, 101.0, 0, 10.0),   # alongside in the adjacent lane: in (front by 1 m)
-        (8, 60.0, 1, 12.0),    # follower: in (rear)
-    ])
-    events = pd.DataFrame({"event_id": [0], "scene": ["sc"], "track_id": [1],
-                           "start_frame": [1], "end_frame": [1]})
+    tracks = _scene(
+        [
+            (1, 100.0, 1, 10.0),  # ego
+            (2, 154.0, 1, 10.0),  # gap 154 - 100 - 4.5 = 49.5 <= 50: in (front)
+            (3, 155.0, 0, 10.0),  # gap 50.5 > 50: out
+            (4, -140.0, 2, 10.0),  # 240 m behind: in (rear)
+            (5, -160.0, 2, 10.0),  # 260 m behind: out
+            (6, 100.0, 3, 10.0),  # two lanes away: out
+            (7, 101.0, 0, 10.0),  # alongside in the adjacent lane: in (front by 1 m)
+            (8, 60.0, 1, 12.0),  # follower: in (rear)
+        ]
+    )
+    events = pd.DataFrame(
+        {"event_id": [0], "scene": ["sc"], "track_id": [1], "start_frame": [1], "end_frame": [1]}
+    )
     roi = roi_membership(tracks, events, RoiConfig())
     got = dict(zip(roi["track_id"], roi["area"]))
     assert got == {1: "ego", 2: "front", 4: "rear", 7: "front", 8: "rear"}
@@ -100,27 +105,30 @@ def test_roi_membership_of_a_hand_computed_scene():
 
 
 def test_table1_classes_pairs_by_their_position_to_the_ego():
-    tracks = _scene([
-        (1, 100.0, 1, 10.0),   # ego
-        (2, 106.0, 1, 8.0),    # ego's leader: gap 1.5 m closing at 2 m/s -> TTC 0.75 s, direct
-        (3, 112.0, 1, 2.0),    # leads 2, both ahead: gap 1.5 m at 6 m/s -> 0.25 s, indirect forward
-        (4, 20.0, 1, 14.0),    # follows 5, both behind: gap 5.5 m at 4 m/s -> 1.375 s, indirect rear
-        (5, 30.0, 1, 10.0),    # follows the ego at its speed: no closing, TTC inf
-        (6, 103.0, 2, 10.0),   # alongside in the adjacent lane: pairs with the ego placed there
-    ])
-    events = pd.DataFrame({"event_id": [0], "scene": ["sc"], "track_id": [1],
-                           "start_frame": [1], "end_frame": [1]})
+    tracks = _scene(
+        [
+            (1, 100.0, 1, 10.0),  # ego
+            (2, 106.0, 1, 8.0),  # ego's leader: gap 1.5 m closing at 2 m/s -> TTC 0.75 s, direct
+            (3, 112.0, 1, 2.0),  # leads 2, both ahead: gap 1.5 m at 6 m/s -> 0.25 s, indirect forward
+            (4, 20.0, 1, 14.0),  # follows 5, both behind: gap 5.5 m at 4 m/s -> 1.375 s, indirect rear
+            (5, 30.0, 1, 10.0),  # follows the ego at its speed: no closing, TTC inf
+            (6, 103.0, 2, 10.0),  # alongside in the adjacent lane: pairs with the ego placed there
+        ]
+    )
+    events = pd.DataFrame(
+        {"event_id": [0], "scene": ["sc"], "track_id": [1], "start_frame": [1], "end_frame": [1]}
+    )
     cfg = RoiConfig(front_thw_s=5.0)
     roi = roi_membership(tracks, events, cfg)
     pairs = risk_pairs(tracks, roi, events, cfg)
     by_pair = {(r.follower, r.leader): (round(r.ttc_s, 3), r.risk_class) for r in pairs.itertuples()}
     assert by_pair[(1, 2)] == (0.75, "direct")
     assert by_pair[(2, 3)] == (0.25, "indirect_forward")
-    assert by_pair[(4, 5)] == (1.375, "indirect_rear")      # gap 10 - 4.5 = 5.5 at 4 m/s
-    assert by_pair[(5, 1)][1] == "direct"                    # 5 follows the ego, slower: no risk
+    assert by_pair[(4, 5)] == (1.375, "indirect_rear")  # gap 10 - 4.5 = 5.5 at 4 m/s
+    assert by_pair[(5, 1)][1] == "direct"  # 5 follows the ego, slower: no risk
     assert by_pair[(5, 1)][0] == np.inf
     ttc_16, cls_16 = by_pair[(1, 6)]
-    assert np.isnan(ttc_16) and cls_16 == "direct"          # alongside: no TTC, not hazardous
+    assert np.isnan(ttc_16) and cls_16 == "direct"  # alongside: no TTC, not hazardous
     table = risk_table(pairs, cfg).set_index("risk_type")
     assert table["frequency"].to_dict() == {"direct": 1, "indirect_forward": 1, "indirect_rear": 1}
     assert table["proportion"].sum() == pytest.approx(1.0)
@@ -145,7 +153,7 @@ def test_samples_have_full_windows_and_ego_first(tmp_path):
             r = r.assign(y=-(lane + 0.5) * W, vy=0.0)
         rows.append(r)
     late = rows[3]
-    rows[3] = late[late["frame_id"] >= 45]           # appears late: lacks history at early anchors
+    rows[3] = late[late["frame_id"] >= 45]  # appears late: lacks history at early anchors
     tracks = _road_tracks(tmp_path, pd.concat(rows, ignore_index=True))
     events = extract_lane_changes(tracks, LaneChangeConfig())
     assert len(events) == 1

@@ -7,10 +7,9 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from lcew.errors import ConfigError
 from lcew.config import from_mapping
-from lcew.simulation.config import (BottleneckConfig, DemandConfig, DriverConfig, ScenarioConfig,
-                                    SimConfig)
+from lcew.errors import ConfigError
+from lcew.simulation.config import BottleneckConfig, DemandConfig, DriverConfig, ScenarioConfig, SimConfig
 from lcew.simulation.scenario import VTYPE_UNWARNED, VTYPE_WARNED, build_scenario
 
 
@@ -43,7 +42,9 @@ def test_network_has_the_configured_lanes_and_lengths(built):
 def test_bottleneck_downstream_of_segment_is_slow(built):
     cfg, files = built
     lanes = _lanes(files.net)
-    assert all(float(l.get("speed")) == pytest.approx(cfg.bottleneck.speed) for l in lanes["bottleneck"])
+    assert all(
+        float(lane.get("speed")) == pytest.approx(cfg.bottleneck.speed) for lane in lanes["bottleneck"]
+    )
     start_x = float(lanes["bottleneck"][0].get("shape").split()[0].split(",")[0])
     assert start_x >= cfg.segment_length - 1e-6
 
@@ -51,9 +52,12 @@ def test_bottleneck_downstream_of_segment_is_slow(built):
 def test_outer_ramp_lane_ends_and_ramp_has_a_solid_line(built):
     cfg, files = built
     root = ET.parse(files.net).getroot()
-    from_merge = {(c.get("fromLane")) for c in root.iter("connection")
-                  if c.get("from") == "merge" and c.get("to") == "main_down"}
-    assert "0" not in from_merge                     # mandatory merge: lane 0 has no successor
+    from_merge = {
+        (c.get("fromLane"))
+        for c in root.iter("connection")
+        if c.get("from") == "merge" and c.get("to") == "main_down"
+    }
+    assert "0" not in from_merge  # mandatory merge: lane 0 has no successor
     assert from_merge == {str(i) for i in range(1, cfg.merge_lanes)}
     for lane in _lanes(files.net)["ramp"]:
         assert "passenger" not in (lane.get("changeLeft") or "") + (lane.get("changeRight") or "")
@@ -70,14 +74,17 @@ def test_two_reaction_time_vtypes_differ_only_in_cc1(built):
     assert {k for k in a if a[k] != b.get(k)} == {"id", "cc1"}
 
 
-@pytest.mark.parametrize("build, field", [
-    (lambda: DemandConfig(mainline_veh_h=-100), "scenario.demand.mainline_veh_h"),
-    (lambda: DriverConfig(car_following="Gipps99"), "scenario.drivers.car_following"),
-    (lambda: SimConfig(penetration=1.5), "sim.penetration"),
-    (lambda: SimConfig(penetration=-0.1), "sim.penetration"),
-    (lambda: BottleneckConfig(speed=0), "scenario.bottleneck.speed"),
-    (lambda: ScenarioConfig(merge_end=100.0), "scenario.merge_end"),
-])
+@pytest.mark.parametrize(
+    "build, field",
+    [
+        (lambda: DemandConfig(mainline_veh_h=-100), "scenario.demand.mainline_veh_h"),
+        (lambda: DriverConfig(car_following="Gipps99"), "scenario.drivers.car_following"),
+        (lambda: SimConfig(penetration=1.5), "sim.penetration"),
+        (lambda: SimConfig(penetration=-0.1), "sim.penetration"),
+        (lambda: BottleneckConfig(speed=0), "scenario.bottleneck.speed"),
+        (lambda: ScenarioConfig(merge_end=100.0), "scenario.merge_end"),
+    ],
+)
 def test_bad_values_name_their_field(build, field):
     with pytest.raises(ConfigError) as err:
         build()
@@ -91,7 +98,8 @@ def test_unknown_key_is_rejected():
 
 
 def test_nested_mapping_builds_nested_dataclasses():
-    cfg = from_mapping(ScenarioConfig, {"bottleneck": {"speed": 3.0}, "demand": {"ramp_veh_h": 1.0}},
-                       "scenario")
+    cfg = from_mapping(
+        ScenarioConfig, {"bottleneck": {"speed": 3.0}, "demand": {"ramp_veh_h": 1.0}}, "scenario"
+    )
     assert cfg.bottleneck.speed == 3.0 and cfg.bottleneck.length == BottleneckConfig().length
     assert dataclasses.is_dataclass(cfg.demand) and cfg.demand.ramp_veh_h == 1.0

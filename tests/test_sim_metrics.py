@@ -11,20 +11,23 @@ from lcew.simulation.metrics import leader_drac, per_vehicle_metrics, throughput
 
 def _states(rows):
     return pd.DataFrame(rows, columns=["time", "vehicle", "x", "y", "speed", "accel"]).assign(
-        length=4.0, width=2.0)
+        length=4.0, width=2.0
+    )
 
 
 def test_drac_uses_the_nearest_laterally_overlapping_leader():
-    s = _states([
-        (0.0, "f", 0.0, 0.0, 10.0, 0.0),
-        (0.0, "side", 3.0, 2.5, 0.0, 0.0),    # ahead and close, but beside: not a leader
-        (0.0, "l", 14.0, 0.5, 6.0, 0.0),      # overlaps laterally (0.5 < 2.0): the leader
-        (0.0, "far", 30.0, 0.0, 0.0, 0.0),
-    ])
+    s = _states(
+        [
+            (0.0, "f", 0.0, 0.0, 10.0, 0.0),
+            (0.0, "side", 3.0, 2.5, 0.0, 0.0),  # ahead and close, but beside: not a leader
+            (0.0, "l", 14.0, 0.5, 6.0, 0.0),  # overlaps laterally (0.5 < 2.0): the leader
+            (0.0, "far", 30.0, 0.0, 0.0, 0.0),
+        ]
+    )
     d = leader_drac(s).set_index("vehicle")
     # gap 14 - 4 = 10 m bumper to bumper, closing 4 m/s: 16 / 20
     assert d.loc["f", "leader"] == "l" and d.loc["f", "drac"] == pytest.approx(0.8)
-    assert d.loc["l", "leader"] == "far"          # 6 m/s behind a stopped car 12 m ahead
+    assert d.loc["l", "leader"] == "far"  # 6 m/s behind a stopped car 12 m ahead
     assert d.loc["l", "drac"] == pytest.approx(36 / 24)
     assert d.loc["far", "drac"] == 0.0 and pd.isna(d.loc["far", "leader"])
 
@@ -32,7 +35,7 @@ def test_drac_uses_the_nearest_laterally_overlapping_leader():
 def test_jerk_over_a_window_does_not_scale_with_the_step():
     for step in (0.05, 0.1, 0.2):
         t = np.arange(0, 4, step)
-        a = np.where(t < 2, 0.0, 2.0)                 # a 2 m/s^2 step at t = 2 s
+        a = np.where(t < 2, 0.0, 2.0)  # a 2 m/s^2 step at t = 2 s
         s = _states([(ti, "v", 0.0, 0.0, 10.0, ai) for ti, ai in zip(t, a)])
         assert windowed_jerk(s, step, 1.0)["v"] == pytest.approx(2.0)
 
@@ -47,16 +50,18 @@ def test_per_vehicle_metrics_and_throughput():
     m = per_vehicle_metrics(s, np.array(["a"]), step_s=0.1).set_index("vehicle")
     assert m.loc["a", "max_decel"] == pytest.approx(3.0)
     assert m.loc["a", "max_jerk"] == pytest.approx(3.0)
-    assert throughput(s, 440.0, 0.0, 3.0) == 1           # "a" crosses at t = 1.0 s
-    assert throughput(s, 440.0, 1.5, 3.0) == 0           # ... not inside this interval
+    assert throughput(s, 440.0, 0.0, 3.0) == 1  # "a" crosses at t = 1.0 s
+    assert throughput(s, 440.0, 1.5, 3.0) == 0  # ... not inside this interval
 
 
 def test_a_car_whose_box_already_overlaps_is_no_leader():
-    s = _states([
-        (0.0, "f", 0.0, 0.0, 10.0, 0.0),
-        (0.0, "overlap", 3.0, 1.0, 2.0, 0.0),  # 3 m ahead, 4 m long: boxes overlap (gap -1 m)
-        (0.0, "l", 20.0, 0.0, 5.0, 0.0),
-    ])
+    s = _states(
+        [
+            (0.0, "f", 0.0, 0.0, 10.0, 0.0),
+            (0.0, "overlap", 3.0, 1.0, 2.0, 0.0),  # 3 m ahead, 4 m long: boxes overlap (gap -1 m)
+            (0.0, "l", 20.0, 0.0, 5.0, 0.0),
+        ]
+    )
     d = leader_drac(s).set_index("vehicle")
     assert d.loc["f", "leader"] == "l" and d.loc["f", "drac"] == pytest.approx(25 / 32)
     assert bool(d.loc["f", "box_overlap"]) and not bool(d.loc["l", "box_overlap"])
@@ -83,7 +88,7 @@ def test_ssm_output_is_read_as_the_follower_max_drac(tmp_path):
   </conflict>
 </SSMLog>""")
     ssm = ssm_follower_drac(tmp_path / "ssm.xml", t_start=1.0)
-    assert ssm.to_dict() == {"a": 2.25}       # b only leads; c's conflict is before t_start
+    assert ssm.to_dict() == {"a": 2.25}  # b only leads; c's conflict is before t_start
     ours = pd.DataFrame({"vehicle": ["a", "b", "c", "e"], "max_drac": [2.0, 0.1, 0.8, 0.0]})
     c = drac_cross_check(ours, ssm, threshold=0.5)
     assert (c["ours_above"], c["ssm_above"], c["both_above"]) == (2, 1, 1)

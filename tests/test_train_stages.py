@@ -13,9 +13,16 @@ import pytest
 
 def _train_overrides(adjacency, store, out_dir, prefix, extra=()):
     extracted_dir, adj_file, _ = adjacency
-    return [f"extracted_dir={extracted_dir}", f"adjacency_file={adj_file}", f"out_dir={out_dir}",
-            f"tracking.store_dir={store}", f"tracking.experiment_prefix={prefix}",
-            "trainer.max_epochs=2", "progress=false", *extra]
+    return [
+        f"extracted_dir={extracted_dir}",
+        f"adjacency_file={adj_file}",
+        f"out_dir={out_dir}",
+        f"tracking.store_dir={store}",
+        f"tracking.experiment_prefix={prefix}",
+        "trainer.max_epochs=2",
+        "progress=false",
+        *extra,
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -30,9 +37,16 @@ def trained(adjacency, mlflow_store, tmp_path_factory):
     out = {}
     for model in ("stgcnn_mi", "stgcnn"):
         with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-            cfg = compose("train", _train_overrides(
-                adjacency, mlflow_store, models / model / "h15" / "seed0", "test-train",
-                [f"model={model}", "horizon=15"]))
+            cfg = compose(
+                "train",
+                _train_overrides(
+                    adjacency,
+                    mlflow_store,
+                    models / model / "h15" / "seed0",
+                    "test-train",
+                    [f"model={model}", "horizon=15"],
+                ),
+            )
         out[model] = run(cfg)
     return models, out
 
@@ -48,7 +62,7 @@ def test_train_writes_a_cell_and_one_mlflow_run_per_cell(trained):
         assert run.data.tags["model"] == model and run.data.tags["horizon"] == "15"
         assert run.data.params["model.kernel"] == summary["kernel"]
         history = mlflow.MlflowClient().get_metric_history(run.info.run_id, "val_loss")
-        assert len(history) == 2                                  # one per epoch
+        assert len(history) == 2  # one per epoch
         arts = {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id)}
         assert "best.ckpt" in arts
         # the resolved config once (no Lightning copy of the model's hparams beside model.*)
@@ -62,8 +76,13 @@ def _code_changed() -> bool:
     """Tracked files other than dvc.lock differ from HEAD (a developer's working tree)."""
     import subprocess
 
-    return bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
-                                ":(exclude)dvc.lock"], capture_output=True, text=True).stdout.strip())
+    return bool(
+        subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)dvc.lock"],
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+    )
 
 
 def test_same_seed_same_weights(trained, adjacency, mlflow_store, tmp_path, compose):
@@ -72,8 +91,14 @@ def test_same_seed_same_weights(trained, adjacency, mlflow_store, tmp_path, comp
     from lcew.train import run
 
     models, _ = trained
-    run(compose("train", _train_overrides(adjacency, mlflow_store, tmp_path / "again", "test-train2",
-                                          ["model=stgcnn_mi", "horizon=15"])))
+    run(
+        compose(
+            "train",
+            _train_overrides(
+                adjacency, mlflow_store, tmp_path / "again", "test-train2", ["model=stgcnn_mi", "horizon=15"]
+            ),
+        )
+    )
     a = torch.load(models / "stgcnn_mi" / "h15" / "seed0" / "best.ckpt", weights_only=True)["state_dict"]
     b = torch.load(tmp_path / "again" / "best.ckpt", weights_only=True)["state_dict"]
     assert a.keys() == b.keys()
@@ -87,13 +112,19 @@ class _Crash(pl.Callback):
 
 
 def test_crash_is_failed_in_mlflow_and_the_rerun_resumes(adjacency, mlflow_store, tmp_path, compose):
+    from lcew.errors import ConfigError
     from lcew.train import run
 
-    overrides = _train_overrides(adjacency, mlflow_store, tmp_path / "cell", "test-resume",
-                                 ["model=stgcnn_l", "horizon=15", "trainer.max_epochs=4"])
+    overrides = _train_overrides(
+        adjacency,
+        mlflow_store,
+        tmp_path / "cell",
+        "test-resume",
+        ["model=stgcnn_l", "horizon=15", "trainer.max_epochs=4"],
+    )
     with pytest.raises(RuntimeError, match="simulated crash"):
         run(compose("train", overrides), callbacks=[_Crash()])
-    work = tmp_path / ".cell.training"              # the cell appears only when finished
+    work = tmp_path / ".cell.training"  # the cell appears only when finished
     run_id = (work / "mlflow_run_id").read_text().strip()
     assert mlflow.get_run(run_id).info.status == "FAILED"
     assert (work / "checkpoints" / "last.ckpt").exists() and not (tmp_path / "cell").exists()
@@ -105,8 +136,8 @@ def test_crash_is_failed_in_mlflow_and_the_rerun_resumes(adjacency, mlflow_store
     before = (tmp_path / "cell" / "best.ckpt").read_bytes()
     again = run(compose("train", overrides))
     assert again == summary and (tmp_path / "cell" / "best.ckpt").read_bytes() == before
-    # a run that fails (here a learning rate torch refuses) leaves the trained cell as it was
-    with pytest.raises(Exception):
+    # a run that fails (here a learning rate < 0) leaves the trained cell as it was
+    with pytest.raises(ConfigError, match="model.lr"):  # refused before anything is written
         run(compose("train", overrides + ["model.lr=-1.0"]))
     assert (tmp_path / "cell" / "best.ckpt").read_bytes() == before
     assert json.loads((tmp_path / "cell" / "train_summary.json").read_text()) == summary
@@ -120,8 +151,12 @@ def test_horizon_longer_than_the_data_is_refused(adjacency, mlflow_store, tmp_pa
     from lcew.train import run
 
     with pytest.raises(ConfigError, match="longer than the extracted futures"):
-        run(compose("train", _train_overrides(adjacency, mlflow_store, tmp_path / "c", "test-long",
-                                              ["horizon=41"])))
+        run(
+            compose(
+                "train",
+                _train_overrides(adjacency, mlflow_store, tmp_path / "c", "test-long", ["horizon=41"]),
+            )
+        )
 
 
 def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store, tmp_path, compose):
@@ -129,12 +164,23 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
 
     models, _ = trained
     extracted_dir, adj_file, _ = adjacency
-    flat = run(compose("evaluate", [
-        f"models_dir={models}", f"extracted_dir={extracted_dir}", f"adjacency_file={adj_file}",
-        f"out_dir={tmp_path / 'table2'}", f"metrics_file={tmp_path / 't2.json'}",
-        f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-eval",
-        "warning.horizon=15", f"warnings.metrics_file={tmp_path / 'warn.json'}",
-        f"warnings.curves_file={tmp_path / 'pr.csv'}"]))
+    flat = run(
+        compose(
+            "evaluate",
+            [
+                f"models_dir={models}",
+                f"extracted_dir={extracted_dir}",
+                f"adjacency_file={adj_file}",
+                f"out_dir={tmp_path / 'table2'}",
+                f"metrics_file={tmp_path / 't2.json'}",
+                f"tracking.store_dir={mlflow_store}",
+                "tracking.experiment_prefix=test-eval",
+                "warning.horizon=15",
+                f"warnings.metrics_file={tmp_path / 'warn.json'}",
+                f"warnings.curves_file={tmp_path / 'pr.csv'}",
+            ],
+        )
+    )
     t2 = pd.read_csv(tmp_path / "table2" / "table2.csv")
     assert set(t2["model"]) == {"stgcnn_mi", "stgcnn", "cv", "ca"}
     assert set(t2["vehicles"]) == {"all", "ego"}
@@ -151,7 +197,7 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     assert set(ego.index) == {"stgcnn_mi", "stgcnn", "cv", "ttc"}
     n_test = ego[["tp", "fp", "fn", "tn"]].sum(axis=1)
     assert n_test.nunique() == 1 and (n_test == ego["n"]).all()
-    assert ego["positives"].nunique() == 1                # one truth for all warners
+    assert ego["positives"].nunique() == 1  # one truth for all warners
     # the truth is not degenerate: some samples have a new conflict within the horizon, some not
     assert 0 < ego["prevalence"].iloc[0] < 1
     pair = table[(table["level"] == "pair") & (table["stratum"] == "all")].set_index("warner")
@@ -204,26 +250,32 @@ def test_tune_study_persists_and_resumes(adjacency, mlflow_store, tmp_path, comp
 
     extracted_dir, adj_file, _ = adjacency
     storage = f"sqlite:///{tmp_path / 'optuna.db'}"
-    overrides = [f"storage={storage}", "study_name=t", f"out_dir={tmp_path / 'trials'}",
-                 f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-tune",
-                 "train_overrides=['model=stgcnn_mi','horizon=15','trainer.max_epochs=2',"
-                 f"'extracted_dir={extracted_dir}','adjacency_file={adj_file}']"]
+    overrides = [
+        f"storage={storage}",
+        "study_name=t",
+        f"out_dir={tmp_path / 'trials'}",
+        f"tracking.store_dir={mlflow_store}",
+        "tracking.experiment_prefix=test-tune",
+        "train_overrides=['model=stgcnn_mi','horizon=15','trainer.max_epochs=2',"
+        f"'extracted_dir={extracted_dir}','adjacency_file={adj_file}']",
+    ]
     run(compose("tune", overrides + ["n_trials=2"]))
     study = optuna.load_study(study_name="t", storage=storage)
     assert len(study.trials) == 2
     first = [t.params for t in study.trials]
-    run(compose("tune", overrides + ["n_trials=3"]))            # resumes: one more trial
+    run(compose("tune", overrides + ["n_trials=3"]))  # resumes: one more trial
     study = optuna.load_study(study_name="t", storage=storage)
     assert len(study.trials) == 3 and [t.params for t in study.trials[:2]] == first
     runs = mlflow.search_runs(experiment_names=["test-tune/tune"], output_format="list")
     trials = [r for r in runs if "optuna.trial" in r.data.tags]
-    studies = [r for r in runs if "optuna.trial" not in r.data.tags]   # one per invocation
+    studies = [r for r in runs if "optuna.trial" not in r.data.tags]  # one per invocation
     assert len(trials) == 3 and all(r.data.tags["optuna.study"] == "t" for r in runs)
     assert len(studies) == 2
 
 
-def test_tune_rebuilds_adjacency_for_upstream_parameters(adjacency, extracted, mlflow_store,
-                                                         tmp_path, compose):
+def test_tune_rebuilds_adjacency_for_upstream_parameters(
+    adjacency, extracted, mlflow_store, tmp_path, compose
+):
     """A search space with mi.k recomputes the adjacency per value (cached) and trains on it."""
     import optuna
 
@@ -231,20 +283,34 @@ def test_tune_rebuilds_adjacency_for_upstream_parameters(adjacency, extracted, m
 
     extracted_dir, adj_file, _ = adjacency
     storage = f"sqlite:///{tmp_path / 'optuna.db'}"
-    run(compose("tune", [
-        f"storage={storage}", "study_name=up", f"out_dir={tmp_path / 'trials'}", "n_trials=2",
-        f"tracking.store_dir={mlflow_store}", "tracking.experiment_prefix=test-tune-up",
-        "~search_space", "+search_space={mi.k: {type: categorical, choices: [2]}, "
-        "model.lr: {type: float, low: 0.005, high: 0.01}}",
-        "train_overrides=['model=stgcnn_mi','horizon=15','trainer.max_epochs=1',"
-        f"'extracted_dir={extracted_dir}','adjacency_file={adj_file}']"]))
+    run(
+        compose(
+            "tune",
+            [
+                f"storage={storage}",
+                "study_name=up",
+                f"out_dir={tmp_path / 'trials'}",
+                "n_trials=2",
+                f"tracking.store_dir={mlflow_store}",
+                "tracking.experiment_prefix=test-tune-up",
+                "~search_space",
+                "+search_space={mi.k: {type: categorical, choices: [2]}, "
+                "model.lr: {type: float, low: 0.005, high: 0.01}}",
+                "train_overrides=['model=stgcnn_mi','horizon=15','trainer.max_epochs=1',"
+                f"'extracted_dir={extracted_dir}','adjacency_file={adj_file}']",
+            ],
+        )
+    )
     study = optuna.load_study(study_name="up", storage=storage)
     assert [t.params["mi.k"] for t in study.trials] == [2, 2]
     built = list((tmp_path / "trials" / "upstream").glob("*/adjacency.pt"))
-    assert len(built) == 1                                    # one value set, built once
+    assert len(built) == 1  # one value set, built once
     from lcew.kernels.precompute import load
-    assert not np.array_equal(np.concatenate([a.ravel() for a in load(built[0]).values["mi"]]),
-                              np.concatenate([a.ravel() for a in load(adj_file).values["mi"]]))
+
+    assert not np.array_equal(
+        np.concatenate([a.ravel() for a in load(built[0]).values["mi"]]),
+        np.concatenate([a.ravel() for a in load(adj_file).values["mi"]]),
+    )
 
 
 def test_a_stage_stopped_with_sigterm_is_failed_and_leaves_no_partial_output(mlflow_store, tmp_path):
@@ -263,7 +329,7 @@ from pathlib import Path
 from lcew.io import atomic_dir
 from lcew.tracking import stage_run
 with stage_run({str(mlflow_store)!r}, "test-sigterm/stage", stage="stage", params={{}}):
-    with atomic_dir(Path({str(tmp_path / 'out')!r})) as tmp:
+    with atomic_dir(Path({str(tmp_path / "out")!r})) as tmp:
         (tmp / "half.txt").write_text("half")
         print("ready", flush=True)
         time.sleep(60)
@@ -273,13 +339,12 @@ with stage_run({str(mlflow_store)!r}, "test-sigterm/stage", stage="stage", param
     proc.send_signal(signal.SIGTERM)
     t0 = time.monotonic()
     assert proc.wait(timeout=30) == 128 + signal.SIGTERM and time.monotonic() - t0 < 20
-    assert list(tmp_path.iterdir()) == []                    # neither out/ nor .out.tmp-*
+    assert list(tmp_path.iterdir()) == []  # neither out/ nor .out.tmp-*
     runs = mlflow.search_runs(experiment_names=["test-sigterm/stage"], output_format="list")
     assert [r.info.status for r in runs] == ["FAILED"]
 
 
-def test_readme_tune_command_runs_trials_as_children_of_one_study_run(adjacency, mlflow_store,
-                                                                     tmp_path):
+def test_readme_tune_command_runs_trials_as_children_of_one_study_run(adjacency, mlflow_store, tmp_path):
     """`python -m lcew.tune n_trials=...` as the README types it (inside its own Hydra app),
     from a checkout whose data/ holds the extraction and adjacency, with a tiny budget."""
     import os
@@ -296,15 +361,26 @@ def test_readme_tune_command_runs_trials_as_children_of_one_study_run(adjacency,
     (tmp_path / "data" / "extracted" / "sumo_merge").symlink_to(extracted_dir)
     (tmp_path / "data" / "adjacency" / "sumo_merge" / "adjacency.pt").symlink_to(adj_file)
     done = subprocess.run(
-        [sys.executable, "-m", "lcew.tune", "n_trials=2", f"tracking.store_dir={mlflow_store}",
-         "tracking.experiment_prefix=test-readme-tune",
-         "train_overrides=['model=stgcnn_mi','horizon=15','trainer.max_epochs=2']"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=600,
-        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"})
+        [
+            sys.executable,
+            "-m",
+            "lcew.tune",
+            "n_trials=2",
+            f"tracking.store_dir={mlflow_store}",
+            "tracking.experiment_prefix=test-readme-tune",
+            "train_overrides=['model=stgcnn_mi','horizon=15','trainer.max_epochs=2']",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"},
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     assert "GlobalHydra" not in done.stderr
-    study = optuna.load_study(study_name="stgcnn_mi_h20",
-                              storage=f"sqlite:///{tmp_path / 'optuna' / 'studies.db'}")
+    study = optuna.load_study(
+        study_name="stgcnn_mi_h20", storage=f"sqlite:///{tmp_path / 'optuna' / 'studies.db'}"
+    )
     assert [t.state.name for t in study.trials] == ["COMPLETE", "COMPLETE"]
     assert "best" in (done.stdout + done.stderr)
     client = mlflow.MlflowClient(tracking_uri(mlflow_store))
@@ -332,9 +408,14 @@ def _dashboard_serves(db, study_name: str) -> None:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     repo = Path(__file__).resolve().parents[1]
-    proc = subprocess.Popen(["make", "-s", "dashboard", f"DASHBOARD_STORAGE=sqlite:///{db}",
-                             f"DASHBOARD_PORT={port}"], cwd=repo, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        ["make", "-s", "dashboard", f"DASHBOARD_STORAGE=sqlite:///{db}", f"DASHBOARD_PORT={port}"],
+        cwd=repo,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         deadline, body = time.monotonic() + 60, None
         while time.monotonic() < deadline and body is None:
@@ -349,6 +430,7 @@ def _dashboard_serves(db, study_name: str) -> None:
     finally:
         import os
         import signal
+
         os.killpg(proc.pid, signal.SIGTERM)
         proc.wait(timeout=30)
 
@@ -364,16 +446,39 @@ def test_readme_simulate_with_a_registered_predictor(trained, adjacency, mlflow_
 
     models, _ = trained
     extracted_dir, adj_file, _ = adjacency
-    publish_predictors(models, extracted_dir, adj_file, store_dir=mlflow_store,
-                       register_model="stgcnn_mi", register_horizon=15,
-                       name="lcew-stgcnn-mi", alias="warning")
+    publish_predictors(
+        models,
+        extracted_dir,
+        adj_file,
+        store_dir=mlflow_store,
+        register_model="stgcnn_mi",
+        register_horizon=15,
+        name="lcew-stgcnn-mi",
+        alias="warning",
+    )
     done = subprocess.run(
-        [sys.executable, "-m", "lcew.simulate", "warning=lcew", "penetration=0.15", "seed=2",
-         "checkpoint=models:/lcew-stgcnn-mi@warning", "warning.horizon=15",
-         f"extracted_dir={extracted_dir}", f"tracking.store_dir={mlflow_store}",
-         "tracking.experiment_prefix=test-registry", "sim.warmup_min=0.3",
-         "closed_loop.measured_min=0.5", f"out_dir={tmp_path / 'cell'}", "progress=false"],
-        capture_output=True, text=True, timeout=600, env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"})
+        [
+            sys.executable,
+            "-m",
+            "lcew.simulate",
+            "warning=lcew",
+            "penetration=0.15",
+            "seed=2",
+            "checkpoint=models:/lcew-stgcnn-mi@warning",
+            "warning.horizon=15",
+            f"extracted_dir={extracted_dir}",
+            f"tracking.store_dir={mlflow_store}",
+            "tracking.experiment_prefix=test-registry",
+            "sim.warmup_min=0.3",
+            "closed_loop.measured_min=0.5",
+            f"out_dir={tmp_path / 'cell'}",
+            "progress=false",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"},
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads((tmp_path / "cell" / "summary.json").read_text())
-    assert summary["warning"] == "lcew" and summary["wall_warner_s"] > 0   # the warner ran
+    assert summary["warning"] == "lcew" and summary["wall_warner_s"] > 0  # the warner ran

@@ -23,8 +23,7 @@ def from_mapping(cls: type, data: Mapping[str, Any] | None, prefix: str):
     hints = typing.get_type_hints(cls)
     unknown = sorted(set(data) - set(known))
     if unknown:
-        raise ConfigError(f"{prefix}.{unknown[0]}",
-                          f"unknown key; known keys: {', '.join(sorted(known))}")
+        raise ConfigError(f"{prefix}.{unknown[0]}", f"unknown key; known keys: {', '.join(sorted(known))}")
     kwargs = {}
     for name, value in data.items():
         factory = known[name].default_factory
@@ -72,8 +71,9 @@ def check_int(name: str, value: Any, *, minimum: int | None = None) -> int:
     return int(value)
 
 
-def check_number(name: str, value: Any, *, low: float | None = None, high: float | None = None,
-                 low_open: bool = False) -> float:
+def check_number(
+    name: str, value: Any, *, low: float | None = None, high: float | None = None, low_open: bool = False
+) -> float:
     """A finite number config value within [low, high] (``low_open``: > low)."""
     value = checked_value(name, value, float)
     if value != value or value in (float("inf"), float("-inf")):

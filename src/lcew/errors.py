@@ -29,14 +29,19 @@ class ConfigError(LcewError, ValueError):
 class DataError(LcewError, ValueError):
     """Input data is invalid; the message names the file, row and field where known."""
 
-    def __init__(self, message: str, *, file: str | None = None, row: int | None = None,
-                 field: str | None = None):
+    def __init__(
+        self, message: str, *, file: str | None = None, row: int | None = None, field: str | None = None
+    ):
         self.file, self.row, self.field = file, row, field
-        where = ", ".join(p for p in (
-            f"file '{file}'" if file is not None else "",
-            f"row {row}" if row is not None else "",
-            f"field '{field}'" if field is not None else "",
-        ) if p)
+        where = ", ".join(
+            p
+            for p in (
+                f"file '{file}'" if file is not None else "",
+                f"row {row}" if row is not None else "",
+                f"field '{field}'" if field is not None else "",
+            )
+            if p
+        )
         super().__init__(f"{where}: {message}" if where else message)
 
 
@@ -49,8 +54,9 @@ class MissingUpstreamError(LcewError, FileNotFoundError):
 
     def __init__(self, path, stage: str):
         self.path, self.stage = str(path), stage
-        super().__init__(f"'{path}' does not exist: run `dvc repro {stage}` first "
-                         f"(or `python -m lcew.{stage}`)")
+        super().__init__(
+            f"'{path}' does not exist: run `dvc repro {stage}` first (or `python -m lcew.{stage}`)"
+        )
 
 
 def require_upstream(path, stage: str):

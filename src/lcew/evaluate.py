@@ -17,22 +17,39 @@ from lcew.risk.warnings import WarningConfig
 def run(cfg: DictConfig) -> dict:
     plain = stages.resolved(cfg)
     warning_cfg = from_mapping(WarningConfig, plain["warning"], "warning")
-    for path, stage in ((cfg.extracted_dir, "extract"), (cfg.adjacency_file, "mi"),
-                        (cfg.models_dir, "train")):
+    for path, stage in (
+        (cfg.extracted_dir, "extract"),
+        (cfg.adjacency_file, "mi"),
+        (cfg.models_dir, "train"),
+    ):
         require_upstream(path, stage)
-    flat = evaluate_stage(Path(cfg.models_dir), Path(cfg.extracted_dir), Path(cfg.adjacency_file),
-                          Path(cfg.out_dir), Path(cfg.metrics_file), store_dir=cfg.tracking.store_dir,
-                          experiment=stages.experiment_name(cfg, "evaluate"),
-                          params=stages.resolved(cfg), figure_model=cfg.figures.model,
-                          figure_samples=cfg.figures.samples, warning_cfg=warning_cfg,
-                          warnings_cfg=plain["warnings"],
-                          batch_size=check_int("batch_size", plain["batch_size"], minimum=1))
+    flat = evaluate_stage(
+        Path(cfg.models_dir),
+        Path(cfg.extracted_dir),
+        Path(cfg.adjacency_file),
+        Path(cfg.out_dir),
+        Path(cfg.metrics_file),
+        store_dir=cfg.tracking.store_dir,
+        experiment=stages.experiment_name(cfg, "evaluate"),
+        params=stages.resolved(cfg),
+        figure_model=cfg.figures.model,
+        figure_samples=cfg.figures.samples,
+        warning_cfg=warning_cfg,
+        warnings_cfg=plain["warnings"],
+        batch_size=check_int("batch_size", plain["batch_size"], minimum=1),
+    )
     if cfg.registry.enabled:
         # the trained predictors as MLflow models of their training runs; the warner's registered
-        publish_predictors(Path(cfg.models_dir), Path(cfg.extracted_dir), Path(cfg.adjacency_file),
-                           store_dir=cfg.tracking.store_dir, register_model=cfg.registry.model,
-                           register_horizon=warning_cfg.horizon, name=cfg.registry.name,
-                           alias=cfg.registry.alias)
+        publish_predictors(
+            Path(cfg.models_dir),
+            Path(cfg.extracted_dir),
+            Path(cfg.adjacency_file),
+            store_dir=cfg.tracking.store_dir,
+            register_model=cfg.registry.model,
+            register_horizon=warning_cfg.horizon,
+            name=cfg.registry.name,
+            alias=cfg.registry.alias,
+        )
     return flat
 
 

@@ -26,12 +26,20 @@ def typed_configs(cfg: DictConfig) -> tuple[MiConfig, tuple[str, ...]]:
 def run(cfg: DictConfig) -> dict:
     mi_cfg, kernels = typed_configs(cfg)
     require_upstream(cfg.extracted_dir, "extract")
-    return precompute_stage(Path(cfg.extracted_dir), Path(cfg.out_file), Path(cfg.summary_file),
-                            kernels, mi_cfg, n_jobs=cfg.n_jobs, progress=cfg.progress,
-                            store_dir=cfg.tracking.store_dir,
-                            experiment=stages.experiment_name(cfg, "mi"),
-                            params=stages.resolved(cfg), figure_samples=cfg.figures.samples,
-                            figure_seed=cfg.figures.seed)
+    return precompute_stage(
+        Path(cfg.extracted_dir),
+        Path(cfg.out_file),
+        Path(cfg.summary_file),
+        kernels,
+        mi_cfg,
+        n_jobs=cfg.n_jobs,
+        progress=cfg.progress,
+        store_dir=cfg.tracking.store_dir,
+        experiment=stages.experiment_name(cfg, "mi"),
+        params=stages.resolved(cfg),
+        figure_samples=cfg.figures.samples,
+        figure_seed=cfg.figures.seed,
+    )
 
 
 @stages.stage_main("mi")

@@ -16,19 +16,27 @@ from lcew.simulation.recorder import RecordConfig, record
 def typed_configs(cfg: DictConfig) -> tuple[ScenarioConfig, SimConfig, RecordConfig]:
     """Validated configs; raises ConfigError naming the field (before SUMO starts)."""
     plain = stages.resolved(cfg)
-    return (from_mapping(ScenarioConfig, plain["scenario"], "scenario"),
-            from_mapping(SimConfig, plain["sim"], "sim"),
-            from_mapping(RecordConfig, plain["record"], "record"))
+    return (
+        from_mapping(ScenarioConfig, plain["scenario"], "scenario"),
+        from_mapping(SimConfig, plain["sim"], "sim"),
+        from_mapping(RecordConfig, plain["record"], "record"),
+    )
 
 
 def run(cfg: DictConfig) -> dict:
     scenario, sim, rec = typed_configs(cfg)
-    return record(scenario, sim, rec,
-                  out_dir=Path(cfg.out_dir), summary_file=Path(cfg.summary_file),
-                  per_minute_file=Path(cfg.per_minute_file),
-                  store_dir=cfg.tracking.store_dir,
-                  experiment=stages.experiment_name(cfg, "record"),
-                  params=stages.resolved(cfg), progress=cfg.progress)
+    return record(
+        scenario,
+        sim,
+        rec,
+        out_dir=Path(cfg.out_dir),
+        summary_file=Path(cfg.summary_file),
+        per_minute_file=Path(cfg.per_minute_file),
+        store_dir=cfg.tracking.store_dir,
+        experiment=stages.experiment_name(cfg, "record"),
+        params=stages.resolved(cfg),
+        progress=cfg.progress,
+    )
 
 
 @stages.stage_main("record")

@@ -39,8 +39,12 @@ class PredictorModel(_PythonModel):
         import torch
 
         with torch.no_grad():
-            out = self.model(*(torch.as_tensor(np.asarray(model_input[k]), dtype=torch.float32)
-                               for k in ("x", "a", "mask")))
+            out = self.model(
+                *(
+                    torch.as_tensor(np.asarray(model_input[k]), dtype=torch.float32)
+                    for k in ("x", "a", "mask")
+                )
+            )
         return out.numpy()
 
 
@@ -56,15 +60,27 @@ def _signature(example: dict[str, np.ndarray], output: np.ndarray):
 
     t = example["x"].shape[2]
     f32 = np.dtype(np.float32)
-    inputs = Schema([TensorSpec(f32, (-1, example["x"].shape[1], t, -1), "x"),
-                     TensorSpec(f32, (-1, t, -1, -1), "a"), TensorSpec(f32, (-1, -1), "mask")])
+    inputs = Schema(
+        [
+            TensorSpec(f32, (-1, example["x"].shape[1], t, -1), "x"),
+            TensorSpec(f32, (-1, t, -1, -1), "a"),
+            TensorSpec(f32, (-1, -1), "mask"),
+        ]
+    )
     outputs = Schema([TensorSpec(f32, (-1, output.shape[1], output.shape[2], -1))])
     return ModelSignature(inputs=inputs, outputs=outputs)
 
 
-def log_predictor(checkpoint: Path, example: dict[str, np.ndarray], *, store_dir,
-                  run_id: str, name: str = "predictor",
-                  registered_name: str | None = None, alias: str | None = None) -> str:
+def log_predictor(
+    checkpoint: Path,
+    example: dict[str, np.ndarray],
+    *,
+    store_dir,
+    run_id: str,
+    name: str = "predictor",
+    registered_name: str | None = None,
+    alias: str | None = None,
+) -> str:
     """Log ``checkpoint`` as an MLflow model of run ``run_id`` (signature inferred from
     ``example``); with ``registered_name``, register it and point ``alias`` at the new version.
     Returns the model's URI."""
@@ -81,17 +97,20 @@ def log_predictor(checkpoint: Path, example: dict[str, np.ndarray], *, store_dir
         output = model(*(torch.as_tensor(example[k]) for k in ("x", "a", "mask"))).numpy()
     signature = _signature(example, output)
     with mlflow.start_run(run_id=run_id, nested=mlflow.active_run() is not None):
-        info = mlflow.pyfunc.log_model(name=name, python_model=PredictorModel(),
-                                       artifacts={"checkpoint": str(checkpoint)},
-                                       signature=signature, input_example=example,
-                                       registered_model_name=registered_name)
+        info = mlflow.pyfunc.log_model(
+            name=name,
+            python_model=PredictorModel(),
+            artifacts={"checkpoint": str(checkpoint)},
+            signature=signature,
+            input_example=example,
+            registered_model_name=registered_name,
+        )
     if registered_name and alias:
         client = mlflow.MlflowClient(tracking_uri(store_dir))
         versions = client.search_model_versions(f"name='{registered_name}'")
         latest = max(versions, key=lambda v: int(v.version))
         client.set_registered_model_alias(registered_name, alias, latest.version)
-        log.info("registered %s version %s as %s@%s", checkpoint, latest.version,
-                 registered_name, alias)
+        log.info("registered %s version %s as %s@%s", checkpoint, latest.version, registered_name, alias)
     return info.model_uri
 
 
@@ -110,17 +129,26 @@ def resolve_checkpoint(ref: str | Path, store_dir) -> Path:
     try:
         local = mlflow.artifacts.download_artifacts(artifact_uri=ref)
     except Exception as exc:  # MLflow raises its own exception for an unknown name / alias
-        raise ConfigError("checkpoint", f"cannot load {ref} from the store {store_dir}: "
-                                        f"{str(exc).splitlines()[0]}") from None
+        raise ConfigError(
+            "checkpoint", f"cannot load {ref} from the store {store_dir}: {str(exc).splitlines()[0]}"
+        ) from None
     found = sorted(Path(local).rglob("*.ckpt"))
     if not found:
         raise ConfigError("checkpoint", f"{ref} holds no checkpoint (not an lcew predictor)")
     return found[0]
 
 
-def publish_predictors(models_dir: Path, extracted_dir: Path, adjacency_file: Path, *, store_dir,
-                       register_model: str, register_horizon: int,
-                       name: str = DEFAULT_NAME, alias: str = DEFAULT_ALIAS) -> dict[str, str]:
+def publish_predictors(
+    models_dir: Path,
+    extracted_dir: Path,
+    adjacency_file: Path,
+    *,
+    store_dir,
+    register_model: str,
+    register_horizon: int,
+    name: str = DEFAULT_NAME,
+    alias: str = DEFAULT_ALIAS,
+) -> dict[str, str]:
     """Every trained cell's checkpoint as an MLflow model of its training run (once per
     checkpoint content: the run's ``lcew.logged_model`` tag holds its hash); the
     ``register_model`` cell at ``register_horizon`` (first seed) registered as ``name@alias``.
@@ -156,12 +184,17 @@ def publish_predictors(models_dir: Path, extracted_dir: Path, adjacency_file: Pa
             continue
         with_kernel = (str(run.data.params.get("model.kernel", "mi")), int(cell.horizon))
         if with_kernel not in examples:
-            test = load_samples(extracted_dir, adjacency_file, with_kernel[0], with_kernel[1],
-                                splits=("test",))["test"]
+            test = load_samples(
+                extracted_dir, adjacency_file, with_kernel[0], with_kernel[1], splits=("test",)
+            )["test"]
             examples[with_kernel] = example_batch(bucketed_batches(test, 2, seed=0)[0])
-        uris[key] = log_predictor(Path(cell.checkpoint), examples[with_kernel], store_dir=store_dir,
-                                  run_id=run_id,
-                                  registered_name=name if registering else None,
-                                  alias=alias if registering else None)
+        uris[key] = log_predictor(
+            Path(cell.checkpoint),
+            examples[with_kernel],
+            store_dir=store_dir,
+            run_id=run_id,
+            registered_name=name if registering else None,
+            alias=alias if registering else None,
+        )
         client.set_tag(run_id, "lcew.logged_model", digest)
     return uris

@@ -60,39 +60,61 @@ def run(cfg: DictConfig) -> dict:
         cfg = placebo_from_lcew(cfg)
         plain = stages.resolved(cfg)
     checkpoint = None
-    if kind == "lcew":          # a file, or a registered model: models:/lcew-stgcnn-mi@warning
-        checkpoint = require_upstream(resolve_checkpoint(cfg.checkpoint, cfg.tracking.store_dir),
-                                      "train")
+    if kind == "lcew":  # a file, or a registered model: models:/lcew-stgcnn-mi@warning
+        checkpoint = require_upstream(resolve_checkpoint(cfg.checkpoint, cfg.tracking.store_dir), "train")
     out_dir = Path(cfg.out_dir)
-    inputs = [Path(cfg.extracted_dir)] + ([checkpoint] if kind == "lcew" else []) \
-        + ([Path(cfg.placebo_rate_from)] if kind == "placebo" and Path(cfg.placebo_rate_from).exists() else [])
-    identity = stages.cell_identity(plain, code=("simulation", "risk", "kernels", "models", "data"),
-                                    inputs=tuple(inputs))
+    inputs = (
+        [Path(cfg.extracted_dir)]
+        + ([checkpoint] if kind == "lcew" else [])
+        + (
+            [Path(cfg.placebo_rate_from)]
+            if kind == "placebo" and Path(cfg.placebo_rate_from).exists()
+            else []
+        )
+    )
+    identity = stages.cell_identity(
+        plain, code=("simulation", "risk", "kernels", "models", "data"), inputs=tuple(inputs)
+    )
     done = finished_cell(out_dir, identity)
     if done is not None:
         log.info("%s p%s seed %s is complete; not rerun (%s)", kind, sim.penetration, sim.seed, out_dir)
         return done
-    accel, decel = fit_reactions(Path(cfg.extracted_dir))     # only for a cell that runs
+    accel, decel = fit_reactions(Path(cfg.extracted_dir))  # only for a cell that runs
     cl = dataclasses.replace(cl, accel=accel, decel=decel)
     warner = None
     if kind != "none":
         meta = read_extraction_meta(Path(cfg.extracted_dir))
         warner = stages.make_warner(cfg, obs_frames=meta.obs_frames)
-    with stage_run(cfg.tracking.store_dir, stages.experiment_name(cfg, "simulate"), stage="simulate",
-                   params=plain, run_name=f"{kind}-p{sim.penetration}-seed{sim.seed}",
-                   tags={"warning": kind, "penetration": str(sim.penetration),
-                         "seed": str(sim.seed), "data.hash": identity["inputs"] or ""},
-                   datasets={"extraction": (Path(cfg.extracted_dir), "reactions",
-                                            identity["inputs"]),
-                             **({"predictor": (checkpoint, "warner")} if kind == "lcew" else {})}):
+    with stage_run(
+        cfg.tracking.store_dir,
+        stages.experiment_name(cfg, "simulate"),
+        stage="simulate",
+        params=plain,
+        run_name=f"{kind}-p{sim.penetration}-seed{sim.seed}",
+        tags={
+            "warning": kind,
+            "penetration": str(sim.penetration),
+            "seed": str(sim.seed),
+            "data.hash": identity["inputs"] or "",
+        },
+        datasets={
+            "extraction": (Path(cfg.extracted_dir), "reactions", identity["inputs"]),
+            **({"predictor": (checkpoint, "warner")} if kind == "lcew" else {}),
+        },
+    ):
         with atomic_dir(out_dir) as tmp:
             # SUMO's working files carry temporary paths and dates: not an output
             with tempfile.TemporaryDirectory(prefix="lcew-sumo-") as work:
-                result = run_closed_loop(scenario, sim, cl, warner, Path(work),
-                                         progress=cfg.progress, ssm_check=cfg.ssm_check)
-            summary = {**result.summary, "warning": kind,
-                       "placebo_rate": float(cfg.warning.placebo_rate),
-                       "accel_fit": dataclasses.asdict(accel), "decel_fit": dataclasses.asdict(decel)}
+                result = run_closed_loop(
+                    scenario, sim, cl, warner, Path(work), progress=cfg.progress, ssm_check=cfg.ssm_check
+                )
+            summary = {
+                **result.summary,
+                "warning": kind,
+                "placebo_rate": float(cfg.warning.placebo_rate),
+                "accel_fit": dataclasses.asdict(accel),
+                "decel_fit": dataclasses.asdict(decel),
+            }
             result.per_vehicle.to_parquet(tmp / "per_vehicle.parquet", index=False)
             result.every.to_parquet(tmp / "all_vehicles.parquet", index=False)
             result.insertions.to_parquet(tmp / "insertions.parquet", index=False)
@@ -103,17 +125,34 @@ def run(cfg: DictConfig) -> dict:
                 summary["ssm_check"] = result.ssm_check
             write_json(tmp / "summary.json", summary)
             write_json(tmp / "identity.json", identity)
-        mlflow.log_metrics({k: float(v) for k, v in summary.items()
-                            if isinstance(v, (int, float)) and not isinstance(v, bool)})
+        mlflow.log_metrics(
+            {
+                k: float(v)
+                for k, v in summary.items()
+                if isinstance(v, (int, float)) and not isinstance(v, bool)
+            }
+        )
         for row in result.per_minute.itertuples():
-            mlflow.log_metrics({"minute_mean_speed_mps": row.mean_speed_mps,
-                                "minute_density_veh_per_km_lane": row.density_veh_per_km_lane},
-                               step=int(row.minute))
+            mlflow.log_metrics(
+                {
+                    "minute_mean_speed_mps": row.mean_speed_mps,
+                    "minute_density_veh_per_km_lane": row.density_veh_per_km_lane,
+                },
+                step=int(row.minute),
+            )
         mlflow.log_artifacts(str(out_dir))
-    log.info("%s p%s seed %s: throughput %d, %d ego-steps (%d warned), %d reactions, "
-             "%.0f s SUMO + %.0f s warner", kind, sim.penetration, sim.seed, summary["throughput"],
-             summary["ego_steps"], summary["ego_steps_warned"], summary["reactions"],
-             summary["wall_sumo_s"], summary["wall_warner_s"])
+    log.info(
+        "%s p%s seed %s: throughput %d, %d ego-steps (%d warned), %d reactions, %.0f s SUMO + %.0f s warner",
+        kind,
+        sim.penetration,
+        sim.seed,
+        summary["throughput"],
+        summary["ego_steps"],
+        summary["ego_steps_warned"],
+        summary["reactions"],
+        summary["wall_sumo_s"],
+        summary["wall_warner_s"],
+    )
     return summary
 
 
@@ -122,8 +161,11 @@ def finished_cell(out_dir: Path, identity: dict) -> dict | None:
     import json
 
     ident, summary = out_dir / "identity.json", out_dir / "summary.json"
-    if ident.exists() and summary.exists() and \
-            json.loads(ident.read_text()) == json.loads(json.dumps(identity)):
+    if (
+        ident.exists()
+        and summary.exists()
+        and json.loads(ident.read_text()) == json.loads(json.dumps(identity))
+    ):
         return json.loads(summary.read_text())
     return None
 
@@ -137,10 +179,13 @@ def placebo_from_lcew(cfg: DictConfig) -> DictConfig:
 
     path = Path(cfg.placebo_rate_from)
     if not path.exists():
-        raise ConfigError("placebo_rate_from", f"{path} does not exist: run the LCEW cell first "
-                          "(`dvc repro simulate_lcew`) or set warning.placebo_rate")
+        raise ConfigError(
+            "placebo_rate_from",
+            f"{path} does not exist: run the LCEW cell first "
+            "(`dvc repro simulate_lcew`) or set warning.placebo_rate",
+        )
     lcew = json.loads(path.read_text())
-    cfg = OmegaConf.create(stages.resolved(cfg))                 # a writable copy
+    cfg = OmegaConf.create(stages.resolved(cfg))  # a writable copy
     cfg.warning.placebo_rate = float(lcew["warn_rate_per_ego_step"])
     cfg.warning.placebo_front_share = float(lcew["warn_front_share"])
     cfg.warning.placebo_seed = int(cfg.seed)

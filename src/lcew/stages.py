@@ -31,16 +31,16 @@ def stage_main(config_name: str) -> Callable:
             try:
                 missing = sorted(OmegaConf.missing_keys(cfg))
                 if missing:
-                    raise ConfigError(missing[0], f"is required but not set: add {missing[0]}=... "
-                                                  "on the command line")
+                    raise ConfigError(
+                        missing[0], f"is required but not set: add {missing[0]}=... on the command line"
+                    )
                 return task(cfg)
             except LcewError as exc:
                 _log_to_files(task.__module__, exc)
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 raise SystemExit(2) from None
 
-        return hydra.main(version_base=HYDRA_VERSION, config_path=CONF_DIR,
-                          config_name=config_name)(guarded)
+        return hydra.main(version_base=HYDRA_VERSION, config_path=CONF_DIR, config_name=config_name)(guarded)
 
     return decorate
 
@@ -82,9 +82,11 @@ def cell_identity(plain: dict, code: tuple[str, ...], inputs: tuple = ()) -> dic
     from lcew.tracking import hash_paths
 
     package = Path(__file__).resolve().parent
-    return {"config": {k: v for k, v in plain.items() if k not in VOLATILE_KEYS},
-            "code": hash_paths(*(package / c for c in code), pattern="*.py"),
-            "inputs": hash_paths(*inputs) if inputs else None}
+    return {
+        "config": {k: v for k, v in plain.items() if k not in VOLATILE_KEYS},
+        "code": hash_paths(*(package / c for c in code), pattern="*.py"),
+        "inputs": hash_paths(*inputs) if inputs else None,
+    }
 
 
 def experiment_name(cfg: DictConfig, stage: str) -> str:
@@ -96,7 +98,6 @@ def make_warner(cfg: DictConfig, *, obs_frames: int, profile: bool = False):
     ttc | lcew | placebo), ``cfg.roi`` (conf/roi/, the extraction's rule), the MI settings of
     the mi stage (``cfg.mi_config_file``) and, for lcew, the predictor in ``cfg.checkpoint``
     (its kernel; its horizon must be ``warning.horizon``)."""
-    from pathlib import Path
 
     from lcew.config import from_mapping
     from lcew.data.roi import RoiConfig
@@ -111,17 +112,25 @@ def make_warner(cfg: DictConfig, *, obs_frames: int, profile: bool = False):
     mi_cfg = from_mapping(MiConfig, OmegaConf.to_container(OmegaConf.load(cfg.mi_config_file))["mi"], "mi")
     predictor, kernel = None, "mi"
     if warning.kind == "lcew":
-        from lcew.models.training import load_predictor
-
         from lcew.errors import require_upstream
+        from lcew.models.training import load_predictor
         from lcew.registry import resolve_checkpoint
 
-        model = load_predictor(require_upstream(resolve_checkpoint(cfg.checkpoint,
-                                                                   cfg.tracking.store_dir), "train"))
+        model = load_predictor(
+            require_upstream(resolve_checkpoint(cfg.checkpoint, cfg.tracking.store_dir), "train")
+        )
         kernel = model.hparams.kernel
         if int(model.hparams.horizon) != warning.horizon:
-            raise ConfigError("warning.horizon", f"{warning.horizon} frames, but checkpoint "
-                              f"{cfg.checkpoint} predicts {int(model.hparams.horizon)}")
+            raise ConfigError(
+                "warning.horizon",
+                f"{warning.horizon} frames, but checkpoint "
+                f"{cfg.checkpoint} predicts {int(model.hparams.horizon)}",
+            )
         predictor = lambda x, a, m: model(x, a, m)  # noqa: E731
-    return Warner(WarnerConfig(obs_frames=obs_frames, horizon=warning.horizon, kernel=kernel,
-                               roi=roi, mi=mi_cfg, warning=warning), predictor, profile=profile)
+    return Warner(
+        WarnerConfig(
+            obs_frames=obs_frames, horizon=warning.horizon, kernel=kernel, roi=roi, mi=mi_cfg, warning=warning
+        ),
+        predictor,
+        profile=profile,
+    )

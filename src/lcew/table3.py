@@ -17,8 +17,15 @@ def run(cfg: DictConfig) -> dict:
     import pandas as pd
 
     from lcew.io import atomic_dir, write_json
-    from lcew.simulation.table3 import (check_pairing, count_table, distribution_figures,
-                                        load_cells, safety_tables, ssm_section, table3)
+    from lcew.simulation.table3 import (
+        check_pairing,
+        count_table,
+        distribution_figures,
+        load_cells,
+        safety_tables,
+        ssm_section,
+        table3,
+    )
     from lcew.tracking import stage_run
 
     cells, vehicles, insertions = load_cells(Path(cfg.simulations_dir))
@@ -28,25 +35,39 @@ def run(cfg: DictConfig) -> dict:
     primary, secondary = safety_tables(cells, vehicles, ego_kinds)
     counts = count_table(cells)
     ssm = ssm_section(Path(cfg.ssm_check_dir), cells)
-    md = ("## Table 3: throughput (vehicles leaving the segment in 15 min), paired by seed\n\n"
-          "Differences are means of per-seed differences with 95 % t intervals; `_mde` is the "
-          "smallest difference these seeds detect (5 %, power 80 %).\n\n"
-          + t3.to_markdown(index=False, floatfmt=".3g")
-          + "\n\n## Safety, primary population (equipped LC vehicles of the no-warning run, "
-          "paired by id)\n\n" + primary.to_markdown(index=False, floatfmt=".3g")
-          + "\n\n## Safety per method: primary and secondary (all LC vehicles of each run)\n\n"
-          + secondary.to_markdown(index=False, floatfmt=".3g")
-          + "\n\n## Per-cell counts (means with 95 % intervals)\n\n"
-          + counts.to_markdown(index=False, floatfmt=".3g") + "\n"
-          + ("" if ssm is None else "\n## DRAC against SUMO's SSM device (one run)\n\n"
-             + pd.DataFrame([ssm]).T.rename(columns={0: "value"}).to_markdown() + "\n")
-          + f"\nPairing checked: {pairing['cells_checked']} cells of {pairing['seeds_checked']} "
-          "seeds have identical insertion lists (vehicle, scheduled departure, lane, speed "
-          "factor) per seed; the actual insertion time differed from the no-warning run's for "
-          f"{100 * pairing['actual_insertion_time_differs_share']:.1f} % of the vehicles "
-          "(a full entry lane delays an insertion).\n")
-    with stage_run(cfg.tracking.store_dir, stages.experiment_name(cfg, "table3"), stage="table3",
-                   params=stages.resolved(cfg), run_name="table3"):
+    md = (
+        "## Table 3: throughput (vehicles leaving the segment in 15 min), paired by seed\n\n"
+        "Differences are means of per-seed differences with 95 % t intervals; `_mde` is the "
+        "smallest difference these seeds detect (5 %, power 80 %).\n\n"
+        + t3.to_markdown(index=False, floatfmt=".3g")
+        + "\n\n## Safety, primary population (equipped LC vehicles of the no-warning run, "
+        "paired by id)\n\n"
+        + primary.to_markdown(index=False, floatfmt=".3g")
+        + "\n\n## Safety per method: primary and secondary (all LC vehicles of each run)\n\n"
+        + secondary.to_markdown(index=False, floatfmt=".3g")
+        + "\n\n## Per-cell counts (means with 95 % intervals)\n\n"
+        + counts.to_markdown(index=False, floatfmt=".3g")
+        + "\n"
+        + (
+            ""
+            if ssm is None
+            else "\n## DRAC against SUMO's SSM device (one run)\n\n"
+            + pd.DataFrame([ssm]).T.rename(columns={0: "value"}).to_markdown()
+            + "\n"
+        )
+        + f"\nPairing checked: {pairing['cells_checked']} cells of {pairing['seeds_checked']} "
+        "seeds have identical insertion lists (vehicle, scheduled departure, lane, speed "
+        "factor) per seed; the actual insertion time differed from the no-warning run's for "
+        f"{100 * pairing['actual_insertion_time_differs_share']:.1f} % of the vehicles "
+        "(a full entry lane delays an insertion).\n"
+    )
+    with stage_run(
+        cfg.tracking.store_dir,
+        stages.experiment_name(cfg, "table3"),
+        stage="table3",
+        params=stages.resolved(cfg),
+        run_name="table3",
+    ):
         with atomic_dir(Path(cfg.out_dir)) as tmp:
             t3.to_csv(tmp / "table3.csv", index=False)
             primary.to_csv(tmp / "safety_primary.csv", index=False)
@@ -55,18 +76,32 @@ def run(cfg: DictConfig) -> dict:
             (tmp / "table3.md").write_text(md)
             for name, fig in distribution_figures(cells, vehicles, ego_kinds).items():
                 fig.savefig(tmp / name, dpi=120)
-        flat = {f"p{r['penetration']}/{k}": float(v) for r in t3.to_dict("records")
-                for k, v in r.items() if k != "penetration" and not k.endswith(("_ci95", "_mde"))}
-        flat.update({f"p{r['penetration']}/{r['measure']}/{r['comparison'].replace(' ', '')}":
-                     float(r["difference"]) for r in primary.to_dict("records")})
+        flat = {
+            f"p{r['penetration']}/{k}": float(v)
+            for r in t3.to_dict("records")
+            for k, v in r.items()
+            if k != "penetration" and not k.endswith(("_ci95", "_mde"))
+        }
+        flat.update(
+            {
+                f"p{r['penetration']}/{r['measure']}/{r['comparison'].replace(' ', '')}": float(
+                    r["difference"]
+                )
+                for r in primary.to_dict("records")
+            }
+        )
         if ssm is not None:
             flat.update({f"ssm_check/{k}": float(v) for k, v in ssm.items()})
         # dvc metrics and MLflow take finite numbers (a missing pairing gives NaN)
         flat = {k: v for k, v in flat.items() if math.isfinite(v)}
         write_json(cfg.metrics_file, flat)
         mlflow.log_metrics({k.replace("/", "_").replace("-", "_minus_"): v for k, v in flat.items()})
-        for name, table in (("table3", t3), ("safety_primary", primary), ("safety", secondary),
-                            ("counts", counts)):
+        for name, table in (
+            ("table3", t3),
+            ("safety_primary", primary),
+            ("safety", secondary),
+            ("counts", counts),
+        ):
             mlflow.log_table(table, artifact_file=f"{name}.json")
         mlflow.log_artifacts(cfg.out_dir)
     return flat

@@ -55,13 +55,15 @@ def ensure_experiment(store_dir: str | os.PathLike, name: str) -> str:
     ensure_store(store_dir)
     exp = mlflow.get_experiment_by_name(name)
     if exp is not None:
-        if exp.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:   # a store from before the tag
-            mlflow.MlflowClient().set_experiment_tag(exp.experiment_id, EXPERIMENT_KIND_TAG,
-                                                     EXPERIMENT_KIND)
+        if exp.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:  # a store from before the tag
+            mlflow.MlflowClient().set_experiment_tag(exp.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
         return exp.experiment_id
     try:
-        return mlflow.create_experiment(name, artifact_location=f"{artifact_root(store_dir)}/{name}",
-                                        tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND})
+        return mlflow.create_experiment(
+            name,
+            artifact_location=f"{artifact_root(store_dir)}/{name}",
+            tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND},
+        )
     except Exception:  # created concurrently by a parallel job
         exp = mlflow.get_experiment_by_name(name)
         if exp is None:
@@ -88,11 +90,23 @@ def git_commit() -> str:
     """The commit of the code, ``-dirty`` if a tracked file other than the pipeline's own
     state (``dvc.lock``, rewritten after every stage of a ``dvc repro``) has changed."""
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
-                                *(f":(exclude){f}" for f in PIPELINE_STATE_FILES)],
-                               capture_output=True, text=True, check=True).stdout.strip()
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            [
+                "git",
+                "status",
+                "--porcelain",
+                "--untracked-files=no",
+                "--",
+                ".",
+                *(f":(exclude){f}" for f in PIPELINE_STATE_FILES),
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
         return f"{sha}{'-dirty' if dirty else ''}"
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
@@ -111,8 +125,11 @@ def hash_paths(*paths: str | os.PathLike, pattern: str = "*") -> str:
     digest = hashlib.sha256()
     for root in paths:
         root = Path(root)
-        files = (sorted(p for p in root.rglob(pattern) if p.is_file() and "__pycache__" not in p.parts)
-                 if root.is_dir() else [root])
+        files = (
+            sorted(p for p in root.rglob(pattern) if p.is_file() and "__pycache__" not in p.parts)
+            if root.is_dir()
+            else [root]
+        )
         for f in files:
             digest.update(str(f.relative_to(root.parent)).encode())
             with open(f, "rb") as fh:
@@ -127,7 +144,7 @@ def sigterm_unwinds() -> Iterator[None]:
     MLflow run ends FAILED, an atomic output's temporary directory is removed — where the
     default action would leave a RUNNING run and a stray temporary directory behind."""
     if threading.current_thread() is not threading.main_thread():
-        yield                                  # signal handlers live in the main thread only
+        yield  # signal handlers live in the main thread only
         return
 
     def stop(signum, frame):
@@ -141,22 +158,37 @@ def sigterm_unwinds() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def stage_run(store_dir: str | os.PathLike, experiment: str, *, stage: str,
-              params: Mapping[str, Any], run_name: str | None = None,
-              tags: Mapping[str, str] | None = None,
-              datasets: Mapping[str, tuple[str | os.PathLike, str]] | None = None) -> Iterator[Any]:
+def stage_run(
+    store_dir: str | os.PathLike,
+    experiment: str,
+    *,
+    stage: str,
+    params: Mapping[str, Any],
+    run_name: str | None = None,
+    tags: Mapping[str, str] | None = None,
+    datasets: Mapping[str, tuple[str | os.PathLike, str]] | None = None,
+) -> Iterator[Any]:
     """An MLflow run for one stage: resolved config as params, provenance as tags, its inputs
     as datasets (``{name: (path, context)}``, :func:`log_datasets`)."""
     import mlflow
 
     experiment_id = ensure_experiment(store_dir, experiment)
-    all_tags = {"lcew.stage": stage, "dvc.stage": os.environ.get("DVC_STAGE", stage),
-                "git.commit": git_commit(), "dvc.lock": lock_state(), **parent_tags(),
-                **(tags or {})}
+    all_tags = {
+        "lcew.stage": stage,
+        "dvc.stage": os.environ.get("DVC_STAGE", stage),
+        "git.commit": git_commit(),
+        "dvc.lock": lock_state(),
+        **parent_tags(),
+        **(tags or {}),
+    }
     # inside another stage's run (tune rebuilding a trial's adjacency): a child of that run
     nested = mlflow.active_run() is not None
-    with sigterm_unwinds(), mlflow.start_run(experiment_id=experiment_id, nested=nested,
-                                             run_name=run_name or stage, tags=all_tags) as run:
+    with (
+        sigterm_unwinds(),
+        mlflow.start_run(
+            experiment_id=experiment_id, nested=nested, run_name=run_name or stage, tags=all_tags
+        ) as run,
+    ):
         flat = {k: ("" if v is None else str(v))[:6000] for k, v in flatten(params).items()}
         mlflow.log_params(flat)
         if datasets:
@@ -185,23 +217,23 @@ except ImportError:  # pragma: no cover - hydra is a dependency
     _HydraCallback = object
 
 
-def log_datasets(run_id: str, datasets: Mapping[str, tuple[str | os.PathLike, str]],
-                 store_dir: str | os.PathLike) -> None:
+def log_datasets(
+    run_id: str, datasets: Mapping[str, tuple[str | os.PathLike, str]], store_dir: str | os.PathLike
+) -> None:
     """Record a run's inputs as MLflow datasets (the UI's Datasets column): ``{name: (path,
     context[, digest])}``, the digest by default the content hash of the files."""
     import mlflow
-    from mlflow.data.sources import LocalArtifactDatasetSource
     from mlflow.data.meta_dataset import MetaDataset
+    from mlflow.data.sources import LocalArtifactDatasetSource
     from mlflow.entities import DatasetInput, InputTag
 
     inputs = []
-    for name, (path, context, *digest) in datasets.items():   # (path, context[, digest])
+    for name, (path, context, *digest) in datasets.items():  # (path, context[, digest])
         if not Path(path).exists():
             continue
         source = LocalArtifactDatasetSource(Path(path).resolve().as_uri())
         ds = MetaDataset(source=source, name=name, digest=digest[0] if digest else hash_paths(path))
-        inputs.append(DatasetInput(ds._to_mlflow_entity(),
-                                   tags=[InputTag("mlflow.data.context", context)]))
+        inputs.append(DatasetInput(ds._to_mlflow_entity(), tags=[InputTag("mlflow.data.context", context)]))
     if inputs:
         mlflow.MlflowClient(tracking_uri(store_dir)).log_inputs(run_id, datasets=inputs)
 
@@ -235,11 +267,17 @@ class EnsureStoreCallback(_HydraCallback):
         experiment = f"{config.tracking.experiment_prefix}/{stage}"
         overrides = " ".join(config.hydra.overrides.task)
         client = mlflow.MlflowClient(tracking_uri(self.store_dir))
-        run = client.create_run(ensure_experiment(self.store_dir, experiment),
-                                run_name=f"sweep-{stage}",
-                                tags={"lcew.stage": stage, "lcew.sweep": overrides[:5000],
-                                      "dvc.stage": os.environ.get("DVC_STAGE", stage),
-                                      "git.commit": git_commit(), "dvc.lock": lock_state()})
+        run = client.create_run(
+            ensure_experiment(self.store_dir, experiment),
+            run_name=f"sweep-{stage}",
+            tags={
+                "lcew.stage": stage,
+                "lcew.sweep": overrides[:5000],
+                "dvc.stage": os.environ.get("DVC_STAGE", stage),
+                "git.commit": git_commit(),
+                "dvc.lock": lock_state(),
+            },
+        )
         self.parent_run_id = run.info.run_id
         os.environ[PARENT_RUN_ENV] = self.parent_run_id
         # Hydra skips on_multirun_end when a job fails: the sweep then ends FAILED at exit
@@ -252,7 +290,6 @@ class EnsureStoreCallback(_HydraCallback):
         import mlflow
 
         if self.parent_run_id is not None:
-            mlflow.MlflowClient(tracking_uri(self.store_dir)).set_terminated(self.parent_run_id,
-                                                                             status)
+            mlflow.MlflowClient(tracking_uri(self.store_dir)).set_terminated(self.parent_run_id, status)
             self.parent_run_id = None
             os.environ.pop(PARENT_RUN_ENV, None)

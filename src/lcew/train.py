@@ -23,33 +23,57 @@ def validate(cfg: DictConfig) -> dict:
 
     plain = stages.resolved(cfg)
     check_model_config(plain["model"])
-    values = {"horizon": check_int("horizon", plain["horizon"], minimum=1),
-              "seed": check_int("seed", plain["seed"], minimum=0),
-              "batch_size": check_int("batch_size", plain["batch_size"], minimum=1),
-              "threads": check_int("threads", plain["threads"], minimum=0)}
+    values = {
+        "horizon": check_int("horizon", plain["horizon"], minimum=1),
+        "seed": check_int("seed", plain["seed"], minimum=0),
+        "batch_size": check_int("batch_size", plain["batch_size"], minimum=1),
+        "threads": check_int("threads", plain["threads"], minimum=0),
+    }
     check_int("trainer.max_epochs", plain["trainer"].get("max_epochs", 1), minimum=1)
     meta = read_extraction_meta(require_upstream(cfg.extracted_dir, "extract"))
     if values["horizon"] > meta.future_frames:
-        raise ConfigError("horizon", f"{values['horizon']} frames is longer than the extracted "
-                          f"futures ({meta.future_frames} frames, samples.future_frames)")
+        raise ConfigError(
+            "horizon",
+            f"{values['horizon']} frames is longer than the extracted "
+            f"futures ({meta.future_frames} frames, samples.future_frames)",
+        )
     require_upstream(cfg.adjacency_file, "mi")
     return values
 
 
-def run(cfg: DictConfig, callbacks: list | None = None, experiment_stage: str = "train",
-        tags: dict[str, str] | None = None, run_name: str | None = None) -> dict:
+def run(
+    cfg: DictConfig,
+    callbacks: list | None = None,
+    experiment_stage: str = "train",
+    tags: dict[str, str] | None = None,
+    run_name: str | None = None,
+) -> dict:
     values = validate(cfg)
     plain = stages.resolved(cfg)
-    return train_cell(model_cfg=plain["model"], horizon=values["horizon"], seed=values["seed"],
-                      batch_size=values["batch_size"], trainer_cfg=plain["trainer"],
-                      extracted_dir=Path(cfg.extracted_dir), adjacency_file=Path(cfg.adjacency_file),
-                      out_dir=Path(cfg.out_dir), resume=bool(cfg.resume), progress=bool(cfg.progress),
-                      store_dir=cfg.tracking.store_dir,
-                      experiment=stages.experiment_name(cfg, experiment_stage), params=plain,
-                      callbacks=callbacks, tags=tags, run_name=run_name, threads=values["threads"],
-                      identity=stages.cell_identity(
-                          plain, code=("models", "kernels", "data"),
-                          inputs=(Path(cfg.extracted_dir), Path(cfg.adjacency_file))))
+    return train_cell(
+        model_cfg=plain["model"],
+        horizon=values["horizon"],
+        seed=values["seed"],
+        batch_size=values["batch_size"],
+        trainer_cfg=plain["trainer"],
+        extracted_dir=Path(cfg.extracted_dir),
+        adjacency_file=Path(cfg.adjacency_file),
+        out_dir=Path(cfg.out_dir),
+        resume=bool(cfg.resume),
+        progress=bool(cfg.progress),
+        store_dir=cfg.tracking.store_dir,
+        experiment=stages.experiment_name(cfg, experiment_stage),
+        params=plain,
+        callbacks=callbacks,
+        tags=tags,
+        run_name=run_name,
+        threads=values["threads"],
+        identity=stages.cell_identity(
+            plain,
+            code=("models", "kernels", "data"),
+            inputs=(Path(cfg.extracted_dir), Path(cfg.adjacency_file)),
+        ),
+    )
 
 
 @stages.stage_main("train")

@@ -46,22 +46,44 @@ def _upstream(cfg: DictConfig, values: dict, base_overrides: list[str]) -> list[
         return []
     key = hashlib.sha256(json.dumps([ex_vals, mi_vals], sort_keys=True).encode()).hexdigest()[:12]
     root = Path(cfg.out_dir) / "upstream" / key
-    common = [f"tracking.store_dir={cfg.tracking.store_dir}",
-              f"tracking.experiment_prefix={cfg.tracking.experiment_prefix}"]
+    common = [
+        f"tracking.store_dir={cfg.tracking.store_dir}",
+        f"tracking.experiment_prefix={cfg.tracking.experiment_prefix}",
+    ]
     train_cfg = stages.compose_stage("train", base_overrides)
     extracted = Path(train_cfg.extracted_dir)
     if ex_vals:
         extracted = root / "extracted"
         if not (extracted / "meta.json").exists():
-            extract_run(stages.compose_stage("extract", [
-                f"{k}={v}" for k, v in ex_vals.items()] + common + [
-                f"out_dir={extracted}", f"summary_file={root / 'extract_summary.json'}",
-                f"table1_file={root / 'table1.csv'}", "figures.events=0"]))
+            extract_run(
+                stages.compose_stage(
+                    "extract",
+                    [f"{k}={v}" for k, v in ex_vals.items()]
+                    + common
+                    + [
+                        f"out_dir={extracted}",
+                        f"summary_file={root / 'extract_summary.json'}",
+                        f"table1_file={root / 'table1.csv'}",
+                        "figures.events=0",
+                    ],
+                )
+            )
     adjacency = root / "adjacency.pt"
     if not adjacency.exists():
-        mi_run(stages.compose_stage("mi", [f"{k}={v}" for k, v in mi_vals.items()] + common + [
-            f"extracted_dir={extracted}", f"out_file={adjacency}",
-            f"summary_file={root / 'mi_summary.json'}", "figures.samples=0", "progress=false"]))
+        mi_run(
+            stages.compose_stage(
+                "mi",
+                [f"{k}={v}" for k, v in mi_vals.items()]
+                + common
+                + [
+                    f"extracted_dir={extracted}",
+                    f"out_file={adjacency}",
+                    f"summary_file={root / 'mi_summary.json'}",
+                    "figures.samples=0",
+                    "progress=false",
+                ],
+            )
+        )
     return [f"extracted_dir={extracted}", f"adjacency_file={adjacency}"]
 
 
@@ -81,44 +103,67 @@ def run(cfg: DictConfig):
     for name, spec in plain["search_space"].items():
         if not isinstance(spec, dict) or spec.get("type") not in ("float", "int", "categorical"):
             raise ConfigError(f"search_space.{name}.type", "must be float, int or categorical")
-    stages.compose_stage("train", plain["train_overrides"])      # a bad base cell fails here
+    stages.compose_stage("train", plain["train_overrides"])  # a bad base cell fails here
     storage = plain["storage"]
     if storage.startswith("sqlite:///"):
         Path(storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
     study = optuna.create_study(
-        study_name=cfg.study_name, storage=storage, load_if_exists=True, direction="minimize",
+        study_name=cfg.study_name,
+        storage=storage,
+        load_if_exists=True,
+        direction="minimize",
         sampler=optuna.samplers.TPESampler(seed=cfg.sampler_seed),
-        pruner=optuna.pruners.MedianPruner(n_startup_trials=cfg.pruner.n_startup_trials,
-                                           n_warmup_steps=cfg.pruner.n_warmup_steps))
+        pruner=optuna.pruners.MedianPruner(
+            n_startup_trials=cfg.pruner.n_startup_trials, n_warmup_steps=cfg.pruner.n_warmup_steps
+        ),
+    )
 
-    with stage_run(cfg.tracking.store_dir, stages.experiment_name(cfg, "tune"), stage="tune",
-                   params=plain, run_name=f"study-{cfg.study_name}",
-                   tags={"optuna.study": cfg.study_name, "optuna.storage": storage}) as parent:
+    with stage_run(
+        cfg.tracking.store_dir,
+        stages.experiment_name(cfg, "tune"),
+        stage="tune",
+        params=plain,
+        run_name=f"study-{cfg.study_name}",
+        tags={"optuna.study": cfg.study_name, "optuna.storage": storage},
+    ) as parent:
 
         def objective(trial) -> float:
             values = {name: _suggest(trial, name, spec) for name, spec in plain["search_space"].items()}
             upstream = _upstream(cfg, values, plain["train_overrides"])
             train_values = {k: v for k, v in values.items() if not k.startswith(EXTRACT_KEYS + MI_KEYS)}
-            overrides = [*plain["train_overrides"], *upstream,
-                         *(f"{k}={v}" for k, v in train_values.items()),
-                         f"out_dir={Path(cfg.out_dir) / f'trial{trial.number}'}",
-                         f"tracking.store_dir={cfg.tracking.store_dir}",
-                         f"tracking.experiment_prefix={cfg.tracking.experiment_prefix}",
-                         "resume=false", "progress=false"]
-            summary = train_run(stages.compose_stage("train", overrides),
-                                callbacks=[PyTorchLightningPruningCallback(trial, "val_loss")],
-                                experiment_stage="tune", run_name=f"trial-{trial.number}",
-                                tags={"optuna.study": cfg.study_name,
-                                      "optuna.trial": str(trial.number),
-                                      "mlflow.parentRunId": parent.info.run_id})
+            overrides = [
+                *plain["train_overrides"],
+                *upstream,
+                *(f"{k}={v}" for k, v in train_values.items()),
+                f"out_dir={Path(cfg.out_dir) / f'trial{trial.number}'}",
+                f"tracking.store_dir={cfg.tracking.store_dir}",
+                f"tracking.experiment_prefix={cfg.tracking.experiment_prefix}",
+                "resume=false",
+                "progress=false",
+            ]
+            summary = train_run(
+                stages.compose_stage("train", overrides),
+                callbacks=[PyTorchLightningPruningCallback(trial, "val_loss")],
+                experiment_stage="tune",
+                run_name=f"trial-{trial.number}",
+                tags={
+                    "optuna.study": cfg.study_name,
+                    "optuna.trial": str(trial.number),
+                    "mlflow.parentRunId": parent.info.run_id,
+                },
+            )
             return summary["best_val_loss"]
 
         done = sum(t.state.is_finished() for t in study.trials)
-        study.optimize(objective, n_trials=max(0, n_trials - done), timeout=cfg.timeout_s,
-                       catch=())
+        study.optimize(objective, n_trials=max(0, n_trials - done), timeout=cfg.timeout_s, catch=())
         states = [t.state.name for t in study.trials]
-        mlflow.log_metrics({"trials": len(states), "trials_complete": states.count("COMPLETE"),
-                            "trials_pruned": states.count("PRUNED")})
+        mlflow.log_metrics(
+            {
+                "trials": len(states),
+                "trials_complete": states.count("COMPLETE"),
+                "trials_pruned": states.count("PRUNED"),
+            }
+        )
         if states.count("COMPLETE"):
             mlflow.log_metric("best_val_loss", study.best_value)
             mlflow.log_params({f"best.{k}": v for k, v in study.best_params.items()})
@@ -133,11 +178,22 @@ def main(cfg: DictConfig) -> None:
     study = run(cfg)
     log = logging.getLogger(__name__)
     for t in study.trials:
-        log.info("trial %d: %s%s %s", t.number, t.state.name,
-                 f" val loss {t.value:.4f}" if t.value is not None else "", t.params)
+        log.info(
+            "trial %d: %s%s %s",
+            t.number,
+            t.state.name,
+            f" val loss {t.value:.4f}" if t.value is not None else "",
+            t.params,
+        )
     if any(t.value is not None for t in study.trials):
-        log.info("study %s: %d trials, best %.4f (trial %d) with %s", study.study_name,
-                 len(study.trials), study.best_value, study.best_trial.number, study.best_params)
+        log.info(
+            "study %s: %d trials, best %.4f (trial %d) with %s",
+            study.study_name,
+            len(study.trials),
+            study.best_value,
+            study.best_trial.number,
+            study.best_params,
+        )
 
 
 if __name__ == "__main__":

@@ -22,16 +22,20 @@ def run(cfg: DictConfig) -> pd.DataFrame:
     extracted = Path(cfg.extracted_dir)
     meta = read_extraction_meta(extracted)
     warner = stages.make_warner(cfg, obs_frames=meta.obs_frames)
-    tracks = pd.read_parquet(extracted / "tracks.parquet",
-                             columns=["scene", "frame_id", *STATE_COLUMNS])
+    tracks = pd.read_parquet(extracted / "tracks.parquet", columns=["scene", "frame_id", *STATE_COLUMNS])
     events = pd.read_parquet(extracted / "events.parquet")
     if cfg.max_events:
         events = events.head(int(cfg.max_events))
     out = warn_over_recording(tracks, events, warner, progress=cfg.progress)
     with atomic_file(cfg.out_file) as tmp:
         out.to_parquet(tmp, index=False)
-    log.info("%d ego-frames, %d with a warning (%s) -> %s", len(out), int(out["warn"].sum()),
-             cfg.warning.kind, cfg.out_file)
+    log.info(
+        "%d ego-frames, %d with a warning (%s) -> %s",
+        len(out),
+        int(out["warn"].sum()),
+        cfg.warning.kind,
+        cfg.out_file,
+    )
     return out
 
 

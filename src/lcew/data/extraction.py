@@ -24,8 +24,8 @@ Output folder (written atomically), one Parquet file per table:
 
 from __future__ import annotations
 
-import logging
 import json
+import logging
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -43,9 +43,28 @@ from lcew.errors import ConfigError, DataError, MissingUpstreamError
 log = logging.getLogger(__name__)
 
 MAP_SUFFIXES = (".osm", ".osm_xy")
-RECORDED_SOURCE = "sumo_merge"   # the data set the record stage writes (conf/data/sumo_merge.yaml)
-TRACK_OUT_COLUMNS = ["scene", "track_id", "frame_id", "x", "y", "vx", "vy", "psi_rad", "length",
-                     "width", "s", "d", "psi_rel", "v_s", "v_d", "lane", "lanelet", "road_kind", "d_lane_centre"]
+RECORDED_SOURCE = "sumo_merge"  # the data set the record stage writes (conf/data/sumo_merge.yaml)
+TRACK_OUT_COLUMNS = [
+    "scene",
+    "track_id",
+    "frame_id",
+    "x",
+    "y",
+    "vx",
+    "vy",
+    "psi_rad",
+    "length",
+    "width",
+    "s",
+    "d",
+    "psi_rel",
+    "v_s",
+    "v_d",
+    "lane",
+    "lanelet",
+    "road_kind",
+    "d_lane_centre",
+]
 
 
 @dataclass(frozen=True)
@@ -97,32 +116,43 @@ def resolve_inputs(src: DataSourceConfig) -> tuple[list[Path], Path]:
     else:
         maps = sorted(p for p in folder.iterdir() if p.suffix in MAP_SUFFIXES)
         if len(maps) != 1:
-            raise DataError(f"expected one lanelet2 map ({', '.join(MAP_SUFFIXES)}) in the folder, "
-                            f"found {len(maps)}; set data.map_file", file=str(folder),
-                            field="data.map_file")
+            raise DataError(
+                f"expected one lanelet2 map ({', '.join(MAP_SUFFIXES)}) in the folder, "
+                f"found {len(maps)}; set data.map_file",
+                file=str(folder),
+                field="data.map_file",
+            )
         map_file = maps[0]
     return files, map_file
 
 
-def extract(src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfig,
-            sample_cfg: SampleConfig) -> Extraction:
+def extract(
+    src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfig, sample_cfg: SampleConfig
+) -> Extraction:
     files, map_file = resolve_inputs(src)
     road = RoadModel(read_lanelet2(map_file), reference_lanelets=src.reference_lanelets)
-    log.info("map %s: %d lanelets, reference line %.0f m", map_file,
-             len(road.map.lanelets), road.reference.length)
+    log.info(
+        "map %s: %d lanelets, reference line %.0f m", map_file, len(road.map.lanelets), road.reference.length
+    )
     if lc.crossing_s_range == "auto":
         area = road.merge_area()
         log.info("merge area from the map: %s", area)
         lc = replace(lc, crossing_s_range=area)
     raw = read_tracks(files, agent_types=src.agent_types)
     tracks = road.to_road_frame(raw)[TRACK_OUT_COLUMNS]
-    log.info("%d rows, %d vehicles in %d scene(s)", len(tracks),
-             tracks.groupby(["scene", "track_id"]).ngroups, tracks["scene"].nunique())
+    log.info(
+        "%d rows, %d vehicles in %d scene(s)",
+        len(tracks),
+        tracks.groupby(["scene", "track_id"]).ngroups,
+        tracks["scene"].nunique(),
+    )
     candidates = extract_lane_changes(tracks, replace(lc, complete_only=False))
     events = extract_lane_changes(tracks, lc)
     if events.empty:
-        raise DataError(f"no LC processes of kinds {list(lc.kinds)} found in {len(files)} "
-                        f"trackfile(s); {len(candidates)} lane crossings in all")
+        raise DataError(
+            f"no LC processes of kinds {list(lc.kinds)} found in {len(files)} "
+            f"trackfile(s); {len(candidates)} lane crossings in all"
+        )
     roi = roi_membership(tracks, events, roi_cfg)
     pairs = risk_pairs(tracks, roi, events, roi_cfg)
     table1 = risk_table(pairs, roi_cfg)
@@ -191,18 +221,32 @@ def event_figure(result: Extraction, event_ids: list[int]):
     for ax, eid in zip(axes[:, 0], event_ids):
         e = result.events.set_index("event_id").loc[eid]
         frames = (tr["scene"] == e["scene"]) & tr["frame_id"].between(e["start_frame"], e["end_frame"])
-        members = result.roi[(result.roi["event_id"] == eid) & (result.roi["frame_id"] == e["crossing_frame"])]
+        members = result.roi[
+            (result.roi["event_id"] == eid) & (result.roi["frame_id"] == e["crossing_frame"])
+        ]
         for tid in members["track_id"]:
             path = tr[frames & (tr["track_id"] == tid)]
             ego = tid == e["track_id"]
-            ax.plot(path["s"], path["d"], lw=2.5 if ego else 1, color="k" if ego else None,
-                    alpha=1 if ego else 0.7, label="ego" if ego else None)
+            ax.plot(
+                path["s"],
+                path["d"],
+                lw=2.5 if ego else 1,
+                color="k" if ego else None,
+                alpha=1 if ego else 0.7,
+                label="ego" if ego else None,
+            )
         path = tr[frames & (tr["track_id"] == e["track_id"])].set_index("frame_id")
-        for f, mk, lab in ((e["start_frame"], "o", "start"), (e["crossing_frame"], "X", "crossing"),
-                           (e["end_frame"], "s", "end")):
+        for f, mk, lab in (
+            (e["start_frame"], "o", "start"),
+            (e["crossing_frame"], "X", "crossing"),
+            (e["end_frame"], "s", "end"),
+        ):
             ax.plot(path.loc[f, "s"], path.loc[f, "d"], mk, ms=9, color="crimson", label=lab)
-        ax.set_title(f"event {eid}: track {e['track_id']}, lane {e['from_lane']} -> {e['to_lane']}, "
-                     f"{e['duration_s']:.1f} s, ROI of {len(members)} at the crossing", fontsize=9)
+        ax.set_title(
+            f"event {eid}: track {e['track_id']}, lane {e['from_lane']} -> {e['to_lane']}, "
+            f"{e['duration_s']:.1f} s, ROI of {len(members)} at the crossing",
+            fontsize=9,
+        )
         ax.set_ylabel("d [m]")
         ax.legend(fontsize=7, loc="upper right")
     axes[-1, 0].set_xlabel("s along the mainline [m]")
@@ -216,10 +260,21 @@ def choose_events(events: pd.DataFrame, n: int, seed: int) -> list[int]:
     return sorted(rng.choice(ids, size=min(n, len(ids)), replace=False).tolist())
 
 
-def extract_stage(src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfig,
-                  sample_cfg: SampleConfig, *, out_dir: Path, summary_file: Path,
-                  table1_file: Path, store_dir: str | Path, experiment: str, params: dict,
-                  figure_events: int = 4, figure_seed: int = 0) -> dict:
+def extract_stage(
+    src: DataSourceConfig,
+    lc: LaneChangeConfig,
+    roi_cfg: RoiConfig,
+    sample_cfg: SampleConfig,
+    *,
+    out_dir: Path,
+    summary_file: Path,
+    table1_file: Path,
+    store_dir: str | Path,
+    experiment: str,
+    params: dict,
+    figure_events: int = 4,
+    figure_seed: int = 0,
+) -> dict:
     """The `extract` stage: tables to ``out_dir`` (atomically), Table 1 and a summary for
     ``dvc metrics``, one MLflow run with both and a figure of chosen events."""
     import time
@@ -234,15 +289,22 @@ def extract_stage(src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfi
     t0 = time.perf_counter()
     result = extract(src, lc, roi_cfg, sample_cfg)
     if result.samples.empty:
-        raise DataError(f"no samples: no LC event has {sample_cfg.obs_frames} observed and "
-                        f"{sample_cfg.future_frames} future frames inside its track "
-                        f"({len(result.events)} LC events); lower samples.obs_frames / "
-                        "samples.future_frames for short recordings", file=str(src.path))
-    with stage_run(store_dir, experiment, stage="extract", params=params,
-                   run_name=f"extract-{src.name}",
-                   tags={"data.source": src.name,
-                         "data.hash": hash_paths(*files, map_file)},
-                   datasets={f"{src.name}-trackfiles": (Path(src.path), "raw")}):
+        raise DataError(
+            f"no samples: no LC event has {sample_cfg.obs_frames} observed and "
+            f"{sample_cfg.future_frames} future frames inside its track "
+            f"({len(result.events)} LC events); lower samples.obs_frames / "
+            "samples.future_frames for short recordings",
+            file=str(src.path),
+        )
+    with stage_run(
+        store_dir,
+        experiment,
+        stage="extract",
+        params=params,
+        run_name=f"extract-{src.name}",
+        tags={"data.source": src.name, "data.hash": hash_paths(*files, map_file)},
+        datasets={f"{src.name}-trackfiles": (Path(src.path), "raw")},
+    ):
         with atomic_dir(out_dir) as tmp:
             write_extraction(result, tmp)
         summary = summarize(result)
@@ -257,8 +319,12 @@ def extract_stage(src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfi
         if figure_events > 0:
             ids = choose_events(result.events, figure_events, figure_seed)
             mlflow.log_figure(event_figure(result, ids), "lc_events_road_frame.png")
-        log.info("%d LC events (%d crossings), %d samples; Table 1: %s; %.0f s",
-                 summary["lc_events"], summary["lane_crossings"], summary["samples"],
-                 ", ".join(f"{r.risk_type} {r.proportion:.1%}" for r in result.table1.itertuples()),
-                 summary["wall_time_s"])
+        log.info(
+            "%d LC events (%d crossings), %d samples; Table 1: %s; %.0f s",
+            summary["lc_events"],
+            summary["lane_crossings"],
+            summary["samples"],
+            ", ".join(f"{r.risk_type} {r.proportion:.1%}" for r in result.table1.itertuples()),
+            summary["wall_time_s"],
+        )
     return summary

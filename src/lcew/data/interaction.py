@@ -26,10 +26,21 @@ from lcew.errors import DataError, show
 
 log = logging.getLogger(__name__)
 
-TRACK_COLUMNS = ["track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy",
-                 "psi_rad", "length", "width"]
+TRACK_COLUMNS = [
+    "track_id",
+    "frame_id",
+    "timestamp_ms",
+    "agent_type",
+    "x",
+    "y",
+    "vx",
+    "vy",
+    "psi_rad",
+    "length",
+    "width",
+]
 NUMERIC_COLUMNS = ["x", "y", "vx", "vy", "psi_rad", "length", "width"]
-FRAME_MS = 100          # 10 Hz
+FRAME_MS = 100  # 10 Hz
 TRACK_SUFFIXES = (".csv", ".parquet")
 
 
@@ -37,16 +48,19 @@ def find_trackfiles(directory: str | os.PathLike) -> list[Path]:
     """Trackfiles of a folder (recorded or competition), sorted by name."""
     directory = Path(directory)
     if directory.is_file():
-        raise DataError("is a file, not a folder: data.path names the folder of the trackfiles "
-                        "and the map (data.tracks_glob picks files in it)", file=str(directory),
-                        field="data.path")
+        raise DataError(
+            "is a file, not a folder: data.path names the folder of the trackfiles "
+            "and the map (data.tracks_glob picks files in it)",
+            file=str(directory),
+            field="data.path",
+        )
     if not directory.is_dir():
         raise DataError("data folder does not exist", file=str(directory), field="data.path")
-    files = sorted(p for p in directory.iterdir()
-                   if p.suffix in TRACK_SUFFIXES and not p.name.startswith("."))
+    files = sorted(
+        p for p in directory.iterdir() if p.suffix in TRACK_SUFFIXES and not p.name.startswith(".")
+    )
     if not files:
-        raise DataError(f"no trackfiles ({', '.join(TRACK_SUFFIXES)}) in the folder",
-                        file=str(directory))
+        raise DataError(f"no trackfiles ({', '.join(TRACK_SUFFIXES)}) in the folder", file=str(directory))
     return files
 
 
@@ -69,9 +83,12 @@ def _load(path: Path) -> pd.DataFrame:
         header = str(raw.columns[0])
         for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
             if sep in header:
-                raise DataError(f"the columns are separated by {name}, not commas (header "
-                                f"{header[:60]!r}); INTERACTION trackfiles are comma-separated",
-                                file=str(path), row=0)
+                raise DataError(
+                    f"the columns are separated by {name}, not commas (header "
+                    f"{header[:60]!r}); INTERACTION trackfiles are comma-separated",
+                    file=str(path),
+                    row=0,
+                )
     return raw
 
 
@@ -82,9 +99,12 @@ def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("ca
     competition = "case_id" in raw.columns
     missing = [c for c in TRACK_COLUMNS if c not in raw.columns]
     if missing:
-        raise DataError(f"missing column(s) {', '.join(missing)}; expected "
-                        f"{'case_id, ' if competition else ''}{', '.join(TRACK_COLUMNS)}",
-                        file=str(path), field=missing[0])
+        raise DataError(
+            f"missing column(s) {', '.join(missing)}; expected "
+            f"{'case_id, ' if competition else ''}{', '.join(TRACK_COLUMNS)}",
+            file=str(path),
+            field=missing[0],
+        )
     if raw.empty:
         raise DataError("the file has a header but no data rows", file=str(path))
     raw = raw.reset_index(drop=True)
@@ -93,9 +113,12 @@ def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("ca
     if df.empty:
         found = raw["agent_type"].astype(str).value_counts()
         listing = ", ".join(f"{t!r} ({n} rows)" for t, n in found.head(6).items())
-        raise NoAgentRows(f"no rows of agent types {list(agent_types)}; the file has {listing} "
-                          "(agent types are case-sensitive; set data.agent_types)",
-                          file=str(path), field="agent_type")
+        raise NoAgentRows(
+            f"no rows of agent types {list(agent_types)}; the file has {listing} "
+            "(agent types are case-sensitive; set data.agent_types)",
+            file=str(path),
+            field="agent_type",
+        )
     integers = INTEGER_COLUMNS + (["case_id"] if competition else [])
     _check_numeric(df, path, integers + NUMERIC_COLUMNS)
     _check_time_unit(df, path)
@@ -103,17 +126,22 @@ def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("ca
     if (df["length"] <= 0).any() or (df["width"] <= 0).any():
         bad = df[(df["length"] <= 0) | (df["width"] <= 0)].iloc[0]
         field = "length" if bad["length"] <= 0 else "width"
-        raise DataError(f"vehicle size must be > 0, got {bad[field]}", file=str(path),
-                        row=int(bad["_row"]), field=field)
+        raise DataError(
+            f"vehicle size must be > 0, got {bad[field]}", file=str(path), row=int(bad["_row"]), field=field
+        )
     if competition:
         scene = path.stem + "#" + df["case_id"].astype(np.int64).astype(str)
     else:
         scene = pd.Series(path.stem, index=df.index)
-    out = df.assign(scene=scene.to_numpy(), track_id=df["track_id"].astype(np.int64),
-                    frame_id=df["frame_id"].astype(np.int64),
-                    timestamp_ms=df["timestamp_ms"].astype(np.int64))
-    out = out[["scene", *TRACK_COLUMNS, "_row"]].sort_values(["scene", "track_id", "frame_id"],
-                                                            kind="stable", ignore_index=True)
+    out = df.assign(
+        scene=scene.to_numpy(),
+        track_id=df["track_id"].astype(np.int64),
+        frame_id=df["frame_id"].astype(np.int64),
+        timestamp_ms=df["timestamp_ms"].astype(np.int64),
+    )
+    out = out[["scene", *TRACK_COLUMNS, "_row"]].sort_values(
+        ["scene", "track_id", "frame_id"], kind="stable", ignore_index=True
+    )
     _check_keys_and_rate(out, path)
     return out.drop(columns="_row")
 
@@ -128,8 +156,12 @@ def _check_numeric(df: pd.DataFrame, path: Path, columns: list[str]) -> None:
         bad = ~np.isfinite(values)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise DataError(f"value {show(df[col].iloc[i])} is not a finite number",
-                            file=str(path), row=int(df["_row"].iloc[i]), field=col)
+            raise DataError(
+                f"value {show(df[col].iloc[i])} is not a finite number",
+                file=str(path),
+                row=int(df["_row"].iloc[i]),
+                field=col,
+            )
 
 
 def _check_integers(df: pd.DataFrame, path: Path, columns: list[str]) -> None:
@@ -139,8 +171,12 @@ def _check_integers(df: pd.DataFrame, path: Path, columns: list[str]) -> None:
         bad = values != np.round(values)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise DataError(f"value {show(values[i])} is not an integer", file=str(path),
-                            row=int(df["_row"].iloc[i]), field=col)
+            raise DataError(
+                f"value {show(values[i])} is not an integer",
+                file=str(path),
+                row=int(df["_row"].iloc[i]),
+                field=col,
+            )
 
 
 def _check_time_unit(df: pd.DataFrame, path: Path) -> None:
@@ -159,9 +195,12 @@ def _check_time_unit(df: pd.DataFrame, path: Path) -> None:
     spacing = float(np.median(np.diff(ts)[one_frame]))
     for typical, unit in _OTHER_TIME_UNITS.items():
         if abs(spacing - typical) <= 0.02 * typical:
-            raise DataError(f"timestamps look like {unit} (consecutive frames {spacing:g} apart); "
-                            f"the field is in milliseconds ({FRAME_MS} apart at 10 Hz)",
-                            file=str(path), field="timestamp_ms")
+            raise DataError(
+                f"timestamps look like {unit} (consecutive frames {spacing:g} apart); "
+                f"the field is in milliseconds ({FRAME_MS} apart at 10 Hz)",
+                file=str(path),
+                field="timestamp_ms",
+            )
 
 
 def _check_keys_and_rate(df: pd.DataFrame, path: Path) -> None:
@@ -173,19 +212,27 @@ def _check_keys_and_rate(df: pd.DataFrame, path: Path) -> None:
             raise DataError(message(i), file=str(path), row=int(df["_row"].iloc[i]), field=field)
 
     tid, frame, ts = (df[c].to_numpy() for c in ("track_id", "frame_id", "timestamp_ms"))
-    fail_at(df.duplicated(["scene", "track_id", "frame_id"], keep="first").to_numpy(),
-            lambda i: f"duplicate (track_id, frame_id) = ({tid[i]}, {frame[i]})", "frame_id")
+    fail_at(
+        df.duplicated(["scene", "track_id", "frame_id"], keep="first").to_numpy(),
+        lambda i: f"duplicate (track_id, frame_id) = ({tid[i]}, {frame[i]})",
+        "frame_id",
+    )
     # row i > 0 continues the track of row i - 1
-    cont = np.concatenate([[False], (df["scene"].to_numpy()[1:] == df["scene"].to_numpy()[:-1])
-                           & (tid[1:] == tid[:-1])])
+    cont = np.concatenate(
+        [[False], (df["scene"].to_numpy()[1:] == df["scene"].to_numpy()[:-1]) & (tid[1:] == tid[:-1])]
+    )
     dframe = np.diff(frame, prepend=frame[:1])
-    fail_at(cont & (dframe != 1),
-            lambda i: f"frame gap in track {tid[i]}: frame {frame[i - 1]} is followed by {frame[i]}",
-            "frame_id")
+    fail_at(
+        cont & (dframe != 1),
+        lambda i: f"frame gap in track {tid[i]}: frame {frame[i - 1]} is followed by {frame[i]}",
+        "frame_id",
+    )
     dt = np.diff(ts, prepend=ts[:1])
-    fail_at(cont & (np.abs(dt - FRAME_MS) > 1),
-            lambda i: f"frame rate is not 10 Hz: consecutive frames {dt[i]} ms apart "
-                      f"(expected {FRAME_MS} ms)", "timestamp_ms")
+    fail_at(
+        cont & (np.abs(dt - FRAME_MS) > 1),
+        lambda i: f"frame rate is not 10 Hz: consecutive frames {dt[i]} ms apart (expected {FRAME_MS} ms)",
+        "timestamp_ms",
+    )
 
 
 def read_tracks(paths: Iterable[str | os.PathLike], *, agent_types: Iterable[str] = ("car",)) -> pd.DataFrame:
@@ -194,12 +241,17 @@ def read_tracks(paths: Iterable[str | os.PathLike], *, agent_types: Iterable[str
     for p in paths:
         try:
             frames.append(read_trackfile(p, agent_types=agent_types))
-        except NoAgentRows as exc:   # another agent kind's file beside the vehicles' ones
+        except NoAgentRows as exc:  # another agent kind's file beside the vehicles' ones
             without.append(exc)
     if not frames and without:
-        raise without[0] if len(without) == 1 else DataError(
-            f"none of the {len(without)} trackfiles has rows of agent types {list(agent_types)} "
-            f"(first: {without[0]})")
+        raise (
+            without[0]
+            if len(without) == 1
+            else DataError(
+                f"none of the {len(without)} trackfiles has rows of agent types {list(agent_types)} "
+                f"(first: {without[0]})"
+            )
+        )
     if not frames:
         raise DataError("no trackfiles given")
     for exc in without:

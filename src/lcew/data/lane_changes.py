@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from lcew.errors import ConfigError
 from lcew.data.road import MAINLINE, RAMP
+from lcew.errors import ConfigError
 
 FPS = 10
 
@@ -29,7 +29,7 @@ FPS = 10
 @dataclass(frozen=True)
 class LaneChangeConfig:
     persist_s: float = 1.0
-    v_lat_threshold: float = 0.2          # m/s
+    v_lat_threshold: float = 0.2  # m/s
     max_lookback_s: float = 5.0
     max_lookahead_s: float = 8.0
     centre_tol_m: float = 0.8
@@ -43,17 +43,19 @@ class LaneChangeConfig:
     complete_only: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("persist_s", "v_lat_threshold", "max_lookback_s", "max_lookahead_s",
-                     "centre_tol_m"):
+        for name in ("persist_s", "v_lat_threshold", "max_lookback_s", "max_lookahead_s", "centre_tol_m"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"lc.{name}", f"must be > 0, got {getattr(self, name)}")
         bad = set(self.kinds) - {MAINLINE, RAMP}
         if bad or not self.kinds:
-            raise ConfigError("lc.kinds", f"must be a non-empty subset of [mainline, ramp], got {list(self.kinds)}")
+            raise ConfigError(
+                "lc.kinds", f"must be a non-empty subset of [mainline, ramp], got {list(self.kinds)}"
+            )
         r = self.crossing_s_range
         if r is not None and r != "auto" and (isinstance(r, str) or len(r) != 2 or r[0] >= r[1]):
-            raise ConfigError("lc.crossing_s_range",
-                              f"must be null, 'auto' or [lo, hi] with lo < hi, got {r!r}")
+            raise ConfigError(
+                "lc.crossing_s_range", f"must be null, 'auto' or [lo, hi] with lo < hi, got {r!r}"
+            )
         if self.v_lat_smoothing_frames < 1:
             raise ConfigError("lc.v_lat_smoothing_frames", "must be >= 1")
 
@@ -78,8 +80,9 @@ def lane_crossings(track_key: np.ndarray, lane: np.ndarray, persist_frames: int)
     kept = np.flatnonzero((lengths >= persist_frames) | first)
     k_key, k_lane, k_start = run_key[kept], run_lane[kept], starts[kept]
     change = np.flatnonzero((k_key[1:] == k_key[:-1]) & (k_lane[1:] != k_lane[:-1])) + 1
-    return pd.DataFrame({"row": valid[k_start[change]], "from_lane": k_lane[change - 1],
-                         "to_lane": k_lane[change]})
+    return pd.DataFrame(
+        {"row": valid[k_start[change]], "from_lane": k_lane[change - 1], "to_lane": k_lane[change]}
+    )
 
 
 def track_key(tracks: pd.DataFrame) -> np.ndarray:
@@ -90,8 +93,7 @@ def track_key(tracks: pd.DataFrame) -> np.ndarray:
 def _smooth(v: np.ndarray, key: np.ndarray, window: int) -> np.ndarray:
     if window <= 1:
         return v
-    s = pd.Series(v).groupby(key).transform(
-        lambda x: x.rolling(window, center=True, min_periods=1).mean())
+    s = pd.Series(v).groupby(key).transform(lambda x: x.rolling(window, center=True, min_periods=1).mean())
     return s.to_numpy()
 
 
@@ -125,33 +127,48 @@ def extract_lane_changes(road_tracks: pd.DataFrame, cfg: LaneChangeConfig) -> pd
         before = np.flatnonzero(calm[lo:r])
         start = lo + before[-1] if len(before) else None
         hi = min(track_last[r], r + ahead)
-        after = np.flatnonzero(settled[r:hi + 1])
+        after = np.flatnonzero(settled[r : hi + 1])
         end = r + after[0] if len(after) else None
         rows.append((r, fl, tl, start, end))
     ev = pd.DataFrame(rows, columns=["row", "from_lane", "to_lane", "start_row", "end_row"])
     if ev.empty:
-        return pd.DataFrame(columns=["event_id", "scene", "track_id", "kind", "start_frame",
-                                     "crossing_frame", "end_frame", "from_lane", "to_lane",
-                                     "direction", "s_crossing", "duration_s", "complete"])
+        return pd.DataFrame(
+            columns=[
+                "event_id",
+                "scene",
+                "track_id",
+                "kind",
+                "start_frame",
+                "crossing_frame",
+                "end_frame",
+                "from_lane",
+                "to_lane",
+                "direction",
+                "s_crossing",
+                "duration_s",
+                "complete",
+            ]
+        )
     complete = ev["start_row"].notna() & ev["end_row"].notna()
     r = ev["row"].to_numpy()
     start_row = ev["start_row"].fillna(-1).astype(np.int64).to_numpy()
     end_row = ev["end_row"].fillna(-1).astype(np.int64).to_numpy()
-    out = pd.DataFrame({
-        "scene": t["scene"].to_numpy()[r],
-        "track_id": t["track_id"].to_numpy()[r],
-        "kind": origin[r],
-        "start_frame": np.where(start_row >= 0, frame[np.maximum(start_row, 0)], -1),
-        "crossing_frame": frame[r],
-        "end_frame": np.where(end_row >= 0, frame[np.maximum(end_row, 0)], -1),
-        "from_lane": ev["from_lane"].to_numpy(),
-        "to_lane": ev["to_lane"].to_numpy(),
-        "s_crossing": t["s"].to_numpy()[r],
-        "complete": complete.to_numpy(),
-    })
+    out = pd.DataFrame(
+        {
+            "scene": t["scene"].to_numpy()[r],
+            "track_id": t["track_id"].to_numpy()[r],
+            "kind": origin[r],
+            "start_frame": np.where(start_row >= 0, frame[np.maximum(start_row, 0)], -1),
+            "crossing_frame": frame[r],
+            "end_frame": np.where(end_row >= 0, frame[np.maximum(end_row, 0)], -1),
+            "from_lane": ev["from_lane"].to_numpy(),
+            "to_lane": ev["to_lane"].to_numpy(),
+            "s_crossing": t["s"].to_numpy()[r],
+            "complete": complete.to_numpy(),
+        }
+    )
     out["direction"] = np.where(out["to_lane"] < out["from_lane"], "left", "right")
-    out["duration_s"] = np.where(out["complete"], (out["end_frame"] - out["start_frame"]) / FPS,
-                                 np.nan)
+    out["duration_s"] = np.where(out["complete"], (out["end_frame"] - out["start_frame"]) / FPS, np.nan)
     keep = out["kind"].isin(cfg.kinds)
     if cfg.crossing_s_range == "auto":
         raise ConfigError("lc.crossing_s_range", "'auto' must be resolved from the map first")

@@ -25,7 +25,7 @@ _M_PER_DEG = 111_319.49
 @dataclass
 class Way:
     id: int
-    points: np.ndarray                      # (n, 2) x, y in metres
+    points: np.ndarray  # (n, 2) x, y in metres
     tags: dict[str, str] = field(default_factory=dict)
 
 
@@ -81,11 +81,15 @@ def read_lanelet2(path: str | os.PathLike) -> LaneletMap:
             elif el.get("x") is not None and el.get("y") is not None:
                 nodes[nid] = (float(el.get("x")), float(el.get("y")))
             else:
-                raise DataError(f"node {nid} has neither local_x/local_y tags nor x/y attributes",
-                                file=str(path), field="node")
+                raise DataError(
+                    f"node {nid} has neither local_x/local_y tags nor x/y attributes",
+                    file=str(path),
+                    field="node",
+                )
         except ValueError as exc:
-            raise DataError(f"node {nid} has a non-numeric coordinate ({exc})",
-                            file=str(path), field="node") from exc
+            raise DataError(
+                f"node {nid} has a non-numeric coordinate ({exc})", file=str(path), field="node"
+            ) from exc
 
     ways: dict[int, Way] = {}
     for el in root.iter("way"):
@@ -93,10 +97,12 @@ def read_lanelet2(path: str | os.PathLike) -> LaneletMap:
         refs = [int(nd.get("ref")) for nd in el.findall("nd")]
         missing = [r for r in refs if r not in nodes]
         if missing:
-            raise DataError(f"way {wid} references unknown node {missing[0]}",
-                            file=str(path), field="way")
-        ways[wid] = Way(wid, np.array([nodes[r] for r in refs], dtype=float).reshape(-1, 2),
-                        {t.get("k"): t.get("v") for t in el.findall("tag")})
+            raise DataError(f"way {wid} references unknown node {missing[0]}", file=str(path), field="way")
+        ways[wid] = Way(
+            wid,
+            np.array([nodes[r] for r in refs], dtype=float).reshape(-1, 2),
+            {t.get("k"): t.get("v") for t in el.findall("tag")},
+        )
 
     lanelets: dict[int, Lanelet] = {}
     for el in root.iter("relation"):
@@ -104,25 +110,28 @@ def read_lanelet2(path: str | os.PathLike) -> LaneletMap:
         if tags.get("type") != "lanelet":
             continue
         rid = int(el.get("id"))
-        members = {m.get("role"): int(m.get("ref")) for m in el.findall("member")
-                   if m.get("type") == "way"}
+        members = {m.get("role"): int(m.get("ref")) for m in el.findall("member") if m.get("type") == "way"}
         for role in ("left", "right"):
             if members.get(role) not in ways:
-                raise DataError(f"lanelet {rid} has no valid '{role}' boundary way",
-                                file=str(path), field="relation")
+                raise DataError(
+                    f"lanelet {rid} has no valid '{role}' boundary way", file=str(path), field="relation"
+                )
         lanelets[rid] = Lanelet(rid, ways[members["left"]], ways[members["right"]], tags)
     if not lanelets:
-        raise DataError("map has no lanelets (no relation tagged type=lanelet)",
-                        file=str(path), field="relation")
+        raise DataError(
+            "map has no lanelets (no relation tagged type=lanelet)", file=str(path), field="relation"
+        )
     return LaneletMap(lanelets, source=str(path))
 
 
 # ----------------------------------------------------------------------------- writing
 
 
-def write_lanelet2(lanelets: list[tuple[int, int, dict[str, str]]],
-                   boundaries: dict[int, tuple[np.ndarray, dict[str, str]]],
-                   path: str | os.PathLike) -> None:
+def write_lanelet2(
+    lanelets: list[tuple[int, int, dict[str, str]]],
+    boundaries: dict[int, tuple[np.ndarray, dict[str, str]]],
+    path: str | os.PathLike,
+) -> None:
     """Write a lanelet2 OSM file with local_x/local_y tags on every node.
 
     ``boundaries`` maps a way id to its points and tags; ``lanelets`` lists
@@ -138,8 +147,15 @@ def write_lanelet2(lanelets: list[tuple[int, int, dict[str, str]]],
             key = (float(x), float(y))
             if key not in node_ids:
                 node_ids[key] = next_id
-                node = ET.SubElement(root, "node", id=str(next_id), visible="true", version="1",
-                                     lat=f"{y / _M_PER_DEG:.10f}", lon=f"{x / _M_PER_DEG:.10f}")
+                node = ET.SubElement(
+                    root,
+                    "node",
+                    id=str(next_id),
+                    visible="true",
+                    version="1",
+                    lat=f"{y / _M_PER_DEG:.10f}",
+                    lon=f"{x / _M_PER_DEG:.10f}",
+                )
                 ET.SubElement(node, "tag", k="local_x", v=f"{x:.3f}")
                 ET.SubElement(node, "tag", k="local_y", v=f"{y:.3f}")
                 next_id += 1

@@ -26,8 +26,9 @@ MAINLINE, RAMP, OTHER = "mainline", "ramp", "other"
 def _orient(ll: Lanelet) -> tuple[np.ndarray, np.ndarray]:
     """Left and right boundary points, both running in the driving direction."""
     left, right = ll.left.points, ll.right.points
-    if np.linalg.norm(left[0] - right[-1]) + np.linalg.norm(left[-1] - right[0]) < \
-            np.linalg.norm(left[0] - right[0]) + np.linalg.norm(left[-1] - right[-1]):
+    if np.linalg.norm(left[0] - right[-1]) + np.linalg.norm(left[-1] - right[0]) < np.linalg.norm(
+        left[0] - right[0]
+    ) + np.linalg.norm(left[-1] - right[-1]):
         right = right[::-1]
     # driving direction: the left way must lie to the left
     direction = (left[-1] + right[-1]) - (left[0] + right[0])
@@ -58,10 +59,12 @@ class Polyline:
         step = 0.5
         n = max(2, int(self.s0[-1] / step) + 1)
         s_dense = np.linspace(0.0, self.s0[-1], n)
-        self._dense_seg = np.clip(np.searchsorted(self.s0, s_dense, side="right") - 1, 0,
-                                  len(self.seg_len) - 1)
-        dense = np.column_stack([np.interp(s_dense, self.s0, self.points[:, 0]),
-                                 np.interp(s_dense, self.s0, self.points[:, 1])])
+        self._dense_seg = np.clip(
+            np.searchsorted(self.s0, s_dense, side="right") - 1, 0, len(self.seg_len) - 1
+        )
+        dense = np.column_stack(
+            [np.interp(s_dense, self.s0, self.points[:, 0]), np.interp(s_dense, self.s0, self.points[:, 1])]
+        )
         self._tree = cKDTree(dense)
 
     @property
@@ -103,21 +106,28 @@ class Polyline:
 class RoadModel:
     """Lane topology of a lanelet2 map and the mainline reference line."""
 
-    def __init__(self, lanelet_map: LaneletMap, reference_lanelets: list[int] | None = None,
-                 connect_tol: float = 0.5):
+    def __init__(
+        self, lanelet_map: LaneletMap, reference_lanelets: list[int] | None = None, connect_tol: float = 0.5
+    ):
         self.map = lanelet_map
         self.tol = connect_tol
         self.bounds = {lid: _orient(ll) for lid, ll in lanelet_map.lanelets.items()}
         self._topology()
-        self.reference_lanelets = (list(reference_lanelets) if reference_lanelets
-                                   else self._longest_left_chain())
+        self.reference_lanelets = (
+            list(reference_lanelets) if reference_lanelets else self._longest_left_chain()
+        )
         unknown = [i for i in self.reference_lanelets if i not in self.bounds]
         if unknown:
-            raise DataError(f"reference lanelet {unknown[0]} is not in the map",
-                            file=lanelet_map.source, field="road.reference_lanelets")
+            raise DataError(
+                f"reference lanelet {unknown[0]} is not in the map",
+                file=lanelet_map.source,
+                field="road.reference_lanelets",
+            )
         pts = [self.bounds[i][0] for i in self.reference_lanelets]
-        ref = np.vstack([pts[0]] + [p[1:] if np.linalg.norm(p[0] - q[-1]) < self.tol else p
-                                    for q, p in zip(pts[:-1], pts[1:])])
+        ref = np.vstack(
+            [pts[0]]
+            + [p[1:] if np.linalg.norm(p[0] - q[-1]) < self.tol else p for q, p in zip(pts[:-1], pts[1:])]
+        )
         self.reference = Polyline(ref)
         self._index_lanes()
         self._build_locator()
@@ -128,7 +138,7 @@ class RoadModel:
         by_right = {}
         for lid, ll in self.map.lanelets.items():
             by_right.setdefault(ll.right.id, []).append(lid)
-        self.left_of = {}   # lanelet -> its left neighbour
+        self.left_of = {}  # lanelet -> its left neighbour
         self.right_of = {}
         for lid, ll in self.map.lanelets.items():
             for other in by_right.get(ll.left.id, []):
@@ -139,8 +149,9 @@ class RoadModel:
         starts = np.array([np.concatenate([self.bounds[i][0][0], self.bounds[i][1][0]]) for i in ids])
         ends = np.array([np.concatenate([self.bounds[i][0][-1], self.bounds[i][1][-1]]) for i in ids])
         gap = np.max(np.abs(ends[:, None, :] - starts[None, :, :]), axis=2)
-        self.successors = {i: [ids[j] for j in np.flatnonzero(gap[a] < self.tol) if ids[j] != i]
-                           for a, i in enumerate(ids)}
+        self.successors = {
+            i: [ids[j] for j in np.flatnonzero(gap[a] < self.tol) if ids[j] != i] for a, i in enumerate(ids)
+        }
         self.predecessors = {i: [] for i in ids}
         for i, succ in self.successors.items():
             for j in succ:
@@ -149,14 +160,16 @@ class RoadModel:
     def _longest_left_chain(self) -> list[int]:
         leftmost = [i for i in self.bounds if i not in self.left_of]
         if not leftmost:
-            raise DataError("cannot find the road's left border: every lanelet has a left "
-                            "neighbour; name the reference lanelets in the config",
-                            file=self.map.source, field="road.reference_lanelets")
+            raise DataError(
+                "cannot find the road's left border: every lanelet has a left "
+                "neighbour; name the reference lanelets in the config",
+                file=self.map.source,
+                field="road.reference_lanelets",
+            )
         nxt = {}
         for i in leftmost:
             end = self.bounds[i][0][-1]
-            cands = [j for j in leftmost if j != i
-                     and np.linalg.norm(self.bounds[j][0][0] - end) < self.tol]
+            cands = [j for j in leftmost if j != i and np.linalg.norm(self.bounds[j][0][0] - end) < self.tol]
             if cands:
                 nxt[i] = cands[0]
         has_prev = set(nxt.values())
@@ -220,16 +233,20 @@ class RoadModel:
         import shapely
 
         self._ids = np.array(list(self.bounds))
-        polys = [shapely.Polygon(np.vstack([left, right[::-1]])).buffer(0)
-                 for left, right in self.bounds.values()]
+        polys = [
+            shapely.Polygon(np.vstack([left, right[::-1]])).buffer(0) for left, right in self.bounds.values()
+        ]
         self._tree = shapely.STRtree(polys)
 
     # -- queries ---------------------------------------------------------------------------
 
     def merge_area(self) -> tuple[float, float] | None:
         """s-range of the mainline lanelets that a ramp lanelet leads into; None without a ramp."""
-        merged = [lid for lid in self.bounds if self.kind_of[lid] == MAINLINE
-                  and any(self.kind_of[p] == RAMP for p in self.predecessors[lid])]
+        merged = [
+            lid
+            for lid in self.bounds
+            if self.kind_of[lid] == MAINLINE and any(self.kind_of[p] == RAMP for p in self.predecessors[lid])
+        ]
         if not merged:
             return None
         s = np.concatenate([self._centre_sd[lid][0] for lid in merged])
@@ -273,6 +290,13 @@ class RoadModel:
         lane = np.vectorize(self.lane_of.get, otypes=[np.int64])(lanelet)
         kind = np.vectorize(self.kind_of.get, otypes=[object])(lanelet)
         return tracks.assign(
-            s=s, d=d, psi_rel=psi_rel, v_s=c * vx + sn * vy, v_d=-sn * vx + c * vy,
-            lanelet=lanelet, lane=lane, road_kind=kind,
-            d_lane_centre=self.lane_centre_d(lanelet, s))
+            s=s,
+            d=d,
+            psi_rel=psi_rel,
+            v_s=c * vx + sn * vy,
+            v_d=-sn * vx + c * vy,
+            lanelet=lanelet,
+            lane=lane,
+            road_kind=kind,
+            d_lane_centre=self.lane_centre_d(lanelet, s),
+        )

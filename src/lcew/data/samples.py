@@ -19,8 +19,8 @@ from lcew.errors import ConfigError, DataError
 
 @dataclass(frozen=True)
 class SampleConfig:
-    obs_frames: int = 20          # T_obs (not given in the paper: 2 s, swept)
-    future_frames: int = 40       # the longest horizon of the grid
+    obs_frames: int = 20  # T_obs (not given in the paper: 2 s, swept)
+    future_frames: int = 40  # the longest horizon of the grid
     stride: int = 10
     test_share: float = 0.2
     val_share: float = 0.4
@@ -44,13 +44,14 @@ def split_events(event_ids: np.ndarray, cfg: SampleConfig) -> pd.Series:
     n_val = int(round(cfg.val_share * (len(ids) - n_test)))
     split = np.empty(len(ids), dtype=object)
     split[order[:n_test]] = "test"
-    split[order[n_test:n_test + n_val]] = "val"
-    split[order[n_test + n_val:]] = "train"
+    split[order[n_test : n_test + n_val]] = "val"
+    split[order[n_test + n_val :]] = "train"
     return pd.Series(split, index=ids, name="split")
 
 
-def build_samples(road_tracks: pd.DataFrame, events: pd.DataFrame, roi: pd.DataFrame,
-                  cfg: SampleConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
+def build_samples(
+    road_tracks: pd.DataFrame, events: pd.DataFrame, roi: pd.DataFrame, cfg: SampleConfig
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Returns ``samples`` (sample_id, event_id, scene, ego_track_id, t0, split, n_agents) and
     ``agents`` (sample_id, agent, track_id, is_ego; agent 0 is the ego)."""
     if events.empty:
@@ -62,27 +63,38 @@ def build_samples(road_tracks: pd.DataFrame, events: pd.DataFrame, roi: pd.DataF
     anchors = anchors[(offset % cfg.stride) == 0]
     members = roi.merge(anchors, on=["event_id", "frame_id"])
     members = members.merge(ev[["scene"]], left_on="event_id", right_index=True).merge(
-        spans, on=["scene", "track_id"])
+        spans, on=["scene", "track_id"]
+    )
     need_lo = members["frame_id"] - cfg.obs_frames + 1
     need_hi = members["frame_id"] + cfg.future_frames
     members = members[(members["min"] <= need_lo) & (members["max"] >= need_hi)]
     # the ego must qualify, else the anchor is no sample
     has_ego = members.groupby(["event_id", "frame_id"])["is_ego"].transform("any")
-    members = members[has_ego].sort_values(["event_id", "frame_id", "is_ego", "ds"],
-                                           ascending=[True, True, False, True], ignore_index=True)
+    members = members[has_ego].sort_values(
+        ["event_id", "frame_id", "is_ego", "ds"], ascending=[True, True, False, True], ignore_index=True
+    )
     key = members.groupby(["event_id", "frame_id"], sort=False).ngroup().to_numpy()
     members["sample_id"] = key
     members["agent"] = members.groupby("sample_id").cumcount()
     split = split_events(events["event_id"].to_numpy(), cfg)
-    samples = members.groupby("sample_id").agg(
-        event_id=("event_id", "first"), scene=("scene", "first"), t0=("frame_id", "first"),
-        n_agents=("track_id", "size")).reset_index()
-    samples["ego_track_id"] = members[members["is_ego"]].set_index("sample_id").loc[
-        samples["sample_id"], "track_id"].to_numpy()
+    samples = (
+        members.groupby("sample_id")
+        .agg(
+            event_id=("event_id", "first"),
+            scene=("scene", "first"),
+            t0=("frame_id", "first"),
+            n_agents=("track_id", "size"),
+        )
+        .reset_index()
+    )
+    samples["ego_track_id"] = (
+        members[members["is_ego"]].set_index("sample_id").loc[samples["sample_id"], "track_id"].to_numpy()
+    )
     samples["split"] = split.loc[samples["event_id"]].to_numpy()
     agents = members[["sample_id", "agent", "track_id", "is_ego"]]
-    return samples[["sample_id", "event_id", "scene", "ego_track_id", "t0", "split",
-                    "n_agents"]], agents.reset_index(drop=True)
+    return samples[
+        ["sample_id", "event_id", "scene", "ego_track_id", "t0", "split", "n_agents"]
+    ], agents.reset_index(drop=True)
 
 
 @dataclass
@@ -96,8 +108,8 @@ class Windows:
 
     sample_ids: np.ndarray
     offsets: np.ndarray
-    values: np.ndarray      # (R, L, C)
-    valid: np.ndarray       # (R, L)
+    values: np.ndarray  # (R, L, C)
+    valid: np.ndarray  # (R, L)
     columns: tuple[str, ...]
     before: int
 
@@ -111,27 +123,35 @@ class TrackIndex:
     """Where each track's rows start in a tracks table, and the table's value columns as one
     float array: built once, reused by every :func:`sample_windows` call over the same table."""
 
-    starts: pd.DataFrame    # scene, track_id, row0, frame0, n
-    table: np.ndarray       # (rows, C) float64
+    starts: pd.DataFrame  # scene, track_id, row0, frame0, n
+    table: np.ndarray  # (rows, C) float64
     columns: tuple[str, ...]
 
     @classmethod
     def build(cls, tracks: pd.DataFrame, columns: tuple[str, ...] = ("s", "d")) -> "TrackIndex":
         order = tracks.groupby(["scene", "track_id"], sort=False)
         first_row = order.cumcount().to_numpy() == 0
-        starts = pd.DataFrame({
-            "scene": tracks["scene"].to_numpy()[first_row],
-            "track_id": tracks["track_id"].to_numpy()[first_row],
-            "row0": np.flatnonzero(first_row),
-            "frame0": tracks["frame_id"].to_numpy()[first_row],
-        })
+        starts = pd.DataFrame(
+            {
+                "scene": tracks["scene"].to_numpy()[first_row],
+                "track_id": tracks["track_id"].to_numpy()[first_row],
+                "row0": np.flatnonzero(first_row),
+                "frame0": tracks["frame_id"].to_numpy()[first_row],
+            }
+        )
         starts["n"] = np.diff(np.append(starts["row0"].to_numpy(), len(tracks)))
         return cls(starts, tracks[list(columns)].to_numpy(dtype=np.float64), tuple(columns))
 
 
-def sample_windows(tracks: pd.DataFrame | None, samples: pd.DataFrame, agents: pd.DataFrame,
-                   before: int, after: int, columns: tuple[str, ...] = ("s", "d"),
-                   index: TrackIndex | None = None) -> Windows:
+def sample_windows(
+    tracks: pd.DataFrame | None,
+    samples: pd.DataFrame,
+    agents: pd.DataFrame,
+    before: int,
+    after: int,
+    columns: tuple[str, ...] = ("s", "d"),
+    index: TrackIndex | None = None,
+) -> Windows:
     """Gather ``columns`` of each sample agent over frames ``t0 - before .. t0 + after``.
 
     Vectorised: tracks are contiguous in frames (the reader rejects gaps), so the row of
@@ -141,20 +161,29 @@ def sample_windows(tracks: pd.DataFrame | None, samples: pd.DataFrame, agents: p
     index = index if index is not None else TrackIndex.build(tracks, columns)
     columns = index.columns
     starts = index.starts
-    ag = agents.sort_values(["sample_id", "agent"]).merge(
-        samples[["sample_id", "scene", "t0"]], on="sample_id").merge(
-        starts, on=["scene", "track_id"], how="left")
+    ag = (
+        agents.sort_values(["sample_id", "agent"])
+        .merge(samples[["sample_id", "scene", "t0"]], on="sample_id")
+        .merge(starts, on=["scene", "track_id"], how="left")
+    )
     if ag["row0"].isna().any():
         bad = ag[ag["row0"].isna()].iloc[0]
-        raise DataError(f"sample {bad['sample_id']} names track {bad['track_id']} that is not in "
-                        "the tracks table", field="track_id")
+        raise DataError(
+            f"sample {bad['sample_id']} names track {bad['track_id']} that is not in the tracks table",
+            field="track_id",
+        )
     offsets_frames = np.arange(-before, after + 1)
-    rel = (ag["t0"].to_numpy()[:, None] + offsets_frames[None, :]
-           - ag["frame0"].to_numpy()[:, None])                                   # (R, L)
+    rel = ag["t0"].to_numpy()[:, None] + offsets_frames[None, :] - ag["frame0"].to_numpy()[:, None]  # (R, L)
     valid = (rel >= 0) & (rel < ag["n"].to_numpy()[:, None])
     rows = ag["row0"].to_numpy().astype(np.int64)[:, None] + np.clip(rel, 0, None)
     rows = np.minimum(rows, len(index.table) - 1)
     values = np.where(valid[..., None], index.table[rows], np.nan)
     sample_ids, counts = np.unique(ag["sample_id"].to_numpy(), return_counts=True)
-    return Windows(sample_ids=sample_ids, offsets=np.concatenate([[0], np.cumsum(counts)]),
-                   values=values, valid=valid, columns=tuple(columns), before=before)
+    return Windows(
+        sample_ids=sample_ids,
+        offsets=np.concatenate([[0], np.cumsum(counts)]),
+        values=values,
+        valid=valid,
+        columns=tuple(columns),
+        before=before,
+    )

@@ -28,12 +28,12 @@ KERNELS = ("mi", "l2", "l")
 
 @dataclass(frozen=True)
 class MiConfig:
-    window: int = 30              # look-back samples of each MI estimate
-    estimator: str = "ksg"        # ksg | histogram
-    k: int = 3                    # KSG neighbours
-    bins: int = 5                 # histogram bins per axis
-    signal: str = "position"      # position (paper) | displacement
-    min_samples: int = 10         # fewer valid samples in the window -> weight 0
+    window: int = 30  # look-back samples of each MI estimate
+    estimator: str = "ksg"  # ksg | histogram
+    k: int = 3  # KSG neighbours
+    bins: int = 5  # histogram bins per axis
+    signal: str = "position"  # position (paper) | displacement
+    min_samples: int = 10  # fewer valid samples in the window -> weight 0
     #: (step, pair) entries per batch of the numpy path (bounds memory: batch x window^2)
     batch: int = 2048
     #: numba (compiled) | numpy (the oracle); results do not depend on it
@@ -66,8 +66,14 @@ def _signal(pos: np.ndarray, valid: np.ndarray, kind: str) -> tuple[np.ndarray, 
     return disp, v
 
 
-def mi_adjacency(pos: np.ndarray, valid: np.ndarray, steps: np.ndarray, cfg: MiConfig,
-                 need: np.ndarray | None = None, keys: np.ndarray | None = None) -> np.ndarray:
+def mi_adjacency(
+    pos: np.ndarray,
+    valid: np.ndarray,
+    steps: np.ndarray,
+    cfg: MiConfig,
+    need: np.ndarray | None = None,
+    keys: np.ndarray | None = None,
+) -> np.ndarray:
     """MI adjacency at frame indices ``steps`` (each the last frame of its window).
 
     Returns ``(len(steps), N, N)``, symmetric with a zero diagonal. ``need (T, N, N)``, if
@@ -95,8 +101,16 @@ def mi_adjacency(pos: np.ndarray, valid: np.ndarray, steps: np.ndarray, cfg: MiC
     return out
 
 
-def mi_entries(sig: np.ndarray, sig_valid: np.ndarray, steps: np.ndarray, ti: np.ndarray,
-               ii: np.ndarray, jj: np.ndarray, cfg: MiConfig, keys: np.ndarray) -> np.ndarray:
+def mi_entries(
+    sig: np.ndarray,
+    sig_valid: np.ndarray,
+    steps: np.ndarray,
+    ti: np.ndarray,
+    ii: np.ndarray,
+    jj: np.ndarray,
+    cfg: MiConfig,
+    keys: np.ndarray,
+) -> np.ndarray:
     """a_ij of each (step index, i, j) triple: the max over the 4 (s, d) x (s, d) MI estimates
     over the pair's common valid frames of the window ending at ``steps[ti]``; of a pair, the
     vehicle with the smaller key is scikit-learn's x (see :mod:`lcew.kernels.mi`)."""
@@ -105,9 +119,19 @@ def mi_entries(sig: np.ndarray, sig_valid: np.ndarray, steps: np.ndarray, ti: np
 
         w = cfg.window
         return ksg_adjacency_entries(
-            np.ascontiguousarray(sig, dtype=np.float64), np.ascontiguousarray(sig_valid),
-            steps.astype(np.int64), ti.astype(np.int64), ii.astype(np.int64), jj.astype(np.int64),
-            np.asarray(keys, dtype=np.int64), w, cfg.k, cfg.min_samples, tie_noise(w), digamma_table(w))
+            np.ascontiguousarray(sig, dtype=np.float64),
+            np.ascontiguousarray(sig_valid),
+            steps.astype(np.int64),
+            ti.astype(np.int64),
+            ii.astype(np.int64),
+            jj.astype(np.int64),
+            np.asarray(keys, dtype=np.int64),
+            w,
+            cfg.k,
+            cfg.min_samples,
+            tie_noise(w),
+            digamma_table(w),
+        )
     return _mi_entries_numpy(sig, sig_valid, steps, ti, ii, jj, cfg, keys)
 
 
@@ -118,20 +142,19 @@ def _mi_entries_numpy(sig, sig_valid, steps, ti, ii, jj, cfg: MiConfig, keys) ->
     ii, jj = np.where(swap, jj, ii), np.where(swap, ii, jj)
     best = np.zeros(len(ti))
     for lo in range(0, len(ti), cfg.batch):
-        t, i, j = ti[lo:lo + cfg.batch], ii[lo:lo + cfg.batch], jj[lo:lo + cfg.batch]
-        idx = steps[t][:, None] - w + 1 + np.arange(w)[None, :]             # (P, w)
+        t, i, j = ti[lo : lo + cfg.batch], ii[lo : lo + cfg.batch], jj[lo : lo + cfg.batch]
+        idx = steps[t][:, None] - w + 1 + np.arange(w)[None, :]  # (P, w)
         inside = idx >= 0
         idx = np.clip(idx, 0, None)
-        xi, xj = sig[i[:, None], idx], sig[j[:, None], idx]                  # (P, w, 2)
+        xi, xj = sig[i[:, None], idx], sig[j[:, None], idx]  # (P, w, 2)
         ok = inside & sig_valid[i[:, None], idx] & sig_valid[j[:, None], idx]
         for a in (0, 1):
             for b in (0, 1):
                 if cfg.estimator == "ksg":
                     mi = ksg_mi(xi[..., a], xj[..., b], ok, k=cfg.k, min_samples=cfg.min_samples)
                 else:
-                    mi = histogram_mi(xi[..., a], xj[..., b], ok, bins=cfg.bins,
-                                      min_samples=cfg.min_samples)
-                best[lo:lo + cfg.batch] = np.maximum(best[lo:lo + cfg.batch], mi)
+                    mi = histogram_mi(xi[..., a], xj[..., b], ok, bins=cfg.bins, min_samples=cfg.min_samples)
+                best[lo : lo + cfg.batch] = np.maximum(best[lo : lo + cfg.batch], mi)
     return best
 
 
@@ -150,7 +173,7 @@ def inverse_distance(diff: np.ndarray) -> np.ndarray:
 
 def l2_adjacency(pos: np.ndarray, valid: np.ndarray, steps: np.ndarray) -> np.ndarray:
     """Eq. 6 at each of ``steps``: ``(T, N, N)``."""
-    p = np.transpose(pos[:, steps, :], (1, 0, 2))                         # (T, N, 2)
+    p = np.transpose(pos[:, steps, :], (1, 0, 2))  # (T, N, 2)
     v = np.transpose(valid[:, steps], (1, 0))
     dist = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=-1)
     a = inverse_distance(dist)
@@ -159,14 +182,15 @@ def l2_adjacency(pos: np.ndarray, valid: np.ndarray, steps: np.ndarray) -> np.nd
 
 def l_adjacency(pos: np.ndarray, valid: np.ndarray, steps: np.ndarray) -> np.ndarray:
     """Eq. 7 at each of ``steps``: longitudinal gap only."""
-    s = pos[:, steps, 0].T                                                # (T, N)
+    s = pos[:, steps, 0].T  # (T, N)
     v = valid[:, steps].T
     a = inverse_distance(np.abs(s[:, :, None] - s[:, None, :]))
     return np.where(v[:, :, None] & v[:, None, :], a, 0.0)
 
 
-def adjacency(kernel: str, pos: np.ndarray, valid: np.ndarray, steps: np.ndarray,
-              mi_cfg: MiConfig | None = None) -> np.ndarray:
+def adjacency(
+    kernel: str, pos: np.ndarray, valid: np.ndarray, steps: np.ndarray, mi_cfg: MiConfig | None = None
+) -> np.ndarray:
     if kernel == "mi":
         return mi_adjacency(pos, valid, steps, mi_cfg or MiConfig())
     if kernel == "l2":

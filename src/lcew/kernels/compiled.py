@@ -62,10 +62,10 @@ def _ksg(dx, dy, n, k, table, best, vbuf, cnt):
         for p in range(n):
             best[m, p] = np.inf
     for q in range(n):
-        rx, ry = dx[q], dy[q]                     # = column q: the matrices are symmetric
+        rx, ry = dx[q], dy[q]  # = column q: the matrices are symmetric
         for p in range(n):
             vbuf[p] = max(rx[p], ry[p])
-        for m in range(k):                        # insertion by a sorting network
+        for m in range(k):  # insertion by a sorting network
             bm = best[m]
             for p in range(n):
                 lo = min(bm[p], vbuf[p])

@@ -60,7 +60,7 @@ def _standardised(x: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndar
     safe = np.maximum(cnt, 1)
     mean = np.where(valid, x, 0.0).sum(axis=1) / safe
     centred = np.where(valid, x - mean[:, None], 0.0)
-    std = np.sqrt((centred ** 2).sum(axis=1) / safe)
+    std = np.sqrt((centred**2).sum(axis=1) / safe)
     ok = std > 1e-12 * np.maximum(1.0, np.abs(mean))
     std = np.where(ok, std, 1.0)
     # scikit-learn's amplitude uses the *uncentred* scaled magnitude
@@ -68,8 +68,9 @@ def _standardised(x: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndar
     return centred / std[:, None], ok, amp, cnt
 
 
-def ksg_mi(x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None, *, k: int = 3,
-           min_samples: int = 10) -> np.ndarray:
+def ksg_mi(
+    x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None, *, k: int = 3, min_samples: int = 10
+) -> np.ndarray:
     """KSG mutual information of each row pair ``(x[b], y[b])``; returns ``(B,)`` nats."""
     x = np.atleast_2d(np.asarray(x, dtype=np.float64))
     y = np.atleast_2d(np.asarray(y, dtype=np.float64))
@@ -86,14 +87,14 @@ def ksg_mi(x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None, *, k: 
     xs, ys, v, n = xs[usable], ys[usable], valid[usable], n_valid[usable]
     w = x.shape[1]
     z = tie_noise(w)
-    rank = np.cumsum(v, axis=1) - 1                                    # rank among valid
+    rank = np.cumsum(v, axis=1) - 1  # rank among valid
     xs = np.where(v, xs + ampx[usable, None] * z[np.clip(rank, 0, None)], 0.0)
     ys = np.where(v, ys + ampy[usable, None] * z[np.clip(n[:, None] + rank, 0, 2 * w - 1)], 0.0)
     dx = np.abs(xs[:, :, None] - xs[:, None, :])
     dy = np.abs(ys[:, :, None] - ys[:, None, :])
     pair_ok = v[:, :, None] & v[:, None, :] & ~np.eye(w, dtype=bool)[None]
-    dz = np.where(pair_ok, np.maximum(dx, dy), np.inf)                 # not its own neighbour
-    eps = np.partition(dz, k - 1, axis=2)[:, :, k - 1:k]               # k-th joint neighbour
+    dz = np.where(pair_ok, np.maximum(dx, dy), np.inf)  # not its own neighbour
+    eps = np.partition(dz, k - 1, axis=2)[:, :, k - 1 : k]  # k-th joint neighbour
     # strictly closer than eps (radius nextafter(eps, 0)); eps = 0 counts exact duplicates
     nx = np.count_nonzero(pair_ok & ((dx < eps) | (dx == 0)), axis=2)
     ny = np.count_nonzero(pair_ok & ((dy < eps) | (dy == 0)), axis=2)
@@ -103,8 +104,9 @@ def ksg_mi(x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None, *, k: 
     return out
 
 
-def histogram_mi(x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None, *,
-                 bins: int = 8, min_samples: int = 10) -> np.ndarray:
+def histogram_mi(
+    x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None, *, bins: int = 8, min_samples: int = 10
+) -> np.ndarray:
     """Plug-in MI of equal-width histograms (``bins`` per axis) per row pair, nats."""
     x = np.atleast_2d(np.asarray(x, dtype=np.float64))
     y = np.atleast_2d(np.asarray(y, dtype=np.float64))
@@ -121,7 +123,7 @@ def histogram_mi(x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None, 
     bx, okx = binned(np.where(valid, x, 0.0))
     by, oky = binned(np.where(valid, y, 0.0))
     usable = (n >= min_samples) & okx & oky
-    cell = np.where(valid, bx * bins + by, bins * bins)         # invalid -> overflow cell
+    cell = np.where(valid, bx * bins + by, bins * bins)  # invalid -> overflow cell
     rows = np.repeat(np.arange(len(x)), x.shape[1])
     joint = np.zeros((len(x), bins * bins + 1))
     np.add.at(joint, (rows, cell.ravel()), 1.0)

@@ -29,8 +29,8 @@ import numpy as np
 import pandas as pd
 
 from lcew.data.samples import TrackIndex, sample_windows
-from lcew.progress import StatusLine
 from lcew.kernels.adjacency import MiConfig, adjacency, mi_adjacency
+from lcew.progress import StatusLine
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +40,7 @@ class AdjacencySet:
     sample_id: np.ndarray
     n_agents: np.ndarray
     obs_frames: int
-    values: dict[str, list[np.ndarray]]   # kernel -> per-sample (T, N, N)
+    values: dict[str, list[np.ndarray]]  # kernel -> per-sample (T, N, N)
 
     def offsets(self) -> np.ndarray:
         """Start of each sample's stored upper triangles in the flat array."""
@@ -52,9 +52,17 @@ class AdjacencySet:
 STORED_KERNELS = ("mi",)
 
 
-def precompute(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame,
-               obs_frames: int, kernels: tuple[str, ...], mi_cfg: MiConfig, *,
-               n_jobs: int = 1, progress: bool = True) -> AdjacencySet:
+def precompute(
+    tracks: pd.DataFrame,
+    samples: pd.DataFrame,
+    agents: pd.DataFrame,
+    obs_frames: int,
+    kernels: tuple[str, ...],
+    mi_cfg: MiConfig,
+    *,
+    n_jobs: int = 1,
+    progress: bool = True,
+) -> AdjacencySet:
     """Adjacency sequences of all samples (see module doc)."""
     from joblib import Parallel, delayed
     from tqdm import tqdm
@@ -75,40 +83,43 @@ def precompute(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame
                 values[k][i] = adjacency(k, pos, valid, steps).astype(np.float32)
 
     if "mi" in kernels:
-        index = TrackIndex.build(tracks, ("s", "d"))              # once, not once per event
+        index = TrackIndex.build(tracks, ("s", "d"))  # once, not once per event
         jobs = []
-        for event_id, group in samples.groupby("event_id", sort=True):
+        for _, group in samples.groupby("event_id", sort=True):
             ev_agents = agents[agents["sample_id"].isin(group["sample_id"])]
             union = np.unique(ev_agents["track_id"].to_numpy())
             t_hi, t_lo = int(group["t0"].max()), int(group["t0"].min()) - obs_frames + 1
             look = t_hi - t_lo + mi_cfg.window - 1
             pseudo = pd.DataFrame({"sample_id": [0], "scene": [group["scene"].iloc[0]], "t0": [t_hi]})
-            pseudo_agents = pd.DataFrame({"sample_id": 0, "agent": np.arange(len(union)),
-                                          "track_id": union})
+            pseudo_agents = pd.DataFrame({"sample_id": 0, "agent": np.arange(len(union)), "track_id": union})
             w = sample_windows(None, pseudo, pseudo_agents, before=look, after=0, index=index)
-            steps = np.arange(mi_cfg.window - 1, look + 1)          # frames t_lo .. t_hi
+            steps = np.arange(mi_cfg.window - 1, look + 1)  # frames t_lo .. t_hi
             # only the (step, i, j) that some sample of the event uses
             need = np.zeros((len(steps), len(union), len(union)), dtype=bool)
             for sid, t0 in zip(group["sample_id"], group["t0"]):
                 idx = np.searchsorted(union, ev_agents.loc[ev_agents["sample_id"] == sid, "track_id"])
                 first = t0 - obs_frames + 1 - t_lo
-                need[first:first + obs_frames, idx[:, None], idx[None, :]] = True
+                need[first : first + obs_frames, idx[:, None], idx[None, :]] = True
             jobs.append((group, ev_agents, union, t_lo, w.values, w.valid, steps, need))
         run = Parallel(n_jobs=n_jobs, return_as="generator")(
             delayed(mi_adjacency)(vals, valid, steps, mi_cfg, need=need, keys=union)
-            for (_, _, union, _, vals, valid, steps, need) in jobs)
+            for (_, _, union, _, vals, valid, steps, need) in jobs
+        )
         index = {sid: i for i, sid in enumerate(samples["sample_id"].to_numpy())}
         status = StatusLine(log, every_s=30.0)
-        for done, ((group, ev_agents, union, t_lo, *_), a_event) in enumerate(tqdm(
-                zip(jobs, run), total=len(jobs), desc="MI per LC event", disable=not progress,
-                mininterval=2), start=1):
+        for done, ((group, ev_agents, union, t_lo, *_), a_event) in enumerate(
+            tqdm(
+                zip(jobs, run), total=len(jobs), desc="MI per LC event", disable=not progress, mininterval=2
+            ),
+            start=1,
+        ):
             if not progress:
                 status("MI: %d of %d LC events", done, len(jobs))
             for sid, t0 in zip(group["sample_id"], group["t0"]):
                 tids = ev_agents.loc[ev_agents["sample_id"] == sid, "track_id"].to_numpy()
                 idx = np.searchsorted(union, tids)
                 first = t0 - obs_frames + 1 - t_lo
-                a = a_event[first:first + obs_frames]
+                a = a_event[first : first + obs_frames]
                 values["mi"][index[sid]] = a[:, idx][:, :, idx].astype(np.float32)
     return AdjacencySet(samples["sample_id"].to_numpy(), n_agents, obs_frames, values)
 
@@ -116,10 +127,12 @@ def precompute(tracks: pd.DataFrame, samples: pd.DataFrame, agents: pd.DataFrame
 def save(adj: AdjacencySet, path: Path) -> None:
     import torch
 
-    blob = {"sample_id": torch.tensor(np.asarray(adj.sample_id), dtype=torch.int64),
-            "n_agents": torch.tensor(np.asarray(adj.n_agents), dtype=torch.int64),
-            "offsets": torch.tensor(adj.offsets(), dtype=torch.int64),
-            "obs_frames": torch.tensor(adj.obs_frames, dtype=torch.int64)}
+    blob = {
+        "sample_id": torch.tensor(np.asarray(adj.sample_id), dtype=torch.int64),
+        "n_agents": torch.tensor(np.asarray(adj.n_agents), dtype=torch.int64),
+        "offsets": torch.tensor(adj.offsets(), dtype=torch.int64),
+        "obs_frames": torch.tensor(adj.obs_frames, dtype=torch.int64),
+    }
     for k in STORED_KERNELS:
         if k in adj.values:
             upper = [a[:, *np.triu_indices(a.shape[-1], 1)].ravel() for a in adj.values[k]]
@@ -143,7 +156,7 @@ def load(path: Path) -> AdjacencySet:
         for i in range(len(n)):
             a = np.zeros((t, n[i], n[i]), dtype=np.float32)
             iu = np.triu_indices(n[i], 1)
-            a[:, iu[0], iu[1]] = flat[off[i]:off[i + 1]].reshape(t, -1)
+            a[:, iu[0], iu[1]] = flat[off[i] : off[i + 1]].reshape(t, -1)
             a[:, iu[1], iu[0]] = a[:, iu[0], iu[1]]
             values[k].append(a)
     return AdjacencySet(blob["sample_id"].numpy(), n, t, values)
@@ -157,8 +170,9 @@ def heatmap_figure(adj: AdjacencySet, positions: list[int], sample_ids: list[int
     import matplotlib.pyplot as plt
 
     kernels = list(adj.values)
-    fig, axes = plt.subplots(len(positions), len(kernels), figsize=(4 * len(kernels), 3.6 * len(positions)),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        len(positions), len(kernels), figsize=(4 * len(kernels), 3.6 * len(positions)), squeeze=False
+    )
     for row, (i, sid) in enumerate(zip(positions, sample_ids)):
         for col, k in enumerate(kernels):
             a = adj.values[k][i][-1]
@@ -177,10 +191,21 @@ def strongest_partners(adj: AdjacencySet, position: int, top: int = 3) -> dict[s
     return {k: np.argsort(-v[position][-1][0])[:top].tolist() for k, v in adj.values.items()}
 
 
-def precompute_stage(extracted_dir: Path, out_file: Path, summary_file: Path,
-                     kernels: tuple[str, ...], mi_cfg: MiConfig, *, n_jobs: int, progress: bool,
-                     store_dir, experiment: str, params: dict, figure_samples: int = 2,
-                     figure_seed: int = 0) -> dict:
+def precompute_stage(
+    extracted_dir: Path,
+    out_file: Path,
+    summary_file: Path,
+    kernels: tuple[str, ...],
+    mi_cfg: MiConfig,
+    *,
+    n_jobs: int,
+    progress: bool,
+    store_dir,
+    experiment: str,
+    params: dict,
+    figure_samples: int = 2,
+    figure_seed: int = 0,
+) -> dict:
     import mlflow
 
     from lcew.data.extraction import read_extraction_meta
@@ -189,24 +214,37 @@ def precompute_stage(extracted_dir: Path, out_file: Path, summary_file: Path,
 
     extracted_dir = Path(extracted_dir)
     meta = read_extraction_meta(extracted_dir)
-    with stage_run(store_dir, experiment, stage="mi", params=params, run_name="mi",
-                   tags={"data.hash": hash_paths(extracted_dir)}):
-        tracks = pd.read_parquet(extracted_dir / "tracks.parquet",
-                                 columns=["scene", "track_id", "frame_id", "s", "d"])
+    with stage_run(
+        store_dir,
+        experiment,
+        stage="mi",
+        params=params,
+        run_name="mi",
+        tags={"data.hash": hash_paths(extracted_dir)},
+    ):
+        tracks = pd.read_parquet(
+            extracted_dir / "tracks.parquet", columns=["scene", "track_id", "frame_id", "s", "d"]
+        )
         samples = pd.read_parquet(extracted_dir / "samples.parquet")
         agents = pd.read_parquet(extracted_dir / "sample_agents.parquet")
         t0 = time.perf_counter()
-        adj = precompute(tracks, samples, agents, meta.obs_frames, kernels, mi_cfg,
-                         n_jobs=n_jobs, progress=progress)
+        adj = precompute(
+            tracks, samples, agents, meta.obs_frames, kernels, mi_cfg, n_jobs=n_jobs, progress=progress
+        )
         wall = time.perf_counter() - t0
         with atomic_file(out_file) as tmp:
             save(adj, tmp)
         n = adj.n_agents
         pair_steps = int((adj.obs_frames * n * (n - 1) // 2).sum())
-        summary = {"samples": int(len(n)), "agents_mean": float(n.mean()),
-                   "agents_max": int(n.max()), "pair_steps": pair_steps,
-                   "wall_time_s": round(wall, 1), "ms_per_sample": round(1000 * wall / len(n), 2),
-                   "n_jobs": n_jobs}
+        summary = {
+            "samples": int(len(n)),
+            "agents_mean": float(n.mean()),
+            "agents_max": int(n.max()),
+            "pair_steps": pair_steps,
+            "wall_time_s": round(wall, 1),
+            "ms_per_sample": round(1000 * wall / len(n), 2),
+            "n_jobs": n_jobs,
+        }
         for k, per in adj.values.items():
             flat = np.concatenate([a.ravel() for a in per])
             summary[f"{k}_mean"] = float(flat.mean())
@@ -218,8 +256,15 @@ def precompute_stage(extracted_dir: Path, out_file: Path, summary_file: Path,
             pos = sorted(rng.choice(len(n), size=min(figure_samples, len(n)), replace=False).tolist())
             sids = [int(adj.sample_id[p]) for p in pos]
             mlflow.log_figure(heatmap_figure(adj, pos, sids), "adjacency_heatmaps.png")
-            mlflow.log_dict({str(s): strongest_partners(adj, p) for p, s in zip(pos, sids)},
-                            "strongest_partners.json")
-        log.info("adjacency of %d samples (%d pair-steps) for %s in %.0f s (%.1f ms/sample)",
-                 len(n), pair_steps, ", ".join(kernels), wall, summary["ms_per_sample"])
+            mlflow.log_dict(
+                {str(s): strongest_partners(adj, p) for p, s in zip(pos, sids)}, "strongest_partners.json"
+            )
+        log.info(
+            "adjacency of %d samples (%d pair-steps) for %s in %.0f s (%.1f ms/sample)",
+            len(n),
+            pair_steps,
+            ", ".join(kernels),
+            wall,
+            summary["ms_per_sample"],
+        )
     return summary

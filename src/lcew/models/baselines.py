@@ -15,12 +15,12 @@ import torch
 def _derivatives(x: torch.Tensor, degree: int, fit_frames: int) -> torch.Tensor:
     """Per-step derivatives (velocity, acceleration, ...) at the last frame: (B, 2, degree, N)."""
     n = min(fit_frames, x.shape[2])
-    tau = torch.arange(-(n - 1), 1, dtype=torch.float64)               # last frame at 0
-    vander = torch.stack([tau ** k for k in range(degree + 1)], dim=1)   # (n, degree+1)
-    proj = torch.linalg.pinv(vander).to(x.dtype)                        # (degree+1, n)
+    tau = torch.arange(-(n - 1), 1, dtype=torch.float64)  # last frame at 0
+    vander = torch.stack([tau**k for k in range(degree + 1)], dim=1)  # (n, degree+1)
+    proj = torch.linalg.pinv(vander).to(x.dtype)  # (degree+1, n)
     coef = torch.einsum("kn,bcnv->bckv", proj, x[:, :, -n:, :])
     factorial = torch.tensor([1.0, 1.0, 2.0, 6.0][: degree + 1], dtype=x.dtype)
-    return (coef * factorial[None, None, :, None])[:, :, 1:]             # d^k p / d tau^k
+    return (coef * factorial[None, None, :, None])[:, :, 1:]  # d^k p / d tau^k
 
 
 def constant_velocity(x: torch.Tensor, horizon: int, fit_frames: int = 10) -> torch.Tensor:
@@ -33,4 +33,4 @@ def constant_acceleration(x: torch.Tensor, horizon: int, fit_frames: int = 10) -
     d = _derivatives(x, 2, fit_frames)
     v, acc = d[:, :, 0], d[:, :, 1]
     k = torch.arange(1, horizon + 1, dtype=x.dtype)[None, None, :, None]
-    return v[:, :, None, :] * k + 0.5 * acc[:, :, None, :] * k ** 2
+    return v[:, :, None, :] * k + 0.5 * acc[:, :, None, :] * k**2

@@ -32,31 +32,39 @@ SPLITS = ("train", "val", "test")
 class SampleSet:
     """All samples of one split, flat over agents (see :class:`lcew.data.samples.Windows`)."""
 
-    sample_id: np.ndarray       # (S,)
-    n_agents: np.ndarray        # (S,)
-    obs: list[np.ndarray]       # per sample (N, T_obs, 2), relative to the last observed position
-    fut: list[np.ndarray]       # per sample (N, F, 2)
-    adj: list[np.ndarray]       # per sample (T_obs, N, N), normalised
-    origin: list[np.ndarray]    # per sample (N, 2): last observed (s, d), to go back to the road
+    sample_id: np.ndarray  # (S,)
+    n_agents: np.ndarray  # (S,)
+    obs: list[np.ndarray]  # per sample (N, T_obs, 2), relative to the last observed position
+    fut: list[np.ndarray]  # per sample (N, F, 2)
+    adj: list[np.ndarray]  # per sample (T_obs, N, N), normalised
+    origin: list[np.ndarray]  # per sample (N, 2): last observed (s, d), to go back to the road
 
 
-def load_samples(extracted_dir: Path, adjacency_file: Path, kernel: str, horizon: int,
-                 splits: tuple[str, ...] = SPLITS) -> dict[str, SampleSet]:
+def load_samples(
+    extracted_dir: Path, adjacency_file: Path, kernel: str, horizon: int, splits: tuple[str, ...] = SPLITS
+) -> dict[str, SampleSet]:
     extracted_dir = Path(extracted_dir)
     meta = read_extraction_meta(extracted_dir)
     if horizon > meta.future_frames:
-        raise ConfigError("horizon", f"{horizon} frames is longer than the extracted futures "
-                          f"({meta.future_frames} frames, samples.future_frames)")
-    tracks = pd.read_parquet(extracted_dir / "tracks.parquet",
-                             columns=["scene", "track_id", "frame_id", "s", "d"])
+        raise ConfigError(
+            "horizon",
+            f"{horizon} frames is longer than the extracted futures "
+            f"({meta.future_frames} frames, samples.future_frames)",
+        )
+    tracks = pd.read_parquet(
+        extracted_dir / "tracks.parquet", columns=["scene", "track_id", "frame_id", "s", "d"]
+    )
     samples = pd.read_parquet(extracted_dir / "samples.parquet").sort_values("sample_id")
     agents = pd.read_parquet(extracted_dir / "sample_agents.parquet")
     if kernel not in KERNELS:
         raise ConfigError("model.kernel", f"unknown kernel {kernel!r}; known: {', '.join(KERNELS)}")
     adj = load_adjacency(adjacency_file)
     if kernel in STORED_KERNELS and kernel not in adj.values:
-        raise ConfigError("model.kernel", f"adjacency file has no '{kernel}' kernel "
-                          f"(has {', '.join(adj.values) or 'none'}); rerun the mi stage with it")
+        raise ConfigError(
+            "model.kernel",
+            f"adjacency file has no '{kernel}' kernel "
+            f"(has {', '.join(adj.values) or 'none'}); rerun the mi stage with it",
+        )
     by_id = {int(s): i for i, s in enumerate(adj.sample_id)}
     missing = set(samples["sample_id"].astype(int)) - set(by_id)
     if missing:
@@ -73,16 +81,14 @@ def load_samples(extracted_dir: Path, adjacency_file: Path, kernel: str, horizon
             pos, valid = win.sample(k_of[int(sid)])
             last = pos[:, t_obs - 1, :]
             obs.append((pos[:, :t_obs] - last[:, None]).astype(np.float32))
-            fut.append((pos[:, t_obs:t_obs + horizon] - last[:, None]).astype(np.float32))
+            fut.append((pos[:, t_obs : t_obs + horizon] - last[:, None]).astype(np.float32))
             if kernel in STORED_KERNELS:
                 raw = adj.values[kernel][by_id[int(sid)]]
-            else:   # closed-form: from the observed positions, as the mi stage would (float32)
-                raw = adjacency(kernel, pos[:, :t_obs], valid[:, :t_obs],
-                                np.arange(t_obs)).astype(np.float32)
+            else:  # closed-form: from the observed positions, as the mi stage would (float32)
+                raw = adjacency(kernel, pos[:, :t_obs], valid[:, :t_obs], np.arange(t_obs)).astype(np.float32)
             adjs.append(normalize(raw).astype(np.float32))
             origin.append(last.astype(np.float32))
-        out[split] = SampleSet(ids, np.array([len(o) for o in obs], dtype=np.int64), obs, fut,
-                               adjs, origin)
+        out[split] = SampleSet(ids, np.array([len(o) for o in obs], dtype=np.int64), obs, fut, adjs, origin)
     return out
 
 
@@ -101,8 +107,12 @@ def pad_batch(obs, fut, adj) -> dict[str, torch.Tensor]:
         y[i, :, :, :k] = f.transpose(2, 1, 0)
         a[i, :, :k, :k] = g
         mask[i, :k] = True
-    return {"x": torch.from_numpy(x), "y": torch.from_numpy(y), "a": torch.from_numpy(a),
-            "mask": torch.from_numpy(mask)}
+    return {
+        "x": torch.from_numpy(x),
+        "y": torch.from_numpy(y),
+        "a": torch.from_numpy(a),
+        "mask": torch.from_numpy(mask),
+    }
 
 
 def bucketed_batches(data: SampleSet, batch_size: int, seed: int) -> list[dict[str, torch.Tensor]]:
@@ -111,9 +121,8 @@ def bucketed_batches(data: SampleSet, batch_size: int, seed: int) -> list[dict[s
     order = np.lexsort((rng.permutation(len(data.n_agents)), data.n_agents))
     batches = []
     for lo in range(0, len(order), batch_size):
-        idx = order[lo:lo + batch_size]
-        batch = pad_batch([data.obs[i] for i in idx], [data.fut[i] for i in idx],
-                          [data.adj[i] for i in idx])
+        idx = order[lo : lo + batch_size]
+        batch = pad_batch([data.obs[i] for i in idx], [data.fut[i] for i in idx], [data.adj[i] for i in idx])
         batch["sample_id"] = torch.as_tensor(data.sample_id[idx].astype(np.int64))
         batches.append(batch)
     return batches
@@ -140,8 +149,9 @@ def make_datamodule(sets: dict[str, SampleSet], batch_size: int, seed: int):
             self.generator = torch.Generator().manual_seed(seed)
 
         def _loader(self, split: str, shuffle: bool):
-            return torch.utils.data.DataLoader(BatchList(self.batches[split]), batch_size=None,
-                                               shuffle=shuffle, generator=self.generator)
+            return torch.utils.data.DataLoader(
+                BatchList(self.batches[split]), batch_size=None, shuffle=shuffle, generator=self.generator
+            )
 
         def train_dataloader(self):
             return self._loader("train", True)

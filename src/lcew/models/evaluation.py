@@ -20,8 +20,13 @@ from lcew.models.training import load_predictor
 log = logging.getLogger(__name__)
 
 BASELINES = {"cv": constant_velocity, "ca": constant_acceleration}
-MODEL_LABELS = {"stgcnn_mi": "STGCNN-MI", "stgcnn_l": "STGCNN-L", "stgcnn": "STGCNN",
-                "cv": "constant velocity", "ca": "constant acceleration"}
+MODEL_LABELS = {
+    "stgcnn_mi": "STGCNN-MI",
+    "stgcnn_l": "STGCNN-L",
+    "stgcnn": "STGCNN",
+    "cv": "constant velocity",
+    "ca": "constant acceleration",
+}
 
 
 def find_cells(models_dir: Path) -> pd.DataFrame:
@@ -29,8 +34,14 @@ def find_cells(models_dir: Path) -> pd.DataFrame:
     rows = []
     for ckpt in sorted(Path(models_dir).glob("*/h*/seed*/best.ckpt")):
         seed_dir, h_dir, m_dir = ckpt.parent, ckpt.parent.parent, ckpt.parent.parent.parent
-        rows.append({"model": m_dir.name, "horizon": int(h_dir.name[1:]),
-                     "seed": int(seed_dir.name[4:]), "checkpoint": ckpt})
+        rows.append(
+            {
+                "model": m_dir.name,
+                "horizon": int(h_dir.name[1:]),
+                "seed": int(seed_dir.name[4:]),
+                "checkpoint": ckpt,
+            }
+        )
     return pd.DataFrame(rows, columns=["model", "horizon", "seed", "checkpoint"])
 
 
@@ -42,13 +53,14 @@ def _errors(predict, batches) -> dict[str, dict[str, float]]:
             pred = predict(b)
             all_sums = accumulate(all_sums, error_sums(pred, b["y"], b["mask"]))
             ego = torch.zeros_like(b["mask"])
-            ego[:, 0] = True                                  # agent 0 is the ego
+            ego[:, 0] = True  # agent 0 is the ego
             ego_sums = accumulate(ego_sums, error_sums(pred, b["y"], ego))
     return {"all": finalize(all_sums), "ego": finalize(ego_sums)}
 
 
-def evaluate_cells(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path,
-                   batch_size: int = 32) -> pd.DataFrame:
+def evaluate_cells(
+    cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path, batch_size: int = 32
+) -> pd.DataFrame:
     """Long table: model, horizon, seed, vehicles (all/ego), metric, value."""
     rows = []
     cache: dict[tuple[str, int], list] = {}
@@ -59,7 +71,7 @@ def evaluate_cells(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Pat
         if key not in cache:
             sets = load_samples(extracted_dir, adjacency_file, kernel, cell.horizon, splits=("test",))
             cache[key] = bucketed_batches(sets["test"], batch_size, seed=0)
-        errs = _errors(lambda b: model(b["x"], b["a"], b["mask"]), cache[key])
+        errs = _errors(lambda b, model=model: model(b["x"], b["a"], b["mask"]), cache[key])
         for who, values in errs.items():
             for metric, v in values.items():
                 rows.append((cell.model, cell.horizon, cell.seed, who, metric, v))
@@ -67,7 +79,10 @@ def evaluate_cells(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Pat
     for horizon in sorted(cells["horizon"].unique()):
         batches = next(v for (k, h), v in cache.items() if h == horizon)
         for name, fn in BASELINES.items():
-            errs = _errors(lambda b: fn(b["x"], int(horizon)) * b["mask"][:, None, None, :], batches)
+            errs = _errors(
+                lambda b, fn=fn, horizon=int(horizon): fn(b["x"], horizon) * b["mask"][:, None, None, :],
+                batches,
+            )
             for who, values in errs.items():
                 for metric, v in values.items():
                     rows.append((name, int(horizon), 0, who, metric, v))
@@ -87,8 +102,7 @@ def table2(long: pd.DataFrame) -> pd.DataFrame:
 
 def best_vs(t2: pd.DataFrame) -> pd.DataFrame:
     """Per metric and horizon: does STGCNN-MI beat each other row? (all vehicles)."""
-    a = t2[t2["vehicles"] == "all"].pivot_table(index=["metric", "horizon"], columns="model",
-                                                values="mean")
+    a = t2[t2["vehicles"] == "all"].pivot_table(index=["metric", "horizon"], columns="model", values="mean")
     if "stgcnn_mi" not in a:
         return pd.DataFrame()
     others = [c for c in a.columns if c != "stgcnn_mi"]
@@ -115,8 +129,15 @@ def markdown_table2(t2: pd.DataFrame, vehicles: str = "all") -> str:
     return "\n".join(lines) + "\n"
 
 
-def prediction_figure(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path,
-                      model_name: str, horizon: int, n_samples: int = 2, seed: int = 0):
+def prediction_figure(
+    cells: pd.DataFrame,
+    extracted_dir: Path,
+    adjacency_file: Path,
+    model_name: str,
+    horizon: int,
+    n_samples: int = 2,
+    seed: int = 0,
+):
     """Fig. 8a/9a-style: history, truth and prediction per vehicle for chosen test samples."""
     import matplotlib
 
@@ -131,10 +152,20 @@ def prediction_figure(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: 
     picks = rng.choice(len(test.n_agents), size=min(n_samples, len(test.n_agents)), replace=False)
     fig, axes = plt.subplots(len(picks), 1, figsize=(10, 3.2 * len(picks)), squeeze=False)
     for ax, i in zip(axes[:, 0], picks):
-        b = bucketed_batches(type(test)(test.sample_id[[i]], test.n_agents[[i]], [test.obs[i]],
-                                        [test.fut[i]], [test.adj[i]], [test.origin[i]]), 1, 0)[0]
+        b = bucketed_batches(
+            type(test)(
+                test.sample_id[[i]],
+                test.n_agents[[i]],
+                [test.obs[i]],
+                [test.fut[i]],
+                [test.adj[i]],
+                [test.origin[i]],
+            ),
+            1,
+            0,
+        )[0]
         with torch.no_grad():
-            pred = model(b["x"], b["a"], b["mask"])[0].numpy()        # (2, F, N)
+            pred = model(b["x"], b["a"], b["mask"])[0].numpy()  # (2, F, N)
         origin = test.origin[i]
         for v in range(test.n_agents[i]):
             color = "k" if v == 0 else f"C{v % 10}"
@@ -143,17 +174,26 @@ def prediction_figure(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: 
             ax.plot(hist[:, 0], hist[:, 1], "-", color=color, lw=2 if v == 0 else 1)
             ax.plot(truth[:, 0], truth[:, 1], "--", color=color, lw=1)
             ax.plot(pred[0, :, v] + origin[v, 0], pred[1, :, v] + origin[v, 1], ":", color=color, lw=1.5)
-        ax.set_title(f"{MODEL_LABELS.get(model_name, model_name)}, test sample {test.sample_id[i]}, "
-                     f"{test.n_agents[i]} vehicles (black: ego; solid history, dashed truth, "
-                     "dotted prediction)", fontsize=9)
+        ax.set_title(
+            f"{MODEL_LABELS.get(model_name, model_name)}, test sample {test.sample_id[i]}, "
+            f"{test.n_agents[i]} vehicles (black: ego; solid history, dashed truth, "
+            "dotted prediction)",
+            fontsize=9,
+        )
         ax.set_xlabel("s [m]")
         ax.set_ylabel("d [m]")
     fig.tight_layout()
     return fig
 
 
-def warning_table(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path, warning_cfg,
-                  options: dict, batch_size: int = 32):
+def warning_table(
+    cells: pd.DataFrame,
+    extracted_dir: Path,
+    adjacency_file: Path,
+    warning_cfg,
+    options: dict,
+    batch_size: int = 32,
+):
     """Offline warnings of each model trained at the warning horizon (first seed), CV and TTC."""
     from lcew.risk.evaluation import evaluate_warnings
 
@@ -164,11 +204,16 @@ def warning_table(cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path
         model = load_predictor(row["checkpoint"])
         predictors[model_name] = (model, model.hparams.kernel)
     predictors["cv"] = (None, "l2")
-    return evaluate_warnings(predictors, extracted_dir, adjacency_file, warning_cfg,
-                             match_tolerance_frames=int(options["match_tolerance_frames"]),
-                             pr_thw_buffers=tuple(options["pr_thw_buffers"]),
-                             pr_ttc_thresholds=tuple(options["pr_ttc_thresholds"]),
-                             batch_size=batch_size)
+    return evaluate_warnings(
+        predictors,
+        extracted_dir,
+        adjacency_file,
+        warning_cfg,
+        match_tolerance_frames=int(options["match_tolerance_frames"]),
+        pr_thw_buffers=tuple(options["pr_thw_buffers"]),
+        pr_ttc_thresholds=tuple(options["pr_ttc_thresholds"]),
+        batch_size=batch_size,
+    )
 
 
 def pr_figure(curves: pd.DataFrame):
@@ -183,8 +228,9 @@ def pr_figure(curves: pd.DataFrame):
         g = g.sort_values("value")
         ax.plot(g["recall"], g["precision"], marker="o", label=f"{name} ({g['parameter'].iloc[0]})")
         for r in g.itertuples():
-            ax.annotate(f"{r.value:g}", (r.recall, r.precision), fontsize=7,
-                        textcoords="offset points", xytext=(3, 3))
+            ax.annotate(
+                f"{r.value:g}", (r.recall, r.precision), fontsize=7, textcoords="offset points", xytext=(3, 3)
+            )
     ax.set_xlabel("recall (ego level)")
     ax.set_ylabel("precision (ego level)")
     ax.set_xlim(0, 1.02)
@@ -195,10 +241,21 @@ def pr_figure(curves: pd.DataFrame):
     return fig
 
 
-def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, out_dir: Path,
-                   metrics_file: Path, store_dir, experiment: str, params: dict,
-                   figure_model: str = "stgcnn_mi", figure_samples: int = 2,
-                   warning_cfg=None, warnings_cfg: dict | None = None, batch_size: int = 32) -> dict:
+def evaluate_stage(
+    models_dir: Path,
+    extracted_dir: Path,
+    adjacency_file: Path,
+    out_dir: Path,
+    metrics_file: Path,
+    store_dir,
+    experiment: str,
+    params: dict,
+    figure_model: str = "stgcnn_mi",
+    figure_samples: int = 2,
+    warning_cfg=None,
+    warnings_cfg: dict | None = None,
+    batch_size: int = 32,
+) -> dict:
     import mlflow
 
     from lcew.errors import DataError
@@ -207,15 +264,24 @@ def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, 
 
     cells = find_cells(models_dir)
     if cells.empty:
-        raise DataError("no trained cells (models/<model>/h<horizon>/seed<seed>/best.ckpt)",
-                        file=str(models_dir))
+        raise DataError(
+            "no trained cells (models/<model>/h<horizon>/seed<seed>/best.ckpt)", file=str(models_dir)
+        )
     from lcew.tracking import hash_paths
 
-    with stage_run(store_dir, experiment, stage="evaluate", params=params, run_name="table2",
-                   tags={"data.hash": hash_paths(extracted_dir, adjacency_file)},
-                   datasets={"samples": (extracted_dir, "evaluation"),
-                             "adjacency": (adjacency_file, "evaluation"),
-                             "models": (models_dir, "evaluation")}):
+    with stage_run(
+        store_dir,
+        experiment,
+        stage="evaluate",
+        params=params,
+        run_name="table2",
+        tags={"data.hash": hash_paths(extracted_dir, adjacency_file)},
+        datasets={
+            "samples": (extracted_dir, "evaluation"),
+            "adjacency": (adjacency_file, "evaluation"),
+            "models": (models_dir, "evaluation"),
+        },
+    ):
         # inference only: the batch size changes speed, not results (eval-mode batch norm, masks)
         long = evaluate_cells(cells, extracted_dir, adjacency_file, batch_size)
         t2 = table2(long)
@@ -223,7 +289,8 @@ def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, 
         warn_table = curves = None
         if warning_cfg is not None and warning_cfg.horizon in set(cells["horizon"]):
             warn_pairs, warn_egos, warn_table, curves = warning_table(
-                cells, extracted_dir, adjacency_file, warning_cfg, warnings_cfg, batch_size)
+                cells, extracted_dir, adjacency_file, warning_cfg, warnings_cfg, batch_size
+            )
         with atomic_dir(out_dir) as tmp:
             if warn_table is not None:
                 warn_pairs.to_parquet(tmp / "warnings_pairs.parquet", index=False)
@@ -234,33 +301,59 @@ def evaluate_stage(models_dir: Path, extracted_dir: Path, adjacency_file: Path, 
             long.to_csv(tmp / "errors_long.csv", index=False)
             t2.to_csv(tmp / "table2.csv", index=False)
             verdict.to_csv(tmp / "stgcnn_mi_verdict.csv", index=False)
-            md = ("## Table 2 - all ROI vehicles (mean ± 95 % interval over seeds; bold: lowest)\n\n"
-                  + markdown_table2(t2, "all") + "\n## Ego vehicle only\n\n" + markdown_table2(t2, "ego"))
+            md = (
+                "## Table 2 - all ROI vehicles (mean ± 95 % interval over seeds; bold: lowest)\n\n"
+                + markdown_table2(t2, "all")
+                + "\n## Ego vehicle only\n\n"
+                + markdown_table2(t2, "ego")
+            )
             (tmp / "table2.md").write_text(md)
         flat = {f"{r.model}/h{r.horizon}/{r.vehicles}/{r.metric}": float(r.mean) for r in t2.itertuples()}
         write_json(metrics_file, flat)
         if warn_table is not None:
             mlflow.log_table(warn_table, artifact_file="warnings.json")
-            warn_flat = {f"{r['warner']}/{r['level']}/{r['stratum']}/{k}":
-                         (None if pd.isna(r[k]) else float(r[k]))
-                         for r in warn_table.to_dict("records") for k in
-                         ("prevalence", "precision", "recall", "f1", "lead_time_s_mean",
-                          "timing_error_s_mean", "location_match", "tp", "fp", "fn", "tn")}
+            warn_flat = {
+                f"{r['warner']}/{r['level']}/{r['stratum']}/{k}": (None if pd.isna(r[k]) else float(r[k]))
+                for r in warn_table.to_dict("records")
+                for k in (
+                    "prevalence",
+                    "precision",
+                    "recall",
+                    "f1",
+                    "lead_time_s_mean",
+                    "timing_error_s_mean",
+                    "location_match",
+                    "tp",
+                    "fp",
+                    "fn",
+                    "tn",
+                )
+            }
             write_json(Path(warnings_cfg["metrics_file"]), warn_flat)
             curves_file = Path(warnings_cfg["curves_file"])
             curves_file.parent.mkdir(parents=True, exist_ok=True)
             curves.to_csv(curves_file, index=False)
-            mlflow.log_metrics({f"warn_{k.replace('/', '_')}": v for k, v in warn_flat.items()
-                                if v is not None and "/all/" in k})
+            mlflow.log_metrics(
+                {
+                    f"warn_{k.replace('/', '_')}": v
+                    for k, v in warn_flat.items()
+                    if v is not None and "/all/" in k
+                }
+            )
             mlflow.log_figure(pr_figure(curves), "warning_pr.png")
-            log.info("offline warnings at h=%d:\n%s", warning_cfg.horizon,
-                     warn_table[warn_table["stratum"] == "all"].to_string(index=False))
+            log.info(
+                "offline warnings at h=%d:\n%s",
+                warning_cfg.horizon,
+                warn_table[warn_table["stratum"] == "all"].to_string(index=False),
+            )
         mlflow.log_metrics({k.replace("/", "_"): v for k, v in flat.items()})
         mlflow.log_table(t2, artifact_file="table2.json")
         mlflow.log_artifacts(str(out_dir))
         if figure_samples and figure_model in set(cells["model"]):
             h = int(cells[cells["model"] == figure_model]["horizon"].min())
-            mlflow.log_figure(prediction_figure(cells, extracted_dir, adjacency_file, figure_model,
-                                                h, figure_samples), f"predictions_{figure_model}_h{h}.png")
+            mlflow.log_figure(
+                prediction_figure(cells, extracted_dir, adjacency_file, figure_model, h, figure_samples),
+                f"predictions_{figure_model}_h{h}.png",
+            )
         log.info("Table 2 over %d cells:\n%s", len(cells), markdown_table2(t2, "all"))
     return flat

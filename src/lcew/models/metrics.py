@@ -13,9 +13,9 @@ METRICS = ("ade", "fde", "rmse_x", "rmse_y")
 
 
 def error_sums(pred: torch.Tensor, truth: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
-    m = mask.to(pred.dtype)                                   # (B, N)
+    m = mask.to(pred.dtype)  # (B, N)
     err = pred - truth
-    dist = torch.linalg.vector_norm(err, dim=1)               # (B, F, N)
+    dist = torch.linalg.vector_norm(err, dim=1)  # (B, F, N)
     horizon = pred.shape[2]
     return {
         "n_vehicles": m.sum(),

@@ -27,8 +27,10 @@ def check_model_config(model_cfg: dict, prefix: str = "model") -> None:
         if key in ("_target_", "name"):
             continue
         if key not in known or key in ("obs_frames", "horizon"):
-            raise ConfigError(f"{prefix}.{key}", f"unknown model parameter; known: "
-                              f"{', '.join(sorted(known - {'obs_frames', 'horizon'}))}")
+            raise ConfigError(
+                f"{prefix}.{key}",
+                f"unknown model parameter; known: {', '.join(sorted(known - {'obs_frames', 'horizon'}))}",
+            )
         checked_value(f"{prefix}.{key}", value, hints.get(key))
     get = lambda k, d: model_cfg.get(k, d)  # noqa: E731
     for key in ("hidden", "n_stgcnn", "n_txpcnn", "kernel_t"):
@@ -40,24 +42,45 @@ def check_model_config(model_cfg: dict, prefix: str = "model") -> None:
         check_number(f"{prefix}.{key}", get(key, 0.0), low=0.0)
     check_number(f"{prefix}.dropout", get("dropout", 0.0), low=0.0, high=0.99)
     if get("inputs", "both") not in ("position", "displacement", "both"):
-        raise ConfigError(f"{prefix}.inputs", f"must be position, displacement or both, got "
-                          f"{get('inputs', 'both')!r}")
+        raise ConfigError(
+            f"{prefix}.inputs", f"must be position, displacement or both, got {get('inputs', 'both')!r}"
+        )
 
 
 class TrajectoryPredictor(pl.LightningModule):
-    def __init__(self, kernel: str, obs_frames: int, horizon: int, hidden: int = 16,
-                 n_stgcnn: int = 1, n_txpcnn: int = 5, kernel_t: int = 3, dropout: float = 0.0,
-                 lr: float = 0.01, lr_after: float = 0.002, lr_drop_epoch: int = 50,
-                 momentum: float = 0.0, weight_decay: float = 0.0, position_scale: float = 1.0,
-                 inputs: str = "both"):
+    def __init__(
+        self,
+        kernel: str,
+        obs_frames: int,
+        horizon: int,
+        hidden: int = 16,
+        n_stgcnn: int = 1,
+        n_txpcnn: int = 5,
+        kernel_t: int = 3,
+        dropout: float = 0.0,
+        lr: float = 0.01,
+        lr_after: float = 0.002,
+        lr_drop_epoch: int = 50,
+        momentum: float = 0.0,
+        weight_decay: float = 0.0,
+        position_scale: float = 1.0,
+        inputs: str = "both",
+    ):
         super().__init__()
         if inputs not in ("position", "displacement", "both"):
             raise ValueError(f"model.inputs must be position, displacement or both, got {inputs!r}")
         # not to the logger: the stage logs the resolved config (model.* included) once
         self.save_hyperparameters(logger=False)
-        self.net = SocialSTGCNN(obs_frames, horizon, in_channels=4 if inputs == "both" else 2,
-                                hidden=hidden, n_stgcnn=n_stgcnn, n_txpcnn=n_txpcnn,
-                                kernel_t=kernel_t, dropout=dropout)
+        self.net = SocialSTGCNN(
+            obs_frames,
+            horizon,
+            in_channels=4 if inputs == "both" else 2,
+            hidden=hidden,
+            n_stgcnn=n_stgcnn,
+            n_txpcnn=n_txpcnn,
+            kernel_t=kernel_t,
+            dropout=dropout,
+        )
         self._val_sums = None
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
@@ -89,7 +112,7 @@ class TrajectoryPredictor(pl.LightningModule):
         return loss
 
     def validation_step(self, batch, batch_idx):
-        pred = self(batch["x"], batch["a"], batch["mask"])     # one forward for loss and metrics
+        pred = self(batch["x"], batch["a"], batch["mask"])  # one forward for loss and metrics
         loss = self._loss(batch, pred)
         self.log("val_loss", loss, on_epoch=True, batch_size=int(batch["mask"].sum()), prog_bar=True)
         self._val_sums = accumulate(self._val_sums, error_sums(pred, batch["y"], batch["mask"]))
@@ -102,8 +125,8 @@ class TrajectoryPredictor(pl.LightningModule):
 
     def configure_optimizers(self):
         hp = self.hparams
-        opt = torch.optim.SGD(self.parameters(), lr=hp.lr, momentum=hp.momentum,
-                              weight_decay=hp.weight_decay)
-        sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[hp.lr_drop_epoch],
-                                                     gamma=hp.lr_after / hp.lr)
+        opt = torch.optim.SGD(self.parameters(), lr=hp.lr, momentum=hp.momentum, weight_decay=hp.weight_decay)
+        sched = torch.optim.lr_scheduler.MultiStepLR(
+            opt, milestones=[hp.lr_drop_epoch], gamma=hp.lr_after / hp.lr
+        )
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}

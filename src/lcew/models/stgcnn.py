@@ -20,7 +20,7 @@ class MaskedBatchNorm2d(nn.BatchNorm2d):
     """BatchNorm over (B, T, N) that ignores padded nodes (mask over B, N)."""
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
-        m = mask[:, None, None, :].to(x.dtype)                      # (B, 1, 1, N)
+        m = mask[:, None, None, :].to(x.dtype)  # (B, 1, 1, N)
         if self.training:
             count = m.sum() * x.shape[2]
             mean = (x * m).sum(dim=(0, 2, 3)) / count
@@ -64,17 +64,28 @@ class STGCNLayer(nn.Module):
 class SocialSTGCNN(nn.Module):
     """ST-GCNN layers then TXP-CNN mapping ``obs_frames`` steps to ``horizon`` steps."""
 
-    def __init__(self, obs_frames: int, horizon: int, in_channels: int = 2, out_channels: int = 2,
-                 hidden: int = 16, n_stgcnn: int = 1, n_txpcnn: int = 5, kernel_t: int = 3,
-                 dropout: float = 0.0):
+    def __init__(
+        self,
+        obs_frames: int,
+        horizon: int,
+        in_channels: int = 2,
+        out_channels: int = 2,
+        hidden: int = 16,
+        n_stgcnn: int = 1,
+        n_txpcnn: int = 5,
+        kernel_t: int = 3,
+        dropout: float = 0.0,
+    ):
         super().__init__()
         chans = [in_channels] + [hidden] * n_stgcnn
-        self.st = nn.ModuleList(STGCNLayer(chans[i], chans[i + 1], kernel_t, dropout)
-                                for i in range(n_stgcnn))
+        self.st = nn.ModuleList(
+            STGCNLayer(chans[i], chans[i + 1], kernel_t, dropout) for i in range(n_stgcnn)
+        )
         self.head = nn.Conv2d(hidden, out_channels, kernel_size=1)
-        self.txp = nn.ModuleList([nn.Conv2d(obs_frames, horizon, (3, 1), padding=(1, 0))] +
-                                 [nn.Conv2d(horizon, horizon, (3, 1), padding=(1, 0))
-                                  for _ in range(n_txpcnn - 1)])
+        self.txp = nn.ModuleList(
+            [nn.Conv2d(obs_frames, horizon, (3, 1), padding=(1, 0))]
+            + [nn.Conv2d(horizon, horizon, (3, 1), padding=(1, 0)) for _ in range(n_txpcnn - 1)]
+        )
         self.txp_act = nn.ModuleList(nn.PReLU() for _ in range(n_txpcnn))
         self.out = nn.Conv2d(horizon, horizon, (3, 1), padding=(1, 0))
 
@@ -82,9 +93,9 @@ class SocialSTGCNN(nn.Module):
         """``x (B, C, T, N)`` -> future ``(B, C_out, F, N)``."""
         for layer in self.st:
             x = layer(x, a, mask)
-        h = self.head(x).permute(0, 2, 1, 3)                   # (B, T, C_out, N): time as channels
+        h = self.head(x).permute(0, 2, 1, 3)  # (B, T, C_out, N): time as channels
         h = self.txp_act[0](self.txp[0](h))
         for conv, act in zip(self.txp[1:], self.txp_act[1:]):
             h = act(conv(h)) + h
-        y = self.out(h).permute(0, 2, 1, 3)                    # (B, C_out, F, N)
+        y = self.out(h).permute(0, 2, 1, 3)  # (B, C_out, F, N)
         return y * mask[:, None, None, :].to(y.dtype)

@@ -56,8 +56,7 @@ class Section:
         self.blocks.append({"kind": "text", "text": text})
 
     def table(self, df: pd.DataFrame, caption: str, digits: int = 3) -> None:
-        html = df.to_html(index=False, border=0, na_rep="–",
-                          float_format=lambda v: f"{v:.{digits}g}")
+        html = df.to_html(index=False, border=0, na_rep="–", float_format=lambda v: f"{v:.{digits}g}")
         self.blocks.append({"kind": "table", "html": html, "caption": caption})
 
     def figure(self, fig, caption: str) -> None:
@@ -69,12 +68,10 @@ class Section:
         self.png(buf.getvalue(), caption)
 
     def png(self, data: bytes, caption: str) -> None:
-        self.blocks.append({"kind": "figure", "png": base64.b64encode(data).decode(),
-                            "caption": caption})
+        self.blocks.append({"kind": "figure", "png": base64.b64encode(data).decode(), "caption": caption})
 
 
-def _section(sid: str, title: str, needs: list[tuple[Path, str]],
-             fill: Callable[[Section], None]) -> Section:
+def _section(sid: str, title: str, needs: list[tuple[Path, str]], fill: Callable[[Section], None]) -> Section:
     """A section filled by ``fill`` if every needed path exists, else one naming the stage."""
     s = Section(sid, title)
     absent = [(p, stage) for p, stage in needs if not Path(p).exists()]
@@ -95,32 +92,69 @@ def recording_section(inp: ReportInputs) -> Section:
         from lcew.simulation.recorder import speed_density_figure
 
         rec = _json(inp.record_summary)
-        keys = ["duration_min", "vehicles", "mainline_vehicles", "ramp_vehicles",
-                "lane_changes_mainline", "ramp_merges", "mean_speed_merge_area_mps",
-                "mean_density_merge_area_veh_per_km", "collisions", "teleports", "emergency_brakes"]
-        s.table(pd.DataFrame([{"quantity": k, "value": rec[k]} for k in keys if k in rec]),
-                "The default data: one SUMO recording of the on-ramp merge (after its warm-up).", 4)
-        s.figure(speed_density_figure(pd.read_csv(inp.record_per_minute)),
-                 "Congestion in the merge area, one point per recorded minute: speed against "
-                 "density (left), and over time (right).")
+        keys = [
+            "duration_min",
+            "vehicles",
+            "mainline_vehicles",
+            "ramp_vehicles",
+            "lane_changes_mainline",
+            "ramp_merges",
+            "mean_speed_merge_area_mps",
+            "mean_density_merge_area_veh_per_km",
+            "collisions",
+            "teleports",
+            "emergency_brakes",
+        ]
+        s.table(
+            pd.DataFrame([{"quantity": k, "value": rec[k]} for k in keys if k in rec]),
+            "The default data: one SUMO recording of the on-ramp merge (after its warm-up).",
+            4,
+        )
+        s.figure(
+            speed_density_figure(pd.read_csv(inp.record_per_minute)),
+            "Congestion in the merge area, one point per recorded minute: speed against "
+            "density (left), and over time (right).",
+        )
 
-    return _section("recording", "Recording", [(inp.record_summary, "record"),
-                                               (inp.record_per_minute, "record")], fill)
+    return _section(
+        "recording", "Recording", [(inp.record_summary, "record"), (inp.record_per_minute, "record")], fill
+    )
 
 
 def table1_section(inp: ReportInputs) -> Section:
     def fill(s: Section) -> None:
         t1 = pd.read_csv(inp.table1)
-        s.table(t1, "Table 1: risk types of the ROI vehicles around each LC ego (direct: the "
-                    "target-lane neighbours; indirect forward / rear: further ahead / behind).")
+        s.table(
+            t1,
+            "Table 1: risk types of the ROI vehicles around each LC ego (direct: the "
+            "target-lane neighbours; indirect forward / rear: further ahead / behind).",
+        )
         ex = _json(inp.extract_summary)
-        keys = [k for k in ("lc_events", "lc_events_left", "lc_events_right", "lc_duration_s_median",
-                            "roi_size_mean", "samples", "agents_per_sample_mean") if k in ex]
-        s.table(pd.DataFrame([{"quantity": k, "value": ex[k]} for k in keys]),
-                "LC events extracted from the tracks and the samples built from them.", 4)
+        keys = [
+            k
+            for k in (
+                "lc_events",
+                "lc_events_left",
+                "lc_events_right",
+                "lc_duration_s_median",
+                "roi_size_mean",
+                "samples",
+                "agents_per_sample_mean",
+            )
+            if k in ex
+        ]
+        s.table(
+            pd.DataFrame([{"quantity": k, "value": ex[k]} for k in keys]),
+            "LC events extracted from the tracks and the samples built from them.",
+            4,
+        )
 
-    return _section("table1", "Table 1 and the extracted LC events",
-                    [(inp.table1, "extract"), (inp.extract_summary, "extract")], fill)
+    return _section(
+        "table1",
+        "Table 1 and the extracted LC events",
+        [(inp.table1, "extract"), (inp.extract_summary, "extract")],
+        fill,
+    )
 
 
 def adjacency_section(inp: ReportInputs, n_samples: int, seed: int) -> Section:
@@ -128,18 +162,23 @@ def adjacency_section(inp: ReportInputs, n_samples: int, seed: int) -> Section:
         from lcew.kernels.precompute import heatmap_figure, load
 
         mi = _json(inp.mi_summary)
-        s.text(f"MI kernel over {mi.get('samples')} samples: mean {mi.get('mi_mean', float('nan')):.3f}, "
-               f"non-zero share {mi.get('mi_nonzero_share', float('nan')):.2f}.")
-        adj = load(inp.adjacency_file)        # the stored MI (L2 and L are closed-form)
+        s.text(
+            f"MI kernel over {mi.get('samples')} samples: mean {mi.get('mi_mean', float('nan')):.3f}, "
+            f"non-zero share {mi.get('mi_nonzero_share', float('nan')):.2f}."
+        )
+        adj = load(inp.adjacency_file)  # the stored MI (L2 and L are closed-form)
         rng = np.random.default_rng(seed)
         n = len(adj.sample_id)
         pos = sorted(rng.choice(n, size=min(n_samples, n), replace=False).tolist())
-        s.figure(heatmap_figure(adj, pos, [int(adj.sample_id[p]) for p in pos]),
-                 "Fig. 8b/9b style: the MI adjacency of chosen samples at the last observed step "
-                 "(vehicle by vehicle; brighter: more mutual information).")
+        s.figure(
+            heatmap_figure(adj, pos, [int(adj.sample_id[p]) for p in pos]),
+            "Fig. 8b/9b style: the MI adjacency of chosen samples at the last observed step "
+            "(vehicle by vehicle; brighter: more mutual information).",
+        )
 
-    return _section("adjacency", "Adjacency kernels",
-                    [(inp.adjacency_file, "mi"), (inp.mi_summary, "mi")], fill)
+    return _section(
+        "adjacency", "Adjacency kernels", [(inp.adjacency_file, "mi"), (inp.mi_summary, "mi")], fill
+    )
 
 
 def table2_section(inp: ReportInputs, figure_model: str, figure_samples: int) -> Section:
@@ -152,30 +191,48 @@ def table2_section(inp: ReportInputs, figure_model: str, figure_samples: int) ->
             if part.empty:
                 continue
             has_ci = part["ci95"].notna().any()
-            cell = part.apply(lambda r: f"{r['mean']:.3f}" + (f" ± {r['ci95']:.3f}" if has_ci and
-                                                             pd.notna(r["ci95"]) else ""), axis=1)
-            wide = (part.assign(cell=cell).pivot_table(index=["metric", "horizon"], columns="model",
-                                                       values="cell", aggfunc="first")
-                    .reset_index())
+            cell = part.apply(
+                lambda r, has_ci=has_ci: (
+                    f"{r['mean']:.3f}" + (f" ± {r['ci95']:.3f}" if has_ci and pd.notna(r["ci95"]) else "")
+                ),
+                axis=1,
+            )
+            wide = (
+                part.assign(cell=cell)
+                .pivot_table(index=["metric", "horizon"], columns="model", values="cell", aggfunc="first")
+                .reset_index()
+            )
             seeds = int(part["seeds"].max())
-            s.table(wide, f"Table 2, {what}: errors in metres on the test windows "
-                          f"({seeds} training seed{'s' if seeds > 1 else ''}"
-                          + ("; mean ± 95 % interval" if has_ci else "; no interval from one seed")
-                          + "); cv / ca: constant velocity / acceleration.")
+            s.table(
+                wide,
+                f"Table 2, {what}: errors in metres on the test windows "
+                f"({seeds} training seed{'s' if seeds > 1 else ''}"
+                + ("; mean ± 95 % interval" if has_ci else "; no interval from one seed")
+                + "); cv / ca: constant velocity / acceleration.",
+            )
         verdict = inp.table2_dir / "stgcnn_mi_verdict.csv"
         if verdict.exists():
-            s.table(pd.read_csv(verdict), "Does STGCNN-MI have the lower mean error than each other "
-                                          "row (per metric and horizon)?")
+            s.table(
+                pd.read_csv(verdict),
+                "Does STGCNN-MI have the lower mean error than each other row (per metric and horizon)?",
+            )
         cells = find_cells(inp.models_dir)
         if figure_samples and figure_model in set(cells["model"]):
             h = int(cells[cells["model"] == figure_model]["horizon"].min())
-            s.figure(prediction_figure(cells, inp.extracted_dir, inp.adjacency_file, figure_model,
-                                       h, figure_samples),
-                     f"Fig. 8a/9a style: observed history, true and predicted futures of "
-                     f"{figure_model} at horizon {h} on test samples.")
+            s.figure(
+                prediction_figure(
+                    cells, inp.extracted_dir, inp.adjacency_file, figure_model, h, figure_samples
+                ),
+                f"Fig. 8a/9a style: observed history, true and predicted futures of "
+                f"{figure_model} at horizon {h} on test samples.",
+            )
 
-    return _section("table2", "Table 2: trajectory prediction",
-                    [(inp.table2_dir / "table2.csv", "evaluate"), (inp.models_dir, "train")], fill)
+    return _section(
+        "table2",
+        "Table 2: trajectory prediction",
+        [(inp.table2_dir / "table2.csv", "evaluate"), (inp.models_dir, "train")],
+        fill,
+    )
 
 
 def warnings_section(inp: ReportInputs) -> Section:
@@ -183,58 +240,108 @@ def warnings_section(inp: ReportInputs) -> Section:
         from lcew.models.evaluation import pr_figure
 
         w = pd.read_csv(inp.table2_dir / "warnings.csv")
-        cols = [c for c in ("warner", "level", "stratum", "n", "prevalence", "tp", "fp", "fn", "tn",
-                            "precision", "recall", "f1", "lead_time_s_mean", "location_match")
-                if c in w.columns]
-        for level, what in (("ego", "ego level (what the driver sees: a warning, front or rear)"),
-                            ("pair", "pair level (the onset of a conflict of one ROI pair)")):
+        cols = [
+            c
+            for c in (
+                "warner",
+                "level",
+                "stratum",
+                "n",
+                "prevalence",
+                "tp",
+                "fp",
+                "fn",
+                "tn",
+                "precision",
+                "recall",
+                "f1",
+                "lead_time_s_mean",
+                "location_match",
+            )
+            if c in w.columns
+        ]
+        for level, what in (
+            ("ego", "ego level (what the driver sees: a warning, front or rear)"),
+            ("pair", "pair level (the onset of a conflict of one ROI pair)"),
+        ):
             part = w[w["level"] == level][cols]
             if len(part):
-                s.table(part, f"Offline warnings on the test split, {what}; prevalence and true "
-                              "negatives are always reported.")
+                s.table(
+                    part,
+                    f"Offline warnings on the test split, {what}; prevalence and true "
+                    "negatives are always reported.",
+                )
         if inp.warnings_pr.exists():
-            s.figure(pr_figure(pd.read_csv(inp.warnings_pr)),
-                     "Precision against recall (ego level): the predictors over THW_buffer, TTC over "
-                     "its threshold.")
+            s.figure(
+                pr_figure(pd.read_csv(inp.warnings_pr)),
+                "Precision against recall (ego level): the predictors over THW_buffer, TTC over "
+                "its threshold.",
+            )
 
     return _section("warnings", "Offline warnings", [(inp.table2_dir / "warnings.csv", "evaluate")], fill)
 
 
-THROUGHPUT_COLUMNS = ["penetration", "seeds", "throughput_none", "throughput_placebo", "throughput_ttc",
-                      "throughput_lcew", "lcew_minus_none", "lcew_minus_none_ci95", "lcew_minus_ttc",
-                      "lcew_minus_ttc_ci95", "lcew_minus_placebo", "lcew_minus_placebo_ci95",
-                      "ttc_minus_placebo", "ttc_minus_placebo_ci95", "lcew_minus_none_mde"]
+THROUGHPUT_COLUMNS = [
+    "penetration",
+    "seeds",
+    "throughput_none",
+    "throughput_placebo",
+    "throughput_ttc",
+    "throughput_lcew",
+    "lcew_minus_none",
+    "lcew_minus_none_ci95",
+    "lcew_minus_ttc",
+    "lcew_minus_ttc_ci95",
+    "lcew_minus_placebo",
+    "lcew_minus_placebo_ci95",
+    "ttc_minus_placebo",
+    "ttc_minus_placebo_ci95",
+    "lcew_minus_none_mde",
+]
 
 
 def table3_section(inp: ReportInputs) -> Section:
     def fill(s: Section) -> None:
         t3 = pd.read_csv(inp.table3_dir / "table3.csv")
-        s.table(t3[[c for c in THROUGHPUT_COLUMNS if c in t3.columns]],
-                "Table 3: vehicles leaving the segment in the measured 15 min, per penetration; "
-                "differences are means of per-seed paired differences with 95 % t intervals "
-                "(_mde: the smallest difference these seeds would detect).")
+        s.table(
+            t3[[c for c in THROUGHPUT_COLUMNS if c in t3.columns]],
+            "Table 3: vehicles leaving the segment in the measured 15 min, per penetration; "
+            "differences are means of per-seed paired differences with 95 % t intervals "
+            "(_mde: the smallest difference these seeds would detect).",
+        )
         primary = pd.read_csv(inp.table3_dir / "safety_primary.csv")
-        s.table(primary, "Safety, primary population (the equipped vehicles that change lane in a "
-                         "seed's no-warning run, measured in every method's run, paired by id): "
-                         "differences of the share with max DRAC above 2.4 / 3 m/s² (as follower, "
-                         "and of the follower behind it) and of mean max deceleration / jerk.")
+        s.table(
+            primary,
+            "Safety, primary population (the equipped vehicles that change lane in a "
+            "seed's no-warning run, measured in every method's run, paired by id): "
+            "differences of the share with max DRAC above 2.4 / 3 m/s² (as follower, "
+            "and of the follower behind it) and of mean max deceleration / jerk.",
+        )
         counts = pd.read_csv(inp.table3_dir / "counts.csv")
         keep = [c for c in counts.columns if not c.endswith("_ci95")]
-        s.table(counts[keep], "Per-cell means: collisions, teleports, emergency brakes, ego-steps "
-                              "evaluated and warned, reactions, warning rate.")
-        for name, caption in (("fig14_max_drac.png", "Fig. 14: max DRAC per method, primary population."),
-                              ("fig15_decel_jerk.png", "Fig. 15: max deceleration and max jerk per method.")):
+        s.table(
+            counts[keep],
+            "Per-cell means: collisions, teleports, emergency brakes, ego-steps "
+            "evaluated and warned, reactions, warning rate.",
+        )
+        for name, caption in (
+            ("fig14_max_drac.png", "Fig. 14: max DRAC per method, primary population."),
+            ("fig15_decel_jerk.png", "Fig. 15: max deceleration and max jerk per method."),
+        ):
             if (inp.table3_dir / name).exists():
                 s.png((inp.table3_dir / name).read_bytes(), caption)
         ssm = inp.ssm_check_dir / "ssm_check.json"
         if ssm.exists():
             data = _json(ssm)
-            s.table(pd.DataFrame([{"quantity": k, "value": v} for k, v in data.items()]),
-                    "Our DRAC against SUMO's SSM device on one no-warning run (flagged or not "
-                    "above the threshold: agreement; Spearman over vehicles both flag).")
+            s.table(
+                pd.DataFrame([{"quantity": k, "value": v} for k, v in data.items()]),
+                "Our DRAC against SUMO's SSM device on one no-warning run (flagged or not "
+                "above the threshold: agreement; Spearman over vehicles both flag).",
+            )
 
-    return _section("table3", "Table 3 and closed-loop safety",
-                    [(inp.table3_dir / "table3.csv", "table3")], fill)
+    return _section(
+        "table3", "Table 3 and closed-loop safety", [(inp.table3_dir / "table3.csv", "table3")], fill
+    )
 
 
 def reactions_section(inp: ReportInputs) -> Section:
@@ -254,20 +361,34 @@ def reactions_section(inp: ReportInputs) -> Section:
         fits = _json(summary)
         acc = lc_accelerations(inp.extracted_dir)
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-        for ax, key, values, label in ((axes[0], "accel_fit", acc[acc > 0], "acceleration"),
-                                       (axes[1], "decel_fit", -acc[acc < 0], "deceleration")):
+        for ax, key, values, label in (
+            (axes[0], "accel_fit", acc[acc > 0], "acceleration"),
+            (axes[1], "decel_fit", -acc[acc < 0], "deceleration"),
+        ):
             f = fits[key]
             x = np.linspace(f["low"], f["high"], 200)
             a, b = (f["low"] - f["mean"]) / f["std"], (f["high"] - f["mean"]) / f["std"]
-            ax.hist(values[(values >= f["low"]) & (values <= f["high"])], bins=40, density=True,
-                    alpha=0.5, label="LC processes (data)")
-            ax.plot(x, truncnorm.pdf(x, a, b, loc=f["mean"], scale=f["std"]), lw=2,
-                    label=f"truncated normal ({f['mean']:.2f}, {f['std']:.2f})")
+            ax.hist(
+                values[(values >= f["low"]) & (values <= f["high"])],
+                bins=40,
+                density=True,
+                alpha=0.5,
+                label="LC processes (data)",
+            )
+            ax.plot(
+                x,
+                truncnorm.pdf(x, a, b, loc=f["mean"], scale=f["std"]),
+                lw=2,
+                label=f"truncated normal ({f['mean']:.2f}, {f['std']:.2f})",
+            )
             ax.set_xlabel(f"{label} [m/s²]")
             ax.legend(fontsize=8)
         fig.tight_layout()
-        s.figure(fig, "Fig. 13: accelerations and decelerations of the LC processes in the data, "
-                      "and the truncated normals a warned driver's speed reaction is drawn from.")
+        s.figure(
+            fig,
+            "Fig. 13: accelerations and decelerations of the LC processes in the data, "
+            "and the truncated normals a warned driver's speed reaction is drawn from.",
+        )
 
     return _section("reactions", "Reactions (Fig. 13)", [(inp.extracted_dir, "extract")], fill)
 
@@ -278,16 +399,25 @@ def provenance(inp: ReportInputs, store_dir: str | Path | None) -> dict[str, Any
 
     from lcew.tracking import git_commit
 
-    wanted = [inp.record_summary.parent.parent / "raw", inp.extracted_dir, inp.adjacency_file.parent,
-              inp.models_dir, inp.table2_dir, inp.table3_dir]
+    wanted = [
+        inp.record_summary.parent.parent / "raw",
+        inp.extracted_dir,
+        inp.adjacency_file.parent,
+        inp.models_dir,
+        inp.table2_dir,
+        inp.table3_dir,
+    ]
     hashes: dict[str, str] = {}
     if Path(inp.lock_file).exists():
         lock = yaml.safe_load(Path(inp.lock_file).read_text()) or {}
         for stage in (lock.get("stages") or {}).values():
             for out in stage.get("outs") or []:
                 hashes[str(out["path"])] = out.get("md5", "")
-    inputs = [(p, hashes[p]) for p in sorted(hashes)
-              if any(p == str(w) or p.startswith(str(w)) for w in wanted) or p.startswith("data/")]
+    inputs = [
+        (p, hashes[p])
+        for p in sorted(hashes)
+        if any(p == str(w) or p.startswith(str(w)) for w in wanted) or p.startswith("data/")
+    ]
     runs = []
     if store_dir is not None and (Path(store_dir) / "mlflow.db").exists():
         import mlflow
@@ -298,36 +428,60 @@ def provenance(inp: ReportInputs, store_dir: str | Path | None) -> dict[str, Any
         ids = [e.experiment_id for e in client.search_experiments()]
         if ids:
             for stage in ("record", "extract", "mi", "train", "evaluate", "simulate", "table3"):
-                found = client.search_runs(ids, f"tags.`lcew.stage` = '{stage}' and "
-                                                "attributes.status = 'FINISHED'",
-                                           order_by=["attributes.start_time DESC"], max_results=500)
+                found = client.search_runs(
+                    ids,
+                    f"tags.`lcew.stage` = '{stage}' and attributes.status = 'FINISHED'",
+                    order_by=["attributes.start_time DESC"],
+                    max_results=500,
+                )
                 if found:
                     runs.append((stage, len(found), found[0].info.run_id))
     return {"git_commit": git_commit(), "inputs": inputs, "runs": runs}
 
 
-def build_report(inp: ReportInputs, out_file: Path, *, store_dir: str | Path | None,
-                 figure_model: str = "stgcnn_mi", figure_samples: int = 2,
-                 heatmap_samples: int = 2, seed: int = 0) -> dict:
+def build_report(
+    inp: ReportInputs,
+    out_file: Path,
+    *,
+    store_dir: str | Path | None,
+    figure_model: str = "stgcnn_mi",
+    figure_samples: int = 2,
+    heatmap_samples: int = 2,
+    seed: int = 0,
+) -> dict:
     """Render the page to ``out_file`` (atomically); returns which sections are complete."""
     import jinja2
 
     from lcew.io import atomic_file
 
-    sections = [recording_section(inp), table1_section(inp),
-                adjacency_section(inp, heatmap_samples, seed),
-                table2_section(inp, figure_model, figure_samples), warnings_section(inp),
-                table3_section(inp), reactions_section(inp)]
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATE_DIR),
-                             autoescape=jinja2.select_autoescape(["html", "j2"]))
+    sections = [
+        recording_section(inp),
+        table1_section(inp),
+        adjacency_section(inp, heatmap_samples, seed),
+        table2_section(inp, figure_model, figure_samples),
+        warnings_section(inp),
+        table3_section(inp),
+        reactions_section(inp),
+    ]
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(TEMPLATE_DIR), autoescape=jinja2.select_autoescape(["html", "j2"])
+    )
     html = env.get_template("index.html.j2").render(
-        data_name=inp.data_name, sections=sections, provenance=provenance(inp, store_dir))
+        data_name=inp.data_name, sections=sections, provenance=provenance(inp, store_dir)
+    )
     with atomic_file(out_file) as tmp:
         tmp.write_text(html)
     status = {s.id: s.missing is None for s in sections}
-    log.info("report %s: %d of %d sections complete (%s missing), %.0f kB", out_file,
-             sum(status.values()), len(status),
-             ", ".join(k for k, ok in status.items() if not ok) or "none",
-             len(html) / 1024)
-    return {"sections": status, "figures": sum(b["kind"] == "figure" for s in sections for b in s.blocks),
-            "tables": sum(b["kind"] == "table" for s in sections for b in s.blocks)}
+    log.info(
+        "report %s: %d of %d sections complete (%s missing), %.0f kB",
+        out_file,
+        sum(status.values()),
+        len(status),
+        ", ".join(k for k, ok in status.items() if not ok) or "none",
+        len(html) / 1024,
+    )
+    return {
+        "sections": status,
+        "figures": sum(b["kind"] == "figure" for s in sections for b in s.blocks),
+        "tables": sum(b["kind"] == "table" for s in sections for b in s.blocks),
+    }

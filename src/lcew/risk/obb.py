@@ -11,8 +11,16 @@ from __future__ import annotations
 import numpy as np
 
 
-def obb_overlap(ca: np.ndarray, psi_a: np.ndarray, len_a: np.ndarray, wid_a: np.ndarray,
-                cb: np.ndarray, psi_b: np.ndarray, len_b: np.ndarray, wid_b: np.ndarray) -> np.ndarray:
+def obb_overlap(
+    ca: np.ndarray,
+    psi_a: np.ndarray,
+    len_a: np.ndarray,
+    wid_a: np.ndarray,
+    cb: np.ndarray,
+    psi_b: np.ndarray,
+    len_b: np.ndarray,
+    wid_b: np.ndarray,
+) -> np.ndarray:
     """True where box a and box b overlap; centres ``(..., 2)``, the rest ``(...)``, broadcast."""
     ua = np.stack([np.cos(psi_a), np.sin(psi_a)], axis=-1)
     ub = np.stack([np.cos(psi_b), np.sin(psi_b)], axis=-1)
@@ -30,16 +38,18 @@ def obb_overlap(ca: np.ndarray, psi_a: np.ndarray, len_a: np.ndarray, wid_a: np.
     return ~separated
 
 
-def extend_forward(centre: np.ndarray, psi: np.ndarray, length: np.ndarray, speed: np.ndarray,
-                   thw_buffer: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def extend_forward(
+    centre: np.ndarray, psi: np.ndarray, length: np.ndarray, speed: np.ndarray, thw_buffer: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 5: the box lengthened forward to ``L_O = L + v * THW_buffer``; returns (centre, L_O)."""
     extra = np.maximum(np.asarray(speed, dtype=float), 0.0) * thw_buffer
     u = np.stack([np.cos(psi), np.sin(psi)], axis=-1)
     return centre + 0.5 * extra[..., None] * u, np.asarray(length) + extra
 
 
-def heading_from_path(path: np.ndarray, initial: np.ndarray, min_step: float = 0.5,
-                      chord: int = 5) -> np.ndarray:
+def heading_from_path(
+    path: np.ndarray, initial: np.ndarray, min_step: float = 0.5, chord: int = 5
+) -> np.ndarray:
     """Heading at each predicted frame of paths ``(..., F + 1, 2)`` (the first point the last
     observed position), ``(..., F)``: the direction of the chord from ``chord`` frames earlier
     (or the first point). A chord shorter than ``min_step`` metres keeps the previous heading
@@ -71,5 +81,5 @@ def drac(gap: np.ndarray, v_follower: np.ndarray, v_leader: np.ndarray) -> np.nd
     closing = np.asarray(v_follower, dtype=float) - np.asarray(v_leader, dtype=float)
     gap = np.asarray(gap, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where((closing > 0) & (gap > 0), closing ** 2 / (2 * gap), 0.0)
+        out = np.where((closing > 0) & (gap > 0), closing**2 / (2 * gap), 0.0)
     return np.where((closing > 0) & (gap <= 0), np.inf, out)

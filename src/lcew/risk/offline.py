@@ -25,8 +25,9 @@ def frame_blocks(events: pd.DataFrame, keep: int) -> list[tuple[int, int]]:
     return [tuple(b) for b in blocks]
 
 
-def warn_over_recording(tracks: pd.DataFrame, events: pd.DataFrame, warner: Warner,
-                        progress: bool = True) -> pd.DataFrame:
+def warn_over_recording(
+    tracks: pd.DataFrame, events: pd.DataFrame, warner: Warner, progress: bool = True
+) -> pd.DataFrame:
     """``warner`` is used as a template: a fresh copy (same config and predictor) per block."""
     from tqdm import tqdm
 
@@ -38,19 +39,32 @@ def warn_over_recording(tracks: pd.DataFrame, events: pd.DataFrame, warner: Warn
         tr = tr[tr["lane"] >= 0]
         by_frame = dict(tuple(tr.groupby("frame_id")))
         for lo, hi in frame_blocks(ev, keep):
-            live = Warner(cfg, predictor)              # history must be contiguous: fresh per block
-            for f in tqdm(range(max(lo, 1), hi + 1), desc=f"{scene} frames {lo}-{hi}",
-                          disable=not progress, mininterval=2):
+            live = Warner(cfg, predictor)  # history must be contiguous: fresh per block
+            for f in tqdm(
+                range(max(lo, 1), hi + 1),
+                desc=f"{scene} frames {lo}-{hi}",
+                disable=not progress,
+                mininterval=2,
+            ):
                 states = by_frame.get(f)
                 if states is None:
                     continue
                 active = ev[(ev["start_frame"] <= f) & (ev["end_frame"] >= f)]["track_id"]
                 out = live.step(states[list(STATE_COLUMNS)], egos=active.to_numpy())
                 for ego, w in out.items():
-                    rows.append({"scene": scene, "frame_id": f, "ego": ego, "warn": w.warn,
-                                 "location": w.location, "horizon": w.horizon,
-                                 "first_frame": w.first_frame,
-                                 "pair_a": w.pair[0] if w.pair else np.nan,
-                                 "pair_b": w.pair[1] if w.pair else np.nan,
-                                 "direct": w.direct, "source": w.source})
+                    rows.append(
+                        {
+                            "scene": scene,
+                            "frame_id": f,
+                            "ego": ego,
+                            "warn": w.warn,
+                            "location": w.location,
+                            "horizon": w.horizon,
+                            "first_frame": w.first_frame,
+                            "pair_a": w.pair[0] if w.pair else np.nan,
+                            "pair_b": w.pair[1] if w.pair else np.nan,
+                            "direct": w.direct,
+                            "source": w.source,
+                        }
+                    )
     return pd.DataFrame(rows)

@@ -19,11 +19,10 @@ slot-indexed arrays; ids map to slots by a sorted-array lookup.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Callable
-
-import time
 
 import numpy as np
 import pandas as pd
@@ -46,7 +45,7 @@ Predictor = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 @dataclass(frozen=True)
 class WarnerConfig:
     obs_frames: int = 20
-    horizon: int = 20             # 2 s (paper §4)
+    horizon: int = 20  # 2 s (paper §4)
     kernel: str = "mi"
     roi: RoiConfig = field(default_factory=RoiConfig)
     mi: MiConfig = field(default_factory=MiConfig)
@@ -54,8 +53,7 @@ class WarnerConfig:
 
 
 class Warner:
-    def __init__(self, cfg: WarnerConfig, predictor: Predictor | None = None,
-                 profile: bool = False):
+    def __init__(self, cfg: WarnerConfig, predictor: Predictor | None = None, profile: bool = False):
         if cfg.warning.kind == "lcew" and predictor is None:
             raise DataError("the lcew warner needs a predictor", field="predictor")
         self.cfg = cfg
@@ -63,14 +61,14 @@ class Warner:
         self.frame = 0
         self._keep = cfg.obs_frames + cfg.mi.window - 1
         self._cap = 0
-        self._hist = np.zeros((self._keep, 0, 2))          # (ring frame, slot, s/d)
+        self._hist = np.zeros((self._keep, 0, 2))  # (ring frame, slot, s/d)
         self._hvalid = np.zeros((self._keep, 0), dtype=bool)
         self._mi = np.zeros((cfg.obs_frames, 0, 0), dtype=np.float32)
         self._known = np.zeros((cfg.obs_frames, 0, 0), dtype=bool)
-        self._ids = np.zeros(0, dtype=np.int64)            # present ids, sorted
-        self._slots = np.zeros(0, dtype=np.int64)          # their slots
-        self._free = np.zeros(0, dtype=np.int64)           # free slots (a stack, top last)
-        self.last_roi: dict[int, np.ndarray] = {}          # ego -> member ids (ego first)
+        self._ids = np.zeros(0, dtype=np.int64)  # present ids, sorted
+        self._slots = np.zeros(0, dtype=np.int64)  # their slots
+        self._free = np.zeros(0, dtype=np.int64)  # free slots (a stack, top last)
+        self.last_roi: dict[int, np.ndarray] = {}  # ego -> member ids (ego first)
         #: with ``profile``: seconds of the last step per part (mi, model, decide, total)
         self.profile = profile
         self.last_timing: dict[str, float] = {}
@@ -91,8 +89,10 @@ class Warner:
             missing = [c for c in STATE_COLUMNS if c not in states]
             get = states.__getitem__
         else:
-            raise DataError(f"frame states must be a mapping of columns or a DataFrame, got "
-                            f"{type(states).__name__}", field="states")
+            raise DataError(
+                f"frame states must be a mapping of columns or a DataFrame, got {type(states).__name__}",
+                field="states",
+            )
         if missing:
             raise DataError(f"frame states lack column(s) {', '.join(missing)}", field=missing[0])
         cols = {c: np.asarray(get(c)) for c in STATE_COLUMNS}
@@ -101,15 +101,21 @@ class Warner:
         bad = ~np.isfinite(num)
         if bad.any():
             c, r = np.argwhere(bad)[0]
-            raise DataError(f"vehicle {cols['track_id'][r]} has a non-finite {_NUMERIC[c]} "
-                            f"at frame {self.frame}", row=int(r), field=_NUMERIC[c])
+            raise DataError(
+                f"vehicle {cols['track_id'][r]} has a non-finite {_NUMERIC[c]} at frame {self.frame}",
+                row=int(r),
+                field=_NUMERIC[c],
+            )
         for col in ("length", "width"):
             small = num[_NUMERIC.index(col)] <= 0
             if small.any():
                 r = int(np.flatnonzero(small)[0])
-                raise DataError(f"vehicle {cols['track_id'][r]} has {col} "
-                                f"{float(num[_NUMERIC.index(col), r])}: must be > 0",
-                                row=r, field=col)
+                raise DataError(
+                    f"vehicle {cols['track_id'][r]} has {col} "
+                    f"{float(num[_NUMERIC.index(col), r])}: must be > 0",
+                    row=r,
+                    field=col,
+                )
         for k, c in enumerate(_NUMERIC):
             cols[c] = num[k] if c != "lane" else cols["lane"].astype(np.int64, copy=False)
         return cols
@@ -138,8 +144,8 @@ class Warner:
         if n_new:
             while len(self._free) < n_new:
                 self._grow()
-            slots[~found] = self._free[len(self._free) - n_new:][::-1]
-            self._free = self._free[:len(self._free) - n_new]
+            slots[~found] = self._free[len(self._free) - n_new :][::-1]
+            self._free = self._free[: len(self._free) - n_new]
         self._ids, self._slots = sid, slots
         r = self.frame % self._keep
         self._hvalid[r] = False
@@ -174,34 +180,39 @@ class Warner:
         """(N, frames, 2) positions up to the current frame, padded at the start, + validity."""
         slots = self._slot_of(ids)
         ring = (self.frame - frames + 1 + np.arange(frames)) % self._keep
-        pos = self._hist[ring][:, slots].transpose(1, 0, 2)                 # (N, frames, 2)
+        pos = self._hist[ring][:, slots].transpose(1, 0, 2)  # (N, frames, 2)
         valid = self._hvalid[ring][:, slots].T
-        first = np.argmax(valid, axis=1)                   # histories are contiguous
+        first = np.argmax(valid, axis=1)  # histories are contiguous
         idx = np.maximum(np.arange(frames)[None, :], first[:, None])
         return np.take_along_axis(pos, idx[:, :, None], axis=1), valid
 
     # -- adjacency ------------------------------------------------------------------------
 
-    def _mi_sequences(self, rois: list[np.ndarray], union: np.ndarray | None = None,
-                      union_pos: tuple[np.ndarray, np.ndarray] | None = None) -> list[np.ndarray]:
+    def _mi_sequences(
+        self,
+        rois: list[np.ndarray],
+        union: np.ndarray | None = None,
+        union_pos: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> list[np.ndarray]:
         """MI adjacency (T_obs, N, N) per ROI, computing only the unknown (pair, frame) entries."""
         t_obs, w = self.cfg.obs_frames, self.cfg.mi.window
         if union is None:
             union = np.unique(np.concatenate(rois))
         slots = self._slot_of(union)
-        ring = (self.frame - t_obs + 1 + np.arange(t_obs)) % t_obs        # oldest first
+        ring = (self.frame - t_obs + 1 + np.arange(t_obs)) % t_obs  # oldest first
         cols = [np.searchsorted(union, ids) for ids in rois]
         used = np.zeros((len(union), len(union)), dtype=bool)
         for idx in cols:
             used[idx[:, None], idx[None, :]] = True
-        known = self._known[ring][:, slots][:, :, slots]       # chained takes: 5x faster
+        known = self._known[ring][:, slots][:, :, slots]  # chained takes: 5x faster
         need = used[None] & ~known & np.triu(np.ones_like(used), 1)[None]
         ti, ii, jj = np.nonzero(need)
         if len(ti):
             pos, valid = union_pos if union_pos is not None else self._positions(union, t_obs + w - 1)
             sig, sig_valid = _signal(pos, valid, self.cfg.mi.signal)
-            fresh = mi_entries(sig, sig_valid, np.arange(w - 1, w - 1 + t_obs), ti, ii, jj,
-                               self.cfg.mi, keys=union)
+            fresh = mi_entries(
+                sig, sig_valid, np.arange(w - 1, w - 1 + t_obs), ti, ii, jj, self.cfg.mi, keys=union
+            )
             for a, b in ((ii, jj), (jj, ii)):
                 self._mi[ring[ti], slots[a], slots[b]] = fresh
                 self._known[ring[ti], slots[a], slots[b]] = True
@@ -225,31 +236,41 @@ class Warner:
         order = np.argsort(ids, kind="stable")
         at = np.clip(np.searchsorted(ids[order], egos), 0, len(ids) - 1)
         present = ids[order][at] == egos
-        egos, e = egos[present], order[at[present]]           # e: the egos' rows
+        egos, e = egos[present], order[at[present]]  # e: the egos' rows
         if not len(egos):
             return {}
-        inside = in_roi(cols["s"][None, :] - cols["s"][e, None],
-                        cols["lane"][None, :] - cols["lane"][e, None],
-                        cols["length"][None, :], cols["length"][e, None],
-                        cols["v_s"][e, None], self.cfg.roi)
+        inside = in_roi(
+            cols["s"][None, :] - cols["s"][e, None],
+            cols["lane"][None, :] - cols["lane"][e, None],
+            cols["length"][None, :],
+            cols["length"][e, None],
+            cols["v_s"][e, None],
+            self.cfg.roi,
+        )
         inside[np.arange(len(e)), e] = False
         by_s = np.argsort(cols["s"], kind="stable")
         rois, states_of = [], []
         for k, ego in enumerate(egos.tolist()):
-            members = by_s[inside[k, by_s]]                    # ROI members ordered by s
+            members = by_s[inside[k, by_s]]  # ROI members ordered by s
             rows = np.concatenate([[e[k]], members])
             rois.append(ids[rows])
-            states_of.append(RoiState(ids[rows], *(cols[c][rows] for c in
-                                                   ("s", "d", "v_s", "v_d", "psi_rel", "length", "width")),
-                                      lane=cols["lane"][rows]))
+            states_of.append(
+                RoiState(
+                    ids[rows],
+                    *(cols[c][rows] for c in ("s", "d", "v_s", "v_d", "psi_rel", "length", "width")),
+                    lane=cols["lane"][rows],
+                )
+            )
             self.last_roi[ego] = ids[rows]
         if self.cfg.warning.kind == "lcew":
             futures, pasts = self._predict(rois)
         else:
             futures = pasts = [None] * len(egos)
         t_decide = clock() if clock else 0.0
-        out = {ego: decide(self.cfg.warning, st, fut, past, self.frame)
-               for ego, st, fut, past in zip(egos.tolist(), states_of, futures, pasts)}
+        out = {
+            ego: decide(self.cfg.warning, st, fut, past, self.frame)
+            for ego, st, fut, past in zip(egos.tolist(), states_of, futures, pasts)
+        }
         if clock:
             t_end = clock()
             self.last_timing["decide"] = t_end - t_decide
@@ -274,7 +295,7 @@ class Warner:
         for k, ids in enumerate(rois):
             at = np.searchsorted(union, ids)
             pos, valid = union_pos[0][at, -t_obs:], union_pos[1][at, -t_obs:]
-            pasts.append(pos[:, t_obs - 1 - n_past:t_obs - 1])
+            pasts.append(pos[:, t_obs - 1 - n_past : t_obs - 1])
             if self.cfg.kernel != "mi":
                 a = adjacency(self.cfg.kernel, pos, valid, np.arange(t_obs))
             else:
@@ -287,9 +308,10 @@ class Warner:
         b = pad_batch(obs, dummy, adj)
         t0 = clock() if clock else 0.0
         with torch.no_grad():
-            pred = self.predictor(b["x"], b["a"], b["mask"]).numpy()       # (B, 2, F, N)
+            pred = self.predictor(b["x"], b["a"], b["mask"]).numpy()  # (B, 2, F, N)
         if clock:
             self.last_timing["model"] = clock() - t0
-        futures = [pred[k, :, :, :len(ids)].transpose(2, 1, 0) + origins[k][:, None]
-                   for k, ids in enumerate(rois)]
+        futures = [
+            pred[k, :, :, : len(ids)].transpose(2, 1, 0) + origins[k][:, None] for k, ids in enumerate(rois)
+        ]
         return futures, pasts

@@ -18,12 +18,11 @@ from lcew.risk.obb import extend_forward, heading_from_path, obb_overlap, ttc
 DT = 0.1  # s per frame (10 Hz)
 
 
-
 @dataclass(frozen=True)
 class RoiState:
     """Current states of a ROI's vehicles, the ego first."""
 
-    ids: np.ndarray        # (N,) track ids
+    ids: np.ndarray  # (N,) track ids
     s: np.ndarray
     d: np.ndarray
     v_s: np.ndarray
@@ -50,13 +49,13 @@ class RoiState:
 class WarningDecision:
     ego: int
     warn: bool
-    location: str | None = None          # "front" | "rear"
-    horizon: int | None = None           # frames the prediction covered
-    first_frame: int | None = None       # 1-based predicted frame of the conflict onset
+    location: str | None = None  # "front" | "rear"
+    horizon: int | None = None  # frames the prediction covered
+    first_frame: int | None = None  # 1-based predicted frame of the conflict onset
     pair: tuple[int, int] | None = None  # the vehicles of the earliest onset (track ids)
-    direct: bool | None = None           # the ego is one of them (recorded, not signalled)
+    direct: bool | None = None  # the ego is one of them (recorded, not signalled)
     source: str = "lcew"
-    ongoing: int = 0                     # pairs already in conflict (reported, not warned)
+    ongoing: int = 0  # pairs already in conflict (reported, not warned)
 
 
 @dataclass(frozen=True)
@@ -64,11 +63,11 @@ class PairConflicts:
     """Conflicts of every ROI pair (i < j) over observed-then-predicted frames (see
     :func:`pair_conflicts`)."""
 
-    pairs: np.ndarray      # (P, 2) row indices
-    lateral: np.ndarray    # (P,) the pair is in a lateral interaction (gets the eq. 5 buffer)
-    hit: np.ndarray        # (P, n_past + 1 + F) conflict per frame, t0 at column n_past
-    ongoing: np.ndarray    # (P,) in conflict at t0 or in the observed look-back
-    onset: np.ndarray      # (P,) first predicted frame (1..F) of a new conflict, 0 if none
+    pairs: np.ndarray  # (P, 2) row indices
+    lateral: np.ndarray  # (P,) the pair is in a lateral interaction (gets the eq. 5 buffer)
+    hit: np.ndarray  # (P, n_past + 1 + F) conflict per frame, t0 at column n_past
+    ongoing: np.ndarray  # (P,) in conflict at t0 or in the observed look-back
+    onset: np.ndarray  # (P,) first predicted frame (1..F) of a new conflict, 0 if none
 
 
 def lane_changers(d_path: np.ndarray, min_move_m: float) -> np.ndarray:
@@ -77,9 +76,16 @@ def lane_changers(d_path: np.ndarray, min_move_m: float) -> np.ndarray:
     return (np.abs(d_path - d_path[:, :1]) >= min_move_m).any(axis=1)
 
 
-def pair_conflicts(paths: np.ndarray, n_past: int, length: np.ndarray, width: np.ndarray,
-                   psi0: np.ndarray, speed0: np.ndarray, lane0: np.ndarray,
-                   cfg: "WarningConfig") -> PairConflicts:
+def pair_conflicts(
+    paths: np.ndarray,
+    n_past: int,
+    length: np.ndarray,
+    width: np.ndarray,
+    psi0: np.ndarray,
+    speed0: np.ndarray,
+    lane0: np.ndarray,
+    cfg: "WarningConfig",
+) -> PairConflicts:
     """The one definition of a *conflict* and its *onset* (README "Conflicts and warnings").
 
     ``paths (N, n_past + 1 + F, 2)``: (s, d) at the observed frames t0 - n_past .. t0, then
@@ -99,17 +105,24 @@ def pair_conflicts(paths: np.ndarray, n_past: int, length: np.ndarray, width: np
     psi[:, 0] = psi0
     if frames > 1:
         psi[:, 1:] = heading_from_path(paths, psi0)
-    psi[:, n_past] = psi0                                    # t0: the measured heading
+    psi[:, n_past] = psi0  # t0: the measured heading
     moving = lane_changers(paths[:, n_past:, 1], cfg.lateral_move_m)
     lateral = (lane0[i] != lane0[j]) | moving[i] | moving[j]
     buffered = lateral if cfg.buffer_scope == "lateral" else np.ones(len(i), dtype=bool)
     thw = np.where(buffered, cfg.thw_buffer_s, 0.0)
     speed = np.repeat(np.asarray(speed0, dtype=np.float64)[:, None], frames, axis=1)
-    hit = obb_pair_hits(np.ascontiguousarray(paths, dtype=np.float64), psi, speed,
-                        np.asarray(length, dtype=np.float64), np.asarray(width, dtype=np.float64),
-                        thw, i.astype(np.int64), j.astype(np.int64))
-    ongoing = hit[:, :n_past + 1].any(axis=1)
-    future = hit[:, n_past + 1:]
+    hit = obb_pair_hits(
+        np.ascontiguousarray(paths, dtype=np.float64),
+        psi,
+        speed,
+        np.asarray(length, dtype=np.float64),
+        np.asarray(width, dtype=np.float64),
+        thw,
+        i.astype(np.int64),
+        j.astype(np.int64),
+    )
+    ongoing = hit[:, : n_past + 1].any(axis=1)
+    future = hit[:, n_past + 1 :]
     new = ~ongoing & future.any(axis=1)
     onset = np.where(new, future.argmax(axis=1) + 1, 0) if future.shape[1] else np.zeros(len(i), int)
     return PairConflicts(np.stack([i, j], axis=1), lateral, hit, ongoing, onset)
@@ -128,25 +141,35 @@ def pair_hits_numpy(centre, psi, speed, length, width, thw, i, j) -> np.ndarray:
     # centre, so pairs farther apart than the sum of these radii cannot overlap; only the
     # (pair, frame) entries left get the separating-axis test
     ext = np.maximum(speed, 0.0)
-    near = (np.linalg.norm(centre[i] - centre[j], axis=-1)
-            <= np.hypot(0.5 * length[i, None] + ext[i] * thw[:, None], 0.5 * width[i, None])
-            + np.hypot(0.5 * length[j, None] + ext[j] * thw[:, None], 0.5 * width[j, None])
-            + 1e-9)                                                         # (P, F)
+    near = (
+        np.linalg.norm(centre[i] - centre[j], axis=-1)
+        <= np.hypot(0.5 * length[i, None] + ext[i] * thw[:, None], 0.5 * width[i, None])
+        + np.hypot(0.5 * length[j, None] + ext[j] * thw[:, None], 0.5 * width[j, None])
+        + 1e-9
+    )  # (P, F)
     hit = np.zeros(near.shape, dtype=bool)
     p, k = np.nonzero(near)
     if len(p):
         a, b = i[p], j[p]
         a_rear = centre[a, k, 0] <= centre[b, k, 0]
         rear, front = np.where(a_rear, a, b), np.where(a_rear, b, a)
-        c_rear, l_rear = extend_forward(centre[rear, k], psi[rear, k], length[rear],
-                                        speed[rear, k], thw[p])
-        hit[p, k] = obb_overlap(c_rear, psi[rear, k], l_rear, width[rear],
-                                centre[front, k], psi[front, k], length[front], width[front])
+        c_rear, l_rear = extend_forward(centre[rear, k], psi[rear, k], length[rear], speed[rear, k], thw[p])
+        hit[p, k] = obb_overlap(
+            c_rear,
+            psi[rear, k],
+            l_rear,
+            width[rear],
+            centre[front, k],
+            psi[front, k],
+            length[front],
+            width[front],
+        )
     return hit
 
 
-def lcew_warning(roi: RoiState, future: np.ndarray, cfg: "WarningConfig | None" = None,
-                 past: np.ndarray | None = None) -> WarningDecision:
+def lcew_warning(
+    roi: RoiState, future: np.ndarray, cfg: "WarningConfig | None" = None, past: np.ndarray | None = None
+) -> WarningDecision:
     """Warning of the ego (index 0) from ``future (N, F, 2)`` positions (s, d): the earliest
     conflict onset over all ROI pairs (:func:`pair_conflicts`). ``past (N, P, 2)``: the observed
     positions of the ``P`` frames before t0 (ongoing conflicts there are no onsets)."""
@@ -162,16 +185,24 @@ def lcew_warning(roi: RoiState, future: np.ndarray, cfg: "WarningConfig | None" 
     if not c.onset.any():
         return WarningDecision(ego, False, horizon=horizon, ongoing=ongoing)
     first = np.where(c.onset > 0, c.onset, horizon + 1)
-    p = int(np.argmin(first))                       # earliest onset (ties: first listed pair)
+    p = int(np.argmin(first))  # earliest onset (ties: first listed pair)
     k = int(first[p])
     a, b = c.pairs[p]
-    at = n_past + k                                 # the onset's column in paths
+    at = n_past + k  # the onset's column in paths
     where = 0.5 * (paths[a, at, 0] + paths[b, at, 0])
-    if a == 0 or b == 0:                            # direct: where the other vehicle is
+    if a == 0 or b == 0:  # direct: where the other vehicle is
         where = paths[b if a == 0 else a, at, 0]
     location = "front" if where > paths[0, at, 0] else "rear"
-    return WarningDecision(ego, True, location, horizon, k, (int(roi.ids[a]), int(roi.ids[b])),
-                   bool(a == 0 or b == 0), ongoing=ongoing)
+    return WarningDecision(
+        ego,
+        True,
+        location,
+        horizon,
+        k,
+        (int(roi.ids[a]), int(roi.ids[b])),
+        bool(a == 0 or b == 0),
+        ongoing=ongoing,
+    )
 
 
 def placebo_warning(roi: RoiState, cfg: "WarningConfig", frame: int) -> WarningDecision:
@@ -181,8 +212,7 @@ def placebo_warning(roi: RoiState, cfg: "WarningConfig", frame: int) -> WarningD
     u = np.random.default_rng([cfg.placebo_seed, ego, frame]).random(2)
     if u[0] >= cfg.placebo_rate:
         return WarningDecision(ego, False, source="placebo")
-    return WarningDecision(ego, True, "front" if u[1] < cfg.placebo_front_share else "rear",
-                   source="placebo")
+    return WarningDecision(ego, True, "front" if u[1] < cfg.placebo_front_share else "rear", source="placebo")
 
 
 def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float = 0.2) -> WarningDecision:
@@ -194,7 +224,7 @@ def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float 
     ego = int(roi.ids[0])
     lane0 = int(roi.lane[0])
     if roi.v_d[0] < -v_lat_threshold:
-        lanes = {lane0, lane0 + 1}                  # moving right: lane index grows
+        lanes = {lane0, lane0 + 1}  # moving right: lane index grows
     elif roi.v_d[0] > v_lat_threshold:
         lanes = {lane0, lane0 - 1}
     else:
@@ -220,7 +250,9 @@ def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float 
                 best = (t, location, other)
     t, location, other = best
     if t < threshold_s:
-        return WarningDecision(ego, True, location, pair=(ego, int(roi.ids[other])), direct=True, source="ttc")
+        return WarningDecision(
+            ego, True, location, pair=(ego, int(roi.ids[other])), direct=True, source="ttc"
+        )
     return WarningDecision(ego, False, source="ttc")
 
 
@@ -231,15 +263,15 @@ WARNING_KINDS = ("none", "ttc", "lcew", "placebo")
 class WarningConfig:
     """One warning definition for ``evaluate``, ``warn`` and ``simulate`` (conf/warning/)."""
 
-    kind: str = "lcew"            # none | ttc | lcew | placebo
-    horizon: int = 20             # frames predicted and checked (2 s, paper §4)
-    thw_buffer_s: float = 0.6     # eq. 5 (Lyu et al. 2022)
-    buffer_scope: str = "lateral" # lateral: the buffer only for laterally interacting pairs; all
-    lateral_move_m: float = 1.0   # moving this far sideways within the horizon = changing lane
-    ongoing_lookback_s: float = 0.5   # a conflict in this observed look-back is ongoing, no onset
+    kind: str = "lcew"  # none | ttc | lcew | placebo
+    horizon: int = 20  # frames predicted and checked (2 s, paper §4)
+    thw_buffer_s: float = 0.6  # eq. 5 (Lyu et al. 2022)
+    buffer_scope: str = "lateral"  # lateral: the buffer only for laterally interacting pairs; all
+    lateral_move_m: float = 1.0  # moving this far sideways within the horizon = changing lane
+    ongoing_lookback_s: float = 0.5  # a conflict in this observed look-back is ongoing, no onset
     ttc_threshold_s: float = 3.0
     v_lat_threshold: float = 0.2
-    placebo_rate: float = 0.0     # placebo: warnings per ego-step (LCEW's measured rate)
+    placebo_rate: float = 0.0  # placebo: warnings per ego-step (LCEW's measured rate)
     placebo_front_share: float = 0.5
     placebo_seed: int = 0
 
@@ -247,7 +279,9 @@ class WarningConfig:
         if self.kind not in WARNING_KINDS:
             raise ConfigError("warning.kind", f"must be one of {', '.join(WARNING_KINDS)}, got {self.kind!r}")
         if self.buffer_scope not in ("lateral", "all"):
-            raise ConfigError("warning.buffer_scope", f"must be 'lateral' or 'all', got {self.buffer_scope!r}")
+            raise ConfigError(
+                "warning.buffer_scope", f"must be 'lateral' or 'all', got {self.buffer_scope!r}"
+            )
         if not isinstance(self.horizon, int) or self.horizon < 1:
             raise ConfigError("warning.horizon", f"must be an integer >= 1, got {self.horizon!r}")
         if self.thw_buffer_s < 0:
@@ -267,8 +301,13 @@ class WarningConfig:
         return int(round(self.ongoing_lookback_s / DT))
 
 
-def decide(cfg: WarningConfig, roi: RoiState, future: np.ndarray | None,
-           past: np.ndarray | None = None, frame: int = 0) -> WarningDecision:
+def decide(
+    cfg: WarningConfig,
+    roi: RoiState,
+    future: np.ndarray | None,
+    past: np.ndarray | None = None,
+    frame: int = 0,
+) -> WarningDecision:
     """The configured warner's decision for one ego."""
     if cfg.kind == "none":
         return WarningDecision(int(roi.ids[0]), False, source="none")

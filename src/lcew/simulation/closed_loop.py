@@ -30,10 +30,8 @@ import pandas as pd
 from lcew.data.lane_changes import lane_crossings
 from lcew.errors import ConfigError
 from lcew.simulation.config import ScenarioConfig, SimConfig
-from lcew.simulation.metrics import (drac_cross_check, per_vehicle_metrics, ssm_follower_drac,
-                                     throughput)
-from lcew.simulation.reactions import (Reaction, TruncNormal, apply_reaction, draw_reaction,
-                                       end_speed_reaction)
+from lcew.simulation.metrics import drac_cross_check, per_vehicle_metrics, ssm_follower_drac, throughput
+from lcew.simulation.reactions import Reaction, TruncNormal, apply_reaction, draw_reaction, end_speed_reaction
 from lcew.simulation.recorder import lane_from_median, per_minute_traffic
 from lcew.simulation.runner import SumoRun
 from lcew.simulation.scenario import FLOW_RAMP, build_scenario, demand_schedule
@@ -44,21 +42,21 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class ClosedLoopConfig:
     measured_min: float = 15.0
-    lc_v_lat_threshold: float = 0.2      # |lateral speed| above this: in a lane-change process
-    lc_hold_s: float = 1.0               # the process lasts this long after the motion stops
-    speed_reaction_share: float = 0.5    # uniform choice between the two reactions
+    lc_v_lat_threshold: float = 0.2  # |lateral speed| above this: in a lane-change process
+    lc_hold_s: float = 1.0  # the process lasts this long after the motion stops
+    speed_reaction_share: float = 0.5  # uniform choice between the two reactions
     reaction_duration_s: float = 1.0
     accel: TruncNormal = field(default_factory=lambda: TruncNormal(0.6, 0.4, 0.05, 2.0))
     decel: TruncNormal = field(default_factory=lambda: TruncNormal(0.8, 0.5, 0.05, 3.0))
     jerk_window_s: float = 1.0
-    exit_margin_m: float = 10.0          # states kept past the segment end: throughput crossings
+    exit_margin_m: float = 10.0  # states kept past the segment end: throughput crossings
     #: how long the shortened response time lasts: "lc" until the LC process ends, "trip"
     response_time_scope: str = "lc"
     #: the LC kinds whose vehicles are egos (those the predictor was trained on)
     ego_kinds: tuple[str, ...] = ("mainline",)
     #: DRAC: a leader overlaps the follower laterally by at least this (m)
     min_lateral_overlap_m: float = 0.5
-    ssm_drac_threshold: float = 0.5      # the SSM device logs conflicts above this (cross-check)
+    ssm_drac_threshold: float = 0.5  # the SSM device logs conflicts above this (cross-check)
 
     def __post_init__(self) -> None:
         if self.measured_min <= 0:
@@ -68,11 +66,14 @@ class ClosedLoopConfig:
         if self.reaction_duration_s <= 0:
             raise ConfigError("closed_loop.reaction_duration_s", "must be > 0")
         if self.response_time_scope not in ("lc", "trip"):
-            raise ConfigError("closed_loop.response_time_scope",
-                              f"must be 'lc' or 'trip', got {self.response_time_scope!r}")
+            raise ConfigError(
+                "closed_loop.response_time_scope", f"must be 'lc' or 'trip', got {self.response_time_scope!r}"
+            )
         if not self.ego_kinds or set(self.ego_kinds) - {"mainline", "ramp"}:
-            raise ConfigError("closed_loop.ego_kinds",
-                              f"must be a non-empty subset of [mainline, ramp], got {list(self.ego_kinds)}")
+            raise ConfigError(
+                "closed_loop.ego_kinds",
+                f"must be a non-empty subset of [mainline, ramp], got {list(self.ego_kinds)}",
+            )
 
 
 @dataclass
@@ -81,11 +82,11 @@ class ClosedLoopResult:
     reaction, and the SSM cross-check when it was asked for."""
 
     summary: dict
-    per_vehicle: pd.DataFrame          # the LC vehicles of this run
+    per_vehicle: pd.DataFrame  # the LC vehicles of this run
     per_minute: pd.DataFrame
     reactions: pd.DataFrame
     ssm_check: dict | None = None
-    every: pd.DataFrame | None = None   # every vehicle on the segment (lc, equip_draw flags)
+    every: pd.DataFrame | None = None  # every vehicle on the segment (lc, equip_draw flags)
     insertions: pd.DataFrame | None = None
 
 
@@ -101,14 +102,33 @@ def _draw(seed: int, vid: str, *salt: int) -> np.random.Generator:
 def ssm_args(ssm_file: Path, threshold: float) -> list[str]:
     """SUMO options that give every vehicle an SSM device logging DRAC (deterministic
     equipment, so the run's dynamics stay those of the same seed without it)."""
-    return ["--device.ssm.probability", "1", "--device.ssm.deterministic", "true",
-            "--device.ssm.measures", "DRAC", "--device.ssm.thresholds", f"{threshold}",
-            "--device.ssm.trajectories", "false", "--device.ssm.file", str(ssm_file)]
+    return [
+        "--device.ssm.probability",
+        "1",
+        "--device.ssm.deterministic",
+        "true",
+        "--device.ssm.measures",
+        "DRAC",
+        "--device.ssm.thresholds",
+        f"{threshold}",
+        "--device.ssm.trajectories",
+        "false",
+        "--device.ssm.file",
+        str(ssm_file),
+    ]
 
 
-def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopConfig, warner,
-                    workdir, *, progress: bool = True, ssm_check: bool = False,
-                    probe: Callable | None = None) -> ClosedLoopResult:
+def run_closed_loop(
+    scenario: ScenarioConfig,
+    sim: SimConfig,
+    cfg: ClosedLoopConfig,
+    warner,
+    workdir,
+    *,
+    progress: bool = True,
+    ssm_check: bool = False,
+    probe: Callable | None = None,
+) -> ClosedLoopResult:
     """One run; ``warner`` is a :class:`lcew.risk.warner.Warner` or None (no warning).
 
     ``probe(traci, time)``, if given, is called after every step (diagnostics, tests).
@@ -129,23 +149,27 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
     int_id: dict[str, int] = {}
     name_of: dict[int, str] = {}
     ego_kind_ok: dict[str, bool] = {}
-    equip_draw: dict[str, float] = {}      # equipped at penetration p iff draw < p
-    short_type: dict[str, str] = {}        # vehicles under the warned vType -> their own type
-    counts = {"ego_steps": 0, "ego_steps_warned": 0, "ego_steps_warned_front": 0,
-              "short_type_vehicle_s": 0.0}
+    equip_draw: dict[str, float] = {}  # equipped at penetration p iff draw < p
+    short_type: dict[str, str] = {}  # vehicles under the warned vType -> their own type
+    counts = {"ego_steps": 0, "ego_steps_warned": 0, "ego_steps_warned_front": 0, "short_type_vehicle_s": 0.0}
     rows = []
     wall = {"sumo_s": 0.0, "warner_s": 0.0}
     x_keep = scenario.segment_length + cfg.exit_margin_m
     warner_on = warm - (warner.history_frames if warner is not None else 0)
     with SumoRun(files, scenario, sim, extra_args=extra) as run:
         traci = run.traci
-        every = round(300 / step)                      # without a bar: a line per 5 simulated min
+        every = round(300 / step)  # without a bar: a line per 5 simulated min
         for k in tqdm(range(warm + measured), desc="closed loop", disable=not progress, mininterval=2):
             t0 = wallclock.perf_counter()
             st = run.step()
             if not progress and k and k % every == 0:
-                log.info("seed %d p%s: %.0f of %.0f min simulated", sim.seed, sim.penetration,
-                         k * step / 60, (warm + measured) * step / 60)
+                log.info(
+                    "seed %d p%s: %.0f of %.0f min simulated",
+                    sim.seed,
+                    sim.penetration,
+                    k * step / 60,
+                    (warm + measured) * step / 60,
+                )
             wall["sumo_s"] += wallclock.perf_counter() - t0
             t = st.time
             if probe is not None:
@@ -164,9 +188,21 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
             eq = np.fromiter((equipped[v] for v in st.ids), dtype=bool, count=len(st.ids))
             if k >= warm:
                 keep = (st.x >= 0) & (st.x <= x_keep)
-                rows.append((np.full(int(keep.sum()), t), ids[keep], st.x[keep], st.y[keep],
-                             st.speed[keep], st.accel[keep], st.length[keep], st.width[keep],
-                             lane[keep], inside[keep], eq[keep]))
+                rows.append(
+                    (
+                        np.full(int(keep.sum()), t),
+                        ids[keep],
+                        st.x[keep],
+                        st.y[keep],
+                        st.speed[keep],
+                        st.accel[keep],
+                        st.length[keep],
+                        st.width[keep],
+                        lane[keep],
+                        inside[keep],
+                        eq[keep],
+                    )
+                )
             if warner is None or k < warner_on:
                 continue
             t0 = wallclock.perf_counter()
@@ -181,8 +217,11 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
             for vid in list(short_type):
                 if vid not in present:
                     del short_type[vid]
-                elif (cfg.response_time_scope == "lc" and lc_until.get(vid, -1) < t
-                      and reacting_until.get(vid, -1) < t):
+                elif (
+                    cfg.response_time_scope == "lc"
+                    and lc_until.get(vid, -1) < t
+                    and reacting_until.get(vid, -1) < t
+                ):
                     traci.vehicle.setType(vid, short_type.pop(vid))
             if k >= warm:
                 counts["short_type_vehicle_s"] += step * len(short_type)
@@ -193,14 +232,20 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
                     int_id[vid] = len(int_id) + 1
                     name_of[int_id[vid]] = vid
             road_ids = ids[on_road]
-            states = {"track_id": np.fromiter((int_id[v] for v in road_ids), dtype=np.int64,
-                                              count=len(road_ids)),
-                      "s": st.x[on_road], "d": st.y[on_road],
-                      "v_s": (st.speed * np.cos(st.psi))[on_road], "v_d": v_d[on_road],
-                      "psi_rel": st.psi[on_road], "length": st.length[on_road],
-                      "width": st.width[on_road], "lane": lane[on_road]}
-            egos = [int_id[v] for v in road_ids
-                    if equipped[v] and ego_kind_ok[v] and lc_until.get(v, -1) >= t]
+            states = {
+                "track_id": np.fromiter((int_id[v] for v in road_ids), dtype=np.int64, count=len(road_ids)),
+                "s": st.x[on_road],
+                "d": st.y[on_road],
+                "v_s": (st.speed * np.cos(st.psi))[on_road],
+                "v_d": v_d[on_road],
+                "psi_rel": st.psi[on_road],
+                "length": st.length[on_road],
+                "width": st.width[on_road],
+                "lane": lane[on_road],
+            }
+            egos = [
+                int_id[v] for v in road_ids if equipped[v] and ego_kind_ok[v] and lc_until.get(v, -1) >= t
+            ]
             decisions = warner.step(states, egos)
             if k >= warm:
                 counts["ego_steps"] += len(decisions)
@@ -214,43 +259,60 @@ def run_closed_loop(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopCon
                 if reacting_until.get(vid, -1) >= t:
                     continue
                 n_warn[vid] = n_warn.get(vid, 0) + 1
-                kind, accel = draw_reaction(_draw(sim.seed, vid, n_warn[vid]), w.location,
-                                            cfg.speed_reaction_share, cfg.accel, cfg.decel)
+                kind, accel = draw_reaction(
+                    _draw(sim.seed, vid, n_warn[vid]),
+                    w.location,
+                    cfg.speed_reaction_share,
+                    cfg.accel,
+                    cfg.decel,
+                )
                 if kind == "response_time" and vid not in short_type:
                     short_type[vid] = traci.vehicle.getTypeID(vid)
-                applied = apply_reaction(traci, vid, kind, accel, cfg.reaction_duration_s,
-                                         scenario.drivers.headway_warned)
+                applied = apply_reaction(
+                    traci, vid, kind, accel, cfg.reaction_duration_s, scenario.drivers.headway_warned
+                )
                 reactions.append(Reaction(t, vid, w.location, kind, accel, applied))
                 reacting_until[vid] = t + cfg.reaction_duration_s
-                if kind == "speed" and applied > 0:   # only accelerations leave the safe speed
+                if kind == "speed" and applied > 0:  # only accelerations leave the safe speed
                     speed_reacting[vid] = t + cfg.reaction_duration_s
             wall["warner_s"] += wallclock.perf_counter() - t0
         counters = run.counters.as_dict()
-    columns = ("time", "vehicle", "x", "y", "speed", "accel", "length", "width", "lane", "inside",
-               "equipped")
+    columns = ("time", "vehicle", "x", "y", "speed", "accel", "length", "width", "lane", "inside", "equipped")
     states = pd.DataFrame({c: np.concatenate([r[n] for r in rows]) for n, c in enumerate(columns)})
-    reaction_table = pd.DataFrame([r.__dict__ for r in reactions],
-                                  columns=list(Reaction.__dataclass_fields__))
-    result = summarize_run(states, counters, scenario, sim, cfg, n_warn, reaction_table, warm * step,
-                           equip_draw)
+    reaction_table = pd.DataFrame(
+        [r.__dict__ for r in reactions], columns=list(Reaction.__dataclass_fields__)
+    )
+    result = summarize_run(
+        states, counters, scenario, sim, cfg, n_warn, reaction_table, warm * step, equip_draw
+    )
     result.summary.update(counts)
     schedule = demand_schedule(scenario, (warm + measured) * step, sim.seed)
     result.insertions = schedule.assign(inserted_s=schedule["vehicle"].map(run.inserted))
-    result.summary["warn_rate_per_ego_step"] = (counts["ego_steps_warned"] / counts["ego_steps"]
-                                                if counts["ego_steps"] else 0.0)
-    result.summary["warn_front_share"] = (counts["ego_steps_warned_front"] / counts["ego_steps_warned"]
-                                          if counts["ego_steps_warned"] else 0.5)
+    result.summary["warn_rate_per_ego_step"] = (
+        counts["ego_steps_warned"] / counts["ego_steps"] if counts["ego_steps"] else 0.0
+    )
+    result.summary["warn_front_share"] = (
+        counts["ego_steps_warned_front"] / counts["ego_steps_warned"] if counts["ego_steps_warned"] else 0.5
+    )
     result.summary.update({f"wall_{k}": round(v, 2) for k, v in wall.items()})
     if ssm_check:
-        result.ssm_check = drac_cross_check(result.per_vehicle,
-                                            ssm_follower_drac(ssm_file, t_start=warm * step),
-                                            cfg.ssm_drac_threshold)
+        result.ssm_check = drac_cross_check(
+            result.per_vehicle, ssm_follower_drac(ssm_file, t_start=warm * step), cfg.ssm_drac_threshold
+        )
     return result
 
 
-def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig, sim: SimConfig,
-                  cfg: ClosedLoopConfig, n_warn: dict, reactions: pd.DataFrame,
-                  t_start: float, equip_draw: dict) -> ClosedLoopResult:
+def summarize_run(
+    states: pd.DataFrame,
+    counters: dict,
+    scenario: ScenarioConfig,
+    sim: SimConfig,
+    cfg: ClosedLoopConfig,
+    n_warn: dict,
+    reactions: pd.DataFrame,
+    t_start: float,
+    equip_draw: dict,
+) -> ClosedLoopResult:
     """Metrics of one run from its measured states (``inside``: within the analysis segment)."""
     t_end = t_start + cfg.measured_min * 60
     flow = throughput(states, scenario.segment_length, t_start, t_end)
@@ -260,8 +322,7 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
     lc_vehicles = np.unique(states["vehicle"].to_numpy()[cross["row"].to_numpy()])
     # every vehicle on the segment: Table 3's primary population is fixed before treatment
     # (from the no-warning run) and measured in every method's run, LC or not there
-    every = per_vehicle_metrics(states, None, sim.step_length, cfg.jerk_window_s,
-                                cfg.min_lateral_overlap_m)
+    every = per_vehicle_metrics(states, None, sim.step_length, cfg.jerk_window_s, cfg.min_lateral_overlap_m)
     eq = states.groupby("vehicle")["equipped"].first()
     every["equipped"] = every["vehicle"].map(eq)
     every["lc"] = every["vehicle"].isin(lc_vehicles)
@@ -271,12 +332,16 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
     every["reactions"] = every["vehicle"].map(n_warn).fillna(0).astype(int)
     per_vehicle = every[every["lc"]]
     per_minute = per_minute_traffic(
-        states.assign(track_id=key, frame_id=np.round((states["time"] - t_start) / sim.step_length)
-                      .astype(int)), scenario)
+        states.assign(
+            track_id=key, frame_id=np.round((states["time"] - t_start) / sim.step_length).astype(int)
+        ),
+        scenario,
+    )
     n_vehicles = states["vehicle"].nunique()
     summary = {
         "throughput": flow,
-        "vehicles": int(n_vehicles), "lc_vehicles": int(len(lc_vehicles)),
+        "vehicles": int(n_vehicles),
+        "lc_vehicles": int(len(lc_vehicles)),
         "equipped_share": float(eq.mean()) if len(eq) else 0.0,
         # the paper's penetration: equipped LC vehicles among all vehicles
         "equipped_lc_share": float(per_vehicle["equipped"].sum() / max(n_vehicles, 1)),
@@ -297,6 +362,8 @@ def summarize_run(states: pd.DataFrame, counters: dict, scenario: ScenarioConfig
         "mean_speed_merge_area_mps": float(per_minute["mean_speed_mps"].mean()),
         "max_minute_speed_merge_area_mps": float(per_minute["mean_speed_mps"].max()),
         "mean_density_merge_area_veh_per_km_lane": float(per_minute["density_veh_per_km_lane"].mean()),
-        **counters, "seed": sim.seed, "penetration": sim.penetration,
+        **counters,
+        "seed": sim.seed,
+        "penetration": sim.penetration,
     }
     return ClosedLoopResult(summary, per_vehicle, per_minute, reactions, every=every)

@@ -50,8 +50,9 @@ class DemandConfig:
         if self.mainline_veh_h + self.ramp_veh_h <= 0:
             raise ConfigError("scenario.demand", "total demand must be > 0 veh/h")
         if self.arrivals not in ("poisson", "uniform"):
-            raise ConfigError("scenario.demand.arrivals",
-                              f"must be 'poisson' or 'uniform', got {self.arrivals!r}")
+            raise ConfigError(
+                "scenario.demand.arrivals", f"must be 'poisson' or 'uniform', got {self.arrivals!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -67,7 +68,7 @@ class DriverConfig:
     lane_changing: str = "SL2015"
     length: float = 4.6
     width: float = 1.8
-    min_gap: float = 1.5          # W99 cc0 (standstill distance)
+    min_gap: float = 1.5  # W99 cc0 (standstill distance)
     accel: float = 2.6
     decel: float = 4.5
     emergency_decel: float = 9.0
@@ -80,15 +81,26 @@ class DriverConfig:
 
     def __post_init__(self) -> None:
         if self.car_following not in CAR_FOLLOWING_MODELS:
-            raise ConfigError("scenario.drivers.car_following",
-                              f"unknown car-following model {self.car_following!r}; "
-                              f"known: {', '.join(CAR_FOLLOWING_MODELS)}")
+            raise ConfigError(
+                "scenario.drivers.car_following",
+                f"unknown car-following model {self.car_following!r}; "
+                f"known: {', '.join(CAR_FOLLOWING_MODELS)}",
+            )
         if self.lane_changing not in LANE_CHANGE_MODELS:
-            raise ConfigError("scenario.drivers.lane_changing",
-                              f"unknown lane-change model {self.lane_changing!r}; "
-                              f"known: {', '.join(LANE_CHANGE_MODELS)}")
-        for name in ("length", "width", "accel", "decel", "emergency_decel", "max_speed",
-                     "headway_unwarned", "headway_warned"):
+            raise ConfigError(
+                "scenario.drivers.lane_changing",
+                f"unknown lane-change model {self.lane_changing!r}; known: {', '.join(LANE_CHANGE_MODELS)}",
+            )
+        for name in (
+            "length",
+            "width",
+            "accel",
+            "decel",
+            "emergency_decel",
+            "max_speed",
+            "headway_unwarned",
+            "headway_warned",
+        ):
             _positive(f"scenario.drivers.{name}", getattr(self, name))
         _positive("scenario.drivers.min_gap", self.min_gap, allow_zero=True)
         if self.emergency_decel < self.decel:
@@ -114,7 +126,7 @@ class ScenarioConfig:
     merge_end: float = 300.0
     segment_length: float = 440.0
     ramp_length: float = 260.0
-    ramp_offset: float = 45.0        # lateral distance of the ramp's start from the mainline
+    ramp_offset: float = 45.0  # lateral distance of the ramp's start from the mainline
     exit_length: float = 100.0
     mainline_speed: float = 22.22
     ramp_speed: float = 16.67
@@ -123,18 +135,28 @@ class ScenarioConfig:
     drivers: DriverConfig = field(default_factory=DriverConfig)
 
     def __post_init__(self) -> None:
-        for name in ("lane_width", "upstream_length", "merge_start", "segment_length",
-                     "ramp_length", "ramp_offset", "exit_length", "mainline_speed", "ramp_speed"):
+        for name in (
+            "lane_width",
+            "upstream_length",
+            "merge_start",
+            "segment_length",
+            "ramp_length",
+            "ramp_offset",
+            "exit_length",
+            "mainline_speed",
+            "ramp_speed",
+        ):
             _positive(f"scenario.{name}", getattr(self, name))
         for name in ("mainline_lanes", "ramp_lanes", "downstream_lanes"):
             _positive(f"scenario.{name}", getattr(self, name))
         if not self.merge_start < self.merge_end < self.segment_length:
-            raise ConfigError("scenario.merge_end",
-                              "need merge_start < merge_end < segment_length, got "
-                              f"{self.merge_start}, {self.merge_end}, {self.segment_length}")
+            raise ConfigError(
+                "scenario.merge_end",
+                "need merge_start < merge_end < segment_length, got "
+                f"{self.merge_start}, {self.merge_end}, {self.segment_length}",
+            )
         if self.downstream_lanes > self.mainline_lanes + self.ramp_lanes:
-            raise ConfigError("scenario.downstream_lanes",
-                              "cannot exceed mainline_lanes + ramp_lanes")
+            raise ConfigError("scenario.downstream_lanes", "cannot exceed mainline_lanes + ramp_lanes")
         if self.downstream_lanes < self.mainline_lanes:
             raise ConfigError("scenario.downstream_lanes", "cannot be below mainline_lanes")
 
@@ -149,7 +171,7 @@ class SimConfig:
 
     seed: int = 12345
     step_length: float = 0.1
-    lateral_resolution: float = 0.8   # SL2015 needs a sublane resolution
+    lateral_resolution: float = 0.8  # SL2015 needs a sublane resolution
     warmup_min: float = 5.0
     time_to_teleport: float = 300.0
     #: 0 counts only physical overlap as a collision (SUMO's default 1 counts minGap too)

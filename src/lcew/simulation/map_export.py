@@ -64,7 +64,8 @@ def export_lanelet2_map(net_file: str | Path, out_file: str | Path, edges: tuple
             outer = k in (0, len(lanes))
             crossable = not outer and (
                 _allows_passenger(permissions[lanes[k - 1].getID()][0])
-                and _allows_passenger(permissions[lanes[k].getID()][1]))
+                and _allows_passenger(permissions[lanes[k].getID()][1])
+            )
             tags = {"type": "line_thin", "subtype": "dashed" if crossable else "solid"}
             if outer:
                 tags = {"type": "road_border"}
@@ -72,11 +73,19 @@ def export_lanelet2_map(net_file: str | Path, out_file: str | Path, edges: tuple
             ways.append(way_id)
             way_id += 1
         for k, lane in enumerate(lanes):
-            lanelets.append((ways[k + 1], ways[k], {
-                "subtype": "highway", "location": "nonurban", "one_way": "yes",
-                "speed_limit": f"{lane.getSpeed() * 3.6:.0f}",
-                "sumo_lane": lane.getID(),
-            }))
+            lanelets.append(
+                (
+                    ways[k + 1],
+                    ways[k],
+                    {
+                        "subtype": "highway",
+                        "location": "nonurban",
+                        "one_way": "yes",
+                        "speed_limit": f"{lane.getSpeed() * 3.6:.0f}",
+                        "sumo_lane": lane.getID(),
+                    },
+                )
+            )
     write_lanelet2(lanelets, boundaries, out_file)
     return len(lanelets)
 
@@ -85,8 +94,10 @@ def _lane_change_permissions(net_file: str | Path) -> dict[str, tuple[str | None
     """``changeLeft`` / ``changeRight`` vClass lists per lane (sumolib does not read them)."""
     import xml.etree.ElementTree as ET
 
-    return {el.get("id"): (el.get("changeLeft"), el.get("changeRight"))
-            for el in ET.parse(net_file).getroot().iter("lane")}
+    return {
+        el.get("id"): (el.get("changeLeft"), el.get("changeRight"))
+        for el in ET.parse(net_file).getroot().iter("lane")
+    }
 
 
 def _allows_passenger(vclasses: str | None) -> bool:

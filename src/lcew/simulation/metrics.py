@@ -41,7 +41,7 @@ def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5) -> pd.DataFram
         half_w = 0.5 * g["width"].to_numpy()
         v = g["speed"].to_numpy()
         ids = g["vehicle"].to_numpy()
-        ahead = x[None, :] > x[:, None]                                    # j ahead of i
+        ahead = x[None, :] > x[:, None]  # j ahead of i
         overlap = (half_w[None, :] + half_w[:, None]) - np.abs(y[None, :] - y[:, None]) >= min_overlap_m
         gap = x[None, :] - x[:, None] - half_l[None, :] - half_l[:, None]
         beside = ahead & overlap
@@ -51,9 +51,18 @@ def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5) -> pd.DataFram
         has = np.isfinite(cand[np.arange(len(x)), lead])
         g_min = np.where(has, cand[np.arange(len(x)), lead], np.nan)
         d = np.where(has, drac(np.where(has, g_min, 1.0), v, np.where(has, v[lead], v)), 0.0)
-        out.append(pd.DataFrame({"time": t, "vehicle": ids,
-                                 "leader": np.where(has, ids[lead], None), "gap": g_min, "drac": d,
-                                 "box_overlap": boxed}))
+        out.append(
+            pd.DataFrame(
+                {
+                    "time": t,
+                    "vehicle": ids,
+                    "leader": np.where(has, ids[lead], None),
+                    "gap": g_min,
+                    "drac": d,
+                    "box_overlap": boxed,
+                }
+            )
+        )
     return pd.concat(out, ignore_index=True)
 
 
@@ -71,8 +80,13 @@ def windowed_jerk(states: pd.DataFrame, step_s: float, window_s: float = 1.0) ->
     return pd.Series(jerk, index=s.index).groupby(veh).max().rename("max_jerk")
 
 
-def per_vehicle_metrics(states: pd.DataFrame, vehicles: np.ndarray | None, step_s: float,
-                        jerk_window_s: float = 1.0, min_overlap_m: float = 0.5) -> pd.DataFrame:
+def per_vehicle_metrics(
+    states: pd.DataFrame,
+    vehicles: np.ndarray | None,
+    step_s: float,
+    jerk_window_s: float = 1.0,
+    min_overlap_m: float = 0.5,
+) -> pd.DataFrame:
     """Per vehicle of ``vehicles`` (None: all): max DRAC as follower (``max_drac``) and as
     leader (``max_drac_as_leader``, of whoever follows it), max jerk, max deceleration, and its
     steps in box overlap with a car ahead (where DRAC is undefined)."""
@@ -81,12 +95,14 @@ def per_vehicle_metrics(states: pd.DataFrame, vehicles: np.ndarray | None, step_
     as_leader = d[d["leader"].notna()].groupby("leader")["drac"].max()
     if vehicles is not None:
         d = d[d["vehicle"].isin(vehicles)]
-    out = pd.DataFrame({
-        "max_drac": d.groupby("vehicle")["drac"].max(),
-        "box_overlap_steps": d.groupby("vehicle")["box_overlap"].sum().astype(int),
-        "max_jerk": windowed_jerk(sub, step_s, jerk_window_s),
-        "max_decel": (-sub.groupby("vehicle")["accel"].min()).clip(lower=0.0),
-    })
+    out = pd.DataFrame(
+        {
+            "max_drac": d.groupby("vehicle")["drac"].max(),
+            "box_overlap_steps": d.groupby("vehicle")["box_overlap"].sum().astype(int),
+            "max_jerk": windowed_jerk(sub, step_s, jerk_window_s),
+            "max_decel": (-sub.groupby("vehicle")["accel"].min()).clip(lower=0.0),
+        }
+    )
     out["max_drac_as_leader"] = as_leader.reindex(out.index).fillna(0.0)
     out.index.name = "vehicle"
     return out.reset_index()
@@ -120,8 +136,13 @@ def ssm_follower_drac(ssm_file, t_start: float = 0.0) -> pd.Series:
         if el.tag != "conflict":
             continue
         m = el.find("maxDRAC")
-        if m is not None and m.get("value") not in (None, "NA") and m.get("type") not in (None, "NA") \
-                and int(float(m.get("type"))) == SSM_EGO_FOLLOWS and float(m.get("time")) >= t_start:
+        if (
+            m is not None
+            and m.get("value") not in (None, "NA")
+            and m.get("type") not in (None, "NA")
+            and int(float(m.get("type"))) == SSM_EGO_FOLLOWS
+            and float(m.get("time")) >= t_start
+        ):
             ego, v = el.get("ego"), float(m.get("value"))
             best[ego] = max(best.get(ego, 0.0), v)
         el.clear()
@@ -138,11 +159,17 @@ def drac_cross_check(per_vehicle: pd.DataFrame, ssm: pd.Series, threshold: float
     theirs = ssm.reindex(ours.index).fillna(0.0)
     a, b = ours > threshold, theirs > threshold
     both = a & b
-    out = {"vehicles": int(len(ours)), "threshold": float(threshold),
-           "ours_above": int(a.sum()), "ssm_above": int(b.sum()), "both_above": int(both.sum()),
-           "agreement": float((a == b).mean()) if len(ours) else float("nan")}
+    out = {
+        "vehicles": int(len(ours)),
+        "threshold": float(threshold),
+        "ours_above": int(a.sum()),
+        "ssm_above": int(b.sum()),
+        "both_above": int(both.sum()),
+        "agreement": float((a == b).mean()) if len(ours) else float("nan"),
+    }
     if both.sum() >= 3:
         rho = spearmanr(ours[both], theirs[both]).statistic
-        out.update({"spearman_both": float(rho),
-                    "median_ratio_both": float(np.median(ours[both] / theirs[both]))})
+        out.update(
+            {"spearman_both": float(rho), "median_ratio_both": float(np.median(ours[both] / theirs[both]))}
+        )
     return out

@@ -64,8 +64,9 @@ def fit_truncnorm(values: np.ndarray, low: float, high: float) -> TruncNormal:
 
 def lc_accelerations(extracted_dir: Path) -> np.ndarray:
     """Longitudinal accelerations (m/s^2, from v_s at 10 Hz) of the egos over their LC processes."""
-    tracks = pd.read_parquet(Path(extracted_dir) / "tracks.parquet",
-                             columns=["scene", "track_id", "frame_id", "v_s"])
+    tracks = pd.read_parquet(
+        Path(extracted_dir) / "tracks.parquet", columns=["scene", "track_id", "frame_id", "v_s"]
+    )
     events = pd.read_parquet(Path(extracted_dir) / "events.parquet")
     tracks = tracks.sort_values(["scene", "track_id", "frame_id"])
     acc = tracks.groupby(["scene", "track_id"])["v_s"].diff() * 10.0
@@ -75,25 +76,32 @@ def lc_accelerations(extracted_dir: Path) -> np.ndarray:
     return m["acc"].dropna().to_numpy()
 
 
-def fit_reactions(extracted_dir: Path, high_accel: float = 3.0, high_decel: float = 4.5,
-                  min_magnitude: float = 0.05) -> tuple[TruncNormal, TruncNormal]:
+def fit_reactions(
+    extracted_dir: Path, high_accel: float = 3.0, high_decel: float = 4.5, min_magnitude: float = 0.05
+) -> tuple[TruncNormal, TruncNormal]:
     """Fig. 13's truncated normals of the LC accelerations (positive) and decelerations.
 
     Cached per process on the extraction's files and their modification times: the joblib
     workers of a simulate grid run many cells on the same extraction, and reading its tracks
     costs 2-3 s a cell."""
     folder = Path(extracted_dir).resolve()
-    stamp = tuple((f.name, f.stat().st_mtime_ns, f.stat().st_size)
-                  for f in (folder / "tracks.parquet", folder / "events.parquet") if f.exists())
+    stamp = tuple(
+        (f.name, f.stat().st_mtime_ns, f.stat().st_size)
+        for f in (folder / "tracks.parquet", folder / "events.parquet")
+        if f.exists()
+    )
     return _fit_reactions_cached(str(folder), stamp, high_accel, high_decel, min_magnitude)
 
 
 @functools.lru_cache(maxsize=4)
-def _fit_reactions_cached(folder: str, stamp: tuple, high_accel: float, high_decel: float,
-                          min_magnitude: float) -> tuple[TruncNormal, TruncNormal]:
+def _fit_reactions_cached(
+    folder: str, stamp: tuple, high_accel: float, high_decel: float, min_magnitude: float
+) -> tuple[TruncNormal, TruncNormal]:
     acc = lc_accelerations(Path(folder))
-    return (fit_truncnorm(acc[acc > 0], min_magnitude, high_accel),
-            fit_truncnorm(-acc[acc < 0], min_magnitude, high_decel))
+    return (
+        fit_truncnorm(acc[acc > 0], min_magnitude, high_accel),
+        fit_truncnorm(-acc[acc < 0], min_magnitude, high_decel),
+    )
 
 
 @dataclass(frozen=True)
@@ -110,16 +118,18 @@ class Reaction:
     accel: float = float("nan")
 
 
-def draw_reaction(rng: np.random.Generator, location: str, speed_share: float,
-                  accel: TruncNormal, decel: TruncNormal) -> tuple[str, float]:
+def draw_reaction(
+    rng: np.random.Generator, location: str, speed_share: float, accel: TruncNormal, decel: TruncNormal
+) -> tuple[str, float]:
     """(kind, acceleration) of one reaction: speed with probability ``speed_share``."""
     if rng.random() < speed_share:
         return "speed", accel.draw(rng) if location == "rear" else -decel.draw(rng)
     return "response_time", float("nan")
 
 
-def leader_capped_accel(accel: float, speed: float, leader_speed: float, gap: float,
-                        duration_s: float, headway_s: float) -> float:
+def leader_capped_accel(
+    accel: float, speed: float, leader_speed: float, gap: float, duration_s: float, headway_s: float
+) -> float:
     """The largest acceleration <= ``accel`` after which, ``duration_s`` later and with the
     leader at constant speed, the gap still holds ``headway_s`` at the new speed:
     ``gap + (v_l - v) d - v d - a d^2 / 2 >= (v + a d) headway``, i.e.
@@ -129,8 +139,9 @@ def leader_capped_accel(accel: float, speed: float, leader_speed: float, gap: fl
     return float(max(0.0, min(accel, cap)))
 
 
-def apply_reaction(traci, vid: str, kind: str, accel: float, duration_s: float,
-                   headway_s: float, look_ahead_m: float = 100.0) -> float:
+def apply_reaction(
+    traci, vid: str, kind: str, accel: float, duration_s: float, headway_s: float, look_ahead_m: float = 100.0
+) -> float:
     """Carry a drawn reaction out in SUMO (from the next step); returns the commanded
     acceleration of a speed reaction (NaN for the response-time one)."""
     if kind == "response_time":
@@ -138,14 +149,19 @@ def apply_reaction(traci, vid: str, kind: str, accel: float, duration_s: float,
         return float("nan")
     if kind != "speed":
         raise ConfigError("reaction", f"unknown reaction {kind!r}")
-    if accel < 0:                      # braking: the safe speed stays on (W99 may brake harder)
+    if accel < 0:  # braking: the safe speed stays on (W99 may brake harder)
         traci.vehicle.setAcceleration(vid, accel, duration_s)
         return accel
     leader = traci.vehicle.getLeader(vid, look_ahead_m)
     if leader and leader[0]:
-        accel = leader_capped_accel(accel, traci.vehicle.getSpeed(vid),
-                                    traci.vehicle.getSpeed(leader[0]), leader[1], duration_s,
-                                    headway_s)
+        accel = leader_capped_accel(
+            accel,
+            traci.vehicle.getSpeed(vid),
+            traci.vehicle.getSpeed(leader[0]),
+            leader[1],
+            duration_s,
+            headway_s,
+        )
     if accel > 0:
         traci.vehicle.setSpeedMode(vid, SPEED_MODE_REACTING)
         traci.vehicle.setAcceleration(vid, accel, duration_s)

@@ -35,8 +35,19 @@ from lcew.simulation.scenario import FLOW_RAMP, SEGMENT_EDGES, build_scenario
 
 log = logging.getLogger(__name__)
 
-TRACK_COLUMNS = ["track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy",
-                 "psi_rad", "length", "width"]
+TRACK_COLUMNS = [
+    "track_id",
+    "frame_id",
+    "timestamp_ms",
+    "agent_type",
+    "x",
+    "y",
+    "vx",
+    "vy",
+    "psi_rad",
+    "length",
+    "width",
+]
 TRACKS_FILE = "vehicle_tracks_000.parquet"
 MAP_FILE = "map.osm"
 FRAME_MS = 100  # the INTERACTION data are 10 Hz
@@ -45,7 +56,7 @@ FRAME_MS = 100  # the INTERACTION data are 10 Hz
 @dataclass(frozen=True)
 class RecordConfig:
     duration_min: float = 45.0
-    position_noise_std: float = 0.1   # metres, Gaussian on x and y
+    position_noise_std: float = 0.1  # metres, Gaussian on x and y
     #: a new lane must be held this long to count as a lane change (DESIGN.md §4: 1 s)
     lane_change_persist_s: float = 1.0
 
@@ -58,24 +69,27 @@ class RecordConfig:
             raise ConfigError("record.lane_change_persist_s", "must be >= 0")
 
 
-def run_recording(scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig,
-                  out_dir: Path, *, progress: bool = True) -> tuple[pd.DataFrame, dict]:
+def run_recording(
+    scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig, out_dir: Path, *, progress: bool = True
+) -> tuple[pd.DataFrame, dict]:
     """Run SUMO and write trackfile + map into ``out_dir`` (an empty, temporary directory).
 
     Returns the noiseless tracks (with ``lane`` and ``origin`` columns for summaries)
     and the SUMO safety counters.
     """
     if abs(sim.step_length * 1000 - FRAME_MS) > 1e-9:
-        raise ConfigError("sim.step_length",
-                          f"recording needs 0.1 s steps (10 Hz frames), got {sim.step_length}")
+        raise ConfigError(
+            "sim.step_length", f"recording needs 0.1 s steps (10 Hz frames), got {sim.step_length}"
+        )
     warmup_steps = round(sim.warmup_min * 60 / sim.step_length)
     record_steps = round(rec.duration_min * 60 / sim.step_length)
     end_s = (warmup_steps + record_steps) * sim.step_length
     # SUMO's own files (network, routes, log) carry temporary paths and dates: they are built
     # beside the output, not in it, so the same seed gives byte-identical outputs
     with tempfile.TemporaryDirectory(prefix="lcew-sumo-") as work:
-        return _record_in(scenario, sim, rec, out_dir, Path(work), warmup_steps, record_steps,
-                          end_s, progress)
+        return _record_in(
+            scenario, sim, rec, out_dir, Path(work), warmup_steps, record_steps, end_s, progress
+        )
 
 
 def _record_in(scenario, sim, rec, out_dir, work, warmup_steps, record_steps, end_s, progress):
@@ -91,32 +105,41 @@ def _record_in(scenario, sim, rec, out_dir, work, warmup_steps, record_steps, en
     with SumoRun(files, scenario, sim) as run:
         for _ in tqdm(range(warmup_steps), desc="warm-up", disable=not progress, mininterval=2):
             run.step()
-        every = round(300 / sim.step_length)         # without a bar: a line per 5 simulated min
-        for frame in tqdm(range(1, record_steps + 1), desc="recording", disable=not progress,
-                          mininterval=2):
+        every = round(300 / sim.step_length)  # without a bar: a line per 5 simulated min
+        for frame in tqdm(range(1, record_steps + 1), desc="recording", disable=not progress, mininterval=2):
             st = run.step()
             if not progress and frame % every == 0:
-                log.info("recording: %.0f of %.0f min, %d vehicles so far", frame * sim.step_length / 60,
-                         record_steps * sim.step_length / 60, len(ids))
+                log.info(
+                    "recording: %.0f of %.0f min, %d vehicles so far",
+                    frame * sim.step_length / 60,
+                    record_steps * sim.step_length / 60,
+                    len(ids),
+                )
             inside = np.flatnonzero((st.x >= 0.0) & (st.x <= scenario.segment_length))
             if not len(inside):
                 continue
             vids = [st.ids[i] for i in inside]
             for v in vids:
                 ids.setdefault(v, len(ids) + 1)
-            chunks.append(pd.DataFrame({
-                "track_id": np.array([ids[v] for v in vids], dtype=np.int64),
-                "frame_id": np.full(len(inside), frame, dtype=np.int64),
-                "x": st.x[inside], "y": st.y[inside], "speed": st.speed[inside],
-                "psi_rad": st.psi[inside], "accel": st.accel[inside],
-                "length": st.length[inside], "width": st.width[inside],
-                "origin": ["ramp" if v.startswith(FLOW_RAMP + ".") else "mainline" for v in vids],
-            }))
+            chunks.append(
+                pd.DataFrame(
+                    {
+                        "track_id": np.array([ids[v] for v in vids], dtype=np.int64),
+                        "frame_id": np.full(len(inside), frame, dtype=np.int64),
+                        "x": st.x[inside],
+                        "y": st.y[inside],
+                        "speed": st.speed[inside],
+                        "psi_rad": st.psi[inside],
+                        "accel": st.accel[inside],
+                        "length": st.length[inside],
+                        "width": st.width[inside],
+                        "origin": ["ramp" if v.startswith(FLOW_RAMP + ".") else "mainline" for v in vids],
+                    }
+                )
+            )
         counters = run.counters.as_dict()
-    tracks = pd.concat(chunks, ignore_index=True).sort_values(["track_id", "frame_id"],
-                                                              ignore_index=True)
-    tracks["lane"] = lane_from_median(tracks["y"].to_numpy(), scenario.lane_width,
-                                      scenario.merge_lanes)
+    tracks = pd.concat(chunks, ignore_index=True).sort_values(["track_id", "frame_id"], ignore_index=True)
+    tracks["lane"] = lane_from_median(tracks["y"].to_numpy(), scenario.lane_width, scenario.merge_lanes)
     write_trackfile(tracks, out_dir / TRACKS_FILE, noise_std=rec.position_noise_std, seed=sim.seed)
     return tracks, counters
 
@@ -134,19 +157,21 @@ def write_trackfile(tracks: pd.DataFrame, path: Path, *, noise_std: float, seed:
     """Write ``tracks`` in the INTERACTION schema, with seeded Gaussian position noise."""
     rng = np.random.default_rng([seed, 0xD20E])  # noise stream independent of SUMO's seed use
     n = len(tracks)
-    out = pd.DataFrame({
-        "track_id": tracks["track_id"].to_numpy(),
-        "frame_id": tracks["frame_id"].to_numpy(),
-        "timestamp_ms": tracks["frame_id"].to_numpy() * FRAME_MS,
-        "agent_type": "car",
-        "x": tracks["x"].to_numpy() + rng.normal(0.0, noise_std, n) if noise_std else tracks["x"],
-        "y": tracks["y"].to_numpy() + rng.normal(0.0, noise_std, n) if noise_std else tracks["y"],
-        "vx": tracks["speed"].to_numpy() * np.cos(tracks["psi_rad"].to_numpy()),
-        "vy": tracks["speed"].to_numpy() * np.sin(tracks["psi_rad"].to_numpy()),
-        "psi_rad": tracks["psi_rad"].to_numpy(),
-        "length": tracks["length"].to_numpy(),
-        "width": tracks["width"].to_numpy(),
-    })
+    out = pd.DataFrame(
+        {
+            "track_id": tracks["track_id"].to_numpy(),
+            "frame_id": tracks["frame_id"].to_numpy(),
+            "timestamp_ms": tracks["frame_id"].to_numpy() * FRAME_MS,
+            "agent_type": "car",
+            "x": tracks["x"].to_numpy() + rng.normal(0.0, noise_std, n) if noise_std else tracks["x"],
+            "y": tracks["y"].to_numpy() + rng.normal(0.0, noise_std, n) if noise_std else tracks["y"],
+            "vx": tracks["speed"].to_numpy() * np.cos(tracks["psi_rad"].to_numpy()),
+            "vy": tracks["speed"].to_numpy() * np.sin(tracks["psi_rad"].to_numpy()),
+            "psi_rad": tracks["psi_rad"].to_numpy(),
+            "length": tracks["length"].to_numpy(),
+            "width": tracks["width"].to_numpy(),
+        }
+    )
     for col in ("x", "y", "vx", "vy", "psi_rad"):
         out[col] = out[col].round(3)
     out[TRACK_COLUMNS].to_parquet(path, index=False, compression="zstd")
@@ -155,18 +180,25 @@ def write_trackfile(tracks: pd.DataFrame, path: Path, *, noise_std: float, seed:
 # ----------------------------------------------------------------------------- summaries
 
 
-def count_lane_changes(tracks: pd.DataFrame, persist_frames: int, region: tuple[float, float]) -> pd.DataFrame:
+def count_lane_changes(
+    tracks: pd.DataFrame, persist_frames: int, region: tuple[float, float]
+) -> pd.DataFrame:
     """Lane changes per track (see :func:`lcew.data.lane_changes.lane_crossings`), counted
     only where ``region[0] <= x <= region[1]``. One row per change: track, frame, from, to,
     origin, x."""
     df = tracks[(tracks["x"] >= region[0]) & (tracks["x"] <= region[1])].reset_index(drop=True)
     cross = lane_crossings(df["track_id"].to_numpy(), df["lane"].to_numpy(), persist_frames)
     at = cross["row"].to_numpy()
-    return pd.DataFrame({
-        "track_id": df["track_id"].to_numpy()[at], "frame_id": df["frame_id"].to_numpy()[at],
-        "from_lane": cross["from_lane"].to_numpy(), "to_lane": cross["to_lane"].to_numpy(),
-        "origin": df["origin"].to_numpy()[at], "x": df["x"].to_numpy()[at],
-    })
+    return pd.DataFrame(
+        {
+            "track_id": df["track_id"].to_numpy()[at],
+            "frame_id": df["frame_id"].to_numpy()[at],
+            "from_lane": cross["from_lane"].to_numpy(),
+            "to_lane": cross["to_lane"].to_numpy(),
+            "origin": df["origin"].to_numpy()[at],
+            "x": df["x"].to_numpy()[at],
+        }
+    )
 
 
 def per_minute_traffic(tracks: pd.DataFrame, scenario: ScenarioConfig) -> pd.DataFrame:
@@ -177,22 +209,26 @@ def per_minute_traffic(tracks: pd.DataFrame, scenario: ScenarioConfig) -> pd.Dat
     length_km = (scenario.merge_end - scenario.merge_start) / 1000.0
     g = area.groupby(minute)
     n_frames = g["frame_id"].nunique()
-    out = pd.DataFrame({
-        "mean_speed_mps": g["speed"].mean(),
-        # vehicle-frames / frames = mean number of vehicles present
-        "density_veh_per_km": g.size() / n_frames / length_km,
-    })
+    out = pd.DataFrame(
+        {
+            "mean_speed_mps": g["speed"].mean(),
+            # vehicle-frames / frames = mean number of vehicles present
+            "density_veh_per_km": g.size() / n_frames / length_km,
+        }
+    )
     out["density_veh_per_km_lane"] = out["density_veh_per_km"] / scenario.merge_lanes
     last = tracks.groupby("track_id").agg(x=("x", "max"), frame=("frame_id", "max"))
     exits = last[last["x"] >= scenario.segment_length - 2.0]
     out["outflow_veh_per_h"] = ((exits["frame"] - 1) // frames_per_min).value_counts().reindex(
-        out.index, fill_value=0) * 60
+        out.index, fill_value=0
+    ) * 60
     out.index.name = "minute"
     return out.reset_index()
 
 
-def summarize(tracks: pd.DataFrame, counters: dict, scenario: ScenarioConfig, sim: SimConfig,
-              rec: RecordConfig) -> tuple[dict, pd.DataFrame, pd.DataFrame]:
+def summarize(
+    tracks: pd.DataFrame, counters: dict, scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig
+) -> tuple[dict, pd.DataFrame, pd.DataFrame]:
     persist = max(1, round(rec.lane_change_persist_s * 1000 / FRAME_MS))
     lcs = count_lane_changes(tracks, persist, (0.0, scenario.segment_length))
     per_min = per_minute_traffic(tracks, scenario)
@@ -230,8 +266,9 @@ def speed_density_figure(per_min: pd.DataFrame):
     import matplotlib.pyplot as plt
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    sc = a.scatter(per_min["density_veh_per_km_lane"], per_min["mean_speed_mps"],
-                   c=per_min["minute"], cmap="viridis")
+    sc = a.scatter(
+        per_min["density_veh_per_km_lane"], per_min["mean_speed_mps"], c=per_min["minute"], cmap="viridis"
+    )
     a.set_xlabel("density in merge area [veh/km/lane]")
     a.set_ylabel("mean speed [m/s]")
     a.set_title("speed-density, one point per minute")
@@ -244,9 +281,19 @@ def speed_density_figure(per_min: pd.DataFrame):
     return fig
 
 
-def record(scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig, *, out_dir: Path,
-           summary_file: Path, per_minute_file: Path, store_dir: str | Path, experiment: str,
-           params: dict, progress: bool = True) -> dict:
+def record(
+    scenario: ScenarioConfig,
+    sim: SimConfig,
+    rec: RecordConfig,
+    *,
+    out_dir: Path,
+    summary_file: Path,
+    per_minute_file: Path,
+    store_dir: str | Path,
+    experiment: str,
+    params: dict,
+    progress: bool = True,
+) -> dict:
     """The `record` stage: recording, summary JSON (``dvc metrics``), per-minute CSV
     (``dvc plots``) and one MLflow run with the same numbers and a speed-density figure."""
     import time
@@ -256,8 +303,14 @@ def record(scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig, *, out_d
     from lcew.io import atomic_dir, atomic_file, write_json
     from lcew.tracking import hash_paths, stage_run
 
-    with stage_run(store_dir, experiment, stage="record", params=params,
-                   run_name=f"record-seed{sim.seed}", tags={"scenario": scenario.name}):
+    with stage_run(
+        store_dir,
+        experiment,
+        stage="record",
+        params=params,
+        run_name=f"record-seed{sim.seed}",
+        tags={"scenario": scenario.name},
+    ):
         t0 = time.perf_counter()
         with atomic_dir(out_dir) as tmp:
             tracks, counters = run_recording(scenario, sim, rec, tmp, progress=progress)
@@ -269,19 +322,30 @@ def record(scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig, *, out_d
         with atomic_file(per_minute_file) as tmp_csv:
             per_min.round(4).to_csv(tmp_csv, index=False)
         mlflow.set_tag("data.hash", hash_paths(out_dir / TRACKS_FILE, out_dir / MAP_FILE))
-        mlflow.log_metrics({k: float(v) for k, v in summary.items()
-                            if isinstance(v, (int, float)) and k != "seed"})
+        mlflow.log_metrics(
+            {k: float(v) for k, v in summary.items() if isinstance(v, (int, float)) and k != "seed"}
+        )
         for row in per_min.itertuples():
-            mlflow.log_metrics({"minute_mean_speed_mps": row.mean_speed_mps,
-                                "minute_density_veh_per_km_lane": row.density_veh_per_km_lane},
-                               step=int(row.minute))
+            mlflow.log_metrics(
+                {
+                    "minute_mean_speed_mps": row.mean_speed_mps,
+                    "minute_density_veh_per_km_lane": row.density_veh_per_km_lane,
+                },
+                step=int(row.minute),
+            )
         mlflow.log_table(per_min, artifact_file="record_per_minute.json")
         mlflow.log_artifact(str(summary_file))
         mlflow.log_artifact(str(out_dir / MAP_FILE))
         mlflow.log_figure(speed_density_figure(per_min), "speed_density.png")
-        log.info("recorded %d vehicles, %d mainline lane changes, %d ramp merges in %.0f s; "
-                 "merge-area speed %.2f m/s; collisions %d, teleports %d",
-                 summary["vehicles"], summary["lane_changes_mainline"], summary["ramp_merges"],
-                 wall, summary["mean_speed_merge_area_mps"], summary["collisions"],
-                 summary["teleports"])
+        log.info(
+            "recorded %d vehicles, %d mainline lane changes, %d ramp merges in %.0f s; "
+            "merge-area speed %.2f m/s; collisions %d, teleports %d",
+            summary["vehicles"],
+            summary["lane_changes_mainline"],
+            summary["ramp_merges"],
+            wall,
+            summary["mean_speed_merge_area_mps"],
+            summary["collisions"],
+            summary["teleports"],
+        )
     return summary

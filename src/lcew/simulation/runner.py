@@ -42,33 +42,52 @@ class StepStates:
 
 @dataclass
 class SafetyCounters:
-    collisions: int = 0               # distinct colliding pairs
+    collisions: int = 0  # distinct colliding pairs
     teleports: int = 0
-    emergency_brakes: int = 0         # onsets of braking at emergencyDecel (SUMO's warning)
-    hard_brakes: int = 0              # onsets of braking beyond the comfortable `decel`
+    emergency_brakes: int = 0  # onsets of braking at emergencyDecel (SUMO's warning)
+    hard_brakes: int = 0  # onsets of braking beyond the comfortable `decel`
     _colliding_pairs: set = field(default_factory=set, repr=False)
     _braking_emergency: set = field(default_factory=set, repr=False)
     _braking_hard: set = field(default_factory=set, repr=False)
 
     def as_dict(self) -> dict[str, int]:
-        return {"collisions": self.collisions, "teleports": self.teleports,
-                "emergency_brakes": self.emergency_brakes, "hard_brakes": self.hard_brakes}
+        return {
+            "collisions": self.collisions,
+            "teleports": self.teleports,
+            "emergency_brakes": self.emergency_brakes,
+            "hard_brakes": self.hard_brakes,
+        }
 
 
 def sumo_command(files: ScenarioFiles, sim: SimConfig, *, extra: list[str] | None = None) -> list[str]:
     return [
-        "sumo", "-n", str(files.net), "-r", str(files.routes),
-        "--step-length", f"{sim.step_length}",
-        "--lateral-resolution", f"{sim.lateral_resolution}",
-        "--seed", str(sim.seed),
-        "--time-to-teleport", f"{sim.time_to_teleport}",
-        "--collision.action", "warn",
-        "--collision.mingap-factor", f"{sim.collision_mingap_factor}",
-        "--collision.check-junctions", "true",
-        "--no-step-log", "true",
-        "--no-warnings", "true",
-        "--duration-log.disable", "true",
-        "--log", str(Path(files.directory) / "sumo.log"),
+        "sumo",
+        "-n",
+        str(files.net),
+        "-r",
+        str(files.routes),
+        "--step-length",
+        f"{sim.step_length}",
+        "--lateral-resolution",
+        f"{sim.lateral_resolution}",
+        "--seed",
+        str(sim.seed),
+        "--time-to-teleport",
+        f"{sim.time_to_teleport}",
+        "--collision.action",
+        "warn",
+        "--collision.mingap-factor",
+        f"{sim.collision_mingap_factor}",
+        "--collision.check-junctions",
+        "true",
+        "--no-step-log",
+        "true",
+        "--no-warnings",
+        "true",
+        "--duration-log.disable",
+        "true",
+        "--log",
+        str(Path(files.directory) / "sumo.log"),
         *(extra or []),
     ]
 
@@ -83,8 +102,13 @@ class SumoRun:
 
     _VARS = None  # subscription variable ids, filled on first use
 
-    def __init__(self, files: ScenarioFiles, scenario: ScenarioConfig, sim: SimConfig,
-                 extra_args: list[str] | None = None):
+    def __init__(
+        self,
+        files: ScenarioFiles,
+        scenario: ScenarioConfig,
+        sim: SimConfig,
+        extra_args: list[str] | None = None,
+    ):
         self.files, self.scenario, self.sim = files, scenario, sim
         self.extra_args = extra_args
         self.counters = SafetyCounters()
@@ -95,8 +119,8 @@ class SumoRun:
         self._emergency_decel = scenario.drivers.emergency_decel
 
     def __enter__(self) -> "SumoRun":
-        import sumo  # noqa: F401  (full SUMO_HOME first, STACK.md)
         import libsumo
+        import sumo  # noqa: F401  (full SUMO_HOME first, STACK.md)
         import traci.constants as tc
 
         self.traci = libsumo
@@ -171,8 +195,10 @@ class SumoRun:
 
     def _count_brakes(self, ids: list[str], accel: np.ndarray) -> None:
         c = self.counters
-        for limit, active, attr in ((self._emergency_decel - 1e-3, c._braking_emergency, "emergency_brakes"),
-                                    (self._decel + 1e-3, c._braking_hard, "hard_brakes")):
+        for limit, active, attr in (
+            (self._emergency_decel - 1e-3, c._braking_emergency, "emergency_brakes"),
+            (self._decel + 1e-3, c._braking_hard, "hard_brakes"),
+        ):
             now = {ids[i] for i in np.flatnonzero(accel <= -limit)}
             setattr(c, attr, getattr(c, attr) + len(now - active))
             active.clear()

@@ -80,8 +80,7 @@ def _nodes_xml(cfg: ScenarioConfig) -> str:
         ("net_end", bn_end + cfg.exit_length, 0.0),
         ("ramp_start", ramp_start[0], ramp_start[1]),
     ]
-    rows = "\n".join(
-        f'  <node id="{i}" x="{x:.3f}" y="{y:.3f}" type="priority"/>' for i, x, y in nodes)
+    rows = "\n".join(f'  <node id="{i}" x="{x:.3f}" y="{y:.3f}" type="priority"/>' for i, x, y in nodes)
     return f"<nodes>\n{rows}\n</nodes>\n"
 
 
@@ -91,23 +90,31 @@ def _edges_xml(cfg: ScenarioConfig) -> str:
     shape = " ".join(f"{x:.3f},{y:.3f}" for x, y in ramp_shape(cfg))
 
     def edge(eid, a, b, lanes, speed, extra="", body=""):
-        return (f'  <edge id="{eid}" from="{a}" to="{b}" numLanes="{lanes}" speed="{speed:.3f}" '
-                f'width="{w:.3f}" spreadType="right"{extra}>{body}</edge>')
+        return (
+            f'  <edge id="{eid}" from="{a}" to="{b}" numLanes="{lanes}" speed="{speed:.3f}" '
+            f'width="{w:.3f}" spreadType="right"{extra}>{body}</edge>'
+        )
 
     # A solid line between the ramp lanes: passenger cars may not cross it (STACK.md: without it
     # SL2015 moves every outer-lane vehicle over at insertion and nobody merges in the merge area).
     ramp_lanes = "".join(
-        f'<lane index="{i}" changeLeft="authority" changeRight="authority"/>'
-        for i in range(cfg.ramp_lanes))
+        f'<lane index="{i}" changeLeft="authority" changeRight="authority"/>' for i in range(cfg.ramp_lanes)
+    )
     rows = [
         edge("main_in", "main_in", "seg_start", cfg.mainline_lanes, cfg.mainline_speed),
         edge("main_up", "seg_start", "merge_start", cfg.mainline_lanes, cfg.mainline_speed),
-        edge("ramp", "ramp_start", "merge_start", cfg.ramp_lanes, cfg.ramp_speed,
-             f' shape="{shape}"', ramp_lanes),
+        edge(
+            "ramp",
+            "ramp_start",
+            "merge_start",
+            cfg.ramp_lanes,
+            cfg.ramp_speed,
+            f' shape="{shape}"',
+            ramp_lanes,
+        ),
         edge("merge", "merge_start", "merge_end", cfg.merge_lanes, cfg.mainline_speed),
         edge("main_down", "merge_end", "seg_end", dl, cfg.mainline_speed),
-        edge("bottleneck", "seg_end", "bottleneck_end", cfg.bottleneck.lanes,
-             cfg.bottleneck.speed),
+        edge("bottleneck", "seg_end", "bottleneck_end", cfg.bottleneck.lanes, cfg.bottleneck.speed),
         edge("exit", "bottleneck_end", "net_end", cfg.bottleneck.lanes, cfg.mainline_speed),
     ]
     return "<edges>\n" + "\n".join(rows) + "\n</edges>\n"
@@ -123,22 +130,28 @@ def _connections_xml(cfg: ScenarioConfig) -> str:
     drop = cfg.merge_lanes - dl
     conns += [("merge", drop + i, "main_down", i) for i in range(dl)]
     bl = cfg.bottleneck.lanes
-    conns += [("main_down", dl - bl + i if dl >= bl else min(i, dl - 1), "bottleneck", i)
-              for i in range(bl)]
+    conns += [("main_down", dl - bl + i if dl >= bl else min(i, dl - 1), "bottleneck", i) for i in range(bl)]
     conns += [("bottleneck", i, "exit", i) for i in range(bl)]
     rows = "\n".join(
-        f'  <connection from="{a}" to="{b}" fromLane="{fa}" toLane="{tb}"/>'
-        for a, fa, b, tb in conns)
+        f'  <connection from="{a}" to="{b}" fromLane="{fa}" toLane="{tb}"/>' for a, fa, b, tb in conns
+    )
     return f"<connections>\n{rows}\n</connections>\n"
 
 
 def _vtype_xml(cfg: ScenarioConfig, vtype_id: str, headway: float) -> str:
     d = cfg.drivers
     attrs = {
-        "id": vtype_id, "vClass": "passenger", "length": d.length, "width": d.width,
-        "minGap": d.min_gap, "accel": d.accel, "decel": d.decel,
-        "emergencyDecel": d.emergency_decel, "maxSpeed": d.max_speed,
-        "speedFactor": d.speed_factor, "carFollowModel": d.car_following,
+        "id": vtype_id,
+        "vClass": "passenger",
+        "length": d.length,
+        "width": d.width,
+        "minGap": d.min_gap,
+        "accel": d.accel,
+        "decel": d.decel,
+        "emergencyDecel": d.emergency_decel,
+        "maxSpeed": d.max_speed,
+        "speedFactor": d.speed_factor,
+        "carFollowModel": d.car_following,
         "laneChangeModel": d.lane_changing,
     }
     if d.car_following == "W99":
@@ -156,7 +169,7 @@ def _draw_speed_factor(spec: str, rng: np.random.Generator, n: int) -> np.ndarra
     spec = str(spec).replace(" ", "")
     if not spec.startswith("normc("):
         return np.full(n, float(spec))
-    mean, dev, lo, hi = (float(v) for v in spec[len("normc("):-1].split(","))
+    mean, dev, lo, hi = (float(v) for v in spec[len("normc(") : -1].split(","))
     out = rng.normal(mean, dev, n)
     bad = (out < lo) | (out > hi)
     while bad.any():
@@ -174,8 +187,10 @@ def demand_schedule(cfg: ScenarioConfig, end_s: float, seed: int) -> pd.DataFram
     dem = cfg.demand
     rng = np.random.default_rng([seed, 0xDE3A])
     parts = []
-    for prefix, edge, lanes, rate in ((FLOW_MAINLINE, "main_in", cfg.mainline_lanes, dem.mainline_veh_h),
-                                      (FLOW_RAMP, "ramp", cfg.ramp_lanes, dem.ramp_veh_h)):
+    for prefix, edge, lanes, rate in (
+        (FLOW_MAINLINE, "main_in", cfg.mainline_lanes, dem.mainline_veh_h),
+        (FLOW_RAMP, "ramp", cfg.ramp_lanes, dem.ramp_veh_h),
+    ):
         if rate <= 0:
             continue
         headway = 3600.0 / rate
@@ -185,21 +200,31 @@ def demand_schedule(cfg: ScenarioConfig, end_s: float, seed: int) -> pd.DataFram
         else:
             t = np.arange(0.0, end_s, headway)
         t = t[t < end_s]
-        parts.append(pd.DataFrame({
-            "vehicle": [f"{prefix}.{k}" for k in range(len(t))], "depart_s": np.round(t, 1),
-            "edge": edge, "lane": rng.integers(0, lanes, len(t)),
-            "speed_factor": np.round(_draw_speed_factor(cfg.drivers.speed_factor, rng, len(t)), 4)}))
+        parts.append(
+            pd.DataFrame(
+                {
+                    "vehicle": [f"{prefix}.{k}" for k in range(len(t))],
+                    "depart_s": np.round(t, 1),
+                    "edge": edge,
+                    "lane": rng.integers(0, lanes, len(t)),
+                    "speed_factor": np.round(_draw_speed_factor(cfg.drivers.speed_factor, rng, len(t)), 4),
+                }
+            )
+        )
     return pd.concat(parts, ignore_index=True).sort_values(["depart_s", "vehicle"], ignore_index=True)
 
 
 def _routes_xml(cfg: ScenarioConfig, end_s: float, seed: int) -> str:
-    rows = [_vtype_xml(cfg, VTYPE_UNWARNED, cfg.drivers.headway_unwarned),
-            _vtype_xml(cfg, VTYPE_WARNED, cfg.drivers.headway_warned)]
+    rows = [
+        _vtype_xml(cfg, VTYPE_UNWARNED, cfg.drivers.headway_unwarned),
+        _vtype_xml(cfg, VTYPE_WARNED, cfg.drivers.headway_warned),
+    ]
     for v in demand_schedule(cfg, end_s, seed).itertuples():
         rows.append(
             f'  <trip id="{v.vehicle}" type="{VTYPE_UNWARNED}" depart="{v.depart_s:.1f}" '
             f'from="{v.edge}" to="exit" departLane="{v.lane}" departSpeed="max" '
-            f'departPos="base" speedFactor="{v.speed_factor:.4f}"/>')
+            f'departPos="base" speedFactor="{v.speed_factor:.4f}"/>'
+        )
     return "<routes>\n" + "\n".join(rows) + "\n</routes>\n"
 
 
@@ -218,15 +243,24 @@ def build_scenario(cfg: ScenarioConfig, directory: Path, *, end_s: float, seed: 
     net = directory / "merge.net.xml"
     cmd = [
         _sumo_binary("netconvert"),
-        "--node-files", str(directory / "merge.nod.xml"),
-        "--edge-files", str(directory / "merge.edg.xml"),
-        "--connection-files", str(directory / "merge.con.xml"),
-        "--output-file", str(net),
-        "--no-turnarounds", "true",
-        "--offset.disable-normalization", "true",  # keep x = distance along the mainline
-        "--geometry.avoid-overlap", "false",
-        "--junctions.join", "false",
-        "--no-warnings", "true",
+        "--node-files",
+        str(directory / "merge.nod.xml"),
+        "--edge-files",
+        str(directory / "merge.edg.xml"),
+        "--connection-files",
+        str(directory / "merge.con.xml"),
+        "--output-file",
+        str(net),
+        "--no-turnarounds",
+        "true",
+        "--offset.disable-normalization",
+        "true",  # keep x = distance along the mainline
+        "--geometry.avoid-overlap",
+        "false",
+        "--junctions.join",
+        "false",
+        "--no-warnings",
+        "true",
     ]
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0 or not net.exists():

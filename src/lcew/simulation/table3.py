@@ -29,11 +29,23 @@ import pandas as pd
 from lcew.errors import DataError
 
 METHODS = ("none", "placebo", "ttc", "lcew")
-COMPARISONS = (("lcew", "none"), ("lcew", "ttc"), ("lcew", "placebo"), ("ttc", "placebo"),
-               ("placebo", "none"))
-DRAC_FIGURE_CAP = 5.0      # m/s^2: the x range of Fig. 14; the thresholds lie inside
-COUNTS = ("collisions", "teleports", "emergency_brakes", "ego_steps", "ego_steps_warned",
-          "reactions", "short_type_vehicle_s")
+COMPARISONS = (
+    ("lcew", "none"),
+    ("lcew", "ttc"),
+    ("lcew", "placebo"),
+    ("ttc", "placebo"),
+    ("placebo", "none"),
+)
+DRAC_FIGURE_CAP = 5.0  # m/s^2: the x range of Fig. 14; the thresholds lie inside
+COUNTS = (
+    "collisions",
+    "teleports",
+    "emergency_brakes",
+    "ego_steps",
+    "ego_steps_warned",
+    "reactions",
+    "short_type_vehicle_s",
+)
 
 
 def load_cells(root: Path) -> tuple[pd.DataFrame, dict, dict]:
@@ -74,15 +86,21 @@ def check_pairing(insertions: dict) -> dict:
                 for c in PAIRING_COLUMNS[1:]:
                     differs |= m[c] != m[f"{c}_ref"]
                 bad = m[differs].iloc[0]
-                raise DataError(f"seed {seed}: the insertions of {key[0]} p{key[1]} differ from "
-                                f"{ref_key[0]} p{ref_key[1]} (first: vehicle {bad['vehicle']}); "
-                                "the cells are not paired", field="insertions")
+                raise DataError(
+                    f"seed {seed}: the insertions of {key[0]} p{key[1]} differ from "
+                    f"{ref_key[0]} p{ref_key[1]} (first: vehicle {bad['vehicle']}); "
+                    "the cells are not paired",
+                    field="insertions",
+                )
             if key != ref_key and "inserted_s" in ins:
                 both = ins["inserted_s"].notna() & ref["inserted_s"].notna()
                 delayed += int((ins.loc[both, "inserted_s"] != ref.loc[both, "inserted_s"]).sum())
                 compared += int(both.sum())
-    return {"seeds_checked": len(by_seed), "cells_checked": len(insertions),
-            "actual_insertion_time_differs_share": delayed / compared if compared else 0.0}
+    return {
+        "seeds_checked": len(by_seed),
+        "cells_checked": len(insertions),
+        "actual_insertion_time_differs_share": delayed / compared if compared else 0.0,
+    }
 
 
 def mean_ci(x) -> tuple[float, float]:
@@ -108,7 +126,7 @@ def min_detectable(x) -> float:
 
 def _per_penetration(cells: pd.DataFrame):
     """(penetration, cells of that penetration with the seed's no-warning cell added)."""
-    base = cells[cells["warning"] == "none"].drop_duplicates("seed")   # it ignores the penetration
+    base = cells[cells["warning"] == "none"].drop_duplicates("seed")  # it ignores the penetration
     for pen in sorted(set(cells.loc[cells["warning"] != "none", "penetration"])):
         g = cells[(cells["penetration"] == pen) & (cells["warning"] != "none")]
         yield pen, pd.concat([g, base.assign(penetration=pen)], ignore_index=True)
@@ -129,8 +147,9 @@ def table3(cells: pd.DataFrame) -> pd.DataFrame:
             row[f"throughput_{m}"] = float(by[m].mean()) if m in by else np.nan
         for (a, b), d in _paired(by).items():
             mean, ci = mean_ci(d)
-            row.update({f"{a}_minus_{b}": mean, f"{a}_minus_{b}_ci95": ci,
-                        f"{a}_minus_{b}_mde": min_detectable(d)})
+            row.update(
+                {f"{a}_minus_{b}": mean, f"{a}_minus_{b}_ci95": ci, f"{a}_minus_{b}_mde": min_detectable(d)}
+            )
         warned = g[g["warning"] != "none"]
         row["equipped_lc_share"] = float(warned["equipped_lc_share"].mean()) if len(warned) else np.nan
         rows.append(row)
@@ -180,22 +199,38 @@ def safety_tables(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",)):
             pop = primary_population(vehicles, int(r.seed), pen, ego_kinds)
             fixed = v[v["vehicle"].isin(pop)]
             lc = v[v["lc"]] if "lc" in v else v
-            per_seed.append({"seed": int(r.seed), "warning": r.warning, "population": len(fixed),
-                             **{f"p_{k}": f(fixed) if len(fixed) else np.nan
-                                for k, f in SAFETY_MEASURES.items()},
-                             **{f"s_{k}": f(lc) if len(lc) else np.nan
-                                for k, f in SAFETY_MEASURES.items()}})
+            per_seed.append(
+                {
+                    "seed": int(r.seed),
+                    "warning": r.warning,
+                    "population": len(fixed),
+                    **{f"p_{k}": f(fixed) if len(fixed) else np.nan for k, f in SAFETY_MEASURES.items()},
+                    **{f"s_{k}": f(lc) if len(lc) else np.nan for k, f in SAFETY_MEASURES.items()},
+                }
+            )
         t = pd.DataFrame(per_seed)
         for k in SAFETY_MEASURES:
             by = t.pivot_table(index="seed", columns="warning", values=f"p_{k}")
             for (a, b), d in _paired(by).items():
                 mean, ci = mean_ci(d)
-                primary.append({"penetration": pen, "measure": k, "comparison": f"{a} - {b}",
-                                "seeds": len(d), "difference": mean, "ci95": ci})
+                primary.append(
+                    {
+                        "penetration": pen,
+                        "measure": k,
+                        "comparison": f"{a} - {b}",
+                        "seeds": len(d),
+                        "difference": mean,
+                        "ci95": ci,
+                    }
+                )
         pop = t[t["warning"] == "none"]["population"]
         for m, tm in t.groupby("warning"):
-            row = {"penetration": pen, "warning": m, "cells": len(tm),
-                   "primary_population_mean": float(pop.mean()) if len(pop) else np.nan}
+            row = {
+                "penetration": pen,
+                "warning": m,
+                "cells": len(tm),
+                "primary_population_mean": float(pop.mean()) if len(pop) else np.nan,
+            }
             for k in SAFETY_MEASURES:
                 row[f"primary_{k}"], row[f"primary_{k}_ci95"] = mean_ci(tm[f"p_{k}"])
                 row[f"secondary_{k}"], row[f"secondary_{k}_ci95"] = mean_ci(tm[f"s_{k}"])
@@ -215,7 +250,7 @@ def count_table(cells: pd.DataFrame) -> pd.DataFrame:
             if {"ego_steps", "ego_steps_warned"} <= set(gm):
                 rate = gm["ego_steps_warned"] / gm["ego_steps"].where(gm["ego_steps"] > 0)
                 row["warn_rate_per_ego_step"], row["warn_rate_per_ego_step_ci95"] = mean_ci(rate)
-            if "mean_speed_merge_area_mps" in gm:     # congested throughout the 15 min?
+            if "mean_speed_merge_area_mps" in gm:  # congested throughout the 15 min?
                 row["merge_speed_mps"] = float(gm["mean_speed_merge_area_mps"].mean())
                 row["max_minute_speed_mps"] = float(gm["max_minute_speed_merge_area_mps"].max())
             if "wall_sumo_s" in gm:
@@ -253,8 +288,11 @@ def distribution_figures(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainli
             v = _cell_vehicles(vehicles, r.warning, pen, int(r.seed))
             pop = primary_population(vehicles, int(r.seed), pen, ego_kinds)
             parts.append(v[v["vehicle"].isin(pop)].assign(warning=r.warning))
-    pool = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(
-        columns=["warning", "max_drac", "max_drac_as_leader", "max_decel", "max_jerk"])
+    pool = (
+        pd.concat(parts, ignore_index=True)
+        if parts
+        else pd.DataFrame(columns=["warning", "max_drac", "max_drac_as_leader", "max_decel", "max_jerk"])
+    )
 
     def panel(ax, col, label, cap=None, log=False):
         # values beyond ``cap`` fall into the last bin (DRAC has a tail of near-zero gaps)
@@ -263,8 +301,14 @@ def distribution_figures(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainli
         for m in METHODS:
             x = pool.loc[pool["warning"] == m, col].dropna()
             if len(x):
-                ax.hist(x.clip(upper=hi), bins=bins, histtype="step", density=True, lw=1.5,
-                        label=f"{m} (n={len(x)})")
+                ax.hist(
+                    x.clip(upper=hi),
+                    bins=bins,
+                    histtype="step",
+                    density=True,
+                    lw=1.5,
+                    label=f"{m} (n={len(x)})",
+                )
         ax.set_xlabel(label + (f", last bin: >= {hi:g}" if cap else ""))
         ax.set_ylabel("density")
         if log:
