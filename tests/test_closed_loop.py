@@ -55,7 +55,8 @@ def test_warners_run_warn_and_react(baseline, tmp_path, kind):
     assert warned["equipped"].all()  # only equipped vehicles are warned
     assert not r.reactions["vehicle"].str.startswith("ramp.").any()  # egos: mainline LCs
     assert 0 < s["equipped_lc_share"] < s["equipped_share"] <= 1
-    assert s["lc_vehicles"] > 0 and (r.per_vehicle["max_drac"] >= 0).all()
+    # in congestion some LC vehicle closes on a leader (DRAC > 0) and none is undefined
+    assert s["lc_vehicles"] > 0 and (r.per_vehicle["max_drac"] > 0).any()
     assert np.isfinite(r.per_vehicle["max_drac"]).all()
     assert len(r.per_minute) == 1 and r.per_minute["mean_speed_mps"].iloc[0] > 0
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from lcew.kernels.adjacency import l2_adjacency, normalize
+from lcew.kernels.adjacency import MiConfig, adjacency, normalize
 from lcew.models.baselines import constant_acceleration, constant_velocity
 from lcew.models.data import SampleSet, make_datamodule, pad_batch
 from lcew.models.metrics import error_sums, finalize
@@ -17,8 +17,9 @@ from lcew.models.module import TrajectoryPredictor
 T_OBS, F = 8, 6
 
 
-def synthetic_set(n_samples: int, seed: int, noise: float = 0.0) -> SampleSet:
-    """Vehicles at constant speeds in 3 lanes, 2..6 per sample (variable graph sizes)."""
+def synthetic_set(n_samples: int, seed: int, noise: float = 0.0, kernel: str = "l2") -> SampleSet:
+    """Vehicles at constant speeds in 3 lanes, 2..6 per sample (variable graph sizes); the
+    adjacency of ``kernel`` (l2 | l | mi) over the observed window."""
     rng = np.random.default_rng(seed)
     obs, fut, adj, origin = [], [], [], []
     for _ in range(n_samples):
@@ -31,29 +32,47 @@ def synthetic_set(n_samples: int, seed: int, noise: float = 0.0) -> SampleSet:
         last = pos[:, T_OBS - 1]
         obs.append((pos[:, :T_OBS] - last[:, None]).astype(np.float32))
         fut.append((pos[:, T_OBS:] - last[:, None]).astype(np.float32))
-        a = l2_adjacency(pos[:, :T_OBS], np.ones((n, T_OBS), bool), np.arange(T_OBS))
+        a = adjacency(
+            kernel,
+            pos[:, :T_OBS] + 0.05 * rng.normal(size=(n, T_OBS, 2)),
+            np.ones((n, T_OBS), bool),
+            np.arange(T_OBS),
+            MiConfig(window=T_OBS, min_samples=5),
+        )
         adj.append(normalize(a).astype(np.float32))
         origin.append(last.astype(np.float32))
     return SampleSet(np.arange(n_samples), np.array([len(o) for o in obs]), obs, fut, adj, origin)
 
 
-def _datamodule(seed=0):
+def _datamodule(seed=0, kernel="l2"):
     sets = {
-        "train": synthetic_set(48, seed),
-        "val": synthetic_set(16, seed + 1),
-        "test": synthetic_set(16, seed + 2),
+        "train": synthetic_set(48, seed, kernel=kernel),
+        "val": synthetic_set(16, seed + 1, kernel=kernel),
+        "test": synthetic_set(16, seed + 2, kernel=kernel),
     }
     return make_datamodule(sets, batch_size=8, seed=seed)
 
 
 @pytest.mark.parametrize("kernel", ["l2", "l", "mi"])
 def test_fast_dev_run_for_each_model(kernel):
+    """Each model on its own kernel's adjacency: one step trains, and the kernel reaches the
+    prediction (the same weights on another kernel's adjacency predict otherwise)."""
+    torch.manual_seed(0)
     model = TrajectoryPredictor(kernel=kernel, obs_frames=T_OBS, horizon=F)
     trainer = pl.Trainer(
         fast_dev_run=True, logger=False, enable_progress_bar=False, enable_model_summary=False
     )
-    trainer.fit(model, datamodule=_datamodule())
+    dm = _datamodule(kernel=kernel)
+    trainer.fit(model, datamodule=dm)
     assert np.isfinite(float(trainer.callback_metrics["train_loss"]))
+    model.eval()
+    mine = dm.batches["val"][0]
+    other = _datamodule(kernel="l2" if kernel != "l2" else "l").batches["val"][0]
+    assert torch.equal(mine["x"], other["x"]) and not torch.allclose(mine["a"], other["a"])
+    with torch.no_grad():
+        a = model(mine["x"], mine["a"], mine["mask"])
+        b = model(mine["x"], other["a"], mine["mask"])
+    assert (a - b).abs().max() > 1e-4
 
 
 def test_loss_falls_on_a_tiny_synthetic_set():
