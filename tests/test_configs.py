@@ -4,6 +4,7 @@ key renamed in a YAML file or a dataclass (drift between the two) fails here, no
 from __future__ import annotations
 
 import pytest
+from omegaconf import OmegaConf
 
 from lcew.config import from_mapping
 from lcew.data.roi import RoiConfig
@@ -60,3 +61,25 @@ def test_a_misspelt_key_is_refused(compose):
     plain = resolved(compose("simulate", ["+closed_loop.reponse_time_scope=trip"]))
     with pytest.raises(ConfigError, match="closed_loop.reponse_time_scope"):
         from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop")
+
+
+def test_the_optimiser_and_scheduler_are_config(compose):
+    """conf/model/base.yaml builds the paper's SGD (0.01, x0.2 after epoch 50); an override
+    swaps the optimiser without code (as `tune` or a user would)."""
+    import torch
+    from hydra.utils import instantiate
+
+    def module(overrides):
+        cfg = compose("train", overrides)
+        plain = {k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "name"}
+        return instantiate(plain, obs_frames=20, horizon=cfg.horizon)
+
+    conf = module(["model.lr=0.03"]).configure_optimizers()
+    opt, sched = conf["optimizer"], conf["lr_scheduler"]["scheduler"]
+    assert isinstance(opt, torch.optim.SGD) and opt.param_groups[0]["lr"] == 0.03
+    assert isinstance(sched, torch.optim.lr_scheduler.MultiStepLR)
+    assert dict(sched.milestones) == {50: 1} and sched.gamma == 0.2
+    adam = module(
+        ["model.optimizer._target_=torch.optim.Adam", "~model.optimizer.momentum", "model.scheduler=null"]
+    ).configure_optimizers()
+    assert isinstance(adam, torch.optim.Adam) and adam.param_groups[0]["lr"] == 0.01

@@ -5,6 +5,9 @@ choice, not Social-STGCNN's bivariate loss). Optimiser: SGD, lr 0.01, 0.002 afte
 
 from __future__ import annotations
 
+import functools
+from typing import Callable
+
 import lightning.pytorch as pl
 import torch
 
@@ -35,12 +38,17 @@ def check_model_config(model_cfg: dict, prefix: str = "model") -> None:
     get = lambda k, d: model_cfg.get(k, d)  # noqa: E731
     for key in ("hidden", "n_stgcnn", "n_txpcnn", "kernel_t"):
         check_int(f"{prefix}.{key}", get(key, 1), minimum=1)
-    check_int(f"{prefix}.lr_drop_epoch", get("lr_drop_epoch", 50), minimum=0)
-    for key in ("lr", "lr_after", "position_scale"):
+    for key in ("lr", "position_scale"):
         check_number(f"{prefix}.{key}", get(key, 1.0), low=0.0, low_open=True)
-    for key in ("momentum", "weight_decay"):
-        check_number(f"{prefix}.{key}", get(key, 0.0), low=0.0)
     check_number(f"{prefix}.dropout", get("dropout", 0.0), low=0.0, high=0.99)
+    for key in ("optimizer", "scheduler"):
+        spec = model_cfg.get(key)
+        if spec is not None and not (isinstance(spec, dict) and "_target_" in spec):
+            raise ConfigError(f"{prefix}.{key}", "must be a Hydra target (_target_, _partial_: true) or null")
+    opt = model_cfg.get("optimizer") or {}
+    for key in ("lr", "momentum", "weight_decay"):
+        if key in opt:
+            check_number(f"{prefix}.optimizer.{key}", opt[key], low=0.0, low_open=key == "lr")
     if get("inputs", "both") not in ("position", "displacement", "both"):
         raise ConfigError(
             f"{prefix}.inputs", f"must be position, displacement or both, got {get('inputs', 'both')!r}"
@@ -59,18 +67,18 @@ class TrajectoryPredictor(pl.LightningModule):
         kernel_t: int = 3,
         dropout: float = 0.0,
         lr: float = 0.01,
-        lr_after: float = 0.002,
-        lr_drop_epoch: int = 50,
-        momentum: float = 0.0,
-        weight_decay: float = 0.0,
         position_scale: float = 1.0,
         inputs: str = "both",
+        optimizer: Callable | None = None,
+        scheduler: Callable | None = None,
     ):
         super().__init__()
         if inputs not in ("position", "displacement", "both"):
             raise ValueError(f"model.inputs must be position, displacement or both, got {inputs!r}")
-        # not to the logger: the stage logs the resolved config (model.* included) once
-        self.save_hyperparameters(logger=False)
+        # not to the logger: the stage logs the resolved config (model.* included) once; the
+        # optimiser and scheduler factories are config, not checkpoint content
+        self.save_hyperparameters(logger=False, ignore=["optimizer", "scheduler"])
+        self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         self.net = SocialSTGCNN(
             obs_frames,
             horizon,
@@ -124,9 +132,12 @@ class TrajectoryPredictor(pl.LightningModule):
         self._val_sums = None
 
     def configure_optimizers(self):
-        hp = self.hparams
-        opt = torch.optim.SGD(self.parameters(), lr=hp.lr, momentum=hp.momentum, weight_decay=hp.weight_decay)
-        sched = torch.optim.lr_scheduler.MultiStepLR(
-            opt, milestones=[hp.lr_drop_epoch], gamma=hp.lr_after / hp.lr
-        )
+        """The optimiser and LR scheduler of the model config (``model.optimizer``,
+        ``model.scheduler``: Hydra ``_partial_`` targets, as lightning-hydra-template); plain SGD
+        at ``lr`` without them. The scheduler steps once per epoch."""
+        make = self.optimizer_factory or functools.partial(torch.optim.SGD, lr=self.hparams.lr)
+        opt = make(self.parameters())
+        if self.scheduler_factory is None:
+            return opt
+        sched = self.scheduler_factory(opt)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}

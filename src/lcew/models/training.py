@@ -11,6 +11,7 @@ Cell folder (``out_dir``)::
 
 from __future__ import annotations
 
+import inspect
 import json
 import logging
 import os
@@ -262,6 +263,8 @@ def load_predictor(checkpoint: Path):
     from lcew.models.module import TrajectoryPredictor
 
     blob = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    model = TrajectoryPredictor(**blob["hyper_parameters"])
+    # checkpoints from before the optimiser became config carry its settings as hparams
+    known = set(inspect.signature(TrajectoryPredictor.__init__).parameters)
+    model = TrajectoryPredictor(**{k: v for k, v in blob["hyper_parameters"].items() if k in known})
     model.load_state_dict(blob["state_dict"])
     return model.eval()
