@@ -118,6 +118,180 @@ def ssm_args(ssm_file: Path, threshold: float) -> list[str]:
     ]
 
 
+@dataclass
+class _StepView:
+    """What the loop derives from one step's states (rows aligned with ``StepStates.ids``)."""
+
+    t: float
+    ids: np.ndarray
+    inside: np.ndarray  # on the analysis segment
+    lane: np.ndarray
+    v_d: np.ndarray  # lateral speed
+    equipped: np.ndarray
+
+
+class _ClosedLoop:
+    """The per-run bookkeeping of :func:`run_closed_loop`, one method per job: who is equipped,
+    who is in an LC process, the measured states, ending reactions, the warner's inputs, and
+    carrying warnings out as reactions."""
+
+    def __init__(self, scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopConfig, traci):
+        self.scenario, self.sim, self.cfg, self.traci = scenario, sim, cfg, traci
+        self.equipped: dict[str, bool] = {}
+        self.equip_draw: dict[str, float] = {}  # equipped at penetration p iff draw < p
+        self.ego_kind_ok: dict[str, bool] = {}
+        self.lc_until: dict[str, float] = {}
+        self.reacting_until: dict[str, float] = {}
+        self.speed_reacting: dict[str, float] = {}
+        self.short_type: dict[str, str] = {}  # vehicles under the warned vType -> their own type
+        self.n_warn: dict[str, int] = {}
+        self.reactions: list[Reaction] = []
+        self.int_id: dict[str, int] = {}
+        self.name_of: dict[int, str] = {}
+        self.rows: list[tuple] = []
+        self.counts = {
+            "ego_steps": 0,
+            "ego_steps_warned": 0,
+            "ego_steps_warned_front": 0,
+            "short_type_vehicle_s": 0.0,
+        }
+        self.x_keep = scenario.segment_length + cfg.exit_margin_m
+
+    def observe(self, st) -> _StepView:
+        """Equipment of vehicles seen for the first time (drawn from seed and id); LC processes
+        (lateral speed above the threshold on the segment, held ``lc_hold_s``)."""
+        cfg, sim = self.cfg, self.sim
+        for vid in st.ids:
+            if vid not in self.equipped:
+                self.equip_draw[vid] = float(_draw(sim.seed, vid).random())
+                self.equipped[vid] = bool(sim.penetration > 0 and self.equip_draw[vid] < sim.penetration)
+                self.ego_kind_ok[vid] = origin_kind(vid) in cfg.ego_kinds
+        inside = (st.x >= 0) & (st.x <= self.scenario.segment_length)
+        lane = lane_from_median(st.y, self.scenario.lane_width, self.scenario.merge_lanes)
+        v_d = st.speed * np.sin(st.psi)
+        ids = np.array(st.ids, dtype=object)
+        for vid in ids[inside & (np.abs(v_d) > cfg.lc_v_lat_threshold)]:
+            self.lc_until[vid] = st.time + cfg.lc_hold_s
+        eq = np.fromiter((self.equipped[v] for v in st.ids), dtype=bool, count=len(st.ids))
+        return _StepView(st.time, ids, inside, lane, v_d, eq)
+
+    def record(self, st, view: _StepView) -> None:
+        """The measured states of the vehicles on the segment (and just past its end)."""
+        keep = (st.x >= 0) & (st.x <= self.x_keep)
+        self.rows.append(
+            (
+                np.full(int(keep.sum()), view.t),
+                view.ids[keep],
+                st.x[keep],
+                st.y[keep],
+                st.speed[keep],
+                st.accel[keep],
+                st.length[keep],
+                st.width[keep],
+                view.lane[keep],
+                view.inside[keep],
+                view.equipped[keep],
+            )
+        )
+
+    def end_reactions(self, st, view: _StepView, measured: bool) -> None:
+        """Speed reactions whose time is up; the shortened response time after the LC process
+        (scope lc; not while a speed reaction is still held: a vType change cancels it in SUMO)."""
+        t, traci, present = view.t, self.traci, set(st.ids)
+        for vid, until in list(self.speed_reacting.items()):
+            if until < t:
+                del self.speed_reacting[vid]
+                if vid in present:
+                    end_speed_reaction(traci, vid)
+        for vid in list(self.short_type):
+            if vid not in present:
+                del self.short_type[vid]
+            elif (
+                self.cfg.response_time_scope == "lc"
+                and self.lc_until.get(vid, -1) < t
+                and self.reacting_until.get(vid, -1) < t
+            ):
+                traci.vehicle.setType(vid, self.short_type.pop(vid))
+        if measured:
+            self.counts["short_type_vehicle_s"] += self.sim.step_length * len(self.short_type)
+
+    def warner_inputs(self, st, view: _StepView) -> tuple[dict, list[int]]:
+        """The road vehicles' states for the Warner (keyed by an integer per SUMO id, fixed for
+        the run) and the egos: equipped vehicles of the ego kinds in an LC process."""
+        on_road = view.inside & (view.lane >= 0)
+        road_ids = view.ids[on_road]
+        for vid in road_ids:
+            if vid not in self.int_id:
+                self.int_id[vid] = len(self.int_id) + 1
+                self.name_of[self.int_id[vid]] = vid
+        states = {
+            "track_id": np.fromiter((self.int_id[v] for v in road_ids), dtype=np.int64, count=len(road_ids)),
+            "s": st.x[on_road],
+            "d": st.y[on_road],
+            "v_s": (st.speed * np.cos(st.psi))[on_road],
+            "v_d": view.v_d[on_road],
+            "psi_rel": st.psi[on_road],
+            "length": st.length[on_road],
+            "width": st.width[on_road],
+            "lane": view.lane[on_road],
+        }
+        egos = [
+            self.int_id[v]
+            for v in road_ids
+            if self.equipped[v] and self.ego_kind_ok[v] and self.lc_until.get(v, -1) >= view.t
+        ]
+        return states, egos
+
+    def react(self, decisions: dict, t: float, measured: bool) -> None:
+        """Count the warnings; a warned driver not already reacting draws a reaction (from
+        seed, id and warning count) and SUMO carries it out."""
+        cfg, counts = self.cfg, self.counts
+        if measured:
+            counts["ego_steps"] += len(decisions)
+        for ego, w in decisions.items():
+            vid = self.name_of[ego]
+            if not w.warn:
+                continue
+            if measured:
+                counts["ego_steps_warned"] += 1
+                counts["ego_steps_warned_front"] += w.location == "front"
+            if self.reacting_until.get(vid, -1) >= t:
+                continue
+            self.n_warn[vid] = self.n_warn.get(vid, 0) + 1
+            kind, accel = draw_reaction(
+                _draw(self.sim.seed, vid, self.n_warn[vid]),
+                w.location,
+                cfg.speed_reaction_share,
+                cfg.accel,
+                cfg.decel,
+            )
+            if kind == "response_time" and vid not in self.short_type:
+                self.short_type[vid] = self.traci.vehicle.getTypeID(vid)
+            applied = apply_reaction(
+                self.traci, vid, kind, accel, cfg.reaction_duration_s, self.scenario.drivers.headway_warned
+            )
+            self.reactions.append(Reaction(t, vid, w.location, kind, accel, applied))
+            self.reacting_until[vid] = t + cfg.reaction_duration_s
+            if kind == "speed" and applied > 0:  # only accelerations leave the safe speed
+                self.speed_reacting[vid] = t + cfg.reaction_duration_s
+
+    def states_table(self) -> pd.DataFrame:
+        columns = (
+            "time",
+            "vehicle",
+            "x",
+            "y",
+            "speed",
+            "accel",
+            "length",
+            "width",
+            "lane",
+            "inside",
+            "equipped",
+        )
+        return pd.DataFrame({c: np.concatenate([r[n] for r in self.rows]) for n, c in enumerate(columns)})
+
+
 def run_closed_loop(
     scenario: ScenarioConfig,
     sim: SimConfig,
@@ -140,24 +314,10 @@ def run_closed_loop(
     files = build_scenario(scenario, workdir, end_s=(warm + measured) * step, seed=sim.seed)
     ssm_file = Path(workdir) / "ssm.xml"
     extra = ssm_args(ssm_file, cfg.ssm_drac_threshold) if ssm_check else None
-    equipped: dict[str, bool] = {}
-    lc_until: dict[str, float] = {}
-    reacting_until: dict[str, float] = {}
-    speed_reacting: dict[str, float] = {}
-    n_warn: dict[str, int] = {}
-    reactions: list[Reaction] = []
-    int_id: dict[str, int] = {}
-    name_of: dict[int, str] = {}
-    ego_kind_ok: dict[str, bool] = {}
-    equip_draw: dict[str, float] = {}  # equipped at penetration p iff draw < p
-    short_type: dict[str, str] = {}  # vehicles under the warned vType -> their own type
-    counts = {"ego_steps": 0, "ego_steps_warned": 0, "ego_steps_warned_front": 0, "short_type_vehicle_s": 0.0}
-    rows = []
     wall = {"sumo_s": 0.0, "warner_s": 0.0}
-    x_keep = scenario.segment_length + cfg.exit_margin_m
     warner_on = warm - (warner.history_frames if warner is not None else 0)
     with SumoRun(files, scenario, sim, extra_args=extra) as run:
-        traci = run.traci
+        loop = _ClosedLoop(scenario, sim, cfg, run.traci)
         every = round(300 / step)  # without a bar: a line per 5 simulated min
         for k in tqdm(range(warm + measured), desc="closed loop", disable=not progress, mininterval=2):
             t0 = wallclock.perf_counter()
@@ -171,120 +331,34 @@ def run_closed_loop(
                     (warm + measured) * step / 60,
                 )
             wall["sumo_s"] += wallclock.perf_counter() - t0
-            t = st.time
             if probe is not None:
-                probe(traci, t)
-            for vid in st.ids:
-                if vid not in equipped:
-                    equip_draw[vid] = float(_draw(sim.seed, vid).random())
-                    equipped[vid] = bool(sim.penetration > 0 and equip_draw[vid] < sim.penetration)
-                    ego_kind_ok[vid] = origin_kind(vid) in cfg.ego_kinds
-            inside = (st.x >= 0) & (st.x <= scenario.segment_length)
-            lane = lane_from_median(st.y, scenario.lane_width, scenario.merge_lanes)
-            v_d = st.speed * np.sin(st.psi)
-            ids = np.array(st.ids, dtype=object)
-            for vid in ids[inside & (np.abs(v_d) > cfg.lc_v_lat_threshold)]:
-                lc_until[vid] = t + cfg.lc_hold_s
-            eq = np.fromiter((equipped[v] for v in st.ids), dtype=bool, count=len(st.ids))
+                probe(run.traci, st.time)
+            view = loop.observe(st)
             if k >= warm:
-                keep = (st.x >= 0) & (st.x <= x_keep)
-                rows.append(
-                    (
-                        np.full(int(keep.sum()), t),
-                        ids[keep],
-                        st.x[keep],
-                        st.y[keep],
-                        st.speed[keep],
-                        st.accel[keep],
-                        st.length[keep],
-                        st.width[keep],
-                        lane[keep],
-                        inside[keep],
-                        eq[keep],
-                    )
-                )
+                loop.record(st, view)
             if warner is None or k < warner_on:
                 continue
             t0 = wallclock.perf_counter()
-            present = set(st.ids)
-            for vid, until in list(speed_reacting.items()):
-                if until < t:
-                    del speed_reacting[vid]
-                    if vid in present:
-                        end_speed_reaction(traci, vid)
-            # the shortened response time lasts for the LC process (scope lc; not while a speed
-            # reaction is still held: a vType change cancels it in SUMO) or the trip
-            for vid in list(short_type):
-                if vid not in present:
-                    del short_type[vid]
-                elif (
-                    cfg.response_time_scope == "lc"
-                    and lc_until.get(vid, -1) < t
-                    and reacting_until.get(vid, -1) < t
-                ):
-                    traci.vehicle.setType(vid, short_type.pop(vid))
-            if k >= warm:
-                counts["short_type_vehicle_s"] += step * len(short_type)
-            on_road = inside & (lane >= 0)
-            # the Warner keys vehicles by integer: SUMO ids get one for the whole run
-            for vid in ids[on_road]:
-                if vid not in int_id:
-                    int_id[vid] = len(int_id) + 1
-                    name_of[int_id[vid]] = vid
-            road_ids = ids[on_road]
-            states = {
-                "track_id": np.fromiter((int_id[v] for v in road_ids), dtype=np.int64, count=len(road_ids)),
-                "s": st.x[on_road],
-                "d": st.y[on_road],
-                "v_s": (st.speed * np.cos(st.psi))[on_road],
-                "v_d": v_d[on_road],
-                "psi_rel": st.psi[on_road],
-                "length": st.length[on_road],
-                "width": st.width[on_road],
-                "lane": lane[on_road],
-            }
-            egos = [
-                int_id[v] for v in road_ids if equipped[v] and ego_kind_ok[v] and lc_until.get(v, -1) >= t
-            ]
-            decisions = warner.step(states, egos)
-            if k >= warm:
-                counts["ego_steps"] += len(decisions)
-            for ego, w in decisions.items():
-                vid = name_of[ego]
-                if not w.warn:
-                    continue
-                if k >= warm:
-                    counts["ego_steps_warned"] += 1
-                    counts["ego_steps_warned_front"] += w.location == "front"
-                if reacting_until.get(vid, -1) >= t:
-                    continue
-                n_warn[vid] = n_warn.get(vid, 0) + 1
-                kind, accel = draw_reaction(
-                    _draw(sim.seed, vid, n_warn[vid]),
-                    w.location,
-                    cfg.speed_reaction_share,
-                    cfg.accel,
-                    cfg.decel,
-                )
-                if kind == "response_time" and vid not in short_type:
-                    short_type[vid] = traci.vehicle.getTypeID(vid)
-                applied = apply_reaction(
-                    traci, vid, kind, accel, cfg.reaction_duration_s, scenario.drivers.headway_warned
-                )
-                reactions.append(Reaction(t, vid, w.location, kind, accel, applied))
-                reacting_until[vid] = t + cfg.reaction_duration_s
-                if kind == "speed" and applied > 0:  # only accelerations leave the safe speed
-                    speed_reacting[vid] = t + cfg.reaction_duration_s
+            loop.end_reactions(st, view, measured=k >= warm)
+            states, egos = loop.warner_inputs(st, view)
+            loop.react(warner.step(states, egos), view.t, measured=k >= warm)
             wall["warner_s"] += wallclock.perf_counter() - t0
         counters = run.counters.as_dict()
-    columns = ("time", "vehicle", "x", "y", "speed", "accel", "length", "width", "lane", "inside", "equipped")
-    states = pd.DataFrame({c: np.concatenate([r[n] for r in rows]) for n, c in enumerate(columns)})
     reaction_table = pd.DataFrame(
-        [r.__dict__ for r in reactions], columns=list(Reaction.__dataclass_fields__)
+        [r.__dict__ for r in loop.reactions], columns=list(Reaction.__dataclass_fields__)
     )
     result = summarize_run(
-        states, counters, scenario, sim, cfg, n_warn, reaction_table, warm * step, equip_draw
+        loop.states_table(),
+        counters,
+        scenario,
+        sim,
+        cfg,
+        loop.n_warn,
+        reaction_table,
+        warm * step,
+        loop.equip_draw,
     )
+    counts = loop.counts
     result.summary.update(counts)
     schedule = demand_schedule(scenario, (warm + measured) * step, sim.seed)
     result.insertions = schedule.assign(inserted_s=schedule["vehicle"].map(run.inserted))
