@@ -64,36 +64,19 @@ def train_cell(
     interrupted one resumes."""
     identity = params if identity is None else identity
     import lightning.pytorch as pl
+    from hydra.utils import instantiate
+    from lightning.pytorch.callbacks import ModelCheckpoint
 
+    from lcew.data.extraction import read_extraction_meta
     from lcew.progress import one_handler_for_lightning
 
     one_handler_for_lightning()
-    import mlflow
-    from hydra.utils import instantiate
-    from lightning.pytorch.callbacks import ModelCheckpoint
-    from lightning.pytorch.loggers import MLFlowLogger
-
-    from lcew.data.extraction import read_extraction_meta
-    from lcew.io import write_json
-    from lcew.tracking import (
-        artifact_root,
-        ensure_experiment,
-        flatten,
-        git_commit,
-        lock_state,
-        log_datasets,
-        parent_tags,
-        record_failure,
-        tracking_uri,
-    )
-
-    out_dir = Path(out_dir)
-    done = out_dir / "train_summary.json"
-    if resume and done.exists() and (out_dir / "best.ckpt").exists() and _same_config(out_dir, identity):
-        # a finished cell of this very config: training it again (Lightning would repeat its
-        # last epoch) could only change it
-        log.info("%s h=%d seed=%d is complete; not retrained", model_cfg["name"], horizon, seed)
-        return json.loads(done.read_text())
+    cell = f"{model_cfg['name']} h={horizon} seed={seed}"
+    final_dir = Path(out_dir)
+    done = _finished(final_dir, identity, resume)
+    if done is not None:
+        log.info("%s is complete; not retrained", cell)
+        return done
     if threads > 0:
         torch.set_num_threads(threads)
     meta = read_extraction_meta(extracted_dir)
@@ -103,84 +86,197 @@ def train_cell(
     module = instantiate(
         {k: v for k, v in model_cfg.items() if k != "name"}, obs_frames=meta.obs_frames, horizon=horizon
     )
-
-    # train in a work folder beside the cell; it replaces the cell only when training has
-    # finished, so a failed run (a bad override, a crash) never loses a trained model, and an
-    # interrupted one resumes from the work folder's last checkpoint
-    final_dir, out_dir = out_dir, out_dir.parent / f".{out_dir.name}.training"
-    ckpt_dir = out_dir / "checkpoints"
-    last = ckpt_dir / "last.ckpt"
-    resume_from = str(last) if resume and last.exists() and _same_config(out_dir, identity) else None
-    if resume_from is None and out_dir.exists():
-        shutil.rmtree(out_dir)  # a partial run of another config: start over
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.json").write_text(json.dumps(identity, indent=2, sort_keys=True))
-
-    ensure_experiment(store_dir, experiment)
-    run_id = None
-    if resume_from and (out_dir / "mlflow_run_id").exists():
-        run_id = (out_dir / "mlflow_run_id").read_text().strip()
-    logger = MLFlowLogger(
-        experiment_name=experiment,
-        tracking_uri=tracking_uri(store_dir),
-        artifact_location=f"{artifact_root(store_dir)}/{experiment}",
+    work, resume_from = _work_folder(final_dir, identity, resume)
+    logger = _cell_logger(
+        work,
+        resume_from,
+        store_dir=store_dir,
+        experiment=experiment,
+        params=params,
         run_name=run_name or f"{model_cfg['name']}-h{horizon}-seed{seed}",
-        run_id=run_id,
         tags={
             "model": model_cfg["name"],
             "horizon": str(horizon),
             "seed": str(seed),
             "kernel": model_cfg["kernel"],
+            **(tags or {}),
+        },
+        identity=identity,
+        inputs={"samples": (extracted_dir, "training"), "adjacency": (adjacency_file, "training")},
+    )
+    checkpoint = ModelCheckpoint(
+        dirpath=work / "checkpoints",
+        filename="best",
+        monitor="val_loss",
+        mode="min",
+        save_top_k=1,
+        save_last=True,
+    )
+    status_lines = [] if progress else [EpochStatus(cell)]
+    trainer = pl.Trainer(
+        logger=logger,
+        callbacks=[checkpoint, *status_lines, *(callbacks or [])],
+        enable_progress_bar=progress,
+        enable_model_summary=False,
+        default_root_dir=str(work),
+        **trainer_cfg,
+    )
+    t0 = time.perf_counter()
+    _fit(trainer, module, datamodule, resume_from, logger.run_id, store_dir)
+    wall = time.perf_counter() - t0
+    summary = _finish(
+        trainer,
+        checkpoint,
+        work,
+        final_dir,
+        logger.run_id,
+        store_dir,
+        cell=cell,
+        model_cfg=model_cfg,
+        horizon=horizon,
+        seed=seed,
+        wall=wall,
+        resumed=resume_from is not None,
+    )
+    log.info(
+        "%s: best val loss %.4f after %d epochs in %.0f s",
+        cell,
+        summary["best_val_loss"],
+        summary["epochs"],
+        wall,
+    )
+    return summary
+
+
+def _finished(cell_dir: Path, identity: dict, resume: bool) -> dict | None:
+    """The summary of a finished cell of this very identity (training it again — Lightning
+    would repeat its last epoch — could only change it)."""
+    done = cell_dir / "train_summary.json"
+    if resume and done.exists() and (cell_dir / "best.ckpt").exists() and _same_config(cell_dir, identity):
+        return json.loads(done.read_text())
+    return None
+
+
+def _work_folder(cell_dir: Path, identity: dict, resume: bool) -> tuple[Path, str | None]:
+    """The folder training writes (beside the cell; it replaces the cell only when training
+    has finished, so a failed run never loses a trained model) and the checkpoint an
+    interrupted run of the same identity resumes from."""
+    work = cell_dir.parent / f".{cell_dir.name}.training"
+    last = work / "checkpoints" / "last.ckpt"
+    resume_from = str(last) if resume and last.exists() and _same_config(work, identity) else None
+    if resume_from is None and work.exists():
+        shutil.rmtree(work)  # a partial run of another config: start over
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "config.json").write_text(json.dumps(identity, indent=2, sort_keys=True))
+    return work, resume_from
+
+
+def _cell_logger(
+    work: Path,
+    resume_from: str | None,
+    *,
+    store_dir,
+    experiment: str,
+    params: dict,
+    run_name: str,
+    tags: dict,
+    identity,
+    inputs: dict,
+):
+    """The cell's MLflow run (the interrupted one again when resuming): provenance tags, the
+    resolved config as params, the inputs as datasets."""
+    from lightning.pytorch.loggers import MLFlowLogger
+
+    from lcew.tracking import (
+        artifact_root,
+        ensure_experiment,
+        flatten,
+        git_commit,
+        lock_state,
+        log_datasets,
+        parent_tags,
+        tracking_uri,
+    )
+
+    ensure_experiment(store_dir, experiment)
+    run_id = None
+    if resume_from and (work / "mlflow_run_id").exists():
+        run_id = (work / "mlflow_run_id").read_text().strip()
+    data_hash = (identity.get("inputs") or "") if isinstance(identity, dict) else ""
+    logger = MLFlowLogger(
+        experiment_name=experiment,
+        tracking_uri=tracking_uri(store_dir),
+        artifact_location=f"{artifact_root(store_dir)}/{experiment}",
+        run_name=run_name,
+        run_id=run_id,
+        tags={
             "lcew.stage": "train",
             "git.commit": git_commit(),
             "dvc.lock": lock_state(),
             "dvc.stage": os.environ.get("DVC_STAGE", "train"),
-            "data.hash": ((identity.get("inputs") or "") if isinstance(identity, dict) else ""),
+            "data.hash": data_hash,
             **parent_tags(),
-            **(tags or {}),
+            **tags,
         },
     )
-    (out_dir / "mlflow_run_id").write_text(logger.run_id)
+    (work / "mlflow_run_id").write_text(logger.run_id)
     if run_id is None:
-        log_datasets(
-            logger.run_id,
-            {"samples": (extracted_dir, "training"), "adjacency": (adjacency_file, "training")},
-            store_dir,
-        )
+        log_datasets(logger.run_id, inputs, store_dir)
         logger.log_hyperparams({k: ("" if v is None else str(v))[:6000] for k, v in flatten(params).items()})
-    checkpoint = ModelCheckpoint(
-        dirpath=ckpt_dir, filename="best", monitor="val_loss", mode="min", save_top_k=1, save_last=True
-    )
-    status = [] if progress else [EpochStatus(f"{model_cfg['name']} h={horizon} seed={seed}")]
-    trainer = pl.Trainer(
-        logger=logger,
-        callbacks=[checkpoint, *status, *(callbacks or [])],
-        enable_progress_bar=progress,
-        enable_model_summary=False,
-        default_root_dir=str(out_dir),
-        **trainer_cfg,
-    )
-    t0 = time.perf_counter()
+    return logger
+
+
+def _fit(trainer, module, datamodule, resume_from: str | None, run_id: str, store_dir) -> None:
+    """``trainer.fit``; a failure ends the run FAILED with its error (an Optuna-pruned trial,
+    stopped on purpose, KILLED)."""
+    import mlflow
+
+    from lcew.tracking import record_failure, tracking_uri
+
     try:
         trainer.fit(module, datamodule=datamodule, ckpt_path=resume_from)
     except BaseException as exc:
-        # an Optuna-pruned trial was stopped on purpose; anything else is a failure
         status = "KILLED" if _is_pruned(exc) else "FAILED"
         client = mlflow.MlflowClient(tracking_uri(store_dir))
         if status == "FAILED":
-            record_failure(client, logger.run_id, exc)
-        client.set_terminated(logger.run_id, status)
+            record_failure(client, run_id, exc)
+        client.set_terminated(run_id, status)
         raise
-    wall = time.perf_counter() - t0
+
+
+def _finish(
+    trainer,
+    checkpoint,
+    work: Path,
+    cell_dir: Path,
+    run_id: str,
+    store_dir,
+    *,
+    cell: str,
+    model_cfg: dict,
+    horizon: int,
+    seed: int,
+    wall: float,
+    resumed: bool,
+) -> dict:
+    """Check the best validation loss, write ``best.ckpt`` and the summary, swap the work folder
+    in as the cell, and log the checkpoint to the run."""
+    import mlflow
+
+    from lcew.io import write_json
+    from lcew.tracking import tracking_uri
+
+    client = mlflow.MlflowClient(tracking_uri(store_dir))
     score = checkpoint.best_model_score
     if score is None or not torch.isfinite(score):
-        mlflow.MlflowClient(tracking_uri(store_dir)).set_terminated(logger.run_id, "FAILED")
+        client.set_terminated(run_id, "FAILED")
         raise TrainingError(
-            f"{model_cfg['name']} h={horizon} seed={seed}: the validation loss "
-            f"is not finite ({score}); training diverged (lower model.lr?)"
+            f"{cell}: the validation loss is not finite ({score}); training diverged (lower model.lr?)"
         )
-    best = Path(checkpoint.best_model_path) if checkpoint.best_model_path else last
-    shutil.copy(best, out_dir / "best.ckpt")
+    best = (
+        Path(checkpoint.best_model_path) if checkpoint.best_model_path else work / "checkpoints" / "last.ckpt"
+    )
+    shutil.copy(best, work / "best.ckpt")
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     summary = {
         "model": model_cfg["name"],
@@ -190,25 +286,14 @@ def train_cell(
         "epochs": trainer.current_epoch,
         "best_val_loss": float(score),
         "wall_time_s": round(wall, 1),
-        "resumed": resume_from is not None,
-        "mlflow_run_id": logger.run_id,
+        "resumed": resumed,
+        "mlflow_run_id": run_id,
         **{f"last_{k}": v for k, v in metrics.items()},
     }
-    write_json(out_dir / "train_summary.json", summary)
-    _replace(final_dir, out_dir)
-    out_dir = final_dir
-    client = mlflow.MlflowClient(tracking_uri(store_dir))
-    client.log_artifact(logger.run_id, str(out_dir / "best.ckpt"))
-    client.log_metric(logger.run_id, "wall_time_s", wall)
-    log.info(
-        "%s h=%d seed=%d: best val loss %.4f after %d epochs in %.0f s",
-        model_cfg["name"],
-        horizon,
-        seed,
-        summary["best_val_loss"] or float("nan"),
-        summary["epochs"],
-        wall,
-    )
+    write_json(work / "train_summary.json", summary)
+    _replace(cell_dir, work)
+    client.log_artifact(run_id, str(cell_dir / "best.ckpt"))
+    client.log_metric(run_id, "wall_time_s", wall)
     return summary
 
 
