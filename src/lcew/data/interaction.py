@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from lcew.errors import DataError, show
+from lcew.frames import FRAME_MS
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +41,6 @@ TRACK_COLUMNS = [
     "width",
 ]
 NUMERIC_COLUMNS = ["x", "y", "vx", "vy", "psi_rad", "length", "width"]
-FRAME_MS = 100  # 10 Hz
 TRACK_SUFFIXES = (".csv", ".parquet")
 
 

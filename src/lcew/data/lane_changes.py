@@ -22,8 +22,7 @@ import pandas as pd
 
 from lcew.data.road import MAINLINE, RAMP
 from lcew.errors import ConfigError
-
-FPS = 10
+from lcew.frames import FPS
 
 
 @dataclass(frozen=True)

@@ -13,9 +13,10 @@ import numpy as np
 
 from lcew.data.roi import risk_class
 from lcew.errors import ConfigError, DataError
+from lcew.frames import FRAME_S
 from lcew.risk.obb import extend_forward, heading_from_path, obb_overlap, ttc
 
-DT = 0.1  # s per frame (10 Hz)
+DT = FRAME_S  # s per frame
 
 
 @dataclass(frozen=True)

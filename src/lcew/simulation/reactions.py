@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from lcew.errors import ConfigError
+from lcew.frames import FPS
 from lcew.simulation.scenario import VTYPE_WARNED
 
 #: SUMO speed modes: while an acceleration reaction lasts, the acceleration limits stay but
@@ -69,7 +70,7 @@ def lc_accelerations(extracted_dir: Path) -> np.ndarray:
     )
     events = pd.read_parquet(Path(extracted_dir) / "events.parquet")
     tracks = tracks.sort_values(["scene", "track_id", "frame_id"])
-    acc = tracks.groupby(["scene", "track_id"])["v_s"].diff() * 10.0
+    acc = tracks.groupby(["scene", "track_id"])["v_s"].diff() * FPS  # per frame -> per second
     tracks = tracks.assign(acc=acc)
     m = tracks.merge(events[["scene", "track_id", "start_frame", "end_frame"]], on=["scene", "track_id"])
     m = m[(m["frame_id"] > m["start_frame"]) & (m["frame_id"] <= m["end_frame"])]

@@ -28,6 +28,7 @@ import pandas as pd
 
 from lcew.data.lane_changes import lane_crossings
 from lcew.errors import ConfigError
+from lcew.frames import FRAME_MS
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.map_export import export_lanelet2_map
 from lcew.simulation.runner import SumoRun
@@ -50,7 +51,6 @@ TRACK_COLUMNS = [
 ]
 TRACKS_FILE = "vehicle_tracks_000.parquet"
 MAP_FILE = "map.osm"
-FRAME_MS = 100  # the INTERACTION data are 10 Hz
 
 
 @dataclass(frozen=True)
