@@ -29,6 +29,11 @@ closed_loop:
   ssm_drac_threshold: 0.5    # SSM device: conflicts logged above this DRAC (m/s^2)
   response_time_scope: lc    # lc: the 1.3 s response time lasts for the LC process; trip: for the rest of the trip
   ego_kinds: [mainline]      # whose LC processes are warned: the LC kinds the predictor was trained on
+  drac_thresholds: [2.4, 3.0] # m/s^2: the summary's shares of LC vehicles above each max DRAC
+  reaction_min_magnitude: 0.05  # m/s^2: the reaction fits (Fig. 13) cover [this, max]
+  reaction_max_accel: 3.0
+  reaction_max_decel: 4.5
+  leader_look_ahead_m: 100.0   # an accelerating reaction is capped by a leader this close
   min_lateral_overlap_m: 0.5 # DRAC: a leader overlaps the follower laterally by at least this
 ssm_check: false             # also run SUMO's SSM device and compare its DRAC with ours
 checkpoint: models/stgcnn_mi/h${warning.horizon}/seed0/best.ckpt

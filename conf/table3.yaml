@@ -8,3 +8,4 @@ out_dir: reports/table3
 metrics_file: metrics/table3.json
 ssm_check_dir: reports/ssm_check   # the no-warning run with SUMO's SSM device (optional)
 ego_kinds: [mainline]        # the primary population's LC kinds (as simulate's closed_loop.ego_kinds)
+drac_thresholds: [2.4, 3.0]  # m/s^2: Table 3 reports the share of vehicles whose max DRAC exceeds each

@@ -79,7 +79,9 @@ def run(cfg: DictConfig) -> dict:
     if done is not None:
         log.info("%s p%s seed %s is complete; not rerun (%s)", kind, sim.penetration, sim.seed, out_dir)
         return done
-    accel, decel = fit_reactions(Path(cfg.extracted_dir))  # only for a cell that runs
+    accel, decel = fit_reactions(
+        Path(cfg.extracted_dir), cl.reaction_max_accel, cl.reaction_max_decel, cl.reaction_min_magnitude
+    )  # only for a cell that runs
     cl = dataclasses.replace(cl, accel=accel, decel=decel)
     warner = None
     if kind != "none":

@@ -32,7 +32,8 @@ def run(cfg: DictConfig) -> dict:
     pairing = check_pairing(insertions)
     ego_kinds = tuple(cfg.ego_kinds)
     t3 = table3(cells)
-    primary, secondary = safety_tables(cells, vehicles, ego_kinds)
+    thresholds = tuple(float(t) for t in cfg.drac_thresholds)
+    primary, secondary = safety_tables(cells, vehicles, ego_kinds, thresholds)
     counts = count_table(cells)
     ssm = ssm_section(Path(cfg.ssm_check_dir), cells)
     md = (
@@ -74,7 +75,7 @@ def run(cfg: DictConfig) -> dict:
             secondary.to_csv(tmp / "safety.csv", index=False)
             counts.to_csv(tmp / "counts.csv", index=False)
             (tmp / "table3.md").write_text(md)
-            for name, fig in distribution_figures(cells, vehicles, ego_kinds).items():
+            for name, fig in distribution_figures(cells, vehicles, ego_kinds, thresholds).items():
                 fig.savefig(tmp / name, dpi=120)
         flat = {
             f"p{r['penetration']}/{k}": float(v)

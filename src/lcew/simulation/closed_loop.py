@@ -35,6 +35,7 @@ from lcew.simulation.reactions import Reaction, TruncNormal, apply_reaction, dra
 from lcew.simulation.recorder import lane_from_median, per_minute_traffic
 from lcew.simulation.runner import SumoRun
 from lcew.simulation.scenario import FLOW_RAMP, build_scenario, demand_schedule
+from lcew.simulation.table3 import threshold_key
 
 log = logging.getLogger(__name__)
 
@@ -46,8 +47,14 @@ class ClosedLoopConfig:
     lc_hold_s: float = 1.0  # the process lasts this long after the motion stops
     speed_reaction_share: float = 0.5  # uniform choice between the two reactions
     reaction_duration_s: float = 1.0
+    #: the reaction distributions; `simulate` replaces these placeholders by the truncated
+    #: normals fitted to the data's LC accelerations (Fig. 13), within the bounds below
     accel: TruncNormal = field(default_factory=lambda: TruncNormal(0.6, 0.4, 0.05, 2.0))
     decel: TruncNormal = field(default_factory=lambda: TruncNormal(0.8, 0.5, 0.05, 3.0))
+    reaction_min_magnitude: float = 0.05  # m/s^2: the fits' lower bound
+    reaction_max_accel: float = 3.0  # m/s^2: upper bound of the acceleration fit
+    reaction_max_decel: float = 4.5  # m/s^2: upper bound of the deceleration fit
+    leader_look_ahead_m: float = 100.0  # an accelerating reaction is capped by a leader this close
     jerk_window_s: float = 1.0
     exit_margin_m: float = 10.0  # states kept past the segment end: throughput crossings
     #: how long the shortened response time lasts: "lc" until the LC process ends, "trip"
@@ -57,6 +64,8 @@ class ClosedLoopConfig:
     #: DRAC: a leader overlaps the follower laterally by at least this (m)
     min_lateral_overlap_m: float = 0.5
     ssm_drac_threshold: float = 0.5  # the SSM device logs conflicts above this (cross-check)
+    #: DRAC levels (m/s^2) whose exceedance shares a cell's summary reports
+    drac_thresholds: tuple[float, ...] = (2.4, 3.0)
 
     def __post_init__(self) -> None:
         if self.measured_min <= 0:
@@ -65,6 +74,10 @@ class ClosedLoopConfig:
             raise ConfigError("closed_loop.speed_reaction_share", "must lie in [0, 1]")
         if self.reaction_duration_s <= 0:
             raise ConfigError("closed_loop.reaction_duration_s", "must be > 0")
+        if not self.drac_thresholds or min(self.drac_thresholds) <= 0:
+            raise ConfigError(
+                "closed_loop.drac_thresholds", f"must be positive numbers, got {list(self.drac_thresholds)}"
+            )
         if self.response_time_scope not in ("lc", "trip"):
             raise ConfigError(
                 "closed_loop.response_time_scope", f"must be 'lc' or 'trip', got {self.response_time_scope!r}"
@@ -268,7 +281,13 @@ class _ClosedLoop:
             if kind == "response_time" and vid not in self.short_type:
                 self.short_type[vid] = self.traci.vehicle.getTypeID(vid)
             applied = apply_reaction(
-                self.traci, vid, kind, accel, cfg.reaction_duration_s, self.scenario.drivers.headway_warned
+                self.traci,
+                vid,
+                kind,
+                accel,
+                cfg.reaction_duration_s,
+                self.scenario.drivers.headway_warned,
+                look_ahead_m=cfg.leader_look_ahead_m,
             )
             self.reactions.append(Reaction(t, vid, w.location, kind, accel, applied))
             self.reacting_until[vid] = t + cfg.reaction_duration_s
@@ -426,10 +445,11 @@ def summarize_run(
         # rear warnings whose acceleration found no room ahead (capped to 0, nothing commanded)
         "reactions_accel_no_room": int(((reactions["accel_drawn"] > 0) & (reactions["accel"] <= 0)).sum()),
         "max_drac_mean": float(per_vehicle["max_drac"].mean()),
-        "max_drac_share_above_2_4": float((per_vehicle["max_drac"] > 2.4).mean()),
-        "max_drac_share_above_3": float((per_vehicle["max_drac"] > 3.0).mean()),
-        "max_drac_as_leader_share_above_2_4": float((per_vehicle["max_drac_as_leader"] > 2.4).mean()),
-        "max_drac_as_leader_share_above_3": float((per_vehicle["max_drac_as_leader"] > 3.0).mean()),
+        **{
+            f"max_drac{role}_share_above_{threshold_key(thr)}": float((per_vehicle[col] > thr).mean())
+            for role, col in (("", "max_drac"), ("_as_leader", "max_drac_as_leader"))
+            for thr in cfg.drac_thresholds
+        },
         "box_overlap_vehicles": int((per_vehicle["box_overlap_steps"] > 0).sum()),
         "max_jerk_mean": float(per_vehicle["max_jerk"].mean()),
         "max_decel_mean": float(per_vehicle["max_decel"].mean()),

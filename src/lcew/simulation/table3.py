@@ -156,19 +156,36 @@ def table3(cells: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-SAFETY_MEASURES = {
+#: DRAC levels whose exceedance shares Table 3 reports (conf/table3.yaml drac_thresholds)
+DRAC_THRESHOLDS = (2.4, 3.0)
+
+
+def threshold_key(threshold: float) -> str:
+    """2.4 -> "2_4", 3.0 -> "3" (metric and column names)."""
+    return f"{threshold:g}".replace(".", "_")
+
+
+def safety_measures(drac_thresholds=DRAC_THRESHOLDS) -> dict:
+    """Per-population safety measures: medians of the per-vehicle max DRAC (both roles), the
+    shares above each DRAC threshold, mean max deceleration and jerk."""
     # the tail shares are the paper's measures, but with a few to 17 primary vehicles per
     # seed and a tail of ~0.5 % they are 0 for nearly every cell: the medians of the
     # per-vehicle max DRAC are what can show a difference between methods at all
-    "drac_follower_median": lambda v: v["max_drac"].median(),
-    "drac_leader_median": lambda v: v["max_drac_as_leader"].median(),
-    "drac_follower_above_2_4": lambda v: (v["max_drac"] > 2.4).mean(),
-    "drac_follower_above_3": lambda v: (v["max_drac"] > 3.0).mean(),
-    "drac_leader_above_2_4": lambda v: (v["max_drac_as_leader"] > 2.4).mean(),
-    "drac_leader_above_3": lambda v: (v["max_drac_as_leader"] > 3.0).mean(),
-    "max_decel_mean": lambda v: v["max_decel"].mean(),
-    "max_jerk_mean": lambda v: v["max_jerk"].mean(),
-}
+    measures = {
+        "drac_follower_median": lambda v: v["max_drac"].median(),
+        "drac_leader_median": lambda v: v["max_drac_as_leader"].median(),
+    }
+    for role, col in (("follower", "max_drac"), ("leader", "max_drac_as_leader")):
+        for thr in drac_thresholds:
+            measures[f"drac_{role}_above_{threshold_key(thr)}"] = lambda v, col=col, thr=thr: (
+                v[col] > thr
+            ).mean()
+    measures["max_decel_mean"] = lambda v: v["max_decel"].mean()
+    measures["max_jerk_mean"] = lambda v: v["max_jerk"].mean()
+    return measures
+
+
+SAFETY_MEASURES = safety_measures()
 
 
 def _cell_vehicles(vehicles: dict, warning: str, pen: float, seed: int) -> pd.DataFrame | None:
@@ -188,9 +205,12 @@ def primary_population(vehicles: dict, seed: int, pen: float, ego_kinds=("mainli
     return base.loc[sel, "vehicle"].to_numpy()
 
 
-def safety_tables(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",)):
+def safety_tables(
+    cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",), drac_thresholds=DRAC_THRESHOLDS
+):
     """(primary: paired differences over the fixed population, secondary: all LC vehicles of
     each run, per method and penetration)."""
+    measures = safety_measures(drac_thresholds)
     primary, secondary = [], []
     for pen, g in _per_penetration(cells):
         per_seed = []
@@ -204,12 +224,12 @@ def safety_tables(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",)):
                     "seed": int(r.seed),
                     "warning": r.warning,
                     "population": len(fixed),
-                    **{f"p_{k}": f(fixed) if len(fixed) else np.nan for k, f in SAFETY_MEASURES.items()},
-                    **{f"s_{k}": f(lc) if len(lc) else np.nan for k, f in SAFETY_MEASURES.items()},
+                    **{f"p_{k}": f(fixed) if len(fixed) else np.nan for k, f in measures.items()},
+                    **{f"s_{k}": f(lc) if len(lc) else np.nan for k, f in measures.items()},
                 }
             )
         t = pd.DataFrame(per_seed)
-        for k in SAFETY_MEASURES:
+        for k in measures:
             by = t.pivot_table(index="seed", columns="warning", values=f"p_{k}")
             for (a, b), d in _paired(by).items():
                 mean, ci = mean_ci(d)
@@ -231,7 +251,7 @@ def safety_tables(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",)):
                 "cells": len(tm),
                 "primary_population_mean": float(pop.mean()) if len(pop) else np.nan,
             }
-            for k in SAFETY_MEASURES:
+            for k in measures:
                 row[f"primary_{k}"], row[f"primary_{k}_ci95"] = mean_ci(tm[f"p_{k}"])
                 row[f"secondary_{k}"], row[f"secondary_{k}_ci95"] = mean_ci(tm[f"s_{k}"])
             secondary.append(row)
@@ -274,7 +294,9 @@ def ssm_section(ssm_dir: Path, cells: pd.DataFrame) -> dict | None:
     return out
 
 
-def distribution_figures(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",)) -> dict:
+def distribution_figures(
+    cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",), drac_thresholds=DRAC_THRESHOLDS
+) -> dict:
     """Fig. 14 (max DRAC, both roles) and Fig. 15 (max deceleration, max jerk) per method over
     the primary population of every (seed, penetration)."""
     import matplotlib
@@ -319,7 +341,7 @@ def distribution_figures(cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainli
     panel(axes[0], "max_drac", "max DRAC as follower [m/s²]", cap=DRAC_FIGURE_CAP, log=True)
     panel(axes[1], "max_drac_as_leader", "max DRAC of its follower [m/s²]", cap=DRAC_FIGURE_CAP, log=True)
     for ax in axes:
-        for thr in (2.4, 3.0):
+        for thr in drac_thresholds:
             ax.axvline(thr, color="grey", ls=":", lw=1)
     fig14.suptitle("Fig. 14: max DRAC, primary population (equipped LC vehicles of the no-warning run)")
     fig14.tight_layout()
