@@ -36,12 +36,6 @@ class Lanelet:
     right: Way
     tags: dict[str, str] = field(default_factory=dict)
 
-    @property
-    def centerline(self) -> np.ndarray:
-        """Mid-line between the boundaries, resampled to the denser boundary's count."""
-        n = max(len(self.left.points), len(self.right.points), 2)
-        return 0.5 * (resample_polyline(self.left.points, n) + resample_polyline(self.right.points, n))
-
 
 @dataclass
 class LaneletMap:
