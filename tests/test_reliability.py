@@ -108,7 +108,7 @@ def test_missing_upstream_says_which_stage_to_run(tmp_path, mlflow_store):
         ("extract", ["data.path=" + str(tmp_path / "raw"), store], "run `dvc repro record` first"),
         (
             "simulate",
-            ["warning=lcew", f"checkpoint={tmp_path / 'none.ckpt'}", store],
+            ["warning=lcew", f"checkpoint={tmp_path / 'none.ckpt'}", f"extracted_dir={tmp_path}", store],
             "run `dvc repro train` first",
         ),
         ("extract", ["data=interaction", store], "config field 'data.path': is required"),

@@ -49,11 +49,11 @@ def run(cfg: DictConfig) -> dict:
     # the top-level values the user types (sim.* interpolates them): named as typed
     check_number("penetration", plain["penetration"], low=0.0, high=1.0)
     check_int("seed", plain["seed"], minimum=0)
-    require_upstream(cfg.extracted_dir, "extract")
     scenario = from_mapping(ScenarioConfig, plain["scenario"], "scenario")
     sim = from_mapping(SimConfig, plain["sim"], "sim")
     if sim.seed == cfg.record_seed:
         raise ConfigError("seed", f"{sim.seed} is the recording's seed: evaluate on other seeds")
+    require_upstream(cfg.extracted_dir, "extract")  # after the config checks: they need no data
     kind = from_mapping(WarningConfig, plain["warning"], "warning").kind
     cl = from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop")
     if kind == "placebo" and not cfg.warning.placebo_rate:
