@@ -12,6 +12,8 @@ stages:
       - src/lcew/simulation/map_export.py
       - src/lcew/data/lanelet2.py
       - src/lcew/data/lane_changes.py
+      - src/lcew/data/interaction.py
+      - src/lcew/frames.py
       - src/lcew/io.py
     params:
       - conf/record.yaml:
@@ -31,6 +33,7 @@ stages:
   extract:
     cmd: python -m lcew.extract
     deps:
+      - src/lcew/frames.py
       - data/raw/sumo_merge
       - src/lcew/extract.py
       - src/lcew/data
@@ -53,6 +56,7 @@ stages:
   mi:
     cmd: python -m lcew.mi progress=false
     deps:
+      - src/lcew/frames.py
       - data/extracted/sumo_merge
       - src/lcew/mi.py
       - src/lcew/kernels
@@ -84,6 +88,7 @@ stages:
       hydra.sweep.dir=logs/multirun/train threads=1 progress=false
       model=${grids.models} horizon=${grids.horizons} seed=${grids.train_seeds}
     deps:  # the code training runs (not the evaluation code beside it)
+      - src/lcew/frames.py
       - data/extracted/sumo_merge
       - data/adjacency/sumo_merge
       - src/lcew/train.py
@@ -112,6 +117,7 @@ stages:
   evaluate:
     cmd: python -m lcew.evaluate
     deps:
+      - src/lcew/frames.py
       - models
       - data/extracted/sumo_merge
       - data/adjacency/sumo_merge
@@ -145,6 +151,7 @@ stages:
       hydra.sweep.dir=logs/multirun/simulate_none progress=false
       warning=none penetration=0.0 seed=${grids.eval_seeds}
     deps: &closed_loop_deps
+      - src/lcew/frames.py
       - data/extracted/sumo_merge
       - src/lcew/simulate.py
       - src/lcew/stages.py
@@ -185,6 +192,7 @@ stages:
       hydra.sweep.dir=logs/multirun/simulate_lcew progress=false
       warning=lcew penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps:
+      - src/lcew/frames.py
       - data/extracted/sumo_merge
       - src/lcew/simulate.py
       - src/lcew/stages.py
@@ -214,6 +222,7 @@ stages:
       hydra.sweep.dir=logs/multirun/simulate_placebo progress=false
       warning=placebo penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps:
+      - src/lcew/frames.py
       - data/extracted/sumo_merge
       - src/lcew/simulate.py
       - src/lcew/stages.py
@@ -250,6 +259,7 @@ stages:
   table3:
     cmd: python -m lcew.table3
     deps:
+      - src/lcew/frames.py
       - simulations/none
       - simulations/ttc
       - simulations/lcew

@@ -73,7 +73,7 @@ def run(cfg: DictConfig) -> dict:
         )
     )
     identity = stages.cell_identity(
-        plain, code=("simulation", "risk", "kernels", "models", "data"), inputs=tuple(inputs)
+        plain, code=("simulation", "risk", "kernels", "models", "data", "frames.py"), inputs=tuple(inputs)
     )
     done = finished_cell(out_dir, identity)
     if done is not None:

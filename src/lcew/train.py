@@ -70,7 +70,7 @@ def run(
         threads=values["threads"],
         identity=stages.cell_identity(
             plain,
-            code=("models", "kernels", "data"),
+            code=("models", "kernels", "data", "frames.py"),
             inputs=(Path(cfg.extracted_dir), Path(cfg.adjacency_file)),
         ),
     )

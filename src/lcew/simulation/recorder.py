@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from lcew.data.interaction import TRACK_COLUMNS  # the INTERACTION trackfile columns
 from lcew.data.lane_changes import lane_crossings
 from lcew.errors import ConfigError
 from lcew.frames import FRAME_MS
@@ -36,19 +37,6 @@ from lcew.simulation.scenario import FLOW_RAMP, SEGMENT_EDGES, build_scenario
 
 log = logging.getLogger(__name__)
 
-TRACK_COLUMNS = [
-    "track_id",
-    "frame_id",
-    "timestamp_ms",
-    "agent_type",
-    "x",
-    "y",
-    "vx",
-    "vy",
-    "psi_rad",
-    "length",
-    "width",
-]
 TRACKS_FILE = "vehicle_tracks_000.parquet"
 MAP_FILE = "map.osm"
 
