@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from lcew.data.interaction import find_trackfiles, read_tracks
+from lcew.data.interaction import NUMERIC_COLUMNS, find_trackfiles, read_tracks
 from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import read_lanelet2
 from lcew.data.road import RoadModel
@@ -44,17 +44,12 @@ log = logging.getLogger(__name__)
 
 MAP_SUFFIXES = (".osm", ".osm_xy")
 RECORDED_SOURCE = "sumo_merge"  # the data set the record stage writes (conf/data/sumo_merge.yaml)
+#: the extraction's tracks: the trackfile's keys and states, then the road frame
 TRACK_OUT_COLUMNS = [
     "scene",
     "track_id",
     "frame_id",
-    "x",
-    "y",
-    "vx",
-    "vy",
-    "psi_rad",
-    "length",
-    "width",
+    *NUMERIC_COLUMNS,
     "s",
     "d",
     "psi_rel",
