@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -104,3 +107,18 @@ def adjacency(extracted, mlflow_store, tmp_path_factory):
             ],
         )
     return folder / "extracted", tmp / "adj.pt", run(cfg)
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run_module(module: str, *overrides: str, cwd: Path | None = REPO, timeout: int = 600):
+    """``python -m lcew.<module> <overrides>`` in a subprocess, as a user types it."""
+    return subprocess.run(
+        [sys.executable, "-m", f"lcew.{module}", *overrides],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"},
+        cwd=cwd,
+        timeout=timeout,
+    )

@@ -9,12 +9,12 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 import urllib.request
 from pathlib import Path
 
 import pytest
+from conftest import run_module
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = Path("/usr/bin/chromium")
@@ -33,14 +33,7 @@ PREFIX = "test-ui"
 
 
 def _stage(module: str, *overrides: str) -> None:
-    done = subprocess.run(
-        [sys.executable, "-m", f"lcew.{module}", *overrides],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        cwd=REPO,
-        timeout=600,
-    )
+    done = run_module(module, *overrides)
     assert done.returncode == 0, done.stderr[-3000:]
 
 

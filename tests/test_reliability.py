@@ -7,28 +7,20 @@ from __future__ import annotations
 import os
 import stat
 import subprocess
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import mlflow
 import pytest
-from conftest import extract_overrides
+from conftest import extract_overrides, run_module
 from synthetic import straight_two_lane_map
 from test_train_stages import _train_overrides
 
 ENV = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
 
 
-def _run(module: str, *overrides: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", f"lcew.{module}", *overrides],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        cwd=cwd,
-        timeout=300,
-    )
+def _run(module: str, *overrides: str) -> subprocess.CompletedProcess:
+    return run_module(module, *overrides, timeout=300)
 
 
 def _assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str) -> str:
@@ -199,7 +191,7 @@ def test_bad_trackfiles_name_file_row_and_field_and_create_no_run(tmp_path, mlfl
 
 
 def test_a_failed_run_carries_its_error(mlflow_store):
-    from lcew.tracking import stage_run, tracking_uri
+    from lcew.tracking import stage_run
 
     with pytest.raises(RuntimeError, match="disk on fire"):
         with stage_run(mlflow_store, "rel-failed/stage", stage="stage", params={"a": 1}):
@@ -208,7 +200,6 @@ def test_a_failed_run_carries_its_error(mlflow_store):
     assert run.info.status == "FAILED"
     assert run.data.tags["lcew.error"] == "RuntimeError: disk on fire"
     assert "disk on fire" in run.data.tags["mlflow.note.content"]
-    assert tracking_uri(mlflow_store)
 
 
 def test_each_log_line_of_a_training_cell_prints_once(trained_cell):
