@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha1
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 
-.PHONY: venv repro test test-all lint ui dashboard browser bench clean-venv
+.PHONY: venv repro table2-study test test-all lint ui dashboard browser bench clean-venv
 
 venv: $(STAMP)
 
@@ -26,6 +26,12 @@ $(STAMP): requirements.lock pyproject.toml
 ## the main job: the whole DVC pipeline on the embedded default data
 repro: $(STAMP)
 	dvc repro
+
+## Table 2's kernel study: MI on positions and on displacements, STGCNN, STGCNN-L, 3 seeds
+STUDY_SEEDS ?= 0,1,2
+table2-study: $(STAMP)
+	dvc exp run -S 'grids.kernels="mi,mi_displacement,l2,l"' \
+	  -S 'grids.models="stgcnn,stgcnn_l,stgcnn_mi,stgcnn_mi_disp"' -S 'grids.train_seeds="$(STUDY_SEEDS)"' evaluate
 
 ## fast tests (default CI run), the real-browser checks of the MLflow UI and the report included
 test: $(STAMP) browser lint

@@ -54,7 +54,7 @@ stages:
           cache: false
 
   mi:
-    cmd: python -m lcew.mi progress=false
+    cmd: python -m lcew.mi progress=false 'kernels=[${grids.kernels}]'
     deps:
       - src/lcew/frames.py
       - data/extracted/sumo_merge
@@ -70,9 +70,8 @@ stages:
           - mi.estimator
           - mi.k
           - mi.bins
-          - mi.signal
           - mi.min_samples
-          - kernels
+      - grids.kernels
     outs:
       - data/adjacency/sumo_merge
     metrics:

@@ -1,10 +1,14 @@
 # What DVC tracks and templates: the experiment grids. Everything else lives in conf/ (Hydra),
 # one source of truth per parameter; dvc.yaml passes these grids to the stages as Hydra
-# multirun sweeps (comma-separated), e.g. `dvc exp run -S grids.eval_seeds=1,2,3`.
+# multirun sweeps (comma-separated), e.g. `dvc exp run -S 'grids.eval_seeds="1,2,3"'` (quoted:
+# unquoted commas are a DVC sweep, refused without --queue).
 grids:
+  # Table 2. The kernel study (positions and displacements, 3 seeds; README "Table 2"):
+  #   make table2-study (dvc exp run with the kernels, models and seeds of the study)
+  kernels: mi,l2,l          # adjacency the mi stage precomputes (mi_displacement: MI on displacements)
   models: stgcnn,stgcnn_l,stgcnn_mi
   horizons: 15,20,30,40
-  train_seeds: "0"          # more seeds (e.g. 0,1,2): Table 2 gives mean and a 95 % interval
+  train_seeds: "0"          # with >= 2 seeds Table 2 gives a 95 % interval and paired verdicts
   # closed loop (Table 3): no warning once per seed (it ignores the penetration), placebo, TTC
   # and LCEW per penetration and seed; the same seed pairs the four methods. 8 seeds give
   # t intervals with 7 degrees of freedom; more: grids.eval_seeds=1,2,...,16 (table3 reports

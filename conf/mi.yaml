@@ -9,12 +9,14 @@ mi:
   estimator: ksg             # ksg (Kraskov k-NN, nats) | histogram
   k: 3                       # KSG neighbours
   bins: 5                    # histogram bins per axis
-  signal: position           # position (paper) | displacement
   min_samples: 10            # fewer valid samples -> weight 0
   batch: 256                 # (step, pair) entries per batch of the numpy path (256 fits the CPU cache)
   backend: numba             # numba (compiled) | numpy (the test oracle); results do not depend on it
 
-kernels: [mi, l2, l]         # what the train matrix needs: STGCNN-MI, STGCNN (L2), STGCNN-L
+# what the train grid needs: mi (STGCNN-MI: MI on positions, the paper), l2 (STGCNN), l (STGCNN-L);
+# mi_displacement (MI on per-step displacements) for the signal ablation (model=stgcnn_mi_disp).
+# dvc repro takes the list from params.yaml (grids.kernels).
+kernels: [mi, l2, l]
 n_jobs: -1                   # processes over LC events (-1: all cores); results do not depend on it
 progress: true
 figures:

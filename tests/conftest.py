@@ -102,6 +102,7 @@ def adjacency(extracted, mlflow_store, tmp_path_factory):
                 f"summary_file={tmp / 'mi.json'}",
                 f"tracking.store_dir={mlflow_store}",
                 "tracking.experiment_prefix=test-mi",
+                "kernels=[mi,mi_displacement,l2,l]",
                 "n_jobs=2",
                 "progress=false",
             ],

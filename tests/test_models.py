@@ -156,3 +156,33 @@ def test_metrics_by_hand():
     assert m["fde"] == pytest.approx((3 + 4) / 2)
     assert m["rmse_x"] == pytest.approx(np.sqrt((9 + 9) / 4))
     assert m["rmse_y"] == pytest.approx(np.sqrt(16 / 4))
+
+
+def test_paired_verdicts_pair_seeds_and_decide_only_when_the_interval_excludes_zero():
+    """MI − reference seed by seed: consistently lower -> better, consistently higher ->
+    worse, mixed -> undecided; a seed one model lacks is left out; a kinematic baseline's one
+    value serves every seed."""
+    import pandas as pd
+
+    from lcew.models.evaluation import paired_verdicts
+
+    values = {
+        "stgcnn_mi": {0: 1.0, 1: 1.1, 2: 0.9},
+        "stgcnn": {0: 1.5, 1: 1.6, 2: 1.4, 3: 0.1},  # seed 3 has no MI partner
+        "stgcnn_l": {0: 1.2, 1: 0.8, 2: 1.0},  # differences -0.2, +0.3, -0.1
+        "cv": {0: 0.5},
+    }
+    long = pd.DataFrame(
+        [(m, 20, seed, "all", "ade", v) for m, per in values.items() for seed, v in per.items()],
+        columns=["model", "horizon", "seed", "vehicles", "metric", "value"],
+    )
+    v = paired_verdicts(long).set_index("reference")
+    assert set(v["model"]) == {"stgcnn_mi"}  # no displacement model: its rows are left out
+    assert v.loc["stgcnn", "verdict"] == "better" and v.loc["stgcnn", "seeds"] == 3
+    assert v.loc["stgcnn", "difference"] == pytest.approx(-0.5)
+    assert v.loc["stgcnn", "ci_high"] < 0
+    assert v.loc["cv", "verdict"] == "worse" and v.loc["cv", "difference"] == pytest.approx(0.5)
+    assert v.loc["stgcnn_l", "verdict"] == "undecided"
+    assert v.loc["stgcnn_l", "ci_low"] < 0 < v.loc["stgcnn_l", "ci_high"]
+    one = paired_verdicts(long[long["seed"] == 0]).set_index("reference")
+    assert (one["verdict"] == "undecided (one seed)").all()  # even with a large difference

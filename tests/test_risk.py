@@ -242,14 +242,16 @@ def test_warner_rejects_bad_states(col, value):
     assert err.value.field == col and "vehicle 2" in str(err.value)
 
 
-def test_warner_incremental_mi_equals_a_full_recomputation():
-    from lcew.kernels.adjacency import MiConfig, mi_adjacency
+@pytest.mark.parametrize("kernel", ["mi", "mi_displacement"])
+def test_warner_incremental_mi_equals_a_full_recomputation(kernel):
+    """The online cache equals the offline computation, with the kernel's signal."""
+    from lcew.kernels.adjacency import MiConfig, mi_adjacency, mi_config_for, mi_lookback
 
     rng = np.random.default_rng(3)
     cfg = WarnerConfig(
         obs_frames=6,
         horizon=5,
-        kernel="mi",
+        kernel=kernel,
         mi=MiConfig(window=12, min_samples=5),
         warning=WarningConfig(kind="lcew"),
     )
@@ -263,9 +265,11 @@ def test_warner_incremental_mi_equals_a_full_recomputation():
         warner.step(_frame(rows), egos=[1])
     ids = warner.last_roi[1]
     got = warner._mi_sequences([ids])[0]
-    pos, valid = warner._positions(ids, cfg.obs_frames + cfg.mi.window - 1)
-    steps = np.arange(cfg.mi.window - 1, cfg.mi.window - 1 + cfg.obs_frames)
-    np.testing.assert_allclose(got, mi_adjacency(pos, valid, steps, cfg.mi, keys=ids), atol=1e-6)
+    back = mi_lookback(cfg.mi)
+    pos, valid = warner._positions(ids, cfg.obs_frames + back)
+    steps = np.arange(back, back + cfg.obs_frames)
+    full = mi_adjacency(pos, valid, steps, mi_config_for(kernel, cfg.mi), keys=ids)
+    np.testing.assert_allclose(got, full, atol=1e-6)
     assert 5 in ids
 
 

@@ -27,7 +27,8 @@ def _train_overrides(adjacency, store, out_dir, prefix, extra=()):
 
 @pytest.fixture(scope="module")
 def trained(adjacency, mlflow_store, tmp_path_factory):
-    """Two cells: STGCNN-MI and STGCNN at horizon 15, 2 epochs each."""
+    """Three cells: STGCNN-MI (positions and displacements) and STGCNN at horizon 15, 2 epochs
+    each."""
     from hydra import compose, initialize_config_dir
 
     from lcew.stages import CONF_DIR
@@ -35,7 +36,7 @@ def trained(adjacency, mlflow_store, tmp_path_factory):
 
     models = tmp_path_factory.mktemp("models")
     out = {}
-    for model in ("stgcnn_mi", "stgcnn"):
+    for model in ("stgcnn_mi", "stgcnn_mi_disp", "stgcnn"):
         with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
             cfg = compose(
                 "train",
@@ -182,19 +183,28 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
         )
     )
     t2 = pd.read_csv(tmp_path / "table2" / "table2.csv")
-    assert set(t2["model"]) == {"stgcnn_mi", "stgcnn", "cv", "ca"}
+    assert set(t2["model"]) == {"stgcnn_mi", "stgcnn_mi_disp", "stgcnn", "cv", "ca"}
     assert set(t2["vehicles"]) == {"all", "ego"}
     assert set(t2["metric"]) == {"ade", "fde", "rmse_x", "rmse_y"}
     assert (t2["mean"] > 0).all()
     md = (tmp_path / "table2" / "table2.md").read_text()
     assert "constant velocity" in md and "STGCNN-MI" in md and "**" in md
     assert json.loads((tmp_path / "t2.json").read_text()) == flat
-    verdict = pd.read_csv(tmp_path / "table2" / "stgcnn_mi_verdict.csv")
-    assert {"mi_beats_cv", "mi_beats_stgcnn"} <= set(verdict.columns)
+    # the kernel claim's comparisons, each undecided with one seed whatever the difference
+    verdicts = pd.read_csv(tmp_path / "table2" / "verdicts.csv")
+    pairs = set(zip(verdicts["model"], verdicts["reference"]))
+    assert {("stgcnn_mi", "stgcnn"), ("stgcnn_mi", "cv"), ("stgcnn_mi_disp", "stgcnn_mi")} <= pairs
+    assert ("stgcnn_mi", "stgcnn_l") not in pairs  # STGCNN-L was not trained
+    assert (verdicts["verdict"] == "undecided (one seed)").all() and (verdicts["seeds"] == 1).all()
+    both = t2[(t2["vehicles"] == "all") & (t2["metric"] == "ade")].set_index("model")["mean"]
+    row = verdicts[(verdicts["vehicles"] == "all") & (verdicts["metric"] == "ade")]
+    row = row[(row["model"] == "stgcnn_mi") & (row["reference"] == "cv")].iloc[0]
+    assert row["difference"] == pytest.approx(both["stgcnn_mi"] - both["cv"])
+    assert "Verdicts" in md and "STGCNN-MI (displacements) − STGCNN-MI" in md
     # offline warnings at the trained horizon: every warner decided on every test sample
     table = pd.read_csv(tmp_path / "table2" / "warnings.csv")
     ego = table[(table["level"] == "ego") & (table["stratum"] == "all")].set_index("warner")
-    assert set(ego.index) == {"stgcnn_mi", "stgcnn", "cv", "ttc"}
+    assert set(ego.index) == {"stgcnn_mi", "stgcnn_mi_disp", "stgcnn", "cv", "ttc"}
     n_test = ego[["tp", "fp", "fn", "tn"]].sum(axis=1)
     assert n_test.nunique() == 1 and (n_test == ego["n"]).all()
     assert ego["positives"].nunique() == 1  # one truth for all warners

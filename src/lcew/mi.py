@@ -1,5 +1,5 @@
 """Stage `mi`: precompute the adjacency sequences (MI, L2, L) of every sample
-(``python -m lcew.mi mi.window=40 mi.signal=displacement``)."""
+(``python -m lcew.mi mi.window=40 'kernels=[mi,mi_displacement,l2,l]'``)."""
 
 from __future__ import annotations
 

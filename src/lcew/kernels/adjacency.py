@@ -4,9 +4,10 @@ Inputs are road-frame positions of the ROI's N vehicles, ``pos (N, L, 2)`` = (s,
 L frames, with a validity mask ``valid (N, L)`` (a track may start inside the look-back).
 
 * ``mi``: a_ij(t) = max over the 4 pairs of (s_i, d_i) x (s_j, d_j) of the MI over the
-  ``window`` frames ending at t; estimator KSG (k-NN) or histogram; signal positions
-  (the paper) or per-step displacements. a_ii = 0; too few samples or a constant
-  series -> 0, never NaN.
+  ``window`` frames ending at t; estimator KSG (k-NN) or histogram; computed on positions
+  (the paper). a_ii = 0; too few samples or a constant series -> 0, never NaN.
+* ``mi_displacement``: the same on per-step displacements (the signal ablation: two
+  monotone position series of any two moving cars share much MI whatever they do).
 * ``l2``: 1 / ||p_i - p_j|| at t (0 where the distance is 0 or a position is missing).
 * ``l``: 1 / |s_i - s_j| at t (likewise).
 
@@ -23,7 +24,10 @@ import numpy as np
 from lcew.errors import ConfigError
 from lcew.kernels.mi import digamma_table, histogram_mi, ksg_mi, tie_noise
 
-KERNELS = ("mi", "l2", "l")
+#: MI kernels and the signal each computes MI on: the signal is part of the kernel's name, so
+#: that both can be precomputed into one adjacency file and trained side by side
+MI_KERNELS = {"mi": "position", "mi_displacement": "displacement"}
+KERNELS = (*MI_KERNELS, "l2", "l")
 
 
 @dataclass(frozen=True)
@@ -32,7 +36,8 @@ class MiConfig:
     estimator: str = "ksg"  # ksg | histogram
     k: int = 3  # KSG neighbours
     bins: int = 5  # histogram bins per axis
-    signal: str = "position"  # position (paper) | displacement
+    #: position (paper) | displacement; set from the kernel by :func:`mi_config_for`
+    signal: str = "position"
     min_samples: int = 10  # fewer valid samples in the window -> weight 0
     #: (step, pair) entries per batch of the numpy path (bounds memory: batch x window^2)
     batch: int = 2048
@@ -54,6 +59,23 @@ class MiConfig:
             raise ConfigError("mi.backend", f"must be 'numba' or 'numpy', got {self.backend!r}")
         if self.batch < 1:
             raise ConfigError("mi.batch", "must be >= 1")
+
+
+def mi_config_for(kernel: str, cfg: MiConfig) -> MiConfig:
+    """The MI settings of an MI kernel: ``cfg`` with the kernel's signal."""
+    from dataclasses import replace
+
+    if kernel not in MI_KERNELS:
+        raise ConfigError("kernel", f"{kernel!r} is not an MI kernel ({', '.join(MI_KERNELS)})")
+    return replace(cfg, signal=MI_KERNELS[kernel])
+
+
+def mi_lookback(cfg: MiConfig) -> int:
+    """Frames before a step that the MI kernels read: ``window - 1`` for positions, one more
+    for displacements (the window's first displacement needs the frame before it), so that a
+    window holds ``window`` values wherever the tracks reach back that far. Histories keep the
+    longer of the two; the position kernel ignores the extra frame."""
+    return cfg.window
 
 
 def _signal(pos: np.ndarray, valid: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray]:
@@ -191,8 +213,8 @@ def l_adjacency(pos: np.ndarray, valid: np.ndarray, steps: np.ndarray) -> np.nda
 def adjacency(
     kernel: str, pos: np.ndarray, valid: np.ndarray, steps: np.ndarray, mi_cfg: MiConfig | None = None
 ) -> np.ndarray:
-    if kernel == "mi":
-        return mi_adjacency(pos, valid, steps, mi_cfg or MiConfig())
+    if kernel in MI_KERNELS:
+        return mi_adjacency(pos, valid, steps, mi_config_for(kernel, mi_cfg or MiConfig()))
     if kernel == "l2":
         return l2_adjacency(pos, valid, steps)
     if kernel == "l":

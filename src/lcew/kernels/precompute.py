@@ -8,7 +8,8 @@ Output ``adjacency.pt`` (``torch.load(..., weights_only=True)``), a dict of tens
                               ``(obs_frames, N_k (N_k - 1) / 2)``: per observed step (oldest
                               first) the strict upper triangle of A_t, row-major
 ``obs_frames`` () int64
-``mi``        float32 flat    raw (not normalised) MI adjacency
+``mi``        float32 flat    raw (not normalised) MI adjacency on positions
+``mi_displacement``           the same on displacements, when asked for (``kernels``)
 
 Only MI is stored, and only its upper triangle (A is symmetric with a zero diagonal): L2 and
 L are closed-form in the positions and cheaper to recompute where they are used
@@ -29,7 +30,14 @@ import numpy as np
 import pandas as pd
 
 from lcew.data.samples import TrackIndex, sample_windows
-from lcew.kernels.adjacency import MiConfig, adjacency, mi_adjacency
+from lcew.kernels.adjacency import (
+    MI_KERNELS,
+    MiConfig,
+    adjacency,
+    mi_adjacency,
+    mi_config_for,
+    mi_lookback,
+)
 from lcew.progress import StatusLine
 
 log = logging.getLogger(__name__)
@@ -49,7 +57,7 @@ class AdjacencySet:
 
 
 #: kernels written to adjacency.pt; the others are recomputed from positions
-STORED_KERNELS = ("mi",)
+STORED_KERNELS = tuple(MI_KERNELS)
 
 
 def precompute(
@@ -73,7 +81,7 @@ def precompute(
     values: dict[str, list[np.ndarray]] = {k: [None] * len(samples) for k in kernels}
 
     # distance kernels: straight from each sample's own observed window
-    dist_kernels = [k for k in kernels if k != "mi"]
+    dist_kernels = [k for k in kernels if k not in MI_KERNELS]
     if dist_kernels:
         win = sample_windows(tracks, samples, agents, before=obs_frames - 1, after=0)
         steps = np.arange(obs_frames)
@@ -82,18 +90,20 @@ def precompute(
             for k in dist_kernels:
                 values[k][i] = adjacency(k, pos, valid, steps).astype(np.float32)
 
-    if "mi" in kernels:
+    mi_kernels = [k for k in kernels if k in MI_KERNELS]
+    if mi_kernels:
         index = TrackIndex.build(tracks, ("s", "d"))  # once, not once per event
+        back = mi_lookback(mi_cfg)  # frames before a step any MI kernel reads
         jobs = []
         for _, group in samples.groupby("event_id", sort=True):
             ev_agents = agents[agents["sample_id"].isin(group["sample_id"])]
             union = np.unique(ev_agents["track_id"].to_numpy())
             t_hi, t_lo = int(group["t0"].max()), int(group["t0"].min()) - obs_frames + 1
-            look = t_hi - t_lo + mi_cfg.window - 1
+            look = t_hi - t_lo + back
             pseudo = pd.DataFrame({"sample_id": [0], "scene": [group["scene"].iloc[0]], "t0": [t_hi]})
             pseudo_agents = pd.DataFrame({"sample_id": 0, "agent": np.arange(len(union)), "track_id": union})
             w = sample_windows(None, pseudo, pseudo_agents, before=look, after=0, index=index)
-            steps = np.arange(mi_cfg.window - 1, look + 1)  # frames t_lo .. t_hi
+            steps = np.arange(back, look + 1)  # frames t_lo .. t_hi
             # only the (step, i, j) that some sample of the event uses
             need = np.zeros((len(steps), len(union), len(union)), dtype=bool)
             for sid, t0 in zip(group["sample_id"], group["t0"]):
@@ -101,26 +111,32 @@ def precompute(
                 first = t0 - obs_frames + 1 - t_lo
                 need[first : first + obs_frames, idx[:, None], idx[None, :]] = True
             jobs.append((group, ev_agents, union, t_lo, w.values, w.valid, steps, need))
-        run = Parallel(n_jobs=n_jobs, return_as="generator")(
-            delayed(mi_adjacency)(vals, valid, steps, mi_cfg, need=need, keys=union)
-            for (_, _, union, _, vals, valid, steps, need) in jobs
-        )
         index = {sid: i for i, sid in enumerate(samples["sample_id"].to_numpy())}
         status = StatusLine(log, every_s=30.0)
-        for done, ((group, ev_agents, union, t_lo, *_), a_event) in enumerate(
-            tqdm(
-                zip(jobs, run), total=len(jobs), desc="MI per LC event", disable=not progress, mininterval=2
-            ),
-            start=1,
-        ):
-            if not progress:
-                status("MI: %d of %d LC events", done, len(jobs))
-            for sid, t0 in zip(group["sample_id"], group["t0"]):
-                tids = ev_agents.loc[ev_agents["sample_id"] == sid, "track_id"].to_numpy()
-                idx = np.searchsorted(union, tids)
-                first = t0 - obs_frames + 1 - t_lo
-                a = a_event[first : first + obs_frames]
-                values["mi"][index[sid]] = a[:, idx][:, :, idx].astype(np.float32)
+        for kernel in mi_kernels:  # each MI kernel: the same windows, its own signal
+            cfg = mi_config_for(kernel, mi_cfg)
+            run = Parallel(n_jobs=n_jobs, return_as="generator")(
+                delayed(mi_adjacency)(vals, valid, steps, cfg, need=need, keys=union)
+                for (_, _, union, _, vals, valid, steps, need) in jobs
+            )
+            for done, ((group, ev_agents, union, t_lo, *_), a_event) in enumerate(
+                tqdm(
+                    zip(jobs, run),
+                    total=len(jobs),
+                    desc=f"{kernel} per LC event",
+                    disable=not progress,
+                    mininterval=2,
+                ),
+                start=1,
+            ):
+                if not progress:
+                    status("%s: %d of %d LC events", kernel, done, len(jobs))
+                for sid, t0 in zip(group["sample_id"], group["t0"]):
+                    tids = ev_agents.loc[ev_agents["sample_id"] == sid, "track_id"].to_numpy()
+                    idx = np.searchsorted(union, tids)
+                    first = t0 - obs_frames + 1 - t_lo
+                    a = a_event[first : first + obs_frames]
+                    values[kernel][index[sid]] = a[:, idx][:, :, idx].astype(np.float32)
     return AdjacencySet(samples["sample_id"].to_numpy(), n_agents, obs_frames, values)
 
 
@@ -160,6 +176,45 @@ def load(path: Path) -> AdjacencySet:
             a[:, iu[1], iu[0]] = a[:, iu[0], iu[1]]
             values[k].append(a)
     return AdjacencySet(blob["sample_id"].numpy(), n, t, values)
+
+
+def kernel_spread(adj: AdjacencySet, split_of: dict[int, str] | None = None) -> pd.DataFrame:
+    """How much a kernel tells the vehicles of a sample apart: the spread of a_ij over the
+    pairs of each sample at its last observed step (raw values), summarised per sample set.
+
+    ``within_std`` is the mean over samples of that standard deviation, ``within_cv`` the
+    mean of std / mean (scale-free, so kernels compare); a kernel that gives every pair of a
+    sample about the same weight (a flat ``A``) has ``within_cv`` near 0 however large its
+    mean. ``between_std``: the spread of the sample means (what varies between samples)."""
+    rows = []
+    split_of = split_of or {}
+    splits = np.array([split_of.get(int(s), "all") for s in adj.sample_id])
+    for kernel, per in adj.values.items():
+        stats = []
+        for a in per:
+            iu = np.triu_indices(a.shape[-1], 1)
+            v = a[-1][iu].astype(np.float64)
+            if len(v) == 0:
+                stats.append((np.nan, np.nan, np.nan))
+                continue
+            mean, std = v.mean(), v.std()
+            stats.append((mean, std, std / mean if mean > 0 else np.nan))
+        st = np.array(stats).reshape(-1, 3)
+        for split in ["all", *sorted(set(splits) - {"all"})]:
+            sel = np.ones(len(st), dtype=bool) if split == "all" else splits == split
+            m = st[sel]
+            rows.append(
+                {
+                    "kernel": kernel,
+                    "samples": int(sel.sum()),
+                    "split": split,
+                    "mean": float(np.nanmean(m[:, 0])),
+                    "within_std": float(np.nanmean(m[:, 1])),
+                    "within_cv": float(np.nanmean(m[:, 2])),
+                    "between_std": float(np.nanstd(m[:, 0])),
+                }
+            )
+    return pd.DataFrame(rows)
 
 
 def heatmap_figure(adj: AdjacencySet, positions: list[int], sample_ids: list[int]):
@@ -249,8 +304,13 @@ def precompute_stage(
             flat = np.concatenate([a.ravel() for a in per])
             summary[f"{k}_mean"] = float(flat.mean())
             summary[f"{k}_nonzero_share"] = float((flat > 0).mean())
+        spread = kernel_spread(adj, dict(zip(samples["sample_id"].astype(int), samples["split"])))
+        for r in spread.itertuples():
+            summary[f"{r.kernel}_within_sample_cv_{r.split}"] = round(r.within_cv, 4)
+            summary[f"{r.kernel}_within_sample_std_{r.split}"] = round(r.within_std, 5)
         write_json(summary_file, summary)
         mlflow.log_metrics({k: float(v) for k, v in summary.items()})
+        mlflow.log_table(spread, artifact_file="kernel_spread.json")
         if figure_samples > 0:
             rng = np.random.default_rng(figure_seed)
             pos = sorted(rng.choice(len(n), size=min(figure_samples, len(n)), replace=False).tolist())

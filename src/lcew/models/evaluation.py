@@ -1,6 +1,7 @@
 """Table 2: prediction errors of every trained cell and of the kinematic baselines on the test
 split (eq. 8-11), for all ROI vehicles and for the ego alone, with seeds pooled into a mean
-and a 95 % interval (t distribution over seeds).
+and a 95 % interval (t distribution over seeds), and the verdicts of the paper's kernel claim:
+paired differences STGCNN-MI minus each other row, seed by seed on the same test windows.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ log = logging.getLogger(__name__)
 BASELINES = {"cv": constant_velocity, "ca": constant_acceleration}
 MODEL_LABELS = {
     "stgcnn_mi": "STGCNN-MI",
+    "stgcnn_mi_disp": "STGCNN-MI (displacements)",
     "stgcnn_l": "STGCNN-L",
     "stgcnn": "STGCNN",
     "cv": "constant velocity",
@@ -100,13 +102,106 @@ def table2(long: pd.DataFrame) -> pd.DataFrame:
     return out.drop(columns="std").rename(columns={"count": "seeds"})
 
 
-def best_vs(t2: pd.DataFrame) -> pd.DataFrame:
-    """Per metric and horizon: does STGCNN-MI beat each other row? (all vehicles)."""
-    a = t2[t2["vehicles"] == "all"].pivot_table(index=["metric", "horizon"], columns="model", values="mean")
-    if "stgcnn_mi" not in a:
-        return pd.DataFrame()
-    others = [c for c in a.columns if c != "stgcnn_mi"]
-    return pd.DataFrame({f"mi_beats_{c}": a["stgcnn_mi"] < a[c] for c in others}).reset_index()
+#: the comparisons of the verdict table: (model, reference); rows whose models are missing
+#: are left out. MI on displacements is also compared with MI on positions (the ablation).
+VERDICT_PAIRS = (
+    ("stgcnn_mi", "stgcnn"),
+    ("stgcnn_mi", "stgcnn_l"),
+    ("stgcnn_mi", "cv"),
+    ("stgcnn_mi_disp", "stgcnn"),
+    ("stgcnn_mi_disp", "stgcnn_l"),
+    ("stgcnn_mi_disp", "cv"),
+    ("stgcnn_mi_disp", "stgcnn_mi"),
+)
+DETERMINISTIC = tuple(BASELINES)  # no training seed: one value serves every seed
+
+
+def paired_verdicts(long: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+    """Per vehicles, metric, horizon and comparison: the mean of the per-seed differences
+    ``model - reference`` (same seed, same test windows; a kinematic baseline has one value
+    for all seeds), its t interval over the seeds, and a verdict: "better" (the interval lies
+    below 0: lower error), "worse" (above 0) or "undecided" (it contains 0, or one seed)."""
+    from scipy import stats
+
+    rows = []
+    for (vehicles, metric, horizon), g in long.groupby(["vehicles", "metric", "horizon"]):
+        by_model = {m: gm.set_index("seed")["value"] for m, gm in g.groupby("model")}
+        for model, ref in VERDICT_PAIRS:
+            if model not in by_model or ref not in by_model:
+                continue
+            a = by_model[model]
+            b = by_model[ref]
+            if ref in DETERMINISTIC:
+                b = pd.Series(float(b.iloc[0]), index=a.index)
+            seeds = a.index.intersection(b.index)
+            d = (a.loc[seeds] - b.loc[seeds]).to_numpy(dtype=float)
+            n = len(d)
+            mean = float(d.mean()) if n else np.nan
+            if n > 1:
+                half = float(stats.t.ppf(0.5 + level / 2, n - 1) * d.std(ddof=1) / np.sqrt(n))
+                lo, hi = mean - half, mean + half
+            else:
+                lo = hi = np.nan
+            if n > 1 and hi < 0:
+                verdict = "better"
+            elif n > 1 and lo > 0:
+                verdict = "worse"
+            else:
+                verdict = "undecided" if n > 1 else "undecided (one seed)"
+            rows.append(
+                {
+                    "vehicles": vehicles,
+                    "metric": metric,
+                    "horizon": int(horizon),
+                    "model": model,
+                    "reference": ref,
+                    "seeds": n,
+                    "difference": mean,
+                    "ci_low": lo,
+                    "ci_high": hi,
+                    "verdict": verdict,
+                }
+            )
+    return pd.DataFrame(
+        rows,
+        columns=[
+            "vehicles",
+            "metric",
+            "horizon",
+            "model",
+            "reference",
+            "seeds",
+            "difference",
+            "ci_low",
+            "ci_high",
+            "verdict",
+        ],
+    )
+
+
+def markdown_verdicts(verdicts: pd.DataFrame, vehicles: str = "all") -> str:
+    """One row per comparison and metric, one column per horizon: difference [interval] verdict."""
+    v = verdicts[verdicts["vehicles"] == vehicles]
+    if v.empty:
+        return "(no comparison: a model of the pair was not trained)\n"
+    horizons = sorted(v["horizon"].unique())
+    lines = [
+        "| comparison | metric | " + " | ".join(f"h = {h}" for h in horizons) + " |",
+        "|" + "---|" * (len(horizons) + 2),
+    ]
+    for (model, ref, metric), g in v.groupby(["model", "reference", "metric"], sort=False):
+        cells = []
+        for h in horizons:
+            r = g[g["horizon"] == h]
+            if r.empty:
+                cells.append("")
+                continue
+            r = r.iloc[0]
+            ci = "" if np.isnan(r["ci_low"]) else f" [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}]"
+            cells.append(f"{r['difference']:+.3f}{ci} {r['verdict']}")
+        label = f"{MODEL_LABELS.get(model, model)} − {MODEL_LABELS.get(ref, ref)}"
+        lines.append(f"| {label} | {metric.upper()} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def markdown_table2(t2: pd.DataFrame, vehicles: str = "all") -> str:
@@ -117,7 +212,9 @@ def markdown_table2(t2: pd.DataFrame, vehicles: str = "all") -> str:
 
     t["cell"] = t.apply(cell, axis=1)
     wide = t.pivot_table(index=["metric", "horizon"], columns="model", values="cell", aggfunc="first")
-    order = [m for m in ("stgcnn_mi", "stgcnn_l", "stgcnn", "cv", "ca") if m in wide.columns]
+    order = [
+        m for m in ("stgcnn_mi", "stgcnn_mi_disp", "stgcnn_l", "stgcnn", "cv", "ca") if m in wide.columns
+    ]
     wide = wide[order].reindex([m for m in METRICS if m in wide.index.get_level_values(0)], level=0)
     means = t.pivot_table(index=["metric", "horizon"], columns="model", values="mean")[order]
     header = "| metric | horizon | " + " | ".join(MODEL_LABELS.get(m, m) for m in order) + " |"
@@ -285,7 +382,7 @@ def evaluate_stage(
         # inference only: the batch size changes speed, not results (eval-mode batch norm, masks)
         long = evaluate_cells(cells, extracted_dir, adjacency_file, batch_size)
         t2 = table2(long)
-        verdict = best_vs(t2)
+        verdicts = paired_verdicts(long)
         warn_table = curves = None
         if warning_cfg is not None and warning_cfg.horizon in set(cells["horizon"]):
             warn_pairs, warn_egos, warn_table, curves = warning_table(
@@ -300,12 +397,19 @@ def evaluate_stage(
                 curves.to_csv(tmp / "warning_pr.csv", index=False)
             long.to_csv(tmp / "errors_long.csv", index=False)
             t2.to_csv(tmp / "table2.csv", index=False)
-            verdict.to_csv(tmp / "stgcnn_mi_verdict.csv", index=False)
+            verdicts.to_csv(tmp / "verdicts.csv", index=False)
+            n_seeds = int(long.loc[~long["model"].isin(DETERMINISTIC), "seed"].nunique())
             md = (
                 "## Table 2 - all ROI vehicles (mean ± 95 % interval over seeds; bold: lowest)\n\n"
                 + markdown_table2(t2, "all")
                 + "\n## Ego vehicle only\n\n"
                 + markdown_table2(t2, "ego")
+                + f"\n## Verdicts - all ROI vehicles ({n_seeds} training seed(s))\n\n"
+                "Paired differences in metres (model − reference, seed by seed on the same test\n"
+                "windows; negative: the model errs less), 95 % t interval over seeds, and the verdict.\n\n"
+                + markdown_verdicts(verdicts, "all")
+                + "\n## Verdicts - ego vehicle only\n\n"
+                + markdown_verdicts(verdicts, "ego")
             )
             (tmp / "table2.md").write_text(md)
         flat = {f"{r.model}/h{r.horizon}/{r.vehicles}/{r.metric}": float(r.mean) for r in t2.itertuples()}
@@ -348,6 +452,9 @@ def evaluate_stage(
             )
         mlflow.log_metrics({k.replace("/", "_"): v for k, v in flat.items()})
         mlflow.log_table(t2, artifact_file="table2.json")
+        mlflow.log_table(verdicts, artifact_file="verdicts.json")
+        decided = verdicts.loc[verdicts["vehicles"] == "all", "verdict"].str.split(" ").str[0]
+        mlflow.log_metrics({f"verdicts_{k}": int(v) for k, v in decided.value_counts().items()})
         mlflow.log_artifacts(str(out_dir))
         if figure_samples and figure_model in set(cells["model"]):
             h = int(cells[cells["model"] == figure_model]["horizon"].min())

@@ -210,11 +210,16 @@ def table2_section(inp: ReportInputs, figure_model: str, figure_samples: int) ->
                 + ("; mean ± 95 % interval" if has_ci else "; no interval from one seed")
                 + "); cv / ca: constant velocity / acceleration.",
             )
-        verdict = inp.table2_dir / "stgcnn_mi_verdict.csv"
-        if verdict.exists():
+        verdict_file = inp.table2_dir / "verdicts.csv"
+        if verdict_file.exists():
+            v = pd.read_csv(verdict_file)
+            v = v[v["vehicles"] == "all"].drop(columns="vehicles")
             s.table(
-                pd.read_csv(verdict),
-                "Does STGCNN-MI have the lower mean error than each other row (per metric and horizon)?",
+                v.round({"difference": 3, "ci_low": 3, "ci_high": 3}),
+                "The kernel claim, all ROI vehicles: paired differences model − reference in metres "
+                "(seed by seed on the same test windows; negative: the model errs less), 95 % t "
+                "interval over the training seeds; better / worse where the interval excludes 0, "
+                "undecided otherwise (always with one seed).",
             )
         cells = find_cells(inp.models_dir)
         if figure_samples and figure_model in set(cells["model"]):

@@ -33,7 +33,7 @@ def warn_over_recording(
 
     rows = []
     cfg, predictor = warner.cfg, warner.predictor
-    keep = cfg.obs_frames + cfg.mi.window - 1
+    keep = warner.history_frames
     for scene, ev in events.groupby("scene"):
         tr = tracks[tracks["scene"] == scene]
         tr = tr[tr["lane"] >= 0]

@@ -12,9 +12,9 @@ States are road-frame columns: ``track_id, s, d, v_s, v_d, psi_rel, length, widt
 as a mapping of column -> 1-D array (the fast path) or a DataFrame.
 
 Per-step cost is bounded by array operations, with no per-vehicle Python loop: each present
-vehicle owns a *slot*, and its history (a ring over the last ``obs_frames + mi.window - 1``
-frames) and its MI cache entries (a ring over the last ``obs_frames`` frames) are rows of
-slot-indexed arrays; ids map to slots by a sorted-array lookup.
+vehicle owns a *slot*, and its history (a ring over the last ``obs_frames + mi.window``
+frames: the observation and the MI look-back) and its MI cache entries (a ring over the
+last ``obs_frames`` frames) are rows of slot-indexed arrays; ids map to slots by a sorted-array lookup.
 """
 
 from __future__ import annotations
@@ -30,7 +30,16 @@ import torch
 
 from lcew.data.roi import RoiConfig, in_roi
 from lcew.errors import DataError
-from lcew.kernels.adjacency import MiConfig, _signal, adjacency, mi_entries, normalize
+from lcew.kernels.adjacency import (
+    MI_KERNELS,
+    MiConfig,
+    _signal,
+    adjacency,
+    mi_config_for,
+    mi_entries,
+    mi_lookback,
+    normalize,
+)
 from lcew.models.data import pad_batch
 from lcew.risk.warnings import RoiState, WarningConfig, WarningDecision, decide
 
@@ -59,7 +68,7 @@ class Warner:
         self.cfg = cfg
         self.predictor = predictor
         self.frame = 0
-        self._keep = cfg.obs_frames + cfg.mi.window - 1
+        self._keep = cfg.obs_frames + mi_lookback(cfg.mi)
         self._cap = 0
         self._hist = np.zeros((self._keep, 0, 2))  # (ring frame, slot, s/d)
         self._hvalid = np.zeros((self._keep, 0), dtype=bool)
@@ -195,7 +204,7 @@ class Warner:
         union_pos: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> list[np.ndarray]:
         """MI adjacency (T_obs, N, N) per ROI, computing only the unknown (pair, frame) entries."""
-        t_obs, w = self.cfg.obs_frames, self.cfg.mi.window
+        t_obs, back = self.cfg.obs_frames, mi_lookback(self.cfg.mi)
         if union is None:
             union = np.unique(np.concatenate(rois))
         slots = self._slot_of(union)
@@ -208,11 +217,10 @@ class Warner:
         need = used[None] & ~known & np.triu(np.ones_like(used), 1)[None]
         ti, ii, jj = np.nonzero(need)
         if len(ti):
-            pos, valid = union_pos if union_pos is not None else self._positions(union, t_obs + w - 1)
-            sig, sig_valid = _signal(pos, valid, self.cfg.mi.signal)
-            fresh = mi_entries(
-                sig, sig_valid, np.arange(w - 1, w - 1 + t_obs), ti, ii, jj, self.cfg.mi, keys=union
-            )
+            pos, valid = union_pos if union_pos is not None else self._positions(union, t_obs + back)
+            mi_cfg = mi_config_for(self.cfg.kernel, self.cfg.mi)  # the model's kernel's signal
+            sig, sig_valid = _signal(pos, valid, mi_cfg.signal)
+            fresh = mi_entries(sig, sig_valid, np.arange(back, back + t_obs), ti, ii, jj, mi_cfg, keys=union)
             for a, b in ((ii, jj), (jj, ii)):
                 self._mi[ring[ti], slots[a], slots[b]] = fresh
                 self._known[ring[ti], slots[a], slots[b]] = True
@@ -280,13 +288,13 @@ class Warner:
     def _predict(self, rois: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Predicted futures (N, F, 2) per ROI, and the observed positions of the warning's
         look-back before the current frame (N, P, 2)."""
-        t_obs, w = self.cfg.obs_frames, self.cfg.mi.window
+        t_obs = self.cfg.obs_frames
         n_past = min(self.cfg.warning.lookback_frames, t_obs - 1)
         union = np.unique(np.concatenate(rois))
-        frames = t_obs + w - 1 if self.cfg.kernel == "mi" else t_obs
+        frames = t_obs + mi_lookback(self.cfg.mi) if self.cfg.kernel in MI_KERNELS else t_obs
         union_pos = self._positions(union, frames)
         clock = time.perf_counter if self.profile else None
-        if self.cfg.kernel == "mi":
+        if self.cfg.kernel in MI_KERNELS:
             t0 = clock() if clock else 0.0
             adjs = self._mi_sequences(rois, union, union_pos)
             if clock:
@@ -296,7 +304,7 @@ class Warner:
             at = np.searchsorted(union, ids)
             pos, valid = union_pos[0][at, -t_obs:], union_pos[1][at, -t_obs:]
             pasts.append(pos[:, t_obs - 1 - n_past : t_obs - 1])
-            if self.cfg.kernel != "mi":
+            if self.cfg.kernel not in MI_KERNELS:
                 a = adjacency(self.cfg.kernel, pos, valid, np.arange(t_obs))
             else:
                 a = adjs[k]

@@ -1,0 +1,7 @@
+# STGCNN-MI on displacements: the MI kernel computed on per-step displacements instead of
+# positions (DESIGN.md's signal ablation; needs kernels=[..., mi_displacement] in the mi stage)
+defaults:
+  - base
+  - _self_
+name: stgcnn_mi_disp
+kernel: mi_displacement
