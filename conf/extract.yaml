@@ -1,9 +1,9 @@
 # Stage `extract`: road frame, LC processes, ROI, Table 1, samples (DESIGN.md §4).
 defaults:
   - common
+  - _self_                   # before data: a data set's config may set its sample lengths
   - data: sumo_merge
   - roi: default
-  - _self_
 
 lc:                          # complete LC processes (paper §3.1)
   persist_s: 1.0             # the new lane must be held this long after the crossing

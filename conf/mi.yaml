@@ -1,8 +1,8 @@
 # Stage `mi`: adjacency sequences of every sample for every kernel (paper eq. 1-2, 6, 7).
 defaults:
   - common
+  - _self_                   # before data: a data set's config may set its MI window
   - data: sumo_merge
-  - _self_
 
 mi:
   window: 30                 # look-back samples per MI estimate (may reach before the observation window)

@@ -10,7 +10,23 @@ from lcew.data.lanelet2 import write_lanelet2
 W = 3.5  # lane width
 
 
-def straight_two_lane_map(path, length=400.0, n_lanes=2):
+def to_osm_xy(path):
+    """Turn a written map into the .osm_xy variant: x / y attributes instead of lat / lon."""
+    import xml.etree.ElementTree as ET
+
+    tree = ET.parse(path)
+    for node in tree.getroot().iter("node"):
+        tags = {t.get("k"): t for t in node.findall("tag")}
+        node.set("x", tags["local_x"].get("v"))
+        node.set("y", tags["local_y"].get("v"))
+        for key in ("lat", "lon"):
+            del node.attrib[key]
+        for t in tags.values():
+            node.remove(t)
+    tree.write(path)
+
+
+def straight_two_lane_map(path, length=400.0, n_lanes=2, xy_attributes=False):
     """Lanes along +x, median border on y = 0, lanes to the right (like the SUMO scenario)."""
     xs = np.linspace(0.0, length, 9)
     boundaries = {
@@ -19,6 +35,8 @@ def straight_two_lane_map(path, length=400.0, n_lanes=2):
     }
     lanelets = [(k + 1, k + 2, {"subtype": "highway"}) for k in range(n_lanes)]
     write_lanelet2(lanelets, boundaries, path)
+    if xy_attributes:
+        to_osm_xy(path)
     return path
 
 
@@ -37,17 +55,8 @@ def curved_two_lane_map(path, radius=200.0, angle=1.2, xy_attributes=False):
     }
     lanelets = [(1, 2, {}), (2, 3, {})]
     write_lanelet2(lanelets, boundaries, path)
-    if xy_attributes:  # the .osm_xy variant: x / y attributes instead of local_x / local_y tags
-        import xml.etree.ElementTree as ET
-
-        tree = ET.parse(path)
-        for node in tree.getroot().iter("node"):
-            tags = {t.get("k"): t for t in node.findall("tag")}
-            node.set("x", tags["local_x"].get("v"))
-            node.set("y", tags["local_y"].get("v"))
-            for t in tags.values():
-                node.remove(t)
-        tree.write(path)
+    if xy_attributes:
+        to_osm_xy(path)
     return path
 
 
@@ -90,3 +99,63 @@ def lane_change_track(
     crossing = int(frames[np.flatnonzero(direction * (y - boundary) > 0)[0]])
     end = int(frames[np.flatnonzero(travel >= W)[0]])
     return track_rows(track_id, frames, x, y, np.full(n_frames, speed), vy), start, crossing, end
+
+
+def two_carriageway_map(path):
+    """A: two lanes along +x over 400 m (left border y = 0, lanes towards -y); B: two lanes
+    along -x over 300 m north of it (left border y = 2, lanes towards +y). B is the shorter."""
+    xa = np.linspace(0.0, 400.0, 9)
+    xb = np.linspace(350.0, 50.0, 7)  # B's ways run in B's driving direction (-x)
+    line = {"type": "line_thin", "subtype": "dashed"}
+    boundaries = {k + 1: (np.column_stack([xa, np.full_like(xa, -k * W)]), line) for k in range(3)}
+    boundaries |= {k + 11: (np.column_stack([xb, np.full_like(xb, 2.0 + k * W)]), line) for k in range(3)}
+    lanelets = [(1, 2, {}), (2, 3, {}), (11, 12, {}), (12, 13, {})]
+    write_lanelet2(lanelets, boundaries, path)
+    return path
+
+
+def taper_map(path):
+    """Two mainline lanes (lanelets split by a seam at x = 100), and a ramp that joins at
+    x = 100 across a seam into a taper lanelet beside mainline lane 1, closing at x = 160.
+
+    The taper's left boundary is its own way along part of lane 1's right boundary (which
+    runs on to x = 250), so lanelet2 relates it to the ramp (predecessor) only."""
+    xa, xb = np.linspace(0.0, 100.0, 5), np.linspace(100.0, 250.0, 7)
+    line = {"type": "line_thin", "subtype": "dashed"}
+    border = {"type": "road_border"}
+    b = {}
+    for k in range(3):  # mainline boundaries y = 0, -3.5, -7 in both sections
+        b[k + 1] = (np.column_stack([xa, np.full_like(xa, -k * W)]), border if k in (0, 2) else line)
+        b[k + 11] = (np.column_stack([xb, np.full_like(xb, -k * W)]), border if k == 0 else line)
+    xr = np.linspace(0.0, 100.0, 5)
+    b[21] = (np.column_stack([xr, -10.0 + 3.0 * xr / 100.0]), border)  # ramp left: y -10 -> -7
+    b[22] = (np.column_stack([xr, -13.5 + 3.0 * xr / 100.0]), border)  # ramp right: -13.5 -> -10.5
+    xt = np.linspace(100.0, 160.0, 4)
+    b[31] = (np.column_stack([xt, np.full_like(xt, -2 * W)]), line)  # taper left, along lane 1's right
+    b[32] = (np.column_stack([xt, -10.5 + 3.5 * (xt - 100.0) / 60.0]), border)  # closes at x = 160
+    lanelets = [(1, 2, {}), (2, 3, {}), (11, 12, {}), (12, 13, {}), (21, 22, {}), (31, 32, {})]
+    write_lanelet2(lanelets, b, path)
+    return path
+
+
+def case_file(path, n_cases=4, speed=10.0):
+    """Competition-format cases (case_id first) on ``straight_two_lane_map``: 40 frames each
+    (1 s observed + 3 s future); in each, track 1 leaves lane 0 for lane 1 (crossing near
+    frame 12), four others drive straight in both lanes."""
+    frames = np.arange(1, 41)
+    rows = []
+    for case in range(1, n_cases + 1):
+        x0 = 60.0 + 40.0 * case
+        y = np.clip(-2.9 - 0.5 * (frames - 1) * 0.1 - 0.02 * case, -6.0, None)
+        vy = np.where(y > -6.0, -0.5, 0.0)
+        rows.append(track_rows(1, frames, x0 + speed * (frames - 1) * 0.1, y, np.full(40, speed), vy))
+        for tid, (dx, lane) in enumerate([(-15.0, 0), (15.0, 0), (-10.0, 1), (12.0, 1)], start=2):
+            x = x0 + dx + speed * (frames - 1) * 0.1
+            rows.append(
+                track_rows(tid, frames, x, np.full(40, -(lane + 0.5) * W), np.full(40, speed), np.zeros(40))
+            )
+        rows[-5:] = [r.assign(case_id=case) for r in rows[-5:]]
+    df = pd.concat(rows, ignore_index=True)
+    df = df[["case_id", *[c for c in df.columns if c != "case_id"]]]
+    df.to_csv(path, index=False)
+    return path

@@ -107,12 +107,14 @@ def test_osm_and_osm_xy_maps_read_the_same(tmp_path):
     b = read_lanelet2(curved_two_lane_map(tmp_path / "m.osm_xy", xy_attributes=True))
     assert a.lanelets.keys() == b.lanelets.keys()
     for lid in a.lanelets:
-        np.testing.assert_allclose(a.lanelets[lid].left.points, b.lanelets[lid].left.points)
+        np.testing.assert_allclose(a.lanelets[lid].left, b.lanelets[lid].left, atol=1e-6)
+        np.testing.assert_allclose(a.lanelets[lid].right, b.lanelets[lid].right, atol=1e-6)
+    assert a.right_of == b.right_of and a.right_of  # the routing graph's neighbours
 
 
 def test_written_map_round_trips(tmp_path):
     m = read_lanelet2(straight_two_lane_map(tmp_path / "s.osm"))
     assert len(m.lanelets) == 2
     (l0, l1) = sorted(m.lanelets.values(), key=lambda lanelet: lanelet.id)
-    assert l0.right.id == l1.left.id  # shared boundary way
-    np.testing.assert_allclose(l0.left.points[:, 1], 0.0)
+    assert m.right_of == {l0.id: l1.id} and m.left_of == {l1.id: l0.id}  # a shared boundary way
+    np.testing.assert_allclose(l0.left[:, 1], 0.0, atol=1e-6)

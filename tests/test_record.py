@@ -105,14 +105,12 @@ def test_map_parses_and_covers_the_recorded_positions(rec_a):
     assert len(lanelet_map.lanelets) == (
         cfg.mainline_lanes + cfg.ramp_lanes + cfg.merge_lanes + cfg.downstream_lanes
     )
-    # neighbouring lanes share one boundary way, as in lanelet2
-    lefts = {ll.left.id for ll in lanelet_map.lanelets.values()}
-    rights = {ll.right.id for ll in lanelet_map.lanelets.values()}
-    assert len(lefts & rights) == sum(
+    # neighbouring lanes share one boundary way: lanelet2's routing graph finds them all
+    assert len(lanelet_map.right_of) == sum(
         n - 1 for n in (cfg.mainline_lanes, cfg.ramp_lanes, cfg.merge_lanes, cfg.downstream_lanes)
     )
     road = unary_union(
-        [Polygon(np.vstack([ll.left.points, ll.right.points[::-1]])) for ll in lanelet_map.lanelets.values()]
+        [Polygon(np.vstack([ll.left, ll.right[::-1]])) for ll in lanelet_map.lanelets.values()]
     ).buffer(0.5)
     df = pd.read_parquet(out / TRACKS_FILE).sample(2000, random_state=0)
     inside = np.mean([road.contains(Point(x, y)) for x, y in zip(df["x"], df["y"])])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import Any, Callable
@@ -21,8 +22,8 @@ def stage_main(config_name: str) -> Callable:
     """``@hydra.main`` of a stage, with the error rule of every lcew command: a value that is
     required but not set, or any :class:`~lcew.errors.LcewError` (bad config, bad input,
     missing upstream output, SUMO failure), ends the command with one line on stderr and exit
-    status 2, no traceback. Validation runs before outputs or MLflow runs are touched, so
-    nothing is left behind."""
+    status 2, no traceback (``LCEW_TRACEBACK=1`` in the environment shows it). Validation runs
+    before outputs or MLflow runs are touched, so nothing is left behind."""
     import hydra
 
     def decorate(task: Callable[[DictConfig], Any]) -> Callable:
@@ -36,6 +37,8 @@ def stage_main(config_name: str) -> Callable:
                     )
                 return task(cfg)
             except LcewError as exc:
+                if os.environ.get("LCEW_TRACEBACK", "") not in ("", "0"):
+                    raise
                 _log_to_files(task.__module__, exc)
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 raise SystemExit(2) from None

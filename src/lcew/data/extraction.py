@@ -34,15 +34,14 @@ import pandas as pd
 
 from lcew.data.interaction import NUMERIC_COLUMNS, find_trackfiles, read_tracks
 from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
-from lcew.data.lanelet2 import read_lanelet2
-from lcew.data.road import RoadModel
+from lcew.data.lanelet2 import MAP_SUFFIXES, read_lanelet2
+from lcew.data.road import road_for_tracks
 from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
 from lcew.data.samples import SampleConfig, build_samples
 from lcew.errors import ConfigError, DataError, MissingUpstreamError
 
 log = logging.getLogger(__name__)
 
-MAP_SUFFIXES = (".osm", ".osm_xy")
 RECORDED_SOURCE = "sumo_merge"  # the data set the record stage writes (conf/data/sumo_merge.yaml)
 #: the extraction's tracks: the trackfile's keys and states, then the road frame
 TRACK_OUT_COLUMNS = [
@@ -67,18 +66,27 @@ class DataSourceConfig:
     """Where the trackfiles and the map are (recorded SUMO data or real INTERACTION files)."""
 
     name: str = "sumo_merge"
-    path: str = "data/raw/sumo_merge"
+    path: str | None = "data/raw/sumo_merge"  # None: refused (required for real data)
     #: the lanelet2 map; None = the one .osm / .osm_xy file in ``path``
     map_file: str | None = None
     #: trackfile names to read (glob, relative to ``path``); None = every .csv / .parquet
     tracks_glob: str | None = None
     agent_types: tuple[str, ...] = ("car",)
-    #: lanelet ids of the mainline's left border, in driving order; None = found from the map
+    #: lanelet ids of the mainline's left border, in driving order; None = the left border
+    #: of the carriageway most tracks drive along
     reference_lanelets: tuple[int, ...] | None = None
+    #: (lat, lon) at which lanelet2's UtmProjector projects an .osm map (INTERACTION: 0, 0)
+    map_origin: tuple[float, float] = (0.0, 0.0)
+    #: rows farther than this from every lanelet are off the map (excluded; most -> error)
+    max_distance_m: float = 2.0
 
     def __post_init__(self) -> None:
         if not self.path:
-            raise ConfigError("data.path", "must name the folder of the trackfiles")
+            raise ConfigError("data.path", "is required: data.path=DIR, the folder of the trackfiles")
+        if len(self.map_origin) != 2:
+            raise ConfigError("data.map_origin", f"must be [lat, lon], got {list(self.map_origin)}")
+        if not self.max_distance_m > 0:
+            raise ConfigError("data.max_distance_m", f"must be > 0, got {self.max_distance_m}")
 
 
 @dataclass
@@ -125,16 +133,37 @@ def extract(
     src: DataSourceConfig, lc: LaneChangeConfig, roi_cfg: RoiConfig, sample_cfg: SampleConfig
 ) -> Extraction:
     files, map_file = resolve_inputs(src)
-    road = RoadModel(read_lanelet2(map_file), reference_lanelets=src.reference_lanelets)
+    lanelet_map = read_lanelet2(map_file, origin=tuple(src.map_origin))
+    raw = read_tracks(files, agent_types=src.agent_types)
+    road, fit = road_for_tracks(
+        lanelet_map,
+        raw[["x", "y"]].to_numpy(),
+        raw[["vx", "vy"]].to_numpy(),
+        reference_lanelets=src.reference_lanelets,
+        max_distance_m=src.max_distance_m,
+    )
     log.info(
-        "map %s: %d lanelets, reference line %.0f m", map_file, len(road.map.lanelets), road.reference.length
+        "map %s: %d lanelets, reference line %.0f m (lanelets %s)",
+        map_file,
+        len(lanelet_map.lanelets),
+        road.reference.length,
+        road.reference_lanelets,
     )
     if lc.crossing_s_range == "auto":
         area = road.merge_area()
         log.info("merge area from the map: %s", area)
         lc = replace(lc, crossing_s_range=area)
-    raw = read_tracks(files, agent_types=src.agent_types)
     tracks = road.to_road_frame(raw)[TRACK_OUT_COLUMNS]
+    offroad = int((tracks["lanelet"] < 0).sum())
+    if offroad:
+        log.warning(
+            "%d of %d rows (%.1f%%) lie more than %g m from every lanelet: off the map, excluded "
+            "from lanes, LC processes and ROIs",
+            offroad,
+            len(tracks),
+            100 * offroad / len(tracks),
+            src.max_distance_m,
+        )
     log.info(
         "%d rows, %d vehicles in %d scene(s)",
         len(tracks),
@@ -284,12 +313,17 @@ def extract_stage(
     t0 = time.perf_counter()
     result = extract(src, lc, roi_cfg, sample_cfg)
     if result.samples.empty:
+        ego = result.events[["scene", "track_id"]].merge(result.tracks[["scene", "track_id", "frame_id"]])
+        frames = ego.groupby(["scene", "track_id"])["frame_id"].agg(lambda f: f.max() - f.min() + 1)
         raise DataError(
-            f"no samples: no LC event has {sample_cfg.obs_frames} observed and "
-            f"{sample_cfg.future_frames} future frames inside its track "
-            f"({len(result.events)} LC events); lower samples.obs_frames / "
-            "samples.future_frames for short recordings",
+            f"no samples: each needs {sample_cfg.obs_frames} observed + {sample_cfg.future_frames} future "
+            f"frames (samples.obs_frames, samples.future_frames) of the LC vehicle and its ROI, but the "
+            f"{len(result.events)} LC vehicles' tracks span at most {int(frames.max())} frames "
+            f"(median {int(frames.median())}), with anchors every {sample_cfg.stride} frames of a process "
+            "(samples.stride); lower those for short recordings (4 s competition cases: "
+            "data=interaction_cases, 10 + 30 frames, every frame an anchor)",
             file=str(src.path),
+            field="samples.obs_frames",
         )
     with stage_run(
         store_dir,

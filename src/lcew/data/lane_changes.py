@@ -10,7 +10,9 @@ stability in the new lane:
   within ``centre_tol_m`` of its new lane's centre, looking ahead at most ``max_lookahead_s``.
 
 A process whose start or end is not found in the window (or outside the track) is not
-complete and is dropped by default (it is counted in the stage summary).
+complete and is dropped by default (it is counted in the stage summary). With
+``complete_only=false`` it is kept (``complete`` false, ``duration_s`` NaN) and spans what the
+track has within the look-back / look-ahead — e.g. a crossing in a 4 s competition case.
 """
 
 from __future__ import annotations
@@ -150,16 +152,22 @@ def extract_lane_changes(road_tracks: pd.DataFrame, cfg: LaneChangeConfig) -> pd
         )
     complete = ev["start_row"].notna() & ev["end_row"].notna()
     r = ev["row"].to_numpy()
+    # an incomplete process (its start or end outside the track, e.g. a 4 s case) spans what
+    # the track has within the look-back / look-ahead: its samples need no whole process
+    lo = np.maximum(track_first[r], r - back)
+    hi = np.minimum(track_last[r], r + ahead)
     start_row = ev["start_row"].fillna(-1).astype(np.int64).to_numpy()
     end_row = ev["end_row"].fillna(-1).astype(np.int64).to_numpy()
+    start_row = np.where(start_row >= 0, start_row, lo)
+    end_row = np.where(end_row >= 0, end_row, hi)
     out = pd.DataFrame(
         {
             "scene": t["scene"].to_numpy()[r],
             "track_id": t["track_id"].to_numpy()[r],
             "kind": origin[r],
-            "start_frame": np.where(start_row >= 0, frame[np.maximum(start_row, 0)], -1),
+            "start_frame": frame[start_row],
             "crossing_frame": frame[r],
-            "end_frame": np.where(end_row >= 0, frame[np.maximum(end_row, 0)], -1),
+            "end_frame": frame[end_row],
             "from_lane": ev["from_lane"].to_numpy(),
             "to_lane": ev["to_lane"].to_numpy(),
             "s_crossing": t["s"].to_numpy()[r],

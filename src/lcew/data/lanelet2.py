@@ -1,14 +1,25 @@
-"""Plain helpers over lanelet2 maps in OSM XML (the INTERACTION dataset's map format).
+"""Lanelet2 maps (the INTERACTION dataset's map format) through the ``lanelet2`` library.
 
-A lanelet is a relation with a ``left`` and a ``right`` member way (its lane boundaries);
-ways list nodes. Two node flavours occur: ``.osm`` files whose nodes carry ``local_x`` /
-``local_y`` tags (metres in the map frame), and ``.osm_xy`` files whose nodes have plain
-``x`` / ``y`` attributes. Both read into the same :class:`LaneletMap`.
+Two flavours occur, both read into the same :class:`LaneletMap`:
+
+* ``.osm``: nodes carry ``lat`` / ``lon``; positions are their projection with lanelet2's
+  ``UtmProjector`` at an origin (INTERACTION: ``Origin(0, 0)``, which gives the trackfiles'
+  x / y). ``local_x`` / ``local_y`` tags, where present, are ignored (as lanelet2 does);
+* ``.osm_xy``: nodes carry plain ``x`` / ``y`` attributes (metres). lanelet2 has no reader for
+  it, so the nodes get the lat / lon that project to those x / y, and lanelet2 loads that.
+
+lanelet2 parses the file, orients each lanelet's boundaries in its driving direction, and its
+routing graph gives the lane relations (left / right neighbours, whether a lane change is
+allowed or not, successors, predecessors). Own code remains only where the library lacks
+something: error messages that name file and node, the ``.osm_xy`` conversion, and writing
+(lanelet2 writes maps from its own objects; the SUMO exporter builds plain polylines).
 """
 
 from __future__ import annotations
 
+import logging
 import os
+import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,29 +28,30 @@ import numpy as np
 
 from lcew.errors import DataError
 
-#: metres per degree used for the nominal lat/lon written beside local_x/local_y
-#: (readers use the local coordinates; lat/lon only keeps JOSM and lanelet2 tools happy)
-_M_PER_DEG = 111_319.49
+log = logging.getLogger(__name__)
 
-
-@dataclass
-class Way:
-    id: int
-    points: np.ndarray  # (n, 2) x, y in metres
-    tags: dict[str, str] = field(default_factory=dict)
+MAP_SUFFIXES = (".osm", ".osm_xy")
+#: INTERACTION's projection origin (lat, lon)
+DEFAULT_ORIGIN = (0.0, 0.0)
 
 
 @dataclass
 class Lanelet:
     id: int
-    left: Way
-    right: Way
+    left: np.ndarray  # (n, 2) left boundary in the driving direction, metres
+    right: np.ndarray  # (m, 2) right boundary, likewise
     tags: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
 class LaneletMap:
     lanelets: dict[int, Lanelet]
+    #: lane relations of lanelet2's routing graph (vehicle rules): the neighbour on each side,
+    #: whether a lane change to it is allowed or not, and the lanelets that follow / precede
+    left_of: dict[int, int] = field(default_factory=dict)
+    right_of: dict[int, int] = field(default_factory=dict)
+    successors: dict[int, list[int]] = field(default_factory=dict)
+    predecessors: dict[int, list[int]] = field(default_factory=dict)
     source: str = ""
 
 
@@ -54,68 +66,128 @@ def resample_polyline(points: np.ndarray, n: int) -> np.ndarray:
     return np.column_stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])])
 
 
+def projector(origin: tuple[float, float] = DEFAULT_ORIGIN):
+    from lanelet2.io import Origin
+    from lanelet2.projection import UtmProjector
+
+    return UtmProjector(Origin(float(origin[0]), float(origin[1])))
+
+
 # ----------------------------------------------------------------------------- reading
 
 
-def read_lanelet2(path: str | os.PathLike) -> LaneletMap:
-    """Read a lanelet2 OSM map (``.osm`` with local_x/local_y tags, or ``.osm_xy``)."""
-    path = Path(path)
+def _node_float(el: ET.Element, key: str, path: Path, nid: str) -> float:
     try:
-        root = ET.parse(path).getroot()
+        value = float(el.get(key))
+    except (TypeError, ValueError):
+        raise DataError(
+            f"node {nid} has a missing or non-numeric '{key}' ({el.get(key)!r})", file=str(path), field=key
+        ) from None
+    if not np.isfinite(value):
+        raise DataError(f"node {nid} has a non-finite '{key}'", file=str(path), field=key)
+    return value
+
+
+def _prepared_osm(path: Path, origin: tuple[float, float]) -> ET.ElementTree:
+    """The map as lanelet2 reads it: checked node coordinates (lat/lon; x/y of an ``.osm_xy``
+    turned into the lat/lon that project onto them), and lanelet tags the routing graph needs
+    filled where a map leaves them out (subtype road, one way: drone maps draw each lanelet in
+    its traffic direction)."""
+    try:
+        tree = ET.parse(path)
     except (ET.ParseError, OSError) as exc:
         raise DataError(f"cannot parse map: {exc}", file=str(path)) from exc
-
-    nodes: dict[int, tuple[float, float]] = {}
+    root = tree.getroot()
+    xy_flavour = path.suffix == ".osm_xy"
+    proj = projector(origin) if xy_flavour else None
     for el in root.iter("node"):
-        nid = int(el.get("id"))
-        tags = {t.get("k"): t.get("v") for t in el.findall("tag")}
-        try:
-            if "local_x" in tags and "local_y" in tags:
-                nodes[nid] = (float(tags["local_x"]), float(tags["local_y"]))
-            elif el.get("x") is not None and el.get("y") is not None:
-                nodes[nid] = (float(el.get("x")), float(el.get("y")))
-            else:
+        nid = el.get("id")
+        if xy_flavour:
+            from lanelet2.core import BasicPoint3d
+
+            x, y = _node_float(el, "x", path, nid), _node_float(el, "y", path, nid)
+            gps = proj.reverse(BasicPoint3d(x, y, 0.0))
+            el.set("lat", repr(gps.lat))
+            el.set("lon", repr(gps.lon))
+        else:
+            if el.get("lat") is None and el.get("x") is not None:
                 raise DataError(
-                    f"node {nid} has neither local_x/local_y tags nor x/y attributes",
-                    file=str(path),
-                    field="node",
+                    f"node {nid} has x/y but no lat/lon: name the file .osm_xy", file=str(path), field="lat"
                 )
-        except ValueError as exc:
-            raise DataError(
-                f"node {nid} has a non-numeric coordinate ({exc})", file=str(path), field="node"
-            ) from exc
-
-    ways: dict[int, Way] = {}
-    for el in root.iter("way"):
-        wid = int(el.get("id"))
-        refs = [int(nd.get("ref")) for nd in el.findall("nd")]
-        missing = [r for r in refs if r not in nodes]
-        if missing:
-            raise DataError(f"way {wid} references unknown node {missing[0]}", file=str(path), field="way")
-        ways[wid] = Way(
-            wid,
-            np.array([nodes[r] for r in refs], dtype=float).reshape(-1, 2),
-            {t.get("k"): t.get("v") for t in el.findall("tag")},
-        )
-
-    lanelets: dict[int, Lanelet] = {}
-    for el in root.iter("relation"):
-        tags = {t.get("k"): t.get("v") for t in el.findall("tag")}
-        if tags.get("type") != "lanelet":
+            _node_float(el, "lat", path, nid)
+            _node_float(el, "lon", path, nid)
+    n_lanelets = 0
+    for rel in root.iter("relation"):
+        tags = {t.get("k"): t for t in rel.findall("tag")}
+        if tags.get("type") is None or tags["type"].get("v") != "lanelet":
             continue
-        rid = int(el.get("id"))
-        members = {m.get("role"): int(m.get("ref")) for m in el.findall("member") if m.get("type") == "way"}
-        for role in ("left", "right"):
-            if members.get(role) not in ways:
-                raise DataError(
-                    f"lanelet {rid} has no valid '{role}' boundary way", file=str(path), field="relation"
-                )
-        lanelets[rid] = Lanelet(rid, ways[members["left"]], ways[members["right"]], tags)
-    if not lanelets:
+        n_lanelets += 1
+        roles = {m.get("role") for m in rel.findall("member") if m.get("type") == "way"}
+        if not {"left", "right"} <= roles:
+            raise DataError(
+                f"lanelet {rel.get('id')} has no '{'left' if 'left' not in roles else 'right'}' boundary way",
+                file=str(path),
+                field="relation",
+            )
+        for key, value in (("subtype", "road"), ("location", "urban"), ("one_way", "yes")):
+            if key not in tags:
+                ET.SubElement(rel, "tag", k=key, v=value)
+    if n_lanelets == 0:
         raise DataError(
             "map has no lanelets (no relation tagged type=lanelet)", file=str(path), field="relation"
         )
-    return LaneletMap(lanelets, source=str(path))
+    return tree
+
+
+def read_lanelet2(path: str | os.PathLike, origin: tuple[float, float] = DEFAULT_ORIGIN) -> LaneletMap:
+    """Read a lanelet2 map (``.osm`` with lat/lon, projected at ``origin``, or ``.osm_xy``)."""
+    import lanelet2
+
+    path = Path(path)
+    if path.suffix not in MAP_SUFFIXES:
+        raise DataError(
+            f"not a lanelet2 map ({', '.join(MAP_SUFFIXES)})", file=str(path), field="data.map_file"
+        )
+    tree = _prepared_osm(path, origin)
+    with tempfile.TemporaryDirectory() as tmp:
+        prepared = Path(tmp) / "map.osm"
+        tree.write(prepared, encoding="utf-8", xml_declaration=True)
+        ll_map, errors = lanelet2.io.loadRobust(str(prepared), projector(origin))
+    if errors:
+        log.warning("%s: lanelet2 reports %d problem(s), e.g. %s", path, len(errors), errors[0])
+    lanelets = {}
+    for ll in ll_map.laneletLayer:
+        left = np.array([[p.x, p.y] for p in ll.leftBound], dtype=float)
+        right = np.array([[p.x, p.y] for p in ll.rightBound], dtype=float)
+        if len(left) < 2 or len(right) < 2:
+            raise DataError(f"lanelet {ll.id} has a boundary of fewer than 2 points", file=str(path))
+        tags = {k: str(v) for k, v in ll.attributes.items()}
+        lanelets[int(ll.id)] = Lanelet(int(ll.id), left, right, tags)
+    if not lanelets:
+        raise DataError("lanelet2 found no lanelets in the map", file=str(path), field="relation")
+    return LaneletMap(lanelets, *_relations(ll_map), source=str(path))
+
+
+def _relations(ll_map) -> tuple[dict, dict, dict, dict]:
+    """Neighbours, successors and predecessors from lanelet2's routing graph (vehicles)."""
+    import lanelet2
+    from lanelet2.traffic_rules import Locations, Participants
+
+    rules = lanelet2.traffic_rules.create(Locations.Germany, Participants.Vehicle)
+    graph = lanelet2.routing.RoutingGraph(ll_map, rules)
+    left_of, right_of, succ, pred = {}, {}, {}, {}
+    for ll in ll_map.laneletLayer:
+        lid = int(ll.id)
+        # a neighbour whether or not its boundary may be crossed (solid lines are still lanes)
+        left = graph.left(ll) or graph.adjacentLeft(ll)
+        right = graph.right(ll) or graph.adjacentRight(ll)
+        if left is not None:
+            left_of[lid] = int(left.id)
+        if right is not None:
+            right_of[lid] = int(right.id)
+        succ[lid] = sorted(int(x.id) for x in graph.following(ll))
+        pred[lid] = sorted(int(x.id) for x in graph.previous(ll))
+    return left_of, right_of, succ, pred
 
 
 # ----------------------------------------------------------------------------- writing
@@ -125,12 +197,19 @@ def write_lanelet2(
     lanelets: list[tuple[int, int, dict[str, str]]],
     boundaries: dict[int, tuple[np.ndarray, dict[str, str]]],
     path: str | os.PathLike,
+    origin: tuple[float, float] = DEFAULT_ORIGIN,
 ) -> None:
-    """Write a lanelet2 OSM file with local_x/local_y tags on every node.
+    """Write a lanelet2 ``.osm`` map as INTERACTION's are: nodes with the lat/lon that
+    lanelet2's ``UtmProjector`` at ``origin`` projects onto the given x/y (``local_x`` /
+    ``local_y`` tags beside them, for people and other tools).
 
     ``boundaries`` maps a way id to its points and tags; ``lanelets`` lists
-    ``(left way id, right way id, tags)`` — shared boundaries are one way, as in lanelet2.
+    ``(left way id, right way id, tags)`` — shared boundaries are one way, and ways that meet
+    share their end node, as in lanelet2.
     """
+    from lanelet2.core import BasicPoint3d
+
+    proj = projector(origin)
     root = ET.Element("osm", version="0.6", generator="lcew")
     node_ids: dict[tuple[float, float], int] = {}
     way_elems = []
@@ -141,14 +220,15 @@ def write_lanelet2(
             key = (float(x), float(y))
             if key not in node_ids:
                 node_ids[key] = next_id
+                gps = proj.reverse(BasicPoint3d(key[0], key[1], 0.0))
                 node = ET.SubElement(
                     root,
                     "node",
                     id=str(next_id),
                     visible="true",
                     version="1",
-                    lat=f"{y / _M_PER_DEG:.10f}",
-                    lon=f"{x / _M_PER_DEG:.10f}",
+                    lat=repr(gps.lat),
+                    lon=repr(gps.lon),
                 )
                 ET.SubElement(node, "tag", k="local_x", v=f"{x:.3f}")
                 ET.SubElement(node, "tag", k="local_y", v=f"{y:.3f}")

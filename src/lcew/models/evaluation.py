@@ -47,6 +47,42 @@ def find_cells(models_dir: Path) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["model", "horizon", "seed", "checkpoint"])
 
 
+def applicable_cells(cells: pd.DataFrame, extracted_dir: Path) -> pd.DataFrame:
+    """The cells that can run on an extraction (e.g. SUMO-trained models on a case set):
+    horizons up to its future length (longer ones are left out, logged); a model observing
+    another number of frames than the samples hold is refused, naming both."""
+    from lcew.data.extraction import read_extraction_meta
+    from lcew.errors import ConfigError
+
+    meta = read_extraction_meta(extracted_dir)
+    too_long = cells["horizon"] > meta.future_frames
+    if too_long.any():
+        log.info(
+            "left out: horizons %s (the samples of %s have %d future frames)",
+            sorted(set(cells.loc[too_long, "horizon"])),
+            extracted_dir,
+            meta.future_frames,
+        )
+    cells = cells[~too_long]
+    if cells.empty:
+        raise ConfigError(
+            "models_dir", f"no trained horizon fits the {meta.future_frames} future frames of {extracted_dir}"
+        )
+    for cell in cells.itertuples():
+        obs = int(
+            torch.load(cell.checkpoint, map_location="cpu", weights_only=False)["hyper_parameters"][
+                "obs_frames"
+            ]
+        )
+        if obs != meta.obs_frames:
+            raise ConfigError(
+                "models_dir",
+                f"{cell.checkpoint} observes {obs} frames, the samples of {extracted_dir} hold "
+                f"{meta.obs_frames} (samples.obs_frames): train models with the same history length",
+            )
+    return cells.reset_index(drop=True)
+
+
 def _errors(predict, batches) -> dict[str, dict[str, float]]:
     """All-vehicle and ego-only errors of ``predict(batch) -> (B, 2, F, N)`` over batches."""
     all_sums, ego_sums = None, None
@@ -366,6 +402,7 @@ def evaluate_stage(
         )
     from lcew.tracking import hash_paths
 
+    cells = applicable_cells(cells, extracted_dir)
     with stage_run(
         store_dir,
         experiment,
