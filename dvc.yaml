@@ -78,6 +78,38 @@ stages:
       - metrics/sumo_merge/mi_summary.json:
           cache: false
 
+  # The parameter-recovery check of the calibration (conf/calibrate.yaml): the SUMO scenario
+  # fitted back to its own recording from a perturbed start; with licensed data:
+  # python -m lcew.calibrate data=interaction.
+  calibrate:
+    cmd: python -m lcew.calibrate progress=false
+    deps:
+      - data/extracted/sumo_merge
+      - src/lcew/calibrate.py
+      - src/lcew/simulation
+      - src/lcew/data
+      - src/lcew/frames.py
+      - src/lcew/io.py
+    params:
+      - conf/calibrate.yaml:
+          - n_trials
+          - seed
+          - n_startup_trials
+          - trial_seed
+          - trial_warmup_min
+          - calibrate
+          - start
+      - conf/scenario/on_ramp_merge.yaml:
+      - conf/sim/default.yaml:
+      - conf/roi/default.yaml:
+      - conf/extract.yaml:
+    outs:
+      - conf/scenario/calibrated_sumo_merge.yaml
+      - reports/sumo_merge/calibrate
+    metrics:
+      - metrics/sumo_merge/calibrate.json:
+          cache: false
+
   # The training grid: one Hydra multirun, its cells spread over ${grids.jobs} processes by the
   # joblib launcher (a cluster launcher takes its place without code changes). A finished cell
   # of the same config, code and inputs is kept, an interrupted one resumes (persist).

@@ -16,6 +16,7 @@ from lcew.errors import DataError
 OUTPUTS = [
     "events.parquet",
     "meta.json",
+    "road.json",
     "roi.parquet",
     "sample_agents.parquet",
     "samples.parquet",

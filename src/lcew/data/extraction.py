@@ -100,6 +100,8 @@ class Extraction:
     agents: pd.DataFrame
     candidates: pd.DataFrame = field(repr=False)  # all detected crossings, complete or not
     sample_config: SampleConfig = field(default_factory=SampleConfig)
+    #: the road frame used: reference lanelets, merge area (s range), lanes, off-map share
+    road_info: dict = field(default_factory=dict)
 
 
 def resolve_inputs(src: DataSourceConfig) -> tuple[list[Path], Path]:
@@ -183,7 +185,15 @@ def extract(
     samples, agents = build_samples(tracks, events, roi, sample_cfg)
     split = samples.groupby("event_id")["split"].first()
     events = events.assign(split=events["event_id"].map(split).fillna("none"))
-    return Extraction(tracks, events, roi, pairs, table1, samples, agents, candidates, sample_cfg)
+    area = road.merge_area()
+    road_info = {
+        "map_file": str(map_file),
+        "reference_lanelets": [int(i) for i in road.reference_lanelets],
+        "merge_area_s": None if area is None else [float(area[0]), float(area[1])],
+        "lanes": int(max(road.lane_of.values()) + 1),
+        "offroad_share": round(offroad / max(len(tracks), 1), 6),
+    }
+    return Extraction(tracks, events, roi, pairs, table1, samples, agents, candidates, sample_cfg, road_info)
 
 
 def write_extraction(result: Extraction, out_dir: Path) -> None:
@@ -194,6 +204,7 @@ def write_extraction(result: Extraction, out_dir: Path) -> None:
     result.agents.to_parquet(out_dir / "sample_agents.parquet", index=False)
     result.table1.to_csv(out_dir / "table1.csv", index=False)
     (out_dir / "meta.json").write_text(json.dumps(asdict(result.sample_config), indent=2) + "\n")
+    (out_dir / "road.json").write_text(json.dumps(result.road_info, indent=2) + "\n")
 
 
 def read_extraction_meta(folder: Path) -> SampleConfig:

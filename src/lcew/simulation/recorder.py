@@ -58,12 +58,20 @@ class RecordConfig:
 
 
 def run_recording(
-    scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig, out_dir: Path, *, progress: bool = True
+    scenario: ScenarioConfig,
+    sim: SimConfig,
+    rec: RecordConfig,
+    out_dir: Path,
+    *,
+    progress: bool = True,
+    on_minute=None,
 ) -> tuple[pd.DataFrame, dict]:
     """Run SUMO and write trackfile + map into ``out_dir`` (an empty, temporary directory).
 
     Returns the noiseless tracks (with ``lane`` and ``origin`` columns for summaries)
-    and the SUMO safety counters.
+    and the SUMO safety counters. ``on_minute(minute, chunks)``, if given, is called after
+    each recorded minute with the noiseless rows so far (it may raise to stop the run:
+    calibration prunes trials this way).
     """
     if abs(sim.step_length * 1000 - FRAME_MS) > 1e-9:
         raise ConfigError(
@@ -76,11 +84,13 @@ def run_recording(
     # beside the output, not in it, so the same seed gives byte-identical outputs
     with tempfile.TemporaryDirectory(prefix="lcew-sumo-") as work:
         return _record_in(
-            scenario, sim, rec, out_dir, Path(work), warmup_steps, record_steps, end_s, progress
+            scenario, sim, rec, out_dir, Path(work), warmup_steps, record_steps, end_s, progress, on_minute
         )
 
 
-def _record_in(scenario, sim, rec, out_dir, work, warmup_steps, record_steps, end_s, progress):
+def _record_in(
+    scenario, sim, rec, out_dir, work, warmup_steps, record_steps, end_s, progress, on_minute=None
+):
     """The recording proper, with SUMO's files in ``work``."""
     files = build_scenario(scenario, work, end_s=end_s, seed=sim.seed)
     n_lanes = export_lanelet2_map(files.net, out_dir / MAP_FILE, SEGMENT_EDGES)
@@ -94,6 +104,7 @@ def _record_in(scenario, sim, rec, out_dir, work, warmup_steps, record_steps, en
         for _ in tqdm(range(warmup_steps), desc="warm-up", disable=not progress, mininterval=2):
             run.step()
         every = round(300 / sim.step_length)  # without a bar: a line per 5 simulated min
+        per_minute = round(60 / sim.step_length)
         for frame in tqdm(range(1, record_steps + 1), desc="recording", disable=not progress, mininterval=2):
             st = run.step()
             if not progress and frame % every == 0:
@@ -103,6 +114,8 @@ def _record_in(scenario, sim, rec, out_dir, work, warmup_steps, record_steps, en
                     record_steps * sim.step_length / 60,
                     len(ids),
                 )
+            if on_minute is not None and frame % per_minute == 0 and chunks:
+                on_minute(frame // per_minute, chunks)
             inside = np.flatnonzero((st.x >= 0.0) & (st.x <= scenario.segment_length))
             if not len(inside):
                 continue

@@ -1,0 +1,583 @@
+"""Calibrate the SUMO scenario to an extracted data set (paper Fig. 12) with Optuna.
+
+A trial is a short recording of the scenario with the trial's parameters (demand, bottleneck
+speed, W99 and SL2015 driver parameters; any dotted path into ``ScenarioConfig``), extracted
+exactly as the target was (same road frame, LC, ROI and Table 1 code). Its distance to the
+target is a weighted sum over features of the 1-D Wasserstein distance between the simulated
+and the target distribution, each divided by the target's standard deviation (scale-free):
+
+* ``speed``: per-minute mean speed in the merge area;
+* ``density``: per-minute mean density in the merge area (vehicles per km, all lanes);
+* ``ttc``: TTC of the LC vehicles with their leaders and followers (Table 1's direct pairs,
+  finite and below ``ttc_max_s``).
+
+Speed and density are known minute by minute while SUMO runs: the trial reports their
+distance so far after each simulated minute and Optuna's pruner may stop it (the distance
+of the first minutes is an unbiased, noisier estimate of the final one). Trials run in
+parallel processes (one libsumo each) that share the study's sqlite storage.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lcew.errors import ConfigError, DataError
+from lcew.frames import FPS
+
+log = logging.getLogger(__name__)
+
+FEATURES = ("speed", "density", "ttc")
+
+
+@dataclass(frozen=True)
+class Parameter:
+    path: str  # dotted path into the scenario config, e.g. "drivers.headway_unwarned"
+    low: float
+    high: float
+    log: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.low < self.high:
+            raise ConfigError(f"calibrate.space.{self.path}", f"need low < high, got {self.low}, {self.high}")
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    space: dict[str, Parameter]
+    weights: dict[str, float] = field(default_factory=lambda: {"speed": 1.0, "density": 1.0, "ttc": 1.0})
+    trial_minutes: float = 10.0  # simulated minutes recorded per trial (after sim.warmup_min)
+    ttc_max_s: float = 10.0
+    min_minutes: int = 3  # minutes before a trial may be pruned
+
+    def __post_init__(self) -> None:
+        unknown = set(self.weights) - set(FEATURES)
+        if unknown:
+            raise ConfigError("calibrate.weights", f"unknown feature(s) {sorted(unknown)}; known: {FEATURES}")
+        if not self.trial_minutes >= 1:
+            raise ConfigError("calibrate.trial_minutes", f"must be >= 1, got {self.trial_minutes}")
+
+
+# ----------------------------------------------------------------------------- features
+
+
+def per_minute_traffic(
+    s: np.ndarray, v: np.ndarray, frame: np.ndarray, region: tuple[float, float]
+) -> pd.DataFrame:
+    """Mean speed (m/s) and density (veh/km, all lanes) in ``region`` of s, per minute."""
+    lo, hi = region
+    inside = (s >= lo) & (s <= hi)
+    minute = (frame[inside] - 1) // (60 * FPS)
+    df = pd.DataFrame({"minute": minute, "frame": frame[inside], "v": v[inside]})
+    g = df.groupby("minute")
+    out = pd.DataFrame(
+        {
+            "speed": g["v"].mean(),
+            "density": g.size() / g["frame"].nunique() / ((hi - lo) / 1000.0),
+        }
+    )
+    return out.reset_index()
+
+
+def ttc_values(pairs: pd.DataFrame, ttc_max_s: float) -> np.ndarray:
+    """TTC of the LC vehicles with their leaders and followers (finite, <= ttc_max_s)."""
+    ttc = pairs.loc[pairs["risk_class"] == "direct", "ttc_s"].to_numpy(dtype=float)
+    return ttc[np.isfinite(ttc) & (ttc <= ttc_max_s)]
+
+
+@dataclass
+class Features:
+    traffic: pd.DataFrame  # minute, speed, density
+    ttc: np.ndarray
+
+    def values(self, name: str) -> np.ndarray:
+        return self.ttc if name == "ttc" else self.traffic[name].to_numpy(dtype=float)
+
+
+def extraction_features(extraction, region: tuple[float, float], ttc_max_s: float) -> Features:
+    """Features of an :class:`~lcew.data.extraction.Extraction` (a trial's recording)."""
+    t = extraction.tracks
+    traffic = []
+    for _, g in t.groupby("scene"):
+        traffic.append(
+            per_minute_traffic(g["s"].to_numpy(), g["v_s"].to_numpy(), g["frame_id"].to_numpy(), region)
+        )
+    return Features(pd.concat(traffic, ignore_index=True), ttc_values(extraction.pairs, ttc_max_s))
+
+
+def distances(target: Features, sim: Features, weights: dict[str, float]) -> dict[str, float]:
+    """Per feature: Wasserstein distance / target std; ``total``: their weighted sum."""
+    from scipy.stats import wasserstein_distance
+
+    out = {}
+    for name in weights:
+        a, b = target.values(name), sim.values(name)
+        if len(a) == 0:
+            raise DataError(f"the target has no '{name}' values (too short, or no LC events)", field=name)
+        scale = float(np.std(a)) or 1.0
+        out[name] = float(wasserstein_distance(a, b) / scale) if len(b) else 10.0  # nothing simulated
+    out["total"] = float(sum(weights[k] * out[k] for k in weights))
+    return out
+
+
+# ----------------------------------------------------------------------------- scenarios
+
+
+def set_path(tree: dict, path: str, value) -> None:
+    keys = path.split(".")
+    node = tree
+    for k in keys[:-1]:
+        if not isinstance(node.get(k), dict):
+            raise ConfigError(f"calibrate.space.{path}", f"'{k}' is not a config group of the scenario")
+        node = node[k]
+    if keys[-1] not in node and keys[-2:-1] != ["vtype_attributes"]:
+        raise ConfigError(f"calibrate.space.{path}", "not a scenario parameter")
+    node[keys[-1]] = value
+
+
+def get_path(tree: dict, path: str):
+    node = tree
+    for k in path.split("."):
+        node = node[k]
+    return node
+
+
+def scenario_with(base: dict, params: dict[str, float], space: dict[str, Parameter]) -> dict:
+    out = copy.deepcopy(base)
+    for name, value in params.items():
+        set_path(out, space[name].path, float(value))
+    return out
+
+
+# ----------------------------------------------------------------------------- trials
+
+
+def run_trial(
+    scenario_tree: dict,
+    sim,
+    cfg: CalibrationConfig,
+    target: Features,
+    extract_cfgs: tuple,
+    report=None,
+) -> tuple[dict[str, float], Features]:
+    """Record ``cfg.trial_minutes`` of the scenario, extract it as the target was, and
+    return the distances and the features. ``report(minute, partial_distance)`` is called
+    after every simulated minute (it may raise ``optuna.TrialPruned``)."""
+    from lcew.config import from_mapping
+    from lcew.data.extraction import DataSourceConfig, extract
+    from lcew.simulation.config import ScenarioConfig
+    from lcew.simulation.recorder import RecordConfig, run_recording
+
+    scenario = from_mapping(ScenarioConfig, scenario_tree, "scenario")
+    region = (scenario.merge_start, scenario.merge_end)
+    partial_weights = {k: w for k, w in cfg.weights.items() if k != "ttc"}
+
+    def on_minute(minute: int, chunks: list[pd.DataFrame]) -> None:
+        if report is None or minute < cfg.min_minutes or not partial_weights:
+            return
+        df = pd.concat(chunks, ignore_index=True)
+        sofar = Features(
+            per_minute_traffic(df["x"].to_numpy(), df["speed"].to_numpy(), df["frame_id"].to_numpy(), region),
+            np.zeros(0),
+        )
+        report(minute, distances(target, sofar, partial_weights)["total"])
+
+    lc_cfg, roi_cfg, sample_cfg = extract_cfgs
+    with tempfile.TemporaryDirectory(prefix="lcew-calibrate-") as tmp:
+        run_recording(
+            scenario,
+            sim,
+            RecordConfig(duration_min=cfg.trial_minutes),
+            Path(tmp),
+            progress=False,
+            on_minute=on_minute,
+        )
+        try:
+            result = extract(DataSourceConfig(name="trial", path=tmp), lc_cfg, roi_cfg, sample_cfg)
+        except DataError as exc:  # e.g. no LC process at all: the scenario is far off
+            log.info("trial recording gave no extraction (%s)", exc)
+            return {**{k: 10.0 for k in cfg.weights}, "total": 10.0 * sum(cfg.weights.values())}, None
+    feats = extraction_features(result, result.road_info["merge_area_s"] or region, cfg.ttc_max_s)
+    return distances(target, feats, cfg.weights), feats
+
+
+def identifiability(
+    trials: pd.DataFrame, space: dict[str, Parameter], top_share: float = 0.25, min_trials: int = 8
+) -> pd.DataFrame:
+    """Per parameter: the range the best ``top_share`` of the completed trials span, as a
+    share of the search range. Near 1: about as good anywhere — the objective is flat in it
+    (the data cannot identify it): "no"; below 0.5: "yes"; fewer than ``min_trials``
+    completed trials: "too few trials"."""
+    done = trials.dropna(subset=["value"]).sort_values("value")
+    top = done.head(max(2, int(np.ceil(top_share * len(done)))))
+    rows = []
+    for name, p in space.items():
+        col = f"params_{name}"
+        span = float((top[col].max() - top[col].min()) / (p.high - p.low))
+        verdict = "too few trials" if len(done) < min_trials else ("yes" if span < 0.5 else "no")
+        rows.append({"parameter": name, "top_span_share": span, "identified": verdict})
+    return pd.DataFrame(rows)
+
+
+def fig12(target: Features, best: Features | None, start: Features | None):
+    """Paper Fig. 12: speed-density scatter and TTC histograms, simulated against the target."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    series = [("target", target, "k"), ("start", start, "C3"), ("calibrated", best, "C0")]
+    for label, f, color in series:
+        if f is None:
+            continue
+        a.scatter(f.traffic["density"], f.traffic["speed"], s=12, color=color, label=label, alpha=0.7)
+        if len(f.ttc):
+            b.hist(
+                f.ttc, bins=np.linspace(0, 10, 21), histtype="step", density=True, color=color, label=label
+            )
+    a.set_xlabel("density in the merge area [veh/km]")
+    a.set_ylabel("mean speed [m/s]")
+    a.set_title("speed-density, one point per minute", fontsize=9)
+    b.set_xlabel("TTC of LC vehicles with leaders / followers [s]")
+    b.set_ylabel("density")
+    b.set_title("TTC distribution", fontsize=9)
+    for ax in (a, b):
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+# ----------------------------------------------------------------------------- the study
+
+#: SUMO's defaults of vType attributes a scenario may leave out (the "true" value in a
+#: parameter-recovery check when the recording did not set them)
+SUMO_DEFAULTS = {
+    "drivers.vtype_attributes.cc2": 4.0,
+    "drivers.vtype_attributes.lcAssertive": 1.0,
+    "drivers.vtype_attributes.lcCooperative": 1.0,
+    "drivers.vtype_attributes.lcSpeedGain": 1.0,
+}
+
+
+def base_value(tree: dict, path: str) -> float | None:
+    try:
+        return float(get_path(tree, path))
+    except (KeyError, TypeError):
+        return SUMO_DEFAULTS.get(path)
+
+
+def _distributions(space: dict[str, Parameter]):
+    from optuna.distributions import FloatDistribution
+
+    return {n: FloatDistribution(p.low, p.high, log=p.log) for n, p in space.items()}
+
+
+def _pruner(cfg: CalibrationConfig, n_startup_trials: int):
+    import optuna
+
+    return optuna.pruners.MedianPruner(n_startup_trials=n_startup_trials, n_warmup_steps=cfg.min_minutes)
+
+
+def _trial_worker(
+    storage, study_name, trial_id, params, scenario_tree, sim, cfg, target, extract_cfgs, n_startup_trials
+):
+    """One trial in its own process (its own libsumo): intermediate distances go to the
+    study's storage, the pruner decides there; returns (state, distances, features)."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.load_study(study_name=study_name, storage=storage, pruner=_pruner(cfg, n_startup_trials))
+    trial = optuna.trial.Trial(study, trial_id)
+
+    def report(minute: int, value: float) -> None:
+        trial.report(value, minute)
+        if trial.should_prune():
+            raise optuna.TrialPruned(f"pruned after {minute} simulated minutes ({value:.3f})")
+
+    tree = scenario_with(scenario_tree, params, cfg.space)
+    try:
+        dist, feats = run_trial(tree, sim, cfg, target, extract_cfgs, report=report)
+    except optuna.TrialPruned:
+        return "PRUNED", None, None
+    return "COMPLETE", dist, feats
+
+
+def calibrate_study(
+    *,
+    storage: str,
+    study_name: str,
+    n_trials: int,
+    n_jobs: int,
+    seed: int,
+    scenario_tree: dict,
+    sim,
+    cfg: CalibrationConfig,
+    target: Features,
+    extract_cfgs: tuple,
+    start: dict[str, float] | None = None,
+    on_trial=None,
+    n_startup_trials: int = 4,
+):
+    """Run (or resume) the study to ``n_trials`` finished trials, ``n_jobs`` at a time in
+    processes. Batches are synchronous (ask ``n_jobs``, run them, tell them), so the seeded
+    sampler and the pruner see the same history whatever the timing: same seed, same study.
+    ``start`` (values by name; the others at the scenario's own) is the first trial.
+    ``on_trial(frozen_trial, distances)`` is called after each. Returns the study and the
+    features of every completed trial by number."""
+    import optuna
+    from joblib import Parallel, delayed
+
+    if storage.startswith("sqlite:///"):
+        Path(storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+    study = optuna.create_study(
+        study_name=study_name,
+        storage=storage,
+        load_if_exists=True,
+        direction="minimize",
+        sampler=optuna.samplers.TPESampler(seed=seed, n_startup_trials=n_startup_trials),
+        pruner=_pruner(cfg, n_startup_trials),
+    )
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        study.tell(t.number, state=optuna.trial.TrialState.FAIL)  # left by an interrupted run
+    if start and not study.trials:
+        full = {n: base_value(scenario_tree, p.path) for n, p in cfg.space.items()}
+        full.update(start)
+        study.enqueue_trial({n: v for n, v in full.items() if v is not None})
+    dists = _distributions(cfg.space)
+    features: dict[int, Features] = {}
+    finished = lambda: sum(t.state.is_finished() for t in study.trials)  # noqa: E731
+    with Parallel(n_jobs=n_jobs, backend="loky") as pool:
+        while finished() < n_trials:
+            batch = [study.ask(dists) for _ in range(min(n_jobs, n_trials - finished()))]
+            results = pool(
+                delayed(_trial_worker)(
+                    storage,
+                    study_name,
+                    t._trial_id,
+                    t.params,
+                    scenario_tree,
+                    sim,
+                    cfg,
+                    target,
+                    extract_cfgs,
+                    n_startup_trials,
+                )
+                for t in batch
+            )
+            for t, (state, dist, feats) in zip(batch, results):
+                if state == "PRUNED":
+                    study.tell(t, state=optuna.trial.TrialState.PRUNED)
+                else:
+                    for k, v in dist.items():
+                        t.set_user_attr(f"distance_{k}", v)
+                    study.tell(t, dist["total"])
+                    if feats is not None:
+                        features[t.number] = feats
+                if on_trial is not None:
+                    on_trial(study.trials[t.number], dist)
+    return study, features
+
+
+def target_features(extracted_dir: Path, roi_cfg, ttc_max_s: float) -> tuple[Features, tuple[float, float]]:
+    """Features of an extracted data set (the ``extract`` stage's folder) and its merge area."""
+    import json
+
+    from lcew.data.roi import risk_pairs
+
+    extracted_dir = Path(extracted_dir)
+    road_file = extracted_dir / "road.json"
+    if not road_file.exists():
+        raise DataError("the extraction has no road.json (rerun the extract stage)", file=str(road_file))
+    road = json.loads(road_file.read_text())
+    if road.get("merge_area_s") is None:
+        raise DataError(
+            "the data's map has no merge area (no ramp lanelet leads into the mainline): nothing "
+            "to calibrate the merge against",
+            file=str(road_file),
+            field="merge_area_s",
+        )
+    region = tuple(road["merge_area_s"])
+    cols = ["scene", "track_id", "frame_id", "s", "v_s", "length"]
+    tracks = pd.read_parquet(extracted_dir / "tracks.parquet", columns=cols)
+    roi = pd.read_parquet(extracted_dir / "roi.parquet")
+    events = pd.read_parquet(extracted_dir / "events.parquet")
+    pairs = risk_pairs(tracks, roi, events, roi_cfg)
+    traffic = [
+        per_minute_traffic(g["s"].to_numpy(), g["v_s"].to_numpy(), g["frame_id"].to_numpy(), region)
+        for _, g in tracks.groupby("scene")
+    ]
+    return Features(pd.concat(traffic, ignore_index=True), ttc_values(pairs, ttc_max_s)), region
+
+
+def recovery_table(study, scenario_tree: dict, space: dict[str, Parameter], start: dict) -> pd.DataFrame:
+    """Per parameter: the scenario's own value ("true" when the target is its recording), the
+    start, the recovered (best trial) value, the error as a share of the search range, and
+    whether the objective identifies it (:func:`identifiability`)."""
+    trials = study.trials_dataframe(attrs=("number", "value", "params", "state"))
+    trials = trials[trials["state"] == "COMPLETE"]
+    ident = identifiability(trials, space).set_index("parameter")
+    best = study.best_params
+    rows = []
+    for name, p in space.items():
+        true = base_value(scenario_tree, p.path)
+        rows.append(
+            {
+                "parameter": name,
+                "path": p.path,
+                "true": true,
+                "start": start.get(name, true),
+                "recovered": best[name],
+                "error_share_of_range": None if true is None else abs(best[name] - true) / (p.high - p.low),
+                "top_span_share": ident.loc[name, "top_span_share"],
+                "identified": ident.loc[name, "identified"],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def write_scenario(path: Path, tree: dict, name: str, source: str) -> None:
+    """The calibrated scenario as a config of conf/scenario/ (``simulate scenario=<name>``)."""
+    import yaml
+
+    from lcew.io import atomic_file
+
+    body = yaml.safe_dump({**tree, "name": name}, sort_keys=False)
+    with atomic_file(path) as tmp:
+        Path(tmp).write_text(
+            f"# Written by `python -m lcew.calibrate` ({source}); `simulate scenario={name}` runs it.\n"
+            + body
+        )
+
+
+def calibration_stage(
+    *,
+    extracted_dir: Path,
+    scenario_tree: dict,
+    sim,
+    cal_cfg: CalibrationConfig,
+    roi_cfg,
+    extract_cfgs: tuple,
+    start: dict,
+    storage: str,
+    study_name: str,
+    n_trials: int,
+    n_jobs: int,
+    seed: int,
+    n_startup_trials: int,
+    out_scenario: Path,
+    out_dir: Path,
+    metrics_file: Path,
+    store_dir,
+    experiment: str,
+    params: dict,
+    data_hash: str = "",
+) -> dict:
+    import mlflow
+
+    from lcew.io import atomic_dir, write_json
+    from lcew.tracking import stage_run
+
+    target, region = target_features(extracted_dir, roi_cfg, cal_cfg.ttc_max_s)
+    log.info(
+        "target %s: %d minutes, %d TTC values, merge area s %.0f-%.0f m",
+        extracted_dir,
+        len(target.traffic),
+        len(target.ttc),
+        *region,
+    )
+    with stage_run(
+        store_dir,
+        experiment,
+        stage="calibrate",
+        params=params,
+        run_name=f"study-{study_name}",
+        tags={"optuna.study": study_name, "optuna.storage": storage, "data.hash": data_hash},
+    ) as parent:
+        client = mlflow.MlflowClient()
+
+        def on_trial(t, dist) -> None:
+            child = client.create_run(
+                parent.info.experiment_id,
+                run_name=f"trial-{t.number}",
+                tags={
+                    "mlflow.parentRunId": parent.info.run_id,
+                    "optuna.trial": str(t.number),
+                    "state": t.state.name,
+                },
+            )
+            for k, v in t.params.items():
+                client.log_param(child.info.run_id, k, v)
+            for k, v in (dist or {}).items():
+                client.log_metric(child.info.run_id, f"distance_{k}", v)
+            for step, v in t.intermediate_values.items():
+                client.log_metric(child.info.run_id, "distance_partial", v, step=step)
+            client.set_terminated(child.info.run_id, "FINISHED" if t.state.name == "COMPLETE" else "KILLED")
+            log.info(
+                "trial %d %s: %s", t.number, t.state.name, {k: round(v, 3) for k, v in (dist or {}).items()}
+            )
+
+        study, features = calibrate_study(
+            storage=storage,
+            study_name=study_name,
+            n_trials=n_trials,
+            n_jobs=n_jobs,
+            seed=seed,
+            scenario_tree=scenario_tree,
+            sim=sim,
+            cfg=cal_cfg,
+            target=target,
+            extract_cfgs=extract_cfgs,
+            start=start,
+            on_trial=on_trial,
+            n_startup_trials=n_startup_trials,
+        )
+        complete = [t for t in study.trials if t.state.name == "COMPLETE"]
+        if not complete:
+            raise DataError("no calibration trial completed (all pruned or failed)", field="n_trials")
+        best = study.best_trial
+        best_tree = scenario_with(scenario_tree, best.params, cal_cfg.space)
+        if best.number not in features:  # from an earlier run of the study: simulate it again
+            _, features[best.number] = run_trial(best_tree, sim, cal_cfg, target, extract_cfgs)
+        start_trial = study.trials[0] if start else None
+        recovery = recovery_table(study, scenario_tree, cal_cfg.space, start)
+        before = {
+            k.removeprefix("distance_"): v for k, v in (start_trial.user_attrs if start_trial else {}).items()
+        }
+        after = {k.removeprefix("distance_"): v for k, v in best.user_attrs.items()}
+        summary = {
+            "trials": len(study.trials),
+            "trials_complete": len(complete),
+            "trials_pruned": sum(t.state.name == "PRUNED" for t in study.trials),
+            "best_trial": best.number,
+            **{f"distance_after_{k}": v for k, v in after.items()},
+            **{f"distance_before_{k}": v for k, v in before.items()},
+            **{f"recovered_{r.parameter}": float(r.recovered) for r in recovery.itertuples()},
+        }
+        name = out_scenario.stem
+        write_scenario(out_scenario, best_tree, name, f"study {study_name}, trial {best.number}")
+        with atomic_dir(out_dir) as tmp:
+            recovery.to_csv(tmp / "parameters.csv", index=False)
+            (tmp / "parameters.md").write_text(recovery.to_markdown(index=False, floatfmt=".3f"))
+            study.trials_dataframe().to_csv(tmp / "trials.csv", index=False)
+            figure = fig12(target, features.get(best.number), features.get(0) if start else None)
+            figure.savefig(tmp / "fig12.png", dpi=120)
+        write_json(metrics_file, summary)
+        mlflow.log_metrics({k: float(v) for k, v in summary.items()})
+        mlflow.log_params({f"best.{k}": v for k, v in best.params.items()})
+        mlflow.log_figure(figure, "fig12.png")
+        mlflow.log_table(recovery, artifact_file="parameters.json")
+        mlflow.log_artifact(str(out_scenario))
+        log.info(
+            "calibrated scenario %s (trial %d):\n%s",
+            out_scenario,
+            best.number,
+            recovery.to_string(index=False),
+        )
+    return summary
