@@ -323,6 +323,7 @@ stages:
       - reports/table3
       - reports/ssm_check
       - simulations/lcew
+      - reports/sumo_merge/calibrate
       - src/lcew/report.py
       - src/lcew/reporting
     params:

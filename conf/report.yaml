@@ -19,6 +19,7 @@ inputs:
   table3_dir: reports/table3
   ssm_check_dir: reports/ssm_check
   simulations_dir: simulations
+  calibrate_dir: reports/${data.name}/calibrate
   lock_file: dvc.lock
 figures:
   model: stgcnn_mi           # Fig. 8a/9a-style predictions of this model (shortest horizon)

@@ -84,6 +84,7 @@ def pipeline(adjacency, extracted, tmp_path_factory):
         f"inputs.table3_dir={root / 'absent' / 'table3'}",
         f"inputs.ssm_check_dir={root / 'absent' / 'ssm'}",
         f"inputs.simulations_dir={root / 'absent' / 'simulations'}",
+        f"inputs.calibrate_dir={root / 'absent' / 'calibrate'}",
         f"out_file={root / 'index.html'}",
         *track,
     )
@@ -205,10 +206,12 @@ def test_report_page_loads_every_image_without_console_errors(pipeline, browser)
         "Offline warnings",
         "Table 3 and closed-loop safety",
         "Reactions (Fig. 13)",
+        "Calibration",
     ]
     # sections without inputs say which stage makes them
     assert "dvc repro record" in page.inner_text("#recording")
     assert "dvc repro table3" in page.inner_text("#table3")
+    assert "dvc repro calibrate" in page.inner_text("#calibration")
     assert "STGCNN-MI" in page.inner_text("#table2") or "stgcnn_mi" in page.inner_text("#table2")
     assert "prevalence" in page.inner_text("#warnings")
     # self-contained: nothing but the page itself was requested

@@ -101,6 +101,20 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         assert summary["distance_before_total"] == pytest.approx(first.loc[0, "value"])
         assert summary["distance_after_total"] <= summary["distance_before_total"]
         assert (tmp_path / "out" / "fig12.png").stat().st_size > 10_000
+        # the report's calibration section shows the recovery table and Fig. 12
+        from dataclasses import fields
+        from pathlib import Path
+
+        from lcew.reporting.build import ReportInputs, calibration_section
+
+        dummy = {
+            f.name: Path("absent")
+            for f in fields(ReportInputs)
+            if f.name not in ("data_name", "calibrate_dir")
+        }
+        section = calibration_section(ReportInputs(data_name="x", calibrate_dir=tmp_path / "out", **dummy))
+        assert section.missing is None and [b["kind"] for b in section.blocks] == ["table", "figure"]
+        assert "lcSpeedGain" in section.blocks[0]["html"]
         # the written scenario is a conf/scenario config that simulate composes by name
         cfg = compose("simulate", [f"scenario={name}"])
         best = first.loc[first["value"].idxmin()]

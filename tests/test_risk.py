@@ -408,3 +408,21 @@ def test_placebo_warns_at_its_rate_independently_of_who_else_is_asked():
     front = np.mean([w.location == "front" for w in draws if w.warn])
     assert abs(front - 0.3) < 0.05
     assert placebo_warning(roi, cfg, 123) == draws[123]  # seeded by (seed, ego, frame)
+
+
+@pytest.mark.parametrize("min_step_m, expect_conflict", [(0.5, True), (1.0, False)])
+def test_heading_config_turns_a_slowly_drifting_box_or_keeps_it(min_step_m, expect_conflict):
+    """A car drifting at 20 degrees towards its neighbour (0.2 m apart): with the default
+    minimum chord (0.5 m) its box turns with the path and reaches the neighbour; with 1 m the
+    heading is kept and the boxes stay 2 cm apart — the warning config is what decides."""
+    from lcew.risk.warnings import WarningConfig, pair_conflicts
+
+    k = np.arange(6)
+    a = np.column_stack([0.1 * k, -0.0364 * k])  # t0 then 5 future frames
+    b = np.column_stack([0.1 * k, np.full(6, -2.0)])
+    paths = np.stack([a, b])
+    cfg = WarningConfig(horizon=5, heading_min_step_m=min_step_m, thw_buffer_s=0.0)
+    pc = pair_conflicts(
+        paths, 0, np.array([4.6, 4.6]), np.array([1.8, 1.8]), np.zeros(2), np.ones(2), np.array([0, 1]), cfg
+    )
+    assert bool(pc.hit[0].any()) == expect_conflict

@@ -42,6 +42,7 @@ class ReportInputs:
     table3_dir: Path
     ssm_check_dir: Path
     simulations_dir: Path
+    calibrate_dir: Path | None = None
     lock_file: Path = Path("dvc.lock")
 
 
@@ -166,6 +167,18 @@ def adjacency_section(inp: ReportInputs, n_samples: int, seed: int) -> Section:
             f"MI kernel over {mi.get('samples')} samples: mean {mi.get('mi_mean', float('nan')):.3f}, "
             f"non-zero share {mi.get('mi_nonzero_share', float('nan')):.2f}."
         )
+        spread = [
+            {"kernel": k, "within-sample cv (all samples)": mi[f"{k}_within_sample_cv_all"]}
+            for k in ("mi", "mi_displacement", "l2", "l")
+            if f"{k}_within_sample_cv_all" in mi
+        ]
+        if spread:
+            s.table(
+                pd.DataFrame(spread),
+                "How much each kernel tells a sample's partners apart: the standard deviation of "
+                "a_ij over the pairs of a sample at t0, over its mean, averaged over samples (near 0: "
+                "every partner weighs the same).",
+            )
         adj = load(inp.adjacency_file)  # the stored MI (L2 and L are closed-form)
         rng = np.random.default_rng(seed)
         n = len(adj.sample_id)
@@ -444,6 +457,26 @@ def provenance(inp: ReportInputs, store_dir: str | Path | None) -> dict[str, Any
     return {"git_commit": git_commit(), "inputs": inputs, "runs": runs}
 
 
+def calibration_section(inp: ReportInputs) -> Section:
+    folder = inp.calibrate_dir or Path("reports") / inp.data_name / "calibrate"
+
+    def fill(s: Section) -> None:
+        params = pd.read_csv(folder / "parameters.csv")
+        s.table(
+            params.drop(columns=["path"]),
+            "Calibration (parameter-recovery check on the default data): each searched parameter's "
+            "value in the recorded scenario, the perturbed start, the best trial's value, its error "
+            "as a share of the search range, and whether the objective identifies it.",
+        )
+        s.png(
+            (folder / "fig12.png").read_bytes(),
+            "Fig. 12 style: per-minute speed against density in the merge area and the TTC of LC "
+            "vehicles with their leaders and followers — target, start and calibrated scenario.",
+        )
+
+    return _section("calibration", "Calibration", [(folder / "parameters.csv", "calibrate")], fill)
+
+
 def build_report(
     inp: ReportInputs,
     out_file: Path,
@@ -467,6 +500,7 @@ def build_report(
         warnings_section(inp),
         table3_section(inp),
         reactions_section(inp),
+        calibration_section(inp),
     ]
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(TEMPLATE_DIR), autoescape=jinja2.select_autoescape(["html", "j2"])

@@ -105,7 +105,9 @@ def pair_conflicts(
     psi = np.empty((n, frames))
     psi[:, 0] = psi0
     if frames > 1:
-        psi[:, 1:] = heading_from_path(paths, psi0)
+        psi[:, 1:] = heading_from_path(
+            paths, psi0, min_step=cfg.heading_min_step_m, chord=cfg.heading_chord_frames
+        )
     psi[:, n_past] = psi0  # t0: the measured heading
     moving = lane_changers(paths[:, n_past:, 1], cfg.lateral_move_m)
     lateral = (lane0[i] != lane0[j]) | moving[i] | moving[j]
@@ -270,6 +272,10 @@ class WarningConfig:
     buffer_scope: str = "lateral"  # lateral: the buffer only for laterally interacting pairs; all
     lateral_move_m: float = 1.0  # moving this far sideways within the horizon = changing lane
     ongoing_lookback_s: float = 0.5  # a conflict in this observed look-back is ongoing, no onset
+    #: a box's heading along a path: the chord from this many frames earlier, kept while the
+    #: chord is shorter than heading_min_step_m (position noise would turn a slow box at random)
+    heading_chord_frames: int = 5
+    heading_min_step_m: float = 0.5
     ttc_threshold_s: float = 3.0
     v_lat_threshold: float = 0.2
     placebo_rate: float = 0.0  # placebo: warnings per ego-step (LCEW's measured rate)
@@ -291,6 +297,12 @@ class WarningConfig:
             raise ConfigError("warning.ttc_threshold_s", f"must be > 0, got {self.ttc_threshold_s}")
         if self.lateral_move_m <= 0:
             raise ConfigError("warning.lateral_move_m", f"must be > 0, got {self.lateral_move_m}")
+        if not isinstance(self.heading_chord_frames, int) or self.heading_chord_frames < 1:
+            raise ConfigError(
+                "warning.heading_chord_frames", f"must be an integer >= 1, got {self.heading_chord_frames!r}"
+            )
+        if self.heading_min_step_m < 0:
+            raise ConfigError("warning.heading_min_step_m", f"must be >= 0, got {self.heading_min_step_m}")
         if self.ongoing_lookback_s < 0:
             raise ConfigError("warning.ongoing_lookback_s", f"must be >= 0, got {self.ongoing_lookback_s}")
         for name in ("placebo_rate", "placebo_front_share"):
