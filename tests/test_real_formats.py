@@ -79,7 +79,7 @@ def _taper_tracks():
     # the ramp's centre line rises from y = -11.75 at x = 0 to -8.75 at x = 100
     ramp_y = np.where(x < 100, -11.75 + 3.0 * x / 100.0, -8.75)
     stays = np.where(x < 100, ramp_y, -8.75 + 0.5 * (x - 100) * 1.75 / 60.0)  # in the taper
-    merges = np.where(x < 110, ramp_y, np.maximum(-8.75 + (x - 110) * 0.1, -5.25))  # into lane 1
+    merges = np.where(x < 110, ramp_y, np.minimum(-8.75 + (x - 110) * 0.1, -5.25))  # into lane 1
     vy_s = np.gradient(stays) * 10.0
     vy_m = np.gradient(merges) * 10.0
     keep = x < 155  # the staying car leaves the record before the taper closes
