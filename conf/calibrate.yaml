@@ -22,6 +22,7 @@ calibrate:
   trial_minutes: 8.0         # simulated minutes recorded per trial
   ttc_max_s: 10.0            # TTC feature: finite values up to this
   min_minutes: 3             # a trial reports its speed/density distance every minute; prunable after this
+  prune_percentile: 75.0     # ... when worse than this percentile of the completed trials at that minute
   weights: {speed: 1.0, density: 1.0, ttc: 1.0}   # objective = sum of weight x Wasserstein / target std
   space:                     # name: {path in the scenario config, low, high}
     mainline_veh_h: {path: demand.mainline_veh_h, low: 1800.0, high: 3400.0}

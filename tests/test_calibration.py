@@ -100,6 +100,7 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         assert first.loc[0, "params_cc1"] == pytest.approx(2.3) and params.loc["cc1", "true"] == 1.7
         assert summary["distance_before_total"] == pytest.approx(first.loc[0, "value"])
         assert summary["distance_after_total"] <= summary["distance_before_total"]
+        assert summary["distance_scenario_total"] > 0  # the scenario's own values: the noise floor
         assert (tmp_path / "out" / "fig12.png").stat().st_size > 10_000
         # the report's calibration section shows the recovery table and Fig. 12
         from dataclasses import fields

@@ -55,11 +55,18 @@ class CalibrationConfig:
     trial_minutes: float = 10.0  # simulated minutes recorded per trial (after sim.warmup_min)
     ttc_max_s: float = 10.0
     min_minutes: int = 3  # minutes before a trial may be pruned
+    #: a trial is pruned when its partial distance is worse than this percentile of the
+    #: completed trials' at the same minute (50: the median pruner; higher: prunes less)
+    prune_percentile: float = 75.0
 
     def __post_init__(self) -> None:
         unknown = set(self.weights) - set(FEATURES)
         if unknown:
             raise ConfigError("calibrate.weights", f"unknown feature(s) {sorted(unknown)}; known: {FEATURES}")
+        if not 0 < self.prune_percentile <= 100:
+            raise ConfigError(
+                "calibrate.prune_percentile", f"must lie in (0, 100], got {self.prune_percentile}"
+            )
         if not self.trial_minutes >= 1:
             raise ConfigError("calibrate.trial_minutes", f"must be >= 1, got {self.trial_minutes}")
 
@@ -282,7 +289,9 @@ def _distributions(space: dict[str, Parameter]):
 def _pruner(cfg: CalibrationConfig, n_startup_trials: int):
     import optuna
 
-    return optuna.pruners.MedianPruner(n_startup_trials=n_startup_trials, n_warmup_steps=cfg.min_minutes)
+    return optuna.pruners.PercentilePruner(
+        cfg.prune_percentile, n_startup_trials=n_startup_trials, n_warmup_steps=cfg.min_minutes
+    )
 
 
 def _trial_worker(
@@ -546,6 +555,9 @@ def calibration_stage(
         if best.number not in features:  # from an earlier run of the study: simulate it again
             _, features[best.number] = run_trial(best_tree, sim, cal_cfg, target, extract_cfgs)
         start_trial = study.trials[0] if start else None
+        # the scenario's own values, simulated like a trial: the objective's noise floor (with
+        # the target its recording, a perfect recovery cannot do better than this)
+        true_dist, _ = run_trial(scenario_tree, sim, cal_cfg, target, extract_cfgs)
         recovery = recovery_table(study, scenario_tree, cal_cfg.space, start)
         before = {
             k.removeprefix("distance_"): v for k, v in (start_trial.user_attrs if start_trial else {}).items()
@@ -558,6 +570,7 @@ def calibration_stage(
             "best_trial": best.number,
             **{f"distance_after_{k}": v for k, v in after.items()},
             **{f"distance_before_{k}": v for k, v in before.items()},
+            **{f"distance_scenario_{k}": v for k, v in true_dist.items()},
             **{f"recovered_{r.parameter}": float(r.recovered) for r in recovery.itertuples()},
         }
         name = out_scenario.stem
