@@ -83,3 +83,17 @@ def test_the_optimiser_and_scheduler_are_config(compose):
         ["model.optimizer._target_=torch.optim.Adam", "~model.optimizer.momentum", "model.scheduler=null"]
     ).configure_optimizers()
     assert isinstance(adam, torch.optim.Adam) and adam.param_groups[0]["lr"] == 0.01
+
+
+def test_calibrate_and_data_set_sections_build(compose):
+    """calibrate's search space and the case-set config (a global package) compose and build."""
+    from lcew.calibrate import typed_configs as calibrate_typed
+    from lcew.extract import typed_configs as extract_typed
+    from lcew.mi import typed_configs as mi_typed
+
+    plain, cal, start, sim, roi = calibrate_typed(compose("calibrate", []))
+    assert set(start) <= set(cal.space) and sim.seed != resolved(compose("record", []))["sim"]["seed"]
+    data, lc, _, samples = extract_typed(compose("extract", ["data=interaction_cases", "data.path=x"]))
+    assert (samples.obs_frames, samples.future_frames, lc.complete_only) == (10, 30, False)
+    mi_cfg, _ = mi_typed(compose("mi", ["data=interaction_cases"]))
+    assert mi_cfg.window == 10 and data.name == "interaction_cases"
