@@ -23,14 +23,17 @@ def _run(module: str, *overrides: str) -> subprocess.CompletedProcess:
     return run_module(module, *overrides, timeout=300)
 
 
-def _assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str) -> str:
+def _assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str, cells: int = 1) -> str:
+    """Exit 2, no traceback, one ``error:`` line per failing cell (a sweep running ``cells``
+    bad cells in parallel may report up to that many before it stops)."""
     assert done.returncode == 2, (done.returncode, done.stderr[-2000:])
     assert "Traceback" not in done.stderr, done.stderr[-2000:]
     errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
-    assert len(errors) == 1, done.stderr[-2000:]
-    for fragment in fragments:
-        assert fragment in errors[0], errors[0]
-    assert "np.float64" not in errors[0] and "np.int64" not in errors[0]
+    assert 1 <= len(errors) <= cells, done.stderr[-2000:]
+    for line in errors:
+        for fragment in fragments:
+            assert fragment in line, line
+        assert "np.float64" not in line and "np.int64" not in line
     return errors[0]
 
 
@@ -237,6 +240,6 @@ def test_a_multirun_with_a_bad_cell_exits_2_and_its_sweep_run_is_failed(tmp_path
         f"tracking.store_dir={store}",
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
     )
-    _assert_one_line_error(done, "config field 'seed': must be >= 0")
+    _assert_one_line_error(done, "config field 'seed': must be >= 0", cells=2)  # both cells are bad
     runs = _runs(store, "lcew/simulate")
     assert [(r.info.run_name, r.info.status) for r in runs] == [("sweep-simulate", "FAILED")]
