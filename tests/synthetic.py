@@ -145,7 +145,7 @@ def case_file(path, n_cases=4, speed=10.0):
     frames = np.arange(1, 41)
     rows = []
     for case in range(1, n_cases + 1):
-        x0 = 60.0 + 40.0 * case
+        x0 = 40.0 + 25.0 * ((case - 1) % 10)  # every case inside the 400 m map
         y = np.clip(-2.9 - 0.5 * (frames - 1) * 0.1 - 0.02 * case, -6.0, None)
         vy = np.where(y > -6.0, -0.5, 0.0)
         rows.append(track_rows(1, frames, x0 + speed * (frames - 1) * 0.1, y, np.full(40, speed), vy))

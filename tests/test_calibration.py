@@ -82,6 +82,7 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         "trial_warmup_min=1",
         "calibrate.min_minutes=1",
         "n_startup_trials=1",
+        "calibrate.prune_percentile=1",  # prune all but the best at each minute: some trial is pruned
         f"storage=sqlite:///{tmp_path / 'studies.db'}",
         f"out_scenario={scenario_file}",
         f"out_dir={tmp_path / 'out'}",
@@ -123,6 +124,23 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         assert cfg.scenario.name == name
         assert yaml.safe_load(scenario_file.read_text())["drivers"]["headway_unwarned"] == pytest.approx(
             best["params_cc1"]
+        )
+        # a pruned trial is PRUNED in Optuna and its MLflow child run says so
+        import mlflow
+
+        from lcew.tracking import tracking_uri
+
+        client = mlflow.MlflowClient(tracking_uri(tmp_path / "mlruns"))
+        parent = client.search_runs(
+            [e.experiment_id for e in client.search_experiments()], "tags.`mlflow.runName` LIKE 'study-%'"
+        )[0]
+        children = client.search_runs(
+            [parent.info.experiment_id], f"tags.`mlflow.parentRunId` = '{parent.info.run_id}'"
+        )
+        state = {int(r.data.tags["optuna.trial"]): (r.data.tags["state"], r.info.status) for r in children}
+        assert {n: s for n, (s, _) in state.items()} == dict(zip(first["number"], first["state"]))
+        assert "PRUNED" in set(first["state"]) and all(
+            st == "KILLED" for s, st in state.values() if s == "PRUNED"
         )
         # a larger budget resumes the same study: the first trials stay as they were
         done = run_module("calibrate", "n_trials=4", *args)

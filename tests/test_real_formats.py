@@ -276,3 +276,28 @@ def test_readme_recorded_trackfiles_with_either_map_variant(tmp_path):
     assert (a["tracks"]["lane"] == b["tracks"]["lane"]).all()
     assert len(a["events"]) == len(b["events"]) == 1 and len(a["samples"]) == len(b["samples"]) > 0
     assert a["events"]["to_lane"].iloc[0] == 1
+
+
+def test_a_process_never_spans_frames_off_the_road():
+    """An ego that leaves the map 1 s after its crossing (real tracks do): the incomplete
+    process ends at its last frame on the road, so ROI and samples never meet an off-map ego."""
+    n = 60
+    frames = np.arange(1, n + 1)
+    lane = np.r_[np.zeros(20, int), np.ones(20, int), np.full(20, -1)]  # off the map from frame 41
+    tracks = pd.DataFrame(
+        {
+            "scene": "s",
+            "track_id": 1,
+            "frame_id": frames,
+            "lane": lane,
+            "road_kind": "mainline",
+            "v_d": -0.5,  # never calm: no start, no end inside the track
+            "d": -1.75 - 0.05 * frames,
+            "d_lane_centre": np.where(lane == 0, -1.75, -5.25),
+            "s": 10.0 * frames,
+        }
+    )
+    ev = extract_lane_changes(tracks, LaneChangeConfig(complete_only=False, crossing_s_range=None))
+    assert len(ev) == 1 and not ev["complete"].iloc[0]
+    assert ev["crossing_frame"].iloc[0] == 21 and ev["start_frame"].iloc[0] == 1
+    assert ev["end_frame"].iloc[0] == 40  # the last frame on the road, not the track's last (60)

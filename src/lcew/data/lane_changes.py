@@ -117,10 +117,13 @@ def extract_lane_changes(road_tracks: pd.DataFrame, cfg: LaneChangeConfig) -> pd
     calm = v_lat < cfg.v_lat_threshold
     settled = calm & (off_centre < cfg.centre_tol_m)
     back, ahead = round(cfg.max_lookback_s * FPS), round(cfg.max_lookahead_s * FPS)
-    # track boundaries for each row
-    first_row = np.r_[0, np.flatnonzero(np.diff(key)) + 1]
-    track_first = np.repeat(first_row, np.diff(np.r_[first_row, len(key)]))
-    track_last = np.repeat(np.r_[first_row[1:], len(key)] - 1, np.diff(np.r_[first_row, len(key)]))
+    # for each row, the first and last row of its stretch on the indexed road (the track, cut
+    # where it leaves the road or the map): a process never spans frames off the road
+    on_road = lane >= 0
+    breaks = np.r_[0, np.flatnonzero((np.diff(key) != 0) | (np.diff(on_road.astype(np.int8)) != 0)) + 1]
+    sizes = np.diff(np.r_[breaks, len(key)])
+    track_first = np.repeat(breaks, sizes)
+    track_last = np.repeat(np.r_[breaks[1:], len(key)] - 1, sizes)
 
     rows = []
     for r, fl, tl in cross[["row", "from_lane", "to_lane"]].itertuples(index=False):
