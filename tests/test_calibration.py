@@ -91,10 +91,10 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         "progress=false",
     ]
     try:
-        done = run_module("calibrate", "n_trials=3", *args)
+        done = run_module("calibrate", "n_trials=4", *args)
         assert done.returncode == 0, done.stderr[-3000:]
         summary = json.loads((tmp_path / "calibrate.json").read_text())
-        assert summary["trials"] == 3 and summary["trials_complete"] >= 1
+        assert summary["trials"] == 4 and summary["trials_complete"] >= 1
         first = pd.read_csv(tmp_path / "out" / "trials.csv")
         params = pd.read_csv(tmp_path / "out" / "parameters.csv").set_index("parameter")
         # trial 0 is the perturbed start of conf/calibrate.yaml; "true" is the recording's value
@@ -143,10 +143,10 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
             st == "KILLED" for s, st in state.values() if s == "PRUNED"
         )
         # a larger budget resumes the same study: the first trials stay as they were
-        done = run_module("calibrate", "n_trials=4", *args)
+        done = run_module("calibrate", "n_trials=5", *args)
         assert done.returncode == 0, done.stderr[-3000:]
         again = pd.read_csv(tmp_path / "out" / "trials.csv")
-        assert len(again) == 4
-        pd.testing.assert_series_equal(again["value"].head(3), first["value"], check_names=False)
+        assert len(again) == 5
+        pd.testing.assert_series_equal(again["value"].head(4), first["value"], check_names=False)
     finally:
         scenario_file.unlink(missing_ok=True)
