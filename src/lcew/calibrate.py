@@ -68,7 +68,7 @@ def study_name(plain: dict, data_hash: str) -> str:
 
 
 def run(cfg: DictConfig) -> dict:
-    from lcew.simulation.calibration import calibration_stage
+    from lcew.simulation.calibration import StudySettings, calibration_stage
 
     plain, cal_cfg, start, sim, roi = typed_configs(cfg)
     require_upstream(cfg.extracted_dir, "extract")
@@ -87,13 +87,15 @@ def run(cfg: DictConfig) -> dict:
         roi_cfg=roi,
         extract_cfgs=(lc, roi, samples),
         start=start,
-        storage=plain["storage"],
-        study_name=study_name(plain, data_hash),
+        study_cfg=StudySettings(
+            storage=plain["storage"],
+            name=study_name(plain, data_hash),
+            n_trials=check_int("n_trials", plain["n_trials"], minimum=1),
+            n_jobs=check_int("n_jobs", plain["n_jobs"], minimum=1),
+            seed=check_int("seed", plain["seed"]),
+            n_startup_trials=check_int("n_startup_trials", plain["n_startup_trials"], minimum=1),
+        ),
         data_hash=data_hash,
-        n_trials=check_int("n_trials", plain["n_trials"], minimum=1),
-        n_jobs=check_int("n_jobs", plain["n_jobs"], minimum=1),
-        seed=check_int("seed", plain["seed"]),
-        n_startup_trials=check_int("n_startup_trials", plain["n_startup_trials"], minimum=1),
         out_scenario=Path(cfg.out_scenario),
         out_dir=Path(cfg.out_dir),
         metrics_file=Path(cfg.metrics_file),

@@ -131,6 +131,7 @@ class RoadModel:
             + [p[1:] if np.linalg.norm(p[0] - q[-1]) < self.tol else p for q, p in zip(pts[:-1], pts[1:])]
         )
         self.reference = Polyline(ref)
+        self._boundary_lines: dict[tuple[int, int], Polyline] = {}
         self._index_lanes()
         self._build_locator()
 
@@ -203,7 +204,7 @@ class RoadModel:
         own = {side: resample_polyline(self.bounds[lid][b], 20) for side, b in ((+1, 0), (-1, 1))}
         for j in sorted(lane):
             for side, own_pts in own.items():
-                other = Polyline(self.bounds[j][1 if side == +1 else 0])
+                other = self._boundary_line(j, 1 if side == +1 else 0)
                 s, d, theta = other.project(own_pts)
                 heading = np.diff(own_pts, axis=0)
                 along = np.cos(theta[:-1]) * heading[:, 0] + np.sin(theta[:-1]) * heading[:, 1] > 0
@@ -211,6 +212,13 @@ class RoadModel:
                 if close.mean() >= min_share:
                     return j, side
         return None
+
+    def _boundary_line(self, lid: int, which: int) -> Polyline:
+        """Lanelet ``lid``'s left (0) or right (1) boundary as a Polyline, built once."""
+        key = (lid, which)
+        if key not in self._boundary_lines:
+            self._boundary_lines[key] = Polyline(self.bounds[lid][which])
+        return self._boundary_lines[key]
 
     def _build_locator(self) -> None:
         import shapely

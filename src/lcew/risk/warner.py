@@ -67,6 +67,8 @@ class Warner:
             raise DataError("the lcew warner needs a predictor", field="predictor")
         self.cfg = cfg
         self.predictor = predictor
+        # the MI settings of the model's kernel (its signal), once: not per step
+        self._mi_cfg = mi_config_for(cfg.kernel, cfg.mi) if cfg.kernel in MI_KERNELS else cfg.mi
         self.frame = 0
         self._keep = cfg.obs_frames + mi_lookback(cfg.mi)
         self._cap = 0
@@ -218,7 +220,7 @@ class Warner:
         ti, ii, jj = np.nonzero(need)
         if len(ti):
             pos, valid = union_pos if union_pos is not None else self._positions(union, t_obs + back)
-            mi_cfg = mi_config_for(self.cfg.kernel, self.cfg.mi)  # the model's kernel's signal
+            mi_cfg = self._mi_cfg
             sig, sig_valid = _signal(pos, valid, mi_cfg.signal)
             fresh = mi_entries(sig, sig_valid, np.arange(back, back + t_obs), ti, ii, jj, mi_cfg, keys=union)
             for a, b in ((ii, jj), (jj, ii)):

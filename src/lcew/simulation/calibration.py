@@ -107,15 +107,18 @@ class Features:
         return self.ttc if name == "ttc" else self.traffic[name].to_numpy(dtype=float)
 
 
+def scene_traffic(tracks: pd.DataFrame, region: tuple[float, float]) -> pd.DataFrame:
+    """:func:`per_minute_traffic` of road-frame tracks, scene by scene (minutes of all scenes)."""
+    parts = [
+        per_minute_traffic(g["s"].to_numpy(), g["v_s"].to_numpy(), g["frame_id"].to_numpy(), region)
+        for _, g in tracks.groupby("scene")
+    ]
+    return pd.concat(parts, ignore_index=True)
+
+
 def extraction_features(extraction, region: tuple[float, float], ttc_max_s: float) -> Features:
     """Features of an :class:`~lcew.data.extraction.Extraction` (a trial's recording)."""
-    t = extraction.tracks
-    traffic = []
-    for _, g in t.groupby("scene"):
-        traffic.append(
-            per_minute_traffic(g["s"].to_numpy(), g["v_s"].to_numpy(), g["frame_id"].to_numpy(), region)
-        )
-    return Features(pd.concat(traffic, ignore_index=True), ttc_values(extraction.pairs, ttc_max_s))
+    return Features(scene_traffic(extraction.tracks, region), ttc_values(extraction.pairs, ttc_max_s))
 
 
 def distances(target: Features, sim: Features, weights: dict[str, float]) -> dict[str, float]:
@@ -318,13 +321,21 @@ def _trial_worker(
     return "COMPLETE", dist, feats
 
 
+@dataclass(frozen=True)
+class StudySettings:
+    """Where the Optuna study lives and how it runs."""
+
+    storage: str  # e.g. sqlite:///optuna/calibrate.db (resumes)
+    name: str
+    n_trials: int  # finished trials to reach
+    n_jobs: int = 1  # trials at a time, each in its own process
+    seed: int = 0  # TPE sampler
+    n_startup_trials: int = 4  # random trials before TPE, and before the pruner acts
+
+
 def calibrate_study(
+    study_cfg: StudySettings,
     *,
-    storage: str,
-    study_name: str,
-    n_trials: int,
-    n_jobs: int,
-    seed: int,
     scenario_tree: dict,
     sim,
     cfg: CalibrationConfig,
@@ -332,7 +343,6 @@ def calibrate_study(
     extract_cfgs: tuple,
     start: dict[str, float] | None = None,
     on_trial=None,
-    n_startup_trials: int = 4,
 ):
     """Run (or resume) the study to ``n_trials`` finished trials, ``n_jobs`` at a time in
     processes. Batches are synchronous (ask ``n_jobs``, run them, tell them), so the seeded
@@ -343,14 +353,16 @@ def calibrate_study(
     import optuna
     from joblib import Parallel, delayed
 
+    storage, n_trials, n_jobs = study_cfg.storage, study_cfg.n_trials, study_cfg.n_jobs
+    n_startup_trials = study_cfg.n_startup_trials
     if storage.startswith("sqlite:///"):
         Path(storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
     study = optuna.create_study(
-        study_name=study_name,
+        study_name=study_cfg.name,
         storage=storage,
         load_if_exists=True,
         direction="minimize",
-        sampler=optuna.samplers.TPESampler(seed=seed, n_startup_trials=n_startup_trials),
+        sampler=optuna.samplers.TPESampler(seed=study_cfg.seed, n_startup_trials=n_startup_trials),
         pruner=_pruner(cfg, n_startup_trials),
     )
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
@@ -368,7 +380,7 @@ def calibrate_study(
             results = pool(
                 delayed(_trial_worker)(
                     storage,
-                    study_name,
+                    study_cfg.name,
                     t._trial_id,
                     t.params,
                     scenario_tree,
@@ -418,11 +430,7 @@ def target_features(extracted_dir: Path, roi_cfg, ttc_max_s: float) -> tuple[Fea
     roi = pd.read_parquet(extracted_dir / "roi.parquet")
     events = pd.read_parquet(extracted_dir / "events.parquet")
     pairs = risk_pairs(tracks, roi, events, roi_cfg)
-    traffic = [
-        per_minute_traffic(g["s"].to_numpy(), g["v_s"].to_numpy(), g["frame_id"].to_numpy(), region)
-        for _, g in tracks.groupby("scene")
-    ]
-    return Features(pd.concat(traffic, ignore_index=True), ttc_values(pairs, ttc_max_s)), region
+    return Features(scene_traffic(tracks, region), ttc_values(pairs, ttc_max_s)), region
 
 
 def recovery_table(study, scenario_tree: dict, space: dict[str, Parameter], start: dict) -> pd.DataFrame:
@@ -474,12 +482,7 @@ def calibration_stage(
     roi_cfg,
     extract_cfgs: tuple,
     start: dict,
-    storage: str,
-    study_name: str,
-    n_trials: int,
-    n_jobs: int,
-    seed: int,
-    n_startup_trials: int,
+    study_cfg: StudySettings,
     out_scenario: Path,
     out_dir: Path,
     metrics_file: Path,
@@ -506,8 +509,8 @@ def calibration_stage(
         experiment,
         stage="calibrate",
         params=params,
-        run_name=f"study-{study_name}",
-        tags={"optuna.study": study_name, "optuna.storage": storage, "data.hash": data_hash},
+        run_name=f"study-{study_cfg.name}",
+        tags={"optuna.study": study_cfg.name, "optuna.storage": study_cfg.storage, "data.hash": data_hash},
     ) as parent:
         client = mlflow.MlflowClient()
 
@@ -533,11 +536,7 @@ def calibration_stage(
             )
 
         study, features = calibrate_study(
-            storage=storage,
-            study_name=study_name,
-            n_trials=n_trials,
-            n_jobs=n_jobs,
-            seed=seed,
+            study_cfg,
             scenario_tree=scenario_tree,
             sim=sim,
             cfg=cal_cfg,
@@ -545,7 +544,6 @@ def calibration_stage(
             extract_cfgs=extract_cfgs,
             start=start,
             on_trial=on_trial,
-            n_startup_trials=n_startup_trials,
         )
         complete = [t for t in study.trials if t.state.name == "COMPLETE"]
         if not complete:
@@ -574,7 +572,7 @@ def calibration_stage(
             **{f"recovered_{r.parameter}": float(r.recovered) for r in recovery.itertuples()},
         }
         name = out_scenario.stem
-        write_scenario(out_scenario, best_tree, name, f"study {study_name}, trial {best.number}")
+        write_scenario(out_scenario, best_tree, name, f"study {study_cfg.name}, trial {best.number}")
         with atomic_dir(out_dir) as tmp:
             recovery.to_csv(tmp / "parameters.csv", index=False)
             (tmp / "parameters.md").write_text(recovery.to_markdown(index=False, floatfmt=".3f"))
