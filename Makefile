@@ -51,9 +51,9 @@ UI_PORT ?= 5000
 UI_STORE ?= $(CURDIR)/mlruns
 ui: $(STAMP)
 	mkdir -p $(UI_STORE)
-	@echo "MLflow UI: http://127.0.0.1:$(UI_PORT)/#/experiments?workflowType=machine_learning (the Model training view)"
+	@echo "MLflow UI: http://127.0.0.1:$(UI_PORT) (opens on the Model training view; the store may be moved: artifact paths are relative to it)"
 	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(UI_STORE)/mlflow.db \
-	  --default-artifact-root $(UI_STORE)/artifacts --host 127.0.0.1 --port $(UI_PORT) --workers 1
+	  --default-artifact-root lcew-store:/artifacts --app-name lcew --host 127.0.0.1 --port $(UI_PORT) --workers 1
 
 ## Debian's Chromium for the browser tests (Playwright drives it; its own download cannot reach its host)
 browser:

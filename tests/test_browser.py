@@ -6,6 +6,7 @@ written next to the test's files (``screenshots/``)."""
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -107,7 +108,13 @@ def browser():
 
 @pytest.fixture(scope="module")
 def mlflow_ui(pipeline):
-    """`make ui` (the README's command) on the pipeline's store, on a free port."""
+    """`make ui` (the README's command) on the pipeline's store, on a free port — after moving
+    the store elsewhere: its artifact locations are relative to it, so the UI must still show
+    the artifacts from the new place."""
+    moved = pipeline["root"] / "moved" / "mlruns"
+    moved.parent.mkdir()
+    shutil.move(pipeline["store"], moved)
+    pipeline["store"] = moved
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -151,14 +158,16 @@ def test_mlflow_ui_shows_runs_metrics_and_the_table2_artifact(pipeline, browser,
     page = browser.new_page(viewport={"width": 1400, "height": 900})
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
-    # the experiment list, in the "Model training" view (MLflow 3 opens on its GenAI view)
-    page.goto(f"{mlflow_ui}/#/experiments?workflowType=machine_learning")
+    # the experiment list; `make ui`'s app opens a new browser on the "Model training" view
+    # (MLflow 3.18 alone opens its GenAI view), so the links carry no `workflowType`
+    page.goto(f"{mlflow_ui}/#/experiments")
     page.get_by_text(f"{PREFIX}/train").first.wait_for(timeout=60_000)
     assert page.get_by_text(f"{PREFIX}/evaluate").first.is_visible()
     page.screenshot(path=str(pipeline["shots"] / "1_experiments.png"))
     # the training runs table: the run named by model, horizon and seed
+    assert page.evaluate("localStorage.getItem('mlflow.workflowType_v1')") == '"machine_learning"'
     train_id = _experiment_id(pipeline["store"], f"{PREFIX}/train")
-    page.goto(f"{mlflow_ui}/#/experiments/{train_id}/runs?workflowType=machine_learning")
+    page.goto(f"{mlflow_ui}/#/experiments/{train_id}")
     run_link = page.get_by_text("stgcnn_mi-h15-seed0").first
     run_link.wait_for(timeout=60_000)
     page.screenshot(path=str(pipeline["shots"] / "2_training_runs.png"))
@@ -168,7 +177,7 @@ def test_mlflow_ui_shows_runs_metrics_and_the_table2_artifact(pipeline, browser,
     page.screenshot(path=str(pipeline["shots"] / "3_training_run.png"))
     # the evaluate run's artifacts: Table 2
     eval_id = _experiment_id(pipeline["store"], f"{PREFIX}/evaluate")
-    page.goto(f"{mlflow_ui}/#/experiments/{eval_id}/runs?workflowType=machine_learning")
+    page.goto(f"{mlflow_ui}/#/experiments/{eval_id}/runs")
     page.get_by_text("evaluate").first.wait_for(timeout=60_000)
     import mlflow
 
@@ -176,9 +185,7 @@ def test_mlflow_ui_shows_runs_metrics_and_the_table2_artifact(pipeline, browser,
 
     client = mlflow.MlflowClient(tracking_uri(pipeline["store"]))
     (run,) = client.search_runs([eval_id])
-    page.goto(
-        f"{mlflow_ui}/#/experiments/{eval_id}/runs/{run.info.run_id}/artifacts?workflowType=machine_learning"
-    )
+    page.goto(f"{mlflow_ui}/#/experiments/{eval_id}/runs/{run.info.run_id}/artifacts")
     page.get_by_text("table2.md").first.wait_for(timeout=60_000)
     page.get_by_text("table2.md").first.click()
     page.get_by_text("STGCNN-MI").first.wait_for(timeout=60_000)  # the table's content shows

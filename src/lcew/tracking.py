@@ -29,7 +29,13 @@ def tracking_uri(store_dir: str | os.PathLike) -> str:
 
 
 def artifact_root(store_dir: str | os.PathLike) -> str:
-    return (Path(store_dir).resolve() / "artifacts").as_uri()
+    """Where the store's experiments keep their artifacts: ``artifacts/`` inside the store,
+    as a URI relative to the store (:mod:`lcew.mlflow_store`), so that a copied or moved
+    ``mlruns/`` keeps them. ``store_dir`` is accepted for the callers' symmetry with
+    :func:`tracking_uri`; the location does not depend on it."""
+    from lcew.mlflow_store import store_uri
+
+    return store_uri("artifacts")
 
 
 def ensure_store(store_dir: str | os.PathLike) -> str:

@@ -1,0 +1,63 @@
+"""The MLflow store can be copied or moved: artifact locations are relative to it
+(``lcew-store:``), so runs, logged models and the registry's ``models:/`` URIs still reach their
+files at the new place — and the old place is gone, so nothing can be read from there."""
+
+from __future__ import annotations
+
+import shutil
+
+import mlflow
+import pytest
+
+from lcew.mlflow_store import SCHEME, StoreArtifactRepository
+from lcew.registry import resolve_checkpoint
+from lcew.tracking import ensure_experiment, tracking_uri
+
+
+class _Blob(mlflow.pyfunc.PythonModel):
+    def predict(self, context, model_input, params=None):
+        return model_input
+
+
+@pytest.mark.filterwarnings("ignore:Add type hints:UserWarning")
+def test_a_moved_store_keeps_run_artifacts_and_registered_models(tmp_path):
+    store = tmp_path / "here" / "mlruns"
+    exp_id = ensure_experiment(store, "movable")
+    ckpt = tmp_path / "best.ckpt"
+    ckpt.write_bytes(b"weights")
+    with mlflow.start_run(experiment_id=exp_id) as run:
+        mlflow.log_text("| a | b |", "tables/table2.md")
+        mlflow.pyfunc.log_model(
+            name="predictor",
+            python_model=_Blob(),
+            artifacts={"checkpoint": str(ckpt)},
+            registered_model_name="movable-model",
+        )
+    client = mlflow.MlflowClient(tracking_uri(store))
+    client.set_registered_model_alias("movable-model", "warning", "1")
+    assert client.get_run(run.info.run_id).info.artifact_uri.startswith(f"{SCHEME}:/artifacts/")
+    assert str(tmp_path) not in client.get_experiment(exp_id).artifact_location
+
+    moved = tmp_path / "elsewhere" / "copy-of-mlruns"
+    moved.parent.mkdir()
+    shutil.move(store, moved)
+    assert not store.exists()
+
+    client = mlflow.MlflowClient(tracking_uri(moved))
+    assert [f.path for f in client.list_artifacts(run.info.run_id, "tables")] == ["tables/table2.md"]
+    local = client.download_artifacts(run.info.run_id, "tables/table2.md", str(tmp_path / "dl"))
+    assert open(local).read() == "| a | b |"
+    # the registry's alias, as `simulate checkpoint=models:/…@warning` loads it
+    found = resolve_checkpoint("models:/movable-model@warning", moved)
+    assert found.read_bytes() == b"weights"
+
+
+def test_store_locations_may_not_leave_the_store(tmp_path):
+    mlflow.set_tracking_uri(tracking_uri(tmp_path / "mlruns"))
+    with pytest.raises(ValueError, match="leaves the store"):
+        StoreArtifactRepository(f"{SCHEME}:/artifacts/../../etc")
+    repo = StoreArtifactRepository(f"{SCHEME}:/artifacts/1/run/artifacts")
+    assert repo.artifact_uri == f"{SCHEME}:/artifacts/1/run/artifacts"
+    assert repo._artifact_dir == str(
+        (tmp_path / "mlruns" / "artifacts" / "1" / "run" / "artifacts").resolve()
+    )
