@@ -13,8 +13,10 @@ stages:
       - src/lcew/data/lanelet2.py
       - src/lcew/data/lane_changes.py
       - src/lcew/data/interaction.py
+      - src/lcew/data/road.py
       - src/lcew/frames.py
       - src/lcew/io.py
+      - src/lcew/config.py
     params:
       - conf/record.yaml:
       - conf/scenario/on_ramp_merge.yaml:
@@ -38,6 +40,7 @@ stages:
       - src/lcew/extract.py
       - src/lcew/data
       - src/lcew/io.py
+      - src/lcew/config.py
     params:
       - conf/extract.yaml:
       - conf/data/sumo_merge.yaml:
@@ -60,17 +63,17 @@ stages:
       - data/extracted/sumo_merge
       - src/lcew/mi.py
       - src/lcew/kernels
-      - src/lcew/data/samples.py
-      - src/lcew/data/extraction.py
+      - src/lcew/data
       - src/lcew/io.py
-      - src/lcew/tracking.py
+      - src/lcew/config.py
     params:  # only what changes the adjacency (not batch, backend, n_jobs: results do not depend on them)
-      - conf/mi.yaml:
-          - mi.window
-          - mi.estimator
-          - mi.k
-          - mi.bins
-          - mi.min_samples
+      - conf/mi_settings/default.yaml:
+          - window
+          - estimator
+          - k
+          - bins
+          - min_samples
+      - conf/data/sumo_merge.yaml:  # a data set may set its MI window
       - grids.kernels
     outs:
       - data/adjacency/sumo_merge
@@ -86,10 +89,12 @@ stages:
     deps:
       - data/extracted/sumo_merge
       - src/lcew/calibrate.py
+      - src/lcew/extract.py
       - src/lcew/simulation
       - src/lcew/data
       - src/lcew/frames.py
       - src/lcew/io.py
+      - src/lcew/config.py
     params:
       - conf/calibrate.yaml:
           - n_trials
@@ -123,16 +128,15 @@ stages:
       - data/extracted/sumo_merge
       - data/adjacency/sumo_merge
       - src/lcew/train.py
-      - src/lcew/stages.py
       - src/lcew/models/stgcnn.py
       - src/lcew/models/module.py
       - src/lcew/models/data.py
       - src/lcew/models/training.py
       - src/lcew/models/metrics.py
-      - src/lcew/kernels/adjacency.py
-      - src/lcew/kernels/precompute.py
-      - src/lcew/data/samples.py
-      - src/lcew/data/extraction.py
+      - src/lcew/kernels
+      - src/lcew/data
+      - src/lcew/io.py
+      - src/lcew/config.py
       - conf/model
     params:
       - grids.models
@@ -156,6 +160,10 @@ stages:
       - src/lcew/registry.py
       - src/lcew/models
       - src/lcew/risk
+      - src/lcew/kernels
+      - src/lcew/data
+      - src/lcew/io.py
+      - src/lcew/config.py
       - conf/warning
     params:
       - conf/evaluate.yaml:
@@ -185,13 +193,17 @@ stages:
       - src/lcew/frames.py
       - data/extracted/sumo_merge
       - src/lcew/simulate.py
-      - src/lcew/stages.py
       - src/lcew/simulation
-      - src/lcew/data/lane_changes.py
       - src/lcew/risk
-      - src/lcew/data/roi.py
+      - src/lcew/kernels
+      - src/lcew/models
+      - src/lcew/data
+      - src/lcew/registry.py
+      - src/lcew/io.py
+      - src/lcew/config.py
       - conf/warning
       - conf/roi
+      - conf/mi_settings
     params: &closed_loop_params
       - grids.eval_seeds
       - conf/simulate.yaml:
@@ -226,17 +238,18 @@ stages:
       - src/lcew/frames.py
       - data/extracted/sumo_merge
       - src/lcew/simulate.py
-      - src/lcew/stages.py
       - src/lcew/simulation
-      - src/lcew/data/lane_changes.py
       - src/lcew/risk
-      - src/lcew/data/roi.py
-      - conf/warning
-      - conf/roi
       - src/lcew/kernels
       - src/lcew/models
+      - src/lcew/data
+      - src/lcew/registry.py
+      - src/lcew/io.py
+      - src/lcew/config.py
+      - conf/warning
+      - conf/roi
+      - conf/mi_settings
       - models/stgcnn_mi/h20/seed0/best.ckpt
-      - conf/mi.yaml
     params:
       - grids.eval_seeds
       - grids.penetrations
@@ -256,13 +269,17 @@ stages:
       - src/lcew/frames.py
       - data/extracted/sumo_merge
       - src/lcew/simulate.py
-      - src/lcew/stages.py
       - src/lcew/simulation
-      - src/lcew/data/lane_changes.py
       - src/lcew/risk
-      - src/lcew/data/roi.py
+      - src/lcew/kernels
+      - src/lcew/models
+      - src/lcew/data
+      - src/lcew/registry.py
+      - src/lcew/io.py
+      - src/lcew/config.py
       - conf/warning
       - conf/roi
+      - conf/mi_settings
       - simulations/lcew
     params:
       - grids.eval_seeds
@@ -298,6 +315,7 @@ stages:
       - reports/ssm_check
       - src/lcew/table3.py
       - src/lcew/simulation/table3.py
+      - src/lcew/io.py
     params:
       - conf/table3.yaml:
     outs:
@@ -324,8 +342,7 @@ stages:
       - reports/ssm_check
       - simulations/lcew
       - reports/sumo_merge/calibrate
-      - src/lcew/report.py
-      - src/lcew/reporting
+      - src/lcew  # the page draws figures with most of the library (cheap to rerun)
     params:
       - conf/report.yaml:
     outs:

@@ -29,6 +29,7 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 from lcew import stages  # noqa: E402
 from lcew.config import from_mapping  # noqa: E402
 from lcew.data.extraction import read_extraction_meta  # noqa: E402
+from lcew.risk.warner import warner_from_config  # noqa: E402
 from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop  # noqa: E402
 from lcew.simulation.config import ScenarioConfig, SimConfig  # noqa: E402
 
@@ -64,7 +65,13 @@ def main() -> None:
         sim = from_mapping(SimConfig, plain["sim"], "sim")
         cl = from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop")
         meta = read_extraction_meta(Path(cfg.extracted_dir))
-        warner = None if kind == "none" else stages.make_warner(cfg, obs_frames=meta.obs_frames)
+        warner = (
+            None
+            if kind == "none"
+            else warner_from_config(
+                stages.resolved(cfg), obs_frames=meta.obs_frames, store_dir=cfg.tracking.store_dir
+            )
+        )
         with tempfile.TemporaryDirectory() as work:
             t0 = time.perf_counter()
             r = run_closed_loop(scenario, sim, dataclasses.replace(cl), warner, Path(work), progress=False)

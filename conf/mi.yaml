@@ -1,17 +1,9 @@
 # Stage `mi`: adjacency sequences of every sample for every kernel (paper eq. 1-2, 6, 7).
 defaults:
   - common
+  - mi_settings: default     # the MI estimate (conf/mi_settings/), shared with warn and simulate
   - _self_                   # before data: a data set's config may set its MI window
   - data: sumo_merge
-
-mi:
-  window: 30                 # look-back samples per MI estimate (may reach before the observation window)
-  estimator: ksg             # ksg (Kraskov k-NN, nats) | histogram
-  k: 3                       # KSG neighbours
-  bins: 5                    # histogram bins per axis
-  min_samples: 10            # fewer valid samples -> weight 0
-  batch: 256                 # (step, pair) entries per batch of the numpy path (256 fits the CPU cache)
-  backend: numba             # numba (compiled) | numpy (the test oracle); results do not depend on it
 
 # what the train grid needs: mi (STGCNN-MI: MI on positions, the paper), l2 (STGCNN), l (STGCNN-L);
 # mi_displacement (MI on per-step displacements) for the signal ablation (model=stgcnn_mi_disp).

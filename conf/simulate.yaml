@@ -7,10 +7,11 @@ defaults:
   - common
   - scenario: on_ramp_merge
   - sim: default
-  - data: sumo_merge
   - warning: lcew
   - roi: default
+  - mi_settings: default     # the MI estimate the predictor's adjacency was built with
   - _self_
+  - data: sumo_merge         # after _self_: a data set's config may set its MI window
 
 penetration: 0.05            # share of vehicles carrying the warner
 seed: 1                      # evaluation seed: paired across warnings (never the recording's)
@@ -40,7 +41,6 @@ checkpoint: models/stgcnn_mi/h${warning.horizon}/seed0/best.ckpt
 # placebo: warns at the measured rate (and front share) of LCEW's cell of the same penetration
 # and seed, unless warning.placebo_rate is set > 0
 placebo_rate_from: simulations/lcew/p${penetration}/seed${seed}/summary.json
-mi_config_file: conf/mi.yaml
 record_seed: 12345           # the recording's seed, which evaluation must not reuse
 extracted_dir: data/extracted/${data.name}   # accelerations for the reaction fits (Fig. 13)
 progress: true

@@ -97,3 +97,16 @@ def test_calibrate_and_data_set_sections_build(compose):
     assert (samples.obs_frames, samples.future_frames, lc.complete_only) == (10, 30, False)
     mi_cfg, _ = mi_typed(compose("mi", ["data=interaction_cases"]))
     assert mi_cfg.window == 10 and data.name == "interaction_cases"
+
+
+@pytest.mark.parametrize("data", ["sumo_merge", "interaction_cases"])
+def test_the_online_warner_estimates_mi_as_the_mi_stage_did(compose, data):
+    """One MI group (conf/mi_settings/) in mi, warn and simulate: the Warner's MI settings are
+    the precompute's, a data set's own MI window included (interaction_cases: 10 frames)."""
+    from lcew.mi import typed_configs as mi_typed
+
+    precompute, _ = mi_typed(compose("mi", [f"data={data}"]))
+    for stage in ("warn", "simulate"):
+        online = from_mapping(MiConfig, resolved(compose(stage, [f"data={data}"]))["mi"], "mi")
+        assert online == precompute, stage
+    assert precompute.window == (10 if data == "interaction_cases" else 30)

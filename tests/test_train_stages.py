@@ -452,7 +452,7 @@ def test_readme_simulate_with_a_registered_predictor(trained, adjacency, mlflow_
     import subprocess
     import sys
 
-    from lcew.registry import publish_predictors
+    from lcew.models.publish import publish_predictors
 
     models, _ = trained
     extracted_dir, adj_file, _ = adjacency

@@ -10,7 +10,7 @@ from lcew import stages
 from lcew.config import check_int, from_mapping
 from lcew.errors import require_upstream
 from lcew.models.evaluation import evaluate_stage
-from lcew.registry import publish_predictors
+from lcew.models.publish import publish_predictors
 from lcew.risk.warnings import WarningConfig
 
 

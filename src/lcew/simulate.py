@@ -30,6 +30,7 @@ from lcew import stages
 from lcew.config import check_int, check_number, from_mapping
 from lcew.errors import ConfigError, require_upstream
 from lcew.registry import resolve_checkpoint
+from lcew.risk.warner import warner_from_config
 from lcew.risk.warnings import WarningConfig
 
 log = logging.getLogger(__name__)
@@ -86,7 +87,9 @@ def run(cfg: DictConfig) -> dict:
     warner = None
     if kind != "none":
         meta = read_extraction_meta(Path(cfg.extracted_dir))
-        warner = stages.make_warner(cfg, obs_frames=meta.obs_frames)
+        warner = warner_from_config(
+            stages.resolved(cfg), obs_frames=meta.obs_frames, store_dir=cfg.tracking.store_dir
+        )
     with stage_run(
         cfg.tracking.store_dir,
         stages.experiment_name(cfg, "simulate"),

@@ -13,7 +13,7 @@ from lcew import stages
 from lcew.data.extraction import read_extraction_meta
 from lcew.io import atomic_file
 from lcew.risk.offline import warn_over_recording
-from lcew.risk.warner import STATE_COLUMNS
+from lcew.risk.warner import STATE_COLUMNS, warner_from_config
 
 log = logging.getLogger(__name__)
 
@@ -21,7 +21,9 @@ log = logging.getLogger(__name__)
 def run(cfg: DictConfig) -> pd.DataFrame:
     extracted = Path(cfg.extracted_dir)
     meta = read_extraction_meta(extracted)
-    warner = stages.make_warner(cfg, obs_frames=meta.obs_frames)
+    warner = warner_from_config(
+        stages.resolved(cfg), obs_frames=meta.obs_frames, store_dir=cfg.tracking.store_dir
+    )
     tracks = pd.read_parquet(extracted / "tracks.parquet", columns=["scene", "frame_id", *STATE_COLUMNS])
     events = pd.read_parquet(extracted / "events.parquet")
     if cfg.max_events:

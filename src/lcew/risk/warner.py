@@ -325,3 +325,40 @@ class Warner:
             pred[k, :, :, : len(ids)].transpose(2, 1, 0) + origins[k][:, None] for k, ids in enumerate(rois)
         ]
         return futures, pasts
+
+
+def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: bool = False) -> Warner:
+    """The online Warner a command's resolved config asks for: ``warning`` (conf/warning/: none
+    | ttc | lcew | placebo), ``roi`` (conf/roi/, the extraction's rule), ``mi`` (conf/mi_settings/,
+    the estimate the mi stage precomputed with) and, for lcew, the predictor in ``checkpoint`` (a
+    path or a ``models:/`` URI of the store; it gives the kernel, and its horizon must be
+    ``warning.horizon``)."""
+    from lcew.config import from_mapping
+    from lcew.errors import ConfigError
+
+    warning = from_mapping(WarningConfig, plain["warning"], "warning")
+    roi = from_mapping(RoiConfig, plain["roi"], "roi")
+    mi_cfg = from_mapping(MiConfig, plain["mi"], "mi")
+    predictor, kernel = None, "mi"
+    if warning.kind == "lcew":
+        from lcew.errors import require_upstream
+        from lcew.models.training import load_predictor
+        from lcew.registry import resolve_checkpoint
+
+        checkpoint = plain["checkpoint"]
+        model = load_predictor(require_upstream(resolve_checkpoint(checkpoint, store_dir), "train"))
+        kernel = model.hparams.kernel
+        if int(model.hparams.horizon) != warning.horizon:
+            raise ConfigError(
+                "warning.horizon",
+                f"{warning.horizon} frames, but checkpoint {checkpoint} "
+                f"predicts {int(model.hparams.horizon)}",
+            )
+        predictor = lambda x, a, m: model(x, a, m)  # noqa: E731
+    return Warner(
+        WarnerConfig(
+            obs_frames=obs_frames, horizon=warning.horizon, kernel=kernel, roi=roi, mi=mi_cfg, warning=warning
+        ),
+        predictor,
+        profile=profile,
+    )
