@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import lightning.pytorch as pl
 import mlflow
@@ -246,6 +247,9 @@ def _registered_predictor_loads_back(models, adjacency, store):
     with torch.no_grad():
         expected = load_predictor(cell)(*(torch.as_tensor(batch[k]) for k in ("x", "a", "mask")))
     np.testing.assert_allclose(pyfunc.predict(batch), expected.numpy(), rtol=1e-6, atol=1e-6)
+    # the model's environment is stated, pinned to what wrote it
+    requirements = Path(mlflow.pyfunc.get_model_dependencies(uri)).read_text().split()
+    assert f"torch=={torch.__version__}" in requirements and any(r.startswith("lcew==") for r in requirements)
     version = mlflow.MlflowClient().get_model_version_by_alias("lcew-stgcnn-mi", "warning")
     run = mlflow.get_run(version.run_id)
     assert run.data.tags["model"] == "stgcnn_mi" and run.data.tags["horizon"] == "15"

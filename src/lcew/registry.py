@@ -48,6 +48,14 @@ class PredictorModel(_PythonModel):
         return out.numpy()
 
 
+def predictor_requirements() -> list[str]:
+    """What loading a logged predictor needs: this project (``lcew``, its checkpoint loader)
+    and the versions of the libraries that wrote it."""
+    from importlib.metadata import version
+
+    return [f"{name}=={version(name)}" for name in ("lcew", "torch", "lightning", "mlflow", "numpy")]
+
+
 def example_batch(batch: dict) -> dict[str, np.ndarray]:
     """The network's inputs of one batch as numpy (the input example of a logged model)."""
     return {k: batch[k].detach().numpy().astype(np.float32)[:2] for k in ("x", "a", "mask")}
@@ -104,6 +112,9 @@ def log_predictor(
             signature=signature,
             input_example=example,
             registered_model_name=registered_name,
+            # the environment it needs, stated: MLflow would otherwise infer it by loading the
+            # model in a subprocess (~7 s a model, most of `evaluate`'s time)
+            pip_requirements=predictor_requirements(),
         )
     if registered_name and alias:
         client = mlflow.MlflowClient(tracking_uri(store_dir))
