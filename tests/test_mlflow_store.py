@@ -5,6 +5,7 @@ files at the new place — and the old place is gone, so nothing can be read fro
 from __future__ import annotations
 
 import shutil
+import sqlite3
 
 import mlflow
 import pytest
@@ -61,3 +62,45 @@ def test_store_locations_may_not_leave_the_store(tmp_path):
     assert repo._artifact_dir == str(
         (tmp_path / "mlruns" / "artifacts" / "1" / "run" / "artifacts").resolve()
     )
+
+
+def _log_rounds(store, runs, path, barrier):
+    """One cell of a parallel sweep: each round, at the same moment as the other cell, log a
+    dataset that is new to the store (what two training cells do with the same samples)."""
+    from lcew.tracking import log_datasets
+
+    for r, run_id in enumerate(runs):
+        barrier.wait(timeout=60)  # a cell that died breaks the barrier: no hang
+        log_datasets(run_id, {"samples": (path, "training", f"digest-{r}")}, store)
+
+
+def test_parallel_cells_logging_the_same_new_dataset_both_record_it(tmp_path):
+    """The race that broke a `dvc repro` train grid: two processes insert the same new dataset
+    (experiment, name, digest) at once; MLflow's sqlite store refuses the second insert. Every run
+    must still get its input, and the store hold each dataset once."""
+    import multiprocessing as mp
+
+    store = tmp_path / "mlruns"
+    experiment = ensure_experiment(store, "race/train")
+    client = mlflow.MlflowClient(tracking_uri(store))
+    rounds = 12
+    runs = [[client.create_run(experiment).info.run_id for _ in range(rounds)] for _ in range(2)]
+    data = tmp_path / "samples.parquet"
+    data.write_bytes(b"x")
+    ctx = mp.get_context("spawn")  # fresh interpreters, each with its own sqlite connection
+    barrier = ctx.Barrier(2)
+    cells = [ctx.Process(target=_log_rounds, args=(store, r, data, barrier), daemon=True) for r in runs]
+    for p in cells:
+        p.start()
+    for p in cells:
+        p.join(120)
+        if p.is_alive():
+            p.terminate()
+    assert [p.exitcode for p in cells] == [0, 0]
+    for cell in runs:
+        for r, run_id in enumerate(cell):
+            inputs = client.get_run(run_id).inputs.dataset_inputs
+            assert [(d.dataset.name, d.dataset.digest) for d in inputs] == [("samples", f"digest-{r}")]
+    with sqlite3.connect(store / "mlflow.db") as db:
+        digests = [row[0] for row in db.execute("SELECT digest FROM datasets ORDER BY digest")]
+    assert digests == sorted(f"digest-{r}" for r in range(rounds))

@@ -18,6 +18,7 @@ import os
 import signal
 import subprocess
 import threading
+import time
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -232,6 +233,7 @@ def log_datasets(
     from mlflow.data.meta_dataset import MetaDataset
     from mlflow.data.sources import LocalArtifactDatasetSource
     from mlflow.entities import DatasetInput, InputTag
+    from mlflow.exceptions import MlflowException
 
     inputs = []
     for name, (path, context, *digest) in datasets.items():  # (path, context[, digest])
@@ -241,7 +243,24 @@ def log_datasets(
         ds = MetaDataset(source=source, name=name, digest=digest[0] if digest else hash_paths(path))
         inputs.append(DatasetInput(ds._to_mlflow_entity(), tags=[InputTag("mlflow.data.context", context)]))
     if inputs:
-        mlflow.MlflowClient(tracking_uri(store_dir)).log_inputs(run_id, datasets=inputs)
+        client = mlflow.MlflowClient(tracking_uri(store_dir))
+        for attempt in range(DATASET_LOG_ATTEMPTS):
+            try:
+                client.log_inputs(run_id, datasets=inputs)
+                return
+            except MlflowException as exc:
+                # Two cells of a parallel sweep logging the same new dataset race inside MLflow's
+                # sqlite store (look-up, then insert): the loser's insert breaks the unique
+                # (experiment, name, digest) key and its transaction is rolled back. Once the
+                # winner has committed, a retry finds the dataset and links it to this run.
+                last = attempt == DATASET_LOG_ATTEMPTS - 1
+                if last or "UNIQUE constraint failed: datasets." not in str(exc):
+                    raise
+                time.sleep(0.05 * (attempt + 1))
+
+
+#: tries of :func:`log_datasets` against a concurrent insert of the same dataset
+DATASET_LOG_ATTEMPTS = 5
 
 
 #: the sweep's parent run, passed to the multirun's jobs (joblib workers inherit the environment)
