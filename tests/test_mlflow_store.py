@@ -5,10 +5,10 @@ files at the new place — and the old place is gone, so nothing can be read fro
 from __future__ import annotations
 
 import shutil
-import sqlite3
 
 import mlflow
 import pytest
+import sqlalchemy
 
 from lcew.mlflow_store import SCHEME, StoreArtifactRepository
 from lcew.registry import resolve_checkpoint
@@ -101,6 +101,8 @@ def test_parallel_cells_logging_the_same_new_dataset_both_record_it(tmp_path):
         for r, run_id in enumerate(cell):
             inputs = client.get_run(run_id).inputs.dataset_inputs
             assert [(d.dataset.name, d.dataset.digest) for d in inputs] == [("samples", f"digest-{r}")]
-    with sqlite3.connect(store / "mlflow.db") as db:
-        digests = [row[0] for row in db.execute("SELECT digest FROM datasets ORDER BY digest")]
+    with sqlalchemy.create_engine(tracking_uri(store)).connect() as db:  # the store MLflow uses
+        digests = [
+            row[0] for row in db.execute(sqlalchemy.text("SELECT digest FROM datasets ORDER BY digest"))
+        ]
     assert digests == sorted(f"digest-{r}" for r in range(rounds))

@@ -224,6 +224,10 @@ except ImportError:  # pragma: no cover - hydra is a dependency
     _HydraCallback = object
 
 
+#: tries of :func:`log_datasets` against a concurrent insert of the same dataset
+DATASET_LOG_ATTEMPTS = 5
+
+
 def log_datasets(
     run_id: str, datasets: Mapping[str, tuple[str | os.PathLike, str]], store_dir: str | os.PathLike
 ) -> None:
@@ -257,10 +261,6 @@ def log_datasets(
                 if last or "UNIQUE constraint failed: datasets." not in str(exc):
                     raise
                 time.sleep(0.05 * (attempt + 1))
-
-
-#: tries of :func:`log_datasets` against a concurrent insert of the same dataset
-DATASET_LOG_ATTEMPTS = 5
 
 
 #: the sweep's parent run, passed to the multirun's jobs (joblib workers inherit the environment)
