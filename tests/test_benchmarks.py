@@ -36,3 +36,13 @@ def test_bench_risk_writes_verdict_agreement_and_latency_breakdown(tmp_path):
     assert step["roi_size"] == 40 and step["p99_ms"] >= step["p50_ms"] > 0
     assert set(step["breakdown_p50_ms"]) == {"mi", "model", "obb_and_decision", "bookkeeping"}
     assert [c["roi_size"] for c in r["warner_curve"]] == [10, 20, 40, 60, 80]
+
+
+def test_bench_map_sets_up_a_real_format_map_and_keeps_lanes_without_the_prefilter(tmp_path):
+    out = tmp_path / "map.json"
+    _run("bench_map.py", "--lanes", "2", "--sections", "6", "--rows", "2000", "--out", str(out))
+    r = json.loads(out.read_text())
+    # 2 carriageways x 2 lanes x 6 sections + 1 taper; the script checks that indexing
+    # without the R-tree prefilter gives the same lanes
+    assert r["lanelets"] == 25 and r["setup_total_s"] >= r["lanelet2_load_s"] > 0
+    assert r["one_road_model_without_rtree_s"] > 0 and r["target_s"] == 2.0

@@ -11,6 +11,7 @@ beside a file path.
 from __future__ import annotations
 
 import logging
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -27,25 +28,30 @@ except ImportError:  # pragma: no cover - mlflow is a dependency
     _PythonModel = object
 
 
-class PredictorModel(_PythonModel):
-    """pyfunc wrapper around a checkpoint (loaded with ``weights_only=True``)."""
+# MLflow checks a PythonModel's `predict` for type hints when the class is made and warns (in a
+# filter context of its own, so a filter cannot silence it) on every command that imports this
+# module; this model's signature is given explicitly (tensors, _signature): record it away.
+with warnings.catch_warnings(record=True):
 
-    def load_context(self, context) -> None:
-        from lcew.models.training import load_predictor
+    class PredictorModel(_PythonModel):
+        """pyfunc wrapper around a checkpoint (loaded with ``weights_only=True``)."""
 
-        self.model = load_predictor(Path(context.artifacts["checkpoint"]))
+        def load_context(self, context) -> None:
+            from lcew.models.training import load_predictor
 
-    def predict(self, context, model_input, params=None):
-        import torch
+            self.model = load_predictor(Path(context.artifacts["checkpoint"]))
 
-        with torch.no_grad():
-            out = self.model(
-                *(
-                    torch.as_tensor(np.asarray(model_input[k]), dtype=torch.float32)
-                    for k in ("x", "a", "mask")
+        def predict(self, context, model_input, params=None):
+            import torch
+
+            with torch.no_grad():
+                out = self.model(
+                    *(
+                        torch.as_tensor(np.asarray(model_input[k]), dtype=torch.float32)
+                        for k in ("x", "a", "mask")
+                    )
                 )
-            )
-        return out.numpy()
+            return out.numpy()
 
 
 def predictor_requirements() -> list[str]:

@@ -38,7 +38,27 @@ def validate(cfg: DictConfig) -> dict:
             f"futures ({meta.future_frames} frames, samples.future_frames)",
         )
     require_upstream(cfg.adjacency_file, "mi")
+    check_training_split(Path(cfg.extracted_dir), meta)
     return values
+
+
+def check_training_split(extracted_dir: Path, meta) -> None:
+    """Training needs train and validation samples: data extracted only for evaluation
+    (``samples.test_share=1``) is refused with one line."""
+    import pandas as pd
+
+    from lcew.errors import DataError
+
+    split = pd.read_parquet(extracted_dir / "samples.parquet", columns=["split"])["split"]
+    for name in ("train", "val"):
+        if not (split == name).any():
+            raise DataError(
+                f"no {name} samples to train on ({len(split)} samples: samples.test_share="
+                f"{meta.test_share:g}, samples.val_share={meta.val_share:g}); extract the data with a "
+                "test share below 1 to train on it",
+                file=str(extracted_dir / "samples.parquet"),
+                field="samples.test_share",
+            )
 
 
 def run(

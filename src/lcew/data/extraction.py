@@ -35,10 +35,11 @@ import pandas as pd
 from lcew.data.interaction import NUMERIC_COLUMNS, find_trackfiles, read_tracks
 from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import MAP_SUFFIXES, read_lanelet2
-from lcew.data.road import road_for_tracks
+from lcew.data.road import MAINLINE, RAMP, road_for_tracks
 from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
 from lcew.data.samples import SampleConfig, build_samples
 from lcew.errors import ConfigError, DataError, MissingUpstreamError
+from lcew.frames import FPS
 
 log = logging.getLogger(__name__)
 
@@ -175,10 +176,7 @@ def extract(
     candidates = extract_lane_changes(tracks, replace(lc, complete_only=False))
     events = extract_lane_changes(tracks, lc)
     if events.empty:
-        raise DataError(
-            f"no LC processes of kinds {list(lc.kinds)} found in {len(files)} "
-            f"trackfile(s); {len(candidates)} lane crossings in all"
-        )
+        raise DataError(no_events_message(tracks, lc, len(files)))
     roi = roi_membership(tracks, events, roi_cfg)
     pairs = risk_pairs(tracks, roi, events, roi_cfg)
     table1 = risk_table(pairs, roi_cfg)
@@ -194,6 +192,39 @@ def extract(
         "offroad_share": round(offroad / max(len(tracks), 1), 6),
     }
     return Extraction(tracks, events, roi, pairs, table1, samples, agents, candidates, sample_cfg, road_info)
+
+
+def no_events_message(tracks: pd.DataFrame, lc: LaneChangeConfig, n_files: int) -> str:
+    """Why no LC process was found: the crossings that the kinds, the s range or completeness
+    left out, or tracks too short to hold a lane change at all."""
+    every = extract_lane_changes(
+        tracks, replace(lc, kinds=(MAINLINE, RAMP), crossing_s_range=None, complete_only=False)
+    )
+    of_kind = every["kind"].isin(lc.kinds)
+    in_range = pd.Series(True, index=every.index)
+    where = ""
+    if lc.crossing_s_range is not None:
+        lo, hi = lc.crossing_s_range
+        in_range = every["s_crossing"].between(lo, hi)
+        where = f" crossing at s in [{lo:.0f}, {hi:.0f}] m (lc.crossing_s_range)"
+    parts = [
+        f"no LC processes of kinds {list(lc.kinds)}{where} found in {n_files} trackfile(s): "
+        f"{len(every)} lane crossing(s) in all, {int((~of_kind).sum())} of other kinds (lc.kinds)"
+    ]
+    if lc.crossing_s_range is not None:
+        parts.append(f"{int((of_kind & ~in_range).sum())} outside the s range")
+    if lc.complete_only:
+        parts.append(f"{int((of_kind & in_range & ~every['complete']).sum())} incomplete (lc.complete_only)")
+    message = ", ".join(parts)
+    span = tracks.groupby(["scene", "track_id"])["frame_id"].agg(lambda f: f.max() - f.min() + 1)
+    persist = max(1, round(lc.persist_s * FPS))
+    if len(span) and int(span.max()) <= persist:
+        message += (
+            f"; the tracks are too short for any: the longest spans {int(span.max())} frames, and a "
+            f"crossing counts once the new lane is held {persist} frames (lc.persist_s) — a "
+            "competition test file holds only the 10 observed frames of each case"
+        )
+    return message
 
 
 def write_extraction(result: Extraction, out_dir: Path) -> None:
@@ -239,7 +270,8 @@ def summarize(result: Extraction) -> dict:
         out[f"events_{split}"] = int(s["event_id"].nunique())
     for row in result.table1.itertuples():
         out[f"table1_{row.risk_type}_frequency"] = int(row.frequency)
-        out[f"table1_{row.risk_type}_proportion"] = float(row.proportion)
+        # no hazardous pair at all: the share is undefined (null), not 0
+        out[f"table1_{row.risk_type}_proportion"] = None if pd.isna(row.proportion) else float(row.proportion)
     return out
 
 
@@ -352,7 +384,7 @@ def extract_stage(
         write_json(summary_file, summary)
         with atomic_file(table1_file) as tmp_csv:
             result.table1.to_csv(tmp_csv, index=False)
-        mlflow.log_metrics({k: float(v) for k, v in summary.items()})
+        mlflow.log_metrics({k: float(v) for k, v in summary.items() if v is not None})
         mlflow.log_table(result.table1, artifact_file="table1.json")
         mlflow.log_artifact(str(table1_file))
         mlflow.log_table(result.events.drop(columns=["complete"]), artifact_file="events.json")
@@ -364,7 +396,10 @@ def extract_stage(
             summary["lc_events"],
             summary["lane_crossings"],
             summary["samples"],
-            ", ".join(f"{r.risk_type} {r.proportion:.1%}" for r in result.table1.itertuples()),
+            ", ".join(
+                f"{r.risk_type} {'n/a' if pd.isna(r.proportion) else f'{r.proportion:.1%}'}"
+                for r in result.table1.itertuples()
+            ),
             summary["wall_time_s"],
         )
     return summary

@@ -109,6 +109,7 @@ def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("ca
         raise DataError("the file has a header but no data rows", file=str(path))
     raw = raw.reset_index(drop=True)
     raw["_row"] = np.arange(1, len(raw) + 1)
+    _check_repeated_header(raw, path)
     df = raw[raw["agent_type"].isin(list(agent_types))]
     if df.empty:
         found = raw["agent_type"].astype(str).value_counts()
@@ -121,6 +122,8 @@ def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("ca
         )
     integers = INTEGER_COLUMNS + (["case_id"] if competition else [])
     _check_numeric(df, path, integers + NUMERIC_COLUMNS)
+    # text columns (a stray string in a row of another agent type) become numbers once checked
+    df = df.assign(**{c: pd.to_numeric(df[c]) for c in integers + NUMERIC_COLUMNS})
     _check_time_unit(df, path)
     _check_integers(df, path, integers)
     if (df["length"] <= 0).any() or (df["width"] <= 0).any():
@@ -148,6 +151,21 @@ def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("ca
 
 class NoAgentRows(DataError):
     """A trackfile without rows of the agent types asked for."""
+
+
+def _check_repeated_header(raw: pd.DataFrame, path: Path) -> None:
+    """A data row that spells the column names: two files joined (``cat a.csv b.csv``)."""
+    same = np.ones(len(raw), dtype=bool)
+    for col in ("track_id", "frame_id", "x"):
+        same &= raw[col].astype(str).str.strip().to_numpy() == col
+    if same.any():
+        row = int(raw["_row"].to_numpy()[np.flatnonzero(same)[0]])
+        raise DataError(
+            "the row repeats the header: two trackfiles joined into one (e.g. `cat a.csv b.csv`)? "
+            "Keep one file per recording, each with one header",
+            file=str(path),
+            row=row,
+        )
 
 
 def _check_numeric(df: pd.DataFrame, path: Path, columns: list[str]) -> None:

@@ -5,8 +5,10 @@ Two flavours occur, both read into the same :class:`LaneletMap`:
 * ``.osm``: nodes carry ``lat`` / ``lon``; positions are their projection with lanelet2's
   ``UtmProjector`` at an origin (INTERACTION: ``Origin(0, 0)``, which gives the trackfiles'
   x / y). ``local_x`` / ``local_y`` tags, where present, are ignored (as lanelet2 does);
-* ``.osm_xy``: nodes carry plain ``x`` / ``y`` attributes (metres). lanelet2 has no reader for
-  it, so the nodes get the lat / lon that project to those x / y, and lanelet2 loads that.
+* ``.osm_xy``: nodes carry plain ``x`` / ``y`` attributes (metres) and the root element is
+  ``<osm_xy>`` (INTERACTION's files; ``<osm>`` is accepted too). lanelet2 has no reader for it,
+  so the nodes get the lat / lon that project to those x / y, the root becomes ``<osm>`` (lanelet2
+  reads nothing under another root), and lanelet2 loads that.
 
 lanelet2 parses the file, orients each lanelet's boundaries in its driving direction, and its
 routing graph gives the lane relations (left / right neighbours, whether a lane change is
@@ -99,6 +101,15 @@ def _prepared_osm(path: Path, origin: tuple[float, float]) -> ET.ElementTree:
         raise DataError(f"cannot parse map: {exc}", file=str(path)) from exc
     root = tree.getroot()
     xy_flavour = path.suffix == ".osm_xy"
+    expected = ("osm_xy", "osm") if xy_flavour else ("osm",)
+    if root.tag not in expected:
+        raise DataError(
+            f"root element <{root.tag}> is not a lanelet2 map's (<{'> or <'.join(expected)}>)",
+            file=str(path),
+            field="root",
+        )
+    # lanelet2's reader looks for <osm>: under INTERACTION's <osm_xy> root it finds no lanelets
+    root.tag = "osm"
     proj = projector(origin) if xy_flavour else None
     for el in root.iter("node"):
         nid = el.get("id")
@@ -116,6 +127,15 @@ def _prepared_osm(path: Path, origin: tuple[float, float]) -> ET.ElementTree:
                 )
             _node_float(el, "lat", path, nid)
             _node_float(el, "lon", path, nid)
+    node_ids = {el.get("id") for el in root.iter("node")}
+    for way in root.iter("way"):
+        for nd in way.findall("nd"):
+            if nd.get("ref") not in node_ids:
+                raise DataError(
+                    f"way {way.get('id')} refers to node {nd.get('ref')}, which the map does not have",
+                    file=str(path),
+                    field="way",
+                )
     n_lanelets = 0
     for rel in root.iter("relation"):
         tags = {t.get("k"): t for t in rel.findall("tag")}
@@ -149,6 +169,11 @@ def read_lanelet2(path: str | os.PathLike, origin: tuple[float, float] = DEFAULT
             f"not a lanelet2 map ({', '.join(MAP_SUFFIXES)})", file=str(path), field="data.map_file"
         )
     tree = _prepared_osm(path, origin)
+    relations = sum(
+        1
+        for rel in tree.getroot().iter("relation")
+        if any(t.get("k") == "type" and t.get("v") == "lanelet" for t in rel.findall("tag"))
+    )
     with tempfile.TemporaryDirectory() as tmp:
         prepared = Path(tmp) / "map.osm"
         tree.write(prepared, encoding="utf-8", xml_declaration=True)
@@ -164,7 +189,12 @@ def read_lanelet2(path: str | os.PathLike, origin: tuple[float, float] = DEFAULT
         tags = {k: str(v) for k, v in ll.attributes.items()}
         lanelets[int(ll.id)] = Lanelet(int(ll.id), left, right, tags)
     if not lanelets:
-        raise DataError("lanelet2 found no lanelets in the map", file=str(path), field="relation")
+        first = f" (its first problem: {errors[0]})" if errors else ""
+        raise DataError(
+            f"lanelet2 loaded none of the map's {relations} lanelet relation(s){first}",
+            file=str(path),
+            field="relation",
+        )
     return LaneletMap(lanelets, *_relations(ll_map), source=str(path))
 
 

@@ -29,6 +29,16 @@ from lcew.errors import DataError
 log = logging.getLogger(__name__)
 
 MAINLINE, RAMP, OTHER, OFFROAD = "mainline", "ramp", "other", "offroad"
+#: boundaries of lanelets side by side lie within this of each other (drawn, not surveyed, lines)
+NEIGHBOUR_TOL_M = 0.3
+# The scope of the road frame: one highway carriageway. On a highway hardly a row heads more
+# than TURN_LIMIT_DEG off the road (a lane change is ~5 degrees); at an intersection or a
+# roundabout a large share does, and its "reference line" bends round a corner or a ring.
+TURN_LIMIT_DEG = 45.0
+MAX_TURNED_SHARE = 0.05
+MAX_REFERENCE_TURN_DEG = 90.0
+#: a larger share of on-map rows outside the reference carriageway is worth a warning
+DROPPED_WARN_SHARE = 0.05
 
 
 @dataclass
@@ -48,6 +58,18 @@ class Polyline:
         self.seg_len = np.linalg.norm(seg, axis=1)
         self.tangent = seg / self.seg_len[:, None]
         self.s0 = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+        # heading at each vertex: the bisector of the segments meeting there, unwrapped along
+        # the line (at the ends: the end segment's turned on by half the next kink, as a bend
+        # drawn in chords continues); between vertices it is interpolated by arc length, so
+        # that the frame turns smoothly instead of jumping at every kink of a few-vertex
+        # lanelet border (a 5 degree kink at 15 m/s is a 1.3 m/s jump of v_d)
+        seg_angle = np.unwrap(np.arctan2(self.tangent[:, 1], self.tangent[:, 0]))
+        inner = 0.5 * (seg_angle[1:] + seg_angle[:-1])
+        first, last = seg_angle[:1], seg_angle[-1:]
+        if len(seg_angle) > 1:
+            first = first - 0.5 * (seg_angle[1] - seg_angle[0])
+            last = last + 0.5 * (seg_angle[-1] - seg_angle[-2])
+        self.vertex_angle = np.concatenate([first, inner, last])
         # dense samples only to find the candidate segment quickly
         step = 0.5
         n = max(2, int(self.s0[-1] / step) + 1)
@@ -65,8 +87,10 @@ class Polyline:
         return float(self.s0[-1])
 
     def project(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Arc length ``s``, signed offset ``d`` (left +) and tangent angle at each point.
+        """Arc length ``s``, signed offset ``d`` (left +) and the frame's heading at each point.
 
+        ``s`` and ``d`` are the exact foot point on the polyline (lanelet2's arc coordinates);
+        the heading is the vertex headings interpolated along ``s`` (continuous in ``s``).
         Points beyond the ends project onto the extended end segments (s < 0 or s > length).
         """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
@@ -92,8 +116,11 @@ class Polyline:
             best_s = np.where(better, self.s0[seg] + tc, best_s)
             best_d = np.where(better, np.where(d < 0, -dist, dist), best_d)
             best_seg = np.where(better, seg, best_seg)
-        theta = np.arctan2(self.tangent[best_seg, 1], self.tangent[best_seg, 0])
-        return best_s, best_d, theta
+        return best_s, best_d, self.heading_at(best_s)
+
+    def heading_at(self, s: np.ndarray) -> np.ndarray:
+        """The frame's heading at arc length ``s`` (constant beyond the ends)."""
+        return np.interp(np.asarray(s, dtype=float), self.s0, self.vertex_angle)
 
 
 class RoadModel:
@@ -132,57 +159,74 @@ class RoadModel:
         )
         self.reference = Polyline(ref)
         self._boundary_lines: dict[tuple[int, int], Polyline] = {}
+        self._near: dict[int, list[int]] | None = None
         self._index_lanes()
         self._build_locator()
+
+    def reference_turn_deg(self) -> float:
+        """How far the reference line's heading ranges over its length, degrees."""
+        angle = self.reference.vertex_angle
+        return float(np.rad2deg(angle.max() - angle.min()))
 
     def chain_length(self, chain: list[int]) -> float:
         return sum(Polyline(self.bounds[i][0]).length for i in chain)
 
     def _index_lanes(self) -> None:
+        """Lane index and kind of every lanelet reachable from the reference.
+
+        Evidence in order of strength, each round taking the strongest that any unindexed
+        lanelet has: (1) beside an indexed lanelet (lanelet2's left / right relation, or a
+        boundary running along part of one: a taper) -> the next lane over; (2) continuing an
+        indexed predecessor (a seam) -> its lane and kind; (3) leading into an indexed lanelet
+        (a ramp merging in) -> that lane, kind ramp. A taper that ends in the lane it merges into
+        thus keeps the number of the lane it continues, not the one its successor has.
+        """
         lane: dict[int, int] = {}
         kind: dict[int, str] = {}
 
-        def spread_right(start: int, idx: int, k: str) -> bool:
-            changed = False
-            cur, i = start, idx
-            while cur is not None and cur not in lane:
+        def assign(lid: int, idx: int, k: str) -> None:
+            lane[lid], kind[lid] = idx, k
+            cur, i = self.right_of.get(lid), idx + 1
+            while cur is not None and cur not in lane:  # its right neighbours: the next lanes
                 lane[cur], kind[cur] = i, k
-                changed = True
                 cur, i = self.right_of.get(cur), i + 1
-            return changed
+            left = self.left_of.get(lid)
+            while left is not None and left not in lane:  # ... and its left ones
+                lane[left], kind[left] = lane[self.right_of[left]] - 1, k
+                left = self.left_of.get(left)
 
         for lid in self.reference_lanelets:
-            spread_right(lid, 0, MAINLINE)
-        changed = True
-        while changed:  # lanes that merge in take the index of the lane they lead into
-            changed = False
-            for lid in self.bounds:
-                if lid in lane:
+            if lid not in lane:
+                assign(lid, 0, MAINLINE)
+        tried: dict[int, tuple[int, ...]] = {}  # the indexed candidates a lanelet was tested against
+        while True:
+            todo = [lid for lid in self.bounds if lid not in lane]
+            found = None
+            for lid in todo:  # (1) beside an indexed lanelet
+                near = tuple(j for j in self._near_lanelets(lid) if j in lane)
+                if not near or tried.get(lid) == near:
                     continue
-                known = [j for j in self.successors[lid] + self.predecessors[lid] if j in lane]
-                if not known:
-                    # no relation in the routing graph, but a boundary that runs along part of
-                    # an indexed lane's (a taper beside a longer lanelet): the lane next to it
-                    beside = self._geometric_neighbour(lid, lane)
-                    if beside is not None:
-                        j, side = beside
-                        lane[lid], kind[lid] = lane[j] + side, kind[j]
-                        changed = True
-                        if lid in self.right_of:
-                            changed |= spread_right(self.right_of[lid], lane[lid] + 1, kind[lid])
-                    continue
-                if known:
-                    j = known[0]
-                    k = kind[j] if kind[j] == RAMP or j in self.predecessors[lid] else RAMP
-                    lane[lid], kind[lid] = lane[j], k
-                    changed = True
-                    if lid in self.right_of:
-                        changed |= spread_right(self.right_of[lid], lane[lid] + 1, kind[lid])
-                    # left neighbours of a merged-in lanelet sit one lane further left
-                    left = self.left_of.get(lid)
-                    while left is not None and left not in lane:
-                        lane[left], kind[left] = lane[self.right_of[left]] - 1, kind[lid]
-                        left = self.left_of.get(left)
+                tried[lid] = near
+                beside = self._geometric_neighbour(lid, near)
+                if beside is not None:
+                    j, side = beside
+                    found = (lid, lane[j] + side, kind[j])
+                    break
+            if found is None:  # (2) the continuation of an indexed lanelet
+                for lid in todo:
+                    prev = [j for j in self.predecessors[lid] if j in lane]
+                    if prev:
+                        found = (lid, lane[prev[0]], kind[prev[0]])
+                        break
+            if found is None:  # (3) merging into an indexed lanelet
+                for lid in todo:
+                    nxt = [j for j in self.successors[lid] if j in lane]
+                    if nxt:
+                        found = (lid, lane[nxt[0]], RAMP)
+                        break
+            if found is None:
+                break
+            assign(*found)
         self.lane_of = {lid: lane.get(lid, -1) for lid in self.bounds}
         self.kind_of = {lid: kind.get(lid, OTHER) for lid in self.bounds}
         # lane centre line of each lanelet in road coordinates, for d(lane centre) at any s
@@ -195,14 +239,15 @@ class RoadModel:
             self._centre_sd[lid] = (s[order], d[order])
 
     def _geometric_neighbour(
-        self, lid: int, lane: dict[int, int], tol_m: float = 0.3, min_share: float = 0.3
+        self, lid: int, indexed: tuple[int, ...], tol_m: float = NEIGHBOUR_TOL_M, min_share: float = 0.3
     ) -> tuple[int, int] | None:
         """An indexed lanelet whose right (left) boundary runs, in the same direction, within
         ``tol_m`` along at least ``min_share`` of this lanelet's left (right) boundary: the
         lanelet left (right) of it, as ``(id, +1)`` (``(id, -1)``). lanelet2 relates only
-        lanelets that share a whole boundary; a taper shares a part of one."""
+        lanelets that share a whole boundary; a taper shares a part of one. Only lanelets whose
+        boundaries come within ``tol_m`` of this one's are projected onto (an R-tree query)."""
         own = {side: resample_polyline(self.bounds[lid][b], 20) for side, b in ((+1, 0), (-1, 1))}
-        for j in sorted(lane):
+        for j in indexed:
             for side, own_pts in own.items():
                 other = self._boundary_line(j, 1 if side == +1 else 0)
                 s, d, theta = other.project(own_pts)
@@ -212,6 +257,23 @@ class RoadModel:
                 if close.mean() >= min_share:
                     return j, side
         return None
+
+    def _near_lanelets(self, lid: int) -> list[int]:
+        """Other lanelets with a boundary within ``NEIGHBOUR_TOL_M`` of one of ``lid``'s, sorted
+        (the candidates of the geometric neighbour test; one R-tree query for all lanelets)."""
+        if self._near is None:
+            import shapely
+
+            ids = np.array(list(self.bounds), dtype=np.int64)
+            lines = [shapely.LineString(b) for i in ids for b in self.bounds[int(i)]]
+            owner = np.repeat(ids, 2)
+            src, dst = shapely.STRtree(lines).query(lines, predicate="dwithin", distance=NEIGHBOUR_TOL_M)
+            self._near = {int(i): set() for i in ids}
+            for a, b in zip(owner[src].tolist(), owner[dst].tolist()):
+                if a != b:
+                    self._near[a].add(b)
+            self._near = {i: sorted(v) for i, v in self._near.items()}
+        return self._near[lid]
 
     def _boundary_line(self, lid: int, which: int) -> Polyline:
         """Lanelet ``lid``'s left (0) or right (1) boundary as a Polyline, built once."""
@@ -324,12 +386,17 @@ def left_chains(lanelet_map: LaneletMap) -> list[list[int]]:
 @dataclass
 class RoadFit:
     """How the tracks sit on a road frame: shares of rows off the map, on the indexed
-    carriageway driving along the reference, and against it (moving > 0.5 m/s)."""
+    carriageway driving along the reference, and against it (moving > 0.5 m/s); and, of the
+    rows moving on the indexed lanes, the share heading more than ``TURN_LIMIT_DEG`` off the
+    reference (crossing or turning traffic: not a carriageway)."""
 
     rows: int
     offroad: float
     along: float
     against: float
+    turned: float = 0.0
+    #: on the map, but on lanelets outside the reference carriageway (another road)
+    unindexed: float = 0.0
 
 
 def road_fit(road: RoadModel, xy: np.ndarray, vxy: np.ndarray) -> RoadFit:
@@ -341,11 +408,17 @@ def road_fit(road: RoadModel, xy: np.ndarray, vxy: np.ndarray) -> RoadFit:
     v_s = np.cos(theta) * vxy[:, 0] + np.sin(theta) * vxy[:, 1]
     indexed = lane >= 0
     n = max(len(xy), 1)
+    speed = np.hypot(vxy[:, 0], vxy[:, 1])
+    moving = indexed & (speed > 1.0)
+    off_axis = np.abs(np.angle(np.exp(1j * (np.arctan2(vxy[:, 1], vxy[:, 0]) - theta))))
+    turned = moving & (off_axis > np.deg2rad(TURN_LIMIT_DEG)) & (off_axis < np.deg2rad(180 - TURN_LIMIT_DEG))
     return RoadFit(
         len(xy),
         float((~on).sum() / n),
         float((indexed & (v_s > 0.5)).sum() / n),
         float((indexed & (v_s < -0.5)).sum() / n),
+        float(turned.sum() / max(moving.sum(), 1)),
+        float((on & ~indexed).sum() / n),
     )
 
 
@@ -366,10 +439,16 @@ def road_for_tracks(
         pick = np.linspace(0, len(xy) - 1, sample_rows).astype(np.int64)
         xy, vxy = xy[pick], vxy[pick]
     chains = [list(reference_lanelets)] if reference_lanelets else left_chains(lanelet_map)
-    fits = []
-    for chain in chains:
+    fits, covered = [], set()
+    lengths = {tuple(c): sum(Polyline(lanelet_map.lanelets[i].left).length for i in c) for c in chains}
+    for chain in sorted(chains, key=lambda c: -lengths[tuple(c)]):
+        # a chain inside a carriageway already indexed (a taper has no left neighbour either)
+        # is no other carriageway's left border
+        if set(chain) <= covered:
+            continue
         road = RoadModel(lanelet_map, chain, max_distance_m=max_distance_m)
-        fits.append((road_fit(road, xy, vxy), road.chain_length(chain), road))
+        covered |= {lid for lid, lane in road.lane_of.items() if lane >= 0}
+        fits.append((road_fit(road, xy, vxy), lengths[tuple(chain)], road))
     fit, _, road = max(fits, key=lambda f: (round(f[0].along, 3), f[1]))
     where = f"map {lanelet_map.source}"
     if fit.offroad > 0.5:
@@ -389,11 +468,40 @@ def road_for_tracks(
             "tracks drive in (data.reference_lanelets)",
             field="data.reference_lanelets",
         )
+    if fit.turned > MAX_TURNED_SHARE:
+        raise DataError(
+            f"{fit.turned:.0%} of the rows moving on the lanes of the reference carriageway (lanelets "
+            f"{road.reference_lanelets}) head more than {TURN_LIMIT_DEG:g} degrees off its reference line: "
+            f"{where} is not a highway carriageway (an intersection or a roundabout?). LCEW's road frame "
+            "(s along one reference line, lanes counted from its left border) covers highway "
+            "carriageways such as merges; name one with data.reference_lanelets",
+            field="data.map_file",
+        )
+    turn = road.reference_turn_deg()
+    if turn > MAX_REFERENCE_TURN_DEG:
+        raise DataError(
+            f"the reference line (lanelets {road.reference_lanelets}) turns by {turn:.0f} degrees: {where} "
+            f"is not a highway carriageway (a roundabout or an intersection?); LCEW's road frame covers "
+            f"carriageways whose reference turns by at most {MAX_REFERENCE_TURN_DEG:g} degrees",
+            field="data.map_file",
+        )
     if len(chains) > 1:
         log.info(
             "reference carriageway: lanelets %s (%.0f%% of rows drive along it; %d candidates)",
             road.reference_lanelets,
             100 * fit.along,
             len(chains),
+        )
+    dropped = fit.against + fit.unindexed
+    if on_map > 0 and dropped / on_map > DROPPED_WARN_SHARE:
+        log.warning(
+            "%.0f%% of the rows on the map are not driving along the reference carriageway (lanelets "
+            "%s): %.0f%% on lanelets outside it (another carriageway or road), %.0f%% against its "
+            "direction; they take part in nothing lane-based (data.reference_lanelets picks the "
+            "carriageway, data.tracks_glob the files)",
+            100 * dropped / on_map,
+            road.reference_lanelets,
+            100 * fit.unindexed / on_map,
+            100 * fit.against / on_map,
         )
     return road, fit

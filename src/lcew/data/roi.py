@@ -191,7 +191,8 @@ def risk_pairs(
 
 
 def risk_table(pairs: pd.DataFrame, cfg: RoiConfig) -> pd.DataFrame:
-    """Table 1: frequency and share of hazardous events (TTC < threshold) per risk class."""
+    """Table 1: frequency and share of hazardous events (TTC < threshold) per risk class; with
+    no hazardous event at all the shares are undefined (NaN, shown as n/a), not 0."""
     hazardous = pairs[pairs["ttc_s"] < cfg.ttc_threshold_s]
     freq = hazardous["risk_class"].value_counts().reindex(list(RISK_CLASSES), fill_value=0)
     total = int(freq.sum())
@@ -199,6 +200,6 @@ def risk_table(pairs: pd.DataFrame, cfg: RoiConfig) -> pd.DataFrame:
         {
             "risk_type": list(RISK_CLASSES),
             "frequency": freq.to_numpy(),
-            "proportion": freq.to_numpy() / total if total else np.zeros(len(freq)),
+            "proportion": freq.to_numpy() / total if total else np.full(len(freq), np.nan),
         }
     )

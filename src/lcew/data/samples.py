@@ -4,7 +4,8 @@ the event-level split (DESIGN.md §4 "Samples").
 A sample is an anchor frame ``t0`` of an LC process (every ``stride`` frames): its agents are
 the ROI members at ``t0`` (the ego first) that have every frame from ``t0 - obs_frames + 1`` to
 ``t0 + future_frames``. Splits are by LC event, never by window: ``test_share`` of the events is
-test, ``val_share`` of the rest validation (paper §3.3), seeded.
+test, ``val_share`` of the rest validation (paper §3.3), seeded; ``test_share = 1`` makes every
+event test (a data set only for evaluating models trained elsewhere).
 """
 
 from __future__ import annotations
@@ -30,9 +31,11 @@ class SampleConfig:
         for name in ("obs_frames", "future_frames", "stride"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"samples.{name}", f"must be >= 1, got {getattr(self, name)}")
-        for name in ("test_share", "val_share"):
-            if not 0.0 <= getattr(self, name) < 1.0:
-                raise ConfigError(f"samples.{name}", "must lie in [0, 1)")
+        # test_share 1: every event is test (data only for evaluating trained models)
+        if not 0.0 <= self.test_share <= 1.0:
+            raise ConfigError("samples.test_share", f"must lie in [0, 1], got {self.test_share}")
+        if not 0.0 <= self.val_share < 1.0:
+            raise ConfigError("samples.val_share", f"must lie in [0, 1), got {self.val_share}")
 
 
 def split_events(event_ids: np.ndarray, cfg: SampleConfig) -> pd.Series:

@@ -70,6 +70,33 @@ def mi_config_for(kernel: str, cfg: MiConfig) -> MiConfig:
     return replace(cfg, signal=MI_KERNELS[kernel])
 
 
+#: the MI settings that change the values (not batch or backend: speed only)
+MI_VALUE_SETTINGS = ("estimator", "window", "k", "bins", "min_samples")
+
+
+def mi_settings(cfg: MiConfig) -> dict:
+    """What an MI adjacency was computed with, stored beside it and in the checkpoints of
+    models trained on it (the signal follows from the kernel's name)."""
+    return {key: getattr(cfg, key) for key in MI_VALUE_SETTINGS}
+
+
+def check_mi_settings(expected: dict | None, found: dict | None, expected_from: str, found_from: str) -> None:
+    """Refuse MI computed otherwise than a model was trained with, naming both values;
+    unrecorded settings (files from before they were stored) cannot be checked."""
+    if not expected or not found:
+        return
+    differ = [k for k in MI_VALUE_SETTINGS if k in expected and k in found and expected[k] != found[k]]
+    if differ:
+        listing = ", ".join(f"mi.{k} {expected[k]!r} vs {found[k]!r}" for k in differ)
+        raise ConfigError(
+            f"mi.{differ[0]}",
+            f"{expected_from} was trained on MI computed with other settings than {found_from}: {listing}; "
+            "use the model's settings (e.g. python -m lcew.mi "
+            + " ".join(f"mi.{k}={expected[k]}" for k in differ)
+            + ") or train on these",
+        )
+
+
 def mi_lookback(cfg: MiConfig) -> int:
     """Frames before a step that the MI kernels read: ``window - 1`` for positions, one more
     for displacements (the window's first displacement needs the frame before it), so that a

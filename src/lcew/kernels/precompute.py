@@ -10,6 +10,8 @@ Output ``adjacency.pt`` (``torch.load(..., weights_only=True)``), a dict of tens
 ``obs_frames`` () int64
 ``mi``        float32 flat    raw (not normalised) MI adjacency on positions
 ``mi_displacement``           the same on displacements, when asked for (``kernels``)
+``mi_settings`` dict          estimator, window, k, bins, min_samples of the MI kernels (models
+                              trained on the file record them; evaluate / warn / simulate check)
 
 Only MI is stored, and only its upper triangle (A is symmetric with a zero diagonal): L2 and
 L are closed-form in the positions and cheaper to recompute where they are used
@@ -37,6 +39,7 @@ from lcew.kernels.adjacency import (
     mi_adjacency,
     mi_config_for,
     mi_lookback,
+    mi_settings,
 )
 from lcew.progress import StatusLine
 
@@ -49,6 +52,8 @@ class AdjacencySet:
     n_agents: np.ndarray
     obs_frames: int
     values: dict[str, list[np.ndarray]]  # kernel -> per-sample (T, N, N)
+    #: the MI settings the MI kernels were computed with (:func:`mi_settings`); None: not recorded
+    mi_settings: dict | None = None
 
     def offsets(self) -> np.ndarray:
         """Start of each sample's stored upper triangles in the flat array."""
@@ -137,7 +142,8 @@ def precompute(
                     first = t0 - obs_frames + 1 - t_lo
                     a = a_event[first : first + obs_frames]
                     values[kernel][index[sid]] = a[:, idx][:, :, idx].astype(np.float32)
-    return AdjacencySet(samples["sample_id"].to_numpy(), n_agents, obs_frames, values)
+    settings = mi_settings(mi_cfg) if mi_kernels else None
+    return AdjacencySet(samples["sample_id"].to_numpy(), n_agents, obs_frames, values, settings)
 
 
 def save(adj: AdjacencySet, path: Path) -> None:
@@ -153,7 +159,19 @@ def save(adj: AdjacencySet, path: Path) -> None:
         if k in adj.values:
             upper = [a[:, *np.triu_indices(a.shape[-1], 1)].ravel() for a in adj.values[k]]
             blob[k] = torch.from_numpy(np.concatenate(upper).astype(np.float32))
+    if adj.mi_settings is not None:
+        blob["mi_settings"] = dict(adj.mi_settings)
     torch.save(blob, path)
+
+
+def read_mi_settings(path: Path) -> dict | None:
+    """The MI settings stored in an adjacency file (None: none stored), without reading its
+    tensors (memory-mapped)."""
+    import torch
+
+    blob = torch.load(path, weights_only=True, mmap=True)
+    settings = blob.get("mi_settings")
+    return None if settings is None else dict(settings)
 
 
 def load(path: Path) -> AdjacencySet:
@@ -175,7 +193,8 @@ def load(path: Path) -> AdjacencySet:
             a[:, iu[0], iu[1]] = flat[off[i] : off[i + 1]].reshape(t, -1)
             a[:, iu[1], iu[0]] = a[:, iu[0], iu[1]]
             values[k].append(a)
-    return AdjacencySet(blob["sample_id"].numpy(), n, t, values)
+    settings = blob.get("mi_settings")
+    return AdjacencySet(blob["sample_id"].numpy(), n, t, values, None if settings is None else dict(settings))
 
 
 def kernel_spread(adj: AdjacencySet, split_of: dict[int, str] | None = None) -> pd.DataFrame:

@@ -47,14 +47,39 @@ def find_cells(models_dir: Path) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["model", "horizon", "seed", "checkpoint"])
 
 
-def applicable_cells(cells: pd.DataFrame, extracted_dir: Path) -> pd.DataFrame:
-    """The cells that can run on an extraction (e.g. SUMO-trained models on a case set):
-    horizons up to its future length (longer ones are left out, logged); a model observing
-    another number of frames than the samples hold is refused, naming both."""
+def check_test_split(extracted_dir: Path) -> int:
+    """The number of test samples; an empty test split is refused with what would fill it."""
     from lcew.data.extraction import read_extraction_meta
-    from lcew.errors import ConfigError
+    from lcew.errors import DataError
 
     meta = read_extraction_meta(extracted_dir)
+    samples = pd.read_parquet(Path(extracted_dir) / "samples.parquet", columns=["event_id", "split"])
+    n_test = int((samples["split"] == "test").sum())
+    if n_test == 0:
+        raise DataError(
+            f"the test split is empty: {samples['event_id'].nunique()} LC event(s) with samples, "
+            f"of which samples.test_share={meta.test_share:g} makes none test. For data that is "
+            "only for evaluation, extract it with samples.test_share=1 (every sample is test)",
+            file=str(Path(extracted_dir) / "samples.parquet"),
+            field="samples.test_share",
+        )
+    return n_test
+
+
+def applicable_cells(
+    cells: pd.DataFrame, extracted_dir: Path, adjacency_file: Path | None = None
+) -> pd.DataFrame:
+    """The cells that can run on an extraction (e.g. SUMO-trained models on a case set):
+    horizons up to its future length (longer ones are left out, logged); a model observing
+    another number of frames than the samples hold, or trained on MI computed otherwise than
+    ``adjacency_file``'s, is refused, naming both."""
+    from lcew.data.extraction import read_extraction_meta
+    from lcew.errors import ConfigError
+    from lcew.kernels.adjacency import MI_KERNELS, check_mi_settings
+    from lcew.kernels.precompute import read_mi_settings
+
+    meta = read_extraction_meta(extracted_dir)
+    data_mi = read_mi_settings(adjacency_file) if adjacency_file is not None else None
     too_long = cells["horizon"] > meta.future_frames
     if too_long.any():
         log.info(
@@ -69,11 +94,12 @@ def applicable_cells(cells: pd.DataFrame, extracted_dir: Path) -> pd.DataFrame:
             "models_dir", f"no trained horizon fits the {meta.future_frames} future frames of {extracted_dir}"
         )
     for cell in cells.itertuples():
-        obs = int(
-            torch.load(cell.checkpoint, map_location="cpu", weights_only=False)["hyper_parameters"][
-                "obs_frames"
-            ]
-        )
+        hparams = torch.load(cell.checkpoint, map_location="cpu", weights_only=True)["hyper_parameters"]
+        obs = int(hparams["obs_frames"])
+        if hparams.get("kernel") in MI_KERNELS:
+            check_mi_settings(
+                hparams.get("mi_settings"), data_mi, str(cell.checkpoint), f"the adjacency {adjacency_file}"
+            )
         if obs != meta.obs_frames:
             raise ConfigError(
                 "models_dir",
@@ -402,7 +428,8 @@ def evaluate_stage(
         )
     from lcew.tracking import hash_paths
 
-    cells = applicable_cells(cells, extracted_dir)
+    check_test_split(extracted_dir)
+    cells = applicable_cells(cells, extracted_dir, adjacency_file)
     with stage_run(
         store_dir,
         experiment,

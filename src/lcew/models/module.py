@@ -14,6 +14,10 @@ import torch
 from lcew.models.metrics import accumulate, error_sums, finalize
 from lcew.models.stgcnn import SocialSTGCNN
 
+#: hyper-parameters that come from the training data, not from conf/model/: the history and
+#: horizon lengths, and the MI settings of the adjacency (a model knows its own MI window)
+FROM_THE_DATA = ("obs_frames", "horizon", "mi_settings")
+
 
 def check_model_config(model_cfg: dict, prefix: str = "model") -> None:
     """Types and ranges of a model config (conf/model/) before anything is built or written:
@@ -29,10 +33,10 @@ def check_model_config(model_cfg: dict, prefix: str = "model") -> None:
     for key, value in model_cfg.items():
         if key in ("_target_", "name"):
             continue
-        if key not in known or key in ("obs_frames", "horizon"):
+        if key not in known or key in FROM_THE_DATA:
             raise ConfigError(
                 f"{prefix}.{key}",
-                f"unknown model parameter; known: {', '.join(sorted(known - {'obs_frames', 'horizon'}))}",
+                f"unknown model parameter; known: {', '.join(sorted(known - set(FROM_THE_DATA)))}",
             )
         checked_value(f"{prefix}.{key}", value, hints.get(key))
     get = lambda k, d: model_cfg.get(k, d)  # noqa: E731
@@ -71,10 +75,13 @@ class TrajectoryPredictor(pl.LightningModule):
         inputs: str = "both",
         optimizer: Callable | None = None,
         scheduler: Callable | None = None,
+        mi_settings: dict | None = None,
     ):
         super().__init__()
         if inputs not in ("position", "displacement", "both"):
             raise ValueError(f"model.inputs must be position, displacement or both, got {inputs!r}")
+        # plain values (Hydra hands a DictConfig), so that the checkpoint loads weights_only
+        mi_settings = None if mi_settings is None else {str(k): v for k, v in mi_settings.items()}
         # not to the logger: the stage logs the resolved config (model.* included) once; the
         # optimiser and scheduler factories are config, not checkpoint content
         self.save_hyperparameters(logger=False, ignore=["optimizer", "scheduler"])

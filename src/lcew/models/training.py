@@ -23,6 +23,8 @@ from typing import Any
 import torch
 
 from lcew.errors import LcewError
+from lcew.kernels.adjacency import MI_KERNELS
+from lcew.kernels.precompute import read_mi_settings
 from lcew.models.data import load_samples, make_datamodule
 
 log = logging.getLogger(__name__)
@@ -84,7 +86,11 @@ def train_cell(
     pl.seed_everything(seed, workers=True)
     datamodule = make_datamodule(sets, batch_size, seed)
     module = instantiate(
-        {k: v for k, v in model_cfg.items() if k != "name"}, obs_frames=meta.obs_frames, horizon=horizon
+        {k: v for k, v in model_cfg.items() if k != "name"},
+        obs_frames=meta.obs_frames,
+        horizon=horizon,
+        # the checkpoint records the MI the model learnt on: evaluate / warn / simulate check it
+        mi_settings=read_mi_settings(adjacency_file) if model_cfg["kernel"] in MI_KERNELS else None,
     )
     work, resume_from = _work_folder(final_dir, identity, resume)
     logger = _cell_logger(

@@ -35,9 +35,11 @@ from lcew.kernels.adjacency import (
     MiConfig,
     _signal,
     adjacency,
+    check_mi_settings,
     mi_config_for,
     mi_entries,
     mi_lookback,
+    mi_settings,
     normalize,
 )
 from lcew.models.data import pad_batch
@@ -348,6 +350,13 @@ def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: b
         checkpoint = plain["checkpoint"]
         model = load_predictor(require_upstream(resolve_checkpoint(checkpoint, store_dir), "train"))
         kernel = model.hparams.kernel
+        if kernel in MI_KERNELS:  # the online MI must be the one the model learnt on
+            check_mi_settings(
+                model.hparams.get("mi_settings"),
+                mi_settings(mi_cfg),
+                f"checkpoint {checkpoint}",
+                "this command's mi settings (conf/mi_settings/, or the data set's mi:)",
+            )
         if int(model.hparams.horizon) != warning.horizon:
             raise ConfigError(
                 "warning.horizon",
