@@ -22,10 +22,10 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-from legacy_mi import legacy_mi_adjacency  # noqa: E402
 from sklearn.feature_selection import mutual_info_regression  # noqa: E402
 
 from lcew.kernels.adjacency import MiConfig, mi_adjacency  # noqa: E402
+from legacy_mi import legacy_mi_adjacency  # noqa: E402
 
 
 def roi_history(n_vehicles: int, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

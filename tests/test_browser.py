@@ -15,6 +15,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+
 from conftest import run_module
 
 REPO = Path(__file__).resolve().parents[1]

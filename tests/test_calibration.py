@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from conftest import REPO, run_module
 
+from conftest import REPO, run_module
 from lcew.errors import ConfigError
 from lcew.simulation.calibration import (
     Features,

@@ -9,8 +9,8 @@ import mlflow
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import extract_overrides as _overrides
 
+from conftest import extract_overrides as _overrides
 from lcew.errors import DataError
 
 OUTPUTS = [

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from synthetic import curved_two_lane_map, lane_change_track, straight_two_lane_map, track_rows
 
 from lcew.data.interaction import read_trackfile, read_tracks
 from lcew.data.lanelet2 import read_lanelet2
 from lcew.errors import DataError
+from synthetic import curved_two_lane_map, lane_change_track, straight_two_lane_map, track_rows
 
 
 @pytest.fixture

@@ -10,14 +10,14 @@ import logging
 import numpy as np
 import pandas as pd
 import pytest
+
 from conftest import run_module
 from interaction_format import CURB, DASHED, converging_merge, kinked_curve, seg, write_map
-from synthetic import W, case_file, lane_change_track, straight_two_lane_map, track_rows
-
 from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import read_lanelet2
 from lcew.data.road import RoadModel, road_for_tracks
 from lcew.errors import DataError
+from synthetic import W, case_file, lane_change_track, straight_two_lane_map, track_rows
 
 
 def _frame(road, rows):

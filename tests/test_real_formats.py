@@ -8,14 +8,14 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import run_module
-from synthetic import W, case_file, straight_two_lane_map, taper_map, track_rows, two_carriageway_map
 
+from conftest import run_module
 from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import read_lanelet2
 from lcew.data.road import RoadModel, road_for_tracks
 from lcew.errors import DataError
 from lcew.simulation.recorder import MAP_FILE
+from synthetic import W, case_file, straight_two_lane_map, taper_map, track_rows, two_carriageway_map
 
 
 def test_a_lat_lon_only_map_projects_back_onto_the_recorders_xy(short_recording, tmp_path):

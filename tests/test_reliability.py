@@ -12,6 +12,7 @@ from pathlib import Path
 
 import mlflow
 import pytest
+
 from conftest import extract_overrides, run_module
 from synthetic import straight_two_lane_map
 from test_train_stages import _train_overrides

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from synthetic import W, arc_points, curved_two_lane_map, lane_change_track, straight_two_lane_map
 
 from lcew.data.interaction import read_trackfile
 from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
@@ -13,6 +12,7 @@ from lcew.data.lanelet2 import read_lanelet2
 from lcew.data.road import RoadModel
 from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
 from lcew.data.samples import SampleConfig, build_samples, split_events
+from synthetic import W, arc_points, curved_two_lane_map, lane_change_track, straight_two_lane_map
 
 
 @pytest.mark.parametrize("xy", [False, True])

@@ -327,9 +327,9 @@ def test_tune_rebuilds_adjacency_for_upstream_parameters(
     )
 
 
-def test_a_stage_stopped_with_sigterm_is_failed_and_leaves_no_partial_output(mlflow_store, tmp_path):
-    """DVC and schedulers stop a stage with SIGTERM: the run must not stay RUNNING, and the
-    atomic output's temporary directory must go."""
+def test_a_stage_stopped_with_sigterm_is_killed_and_leaves_no_partial_output(mlflow_store, tmp_path):
+    """DVC and schedulers stop a stage with SIGTERM: the run must not stay RUNNING (it ends
+    KILLED, saying why), and the atomic output's temporary directory must go."""
     import signal
     import subprocess
     import sys
@@ -355,7 +355,8 @@ with stage_run({str(mlflow_store)!r}, "test-sigterm/stage", stage="stage", param
     assert proc.wait(timeout=30) == 128 + signal.SIGTERM and time.monotonic() - t0 < 20
     assert list(tmp_path.iterdir()) == []  # neither out/ nor .out.tmp-*
     runs = mlflow.search_runs(experiment_names=["test-sigterm/stage"], output_format="list")
-    assert [r.info.status for r in runs] == ["FAILED"]
+    assert [r.info.status for r in runs] == ["KILLED"]
+    assert runs[0].data.tags["lcew.interrupted"] == "interrupted by SIGTERM"
 
 
 def test_readme_tune_command_runs_trials_as_children_of_one_study_run(adjacency, mlflow_store, tmp_path):

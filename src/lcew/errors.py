@@ -18,6 +18,21 @@ class LcewError(Exception):
     """Base class of every error lcew raises on purpose."""
 
 
+class Interrupted(SystemExit):
+    """A signal stopped the command (Ctrl-C: SIGINT, a scheduler or DVC: SIGTERM). Exit status
+    128 + the signal's number, as a shell reports it; uncaught it ends the process without a
+    traceback. ``where`` says how far it got ("at epoch 18 of 100")."""
+
+    def __init__(self, signal_name: str, where: str = ""):
+        import signal
+
+        self.signal_name, self.where = signal_name, where
+        super().__init__(128 + int(getattr(signal, signal_name)))
+
+    def __str__(self) -> str:
+        return f"interrupted by {self.signal_name}" + (f" {self.where}" if self.where else "")
+
+
 class ConfigError(LcewError, ValueError):
     """A configuration value is invalid (raised before any expensive work starts)."""
 

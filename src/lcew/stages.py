@@ -23,8 +23,23 @@ def stage_main(config_name: str) -> Callable:
     required but not set, or any :class:`~lcew.errors.LcewError` (bad config, bad input,
     missing upstream output, SUMO failure), ends the command with one line on stderr and exit
     status 2, no traceback (``LCEW_TRACEBACK=1`` in the environment shows it). Validation runs
-    before outputs or MLflow runs are touched, so nothing is left behind."""
+    before outputs or MLflow runs are touched, so nothing is left behind. Ctrl-C (SIGINT) and
+    SIGTERM end it with one line and 128 + the signal's number (130, 143), in a single run and
+    in the parent of a multirun alike; outputs are atomic, so nothing half-written is kept."""
     import hydra
+
+    from lcew.tracking import interruption, sigterm_unwinds
+
+    def stopped(exc: BaseException) -> SystemExit:
+        sig = interruption(exc)
+        _log_to_files(config_name, sig)
+        print(
+            f"{config_name}: {sig}; nothing half-written is kept (outputs are replaced only when "
+            "complete): run the same command again to resume",
+            file=sys.stderr,
+            flush=True,
+        )
+        return SystemExit(sig.code)
 
     def decorate(task: Callable[[DictConfig], Any]) -> Callable:
         @functools.wraps(task)
@@ -35,7 +50,8 @@ def stage_main(config_name: str) -> Callable:
                     raise ConfigError(
                         missing[0], f"is required but not set: add {missing[0]}=... on the command line"
                     )
-                return task(cfg)
+                with sigterm_unwinds():
+                    return task(cfg)
             except LcewError as exc:
                 if os.environ.get("LCEW_TRACEBACK", "") not in ("", "0"):
                     raise
@@ -43,7 +59,19 @@ def stage_main(config_name: str) -> Callable:
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 raise SystemExit(2) from None
 
-        return hydra.main(version_base=HYDRA_VERSION, config_path=CONF_DIR, config_name=config_name)(guarded)
+        app = hydra.main(version_base=HYDRA_VERSION, config_path=CONF_DIR, config_name=config_name)(guarded)
+
+        @functools.wraps(task)
+        def command(*args, **kwargs) -> Any:
+            try:
+                with sigterm_unwinds():
+                    return app(*args, **kwargs)
+            except BaseException as exc:
+                if interruption(exc) is None or os.environ.get("LCEW_TRACEBACK", "") not in ("", "0"):
+                    raise
+                raise stopped(exc) from None
+
+        return command
 
     return decorate
 

@@ -147,15 +147,18 @@ def hash_paths(*paths: str | os.PathLike, pattern: str = "*") -> str:
 
 @contextlib.contextmanager
 def sigterm_unwinds() -> Iterator[None]:
-    """Within the block, SIGTERM raises ``SystemExit(143)``: context managers then run — the
-    MLflow run ends FAILED, an atomic output's temporary directory is removed — where the
-    default action would leave a RUNNING run and a stray temporary directory behind."""
+    """Within the block, SIGTERM raises :class:`~lcew.errors.Interrupted` (a ``SystemExit``
+    with status 143): context managers then run — the MLflow run ends KILLED with the reason,
+    an atomic output's temporary directory is removed — where the default action would leave
+    a RUNNING run and a stray temporary directory behind."""
+    from lcew.errors import Interrupted
+
     if threading.current_thread() is not threading.main_thread():
         yield  # signal handlers live in the main thread only
         return
 
     def stop(signum, frame):
-        raise SystemExit(128 + signum)
+        raise Interrupted(signal.Signals(signum).name)
 
     previous = signal.signal(signal.SIGTERM, stop)
     try:
@@ -203,8 +206,58 @@ def stage_run(
         try:
             yield run
         except BaseException as exc:
-            record_failure(mlflow.MlflowClient(), run.info.run_id, exc)
-            raise
+            stopped = interruption(exc)
+            if stopped is None:
+                record_failure(mlflow.MlflowClient(), run.info.run_id, exc)
+                raise
+            record_interruption(mlflow.MlflowClient(), run.info.run_id, stopped)
+            mlflow.end_run("KILLED")  # stopped from outside: not a failure of the stage
+            raise stopped from None
+
+
+def interruption(exc: BaseException, trainer=None):
+    """The :class:`~lcew.errors.Interrupted` that ``exc`` is, or None: Ctrl-C (KeyboardInterrupt,
+    or the ``SystemExit(1)`` Lightning turns it into after its graceful shutdown) and SIGTERM
+    (ours, or Lightning's ``SIGTERMException`` during ``fit``)."""
+    from lcew.errors import Interrupted
+
+    if isinstance(exc, Interrupted):
+        return exc
+    if isinstance(exc, KeyboardInterrupt):
+        return Interrupted("SIGINT")
+    if type(exc).__name__ == "SIGTERMException":
+        return Interrupted("SIGTERM")
+    if isinstance(exc, SystemExit) and trainer is not None and getattr(trainer, "interrupted", False):
+        return Interrupted("SIGINT")
+    return None
+
+
+def record_interruption(client, run_id: str, stopped) -> None:
+    """An interrupted run says so ("interrupted by SIGINT at epoch 18 of 100") in the tag
+    ``lcew.interrupted`` and its note; :func:`clear_interruption` removes both once a rerun
+    of the same run has finished."""
+    text = str(stopped)
+    try:
+        client.set_tag(run_id, "lcew.interrupted", text)
+        client.set_tag(
+            run_id, "mlflow.note.content", f"{text[0].upper()}{text[1:]}; the same command resumes it"
+        )
+    except Exception:  # the store itself failed: the interruption matters more
+        pass
+
+
+def clear_interruption(client, run_id: str) -> None:
+    """A resumed run that finished: no interruption or failure is left on it (the resume is
+    recorded as ``lcew.resumed_after``)."""
+    tags = client.get_run(run_id).data.tags
+    before = tags.get("lcew.interrupted") or tags.get("lcew.error")
+    if before is None:
+        return
+    for key in ("lcew.interrupted", "lcew.error"):
+        if key in tags:
+            client.delete_tag(run_id, key)
+    client.set_tag(run_id, "lcew.resumed_after", before)
+    client.set_tag(run_id, "mlflow.note.content", f"Finished after a resume (it was {before})")
 
 
 def record_failure(client, run_id: str, exc: BaseException) -> None:

@@ -29,6 +29,7 @@ def validate(cfg: DictConfig) -> dict:
         "batch_size": check_int("batch_size", plain["batch_size"], minimum=1),
         "threads": check_int("threads", plain["threads"], minimum=0),
     }
+    check_trainer_keys(plain["trainer"])
     check_int("trainer.max_epochs", plain["trainer"].get("max_epochs", 1), minimum=1)
     meta = read_extraction_meta(require_upstream(cfg.extracted_dir, "extract"))
     if values["horizon"] > meta.future_frames:
@@ -40,6 +41,28 @@ def validate(cfg: DictConfig) -> dict:
     require_upstream(cfg.adjacency_file, "mi")
     check_training_split(Path(cfg.extracted_dir), meta)
     return values
+
+
+def check_trainer_keys(trainer_cfg: dict) -> None:
+    """``trainer.*`` goes to Lightning's Trainer as keyword arguments: a name it does not take
+    (``+trainer.max_epoch=3``) is refused naming the nearest ones, before a run is made."""
+    import difflib
+    import inspect
+
+    import lightning.pytorch as pl
+
+    from lcew.errors import ConfigError
+
+    known = sorted(set(inspect.signature(pl.Trainer.__init__).parameters) - {"self", "logger", "callbacks"})
+    for key in trainer_cfg:
+        if key not in known:
+            near = difflib.get_close_matches(key, known, n=3)
+            hint = (
+                f"did you mean {', '.join(near)}?"
+                if near
+                else f"Lightning's Trainer takes {', '.join(known)}"
+            )
+            raise ConfigError(f"trainer.{key}", f"not an argument of Lightning's Trainer; {hint}")
 
 
 def check_training_split(extracted_dir: Path, meta) -> None:

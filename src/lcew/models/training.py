@@ -11,6 +11,7 @@ Cell folder (``out_dir``)::
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import json
 import logging
@@ -110,23 +111,24 @@ def train_cell(
         identity=identity,
         inputs={"samples": (extracted_dir, "training"), "adjacency": (adjacency_file, "training")},
     )
-    checkpoint = ModelCheckpoint(
-        dirpath=work / "checkpoints",
-        filename="best",
-        monitor="val_loss",
-        mode="min",
-        save_top_k=1,
-        save_last=True,
-    )
-    status_lines = [] if progress else [EpochStatus(cell)]
-    trainer = pl.Trainer(
-        logger=logger,
-        callbacks=[checkpoint, *status_lines, *(callbacks or [])],
-        enable_progress_bar=progress,
-        enable_model_summary=False,
-        default_root_dir=str(work),
-        **trainer_cfg,
-    )
+    with _run_ends_on_error(logger.run_id, store_dir):  # the run exists: a crash must end it
+        checkpoint = ModelCheckpoint(
+            dirpath=work / "checkpoints",
+            filename="best",
+            monitor="val_loss",
+            mode="min",
+            save_top_k=1,
+            save_last=True,
+        )
+        status_lines = [] if progress else [EpochStatus(cell)]
+        trainer = pl.Trainer(
+            logger=logger,
+            callbacks=[checkpoint, *status_lines, *(callbacks or [])],
+            enable_progress_bar=progress,
+            enable_model_summary=False,
+            default_root_dir=str(work),
+            **trainer_cfg,
+        )
     t0 = time.perf_counter()
     _fit(trainer, module, datamodule, resume_from, logger.run_id, store_dir)
     wall = time.perf_counter() - t0
@@ -232,22 +234,37 @@ def _cell_logger(
     return logger
 
 
-def _fit(trainer, module, datamodule, resume_from: str | None, run_id: str, store_dir) -> None:
-    """``trainer.fit``; a failure ends the run FAILED with its error (an Optuna-pruned trial,
-    stopped on purpose, KILLED)."""
+@contextlib.contextmanager
+def _run_ends_on_error(run_id: str, store_dir, trainer=None):
+    """Whatever stops the block ends the cell's MLflow run with a status and a reason: FAILED
+    with the error, KILLED for a signal ("interrupted by SIGINT at epoch 18 of 100") or an
+    Optuna-pruned trial (stopped on purpose); never a run left RUNNING."""
     import mlflow
 
-    from lcew.tracking import record_failure, tracking_uri
+    from lcew.tracking import interruption, record_failure, record_interruption, tracking_uri
 
     try:
-        trainer.fit(module, datamodule=datamodule, ckpt_path=resume_from)
+        yield
     except BaseException as exc:
-        status = "KILLED" if _is_pruned(exc) else "FAILED"
         client = mlflow.MlflowClient(tracking_uri(store_dir))
+        stopped = interruption(exc, trainer)
+        if stopped is not None:
+            if trainer is not None and not stopped.where:
+                stopped.where = f"at epoch {trainer.current_epoch + 1} of {trainer.max_epochs}"
+            record_interruption(client, run_id, stopped)
+            client.set_terminated(run_id, "KILLED")
+            raise stopped from None
+        status = "KILLED" if _is_pruned(exc) else "FAILED"
         if status == "FAILED":
             record_failure(client, run_id, exc)
         client.set_terminated(run_id, status)
         raise
+
+
+def _fit(trainer, module, datamodule, resume_from: str | None, run_id: str, store_dir) -> None:
+    """``trainer.fit``; whatever stops it ends the run with a status and a reason."""
+    with _run_ends_on_error(run_id, store_dir, trainer):
+        trainer.fit(module, datamodule=datamodule, ckpt_path=resume_from)
 
 
 def _finish(
@@ -270,7 +287,7 @@ def _finish(
     import mlflow
 
     from lcew.io import write_json
-    from lcew.tracking import tracking_uri
+    from lcew.tracking import clear_interruption, tracking_uri
 
     client = mlflow.MlflowClient(tracking_uri(store_dir))
     score = checkpoint.best_model_score
@@ -300,6 +317,8 @@ def _finish(
     _replace(cell_dir, work)
     client.log_artifact(run_id, str(cell_dir / "best.ckpt"))
     client.log_metric(run_id, "wall_time_s", wall)
+    if resumed:
+        clear_interruption(client, run_id)  # finished now: the interruption is history
     return summary
 
 

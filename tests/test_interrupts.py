@@ -1,0 +1,132 @@
+"""Interrupted and mistyped runs, with real signals sent to real processes: one line and
+128 + the signal's number, the MLflow run KILLED saying how far it got, nothing half-written,
+and a resumed training that leaves no trace of the interruption but a tag."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import mlflow
+import pytest
+
+from conftest import REPO, run_module
+from lcew.tracking import tracking_uri
+
+
+def _start(module: str, *overrides: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", f"lcew.{module}", *overrides],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"},
+    )
+
+
+def _wait_for_run(store, experiment: str, ready, timeout_s: float = 120.0):
+    """The experiment's one run once ``ready(run)`` holds (polling the real store)."""
+    client = mlflow.MlflowClient(tracking_uri(store))
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        exp = client.get_experiment_by_name(experiment)
+        runs = client.search_runs([exp.experiment_id]) if exp else []
+        if runs and ready(client, runs[0]):
+            return runs[0]
+        time.sleep(0.3)
+    raise AssertionError(f"no ready run in {experiment} after {timeout_s} s")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_recording_stopped_by_a_signal_says_so_in_one_line_and_in_mlflow(tmp_path, sig):
+    store, out = tmp_path / "mlruns", tmp_path / "raw"
+    proc = _start(
+        "record",
+        "record.duration_min=30",
+        "sim.warmup_min=0.5",
+        f"out_dir={out}",
+        f"summary_file={tmp_path / 'summary.json'}",
+        f"per_minute_file={tmp_path / 'per_minute.csv'}",
+        f"tracking.store_dir={store}",
+        "progress=false",
+    )
+    _wait_for_run(store, "lcew/record", lambda c, r: r.info.status == "RUNNING")
+    time.sleep(2.0)  # inside SUMO's stepping
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    name = signal.Signals(sig).name
+    assert proc.returncode == 128 + sig, err[-2000:]
+    lines = err.strip().splitlines()
+    assert "Traceback" not in err and len(lines) == 1, err[-2000:]
+    assert lines[0].startswith(f"record: interrupted by {name}") and "run the same command again" in lines[0]
+    assert not out.exists() and not list(tmp_path.glob(".raw*"))  # no output, no temporary folder
+    run = _wait_for_run(store, "lcew/record", lambda c, r: r.info.status != "RUNNING", 10)
+    assert run.info.status == "KILLED" and run.data.tags["lcew.interrupted"] == f"interrupted by {name}"
+
+
+def _train_args(adjacency, store, cell, *extra):
+    extracted_dir, adj_file, _ = adjacency
+    return [
+        f"extracted_dir={extracted_dir}",
+        f"adjacency_file={adj_file}",
+        f"out_dir={cell}",
+        f"tracking.store_dir={store}",
+        "model=stgcnn_l",
+        "horizon=15",
+        "progress=false",
+        *extra,
+    ]
+
+
+def test_training_interrupted_by_ctrl_c_says_at_which_epoch_and_a_rerun_clears_it(adjacency, tmp_path):
+    store, cell = tmp_path / "mlruns", tmp_path / "cell"
+    args = _train_args(adjacency, store, cell, "trainer.max_epochs=25")
+    proc = _start("train", *args)
+
+    def two_epochs(client, run):
+        return len(client.get_metric_history(run.info.run_id, "val_loss")) >= 2
+
+    run = _wait_for_run(store, "lcew/train", two_epochs, 300)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    last = err.strip().splitlines()[-1]
+    assert "Traceback" not in err and last.startswith("train: interrupted by SIGINT at epoch "), err[-2000:]
+    assert last.split(" at epoch ")[1].split(";")[0].endswith(" of 25")
+    killed = mlflow.MlflowClient(tracking_uri(store)).get_run(run.info.run_id)
+    assert killed.info.status == "KILLED"
+    said = killed.data.tags["lcew.interrupted"]
+    note = killed.data.tags["mlflow.note.content"]
+    assert said.startswith("interrupted by SIGINT at epoch ") and note.lower().startswith(said.lower())
+    assert not cell.exists()
+    done = run_module("train", *args)
+    assert done.returncode == 0, done.stderr[-2000:]
+    finished = mlflow.MlflowClient(tracking_uri(store)).get_run(run.info.run_id)
+    tags = finished.data.tags
+    assert finished.info.status == "FINISHED" and "lcew.interrupted" not in tags and "lcew.error" not in tags
+    assert tags["lcew.resumed_after"] == said and "Failed" not in tags["mlflow.note.content"]
+
+
+def test_a_crash_before_training_ends_the_run_failed_with_its_error(adjacency, tmp_path):
+    """Lightning refuses the TPU accelerator (no torch_xla) when the Trainer is made, after the
+    run exists: the run ends FAILED with that error, not RUNNING forever."""
+    store = tmp_path / "mlruns"
+    done = run_module("train", *_train_args(adjacency, store, tmp_path / "cell", "trainer.accelerator=tpu"))
+    assert done.returncode != 0
+    run = _wait_for_run(store, "lcew/train", lambda c, r: True, 10)
+    assert run.info.status == "FAILED" and "torch_xla" in run.data.tags["lcew.error"]  # the TPU package
+
+
+def test_a_mistyped_trainer_argument_is_one_line_naming_the_nearest(adjacency, tmp_path):
+    store = tmp_path / "mlruns"
+    done = run_module("train", *_train_args(adjacency, store, tmp_path / "cell", "+trainer.max_epoch=3"))
+    assert done.returncode == 2, done.stderr[-2000:]
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "trainer.max_epoch" in lines[0] and "did you mean max_epochs" in lines[0]
+    assert not (store / "mlflow.db").exists() or not mlflow.MlflowClient(tracking_uri(store)).search_runs(
+        [e.experiment_id for e in mlflow.MlflowClient(tracking_uri(store)).search_experiments()]
+    )
