@@ -220,7 +220,12 @@ def test_report_page_loads_every_image_without_console_errors(pipeline, browser)
     assert "dvc repro record" in page.inner_text("#recording")
     assert "dvc repro table3" in page.inner_text("#table3")
     assert "dvc repro calibrate" in page.inner_text("#calibration")
-    assert "STGCNN-MI" in page.inner_text("#table2") or "stgcnn_mi" in page.inner_text("#table2")
+    # Table 2 names its models as table2.md does, and has no empty column
+    heads = page.evaluate(
+        "Array.from(document.querySelector('#table2 table').querySelectorAll('th')).map(e => e.textContent)"
+    )
+    assert heads[:2] == ["metric", "horizon"] and "" not in heads and "model" not in heads, heads
+    assert {"STGCNN-MI", "constant velocity", "constant acceleration"} <= set(heads), heads
     assert "prevalence" in page.inner_text("#warnings")
     # self-contained: nothing but the page itself was requested
     assert [u for u in requests if not u.startswith(("file:", "data:"))] == []

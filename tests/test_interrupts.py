@@ -130,3 +130,50 @@ def test_a_mistyped_trainer_argument_is_one_line_naming_the_nearest(adjacency, t
     assert not (store / "mlflow.db").exists() or not mlflow.MlflowClient(tracking_uri(store)).search_runs(
         [e.experiment_id for e in mlflow.MlflowClient(tracking_uri(store)).search_experiments()]
     )
+
+
+@pytest.mark.parametrize(
+    "override, words",
+    [
+        ("horizn=20", ("config field 'horizn'", "did you mean horizon?")),
+        ("+foo=1", ("config field 'foo'", "adds a setting that `train` does not have")),
+        ("model.lrr=0.1", ("config field 'model.lrr'", "did you mean model.lr")),
+    ],
+)
+def test_a_mistyped_or_unknown_key_is_one_line_naming_the_nearest(tmp_path, override, words):
+    """A plain typo got Hydra's six-line message and exit 1; `+foo=1` was accepted silently."""
+    done = run_module("train", override, f"tracking.store_dir={tmp_path / 'mlruns'}")
+    assert done.returncode == 2, done.stderr[-2000:]
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and all(w in lines[0] for w in words), lines
+    assert not (tmp_path / "mlruns").exists()
+
+
+def test_the_pipelines_own_commands_pass_the_override_check():
+    """Every stage command of dvc.yaml (grids filled in from params.yaml) names only settings
+    the stage has: the check must not refuse what the pipeline runs."""
+    import re
+    import shlex
+
+    import yaml
+
+    from lcew.stages import unknown_override
+
+    stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+
+    def fill(m):
+        value = params
+        for part in m.group(1).split("."):
+            value = value[part]
+        return str(value)
+
+    checked = 0
+    for stage in stages.values():
+        for cmd in stage["cmd"] if isinstance(stage["cmd"], list) else [stage["cmd"]]:
+            words = shlex.split(re.sub(r"\$\{([^}]+)\}", fill, cmd))
+            if "-m" in words and words[words.index("-m") + 1].startswith("lcew."):
+                at = words.index("-m")
+                unknown_override(words[at + 1].split(".")[1], words[at + 2 :])
+                checked += 1
+    assert checked >= 10

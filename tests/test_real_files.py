@@ -341,3 +341,42 @@ def test_evaluation_only_data_and_a_model_that_knows_its_mi_window(tmp_path):
     ok(run(*warn))
     # and training on evaluation-only data says why it cannot
     refused(run("train", *one_case, "horizon=20", "trainer.max_epochs=1"), "no train samples")
+
+
+def test_gzip_trackfiles_are_read_whether_named_csv_gz_or_csv(tmp_path):
+    """A `.csv.gz` was "no trackfiles"; gzip data named `.csv` a raw utf-8 decode error."""
+    import gzip
+
+    ego, *_ = lane_change_track(track_id=1, n_frames=160, start=50)
+    others = [
+        track_rows(
+            i, np.arange(1, 161), dx + 1.0 * np.arange(160), np.full(160, -(lane + 0.5) * W), 10.0, 0.0
+        )
+        for i, (dx, lane) in enumerate([(-20.0, 0), (25.0, 0), (-15.0, 1)], start=2)
+    ]
+    text = pd.concat([ego, *others]).to_csv(index=False).encode()
+    out = {}
+    for name in ("vehicle_tracks_000.csv", "vehicle_tracks_000.csv.gz", "gzip_named.csv"):
+        data = tmp_path / name.replace(".", "_")
+        data.mkdir()
+        straight_two_lane_map(data / "map.osm")
+        (data / name).write_bytes(
+            text if name.endswith(".csv") and "gzip" not in name else gzip.compress(text)
+        )
+        done = run_module(
+            "extract",
+            "data=interaction",
+            f"data.path={data}",
+            f"out_dir={data / 'extracted'}",
+            f"summary_file={data / 'summary.json'}",
+            f"table1_file={data / 'table1.csv'}",
+            f"tracking.store_dir={tmp_path / 'mlruns'}",
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        out[name] = pd.read_parquet(data / "extracted" / "tracks.parquet")
+    plain = out["vehicle_tracks_000.csv"]
+    pd.testing.assert_frame_equal(plain, out["vehicle_tracks_000.csv.gz"])
+    assert set(plain["scene"]) == {"vehicle_tracks_000"}
+    named = out["gzip_named.csv"]
+    assert set(named["scene"]) == {"gzip_named"}
+    np.testing.assert_array_equal(named[["s", "d", "lane"]].to_numpy(), plain[["s", "d", "lane"]].to_numpy())

@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Any, Callable
@@ -64,6 +65,12 @@ def stage_main(config_name: str) -> Callable:
         @functools.wraps(task)
         def command(*args, **kwargs) -> Any:
             try:
+                if not args and not kwargs:  # from the command line: its overrides, checked
+                    unknown_override(config_name, sys.argv[1:])
+            except ConfigError as exc:
+                print(f"error: {exc}", file=sys.stderr, flush=True)
+                raise SystemExit(2) from None
+            try:
                 with sigterm_unwinds():
                     return app(*args, **kwargs)
             except BaseException as exc:
@@ -74,6 +81,70 @@ def stage_main(config_name: str) -> Callable:
         return command
 
     return decorate
+
+
+#: keys whose children are free (passed on, checked where they are used): Lightning's Trainer
+#: arguments (``lcew.train.check_trainer_keys``), tune's search space, Hydra's own
+FREE_KEYS = ("hydra", "trainer", "search_space")
+
+
+def unknown_override(config_name: str, argv: list[str]) -> None:
+    """A command-line override that names no setting of the stage — a plain typo
+    (``horizn=20``: Hydra's six-line message) or an added key (``+foo=1``: silently accepted,
+    and part of a cell's identity) — as one :class:`ConfigError` naming the nearest settings.
+    Anything this check cannot judge (flags, syntax errors) is left to Hydra."""
+    import difflib
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import OverrideType
+
+    if any(a.startswith("-") and a not in ("-m", "--multirun") for a in argv):
+        return  # --help, --cfg job, ...: Hydra's business
+    try:
+        parsed = OverridesParser.create().parse_overrides([a for a in argv if not a.startswith("-")])
+    except Exception:
+        return
+    group = lambda o: (Path(CONF_DIR) / o.key_or_group).is_dir()  # noqa: E731
+    choices = []
+    for o in parsed:
+        if group(o) and not o.key_or_group.startswith("hydra"):
+            value = (
+                next(iter(o.sweep_string_iterator()))
+                if o.is_sweep_override()
+                else o.get_value_element_as_str()
+            )
+            choices.append(f"{o.key_or_group}={value}")
+    try:
+        base = compose_stage(config_name, choices)
+    except Exception:
+        return
+    known = _dotted_keys(OmegaConf.to_container(base, resolve=False))
+    deleted = {o.key_or_group for o in parsed if o.type == OverrideType.DEL}
+    for o in parsed:
+        key = o.key_or_group
+        if (
+            group(o)
+            or re.split(r"[./]", key)[0] in FREE_KEYS
+            or o.type in (OverrideType.DEL, OverrideType.FORCE_ADD)
+        ):
+            continue
+        if o.type == OverrideType.ADD and (key in deleted or key.split(".")[0] in deleted):
+            continue  # ~key then +key: a replacement
+        if o.type == OverrideType.CHANGE and key in known:
+            continue
+        near = difflib.get_close_matches(key, sorted(known), n=3, cutoff=0.6)
+        hint = f"did you mean {', '.join(near)}?" if near else f"see `python -m lcew.{config_name} --cfg job`"
+        what = "adds" if o.type == OverrideType.ADD else "sets"
+        raise ConfigError(key, f"{what} a setting that `{config_name}` does not have; {hint}")
+
+
+def _dotted_keys(tree: Any, prefix: str = "") -> set[str]:
+    keys = set()
+    if isinstance(tree, dict):
+        for k, v in tree.items():
+            keys.add(prefix + str(k))
+            keys |= _dotted_keys(v, f"{prefix}{k}.")
+    return keys
 
 
 def _log_to_files(name: str, exc: Exception) -> None:

@@ -4,12 +4,23 @@ as secondary), per-cell counts, the SSM cross-check and Figs. 14-15 over the clo
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
 from omegaconf import DictConfig
 
 from lcew import stages
+
+log = logging.getLogger(__name__)
+
+
+def measured_period(cells) -> str:
+    """The measured period the cells counted throughput over ("15 min"), from the cells."""
+    if "measured_min" not in cells.columns or cells["measured_min"].isna().all():
+        return "the measured period"  # cells from before the summary recorded it
+    periods = sorted(set(cells["measured_min"].dropna().astype(float)))
+    return " / ".join(f"{m:g}" for m in periods) + " min"
 
 
 def run(cfg: DictConfig) -> dict:
@@ -36,8 +47,9 @@ def run(cfg: DictConfig) -> dict:
     primary, secondary = safety_tables(cells, vehicles, ego_kinds, thresholds)
     counts = count_table(cells)
     ssm = ssm_section(Path(cfg.ssm_check_dir), cells)
+    period = measured_period(cells)
     md = (
-        "## Table 3: throughput (vehicles leaving the segment in 15 min), paired by seed\n\n"
+        f"## Table 3: throughput (vehicles leaving the segment in {period}), paired by seed\n\n"
         "Differences are means of per-seed differences with 95 % t intervals; `_mde` is the "
         "smallest difference these seeds detect (5 %, power 80 %).\n\n"
         + t3.to_markdown(index=False, floatfmt=".3g")
@@ -75,6 +87,7 @@ def run(cfg: DictConfig) -> dict:
             secondary.to_csv(tmp / "safety.csv", index=False)
             counts.to_csv(tmp / "counts.csv", index=False)
             (tmp / "table3.md").write_text(md)
+            write_json(tmp / "meta.json", {"measured_period": period})
             for name, fig in distribution_figures(cells, vehicles, ego_kinds, thresholds).items():
                 fig.savefig(tmp / name, dpi=120)
         flat = {
@@ -105,6 +118,12 @@ def run(cfg: DictConfig) -> dict:
         ):
             mlflow.log_table(table, artifact_file=f"{name}.json")
         mlflow.log_artifacts(cfg.out_dir)
+    log.info(
+        "Table 3 over %d cells (vehicles leaving the segment in %s):\n%s",
+        len(cells),
+        period,
+        t3.to_markdown(index=False, floatfmt=".3g"),
+    )
     return flat
 
 

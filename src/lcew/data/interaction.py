@@ -1,6 +1,7 @@
 """Readers of INTERACTION-dataset trackfiles, with validation that names file, row and field.
 
-Two file kinds (CSV, or Parquet with the same columns):
+Two file kinds (CSV — plain or gzip-compressed, `.csv.gz` or a gzip file named `.csv` — or
+Parquet with the same columns):
 
 * recorded trackfiles ``vehicle_tracks_NNN.csv``: ``track_id, frame_id, timestamp_ms,
   agent_type, x, y, vx, vy, psi_rad, length, width``; each file is one scene (its own
@@ -41,7 +42,22 @@ TRACK_COLUMNS = [
     "width",
 ]
 NUMERIC_COLUMNS = ["x", "y", "vx", "vy", "psi_rad", "length", "width"]
-TRACK_SUFFIXES = (".csv", ".parquet")
+TRACK_SUFFIXES = (".csv", ".csv.gz", ".parquet")
+GZIP_MAGIC = b"\x1f\x8b"
+
+
+def is_trackfile(path: Path) -> bool:
+    return path.name.endswith(TRACK_SUFFIXES) and not path.name.startswith(".")
+
+
+def scene_name(path: Path) -> str:
+    """The file's name without its trackfile suffix (``vehicle_tracks_000.csv.gz`` ->
+    ``vehicle_tracks_000``): the scene of a recorded file, the prefix of a case's."""
+    name = path.name
+    for suffix in sorted(TRACK_SUFFIXES, key=len, reverse=True):
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return path.stem
 
 
 def find_trackfiles(directory: str | os.PathLike) -> list[Path]:
@@ -56,9 +72,7 @@ def find_trackfiles(directory: str | os.PathLike) -> list[Path]:
         )
     if not directory.is_dir():
         raise DataError("data folder does not exist", file=str(directory), field="data.path")
-    files = sorted(
-        p for p in directory.iterdir() if p.suffix in TRACK_SUFFIXES and not p.name.startswith(".")
-    )
+    files = sorted(p for p in directory.iterdir() if is_trackfile(p))
     if not files:
         raise DataError(f"no trackfiles ({', '.join(TRACK_SUFFIXES)}) in the folder", file=str(directory))
     return files
@@ -74,7 +88,11 @@ def _load(path: Path) -> pd.DataFrame:
         if path.suffix == ".parquet":
             raw = pd.read_parquet(path)
         else:
-            raw = pd.read_csv(path)
+            with open(path, "rb") as fh:
+                gzipped = fh.read(2) == GZIP_MAGIC
+            if gzipped and not path.name.endswith(".gz"):
+                log.warning("%s is gzip-compressed though named .csv: read as gzip", path)
+            raw = pd.read_csv(path, compression="gzip" if gzipped else None)
     except pd.errors.EmptyDataError:
         raise DataError("the file is empty (no header, no rows)", file=str(path)) from None
     except Exception as exc:  # pandas raises many kinds
@@ -133,9 +151,9 @@ def read_trackfile(path: str | os.PathLike, *, agent_types: Iterable[str] = ("ca
             f"vehicle size must be > 0, got {bad[field]}", file=str(path), row=int(bad["_row"]), field=field
         )
     if competition:
-        scene = path.stem + "#" + df["case_id"].astype(np.int64).astype(str)
+        scene = scene_name(path) + "#" + df["case_id"].astype(np.int64).astype(str)
     else:
-        scene = pd.Series(path.stem, index=df.index)
+        scene = pd.Series(scene_name(path), index=df.index)
     out = df.assign(
         scene=scene.to_numpy(),
         track_id=df["track_id"].astype(np.int64),

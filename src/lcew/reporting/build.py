@@ -196,9 +196,10 @@ def adjacency_section(inp: ReportInputs, n_samples: int, seed: int) -> Section:
 
 def table2_section(inp: ReportInputs, figure_model: str, figure_samples: int) -> Section:
     def fill(s: Section) -> None:
-        from lcew.models.evaluation import find_cells, prediction_figure
+        from lcew.models.evaluation import MODEL_LABELS, find_cells, prediction_figure
 
-        t2 = pd.read_csv(inp.table2_dir / "table2.csv")
+        label = lambda m: MODEL_LABELS.get(m, m)  # noqa: E731  (the names of table2.md)
+        t2 = pd.read_csv(inp.table2_dir / "table2.csv").assign(model=lambda t: t["model"].map(label))
         for vehicles, what in (("all", "all ROI vehicles"), ("ego", "the LC ego alone")):
             part = t2[t2["vehicles"] == vehicles]
             if part.empty:
@@ -215,18 +216,20 @@ def table2_section(inp: ReportInputs, figure_model: str, figure_samples: int) ->
                 .pivot_table(index=["metric", "horizon"], columns="model", values="cell", aggfunc="first")
                 .reset_index()
             )
+            wide.columns.name = None  # else a header cell "model" over an empty column
             seeds = int(part["seeds"].max())
             s.table(
                 wide,
                 f"Table 2, {what}: errors in metres on the test windows "
                 f"({seeds} training seed{'s' if seeds > 1 else ''}"
                 + ("; mean ± 95 % interval" if has_ci else "; no interval from one seed")
-                + "); cv / ca: constant velocity / acceleration.",
+                + ").",
             )
         verdict_file = inp.table2_dir / "verdicts.csv"
         if verdict_file.exists():
             v = pd.read_csv(verdict_file)
             v = v[v["vehicles"] == "all"].drop(columns="vehicles")
+            v = v.assign(**{c: v[c].map(label) for c in ("model", "reference") if c in v.columns})
             s.table(
                 v.round({"difference": 3, "ci_low": 3, "ci_high": 3}),
                 "The kernel claim, all ROI vehicles: paired differences model − reference in metres "
@@ -321,9 +324,15 @@ THROUGHPUT_COLUMNS = [
 def table3_section(inp: ReportInputs) -> Section:
     def fill(s: Section) -> None:
         t3 = pd.read_csv(inp.table3_dir / "table3.csv")
+        meta = inp.table3_dir / "meta.json"
+        period = (
+            _json(meta).get("measured_period", "the measured period")
+            if meta.exists()
+            else "the measured period"
+        )
         s.table(
             t3[[c for c in THROUGHPUT_COLUMNS if c in t3.columns]],
-            "Table 3: vehicles leaving the segment in the measured 15 min, per penetration; "
+            f"Table 3: vehicles leaving the segment in {period}, per penetration; "
             "differences are means of per-seed paired differences with 95 % t intervals "
             "(_mde: the smallest difference these seeds would detect).",
         )

@@ -459,5 +459,6 @@ def summarize_run(
         **counters,
         "seed": sim.seed,
         "penetration": sim.penetration,
+        "measured_min": float(cfg.measured_min),  # the period throughput counts (Table 3's header)
     }
     return ClosedLoopResult(summary, per_vehicle, per_minute, reactions, every=every)
