@@ -385,34 +385,45 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
                     "ego_steps": 100,
                     "ego_steps_warned": 7,
                     "equipped_lc_share": 0.02,
+                    "measured_min": 2.0,
                     "accel_fit": {"mean": 1.0},
                 }
             )
         )
         _vehicles([0.5, 2.6, 0.1, 0.2]).to_parquet(cell / "all_vehicles.parquet")
         ins.to_parquet(cell / "insertions.parquet")
-    flat = run(
-        compose(
-            "table3",
-            [
-                f"simulations_dir={tmp_path / 'sims'}",
-                f"out_dir={tmp_path / 'out'}",
-                f"metrics_file={tmp_path / 'm.json'}",
-                f"tracking.store_dir={mlflow_store}",
-                "tracking.experiment_prefix=test-t3",
-            ],
-        )
-    )
+    overrides = [
+        f"simulations_dir={tmp_path / 'sims'}",
+        f"out_dir={tmp_path / 'out'}",
+        f"metrics_file={tmp_path / 'm.json'}",
+        f"tracking.store_dir={mlflow_store}",
+        "tracking.experiment_prefix=test-t3",
+    ]
+    flat = run(compose("table3", overrides))
     assert flat["p0.15/lcew_minus_none"] == 12.0 and flat["p0.15/lcew_minus_placebo"] == 9.0
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
         "counts.csv",
         "fig14_max_drac.png",
         "fig15_decel_jerk.png",
+        "meta.json",
         "safety.csv",
         "safety_primary.csv",
         "table3.csv",
         "table3.md",
     ]
+    # the header says the cells' measured period (2 min here), not a fixed "15 min"
+    md = (tmp_path / "out" / "table3.md").read_text()
+    assert "vehicles leaving the segment in 2 min" in md and "15 min" not in md
+    assert json.loads((tmp_path / "out" / "meta.json").read_text()) == {"measured_period": "2 min"}
+    # the command prints the table, as evaluate prints Table 2
+    from conftest import run_module
+
+    done = run_module("table3", *overrides)
+    assert done.returncode == 0, done.stderr[-2000:]
+    shown = done.stdout + done.stderr
+    assert (
+        "Table 3 over 4 cells (vehicles leaving the segment in 2 min)" in shown and "lcew_minus_none" in shown
+    )
     counts = pd.read_csv(tmp_path / "out" / "counts.csv").set_index("warning")
     assert counts.loc["lcew", "warn_rate_per_ego_step"] == pytest.approx(0.07)
     metrics = json.loads((tmp_path / "m.json").read_text())
