@@ -177,3 +177,25 @@ def test_the_pipelines_own_commands_pass_the_override_check():
                 unknown_override(words[at + 1].split(".")[1], words[at + 2 :])
                 checked += 1
     assert checked >= 10
+
+
+def test_a_cell_being_trained_refuses_a_second_identical_run_in_one_line(adjacency, tmp_path):
+    """Two identical `train` commands at once both reported success and left the cell without
+    config.json / mlflow_run_id; the second now refuses while the first holds the cell."""
+    store, cell = tmp_path / "mlruns", tmp_path / "cell"
+    args = _train_args(adjacency, store, cell, "trainer.max_epochs=40")
+    first = _start("train", *args)
+    try:
+        _wait_for_run(store, "lcew/train", lambda c, r: r.info.status == "RUNNING", 300)
+        second = run_module("train", *args)
+        assert second.returncode == 2, second.stderr[-2000:]
+        lines = second.stderr.strip().splitlines()
+        assert len(lines) == 1 and f"is being trained by process {first.pid}" in lines[0], lines
+    finally:
+        first.send_signal(signal.SIGINT)
+        first.communicate(timeout=60)
+    assert first.returncode == 130
+    runs = mlflow.MlflowClient(tracking_uri(store)).search_runs(
+        [mlflow.MlflowClient(tracking_uri(store)).get_experiment_by_name("lcew/train").experiment_id]
+    )
+    assert len(runs) == 1  # the refused run made none

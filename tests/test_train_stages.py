@@ -113,6 +113,14 @@ class _Crash(pl.Callback):
             raise RuntimeError("simulated crash")
 
 
+class _CrashAtStart(pl.Callback):
+    """A crash as the 3rd epoch begins (nothing of it logged yet)."""
+
+    def on_train_epoch_start(self, trainer, module):
+        if trainer.current_epoch == 2:
+            raise RuntimeError("simulated crash")
+
+
 def test_crash_is_failed_in_mlflow_and_the_rerun_resumes(adjacency, mlflow_store, tmp_path, compose):
     from lcew.errors import ConfigError
     from lcew.train import run
@@ -497,3 +505,44 @@ def test_readme_simulate_with_a_registered_predictor(trained, adjacency, mlflow_
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads((tmp_path / "cell" / "summary.json").read_text())
     assert summary["warning"] == "lcew" and summary["wall_warner_s"] > 0  # the warner ran
+
+
+def test_a_resumed_run_goes_on_from_its_last_epoch_and_equals_an_uninterrupted_one(
+    adjacency, mlflow_store, tmp_path, compose
+):
+    """Resume used the best epoch's checkpoint (last.ckpt was written only on improvement) and a
+    shuffle generator restarted from the seed: replayed epochs, logged twice, another result.
+    Now: the same weights bit for bit, every epoch logged once."""
+    import torch
+
+    from lcew.tracking import tracking_uri
+    from lcew.train import run
+
+    def overrides(cell):
+        return _train_overrides(
+            adjacency,
+            mlflow_store,
+            cell,
+            "test-exact-resume",
+            ["model=stgcnn_l", "horizon=15", "trainer.max_epochs=5"],
+        )
+
+    straight = run(compose("train", overrides(tmp_path / "straight")))
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        run(compose("train", overrides(tmp_path / "resumed")), callbacks=[_CrashAtStart()])
+    resumed = run(compose("train", overrides(tmp_path / "resumed")))
+    assert resumed["resumed"] and resumed["epochs"] == straight["epochs"]
+    client = mlflow.MlflowClient(tracking_uri(mlflow_store))
+    history = {
+        name: [(m.step, m.value) for m in client.get_metric_history(s["mlflow_run_id"], "val_loss")]
+        for name, s in (("straight", straight), ("resumed", resumed))
+    }
+    steps = [step for step, _ in history["resumed"]]
+    assert len(steps) == len(set(steps)) == 5  # each epoch once, none replayed
+    assert sorted(history["resumed"]) == sorted(history["straight"]), history
+    a, b = (
+        torch.load(tmp_path / c / "best.ckpt", weights_only=True)["state_dict"]
+        for c in ("straight", "resumed")
+    )
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert resumed["best_val_loss"] == straight["best_val_loss"]

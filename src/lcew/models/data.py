@@ -140,6 +140,27 @@ class BatchList(torch.utils.data.Dataset):
         return self.batches[i]
 
 
+class EpochShuffle(torch.utils.data.Sampler):
+    """A permutation of the batches drawn from (seed, epoch) alone — Lightning calls
+    ``set_epoch`` before every epoch — so that a run resumed at epoch e sees the order an
+    uninterrupted run saw there (a generator advanced epoch by epoch restarts at resume)."""
+
+    def __init__(self, n: int, seed: int):
+        self.n, self.seed, self.epoch = n, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self):
+        # a generator: the order is drawn at the first batch, after Lightning's set_epoch (on a
+        # resume it makes the loader's iterator before it sets the epoch)
+        g = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
+        yield from torch.randperm(self.n, generator=g).tolist()
+
+
 def make_datamodule(sets: dict[str, SampleSet], batch_size: int, seed: int):
     import lightning.pytorch as pl
 
@@ -147,12 +168,11 @@ def make_datamodule(sets: dict[str, SampleSet], batch_size: int, seed: int):
         def __init__(self):
             super().__init__()
             self.batches = {k: bucketed_batches(v, batch_size, seed) for k, v in sets.items()}
-            self.generator = torch.Generator().manual_seed(seed)
 
         def _loader(self, split: str, shuffle: bool):
-            return torch.utils.data.DataLoader(
-                BatchList(self.batches[split]), batch_size=None, shuffle=shuffle, generator=self.generator
-            )
+            data = BatchList(self.batches[split])
+            sampler = EpochShuffle(len(data), seed) if shuffle else None
+            return torch.utils.data.DataLoader(data, batch_size=None, sampler=sampler)
 
         def train_dataloader(self):
             return self._loader("train", True)

@@ -80,80 +80,130 @@ def train_cell(
     if done is not None:
         log.info("%s is complete; not retrained", cell)
         return done
-    if threads > 0:
-        torch.set_num_threads(threads)
-    meta = read_extraction_meta(extracted_dir)
-    sets = load_samples(extracted_dir, adjacency_file, model_cfg["kernel"], horizon)
-    pl.seed_everything(seed, workers=True)
-    datamodule = make_datamodule(sets, batch_size, seed)
-    module = instantiate(
-        {k: v for k, v in model_cfg.items() if k != "name"},
-        obs_frames=meta.obs_frames,
-        horizon=horizon,
-        # the checkpoint records the MI the model learnt on: evaluate / warn / simulate check it
-        mi_settings=read_mi_settings(adjacency_file) if model_cfg["kernel"] in MI_KERNELS else None,
-    )
-    work, resume_from = _work_folder(final_dir, identity, resume)
-    logger = _cell_logger(
-        work,
-        resume_from,
-        store_dir=store_dir,
-        experiment=experiment,
-        params=params,
-        run_name=run_name or f"{model_cfg['name']}-h{horizon}-seed{seed}",
-        tags={
-            "model": model_cfg["name"],
-            "horizon": str(horizon),
-            "seed": str(seed),
-            "kernel": model_cfg["kernel"],
-            **(tags or {}),
-        },
-        identity=identity,
-        inputs={"samples": (extracted_dir, "training"), "adjacency": (adjacency_file, "training")},
-    )
-    with _run_ends_on_error(logger.run_id, store_dir):  # the run exists: a crash must end it
-        checkpoint = ModelCheckpoint(
-            dirpath=work / "checkpoints",
-            filename="best",
-            monitor="val_loss",
-            mode="min",
-            save_top_k=1,
-            save_last=True,
+    with cell_lock(final_dir, cell):
+        # another run of this cell may have finished it while this one waited for nothing
+        done = _finished(final_dir, identity, resume)
+        if done is not None:
+            log.info("%s is complete; not retrained", cell)
+            return done
+        if threads > 0:
+            torch.set_num_threads(threads)
+        meta = read_extraction_meta(extracted_dir)
+        sets = load_samples(extracted_dir, adjacency_file, model_cfg["kernel"], horizon)
+        pl.seed_everything(seed, workers=True)
+        datamodule = make_datamodule(sets, batch_size, seed)
+        module = instantiate(
+            {k: v for k, v in model_cfg.items() if k != "name"},
+            obs_frames=meta.obs_frames,
+            horizon=horizon,
+            # the checkpoint records the MI the model learnt on: evaluate / warn / simulate check it
+            mi_settings=read_mi_settings(adjacency_file) if model_cfg["kernel"] in MI_KERNELS else None,
         )
-        status_lines = [] if progress else [EpochStatus(cell)]
-        trainer = pl.Trainer(
-            logger=logger,
-            callbacks=[checkpoint, *status_lines, *(callbacks or [])],
-            enable_progress_bar=progress,
-            enable_model_summary=False,
-            default_root_dir=str(work),
-            **trainer_cfg,
+        work, resume_from = _work_folder(final_dir, identity, resume)
+        logger = _cell_logger(
+            work,
+            resume_from,
+            store_dir=store_dir,
+            experiment=experiment,
+            params=params,
+            run_name=run_name or f"{model_cfg['name']}-h{horizon}-seed{seed}",
+            tags={
+                "model": model_cfg["name"],
+                "horizon": str(horizon),
+                "seed": str(seed),
+                "kernel": model_cfg["kernel"],
+                **(tags or {}),
+            },
+            identity=identity,
+            inputs={"samples": (extracted_dir, "training"), "adjacency": (adjacency_file, "training")},
         )
-    t0 = time.perf_counter()
-    _fit(trainer, module, datamodule, resume_from, logger.run_id, store_dir)
-    wall = time.perf_counter() - t0
-    summary = _finish(
-        trainer,
-        checkpoint,
-        work,
-        final_dir,
-        logger.run_id,
-        store_dir,
-        cell=cell,
-        model_cfg=model_cfg,
-        horizon=horizon,
-        seed=seed,
-        wall=wall,
-        resumed=resume_from is not None,
-    )
-    log.info(
-        "%s: best val loss %.4f after %d epochs in %.0f s",
-        cell,
-        summary["best_val_loss"],
-        summary["epochs"],
-        wall,
-    )
-    return summary
+        with _run_ends_on_error(logger.run_id, store_dir):  # the run exists: a crash must end it
+            checkpoint = ModelCheckpoint(
+                dirpath=work / "checkpoints", filename="best", monitor="val_loss", mode="min", save_top_k=1
+            )
+            # at every epoch's end, not only on improvement (Lightning's save_last), and after the
+            # epoch, not at its validation (a resume from there replays the epoch): a resume goes
+            # on from the last finished epoch with the weights an uninterrupted run had there
+            last = ModelCheckpoint(
+                dirpath=work / "checkpoints",
+                filename="last",
+                monitor=None,
+                save_top_k=1,
+                save_on_train_epoch_end=True,
+                enable_version_counter=False,
+            )
+            status_lines = [] if progress else [EpochStatus(cell)]
+            trainer = pl.Trainer(
+                logger=logger,
+                callbacks=[checkpoint, last, *status_lines, *(callbacks or [])],
+                enable_progress_bar=progress,
+                enable_model_summary=False,
+                default_root_dir=str(work),
+                **trainer_cfg,
+            )
+        t0 = time.perf_counter()
+        _fit(trainer, module, datamodule, resume_from, logger.run_id, store_dir)
+        wall = time.perf_counter() - t0
+        summary = _finish(
+            trainer,
+            checkpoint,
+            work,
+            final_dir,
+            logger.run_id,
+            store_dir,
+            cell=cell,
+            model_cfg=model_cfg,
+            horizon=horizon,
+            seed=seed,
+            wall=wall,
+            resumed=resume_from is not None,
+        )
+        log.info(
+            "%s: best val loss %.4f after %d epochs in %.0f s",
+            cell,
+            summary["best_val_loss"],
+            summary["epochs"],
+            wall,
+        )
+        return summary
+
+
+class CellBusy(LcewError):
+    """Another process is training the same cell."""
+
+
+@contextlib.contextmanager
+def cell_lock(cell_dir: Path, cell: str):
+    """The cell to this process while it trains: a second run of the same cell (two identical
+    commands at once) is refused in one line instead of both swapping in a folder and one
+    losing its config.json and run id. An OS lock (``flock``) that dies with the process, on a
+    file in the temporary directory named by the cell's path (not beside the cell: the models
+    folder is a DVC output)."""
+    import fcntl
+    import hashlib
+    import tempfile
+
+    folder = Path(tempfile.gettempdir()) / "lcew-cell-locks"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / (hashlib.sha1(str(cell_dir.resolve()).encode()).hexdigest()[:20] + ".lock")
+    fh = open(path, "a+")
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            raise CellBusy(
+                f"{cell} ({cell_dir}) is being trained by {holder}: wait for it to finish (its result "
+                "is then reused) or stop it"
+            ) from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"process {os.getpid()}")
+        fh.flush()
+        yield
+    finally:
+        fh.close()
 
 
 def _finished(cell_dir: Path, identity: dict, resume: bool) -> dict | None:
