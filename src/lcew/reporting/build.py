@@ -43,7 +43,7 @@ class ReportInputs:
     ssm_check_dir: Path
     simulations_dir: Path
     calibrate_dir: Path | None = None
-    lock_file: Path = Path("dvc.lock")
+    lock_file: Path = Path("dvc.lock")  # not read: the page hashes its inputs themselves
 
 
 @dataclass
@@ -421,30 +421,18 @@ def reactions_section(inp: ReportInputs) -> Section:
 
 
 def provenance(inp: ReportInputs, store_dir: str | Path | None) -> dict[str, Any]:
-    """Git commit, the DVC hashes (dvc.lock) of the outputs the report reads, MLflow run ids."""
-    import yaml
+    """Git commit, the content hash of every input the page was built from (as it is on this
+    machine — the committed dvc.lock holds the hashes of the machine that last ran the
+    pipeline, outputs that need not exist here), MLflow run ids."""
+    from dataclasses import fields
 
-    from lcew.tracking import git_commit
+    from lcew.tracking import git_commit, hash_paths
 
-    wanted = [
-        inp.record_summary.parent.parent / "raw",
-        inp.extracted_dir,
-        inp.adjacency_file.parent,
-        inp.models_dir,
-        inp.table2_dir,
-        inp.table3_dir,
-    ]
-    hashes: dict[str, str] = {}
-    if Path(inp.lock_file).exists():
-        lock = yaml.safe_load(Path(inp.lock_file).read_text()) or {}
-        for stage in (lock.get("stages") or {}).values():
-            for out in stage.get("outs") or []:
-                hashes[str(out["path"])] = out.get("md5", "")
-    inputs = [
-        (p, hashes[p])
-        for p in sorted(hashes)
-        if any(p == str(w) or p.startswith(str(w)) for w in wanted) or p.startswith("data/")
-    ]
+    inputs = []
+    for f in fields(inp):
+        path = getattr(inp, f.name)
+        if isinstance(path, Path):
+            inputs.append((str(path), hash_paths(path) if path.exists() else "not present"))
     runs = []
     if store_dir is not None and (Path(store_dir) / "mlflow.db").exists():
         import mlflow
