@@ -15,15 +15,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 import time
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
-from lcew.data.lanelet2 import read_lanelet2
-from lcew.data.road import RoadModel, road_for_tracks
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from interaction_format import DASHED, write_map  # noqa: E402  (the real format, not our writer)
+from lcew.data.lanelet2 import read_lanelet2  # noqa: E402
+from lcew.data.road import RoadModel, road_for_tracks  # noqa: E402
 
 W = 3.5
 
@@ -35,20 +37,14 @@ def _arc(radius: float, offset: float, s: np.ndarray) -> np.ndarray:
 
 
 def write_highway(path: Path, lanes: int, sections: int, section_m: float, vertex_m: float) -> int:
-    root = ET.Element("osm_xy", generator="bench_map")
-    nodes: dict[tuple[float, float], int] = {}
-    ways: list[tuple[int, list[int]]] = []
+    """The map in INTERACTION's .osm_xy format, by the tests' format writer (not the project's)."""
+    ways: dict[int, tuple[np.ndarray, dict]] = {}
     rels: list[tuple[int, int]] = []
 
     def way(points: np.ndarray) -> int:
-        refs = []
-        for x, y in points:
-            key = (round(float(x), 3), round(float(y), 3))
-            if key not in nodes:
-                nodes[key] = len(nodes) + 1
-            refs.append(nodes[key])
-        ways.append((100_000 + len(ways), refs))
-        return ways[-1][0]
+        wid = 100_000 + len(ways)
+        ways[wid] = (points, DASHED)
+        return wid
 
     radius = 2000.0
     per = max(2, int(section_m / vertex_m) + 1)
@@ -72,26 +68,7 @@ def write_highway(path: Path, lanes: int, sections: int, section_m: float, verte
                 )
             )
             rels.append((left, right))
-    for (x, y), nid in nodes.items():
-        ET.SubElement(root, "node", id=str(nid), x=f"{x:.3f}", y=f"{y:.3f}")
-    for wid, refs in ways:
-        el = ET.SubElement(root, "way", id=str(wid))
-        for r in refs:
-            ET.SubElement(el, "nd", ref=str(r))
-        ET.SubElement(el, "tag", k="type", v="line_thin")
-        ET.SubElement(el, "tag", k="subtype", v="dashed")
-    for n, (left, right) in enumerate(rels):
-        el = ET.SubElement(root, "relation", id=str(500_000 + n))
-        ET.SubElement(el, "member", type="way", ref=str(left), role="left")
-        ET.SubElement(el, "member", type="way", ref=str(right), role="right")
-        for k, v in (
-            ("type", "lanelet"),
-            ("subtype", "highway"),
-            ("location", "nonurban"),
-            ("one_way", "yes"),
-        ):
-            ET.SubElement(el, "tag", k=k, v=v)
-    ET.ElementTree(root).write(path, encoding="UTF-8", xml_declaration=True)
+    write_map(path, ways, rels, flavour="osm_xy", first_relation_id=500_000)
     return len(rels)
 
 

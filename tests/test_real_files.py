@@ -25,6 +25,20 @@ def _frame(road, rows):
     return out.sort_values(["scene", "track_id", "frame_id"], ignore_index=True)
 
 
+def _extract(data, into, *extra, data_set="interaction"):
+    """`python -m lcew.extract data=<data_set> data.path=<data>` with every output in ``into``."""
+    return run_module(
+        "extract",
+        f"data={data_set}",
+        f"data.path={data}",
+        f"out_dir={into / 'extracted'}",
+        f"summary_file={into / 'summary.json'}",
+        f"table1_file={into / 'table1.csv'}",
+        f"tracking.store_dir={into / 'mlruns'}",
+        *extra,
+    )
+
+
 # ----------------------------------------------------------------------------- maps
 
 
@@ -124,16 +138,7 @@ def test_a_roundabout_is_refused_as_not_a_carriageway(tmp_path):
         r = 25.0 + 1.75
         rows.append(track_rows(i, frames, r * np.cos(th), r * np.sin(th), -8 * np.sin(th), 8 * np.cos(th)))
     pd.concat(rows).to_csv(data / "vehicle_tracks_000.csv", index=False)
-    done = run_module(
-        "extract",
-        "data=interaction",
-        f"data.path={data}",
-        f"out_dir={tmp_path / 'extracted'}",
-        f"summary_file={tmp_path / 'summary.json'}",
-        f"table1_file={tmp_path / 'table1.csv'}",
-        f"tracking.store_dir={tmp_path / 'mlruns'}",
-        "lc.crossing_s_range=null",
-    )
+    done = _extract(data, tmp_path, "lc.crossing_s_range=null")
     assert done.returncode == 2, done.stderr[-2000:]
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "not a highway carriageway" in lines[0] and "DR_Roundabout" in lines[0]
@@ -216,15 +221,7 @@ def test_stacked_trackfiles_stop_with_one_line_naming_the_second_header(tmp_path
     ego.to_csv(a, index=False)
     other.to_csv(b, index=False)
     (data / "vehicle_tracks_000.csv").write_text(a.read_text() + b.read_text())
-    done = run_module(
-        "extract",
-        "data=interaction",
-        f"data.path={data}",
-        f"out_dir={tmp_path / 'extracted'}",
-        f"summary_file={tmp_path / 'summary.json'}",
-        f"table1_file={tmp_path / 'table1.csv'}",
-        f"tracking.store_dir={tmp_path / 'mlruns'}",
-    )
+    done = _extract(data, tmp_path)
     assert done.returncode == 2, done.stderr[-2000:]
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in done.stderr
@@ -239,15 +236,7 @@ def test_a_file_of_observed_frames_only_says_its_tracks_are_too_short(tmp_path):
     straight_two_lane_map(data / "map.osm")
     cases = pd.read_csv(case_file(tmp_path / "full.csv", n_cases=3))
     cases[cases["frame_id"] <= 10].to_csv(data / "DR_Synthetic_obs.csv", index=False)
-    done = run_module(
-        "extract",
-        "data=interaction_cases",
-        f"data.path={data}",
-        f"out_dir={tmp_path / 'extracted'}",
-        f"summary_file={tmp_path / 'summary.json'}",
-        f"table1_file={tmp_path / 'table1.csv'}",
-        f"tracking.store_dir={tmp_path / 'mlruns'}",
-    )
+    done = _extract(data, tmp_path, data_set="interaction_cases")
     assert done.returncode == 2, done.stderr[-2000:]
     line = done.stderr.strip().splitlines()[-1]
     assert "the tracks are too short" in line and "longest spans 10 frames" in line
@@ -363,15 +352,7 @@ def test_gzip_trackfiles_are_read_whether_named_csv_gz_or_csv(tmp_path):
         (data / name).write_bytes(
             text if name.endswith(".csv") and "gzip" not in name else gzip.compress(text)
         )
-        done = run_module(
-            "extract",
-            "data=interaction",
-            f"data.path={data}",
-            f"out_dir={data / 'extracted'}",
-            f"summary_file={data / 'summary.json'}",
-            f"table1_file={data / 'table1.csv'}",
-            f"tracking.store_dir={tmp_path / 'mlruns'}",
-        )
+        done = _extract(data, data)
         assert done.returncode == 0, done.stderr[-2000:]
         out[name] = pd.read_parquet(data / "extracted" / "tracks.parquet")
     plain = out["vehicle_tracks_000.csv"]
