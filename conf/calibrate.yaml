@@ -44,3 +44,10 @@ out_scenario: conf/scenario/calibrated_${data.name}.yaml   # simulate scenario=c
 out_dir: reports/${data.name}/calibrate
 metrics_file: metrics/${data.name}/calibrate.json
 progress: true
+
+hydra:
+  help:                      # `python -m lcew.calibrate --help`
+    header: |-
+      lcew.calibrate: an Optuna study fitting the SUMO scenario's demand and driver parameters to an extraction (per-minute speed, density, TTC of LC vehicles).
+      Reads: data/extracted/<data>/, conf/scenario/
+      Writes: conf/scenario/calibrated_<data>.yaml, reports/<data>/calibrate/, metrics/<data>/calibrate.json, optuna/studies.db, MLflow runs

@@ -5,6 +5,10 @@ tracking:
   experiment_prefix: lcew      # experiments are named <prefix>/<stage>
 
 hydra:
+  help:
+    footer: |-
+      Override any setting above as key=value (a list: 'key=[a,b]'); a key the stage does not
+      have is refused with the nearest ones. Stage table, data and sweeps: README.md.
   callbacks:
     mlflow_store:            # create the sqlite store before parallel multirun jobs
       _target_: lcew.tracking.EnsureStoreCallback

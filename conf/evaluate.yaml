@@ -29,3 +29,10 @@ extracted_dir: data/extracted/${data.name}
 adjacency_file: data/adjacency/${data.name}/adjacency.pt
 out_dir: reports/${data.name}/table2
 metrics_file: metrics/${data.name}/table2.json
+
+hydra:
+  help:                      # `python -m lcew.evaluate --help`
+    header: |-
+      lcew.evaluate: Table 2 (ADE, FDE, RMSE per model and horizon, constant-velocity / -acceleration rows, paired verdicts) and the offline warning table.
+      Reads: models/, data/extracted/<data>/, data/adjacency/<data>/adjacency.pt
+      Writes: reports/<data>/table2/, metrics/<data>/table2.json, warnings.json, warning_pr.csv, MLflow run and registered predictor

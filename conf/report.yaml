@@ -27,3 +27,10 @@ figures:
   heatmap_samples: 2         # samples whose MI adjacency is shown
   seed: 0
 out_file: reports/index.html
+
+hydra:
+  help:                      # `python -m lcew.report --help`
+    header: |-
+      lcew.report: the whole study on one self-contained HTML page (tables, figures, provenance).
+      Reads: every stage's outputs (conf/report.yaml inputs.*)
+      Writes: reports/index.html, one MLflow run

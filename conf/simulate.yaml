@@ -45,3 +45,10 @@ record_seed: 12345           # the recording's seed, which evaluation must not r
 extracted_dir: data/extracted/${data.name}   # accelerations for the reaction fits (Fig. 13)
 progress: true
 out_dir: simulations/${warning.kind}/p${penetration}/seed${seed}
+
+hydra:
+  help:                      # `python -m lcew.simulate --help`
+    header: |-
+      lcew.simulate: one closed-loop SUMO cell (warning x penetration x seed) with the online Warner; --multirun for the grid.
+      Reads: conf/scenario/, the predictor (checkpoint= a path or models:/name@alias), data/extracted/<data>/ (ROI rule, recording seed)
+      Writes: simulations/<warning>/p<pen>/seed<seed>/ (summary.json, per-vehicle parquet, reactions), one MLflow run per cell

@@ -22,3 +22,10 @@ progress: true
 extracted_dir: data/extracted/${data.name}
 adjacency_file: data/adjacency/${data.name}/adjacency.pt
 out_dir: models/${model.name}/h${horizon}/seed${seed}
+
+hydra:
+  help:                      # `python -m lcew.train --help`
+    header: |-
+      lcew.train: one STGCNN / STGCNN-L / STGCNN-MI cell (model x horizon x seed); --multirun for the grid. An interrupted cell resumes exactly.
+      Reads: data/extracted/<data>/, data/adjacency/<data>/adjacency.pt
+      Writes: models/<model>/h<horizon>/seed<seed>/ (best.ckpt, last checkpoint, train_summary.json), one MLflow run per cell

@@ -44,3 +44,10 @@ search_space:                # dotted config keys. samples.* (e.g. samples.obs_f
     low: 1
     high: 2
 out_dir: optuna/trials/${study_name}
+
+hydra:
+  help:                      # `python -m lcew.tune --help`
+    header: |-
+      lcew.tune: an Optuna study over model / kernel hyper-parameters; each trial a training run (pruned on validation loss).
+      Reads: data/extracted/<data>/ (samples.* / mi.* trials rebuild their own), conf/tune.yaml search_space
+      Writes: optuna/studies.db, optuna/trials/<study>/, a parent MLflow run with the trials as children

@@ -12,3 +12,10 @@ max_events: null             # only the first N LC events (a quick look)
 progress: true
 extracted_dir: data/extracted/${data.name}
 out_file: reports/${data.name}/warnings_${warning.kind}.parquet
+
+hydra:
+  help:                      # `python -m lcew.warn --help`
+    header: |-
+      lcew.warn: the online Warner over a recording's LC processes, frame by frame (the object the closed loop uses).
+      Reads: data/extracted/<data>/, the predictor (checkpoint=)
+      Writes: reports/<data>/warnings_<kind>.parquet

@@ -199,3 +199,25 @@ def test_a_cell_being_trained_refuses_a_second_identical_run_in_one_line(adjacen
         [mlflow.MlflowClient(tracking_uri(store)).get_experiment_by_name("lcew/train").experiment_id]
     )
     assert len(runs) == 1  # the refused run made none
+
+
+def test_each_stage_help_says_what_it_does_reads_and_writes():
+    """`--help` was Hydra's generic dump; each stage's header now says what it does, reads and
+    writes (two as typed in a subprocess, every stage's config composed)."""
+    from hydra import compose, initialize_config_dir
+
+    from lcew.stages import CONF_DIR
+
+    stages = sorted(p.stem for p in (REPO / "conf").glob("*.yaml") if p.stem != "common")
+    assert len(stages) >= 11
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        for stage in stages:
+            header = compose(stage, return_hydra_config=True).hydra.help.header
+            first, reads, writes = header.splitlines()
+            assert first.startswith(f"lcew.{stage}: ") and reads.startswith("Reads: "), stage
+            assert writes.startswith("Writes: "), stage
+    for stage in ("extract", "simulate"):
+        done = run_module(stage, "--help")
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert done.stdout.startswith(f"lcew.{stage}: ") and "\nWrites: " in done.stdout
+        assert "is powered by Hydra" not in done.stdout
