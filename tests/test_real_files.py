@@ -325,9 +325,18 @@ def test_evaluation_only_data_and_a_model_that_knows_its_mi_window(tmp_path):
     # the adjacency of another MI window: refused by evaluate and by the online Warner
     ok(run("mi", *one_case, "mi.window=8"))
     refused(run(*evaluate), "mi.window 10 vs 8")
-    warn = ("warn", *one_case, f"checkpoint={ckpt}", "warning.horizon=20", "progress=false")
-    refused(run(*warn, "mi.window=8"), "mi.window 10 vs 8")
-    ok(run(*warn))
+    warn = ("warn", *one_case, f"checkpoint={ckpt}", "warning.horizon=20")
+    refused(run(*warn, "progress=false", "mi.window=8"), "mi.window 10 vs 8")
+    shown = run(*warn)
+    ok(shown)
+    assert "frames of the LC processes" in shown.stderr  # one bar over all, not one per block
+    import mlflow
+
+    from lcew.tracking import tracking_uri
+
+    client = mlflow.MlflowClient(tracking_uri(tmp_path / "mlruns"))
+    (warned,) = client.search_runs([client.get_experiment_by_name("lcew/warn").experiment_id])
+    assert warned.info.status == "FINISHED" and warned.data.metrics["ego_frames"] > 0
     # and training on evaluation-only data says why it cannot
     refused(run("train", *one_case, "horizon=20", "trainer.max_epochs=1"), "no train samples")
 

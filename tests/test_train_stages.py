@@ -171,9 +171,12 @@ def test_horizon_longer_than_the_data_is_refused(adjacency, mlflow_store, tmp_pa
 
 def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store, tmp_path, compose):
     from lcew.evaluate import run
+    from lcew.tracking import tracking_uri
 
-    models, _ = trained
+    models, summaries = trained
     extracted_dir, adj_file, _ = adjacency
+    client = mlflow.MlflowClient(tracking_uri(mlflow_store))
+    trained_runs = {s["mlflow_run_id"]: client.get_run(s["mlflow_run_id"]).info for s in summaries.values()}
     flat = run(
         compose(
             "evaluate",
@@ -210,6 +213,11 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     row = row[(row["model"] == "stgcnn_mi") & (row["reference"] == "cv")].iloc[0]
     assert row["difference"] == pytest.approx(both["stgcnn_mi"] - both["cv"])
     assert "Verdicts" in md and "STGCNN-MI (displacements) − STGCNN-MI" in md
+    # the predictors are logged as models of their training runs, which keep their own duration
+    for run_id, before in trained_runs.items():
+        after = client.get_run(run_id)
+        assert after.info.end_time == before.end_time and after.info.status == "FINISHED"
+        assert after.data.tags.get("lcew.logged_model")
     # offline warnings at the trained horizon: every warner decided on every test sample
     table = pd.read_csv(tmp_path / "table2" / "warnings.csv")
     ego = table[(table["level"] == "ego") & (table["stratum"] == "all")].set_index("warner")
@@ -383,15 +391,24 @@ def test_readme_tune_command_runs_trials_as_children_of_one_study_run(adjacency,
     (tmp_path / "data" / "adjacency" / "sumo_merge").mkdir(parents=True)
     (tmp_path / "data" / "extracted" / "sumo_merge").symlink_to(extracted_dir)
     (tmp_path / "data" / "adjacency" / "sumo_merge" / "adjacency.pt").symlink_to(adj_file)
+    import shlex
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    typed = next(
+        line.split("  #")[0]
+        for line in readme.splitlines()
+        if line.startswith('python -m lcew.tune n_trials=2 "')
+    )
+    words = shlex.split(typed)  # as the shell hands them over: the list override in one word
+    assert words[:4] == ["python", "-m", "lcew.tune", "n_trials=2"] and words[4].startswith(
+        "train_overrides=["
+    )
     done = subprocess.run(
         [
             sys.executable,
-            "-m",
-            "lcew.tune",
-            "n_trials=2",
+            *words[1:],
             f"tracking.store_dir={mlflow_store}",
             "tracking.experiment_prefix=test-readme-tune",
-            "train_overrides=['model=stgcnn_mi','horizon=15','trainer.max_epochs=2']",
         ],
         cwd=tmp_path,
         capture_output=True,

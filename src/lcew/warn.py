@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+import mlflow
 import pandas as pd
 from omegaconf import DictConfig
 
@@ -14,6 +15,7 @@ from lcew.data.extraction import read_extraction_meta
 from lcew.io import atomic_file
 from lcew.risk.offline import warn_over_recording
 from lcew.risk.warner import STATE_COLUMNS, warner_from_config
+from lcew.tracking import stage_run
 
 log = logging.getLogger(__name__)
 
@@ -28,9 +30,26 @@ def run(cfg: DictConfig) -> pd.DataFrame:
     events = pd.read_parquet(extracted / "events.parquet")
     if cfg.max_events:
         events = events.head(int(cfg.max_events))
-    out = warn_over_recording(tracks, events, warner, progress=cfg.progress)
-    with atomic_file(cfg.out_file) as tmp:
-        out.to_parquet(tmp, index=False)
+    with stage_run(
+        cfg.tracking.store_dir,
+        stages.experiment_name(cfg, "warn"),
+        stage="warn",
+        params=stages.resolved(cfg),
+        run_name=f"warn-{cfg.warning.kind}",
+        tags={"warning": str(cfg.warning.kind)},
+    ):
+        out = warn_over_recording(tracks, events, warner, progress=cfg.progress)
+        with atomic_file(cfg.out_file) as tmp:
+            out.to_parquet(tmp, index=False)
+        mlflow.log_metrics(
+            {
+                "ego_frames": float(len(out)),
+                "ego_frames_warned": float(out["warn"].sum()) if len(out) else 0.0,
+                "warned_share": float(out["warn"].mean()) if len(out) else 0.0,
+                "lc_events": float(len(events)),
+            }
+        )
+        mlflow.log_artifact(str(cfg.out_file))
     log.info(
         "%d ego-frames, %d with a warning (%s) -> %s",
         len(out),

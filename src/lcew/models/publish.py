@@ -71,4 +71,8 @@ def publish_predictors(
             alias=alias if registering else None,
         )
         client.set_tag(run_id, "lcew.logged_model", digest)
+        # logging reopened the training run: give it back its own status and end time, so that
+        # the UI shows the training's duration, not the time until evaluate ran
+        if run.info.end_time:
+            client.set_terminated(run_id, run.info.status, end_time=run.info.end_time)
     return uris

@@ -28,24 +28,33 @@ def frame_blocks(events: pd.DataFrame, keep: int) -> list[tuple[int, int]]:
 def warn_over_recording(
     tracks: pd.DataFrame, events: pd.DataFrame, warner: Warner, progress: bool = True
 ) -> pd.DataFrame:
-    """``warner`` is used as a template: a fresh copy (same config and predictor) per block."""
+    """``warner`` is used as a template: a fresh copy (same config and predictor) per block.
+    One progress bar over every frame of every block (a status line every 30 s without it)."""
+    import logging
+
     from tqdm import tqdm
+
+    from lcew.progress import StatusLine
 
     rows = []
     cfg, predictor = warner.cfg, warner.predictor
     keep = warner.history_frames
+    blocks = {scene: frame_blocks(ev, keep) for scene, ev in events.groupby("scene")}
+    total = sum(hi - max(lo, 1) + 1 for bl in blocks.values() for lo, hi in bl)
+    bar = tqdm(total=total, desc="frames of the LC processes", disable=not progress, mininterval=2)
+    status = StatusLine(logging.getLogger(__name__), every_s=30.0)
+    done = 0
     for scene, ev in events.groupby("scene"):
         tr = tracks[tracks["scene"] == scene]
         tr = tr[tr["lane"] >= 0]
         by_frame = dict(tuple(tr.groupby("frame_id")))
-        for lo, hi in frame_blocks(ev, keep):
+        for lo, hi in blocks[scene]:
             live = Warner(cfg, predictor)  # history must be contiguous: fresh per block
-            for f in tqdm(
-                range(max(lo, 1), hi + 1),
-                desc=f"{scene} frames {lo}-{hi}",
-                disable=not progress,
-                mininterval=2,
-            ):
+            for f in range(max(lo, 1), hi + 1):
+                bar.update(1)
+                done += 1
+                if not progress:
+                    status("%d of %d frames (%.0f%%)", done, total, 100 * done / max(total, 1))
                 states = by_frame.get(f)
                 if states is None:
                     continue
@@ -67,4 +76,5 @@ def warn_over_recording(
                             "source": w.source,
                         }
                     )
+    bar.close()
     return pd.DataFrame(rows)
