@@ -68,7 +68,8 @@ def test_a_map_whose_way_points_to_a_missing_node_names_the_way_and_node(tmp_pat
 def test_a_taper_ending_in_the_lane_it_merges_into_keeps_its_own_lane(tmp_path):
     """The taper continues lane 1 (its predecessor) and converges onto lane 0's downstream
     lanelet (its successor in lanelet2). It is lane 1: a car driving through the seam changes
-    no lane, and a car merging is recorded where it crosses the border, not at the seam."""
+    no lane, a car merging is recorded where it crosses the border, not at the seam, and a car
+    on lane 0 where the taper's polygon overlaps it stays in lane 0."""
     ways, lanelets, ids = converging_merge()
     m = read_lanelet2(write_map(tmp_path / "m.osm_xy", ways, lanelets, flavour="osm_xy"))
     assert m.successors[ids["taper"]] == [ids["lane0"][2]]  # lanelet2's relation: into lane 0
@@ -83,7 +84,10 @@ def test_a_taper_ending_in_the_lane_it_merges_into_keeps_its_own_lane(tmp_path):
     # the merging car crosses y = -3.5 at x = 150 (frame 131) with 1 m/s lateral speed
     y = np.where(x < 148.25, -1.5 * W, np.minimum(-1.5 * W + (x - 148.25) * 0.1, -0.5 * W))
     merges = track_rows(2, frames, x, y, 10.0, np.gradient(y) * 10.0)
-    tracks = _frame(road, pd.concat([stays, merges]))
+    # on lane 0's centre through 170-200 m, where the converging taper's polygon reaches over it
+    lane0 = track_rows(3, frames, x + 30.0, np.full(len(frames), -0.5 * W), 10.0, 0.0)
+    tracks = _frame(road, pd.concat([stays, merges, lane0]))
+    assert (tracks.loc[tracks["track_id"] == 3, "lane"] == 0).all()
     cfg = LaneChangeConfig(kinds=("mainline",), complete_only=False)
     events = extract_lane_changes(tracks, cfg)
     assert list(events["track_id"]) == [2]  # no lane change at the seam

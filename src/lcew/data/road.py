@@ -307,18 +307,31 @@ class RoadModel:
 
     def locate(self, xy: np.ndarray) -> np.ndarray:
         """Lanelet id of each point: the lanelet containing it, else the nearest one within
-        ``max_distance_m``, else -1 (off the map)."""
+        ``max_distance_m``, else -1 (off the map). In several at once — lanelets that overlap
+        where a taper converges onto the lane it merges into, as real maps draw them — the one
+        whose centre line is nearest (a car on lane 0's centre is in lane 0, not in the taper
+        that reaches over it)."""
         import shapely
 
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         pts = shapely.points(xy)
         found = np.full(len(xy), -1, dtype=np.int64)
         pi, ti = self._tree.query(pts, predicate="within")
-        # first containing lanelet per point (touching borders can give two)
         order = np.argsort(pi, kind="stable")
         pi, ti = pi[order], ti[order]
         first = np.concatenate([[True], pi[1:] != pi[:-1]]) if len(pi) else np.zeros(0, bool)
         found[pi[first]] = self._ids[ti[first]]
+        several = np.flatnonzero(~first)
+        if len(several):
+            pts_multi = np.unique(pi[several])
+            rows = np.isin(pi, pts_multi)
+            p_idx, lids = pi[rows], self._ids[ti[rows]]
+            s, d, _ = self.reference.project(xy[p_idx])
+            off = np.abs(d - self.lane_centre_d(lids, s))
+            best = np.lexsort((off, p_idx))  # per point, the smallest offset first
+            p_sorted = p_idx[best]
+            take = np.concatenate([[True], p_sorted[1:] != p_sorted[:-1]])
+            found[p_sorted[take]] = lids[best][take]
         missing = np.flatnonzero(found < 0)
         if len(missing):
             mi, mt = self._tree.query_nearest(
