@@ -221,3 +221,21 @@ def test_each_stage_help_says_what_it_does_reads_and_writes():
         assert done.returncode == 0, done.stderr[-2000:]
         assert done.stdout.startswith(f"lcew.{stage}: ") and "\nWrites: " in done.stdout
         assert "is powered by Hydra" not in done.stdout
+
+
+@pytest.mark.slow
+def test_readme_smoke_run_as_typed(tmp_path):
+    """The README's 5-minute smoke run, line by line in a scratch folder: every stage succeeds
+    and the report page is written."""
+    import shlex
+
+    readme = (REPO / "README.md").read_text()
+    block = readme.split("A smoke run of every stage", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
+    lines = [line.split("   #")[0].strip() for line in block.strip().splitlines()]
+    assert len(lines) == 8 and all(line.startswith("python -m lcew.") for line in lines)
+    for line in lines:
+        words = shlex.split(line)
+        done = run_module(words[2].split(".")[1], *words[3:], cwd=tmp_path, timeout=900)
+        assert done.returncode == 0, (line, done.stderr[-2000:])
+    assert (tmp_path / "reports" / "index.html").exists()
+    assert (tmp_path / "reports" / "table3" / "table3.md").read_text().count("in 1 min") == 1
