@@ -193,26 +193,29 @@ def stage_run(
     }
     # inside another stage's run (tune rebuilding a trial's adjacency): a child of that run
     nested = mlflow.active_run() is not None
-    with (
-        sigterm_unwinds(),
-        mlflow.start_run(
+    with sigterm_unwinds():
+        run = mlflow.start_run(
             experiment_id=experiment_id, nested=nested, run_name=run_name or stage, tags=all_tags
-        ) as run,
-    ):
-        flat = {k: ("" if v is None else str(v))[:6000] for k, v in flatten(params).items()}
-        mlflow.log_params(flat)
-        if datasets:
-            log_datasets(run.info.run_id, datasets, store_dir)
+        )
+        # ended here, not by start_run's context manager: that one ends whatever run is active
+        # with FAILED for any exception, where an interrupted run is KILLED
         try:
+            flat = {k: ("" if v is None else str(v))[:6000] for k, v in flatten(params).items()}
+            mlflow.log_params(flat)
+            if datasets:
+                log_datasets(run.info.run_id, datasets, store_dir)
             yield run
         except BaseException as exc:
             stopped = interruption(exc)
+            client = mlflow.MlflowClient()
             if stopped is None:
-                record_failure(mlflow.MlflowClient(), run.info.run_id, exc)
+                record_failure(client, run.info.run_id, exc)
+                mlflow.end_run("FAILED")
                 raise
-            record_interruption(mlflow.MlflowClient(), run.info.run_id, stopped)
+            record_interruption(client, run.info.run_id, stopped)
             mlflow.end_run("KILLED")  # stopped from outside: not a failure of the stage
             raise stopped from None
+        mlflow.end_run("FINISHED")
 
 
 def interruption(exc: BaseException, trainer=None):
