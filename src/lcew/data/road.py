@@ -169,7 +169,7 @@ class RoadModel:
         return float(np.rad2deg(angle.max() - angle.min()))
 
     def chain_length(self, chain: list[int]) -> float:
-        return sum(Polyline(self.bounds[i][0]).length for i in chain)
+        return chain_length(self.map, chain)
 
     def _index_lanes(self) -> None:
         """Lane index and kind of every lanelet reachable from the reference.
@@ -372,6 +372,11 @@ class RoadModel:
         )
 
 
+def chain_length(lanelet_map: LaneletMap, chain: list[int]) -> float:
+    """Length of a chain of lanelets along their left borders, m."""
+    return sum(Polyline(lanelet_map.lanelets[i].left).length for i in chain)
+
+
 def left_chains(lanelet_map: LaneletMap) -> list[list[int]]:
     """Chains (in driving order, along successors) of the lanelets that have no left
     neighbour: each a candidate left border of a carriageway."""
@@ -453,7 +458,7 @@ def road_for_tracks(
         xy, vxy = xy[pick], vxy[pick]
     chains = [list(reference_lanelets)] if reference_lanelets else left_chains(lanelet_map)
     fits, covered = [], set()
-    lengths = {tuple(c): sum(Polyline(lanelet_map.lanelets[i].left).length for i in c) for c in chains}
+    lengths = {tuple(c): chain_length(lanelet_map, c) for c in chains}
     for chain in sorted(chains, key=lambda c: -lengths[tuple(c)]):
         # a chain inside a carriageway already indexed (a taper has no left neighbour either)
         # is no other carriageway's left border
