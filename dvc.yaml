@@ -1,10 +1,14 @@
 # The LCEW pipeline. Every stage command is a Hydra app (conf/<stage>.yaml); its deps name the
 # code and config it uses, so a change reruns exactly the stages that depend on it.
+# metrics: are each stage's few headline numbers (lcew/headline.py), so that `dvc metrics diff`
+# and `dvc exp show --only-changed` fit a terminal; everything a stage measures is in its
+# *_summary.json / table JSON (outs), the report (reports/index.html: every plot) and MLflow.
 stages:
   record:
     cmd: python -m lcew.record progress=false
     deps:  # the recording's code (not the closed-loop code beside it)
       - src/lcew/record.py
+      - src/lcew/headline.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/scenario.py
       - src/lcew/simulation/runner.py
@@ -23,8 +27,10 @@ stages:
       - conf/sim/default.yaml:
     outs:
       - data/raw/sumo_merge
-    metrics:
       - metrics/record_summary.json:
+          cache: false
+    metrics:
+      - metrics/record.json:
           cache: false
     plots:
       - metrics/record_per_minute.csv:
@@ -38,6 +44,7 @@ stages:
       - src/lcew/frames.py
       - data/raw/sumo_merge
       - src/lcew/extract.py
+      - src/lcew/headline.py
       - src/lcew/data
       - src/lcew/io.py
       - src/lcew/config.py
@@ -46,8 +53,10 @@ stages:
       - conf/data/sumo_merge.yaml:
     outs:
       - data/extracted/sumo_merge
-    metrics:
       - metrics/sumo_merge/extract_summary.json:
+          cache: false
+    metrics:
+      - metrics/sumo_merge/extract.json:
           cache: false
     plots:
       - metrics/sumo_merge/table1.csv:
@@ -77,7 +86,6 @@ stages:
       - grids.kernels
     outs:
       - data/adjacency/sumo_merge
-    metrics:
       - metrics/sumo_merge/mi_summary.json:
           cache: false
 
@@ -90,6 +98,7 @@ stages:
       - data/extracted/sumo_merge
       - src/lcew/calibrate.py
       - src/lcew/extract.py
+      - src/lcew/headline.py
       - src/lcew/simulation
       - src/lcew/data
       - src/lcew/frames.py
@@ -111,7 +120,6 @@ stages:
     outs:
       - conf/scenario/calibrated_sumo_merge.yaml
       - reports/sumo_merge/calibrate
-    metrics:
       - metrics/sumo_merge/calibrate.json:
           cache: false
 
@@ -157,6 +165,7 @@ stages:
       - data/extracted/sumo_merge
       - data/adjacency/sumo_merge
       - src/lcew/evaluate.py
+      - src/lcew/headline.py
       - src/lcew/registry.py
       - src/lcew/models
       - src/lcew/risk
@@ -169,10 +178,12 @@ stages:
       - conf/evaluate.yaml:
     outs:
       - reports/sumo_merge/table2
-    metrics:
       - metrics/sumo_merge/table2.json:
           cache: false
       - metrics/sumo_merge/warnings.json:
+          cache: false
+    metrics:
+      - metrics/sumo_merge/evaluate.json:
           cache: false
     plots:
       - metrics/sumo_merge/warning_pr.csv:
@@ -314,12 +325,15 @@ stages:
       - simulations/placebo
       - reports/ssm_check
       - src/lcew/table3.py
+      - src/lcew/headline.py
       - src/lcew/simulation/table3.py
       - src/lcew/io.py
     params:
       - conf/table3.yaml:
     outs:
       - reports/table3
+      - metrics/table3_summary.json:
+          cache: false
     metrics:
       - metrics/table3.json:
           cache: false

@@ -42,7 +42,7 @@ start:                       # the first trial (null: none); the others at the s
 extracted_dir: data/extracted/${data.name}
 out_scenario: conf/scenario/calibrated_${data.name}.yaml   # simulate scenario=calibrated_<data>
 out_dir: reports/${data.name}/calibrate
-metrics_file: metrics/${data.name}/calibrate.json
+summary_file: metrics/${data.name}/calibrate.json   # distances and recovered values (the report's Fig. 12 section)
 progress: true
 
 hydra:

@@ -15,7 +15,7 @@ warnings:                    # offline warnings on the test split (conflict onse
   match_tolerance_frames: 10 # a predicted onset matches a true one of the same pair within this
   pr_thw_buffers: [0.0, 0.3, 0.6]          # precision-recall points of the predictors
   pr_ttc_thresholds: [1.0, 2.0, 3.0, 4.0, 5.0]   # ... and of the TTC warner
-  metrics_file: metrics/${data.name}/warnings.json
+  summary_file: metrics/${data.name}/warnings.json
   curves_file: metrics/${data.name}/warning_pr.csv
 
 registry:                    # trained predictors as MLflow models (of their training runs)
@@ -28,11 +28,12 @@ models_dir: models
 extracted_dir: data/extracted/${data.name}
 adjacency_file: data/adjacency/${data.name}/adjacency.pt
 out_dir: reports/${data.name}/table2
-metrics_file: metrics/${data.name}/table2.json
+summary_file: metrics/${data.name}/table2.json
+metrics_file: metrics/${data.name}/evaluate.json  # the headline numbers (dvc metrics)
 
 hydra:
   help:                      # `python -m lcew.evaluate --help`
     header: |-
       lcew.evaluate: Table 2 (ADE, FDE, RMSE per model and horizon, constant-velocity / -acceleration rows, paired verdicts) and the offline warning table.
       Reads: models/, data/extracted/<data>/, data/adjacency/<data>/adjacency.pt
-      Writes: reports/<data>/table2/, metrics/<data>/table2.json, warnings.json, warning_pr.csv, MLflow run and registered predictor
+      Writes: reports/<data>/table2/, metrics/<data>/evaluate.json, table2.json, warnings.json, warning_pr.csv, MLflow run and registered predictor

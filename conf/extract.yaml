@@ -30,6 +30,7 @@ figures:
 
 out_dir: data/extracted/${data.name}
 summary_file: metrics/${data.name}/extract_summary.json
+metrics_file: metrics/${data.name}/extract.json   # the headline numbers (dvc metrics)
 table1_file: metrics/${data.name}/table1.csv
 
 hydra:
@@ -37,4 +38,4 @@ hydra:
     header: |-
       lcew.extract: trackfiles + lanelet2 map -> road frame (s, d, lanes), complete LC processes, ROI members, Table 1, samples split by LC event.
       Reads: data.path (trackfiles .csv/.csv.gz/.parquet and an .osm/.osm_xy map; data=interaction for real INTERACTION files)
-      Writes: data/extracted/<data>/ (tracks, events, roi, samples parquet), metrics/<data>/extract_summary.json, table1.csv, one MLflow run
+      Writes: data/extracted/<data>/ (tracks, events, roi, samples parquet), metrics/<data>/extract.json, extract_summary.json, table1.csv, one MLflow run

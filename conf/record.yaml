@@ -12,6 +12,7 @@ record:
 
 out_dir: data/raw/${scenario.name}
 summary_file: metrics/record_summary.json
+metrics_file: metrics/record.json         # the headline numbers (dvc metrics)
 per_minute_file: metrics/record_per_minute.csv
 progress: true
 
@@ -20,4 +21,4 @@ hydra:
     header: |-
       lcew.record: a naturalistic SUMO run of the on-ramp scenario (no warnings), written as INTERACTION trackfiles and a lanelet2 map: the embedded default data set.
       Reads: conf/scenario/, conf/sim/ (nothing from disk)
-      Writes: data/raw/<scenario>/ (trackfile, map), metrics/record_summary.json, metrics/record_per_minute.csv, one MLflow run
+      Writes: data/raw/<scenario>/ (trackfile, map), metrics/record.json, record_summary.json, record_per_minute.csv, one MLflow run

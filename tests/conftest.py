@@ -12,6 +12,30 @@ import pytest
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 
 
+#: the pipeline's output folders in the checkout: tests write into temporary folders, never here
+PIPELINE_OUTPUTS = ("metrics", "reports", "models", "simulations", "data", "optuna")
+
+
+def _outputs_state() -> dict[str, float]:
+    return {
+        str(p.relative_to(REPO)): p.stat().st_mtime
+        for top in PIPELINE_OUTPUTS
+        if (REPO / top).is_dir()
+        for p in (REPO / top).rglob("*")
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="session", autouse=True)
+def checkout_outputs_untouched():
+    """Fails the session if a test wrote a pipeline output into the checkout (a stage run
+    without redirecting one of its output keys writes there, over the user's results)."""
+    before = _outputs_state()
+    yield
+    changed = sorted(k for k, t in _outputs_state().items() if before.get(k) != t)
+    assert not changed, f"tests wrote into the checkout's pipeline outputs: {changed[:10]}"
+
+
 @pytest.fixture(scope="session")
 def mlflow_store(tmp_path_factory):
     """A real sqlite MLflow store, created once (migrations cost seconds)."""
@@ -60,6 +84,7 @@ def extract_overrides(tmp_path, store, data_path, prefix, extra=()):
         f"out_dir={tmp_path / 'extracted'}",
         f"summary_file={tmp_path / 'summary.json'}",
         f"table1_file={tmp_path / 'table1.csv'}",
+        f"metrics_file={tmp_path / 'extract.json'}",
         f"tracking.store_dir={store}",
         f"tracking.experiment_prefix={prefix}",
         # a 3-minute recording has few complete LCs in the merge area: take all of them

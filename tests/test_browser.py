@@ -63,9 +63,10 @@ def pipeline(adjacency, extracted, tmp_path_factory):
         f"extracted_dir={extracted_dir}",
         f"adjacency_file={adj_file}",
         f"out_dir={root / 'table2'}",
-        f"metrics_file={root / 't2.json'}",
+        f"summary_file={root / 't2.json'}",
+        f"metrics_file={root / 'evaluate.json'}",
         "warning.horizon=15",
-        f"warnings.metrics_file={root / 'warn.json'}",
+        f"warnings.summary_file={root / 'warn.json'}",
         f"warnings.curves_file={root / 'pr.csv'}",
         *track,
     )

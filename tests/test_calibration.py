@@ -86,7 +86,7 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         f"storage=sqlite:///{tmp_path / 'studies.db'}",
         f"out_scenario={scenario_file}",
         f"out_dir={tmp_path / 'out'}",
-        f"metrics_file={tmp_path / 'calibrate.json'}",
+        f"summary_file={tmp_path / 'calibrate.json'}",
         f"tracking.store_dir={tmp_path / 'mlruns'}",
         "progress=false",
     ]

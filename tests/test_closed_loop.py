@@ -395,12 +395,15 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
     overrides = [
         f"simulations_dir={tmp_path / 'sims'}",
         f"out_dir={tmp_path / 'out'}",
-        f"metrics_file={tmp_path / 'm.json'}",
+        f"summary_file={tmp_path / 'm.json'}",
+        f"metrics_file={tmp_path / 'headline.json'}",
         f"tracking.store_dir={mlflow_store}",
         "tracking.experiment_prefix=test-t3",
     ]
     flat = run(compose("table3", overrides))
     assert flat["p0.15/lcew_minus_none"] == 12.0 and flat["p0.15/lcew_minus_placebo"] == 9.0
+    headline = json.loads((tmp_path / "headline.json").read_text())
+    assert headline == {"lcew-none_p15": 12, "lcew-placebo_p15": 9}
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
         "counts.csv",
         "fig14_max_drac.png",

@@ -5,6 +5,7 @@ and a resumed training that leaves no trace of the interruption but a tag."""
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -14,7 +15,7 @@ import mlflow
 import pytest
 
 from conftest import REPO, run_module
-from lcew.tracking import tracking_uri
+from lcew.tracking import ensure_store, tracking_uri
 
 
 def _start(module: str, *overrides: str) -> subprocess.Popen:
@@ -51,6 +52,7 @@ def test_a_recording_stopped_by_a_signal_says_so_in_one_line_and_in_mlflow(tmp_p
         f"out_dir={out}",
         f"summary_file={tmp_path / 'summary.json'}",
         f"per_minute_file={tmp_path / 'per_minute.csv'}",
+        f"metrics_file={tmp_path / 'record.json'}",
         f"tracking.store_dir={store}",
         "progress=false",
     )
@@ -66,6 +68,49 @@ def test_a_recording_stopped_by_a_signal_says_so_in_one_line_and_in_mlflow(tmp_p
     assert not out.exists() and not list(tmp_path.glob(".raw*"))  # no output, no temporary folder
     run = _wait_for_run(store, "lcew/record", lambda c, r: r.info.status != "RUNNING", 10)
     assert run.info.status == "KILLED" and run.data.tags["lcew.interrupted"] == f"interrupted by {name}"
+
+
+def test_an_interruption_crosses_process_boundaries_intact():
+    """A multirun's worker raises Interrupted and joblib pickles it back to the parent (the
+    default rebuild from the exit code failed there, and the parent printed a traceback)."""
+    from lcew.errors import Interrupted
+
+    back = pickle.loads(pickle.dumps(Interrupted("SIGTERM", "at epoch 3 of 25")))
+    assert (back.code, str(back)) == (143, "interrupted by SIGTERM at epoch 3 of 25")
+
+
+def test_a_parallel_multirun_stopped_by_sigterm_ends_in_one_line(tmp_path):
+    """SIGTERM to the whole process group (how a scheduler or a closing terminal stops it):
+    the joblib workers stop, and the parent ends with one line and 143."""
+    store = tmp_path / "mlruns"
+    client = mlflow.MlflowClient(ensure_store(store))
+    client.search_experiments()  # the tables exist before the command starts: no race on them
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "lcew.record", "--multirun", "hydra/launcher=joblib",
+         "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={tmp_path / 'multirun'}", "sim.seed=1,2",
+         "record.duration_min=30", "sim.warmup_min=0.5", f"out_dir={tmp_path}/raw_${{sim.seed}}",
+         f"summary_file={tmp_path}/summary_${{sim.seed}}.json",
+         f"per_minute_file={tmp_path}/per_minute_${{sim.seed}}.csv",
+         f"metrics_file={tmp_path}/record_${{sim.seed}}.json",
+         f"tracking.store_dir={store}", "progress=false"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"},
+    )  # fmt: skip
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120:
+        exp = client.get_experiment_by_name("lcew/record")
+        running = [r for r in client.search_runs([exp.experiment_id])] if exp else []
+        if sum(r.info.status == "RUNNING" for r in running) == 2:
+            break
+        time.sleep(0.3)
+    time.sleep(2.0)  # both workers inside SUMO's stepping
+    os.killpg(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err[-2000:]
+    lines = err.strip().splitlines()
+    assert "Traceback" not in err and lines[-1].startswith("record: interrupted by SIGTERM"), err[-2000:]
+    assert not [line for line in lines if "warn" in line.lower()], err[-2000:]
+    assert not list(tmp_path.glob("raw_*"))
 
 
 def _train_args(adjacency, store, cell, *extra):

@@ -34,6 +34,7 @@ def _extract(data, into, *extra, data_set="interaction"):
         f"out_dir={into / 'extracted'}",
         f"summary_file={into / 'summary.json'}",
         f"table1_file={into / 'table1.csv'}",
+        f"metrics_file={into / 'extract.json'}",
         f"tracking.store_dir={into / 'mlruns'}",
         *extra,
     )

@@ -117,6 +117,7 @@ def _extract_args(tmp_path, data_path, *extra):
         f"out_dir={tmp_path / 'extracted'}",
         f"summary_file={tmp_path / 'summary.json'}",
         f"table1_file={tmp_path / 'table1.csv'}",
+        f"metrics_file={tmp_path / 'extract.json'}",
         f"tracking.store_dir={tmp_path / 'mlruns'}",
         *extra,
     ]

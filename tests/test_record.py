@@ -178,6 +178,7 @@ def test_record_stage_writes_outputs_and_one_mlflow_run(compose, mlflow_store, t
             f"out_dir={tmp_path / 'raw'}",
             f"summary_file={tmp_path / 'summary.json'}",
             f"per_minute_file={tmp_path / 'per_minute.csv'}",
+            f"metrics_file={tmp_path / 'record.json'}",
             f"tracking.store_dir={mlflow_store}",
             "tracking.experiment_prefix=test-record",
         ],
@@ -194,6 +195,8 @@ def test_record_stage_writes_outputs_and_one_mlflow_run(compose, mlflow_store, t
         "teleports",
         "emergency_brakes",
     } <= set(on_disk)
+    headline = json.loads((tmp_path / "record.json").read_text())  # dvc's few numbers
+    assert headline == {"lane_changes": summary["lane_changes_mainline"]}
     assert sorted(p.name for p in (tmp_path / "raw").iterdir()) == [MAP_FILE, TRACKS_FILE]
     assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]
     runs = mlflow.search_runs(experiment_names=["test-record/record"], output_format="list")
@@ -218,6 +221,7 @@ def test_crashed_stage_is_failed_in_mlflow_and_leaves_no_output(compose, mlflow_
             "progress=false",
             f"out_dir={tmp_path / 'raw'}",
             f"summary_file={tmp_path / 's.json'}",
+            f"metrics_file={tmp_path / 'record.json'}",
             f"tracking.store_dir={mlflow_store}",
             "tracking.experiment_prefix=test-crash",
         ],
@@ -227,4 +231,5 @@ def test_crashed_stage_is_failed_in_mlflow_and_leaves_no_output(compose, mlflow_
     runs = mlflow.search_runs(experiment_names=["test-crash/record"], output_format="list")
     assert [r.info.status for r in runs] == ["FAILED"]
     assert not (tmp_path / "raw").exists() and not (tmp_path / "s.json").exists()
+    assert not (tmp_path / "record.json").exists()
     assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]

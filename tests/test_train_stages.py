@@ -185,11 +185,12 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
                 f"extracted_dir={extracted_dir}",
                 f"adjacency_file={adj_file}",
                 f"out_dir={tmp_path / 'table2'}",
-                f"metrics_file={tmp_path / 't2.json'}",
+                f"summary_file={tmp_path / 't2.json'}",
+                f"metrics_file={tmp_path / 'headline.json'}",
                 f"tracking.store_dir={mlflow_store}",
                 "tracking.experiment_prefix=test-eval",
                 "warning.horizon=15",
-                f"warnings.metrics_file={tmp_path / 'warn.json'}",
+                f"warnings.summary_file={tmp_path / 'warn.json'}",
                 f"warnings.curves_file={tmp_path / 'pr.csv'}",
             ],
         )
@@ -237,6 +238,13 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     ttc = pr[pr["warner"] == "ttc"].sort_values("value")
     assert len(ttc) == 5 and ttc["recall"].is_monotonic_increasing
     assert set(pr.loc[pr["warner"] == "cv", "value"]) == {0.0, 0.3, 0.6}
+    # dvc's headline: ADE at the longest horizon trained, the ego-level F1 of the registered
+    # predictor's warner (STGCNN-MI) and of the CV and TTC warners
+    headline = json.loads((tmp_path / "headline.json").read_text())
+    ade = {"ade15_mi", "ade15_mi_disp", "ade15_stgcnn", "ade15_cv"}
+    assert set(headline) == ade | {"f1_mi", "f1_cv", "f1_ttc"}
+    assert headline["ade15_mi_disp"] == pytest.approx(both["stgcnn_mi_disp"], rel=1e-3)
+    assert headline["f1_mi"] == pytest.approx(ego.loc["stgcnn_mi", "f1"], rel=1e-3)
     _registered_predictor_loads_back(models, adjacency, mlflow_store)
 
 

@@ -98,7 +98,7 @@ def run(cfg: DictConfig) -> dict:
         data_hash=data_hash,
         out_scenario=Path(cfg.out_scenario),
         out_dir=Path(cfg.out_dir),
-        metrics_file=Path(cfg.metrics_file),
+        summary_file=Path(cfg.summary_file),
         store_dir=cfg.tracking.store_dir,
         experiment=stages.experiment_name(cfg, "calibrate"),
         params=plain,

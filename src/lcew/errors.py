@@ -29,6 +29,11 @@ class Interrupted(SystemExit):
         self.signal_name, self.where = signal_name, where
         super().__init__(128 + int(getattr(signal, signal_name)))
 
+    def __reduce__(self):
+        # a multirun's worker raises it and joblib pickles it back to the parent: rebuilt from
+        # the signal's name (the default rebuilds from args, the exit code, and fails there)
+        return (type(self), (self.signal_name, self.where))
+
     def __str__(self) -> str:
         return f"interrupted by {self.signal_name}" + (f" {self.where}" if self.where else "")
 

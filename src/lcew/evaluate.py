@@ -6,7 +6,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from lcew import stages
+from lcew import headline, stages
 from lcew.config import check_int, from_mapping
 from lcew.errors import require_upstream
 from lcew.models.evaluation import evaluate_stage
@@ -23,12 +23,12 @@ def run(cfg: DictConfig) -> dict:
         (cfg.models_dir, "train"),
     ):
         require_upstream(path, stage)
-    flat = evaluate_stage(
+    flat, warnings = evaluate_stage(
         Path(cfg.models_dir),
         Path(cfg.extracted_dir),
         Path(cfg.adjacency_file),
         Path(cfg.out_dir),
-        Path(cfg.metrics_file),
+        Path(cfg.summary_file),
         store_dir=cfg.tracking.store_dir,
         experiment=stages.experiment_name(cfg, "evaluate"),
         params=stages.resolved(cfg),
@@ -50,6 +50,7 @@ def run(cfg: DictConfig) -> dict:
             name=cfg.registry.name,
             alias=cfg.registry.alias,
         )
+    headline.write(cfg.metrics_file, headline.evaluation(flat, warnings, warner=cfg.registry.model))
     return flat
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from lcew import stages
+from lcew import headline, stages
 from lcew.config import from_mapping
 from lcew.data.extraction import DataSourceConfig, extract_stage
 from lcew.data.lane_changes import LaneChangeConfig
@@ -29,7 +29,7 @@ def typed_configs(cfg: DictConfig):
 
 def run(cfg: DictConfig) -> dict:
     src, lc, roi, samples = typed_configs(cfg)
-    return extract_stage(
+    summary = extract_stage(
         src,
         lc,
         roi,
@@ -43,6 +43,8 @@ def run(cfg: DictConfig) -> dict:
         figure_events=cfg.figures.events,
         figure_seed=cfg.figures.seed,
     )
+    headline.write(cfg.metrics_file, headline.pick(summary, headline.EXTRACT))
+    return summary
 
 
 @stages.stage_main("extract")

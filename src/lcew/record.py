@@ -7,7 +7,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from lcew import stages
+from lcew import headline, stages
 from lcew.config import from_mapping
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.recorder import RecordConfig, record
@@ -25,7 +25,7 @@ def typed_configs(cfg: DictConfig) -> tuple[ScenarioConfig, SimConfig, RecordCon
 
 def run(cfg: DictConfig) -> dict:
     scenario, sim, rec = typed_configs(cfg)
-    return record(
+    summary = record(
         scenario,
         sim,
         rec,
@@ -37,6 +37,8 @@ def run(cfg: DictConfig) -> dict:
         params=stages.resolved(cfg),
         progress=cfg.progress,
     )
+    headline.write(cfg.metrics_file, headline.pick(summary, headline.RECORD))
+    return summary
 
 
 @stages.stage_main("record")

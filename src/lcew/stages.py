@@ -70,6 +70,7 @@ def stage_main(config_name: str) -> Callable:
             except ConfigError as exc:
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 raise SystemExit(2) from None
+            _quiet_resource_tracker()
             try:
                 with sigterm_unwinds():
                     return app(*args, **kwargs)
@@ -81,6 +82,17 @@ def stage_main(config_name: str) -> Callable:
         return command
 
     return decorate
+
+
+def _quiet_resource_tracker() -> None:
+    """A multirun stopped by a signal leaves its joblib workers' semaphores to Python's
+    resource tracker, a process of its own that cleans them up and warns about each on stderr
+    after the one-line message; the filter travels to it (and to the workers) in the
+    environment."""
+    quiet = "ignore:resource_tracker:UserWarning"
+    current = os.environ.get("PYTHONWARNINGS", "")
+    if quiet not in current:
+        os.environ["PYTHONWARNINGS"] = f"{current},{quiet}" if current else quiet
 
 
 #: keys whose children are free (passed on, checked where they are used): Lightning's Trainer

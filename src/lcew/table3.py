@@ -10,7 +10,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from lcew import stages
+from lcew import headline, stages
 
 log = logging.getLogger(__name__)
 
@@ -108,7 +108,8 @@ def run(cfg: DictConfig) -> dict:
             flat.update({f"ssm_check/{k}": float(v) for k, v in ssm.items()})
         # dvc metrics and MLflow take finite numbers (a missing pairing gives NaN)
         flat = {k: v for k, v in flat.items() if math.isfinite(v)}
-        write_json(cfg.metrics_file, flat)
+        write_json(cfg.summary_file, flat)
+        headline.write(cfg.metrics_file, headline.table3(flat))
         mlflow.log_metrics({k.replace("/", "_").replace("-", "_minus_"): v for k, v in flat.items()})
         for name, table in (
             ("table3", t3),

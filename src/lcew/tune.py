@@ -64,6 +64,7 @@ def _upstream(cfg: DictConfig, values: dict, base_overrides: list[str]) -> list[
                         f"out_dir={extracted}",
                         f"summary_file={root / 'extract_summary.json'}",
                         f"table1_file={root / 'table1.csv'}",
+                        f"metrics_file={root / 'extract.json'}",
                         "figures.events=0",
                     ],
                 )

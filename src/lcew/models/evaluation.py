@@ -405,7 +405,7 @@ def evaluate_stage(
     extracted_dir: Path,
     adjacency_file: Path,
     out_dir: Path,
-    metrics_file: Path,
+    summary_file: Path,
     store_dir,
     experiment: str,
     params: dict,
@@ -414,7 +414,8 @@ def evaluate_stage(
     warning_cfg=None,
     warnings_cfg: dict | None = None,
     batch_size: int = 32,
-) -> dict:
+) -> tuple[dict, dict]:
+    """Table 2 and the offline warning table; returns both flattened ({} without warnings)."""
     import mlflow
 
     from lcew.errors import DataError
@@ -448,6 +449,7 @@ def evaluate_stage(
         t2 = table2(long)
         verdicts = paired_verdicts(long)
         warn_table = curves = None
+        warn_flat = {}
         if warning_cfg is not None and warning_cfg.horizon in set(cells["horizon"]):
             warn_pairs, warn_egos, warn_table, curves = warning_table(
                 cells, extracted_dir, adjacency_file, warning_cfg, warnings_cfg, batch_size
@@ -477,7 +479,7 @@ def evaluate_stage(
             )
             (tmp / "table2.md").write_text(md)
         flat = {f"{r.model}/h{r.horizon}/{r.vehicles}/{r.metric}": float(r.mean) for r in t2.itertuples()}
-        write_json(metrics_file, flat)
+        write_json(summary_file, flat)
         if warn_table is not None:
             mlflow.log_table(warn_table, artifact_file="warnings.json")
             warn_flat = {
@@ -497,7 +499,7 @@ def evaluate_stage(
                     "tn",
                 )
             }
-            write_json(Path(warnings_cfg["metrics_file"]), warn_flat)
+            write_json(Path(warnings_cfg["summary_file"]), warn_flat)
             curves_file = Path(warnings_cfg["curves_file"])
             curves_file.parent.mkdir(parents=True, exist_ok=True)
             curves.to_csv(curves_file, index=False)
@@ -527,4 +529,4 @@ def evaluate_stage(
                 f"predictions_{figure_model}_h{h}.png",
             )
         log.info("Table 2 over %d cells:\n%s", len(cells), markdown_table2(t2, "all"))
-    return flat
+    return flat, warn_flat

@@ -485,7 +485,7 @@ def calibration_stage(
     study_cfg: StudySettings,
     out_scenario: Path,
     out_dir: Path,
-    metrics_file: Path,
+    summary_file: Path,
     store_dir,
     experiment: str,
     params: dict,
@@ -579,7 +579,7 @@ def calibration_stage(
             study.trials_dataframe().to_csv(tmp / "trials.csv", index=False)
             figure = fig12(target, features.get(best.number), features.get(0) if start else None)
             figure.savefig(tmp / "fig12.png", dpi=120)
-        write_json(metrics_file, summary)
+        write_json(summary_file, summary)
         mlflow.log_metrics({k: float(v) for k, v in summary.items()})
         mlflow.log_params({f"best.{k}": v for k, v in best.params.items()})
         mlflow.log_figure(figure, "fig12.png")
