@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha1
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 
-.PHONY: venv repro table2-study test test-all lint ui dashboard browser bench clean-venv
+.PHONY: venv repro table2-study test test-fast test-all lint ui dashboard browser bench clean-venv
 
 venv: $(STAMP)
 
@@ -41,6 +41,10 @@ test: $(STAMP) browser lint
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
+
+## the unit tests alone (no SUMO, stage, process or browser: tests/conftest.py marks those), ~1 min
+test-fast: $(STAMP) lint
+	$(BIN)/python -m pytest -m 'not slow and not integration'
 
 ## all tests, the slow ones included
 test-all: $(STAMP) browser

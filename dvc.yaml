@@ -1,26 +1,29 @@
 # The LCEW pipeline. Every stage command is a Hydra app (conf/<stage>.yaml); its deps name the
-# code and config it uses, so a change reruns exactly the stages that depend on it.
+# code and config it uses, so a change reruns exactly the stages that depend on it. The code
+# deps are the sources the command imports (lcew/code_identity.py: stage_sources; the test
+# tests/test_dvc_deps.py names any missing or extra), the same answer that keeps grid cells.
 # metrics: are each stage's few headline numbers (lcew/headline.py), so that `dvc metrics diff`
 # and `dvc exp show --only-changed` fit a terminal; everything a stage measures is in its
 # *_summary.json / table JSON (outs), the report (reports/index.html: every plot) and MLflow.
 stages:
   record:
     cmd: python -m lcew.record progress=false
-    deps:  # the recording's code (not the closed-loop code beside it)
-      - src/lcew/record.py
-      - src/lcew/headline.py
-      - src/lcew/simulation/config.py
-      - src/lcew/simulation/scenario.py
-      - src/lcew/simulation/runner.py
-      - src/lcew/simulation/recorder.py
-      - src/lcew/simulation/map_export.py
-      - src/lcew/data/lanelet2.py
-      - src/lcew/data/lane_changes.py
+    deps:
+      - src/lcew/config.py
       - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
       - src/lcew/data/road.py
       - src/lcew/frames.py
+      - src/lcew/headline.py
       - src/lcew/io.py
-      - src/lcew/config.py
+      - src/lcew/record.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/map_export.py
+      - src/lcew/simulation/recorder.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/traffic.py
     params:
       - conf/record.yaml:
       - conf/scenario/on_ramp_merge.yaml:
@@ -41,13 +44,19 @@ stages:
   extract:
     cmd: python -m lcew.extract
     deps:
-      - src/lcew/frames.py
-      - data/raw/sumo_merge
-      - src/lcew/extract.py
-      - src/lcew/headline.py
-      - src/lcew/data
-      - src/lcew/io.py
       - src/lcew/config.py
+      - src/lcew/data/extraction.py
+      - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
+      - src/lcew/data/road.py
+      - src/lcew/data/roi.py
+      - src/lcew/data/samples.py
+      - src/lcew/extract.py
+      - src/lcew/frames.py
+      - src/lcew/headline.py
+      - src/lcew/io.py
+      - data/raw/sumo_merge
     params:
       - conf/extract.yaml:
       - conf/data/sumo_merge.yaml:
@@ -68,13 +77,22 @@ stages:
   mi:
     cmd: python -m lcew.mi progress=false 'kernels=[${grids.kernels}]'
     deps:
-      - src/lcew/frames.py
-      - data/extracted/sumo_merge
-      - src/lcew/mi.py
-      - src/lcew/kernels
-      - src/lcew/data
-      - src/lcew/io.py
       - src/lcew/config.py
+      - src/lcew/data/extraction.py
+      - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
+      - src/lcew/data/road.py
+      - src/lcew/data/roi.py
+      - src/lcew/data/samples.py
+      - src/lcew/frames.py
+      - src/lcew/io.py
+      - src/lcew/kernels/adjacency.py
+      - src/lcew/kernels/compiled.py
+      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/precompute.py
+      - src/lcew/mi.py
+      - data/extracted/sumo_merge
     params:  # only what changes the adjacency (not batch, backend, n_jobs: results do not depend on them)
       - conf/mi_settings/default.yaml:
           - window
@@ -97,13 +115,25 @@ stages:
     deps:
       - data/extracted/sumo_merge
       - src/lcew/calibrate.py
-      - src/lcew/extract.py
-      - src/lcew/headline.py
-      - src/lcew/simulation
-      - src/lcew/data
-      - src/lcew/frames.py
-      - src/lcew/io.py
       - src/lcew/config.py
+      - src/lcew/data/extraction.py
+      - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
+      - src/lcew/data/road.py
+      - src/lcew/data/roi.py
+      - src/lcew/data/samples.py
+      - src/lcew/extract.py
+      - src/lcew/frames.py
+      - src/lcew/headline.py
+      - src/lcew/io.py
+      - src/lcew/simulation/calibration.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/map_export.py
+      - src/lcew/simulation/recorder.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/traffic.py
     params:
       - conf/calibrate.yaml:
           - n_trials
@@ -132,19 +162,28 @@ stages:
       hydra.sweep.dir=logs/multirun/train threads=1 progress=false
       model=${grids.models} horizon=${grids.horizons} seed=${grids.train_seeds}
     deps:  # the code training runs (not the evaluation code beside it)
+      - src/lcew/config.py
+      - src/lcew/data/extraction.py
+      - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
+      - src/lcew/data/road.py
+      - src/lcew/data/roi.py
+      - src/lcew/data/samples.py
       - src/lcew/frames.py
+      - src/lcew/io.py
+      - src/lcew/kernels/adjacency.py
+      - src/lcew/kernels/compiled.py
+      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/precompute.py
+      - src/lcew/models/data.py
+      - src/lcew/models/metrics.py
+      - src/lcew/models/module.py
+      - src/lcew/models/stgcnn.py
+      - src/lcew/models/training.py
+      - src/lcew/train.py
       - data/extracted/sumo_merge
       - data/adjacency/sumo_merge
-      - src/lcew/train.py
-      - src/lcew/models/stgcnn.py
-      - src/lcew/models/module.py
-      - src/lcew/models/data.py
-      - src/lcew/models/training.py
-      - src/lcew/models/metrics.py
-      - src/lcew/kernels
-      - src/lcew/data
-      - src/lcew/io.py
-      - src/lcew/config.py
       - conf/model
     params:
       - grids.models
@@ -160,19 +199,37 @@ stages:
   evaluate:
     cmd: python -m lcew.evaluate
     deps:
+      - src/lcew/config.py
+      - src/lcew/data/extraction.py
+      - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
+      - src/lcew/data/road.py
+      - src/lcew/data/roi.py
+      - src/lcew/data/samples.py
+      - src/lcew/evaluate.py
       - src/lcew/frames.py
+      - src/lcew/headline.py
+      - src/lcew/io.py
+      - src/lcew/kernels/adjacency.py
+      - src/lcew/kernels/compiled.py
+      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/precompute.py
+      - src/lcew/models/baselines.py
+      - src/lcew/models/data.py
+      - src/lcew/models/evaluation.py
+      - src/lcew/models/metrics.py
+      - src/lcew/models/module.py
+      - src/lcew/models/stgcnn.py
+      - src/lcew/models/training.py
+      - src/lcew/registry.py
+      - src/lcew/risk/compiled.py
+      - src/lcew/risk/evaluation.py
+      - src/lcew/risk/obb.py
+      - src/lcew/risk/warnings.py
       - models
       - data/extracted/sumo_merge
       - data/adjacency/sumo_merge
-      - src/lcew/evaluate.py
-      - src/lcew/headline.py
-      - src/lcew/registry.py
-      - src/lcew/models
-      - src/lcew/risk
-      - src/lcew/kernels
-      - src/lcew/data
-      - src/lcew/io.py
-      - src/lcew/config.py
       - conf/warning
     params:
       - conf/evaluate.yaml:
@@ -192,7 +249,7 @@ stages:
           cache: false
 
   # Closed-loop evaluation (paper §4), one SUMO run per cell, cells in parallel processes (one
-  # libsumo each). DESIGN.md's matrix warning x penetration x seed, one stage per warner so that
+  # libsumo each). The matrix warning x penetration x seed, one stage per warner so that
   # each depends on what it uses: no warning ignores the penetration (one run per seed), only
   # LCEW reads the checkpoint, the placebo reads LCEW's measured warning rate.
   simulate_none:
@@ -201,17 +258,39 @@ stages:
       hydra.sweep.dir=logs/multirun/simulate_none progress=false
       warning=none penetration=0.0 seed=${grids.eval_seeds}
     deps: &closed_loop_deps
-      - src/lcew/frames.py
-      - data/extracted/sumo_merge
-      - src/lcew/simulate.py
-      - src/lcew/simulation
-      - src/lcew/risk
-      - src/lcew/kernels
-      - src/lcew/models
-      - src/lcew/data
-      - src/lcew/registry.py
-      - src/lcew/io.py
       - src/lcew/config.py
+      - src/lcew/data/extraction.py
+      - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
+      - src/lcew/data/road.py
+      - src/lcew/data/roi.py
+      - src/lcew/data/samples.py
+      - src/lcew/frames.py
+      - src/lcew/io.py
+      - src/lcew/kernels/adjacency.py
+      - src/lcew/kernels/compiled.py
+      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/precompute.py
+      - src/lcew/models/data.py
+      - src/lcew/models/metrics.py
+      - src/lcew/models/module.py
+      - src/lcew/models/stgcnn.py
+      - src/lcew/models/training.py
+      - src/lcew/registry.py
+      - src/lcew/risk/compiled.py
+      - src/lcew/risk/obb.py
+      - src/lcew/risk/warner.py
+      - src/lcew/risk/warnings.py
+      - src/lcew/simulate.py
+      - src/lcew/simulation/closed_loop.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/reactions.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/traffic.py
+      - data/extracted/sumo_merge
       - conf/warning
       - conf/roi
       - conf/mi_settings
@@ -246,17 +325,39 @@ stages:
       hydra.sweep.dir=logs/multirun/simulate_lcew progress=false
       warning=lcew penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps:
-      - src/lcew/frames.py
-      - data/extracted/sumo_merge
-      - src/lcew/simulate.py
-      - src/lcew/simulation
-      - src/lcew/risk
-      - src/lcew/kernels
-      - src/lcew/models
-      - src/lcew/data
-      - src/lcew/registry.py
-      - src/lcew/io.py
       - src/lcew/config.py
+      - src/lcew/data/extraction.py
+      - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
+      - src/lcew/data/road.py
+      - src/lcew/data/roi.py
+      - src/lcew/data/samples.py
+      - src/lcew/frames.py
+      - src/lcew/io.py
+      - src/lcew/kernels/adjacency.py
+      - src/lcew/kernels/compiled.py
+      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/precompute.py
+      - src/lcew/models/data.py
+      - src/lcew/models/metrics.py
+      - src/lcew/models/module.py
+      - src/lcew/models/stgcnn.py
+      - src/lcew/models/training.py
+      - src/lcew/registry.py
+      - src/lcew/risk/compiled.py
+      - src/lcew/risk/obb.py
+      - src/lcew/risk/warner.py
+      - src/lcew/risk/warnings.py
+      - src/lcew/simulate.py
+      - src/lcew/simulation/closed_loop.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/reactions.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/traffic.py
+      - data/extracted/sumo_merge
       - conf/warning
       - conf/roi
       - conf/mi_settings
@@ -277,17 +378,39 @@ stages:
       hydra.sweep.dir=logs/multirun/simulate_placebo progress=false
       warning=placebo penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps:
-      - src/lcew/frames.py
-      - data/extracted/sumo_merge
-      - src/lcew/simulate.py
-      - src/lcew/simulation
-      - src/lcew/risk
-      - src/lcew/kernels
-      - src/lcew/models
-      - src/lcew/data
-      - src/lcew/registry.py
-      - src/lcew/io.py
       - src/lcew/config.py
+      - src/lcew/data/extraction.py
+      - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
+      - src/lcew/data/road.py
+      - src/lcew/data/roi.py
+      - src/lcew/data/samples.py
+      - src/lcew/frames.py
+      - src/lcew/io.py
+      - src/lcew/kernels/adjacency.py
+      - src/lcew/kernels/compiled.py
+      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/precompute.py
+      - src/lcew/models/data.py
+      - src/lcew/models/metrics.py
+      - src/lcew/models/module.py
+      - src/lcew/models/stgcnn.py
+      - src/lcew/models/training.py
+      - src/lcew/registry.py
+      - src/lcew/risk/compiled.py
+      - src/lcew/risk/obb.py
+      - src/lcew/risk/warner.py
+      - src/lcew/risk/warnings.py
+      - src/lcew/simulate.py
+      - src/lcew/simulation/closed_loop.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/reactions.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/traffic.py
+      - data/extracted/sumo_merge
       - conf/warning
       - conf/roi
       - conf/mi_settings
@@ -318,16 +441,17 @@ stages:
   table3:
     cmd: python -m lcew.table3
     deps:
-      - src/lcew/frames.py
+      - src/lcew/headline.py
+      - src/lcew/io.py
+      - src/lcew/risk/obb.py
+      - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/table3.py
+      - src/lcew/table3.py
       - simulations/none
       - simulations/ttc
       - simulations/lcew
       - simulations/placebo
       - reports/ssm_check
-      - src/lcew/table3.py
-      - src/lcew/headline.py
-      - src/lcew/simulation/table3.py
-      - src/lcew/io.py
     params:
       - conf/table3.yaml:
     outs:
@@ -356,7 +480,40 @@ stages:
       - reports/ssm_check
       - simulations/lcew
       - reports/sumo_merge/calibrate
-      - src/lcew  # the page draws figures with most of the library (cheap to rerun)
+      - src/lcew/config.py
+      - src/lcew/data/extraction.py
+      - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
+      - src/lcew/data/road.py
+      - src/lcew/data/roi.py
+      - src/lcew/data/samples.py
+      - src/lcew/frames.py
+      - src/lcew/io.py
+      - src/lcew/kernels/adjacency.py
+      - src/lcew/kernels/compiled.py
+      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/precompute.py
+      - src/lcew/models/baselines.py
+      - src/lcew/models/data.py
+      - src/lcew/models/evaluation.py
+      - src/lcew/models/metrics.py
+      - src/lcew/models/module.py
+      - src/lcew/models/stgcnn.py
+      - src/lcew/models/training.py
+      - src/lcew/report.py
+      - src/lcew/reporting/build.py
+      - src/lcew/risk/compiled.py
+      - src/lcew/risk/evaluation.py
+      - src/lcew/risk/obb.py
+      - src/lcew/risk/warnings.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/map_export.py
+      - src/lcew/simulation/reactions.py
+      - src/lcew/simulation/recorder.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/traffic.py
     params:
       - conf/report.yaml:
     outs:

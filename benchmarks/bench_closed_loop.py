@@ -1,8 +1,9 @@
-"""Closed-loop overhead benchmark (DESIGN.md §5: LCEW at 25 % penetration <= 1.5x the wall time
-of the same SUMO run without warnings), in one process: the same seed and scenario run without
-a warner, with the TTC warner and with the LCEW warner (the trained STGCNN-MI at 2 s), and the
-ratio of each run's wall time to the no-warning run's. Also splits the time into SUMO stepping
-and the warning loop (states, ROI, MI, inference, OBB, reactions), and counts ego-steps.
+"""Closed-loop overhead benchmark (docs/decisions.md, "Targets": LCEW at 25 % penetration <= 1.5x
+the wall time of the same SUMO run without warnings), in one process: the same seed and
+scenario run without a warner, with the TTC warner and with the LCEW warner (the trained
+STGCNN-MI at 2 s), and the ratio of each run's wall time to the no-warning run's. Also splits
+the time into SUMO stepping and the warning loop (states, ROI, MI, inference, OBB, reactions),
+and counts ego-steps.
 
     python benchmarks/bench_closed_loop.py [--measured-min 15] [--penetration 0.25]   # ~4 min
 

@@ -1,4 +1,4 @@
-"""Map set-up benchmark (DESIGN.md §5: ≤ 2 s for any real INTERACTION map), one process:
+"""Map set-up benchmark (docs/decisions.md, "Targets": ≤ 2 s for any real INTERACTION map), one process:
 
 a generated ``.osm_xy`` in the real format (``<osm_xy>`` root, x / y nodes) of a bending
 highway with two carriageways, ``--lanes`` lanes each in ``--sections`` lanelet sections (seams),

@@ -1,4 +1,4 @@
-"""MI benchmark (DESIGN.md §5), in one process, one thread, on the same data:
+"""MI benchmark (docs/decisions.md, "Targets"), in one process, one thread, on the same data:
 
 * the precompute path (an LC event's ROI: ``--vehicles`` vehicles over ``--steps`` steps):
   the compiled kernel against the landed numpy path (``legacy_mi.py``, the baseline of the

@@ -1,4 +1,4 @@
-"""Risk benchmarks (DESIGN.md §5), in one process, one thread:
+"""Risk benchmarks (docs/decisions.md, "Targets"), in one process, one thread:
 
 * OBB: the compiled all-pairs test and its numpy oracle against a per-pair shapely loop on
   seeded random box pairs (speed ratios, target >= 20x, and agreement of the verdicts);

@@ -1,4 +1,4 @@
-# Stage `extract`: road frame, LC processes, ROI, Table 1, samples (DESIGN.md §4).
+# Stage `extract`: road frame, LC processes, ROI, Table 1, samples (docs/decisions.md).
 defaults:
   - common
   - _self_                   # before data: a data set's config may set its sample lengths

@@ -1,5 +1,5 @@
 # Optuna sweep over model hyper-parameters (python -m lcew.tune n_trials=20).
-# Driven directly (not the Hydra Optuna sweeper: it pins optuna<3, see STACK.md): a study in
+# Driven directly (not the Hydra Optuna sweeper: it pins optuna<3, see docs/decisions.md): a study in
 # sqlite storage in the repo, so that a study resumes; pruning through Lightning's callback.
 # Each trial composes conf/train.yaml with `train_overrides` + the sampled values and calls the
 # same train function as the `train` stage; each trial is one MLflow run (experiment lcew/tune).

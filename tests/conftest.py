@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import os
 import subprocess
 import sys
@@ -26,6 +27,49 @@ def _outputs_state() -> dict[str, float]:
     }
 
 
+#: what makes a test an integration test (left out of `make test-fast`): a fixture that runs
+#: SUMO, a stage or the MLflow store, or a body that starts a process or SUMO
+HEAVY_FIXTURES = {"short_recording", "extracted", "adjacency", "trained", "mlflow_store"}
+HEAVY_CALLS = (
+    "run_module(",
+    "subprocess",
+    "Popen(",
+    "run_recording(",
+    "build_network(",
+    "libsumo",
+    "playwright",
+)
+
+
+def _heavy(function, module, depth: int = 2) -> bool:
+    """The function, or a helper of its module that it calls (two levels), starts a process or
+    SUMO."""
+    try:
+        source = inspect.getsource(function)
+    except (OSError, TypeError):
+        return True
+    if any(call in source for call in HEAVY_CALLS):
+        return True
+    helpers = [
+        v
+        for k, v in vars(module).items()
+        if inspect.isfunction(v) and v is not function and f"{k}(" in source
+    ]
+    return depth > 0 and any(_heavy(h, module, depth - 1) for h in helpers)
+
+
+def _is_integration(item) -> bool:
+    if item.get_closest_marker("integration") or HEAVY_FIXTURES & set(getattr(item, "fixturenames", ())):
+        return True
+    return _heavy(getattr(item, "function", None), item.module)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if _is_integration(item):
+            item.add_marker(pytest.mark.integration)
+
+
 @pytest.fixture(scope="session", autouse=True)
 def checkout_outputs_untouched():
     """Fails the session if a test wrote a pipeline output into the checkout (a stage run
@@ -48,17 +92,11 @@ def mlflow_store(tmp_path_factory):
 
 @pytest.fixture
 def compose():
-    """Compose a stage config from conf/ with overrides, as the Hydra app would."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
+    """Compose a stage config from conf/ with overrides, as the Hydra app would (the one
+    composition the project has: ``lcew.stages.compose_stage``)."""
+    from lcew.stages import compose_stage
 
-    from lcew.stages import CONF_DIR
-
-    def _compose(config_name: str, overrides: list[str] | None = None):
-        with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-            return hydra_compose(config_name=config_name, overrides=overrides or [])
-
-    return _compose
+    return lambda config_name, overrides=None: compose_stage(config_name, list(overrides or []))
 
 
 @pytest.fixture(scope="session")
@@ -97,54 +135,68 @@ def extract_overrides(tmp_path, store, data_path, prefix, extra=()):
 @pytest.fixture(scope="session")
 def extracted(short_recording, mlflow_store, tmp_path_factory):
     """The `extract` stage run once on the short recording: (folder, summary)."""
-    from hydra import compose, initialize_config_dir
-
     from lcew.extract import run
-    from lcew.stages import CONF_DIR
+    from lcew.stages import compose_stage
 
     tmp = tmp_path_factory.mktemp("extract")
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = compose("extract", extract_overrides(tmp, mlflow_store, short_recording, "test-extract"))
-    return tmp, run(cfg)
+    return tmp, run(
+        compose_stage("extract", extract_overrides(tmp, mlflow_store, short_recording, "test-extract"))
+    )
 
 
 @pytest.fixture(scope="session")
 def adjacency(extracted, mlflow_store, tmp_path_factory):
     """The `mi` stage run once on the extraction: (extraction folder, adjacency file, summary)."""
-    from hydra import compose, initialize_config_dir
-
     from lcew.mi import run
-    from lcew.stages import CONF_DIR
+    from lcew.stages import compose_stage
 
     folder, _ = extracted
     tmp = tmp_path_factory.mktemp("mi")
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = compose(
-            "mi",
-            [
-                f"extracted_dir={folder / 'extracted'}",
-                f"out_file={tmp / 'adj.pt'}",
-                f"summary_file={tmp / 'mi.json'}",
-                f"tracking.store_dir={mlflow_store}",
-                "tracking.experiment_prefix=test-mi",
-                "kernels=[mi,mi_displacement,l2,l]",
-                "n_jobs=2",
-                "progress=false",
-            ],
-        )
+    cfg = compose_stage(
+        "mi",
+        [
+            f"extracted_dir={folder / 'extracted'}",
+            f"out_file={tmp / 'adj.pt'}",
+            f"summary_file={tmp / 'mi.json'}",
+            f"tracking.store_dir={mlflow_store}",
+            "tracking.experiment_prefix=test-mi",
+            "kernels=[mi,mi_displacement,l2,l]",
+            "n_jobs=2",
+            "progress=false",
+        ],
+    )
     return folder / "extracted", tmp / "adj.pt", run(cfg)
 
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run_module(module: str, *overrides: str, cwd: Path | None = REPO, timeout: int = 600):
-    """``python -m lcew.<module> <overrides>`` in a subprocess, as a user types it."""
+def _command(module: str, overrides) -> list[str]:
+    return [sys.executable, "-m", f"lcew.{module}", *overrides]
+
+
+def _env(extra: dict | None) -> dict:
+    return {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", **(extra or {})}
+
+
+def run_module(
+    module: str, *overrides: str, cwd: Path | None = REPO, timeout: int = 600, env: dict | None = None
+):
+    """``python -m lcew.<module> <overrides>`` in a subprocess, as a user types it (``env``:
+    variables added to this process's environment)."""
     return subprocess.run(
-        [sys.executable, "-m", f"lcew.{module}", *overrides],
-        capture_output=True,
+        _command(module, overrides), capture_output=True, text=True, env=_env(env), cwd=cwd, timeout=timeout
+    )
+
+
+def start_module(module: str, *overrides: str, cwd: Path | None = REPO, **popen) -> subprocess.Popen:
+    """The same command started in the background (to signal it, or to poll it)."""
+    return subprocess.Popen(
+        _command(module, overrides),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"},
+        env=_env(None),
         cwd=cwd,
-        timeout=timeout,
+        **popen,
     )

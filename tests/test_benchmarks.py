@@ -1,5 +1,5 @@
-"""The README's benchmark commands run as scripts (subprocess, small sizes, output to a
-temporary file) and write the figures the README table quotes."""
+"""The benchmark commands of docs/benchmarks.md run as scripts (subprocess, small sizes, output to a
+temporary file) and write the figures its table quotes."""
 
 from __future__ import annotations
 

@@ -17,7 +17,7 @@ from lcew.simulation.calibration import (
     Parameter,
     distances,
     identifiability,
-    per_minute_traffic,
+    region_traffic,
     scenario_with,
 )
 
@@ -29,7 +29,7 @@ def test_per_minute_speed_and_density_by_hand():
     s = np.concatenate([np.full(1200, 150.0), np.full(1200, 160.0), np.full(1200, 500.0)])
     v = np.concatenate([np.full(1200, 10.0), np.full(1200, 20.0), np.full(1200, 30.0)])
     f = np.tile(frames, 3)
-    out = per_minute_traffic(s, v, f, (100.0, 200.0))
+    out = region_traffic(s, v, f, (100.0, 200.0))
     assert list(out["minute"]) == [0, 1]
     np.testing.assert_allclose(out["density"], 20.0)
     np.testing.assert_allclose(out["speed"], 15.0)

@@ -15,6 +15,10 @@ from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.scenario import VTYPE_WARNED
 
+#: every test here runs SUMO or several processes (left out of `make test-fast`)
+pytestmark = pytest.mark.integration
+
+
 CL = ClosedLoopConfig(measured_min=1.0)
 
 
@@ -403,7 +407,7 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
     flat = run(compose("table3", overrides))
     assert flat["p0.15/lcew_minus_none"] == 12.0 and flat["p0.15/lcew_minus_placebo"] == 9.0
     headline = json.loads((tmp_path / "headline.json").read_text())
-    assert headline == {"lcew-none_p15": 12, "lcew-placebo_p15": 9}
+    assert headline == {"lcew-none_p15": 12}  # the one comparison in the headline
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
         "counts.csv",
         "fig14_max_drac.png",

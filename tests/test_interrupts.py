@@ -7,26 +7,13 @@ from __future__ import annotations
 import os
 import pickle
 import signal
-import subprocess
-import sys
 import time
 
 import mlflow
 import pytest
 
-from conftest import REPO, run_module
-from lcew.tracking import ensure_store, tracking_uri
-
-
-def _start(module: str, *overrides: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", f"lcew.{module}", *overrides],
-        cwd=REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"},
-    )
+from conftest import REPO, run_module, start_module
+from lcew.tracking import tracking_uri
 
 
 def _wait_for_run(store, experiment: str, ready, timeout_s: float = 120.0):
@@ -45,7 +32,7 @@ def _wait_for_run(store, experiment: str, ready, timeout_s: float = 120.0):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_recording_stopped_by_a_signal_says_so_in_one_line_and_in_mlflow(tmp_path, sig):
     store, out = tmp_path / "mlruns", tmp_path / "raw"
-    proc = _start(
+    proc = start_module(
         "record",
         "record.duration_min=30",
         "sim.warmup_min=0.5",
@@ -83,18 +70,18 @@ def test_a_parallel_multirun_stopped_by_sigterm_ends_in_one_line(tmp_path):
     """SIGTERM to the whole process group (how a scheduler or a closing terminal stops it):
     the joblib workers stop, and the parent ends with one line and 143."""
     store = tmp_path / "mlruns"
-    client = mlflow.MlflowClient(ensure_store(store))
+    store.mkdir()
+    client = mlflow.MlflowClient(tracking_uri(store))  # not ensure_store: it sets the global URI
     client.search_experiments()  # the tables exist before the command starts: no race on them
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "lcew.record", "--multirun", "hydra/launcher=joblib",
-         "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={tmp_path / 'multirun'}", "sim.seed=1,2",
-         "record.duration_min=30", "sim.warmup_min=0.5", f"out_dir={tmp_path}/raw_${{sim.seed}}",
-         f"summary_file={tmp_path}/summary_${{sim.seed}}.json",
-         f"per_minute_file={tmp_path}/per_minute_${{sim.seed}}.csv",
-         f"metrics_file={tmp_path}/record_${{sim.seed}}.json",
-         f"tracking.store_dir={store}", "progress=false"],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"},
+    proc = start_module(
+        "record", "--multirun", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+        f"hydra.sweep.dir={tmp_path / 'multirun'}", "sim.seed=1,2",
+        "record.duration_min=30", "sim.warmup_min=0.5", f"out_dir={tmp_path}/raw_${{sim.seed}}",
+        f"summary_file={tmp_path}/summary_${{sim.seed}}.json",
+        f"per_minute_file={tmp_path}/per_minute_${{sim.seed}}.csv",
+        f"metrics_file={tmp_path}/record_${{sim.seed}}.json",
+        f"tracking.store_dir={store}", "progress=false",
+        start_new_session=True,
     )  # fmt: skip
     t0 = time.monotonic()
     while time.monotonic() - t0 < 120:
@@ -130,7 +117,7 @@ def _train_args(adjacency, store, cell, *extra):
 def test_training_interrupted_by_ctrl_c_says_at_which_epoch_and_a_rerun_clears_it(adjacency, tmp_path):
     store, cell = tmp_path / "mlruns", tmp_path / "cell"
     args = _train_args(adjacency, store, cell, "trainer.max_epochs=25")
-    proc = _start("train", *args)
+    proc = start_module("train", *args)
 
     def two_epochs(client, run):
         return len(client.get_metric_history(run.info.run_id, "val_loss")) >= 2
@@ -229,7 +216,7 @@ def test_a_cell_being_trained_refuses_a_second_identical_run_in_one_line(adjacen
     config.json / mlflow_run_id; the second now refuses while the first holds the cell."""
     store, cell = tmp_path / "mlruns", tmp_path / "cell"
     args = _train_args(adjacency, store, cell, "trainer.max_epochs=40")
-    first = _start("train", *args)
+    first = start_module("train", *args)
     try:
         _wait_for_run(store, "lcew/train", lambda c, r: r.info.status == "RUNNING", 300)
         second = run_module("train", *args)
@@ -249,18 +236,15 @@ def test_a_cell_being_trained_refuses_a_second_identical_run_in_one_line(adjacen
 def test_each_stage_help_says_what_it_does_reads_and_writes():
     """`--help` was Hydra's generic dump; each stage's header now says what it does, reads and
     writes (two as typed in a subprocess, every stage's config composed)."""
-    from hydra import compose, initialize_config_dir
-
-    from lcew.stages import CONF_DIR
+    from lcew.stages import compose_stage
 
     stages = sorted(p.stem for p in (REPO / "conf").glob("*.yaml") if p.stem != "common")
     assert len(stages) >= 11
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        for stage in stages:
-            header = compose(stage, return_hydra_config=True).hydra.help.header
-            first, reads, writes = header.splitlines()
-            assert first.startswith(f"lcew.{stage}: ") and reads.startswith("Reads: "), stage
-            assert writes.startswith("Writes: "), stage
+    for stage in stages:
+        header = compose_stage(stage, [], return_hydra_config=True).hydra.help.header
+        first, reads, writes = header.splitlines()
+        assert first.startswith(f"lcew.{stage}: ") and reads.startswith("Reads: "), stage
+        assert writes.startswith("Writes: "), stage
     for stage in ("extract", "simulate"):
         done = run_module(stage, "--help")
         assert done.returncode == 0, done.stderr[-2000:]

@@ -14,6 +14,9 @@ from lcew.mlflow_store import SCHEME, StoreArtifactRepository
 from lcew.registry import resolve_checkpoint
 from lcew.tracking import ensure_experiment, tracking_uri
 
+#: every test here runs SUMO or several processes (left out of `make test-fast`)
+pytestmark = pytest.mark.integration
+
 
 class _Blob(mlflow.pyfunc.PythonModel):
     def predict(self, context, model_input, params=None):

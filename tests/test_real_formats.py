@@ -139,15 +139,8 @@ def test_an_off_map_trackfile_stops_with_one_line(tmp_path):
     assert "100% of the track rows lie more than 2 m from every lanelet" in lines[0] and "map.osm" in lines[0]
     assert not (tmp_path / "extracted").exists()
     # the documented switch shows the traceback behind the line
-    import os
-    import subprocess
-    import sys
-
-    shown = subprocess.run(
-        [sys.executable, "-m", "lcew.extract", "data=interaction", *_extract_args(tmp_path, data)],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "LCEW_TRACEBACK": "1"},
+    shown = run_module(
+        "extract", "data=interaction", *_extract_args(tmp_path, data), env={"LCEW_TRACEBACK": "1"}
     )
     assert shown.returncode != 0 and "Traceback" in shown.stderr and "DataError" in shown.stderr
 

@@ -27,6 +27,10 @@ from lcew.simulation.recorder import (
     summarize,
 )
 
+#: every test here runs SUMO or several processes (left out of `make test-fast`)
+pytestmark = pytest.mark.integration
+
+
 SHORT = dict(warmup_min=1.0)
 REC = RecordConfig(duration_min=2.0)
 

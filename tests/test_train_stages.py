@@ -11,6 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import run_module
+
 
 def _train_overrides(adjacency, store, out_dir, prefix, extra=()):
     extracted_dir, adj_file, _ = adjacency
@@ -30,26 +32,17 @@ def _train_overrides(adjacency, store, out_dir, prefix, extra=()):
 def trained(adjacency, mlflow_store, tmp_path_factory):
     """Three cells: STGCNN-MI (positions and displacements) and STGCNN at horizon 15, 2 epochs
     each."""
-    from hydra import compose, initialize_config_dir
-
-    from lcew.stages import CONF_DIR
+    from lcew.stages import compose_stage
     from lcew.train import run
 
     models = tmp_path_factory.mktemp("models")
     out = {}
     for model in ("stgcnn_mi", "stgcnn_mi_disp", "stgcnn"):
-        with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-            cfg = compose(
-                "train",
-                _train_overrides(
-                    adjacency,
-                    mlflow_store,
-                    models / model / "h15" / "seed0",
-                    "test-train",
-                    [f"model={model}", "horizon=15"],
-                ),
-            )
-        out[model] = run(cfg)
+        cell = models / model / "h15" / "seed0"
+        overrides = _train_overrides(
+            adjacency, mlflow_store, cell, "test-train", [f"model={model}", "horizon=15"]
+        )
+        out[model] = run(compose_stage("train", overrides))
     return models, out
 
 
@@ -386,9 +379,6 @@ with stage_run({str(mlflow_store)!r}, "test-sigterm/stage", stage="stage", param
 def test_readme_tune_command_runs_trials_as_children_of_one_study_run(adjacency, mlflow_store, tmp_path):
     """`python -m lcew.tune n_trials=...` as the README types it (inside its own Hydra app),
     from a checkout whose data/ holds the extraction and adjacency, with a tiny budget."""
-    import os
-    import subprocess
-    import sys
 
     import optuna
 
@@ -411,18 +401,12 @@ def test_readme_tune_command_runs_trials_as_children_of_one_study_run(adjacency,
     assert words[:4] == ["python", "-m", "lcew.tune", "n_trials=2"] and words[4].startswith(
         "train_overrides=["
     )
-    done = subprocess.run(
-        [
-            sys.executable,
-            *words[1:],
-            f"tracking.store_dir={mlflow_store}",
-            "tracking.experiment_prefix=test-readme-tune",
-        ],
+    done = run_module(
+        words[2].removeprefix("lcew."),
+        *words[3:],
+        f"tracking.store_dir={mlflow_store}",
+        "tracking.experiment_prefix=test-readme-tune",
         cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"},
     )
     assert done.returncode == 0, done.stderr[-3000:]
     assert "GlobalHydra" not in done.stderr
@@ -486,11 +470,8 @@ def _dashboard_serves(db, study_name: str) -> None:
 def test_readme_simulate_with_a_registered_predictor(trained, adjacency, mlflow_store, tmp_path):
     """The README's `python -m lcew.simulate warning=lcew ... checkpoint=models:/lcew-stgcnn-mi@warning`
     in a subprocess (a short run), after the predictor was published as `evaluate` does."""
-    import os
-    import subprocess
-    import sys
 
-    from lcew.models.publish import publish_predictors
+    from lcew.registry import publish_predictors
 
     models, _ = trained
     extracted_dir, adj_file, _ = adjacency
@@ -504,28 +485,20 @@ def test_readme_simulate_with_a_registered_predictor(trained, adjacency, mlflow_
         name="lcew-stgcnn-mi",
         alias="warning",
     )
-    done = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "lcew.simulate",
-            "warning=lcew",
-            "penetration=0.15",
-            "seed=2",
-            "checkpoint=models:/lcew-stgcnn-mi@warning",
-            "warning.horizon=15",
-            f"extracted_dir={extracted_dir}",
-            f"tracking.store_dir={mlflow_store}",
-            "tracking.experiment_prefix=test-registry",
-            "sim.warmup_min=0.3",
-            "closed_loop.measured_min=0.5",
-            f"out_dir={tmp_path / 'cell'}",
-            "progress=false",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"},
+    done = run_module(
+        "simulate",
+        "warning=lcew",
+        "penetration=0.15",
+        "seed=2",
+        "checkpoint=models:/lcew-stgcnn-mi@warning",
+        "warning.horizon=15",
+        f"extracted_dir={extracted_dir}",
+        f"tracking.store_dir={mlflow_store}",
+        "tracking.experiment_prefix=test-registry",
+        "sim.warmup_min=0.3",
+        "closed_loop.measured_min=0.5",
+        f"out_dir={tmp_path / 'cell'}",
+        "progress=false",
     )
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads((tmp_path / "cell" / "summary.json").read_text())

@@ -1,5 +1,5 @@
 # STGCNN-MI on displacements: the MI kernel computed on per-step displacements instead of
-# positions (DESIGN.md's signal ablation; needs kernels=[..., mi_displacement] in the mi stage)
+# positions (the signal ablation of docs/method.md; needs kernels=[..., mi_displacement] in the mi stage)
 defaults:
   - base
   - _self_

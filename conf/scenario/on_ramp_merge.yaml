@@ -1,4 +1,4 @@
-# The on-ramp merge of DESIGN.md §4 / STACK.md "SUMO", modelled on INTERACTION's DR_CHN_Merging_ZS.
+# The on-ramp merge of docs/decisions.md "SUMO", modelled on INTERACTION's DR_CHN_Merging_ZS.
 # Mainline along +x with its median border on y = 0; the analysis segment is x in [0, segment_length].
 name: sumo_merge
 lane_width: 3.5
@@ -14,7 +14,7 @@ ramp_offset: 45.0            # lateral distance of the ramp's start from the mai
 exit_length: 100.0
 mainline_speed: 22.22        # m/s (80 km/h)
 ramp_speed: 16.67
-bottleneck:                  # outside the segment: what makes congestion (STACK.md)
+bottleneck:                  # outside the segment: what makes congestion (docs/decisions.md, "SUMO")
   length: 300.0
   speed: 5.0
   lanes: 3

@@ -1,4 +1,4 @@
-# The one warning definition shared by `evaluate`, `warn` and `simulate` (README, "Conflicts
+# The one warning definition shared by `evaluate`, `warn` and `simulate` (docs/method.md, "Conflicts
 # and warnings"): pick a warner with warning=none|ttc|lcew|placebo, override any value below.
 kind: lcew                   # none | ttc | lcew | placebo
 horizon: 20                  # frames predicted and checked for conflicts (2 s, paper §4)

@@ -11,13 +11,15 @@ from omegaconf import DictConfig
 
 from lcew import stages
 from lcew.config import check_int, from_mapping
+from lcew.data.roi import RoiConfig
 from lcew.errors import ConfigError, require_upstream
+from lcew.extract import typed_configs as extract_configs
+from lcew.simulation.calibration import CalibrationConfig, Parameter, StudySettings, calibration_stage
+from lcew.simulation.config import ScenarioConfig, SimConfig
+from lcew.tracking import hash_paths
 
 
 def typed_configs(cfg: DictConfig):
-    from lcew.data.roi import RoiConfig
-    from lcew.simulation.calibration import CalibrationConfig, Parameter
-    from lcew.simulation.config import ScenarioConfig, SimConfig
 
     plain = stages.resolved(cfg)
     cal = dict(plain["calibrate"])
@@ -68,15 +70,12 @@ def study_name(plain: dict, data_hash: str) -> str:
 
 
 def run(cfg: DictConfig) -> dict:
-    from lcew.simulation.calibration import StudySettings, calibration_stage
 
     plain, cal_cfg, start, sim, roi = typed_configs(cfg)
     require_upstream(cfg.extracted_dir, "extract")
-    from lcew.tracking import hash_paths
 
     data_hash = hash_paths(cfg.extracted_dir)
     extract_cfg = stages.compose_stage("extract", [])  # trials are extracted like the target
-    from lcew.extract import typed_configs as extract_configs
 
     _, lc, _, samples = extract_configs(extract_cfg)
     return calibration_stage(

@@ -9,14 +9,13 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from lcew import stages
+from lcew.config import from_mapping
+from lcew.reporting.build import ReportInputs, build_report
+from lcew.tracking import stage_run
 
 
 def run(cfg: DictConfig) -> dict:
     import mlflow
-
-    from lcew.config import from_mapping
-    from lcew.reporting.build import ReportInputs, build_report
-    from lcew.tracking import stage_run
 
     plain = stages.resolved(cfg)
     inputs = from_mapping(

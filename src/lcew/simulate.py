@@ -28,23 +28,22 @@ from omegaconf import DictConfig
 
 from lcew import stages
 from lcew.config import check_int, check_number, from_mapping
+from lcew.data.extraction import read_extraction_meta
 from lcew.errors import ConfigError, require_upstream
+from lcew.io import atomic_dir, write_json
 from lcew.registry import resolve_checkpoint
 from lcew.risk.warner import warner_from_config
 from lcew.risk.warnings import WarningConfig
+from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
+from lcew.simulation.config import ScenarioConfig, SimConfig
+from lcew.simulation.reactions import fit_reactions
+from lcew.tracking import stage_run
 
 log = logging.getLogger(__name__)
 
 
 def run(cfg: DictConfig) -> dict:
     import mlflow
-
-    from lcew.data.extraction import read_extraction_meta
-    from lcew.io import atomic_dir, write_json
-    from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
-    from lcew.simulation.config import ScenarioConfig, SimConfig
-    from lcew.simulation.reactions import fit_reactions
-    from lcew.tracking import stage_run
 
     plain = stages.resolved(cfg)
     # the top-level values the user types (sim.* interpolates them): named as typed
@@ -73,9 +72,7 @@ def run(cfg: DictConfig) -> dict:
             else []
         )
     )
-    identity = stages.cell_identity(
-        plain, code=("simulation", "risk", "kernels", "models", "data", "frames.py"), inputs=tuple(inputs)
-    )
+    identity = stages.cell_identity(plain, entry="lcew.simulate", inputs=tuple(inputs))
     done = finished_cell(out_dir, identity)
     if done is not None:
         log.info("%s p%s seed %s is complete; not rerun (%s)", kind, sim.penetration, sim.seed, out_dir)

@@ -12,7 +12,9 @@ from typing import Any, Callable
 
 from omegaconf import DictConfig, OmegaConf
 
+from lcew.code_identity import code_hash
 from lcew.errors import ConfigError, LcewError
+from lcew.tracking import hash_paths, interruption, sigterm_unwinds
 
 #: conf/ at the repository root (the package is installed in editable mode from src/)
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
@@ -28,8 +30,6 @@ def stage_main(config_name: str) -> Callable:
     SIGTERM end it with one line and 128 + the signal's number (130, 143), in a single run and
     in the parent of a multirun alike; outputs are atomic, so nothing half-written is kept."""
     import hydra
-
-    from lcew.tracking import interruption, sigterm_unwinds
 
     def stopped(exc: BaseException) -> SystemExit:
         sig = interruption(exc)
@@ -167,16 +167,17 @@ def _log_to_files(name: str, exc: Exception) -> None:
             handler.handle(record)
 
 
-def compose_stage(config_name: str, overrides: list[str]) -> DictConfig:
+def compose_stage(config_name: str, overrides: list[str], return_hydra_config: bool = False) -> DictConfig:
     """Another stage's config, composed from conf/ — inside a running Hydra app (``tune``'s
     trials) with the app's GlobalHydra, outside one (tests, notebooks) with a fresh one."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
+    kwargs = dict(config_name=config_name, overrides=overrides, return_hydra_config=return_hydra_config)
     if GlobalHydra.instance().is_initialized():
-        return compose(config_name=config_name, overrides=overrides)
+        return compose(**kwargs)
     with initialize_config_dir(config_dir=CONF_DIR, version_base=HYDRA_VERSION):
-        return compose(config_name=config_name, overrides=overrides)
+        return compose(**kwargs)
 
 
 def resolved(cfg: DictConfig) -> dict[str, Any]:
@@ -188,17 +189,17 @@ def resolved(cfg: DictConfig) -> dict[str, Any]:
 VOLATILE_KEYS = ("progress", "threads", "n_jobs", "tracking", "resume")
 
 
-def cell_identity(plain: dict, code: tuple[str, ...], inputs: tuple = ()) -> dict:
+def cell_identity(plain: dict, entry: str, inputs: tuple = ()) -> dict:
     """What a finished grid cell was computed from: its config (less :data:`VOLATILE_KEYS`),
-    the source of the ``code`` subpackages of lcew, and the content of its input files. A cell
-    whose stored identity equals this is complete and is not computed again; any change to
-    one of them recomputes it (DVC then reruns the grid stage, which skips the others)."""
-    from lcew.tracking import hash_paths
+    the sources its command ``entry`` imports (:func:`lcew.code_identity.code_hash`: an edit
+    to code the cell does not run, Table 3's say, keeps it), and the content of its input
+    files. A cell whose stored identity equals this is complete and is not computed again; any
+    change to one of them recomputes it (DVC then reruns the grid stage, which skips the
+    others)."""
 
-    package = Path(__file__).resolve().parent
     return {
         "config": {k: v for k, v in plain.items() if k not in VOLATILE_KEYS},
-        "code": hash_paths(*(package / c for c in code), pattern="*.py"),
+        "code": code_hash(entry),
         "inputs": hash_paths(*inputs) if inputs else None,
     }
 

@@ -11,6 +11,17 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from lcew import headline, stages
+from lcew.io import atomic_dir, write_json
+from lcew.simulation.table3 import (
+    check_pairing,
+    count_table,
+    distribution_figures,
+    load_cells,
+    safety_tables,
+    ssm_section,
+    table3,
+)
+from lcew.tracking import stage_run
 
 log = logging.getLogger(__name__)
 
@@ -26,18 +37,6 @@ def measured_period(cells) -> str:
 def run(cfg: DictConfig) -> dict:
     import mlflow
     import pandas as pd
-
-    from lcew.io import atomic_dir, write_json
-    from lcew.simulation.table3 import (
-        check_pairing,
-        count_table,
-        distribution_figures,
-        load_cells,
-        safety_tables,
-        ssm_section,
-        table3,
-    )
-    from lcew.tracking import stage_run
 
     cells, vehicles, insertions = load_cells(Path(cfg.simulations_dir))
     pairing = check_pairing(insertions)

@@ -22,6 +22,8 @@ import time
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
+from lcew.errors import Interrupted
+
 log = logging.getLogger(__name__)
 
 
@@ -34,7 +36,10 @@ def artifact_root(store_dir: str | os.PathLike) -> str:
     as a URI relative to the store (:mod:`lcew.mlflow_store`), so that a copied or moved
     ``mlruns/`` keeps them. ``store_dir`` is accepted for the callers' symmetry with
     :func:`tracking_uri`; the location does not depend on it."""
-    from lcew.mlflow_store import store_uri
+
+    # an MLflow plugin: imported at module level it imports MLflow, which loads its plugins,
+    # this one half-initialised among them (MLflow warns that it cannot register the scheme)
+    from lcew.mlflow_store import store_uri  # noqa: PLC0415 (import cycle through MLflow's plugins)
 
     return store_uri("artifacts")
 
@@ -151,7 +156,6 @@ def sigterm_unwinds() -> Iterator[None]:
     with status 143): context managers then run — the MLflow run ends KILLED with the reason,
     an atomic output's temporary directory is removed — where the default action would leave
     a RUNNING run and a stray temporary directory behind."""
-    from lcew.errors import Interrupted
 
     if threading.current_thread() is not threading.main_thread():
         yield  # signal handlers live in the main thread only
@@ -222,7 +226,6 @@ def interruption(exc: BaseException, trainer=None):
     """The :class:`~lcew.errors.Interrupted` that ``exc`` is, or None: Ctrl-C (KeyboardInterrupt,
     or the ``SystemExit(1)`` Lightning turns it into after its graceful shutdown) and SIGTERM
     (ours, or Lightning's ``SIGTERMException`` during ``fit``)."""
-    from lcew.errors import Interrupted
 
     if isinstance(exc, Interrupted):
         return exc
@@ -333,7 +336,7 @@ def parent_tags() -> dict[str, str]:
 class EnsureStoreCallback(_HydraCallback):
     """Hydra callback of every stage: before a multirun starts its (possibly parallel) jobs,
     create the MLflow store once in the launching process — concurrent first-time migrations
-    of one sqlite file crash (STACK.md) — and one parent run for the sweep
+    of one sqlite file crash (docs/decisions.md, "Python stack") — and one parent run for the sweep
     (``sweep-<stage>``, its overrides as a tag) whose children are the cells."""
 
     def __init__(self, store_dir: str) -> None:

@@ -11,15 +11,15 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from lcew import stages
+from lcew.config import check_int
+from lcew.data.extraction import read_extraction_meta
+from lcew.errors import ConfigError, DataError, require_upstream
+from lcew.models.module import check_model_config
 from lcew.models.training import train_cell
 
 
 def validate(cfg: DictConfig) -> dict:
     """Every value training uses, checked before a folder or an MLflow run is touched."""
-    from lcew.config import check_int
-    from lcew.data.extraction import read_extraction_meta
-    from lcew.errors import ConfigError, require_upstream
-    from lcew.models.module import check_model_config
 
     plain = stages.resolved(cfg)
     check_model_config(plain["model"])
@@ -51,8 +51,6 @@ def check_trainer_keys(trainer_cfg: dict) -> None:
 
     import lightning.pytorch as pl
 
-    from lcew.errors import ConfigError
-
     known = sorted(set(inspect.signature(pl.Trainer.__init__).parameters) - {"self", "logger", "callbacks"})
     for key in trainer_cfg:
         if key not in known:
@@ -69,8 +67,6 @@ def check_training_split(extracted_dir: Path, meta) -> None:
     """Training needs train and validation samples: data extracted only for evaluation
     (``samples.test_share=1``) is refused with one line."""
     import pandas as pd
-
-    from lcew.errors import DataError
 
     split = pd.read_parquet(extracted_dir / "samples.parquet", columns=["split"])["split"]
     for name in ("train", "val"):
@@ -113,7 +109,7 @@ def run(
         threads=values["threads"],
         identity=stages.cell_identity(
             plain,
-            code=("models", "kernels", "data", "frames.py"),
+            entry="lcew.train",
             inputs=(Path(cfg.extracted_dir), Path(cfg.adjacency_file)),
         ),
     )

@@ -12,7 +12,12 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from lcew import stages
+from lcew.config import check_int
 from lcew.errors import ConfigError
+from lcew.extract import run as extract_run
+from lcew.mi import run as mi_run
+from lcew.tracking import stage_run
+from lcew.train import run as train_run
 
 
 def _suggest(trial, name: str, spec: dict):
@@ -36,9 +41,6 @@ def _upstream(cfg: DictConfig, values: dict, base_overrides: list[str]) -> list[
     """Rebuild the extraction / adjacency a trial needs; returns train overrides pointing at it."""
     import hashlib
     import json
-
-    from lcew.extract import run as extract_run
-    from lcew.mi import run as mi_run
 
     ex_vals = {k: v for k, v in values.items() if k.startswith(EXTRACT_KEYS)}
     mi_vals = {k: v for k, v in values.items() if k.startswith(MI_KEYS)}
@@ -94,10 +96,6 @@ def run(cfg: DictConfig):
     import mlflow
     import optuna
     from optuna_integration import PyTorchLightningPruningCallback
-
-    from lcew.config import check_int
-    from lcew.tracking import stage_run
-    from lcew.train import run as train_run
 
     plain = stages.resolved(cfg)
     n_trials = check_int("n_trials", plain["n_trials"], minimum=1)

@@ -40,6 +40,8 @@ from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
 from lcew.data.samples import SampleConfig, build_samples
 from lcew.errors import ConfigError, DataError, MissingUpstreamError
 from lcew.frames import FPS
+from lcew.io import atomic_dir, atomic_file, write_json
+from lcew.tracking import hash_paths, stage_run
 
 log = logging.getLogger(__name__)
 
@@ -347,9 +349,6 @@ def extract_stage(
     import time
 
     import mlflow
-
-    from lcew.io import atomic_dir, atomic_file, write_json
-    from lcew.tracking import hash_paths, stage_run
 
     files, map_file = resolve_inputs(src)
     # read, validate and extract before the MLflow run starts: bad input leaves no run behind

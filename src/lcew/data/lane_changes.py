@@ -1,4 +1,4 @@
-"""Complete lane-change processes (paper §3.1, DESIGN.md §4 "LC process").
+"""Complete lane-change processes (paper §3.1, docs/decisions.md, "LC process").
 
 A process runs from the first sign of intent, through the crossing of the lane boundary, to
 stability in the new lane:

@@ -1,5 +1,5 @@
 """The road-aligned frame: ``s`` along the mainline reference line, ``d`` lateral (left +),
-and a lane index that is the same number along the whole road (DESIGN.md §4 "Frames").
+and a lane index that is the same number along the whole road (docs/decisions.md, "Frames").
 
 The reference line is the mainline's left (median-side) border, built from the map: a
 chain of lanelets that have no left neighbour — on a map with several carriageways, the one

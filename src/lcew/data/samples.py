@@ -1,5 +1,5 @@
 """Training samples: anchor frames inside LC processes, the ROI members at the anchor, and
-the event-level split (DESIGN.md §4 "Samples").
+the event-level split (docs/decisions.md, "Samples").
 
 A sample is an anchor frame ``t0`` of an LC process (every ``stride`` frames): its agents are
 the ROI members at ``t0`` (the ego first) that have every frame from ``t0 - obs_frames + 1`` to

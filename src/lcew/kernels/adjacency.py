@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lcew.errors import ConfigError
+from lcew.kernels.compiled import ksg_adjacency_entries
 from lcew.kernels.mi import digamma_table, histogram_mi, ksg_mi, tie_noise
 
 #: MI kernels and the signal each computes MI on: the signal is part of the kernel's name, so
@@ -164,8 +165,6 @@ def mi_entries(
     over the pair's common valid frames of the window ending at ``steps[ti]``; of a pair, the
     vehicle with the smaller key is scikit-learn's x (see :mod:`lcew.kernels.mi`)."""
     if cfg.estimator == "ksg" and cfg.backend == "numba":
-        from lcew.kernels.compiled import ksg_adjacency_entries
-
         w = cfg.window
         return ksg_adjacency_entries(
             np.ascontiguousarray(sig, dtype=np.float64),

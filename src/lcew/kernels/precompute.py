@@ -31,7 +31,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from lcew.data.extraction import read_extraction_meta
 from lcew.data.samples import TrackIndex, sample_windows
+from lcew.io import atomic_file, write_json
 from lcew.kernels.adjacency import (
     MI_KERNELS,
     MiConfig,
@@ -42,6 +44,7 @@ from lcew.kernels.adjacency import (
     mi_settings,
 )
 from lcew.progress import StatusLine
+from lcew.tracking import hash_paths, stage_run
 
 log = logging.getLogger(__name__)
 
@@ -281,10 +284,6 @@ def precompute_stage(
     figure_seed: int = 0,
 ) -> dict:
     import mlflow
-
-    from lcew.data.extraction import read_extraction_meta
-    from lcew.io import atomic_file, write_json
-    from lcew.tracking import hash_paths, stage_run
 
     extracted_dir = Path(extracted_dir)
     meta = read_extraction_meta(extracted_dir)

@@ -13,6 +13,10 @@ import numpy as np
 import pandas as pd
 import torch
 
+from lcew.data.extraction import read_extraction_meta
+from lcew.errors import ConfigError, DataError
+from lcew.kernels.adjacency import MI_KERNELS, check_mi_settings
+from lcew.kernels.precompute import read_mi_settings
 from lcew.models.baselines import constant_acceleration, constant_velocity
 from lcew.models.data import bucketed_batches, load_samples
 from lcew.models.metrics import METRICS, accumulate, error_sums, finalize
@@ -31,26 +35,8 @@ MODEL_LABELS = {
 }
 
 
-def find_cells(models_dir: Path) -> pd.DataFrame:
-    """Trained cells: models/<model>/h<horizon>/seed<seed>/best.ckpt."""
-    rows = []
-    for ckpt in sorted(Path(models_dir).glob("*/h*/seed*/best.ckpt")):
-        seed_dir, h_dir, m_dir = ckpt.parent, ckpt.parent.parent, ckpt.parent.parent.parent
-        rows.append(
-            {
-                "model": m_dir.name,
-                "horizon": int(h_dir.name[1:]),
-                "seed": int(seed_dir.name[4:]),
-                "checkpoint": ckpt,
-            }
-        )
-    return pd.DataFrame(rows, columns=["model", "horizon", "seed", "checkpoint"])
-
-
 def check_test_split(extracted_dir: Path) -> int:
     """The number of test samples; an empty test split is refused with what would fill it."""
-    from lcew.data.extraction import read_extraction_meta
-    from lcew.errors import DataError
 
     meta = read_extraction_meta(extracted_dir)
     samples = pd.read_parquet(Path(extracted_dir) / "samples.parquet", columns=["event_id", "split"])
@@ -73,10 +59,6 @@ def applicable_cells(
     horizons up to its future length (longer ones are left out, logged); a model observing
     another number of frames than the samples hold, or trained on MI computed otherwise than
     ``adjacency_file``'s, is refused, naming both."""
-    from lcew.data.extraction import read_extraction_meta
-    from lcew.errors import ConfigError
-    from lcew.kernels.adjacency import MI_KERNELS, check_mi_settings
-    from lcew.kernels.precompute import read_mi_settings
 
     meta = read_extraction_meta(extracted_dir)
     data_mi = read_mi_settings(adjacency_file) if adjacency_file is not None else None
@@ -343,190 +325,3 @@ def prediction_figure(
         ax.set_ylabel("d [m]")
     fig.tight_layout()
     return fig
-
-
-def warning_table(
-    cells: pd.DataFrame,
-    extracted_dir: Path,
-    adjacency_file: Path,
-    warning_cfg,
-    options: dict,
-    batch_size: int = 32,
-):
-    """Offline warnings of each model trained at the warning horizon (first seed), CV and TTC."""
-    from lcew.risk.evaluation import evaluate_warnings
-
-    horizon = warning_cfg.horizon
-    at_h = cells[cells["horizon"] == horizon].sort_values(["model", "seed"]).groupby("model").first()
-    predictors = {}
-    for model_name, row in at_h.iterrows():
-        model = load_predictor(row["checkpoint"])
-        predictors[model_name] = (model, model.hparams.kernel)
-    predictors["cv"] = (None, "l2")
-    return evaluate_warnings(
-        predictors,
-        extracted_dir,
-        adjacency_file,
-        warning_cfg,
-        match_tolerance_frames=int(options["match_tolerance_frames"]),
-        pr_thw_buffers=tuple(options["pr_thw_buffers"]),
-        pr_ttc_thresholds=tuple(options["pr_ttc_thresholds"]),
-        batch_size=batch_size,
-    )
-
-
-def pr_figure(curves: pd.DataFrame):
-    """Precision against recall (ego level) of each warner over its parameter."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5.5, 4.5))
-    for name, g in curves.groupby("warner", sort=False):
-        g = g.sort_values("value")
-        ax.plot(g["recall"], g["precision"], marker="o", label=f"{name} ({g['parameter'].iloc[0]})")
-        for r in g.itertuples():
-            ax.annotate(
-                f"{r.value:g}", (r.recall, r.precision), fontsize=7, textcoords="offset points", xytext=(3, 3)
-            )
-    ax.set_xlabel("recall (ego level)")
-    ax.set_ylabel("precision (ego level)")
-    ax.set_xlim(0, 1.02)
-    ax.set_ylim(0, 1.02)
-    ax.set_title("Warnings on the test split: conflict onsets within the horizon", fontsize=9)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    return fig
-
-
-def evaluate_stage(
-    models_dir: Path,
-    extracted_dir: Path,
-    adjacency_file: Path,
-    out_dir: Path,
-    summary_file: Path,
-    store_dir,
-    experiment: str,
-    params: dict,
-    figure_model: str = "stgcnn_mi",
-    figure_samples: int = 2,
-    warning_cfg=None,
-    warnings_cfg: dict | None = None,
-    batch_size: int = 32,
-) -> tuple[dict, dict]:
-    """Table 2 and the offline warning table; returns both flattened ({} without warnings)."""
-    import mlflow
-
-    from lcew.errors import DataError
-    from lcew.io import atomic_dir, write_json
-    from lcew.tracking import stage_run
-
-    cells = find_cells(models_dir)
-    if cells.empty:
-        raise DataError(
-            "no trained cells (models/<model>/h<horizon>/seed<seed>/best.ckpt)", file=str(models_dir)
-        )
-    from lcew.tracking import hash_paths
-
-    check_test_split(extracted_dir)
-    cells = applicable_cells(cells, extracted_dir, adjacency_file)
-    with stage_run(
-        store_dir,
-        experiment,
-        stage="evaluate",
-        params=params,
-        run_name="table2",
-        tags={"data.hash": hash_paths(extracted_dir, adjacency_file)},
-        datasets={
-            "samples": (extracted_dir, "evaluation"),
-            "adjacency": (adjacency_file, "evaluation"),
-            "models": (models_dir, "evaluation"),
-        },
-    ):
-        # inference only: the batch size changes speed, not results (eval-mode batch norm, masks)
-        long = evaluate_cells(cells, extracted_dir, adjacency_file, batch_size)
-        t2 = table2(long)
-        verdicts = paired_verdicts(long)
-        warn_table = curves = None
-        warn_flat = {}
-        if warning_cfg is not None and warning_cfg.horizon in set(cells["horizon"]):
-            warn_pairs, warn_egos, warn_table, curves = warning_table(
-                cells, extracted_dir, adjacency_file, warning_cfg, warnings_cfg, batch_size
-            )
-        with atomic_dir(out_dir) as tmp:
-            if warn_table is not None:
-                warn_pairs.to_parquet(tmp / "warnings_pairs.parquet", index=False)
-                warn_egos.to_csv(tmp / "warnings_per_sample.csv", index=False)
-                warn_table.to_csv(tmp / "warnings.csv", index=False)
-                (tmp / "warnings.md").write_text(warn_table.to_markdown(index=False, floatfmt=".3f"))
-                curves.to_csv(tmp / "warning_pr.csv", index=False)
-            long.to_csv(tmp / "errors_long.csv", index=False)
-            t2.to_csv(tmp / "table2.csv", index=False)
-            verdicts.to_csv(tmp / "verdicts.csv", index=False)
-            n_seeds = int(long.loc[~long["model"].isin(DETERMINISTIC), "seed"].nunique())
-            md = (
-                "## Table 2 - all ROI vehicles (mean ± 95 % interval over seeds; bold: lowest)\n\n"
-                + markdown_table2(t2, "all")
-                + "\n## Ego vehicle only\n\n"
-                + markdown_table2(t2, "ego")
-                + f"\n## Verdicts - all ROI vehicles ({n_seeds} training seed(s))\n\n"
-                "Paired differences in metres (model − reference, seed by seed on the same test\n"
-                "windows; negative: the model errs less), 95 % t interval over seeds, and the verdict.\n\n"
-                + markdown_verdicts(verdicts, "all")
-                + "\n## Verdicts - ego vehicle only\n\n"
-                + markdown_verdicts(verdicts, "ego")
-            )
-            (tmp / "table2.md").write_text(md)
-        flat = {f"{r.model}/h{r.horizon}/{r.vehicles}/{r.metric}": float(r.mean) for r in t2.itertuples()}
-        write_json(summary_file, flat)
-        if warn_table is not None:
-            mlflow.log_table(warn_table, artifact_file="warnings.json")
-            warn_flat = {
-                f"{r['warner']}/{r['level']}/{r['stratum']}/{k}": (None if pd.isna(r[k]) else float(r[k]))
-                for r in warn_table.to_dict("records")
-                for k in (
-                    "prevalence",
-                    "precision",
-                    "recall",
-                    "f1",
-                    "lead_time_s_mean",
-                    "timing_error_s_mean",
-                    "location_match",
-                    "tp",
-                    "fp",
-                    "fn",
-                    "tn",
-                )
-            }
-            write_json(Path(warnings_cfg["summary_file"]), warn_flat)
-            curves_file = Path(warnings_cfg["curves_file"])
-            curves_file.parent.mkdir(parents=True, exist_ok=True)
-            curves.to_csv(curves_file, index=False)
-            mlflow.log_metrics(
-                {
-                    f"warn_{k.replace('/', '_')}": v
-                    for k, v in warn_flat.items()
-                    if v is not None and "/all/" in k
-                }
-            )
-            mlflow.log_figure(pr_figure(curves), "warning_pr.png")
-            log.info(
-                "offline warnings at h=%d:\n%s",
-                warning_cfg.horizon,
-                warn_table[warn_table["stratum"] == "all"].to_string(index=False),
-            )
-        mlflow.log_metrics({k.replace("/", "_"): v for k, v in flat.items()})
-        mlflow.log_table(t2, artifact_file="table2.json")
-        mlflow.log_table(verdicts, artifact_file="verdicts.json")
-        decided = verdicts.loc[verdicts["vehicles"] == "all", "verdict"].str.split(" ").str[0]
-        mlflow.log_metrics({f"verdicts_{k}": int(v) for k, v in decided.value_counts().items()})
-        mlflow.log_artifacts(str(out_dir))
-        if figure_samples and figure_model in set(cells["model"]):
-            h = int(cells[cells["model"] == figure_model]["horizon"].min())
-            mlflow.log_figure(
-                prediction_figure(cells, extracted_dir, adjacency_file, figure_model, h, figure_samples),
-                f"predictions_{figure_model}_h{h}.png",
-            )
-        log.info("Table 2 over %d cells:\n%s", len(cells), markdown_table2(t2, "all"))
-    return flat, warn_flat

@@ -11,6 +11,8 @@ from typing import Callable
 import lightning.pytorch as pl
 import torch
 
+from lcew.config import check_int, check_number, checked_value
+from lcew.errors import ConfigError
 from lcew.models.metrics import accumulate, error_sums, finalize
 from lcew.models.stgcnn import SocialSTGCNN
 
@@ -24,9 +26,6 @@ def check_model_config(model_cfg: dict, prefix: str = "model") -> None:
     ``model.lr=abc`` is refused naming the field, not inside torch's SGD."""
     import inspect
     import typing
-
-    from lcew.config import check_int, check_number, checked_value
-    from lcew.errors import ConfigError
 
     hints = typing.get_type_hints(TrajectoryPredictor.__init__)
     known = set(inspect.signature(TrajectoryPredictor.__init__).parameters) - {"self"}

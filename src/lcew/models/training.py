@@ -21,12 +21,31 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 import torch
 
+from lcew.data.extraction import read_extraction_meta
 from lcew.errors import LcewError
+from lcew.io import write_json
 from lcew.kernels.adjacency import MI_KERNELS
 from lcew.kernels.precompute import read_mi_settings
 from lcew.models.data import load_samples, make_datamodule
+from lcew.models.module import TrajectoryPredictor
+from lcew.progress import StatusLine, one_handler_for_lightning
+from lcew.tracking import (
+    artifact_root,
+    clear_interruption,
+    ensure_experiment,
+    flatten,
+    git_commit,
+    interruption,
+    lock_state,
+    log_datasets,
+    parent_tags,
+    record_failure,
+    record_interruption,
+    tracking_uri,
+)
 
 log = logging.getLogger(__name__)
 
@@ -69,9 +88,6 @@ def train_cell(
     import lightning.pytorch as pl
     from hydra.utils import instantiate
     from lightning.pytorch.callbacks import ModelCheckpoint
-
-    from lcew.data.extraction import read_extraction_meta
-    from lcew.progress import one_handler_for_lightning
 
     one_handler_for_lightning()
     cell = f"{model_cfg['name']} h={horizon} seed={seed}"
@@ -245,17 +261,6 @@ def _cell_logger(
     resolved config as params, the inputs as datasets."""
     from lightning.pytorch.loggers import MLFlowLogger
 
-    from lcew.tracking import (
-        artifact_root,
-        ensure_experiment,
-        flatten,
-        git_commit,
-        lock_state,
-        log_datasets,
-        parent_tags,
-        tracking_uri,
-    )
-
     ensure_experiment(store_dir, experiment)
     run_id = None
     if resume_from and (work / "mlflow_run_id").exists():
@@ -290,8 +295,6 @@ def _run_ends_on_error(run_id: str, store_dir, trainer=None):
     with the error, KILLED for a signal ("interrupted by SIGINT at epoch 18 of 100") or an
     Optuna-pruned trial (stopped on purpose); never a run left RUNNING."""
     import mlflow
-
-    from lcew.tracking import interruption, record_failure, record_interruption, tracking_uri
 
     try:
         yield
@@ -335,9 +338,6 @@ def _finish(
     """Check the best validation loss, write ``best.ckpt`` and the summary, swap the work folder
     in as the cell, and log the checkpoint to the run."""
     import mlflow
-
-    from lcew.io import write_json
-    from lcew.tracking import clear_interruption, tracking_uri
 
     client = mlflow.MlflowClient(tracking_uri(store_dir))
     score = checkpoint.best_model_score
@@ -385,8 +385,6 @@ def EpochStatus(cell: str, every_s: float = 60.0):
     """Lightning callback: without a progress bar, one line per minute (epoch, losses)."""
     import lightning.pytorch as pl
 
-    from lcew.progress import StatusLine
-
     class _EpochStatus(pl.Callback):
         def __init__(self) -> None:
             self.status = StatusLine(log, every_s)
@@ -420,7 +418,6 @@ def _replace(target: Path, new: Path) -> None:
 
 def load_predictor(checkpoint: Path):
     """A trained predictor from a checkpoint, loaded with ``weights_only=True``."""
-    from lcew.models.module import TrajectoryPredictor
 
     blob = torch.load(checkpoint, map_location="cpu", weights_only=True)
     # checkpoints from before the optimiser became config carry its settings as hparams
@@ -428,3 +425,19 @@ def load_predictor(checkpoint: Path):
     model = TrajectoryPredictor(**{k: v for k, v in blob["hyper_parameters"].items() if k in known})
     model.load_state_dict(blob["state_dict"])
     return model.eval()
+
+
+def find_cells(models_dir: Path) -> pd.DataFrame:
+    """Trained cells: models/<model>/h<horizon>/seed<seed>/best.ckpt."""
+    rows = []
+    for ckpt in sorted(Path(models_dir).glob("*/h*/seed*/best.ckpt")):
+        seed_dir, h_dir, m_dir = ckpt.parent, ckpt.parent.parent, ckpt.parent.parent.parent
+        rows.append(
+            {
+                "model": m_dir.name,
+                "horizon": int(h_dir.name[1:]),
+                "seed": int(seed_dir.name[4:]),
+                "checkpoint": ckpt,
+            }
+        )
+    return pd.DataFrame(rows, columns=["model", "horizon", "seed", "checkpoint"])

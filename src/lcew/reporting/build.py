@@ -19,6 +19,15 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
+from lcew.io import atomic_file
+from lcew.kernels.precompute import heatmap_figure, load
+from lcew.models.evaluation import MODEL_LABELS, prediction_figure
+from lcew.models.training import find_cells
+from lcew.risk.evaluation import pr_figure
+from lcew.simulation.reactions import lc_accelerations
+from lcew.simulation.recorder import speed_density_figure
+from lcew.tracking import git_commit, hash_paths, tracking_uri
+
 log = logging.getLogger(__name__)
 
 TEMPLATE_DIR = Path(__file__).parent / "templates"
@@ -90,7 +99,6 @@ def _json(path: Path) -> dict:
 
 def recording_section(inp: ReportInputs) -> Section:
     def fill(s: Section) -> None:
-        from lcew.simulation.recorder import speed_density_figure
 
         rec = _json(inp.record_summary)
         keys = [
@@ -160,7 +168,6 @@ def table1_section(inp: ReportInputs) -> Section:
 
 def adjacency_section(inp: ReportInputs, n_samples: int, seed: int) -> Section:
     def fill(s: Section) -> None:
-        from lcew.kernels.precompute import heatmap_figure, load
 
         mi = _json(inp.mi_summary)
         s.text(
@@ -196,7 +203,6 @@ def adjacency_section(inp: ReportInputs, n_samples: int, seed: int) -> Section:
 
 def table2_section(inp: ReportInputs, figure_model: str, figure_samples: int) -> Section:
     def fill(s: Section) -> None:
-        from lcew.models.evaluation import MODEL_LABELS, find_cells, prediction_figure
 
         label = lambda m: MODEL_LABELS.get(m, m)  # noqa: E731  (the names of table2.md)
         t2 = pd.read_csv(inp.table2_dir / "table2.csv").assign(model=lambda t: t["model"].map(label))
@@ -258,7 +264,6 @@ def table2_section(inp: ReportInputs, figure_model: str, figure_samples: int) ->
 
 def warnings_section(inp: ReportInputs) -> Section:
     def fill(s: Section) -> None:
-        from lcew.models.evaluation import pr_figure
 
         w = pd.read_csv(inp.table2_dir / "warnings.csv")
         cols = [
@@ -379,8 +384,6 @@ def reactions_section(inp: ReportInputs) -> Section:
         import matplotlib.pyplot as plt
         from scipy.stats import truncnorm
 
-        from lcew.simulation.reactions import lc_accelerations
-
         summary = next(iter(sorted(Path(inp.simulations_dir).glob("lcew/p*/seed*/summary.json"))), None)
         if summary is None:
             s.missing = "no LCEW closed-loop cell (run `dvc repro simulate_lcew`)."
@@ -426,8 +429,6 @@ def provenance(inp: ReportInputs, store_dir: str | Path | None) -> dict[str, Any
     pipeline, outputs that need not exist here), MLflow run ids."""
     from dataclasses import fields
 
-    from lcew.tracking import git_commit, hash_paths
-
     inputs = []
     for f in fields(inp):
         path = getattr(inp, f.name)
@@ -436,8 +437,6 @@ def provenance(inp: ReportInputs, store_dir: str | Path | None) -> dict[str, Any
     runs = []
     if store_dir is not None and (Path(store_dir) / "mlflow.db").exists():
         import mlflow
-
-        from lcew.tracking import tracking_uri
 
         client = mlflow.MlflowClient(tracking_uri(store_dir))
         ids = [e.experiment_id for e in client.search_experiments()]
@@ -486,8 +485,6 @@ def build_report(
 ) -> dict:
     """Render the page to ``out_file`` (atomically); returns which sections are complete."""
     import jinja2
-
-    from lcew.io import atomic_file
 
     sections = [
         recording_section(inp),

@@ -349,3 +349,28 @@ def _counts(tp: int, fp: int, fn: int, tn: int, positives: int | None = None, n:
         "recall": tp / (tp + fn) if tp + fn else np.nan,
         "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else np.nan,
     }
+
+
+def pr_figure(curves: pd.DataFrame):
+    """Precision against recall (ego level) of each warner over its parameter."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    for name, g in curves.groupby("warner", sort=False):
+        g = g.sort_values("value")
+        ax.plot(g["recall"], g["precision"], marker="o", label=f"{name} ({g['parameter'].iloc[0]})")
+        for r in g.itertuples():
+            ax.annotate(
+                f"{r.value:g}", (r.recall, r.precision), fontsize=7, textcoords="offset points", xytext=(3, 3)
+            )
+    ax.set_xlabel("recall (ego level)")
+    ax.set_ylabel("precision (ego level)")
+    ax.set_xlim(0, 1.02)
+    ax.set_ylim(0, 1.02)
+    ax.set_title("Warnings on the test split: conflict onsets within the horizon", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig

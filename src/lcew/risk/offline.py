@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from lcew.progress import StatusLine
 from lcew.risk.warner import STATE_COLUMNS, Warner
 
 
@@ -33,8 +34,6 @@ def warn_over_recording(
     import logging
 
     from tqdm import tqdm
-
-    from lcew.progress import StatusLine
 
     rows = []
     cfg, predictor = warner.cfg, warner.predictor

@@ -28,8 +28,9 @@ import numpy as np
 import pandas as pd
 import torch
 
+from lcew.config import from_mapping
 from lcew.data.roi import RoiConfig, in_roi
-from lcew.errors import DataError
+from lcew.errors import ConfigError, DataError, require_upstream
 from lcew.kernels.adjacency import (
     MI_KERNELS,
     MiConfig,
@@ -43,6 +44,8 @@ from lcew.kernels.adjacency import (
     normalize,
 )
 from lcew.models.data import pad_batch
+from lcew.models.training import load_predictor
+from lcew.registry import resolve_checkpoint
 from lcew.risk.warnings import RoiState, WarningConfig, WarningDecision, decide
 
 STATE_COLUMNS = ("track_id", "s", "d", "v_s", "v_d", "psi_rel", "length", "width", "lane")
@@ -335,18 +338,12 @@ def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: b
     the estimate the mi stage precomputed with) and, for lcew, the predictor in ``checkpoint`` (a
     path or a ``models:/`` URI of the store; it gives the kernel, and its horizon must be
     ``warning.horizon``)."""
-    from lcew.config import from_mapping
-    from lcew.errors import ConfigError
 
     warning = from_mapping(WarningConfig, plain["warning"], "warning")
     roi = from_mapping(RoiConfig, plain["roi"], "roi")
     mi_cfg = from_mapping(MiConfig, plain["mi"], "mi")
     predictor, kernel = None, "mi"
     if warning.kind == "lcew":
-        from lcew.errors import require_upstream
-        from lcew.models.training import load_predictor
-        from lcew.registry import resolve_checkpoint
-
         checkpoint = plain["checkpoint"]
         model = load_predictor(require_upstream(resolve_checkpoint(checkpoint, store_dir), "train"))
         kernel = model.hparams.kernel

@@ -14,6 +14,7 @@ import numpy as np
 from lcew.data.roi import risk_class
 from lcew.errors import ConfigError, DataError
 from lcew.frames import FRAME_S
+from lcew.risk.compiled import obb_pair_hits
 from lcew.risk.obb import extend_forward, heading_from_path, obb_overlap, ttc
 
 DT = FRAME_S  # s per frame
@@ -87,7 +88,7 @@ def pair_conflicts(
     lane0: np.ndarray,
     cfg: "WarningConfig",
 ) -> PairConflicts:
-    """The one definition of a *conflict* and its *onset* (README "Conflicts and warnings").
+    """The one definition of a *conflict* and its *onset* (docs/method.md, "Conflicts and warnings").
 
     ``paths (N, n_past + 1 + F, 2)``: (s, d) at the observed frames t0 - n_past .. t0, then
     F future (predicted or true) frames. A pair conflicts at a frame when the boxes overlap,
@@ -98,7 +99,6 @@ def pair_conflicts(
     reading). An *onset* is a conflict at a future frame of a pair not in conflict at t0 nor
     at the observed frames before it.
     """
-    from lcew.risk.compiled import obb_pair_hits
 
     n, frames, _ = paths.shape
     i, j = np.triu_indices(n, 1)

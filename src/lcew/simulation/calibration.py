@@ -28,8 +28,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from lcew.config import from_mapping
+from lcew.data.extraction import DataSourceConfig, extract
+from lcew.data.roi import risk_pairs
 from lcew.errors import ConfigError, DataError
 from lcew.frames import FPS
+from lcew.io import atomic_dir, atomic_file, write_json
+from lcew.simulation.config import ScenarioConfig
+from lcew.simulation.recorder import RecordConfig, run_recording
+from lcew.tracking import stage_run
 
 log = logging.getLogger(__name__)
 
@@ -74,7 +81,7 @@ class CalibrationConfig:
 # ----------------------------------------------------------------------------- features
 
 
-def per_minute_traffic(
+def region_traffic(
     s: np.ndarray, v: np.ndarray, frame: np.ndarray, region: tuple[float, float]
 ) -> pd.DataFrame:
     """Mean speed (m/s) and density (veh/km, all lanes) in ``region`` of s, per minute."""
@@ -108,9 +115,9 @@ class Features:
 
 
 def scene_traffic(tracks: pd.DataFrame, region: tuple[float, float]) -> pd.DataFrame:
-    """:func:`per_minute_traffic` of road-frame tracks, scene by scene (minutes of all scenes)."""
+    """:func:`region_traffic` of road-frame tracks, scene by scene (minutes of all scenes)."""
     parts = [
-        per_minute_traffic(g["s"].to_numpy(), g["v_s"].to_numpy(), g["frame_id"].to_numpy(), region)
+        region_traffic(g["s"].to_numpy(), g["v_s"].to_numpy(), g["frame_id"].to_numpy(), region)
         for _, g in tracks.groupby("scene")
     ]
     return pd.concat(parts, ignore_index=True)
@@ -179,10 +186,6 @@ def run_trial(
     """Record ``cfg.trial_minutes`` of the scenario, extract it as the target was, and
     return the distances and the features. ``report(minute, partial_distance)`` is called
     after every simulated minute (it may raise ``optuna.TrialPruned``)."""
-    from lcew.config import from_mapping
-    from lcew.data.extraction import DataSourceConfig, extract
-    from lcew.simulation.config import ScenarioConfig
-    from lcew.simulation.recorder import RecordConfig, run_recording
 
     scenario = from_mapping(ScenarioConfig, scenario_tree, "scenario")
     region = (scenario.merge_start, scenario.merge_end)
@@ -193,7 +196,7 @@ def run_trial(
             return
         df = pd.concat(chunks, ignore_index=True)
         sofar = Features(
-            per_minute_traffic(df["x"].to_numpy(), df["speed"].to_numpy(), df["frame_id"].to_numpy(), region),
+            region_traffic(df["x"].to_numpy(), df["speed"].to_numpy(), df["frame_id"].to_numpy(), region),
             np.zeros(0),
         )
         report(minute, distances(target, sofar, partial_weights)["total"])
@@ -410,8 +413,6 @@ def target_features(extracted_dir: Path, roi_cfg, ttc_max_s: float) -> tuple[Fea
     """Features of an extracted data set (the ``extract`` stage's folder) and its merge area."""
     import json
 
-    from lcew.data.roi import risk_pairs
-
     extracted_dir = Path(extracted_dir)
     road_file = extracted_dir / "road.json"
     if not road_file.exists():
@@ -463,8 +464,6 @@ def write_scenario(path: Path, tree: dict, name: str, source: str) -> None:
     """The calibrated scenario as a config of conf/scenario/ (``simulate scenario=<name>``)."""
     import yaml
 
-    from lcew.io import atomic_file
-
     body = yaml.safe_dump({**tree, "name": name}, sort_keys=False)
     with atomic_file(path) as tmp:
         Path(tmp).write_text(
@@ -492,9 +491,6 @@ def calibration_stage(
     data_hash: str = "",
 ) -> dict:
     import mlflow
-
-    from lcew.io import atomic_dir, write_json
-    from lcew.tracking import stage_run
 
     target, region = target_features(extracted_dir, roi_cfg, cal_cfg.ttc_max_s)
     log.info(

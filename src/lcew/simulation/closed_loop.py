@@ -30,12 +30,17 @@ import pandas as pd
 from lcew.data.lane_changes import lane_crossings
 from lcew.errors import ConfigError
 from lcew.simulation.config import ScenarioConfig, SimConfig
-from lcew.simulation.metrics import drac_cross_check, per_vehicle_metrics, ssm_follower_drac, throughput
+from lcew.simulation.metrics import (
+    drac_cross_check,
+    per_vehicle_metrics,
+    ssm_follower_drac,
+    threshold_key,
+    throughput,
+)
 from lcew.simulation.reactions import Reaction, TruncNormal, apply_reaction, draw_reaction, end_speed_reaction
-from lcew.simulation.recorder import lane_from_median, per_minute_traffic
 from lcew.simulation.runner import SumoRun
 from lcew.simulation.scenario import FLOW_RAMP, build_scenario, demand_schedule
-from lcew.simulation.table3 import threshold_key
+from lcew.simulation.traffic import lane_from_median, merge_area_traffic
 
 log = logging.getLogger(__name__)
 
@@ -424,7 +429,7 @@ def summarize_run(
     every["equip_draw"] = every["vehicle"].map(equip_draw)
     every["reactions"] = every["vehicle"].map(n_warn).fillna(0).astype(int)
     per_vehicle = every[every["lc"]]
-    per_minute = per_minute_traffic(
+    per_minute = merge_area_traffic(
         states.assign(
             track_id=key, frame_id=np.round((states["time"] - t_start) / sim.step_length).astype(int)
         ),

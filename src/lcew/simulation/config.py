@@ -59,9 +59,9 @@ class DemandConfig:
 class DriverConfig:
     """One passenger-car population; two vTypes differ only in the W99 headway ``cc1``.
 
-    The headway time is how the paper's *response time* is modelled (DESIGN.md §4):
+    The headway time is how the paper's *response time* is modelled (docs/decisions.md, "SUMO"):
     ``headway_unwarned`` for drivers without a warning, ``headway_warned`` after one.
-    ``actionStepLength`` of that size would break W99 (STACK.md), so it is not used.
+    ``actionStepLength`` of that size would break W99 (docs/decisions.md, "SUMO"), so it is not used.
     """
 
     car_following: str = "W99"
@@ -109,7 +109,7 @@ class DriverConfig:
 
 @dataclass(frozen=True)
 class ScenarioConfig:
-    """Geometry of the on-ramp merge (DESIGN.md §4, STACK.md "SUMO").
+    """Geometry of the on-ramp merge (docs/decisions.md, "SUMO").
 
     Mainline along +x, its left (median) border on y = 0; lanes spread to the right.
     The analysis segment is x in [0, segment_length]; a lead-in upstream and the

@@ -173,3 +173,8 @@ def drac_cross_check(per_vehicle: pd.DataFrame, ssm: pd.Series, threshold: float
             {"spearman_both": float(rho), "median_ratio_both": float(np.median(ours[both] / theirs[both]))}
         )
     return out
+
+
+def threshold_key(threshold: float) -> str:
+    """2.4 -> "2_4", 3.0 -> "3" (metric and column names)."""
+    return f"{threshold:g}".replace(".", "_")

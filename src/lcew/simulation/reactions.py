@@ -1,4 +1,4 @@
-"""Drivers' reactions to a warning (paper §4, Fig. 13; DESIGN.md §4).
+"""Drivers' reactions to a warning (paper §4, Fig. 13; docs/method.md, closed loop).
 
 One of two reactions, drawn uniformly:
 
@@ -11,7 +11,7 @@ One of two reactions, drawn uniformly:
   either let a mild brake replace a needed hard one, and an acceleration run into the leader:
   collisions that came from the reaction model, not from the warnings;
 * the shorter response time: the vType whose W99 ``cc1`` is ``headway_warned`` (1.3 s instead
-  of 1.7 s), switched with ``setType`` since cc1 cannot change at run time (STACK.md). The
+  of 1.7 s), switched with ``setType`` since cc1 cannot change at run time (docs/decisions.md, "SUMO"). The
   driver keeps it for the rest of the trip: the paper gives equipped, warned drivers 1.3 s.
 """
 
@@ -29,7 +29,7 @@ from lcew.frames import FPS
 from lcew.simulation.scenario import VTYPE_WARNED
 
 #: SUMO speed modes: while an acceleration reaction lasts, the acceleration limits stay but
-#: W99's speed does not bound the command (else W99 caps any acceleration, STACK.md; the leader
+#: W99's speed does not bound the command (else W99 caps any acceleration, docs/decisions.md; the leader
 #: cap takes the safe speed's place); afterwards the default (all checks) comes back.
 SPEED_MODE_REACTING = 30
 SPEED_MODE_DEFAULT = 31

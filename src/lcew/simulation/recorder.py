@@ -30,10 +30,13 @@ from lcew.data.interaction import TRACK_COLUMNS  # the INTERACTION trackfile col
 from lcew.data.lane_changes import lane_crossings
 from lcew.errors import ConfigError
 from lcew.frames import FRAME_MS
+from lcew.io import atomic_dir, atomic_file, write_json
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.map_export import export_lanelet2_map
 from lcew.simulation.runner import SumoRun
 from lcew.simulation.scenario import FLOW_RAMP, SEGMENT_EDGES, build_scenario
+from lcew.simulation.traffic import lane_from_median, merge_area_traffic
+from lcew.tracking import hash_paths, stage_run
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +48,7 @@ MAP_FILE = "map.osm"
 class RecordConfig:
     duration_min: float = 45.0
     position_noise_std: float = 0.1  # metres, Gaussian on x and y
-    #: a new lane must be held this long to count as a lane change (DESIGN.md §4: 1 s)
+    #: a new lane must be held this long to count as a lane change (docs/decisions.md, "LC process": 1 s)
     lane_change_persist_s: float = 1.0
 
     def __post_init__(self) -> None:
@@ -145,15 +148,6 @@ def _record_in(
     return tracks, counters
 
 
-def lane_from_median(y: np.ndarray, lane_width: float, n_lanes: int) -> np.ndarray:
-    """Lane counted from the median (0 = leftmost): the same number on every edge of the
-    mainline, since all its edges share the median border y = 0. -1 off the mainline
-    (the ramp's approach, which has lanes of its own)."""
-    lane = np.floor(-np.asarray(y) / lane_width).astype(np.int64)
-    lane[(lane < 0) | (lane >= n_lanes)] = -1
-    return lane
-
-
 def write_trackfile(tracks: pd.DataFrame, path: Path, *, noise_std: float, seed: int) -> None:
     """Write ``tracks`` in the INTERACTION schema, with seeded Gaussian position noise."""
     rng = np.random.default_rng([seed, 0xD20E])  # noise stream independent of SUMO's seed use
@@ -202,37 +196,12 @@ def count_lane_changes(
     )
 
 
-def per_minute_traffic(tracks: pd.DataFrame, scenario: ScenarioConfig) -> pd.DataFrame:
-    """Mean speed and density in the merge area, and outflow at the segment end, per minute."""
-    frames_per_min = 60_000 // FRAME_MS
-    area = tracks[(tracks["x"] >= scenario.merge_start) & (tracks["x"] <= scenario.merge_end)]
-    minute = (area["frame_id"] - 1) // frames_per_min
-    length_km = (scenario.merge_end - scenario.merge_start) / 1000.0
-    g = area.groupby(minute)
-    n_frames = g["frame_id"].nunique()
-    out = pd.DataFrame(
-        {
-            "mean_speed_mps": g["speed"].mean(),
-            # vehicle-frames / frames = mean number of vehicles present
-            "density_veh_per_km": g.size() / n_frames / length_km,
-        }
-    )
-    out["density_veh_per_km_lane"] = out["density_veh_per_km"] / scenario.merge_lanes
-    last = tracks.groupby("track_id").agg(x=("x", "max"), frame=("frame_id", "max"))
-    exits = last[last["x"] >= scenario.segment_length - 2.0]
-    out["outflow_veh_per_h"] = ((exits["frame"] - 1) // frames_per_min).value_counts().reindex(
-        out.index, fill_value=0
-    ) * 60
-    out.index.name = "minute"
-    return out.reset_index()
-
-
 def summarize(
     tracks: pd.DataFrame, counters: dict, scenario: ScenarioConfig, sim: SimConfig, rec: RecordConfig
 ) -> tuple[dict, pd.DataFrame, pd.DataFrame]:
     persist = max(1, round(rec.lane_change_persist_s * 1000 / FRAME_MS))
     lcs = count_lane_changes(tracks, persist, (0.0, scenario.segment_length))
-    per_min = per_minute_traffic(tracks, scenario)
+    per_min = merge_area_traffic(tracks, scenario)
     in_merge = (lcs["x"] >= scenario.merge_start) & (lcs["x"] <= scenario.merge_end)
     main = lcs["origin"] == "mainline"
     ramp_tracks = tracks[tracks["origin"] == "ramp"]
@@ -300,9 +269,6 @@ def record(
     import time
 
     import mlflow
-
-    from lcew.io import atomic_dir, atomic_file, write_json
-    from lcew.tracking import hash_paths, stage_run
 
     with stage_run(
         store_dir,

@@ -1,6 +1,6 @@
 """Stepping one SUMO run in-process through libsumo, with per-step vehicle states as arrays.
 
-One libsumo instance lives per process (STACK.md); parallel runs need processes.
+One libsumo instance lives per process (docs/decisions.md, "SUMO"); parallel runs need processes.
 :class:`SumoRun` owns start/stop, subscriptions and the safety counters (collisions,
 teleports, emergency brakes) that no run may leave unreported.
 """
@@ -120,7 +120,7 @@ class SumoRun:
 
     def __enter__(self) -> "SumoRun":
         import libsumo
-        import sumo  # noqa: F401  (full SUMO_HOME first, STACK.md)
+        import sumo  # noqa: F401  (full SUMO_HOME first, docs/decisions.md)
         import traci.constants as tc
 
         self.traci = libsumo

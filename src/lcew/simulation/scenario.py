@@ -50,7 +50,7 @@ class ScenarioFiles:
 
 
 def _sumo_binary(name: str) -> str:
-    # `import sumo` (eclipse-sumo) first, so SUMO_HOME points at the full tree (STACK.md)
+    # `import sumo` (eclipse-sumo) first, so SUMO_HOME points at the full tree (docs/decisions.md, "SUMO")
     import sumo  # noqa: F401
     import sumolib
 
@@ -95,7 +95,7 @@ def _edges_xml(cfg: ScenarioConfig) -> str:
             f'width="{w:.3f}" spreadType="right"{extra}>{body}</edge>'
         )
 
-    # A solid line between the ramp lanes: passenger cars may not cross it (STACK.md: without it
+    # A solid line between the ramp lanes: passenger cars may not cross it (docs/decisions.md: without it
     # SL2015 moves every outer-lane vehicle over at insertion and nobody merges in the merge area).
     ramp_lanes = "".join(
         f'<lane index="{i}" changeLeft="authority" changeRight="authority"/>' for i in range(cfg.ramp_lanes)

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from lcew.errors import DataError
+from lcew.simulation.metrics import threshold_key
 
 METHODS = ("none", "placebo", "ttc", "lcew")
 COMPARISONS = (
@@ -158,11 +159,6 @@ def table3(cells: pd.DataFrame) -> pd.DataFrame:
 
 #: DRAC levels whose exceedance shares Table 3 reports (conf/table3.yaml drac_thresholds)
 DRAC_THRESHOLDS = (2.4, 3.0)
-
-
-def threshold_key(threshold: float) -> str:
-    """2.4 -> "2_4", 3.0 -> "3" (metric and column names)."""
-    return f"{threshold:g}".replace(".", "_")
 
 
 def safety_measures(drac_thresholds=DRAC_THRESHOLDS) -> dict:
