@@ -8,6 +8,7 @@ import os
 import pickle
 import signal
 import time
+from pathlib import Path
 
 import mlflow
 import pytest
@@ -231,6 +232,23 @@ def test_a_cell_being_trained_refuses_a_second_identical_run_in_one_line(adjacen
         [mlflow.MlflowClient(tracking_uri(store)).get_experiment_by_name("lcew/train").experiment_id]
     )
     assert len(runs) == 1  # the refused run made none
+
+
+def test_every_stage_is_an_installed_command_too(tmp_path):
+    """`lcew-<stage>` is `python -m lcew.<stage>` (pyproject's scripts, installed by the set-up):
+    one per stage config, each with its help and its key check."""
+    import subprocess
+    import sys
+    import tomllib
+
+    scripts = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
+    stages = sorted(p.stem for p in (REPO / "conf").glob("*.yaml") if p.stem != "common")
+    assert scripts == {f"lcew-{s}": f"lcew.{s}:main" for s in stages}
+    bin_dir = Path(sys.executable).parent
+    shown = subprocess.run([bin_dir / "lcew-extract", "--help"], capture_output=True, text=True, cwd=tmp_path)
+    assert shown.returncode == 0 and shown.stdout.startswith("lcew.extract: "), shown.stderr[-2000:]
+    typo = subprocess.run([bin_dir / "lcew-train", "horizn=20"], capture_output=True, text=True, cwd=tmp_path)
+    assert typo.returncode == 2 and "did you mean horizon" in typo.stderr, typo.stderr[-2000:]
 
 
 def test_each_stage_help_says_what_it_does_reads_and_writes():
