@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -189,8 +190,15 @@ def run_module(
     )
 
 
+def _as_in_a_terminal() -> None:
+    # a test run started in the background by a non-interactive shell (nohup, some CI runners)
+    # ignores SIGINT, and the child would inherit that: give it a terminal's Ctrl-C
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_module(module: str, *overrides: str, cwd: Path | None = REPO, **popen) -> subprocess.Popen:
-    """The same command started in the background (to signal it, or to poll it)."""
+    """The same command started in the background (to signal it, or to poll it), with SIGINT
+    as a terminal delivers it."""
     return subprocess.Popen(
         _command(module, overrides),
         stdout=subprocess.PIPE,
@@ -198,5 +206,6 @@ def start_module(module: str, *overrides: str, cwd: Path | None = REPO, **popen)
         text=True,
         env=_env(None),
         cwd=cwd,
+        preexec_fn=_as_in_a_terminal,
         **popen,
     )

@@ -67,6 +67,7 @@ def test_an_interruption_crosses_process_boundaries_intact():
     assert (back.code, str(back)) == (143, "interrupted by SIGTERM at epoch 3 of 25")
 
 
+@pytest.mark.slow  # ~1-2 min of two SUMO workers (the pickling itself is the test above)
 def test_a_parallel_multirun_stopped_by_sigterm_ends_in_one_line(tmp_path):
     """SIGTERM to the whole process group (how a scheduler or a closing terminal stops it):
     the joblib workers stop, and the parent ends with one line and 143."""

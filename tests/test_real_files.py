@@ -281,6 +281,7 @@ def test_table1_without_any_hazardous_pair_has_no_shares():
 # ----------------------------------------------------------------------------- models
 
 
+@pytest.mark.slow  # ~2.5 min: two extractions, two MI stages, a training and an evaluation
 def test_evaluation_only_data_and_a_model_that_knows_its_mi_window(tmp_path):
     """README's recipe for data that is only for evaluation, as typed: a model trained on one
     case set (MI window 10) evaluated on a one-case set. An empty test split is refused with the
