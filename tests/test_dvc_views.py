@@ -39,7 +39,11 @@ def _summaries(scale: float) -> dict[str, dict]:
         ("all", "direct", "indirect_forward", "indirect_rear"),
         fields,
     )
-    warnings = {"/".join(k): x(i) for i, k in enumerate(w_keys)}
+    counts = {"tp": 101, "fp": 10, "fn": 74, "tn": 43}  # a confusion table's cells are counts
+    warnings = {
+        "/".join(k): round(counts[k[-1]] * scale) + i % 5 if k[-1] in counts else x(i)
+        for i, k in enumerate(w_keys)
+    }
     comparisons = ("lcew_minus_none", "ttc_minus_none", "placebo_minus_none", "lcew_minus_placebo")
     t3_keys = itertools.product((0.05, 0.15, 0.25), comparisons)
     table3 = {f"p{p}/{c}": -40 * x(i) for i, (p, c) in enumerate(t3_keys)}
@@ -130,4 +134,13 @@ def test_the_headline_rounds_and_drops_what_dvc_cannot_show():
     values = {"p0.05/lcew_minus_none": -1.5, "p0.25/lcew_minus_none": 2.25, "p0.25/ttc_minus_none": 9.0}
     assert headline.table3(values) == {"lcew-none_p05": -1.5, "lcew-none_p25": 2.25}
     summary = json.loads(json.dumps(_summaries(1.0)["metrics/sumo_merge/evaluate.json"]))
-    assert set(summary) == {"ade40_stgcnn", "ade40_l", "ade40_mi", "ade40_cv", "f1_mi", "f1_cv", "f1_ttc"}
+    assert set(summary) == {"ade40_stgcnn", "ade40_l", "ade40_mi", "ade40_cv", "mcc_mi", "mcc_cv", "mcc_ttc"}
+
+
+def test_the_warning_headline_is_one_a_trivial_warner_cannot_win():
+    # default data's ego level: 175 positives of 228 (prevalence 0.77); always warning has
+    # F1 0.87, above every model (0.67-0.71), and Matthews correlation 0
+    assert headline.mcc(tp=175, fp=53, fn=0, tn=0) == 0.0
+    assert headline.mcc(tp=0, fp=0, fn=175, tn=53) == 0.0
+    assert headline.mcc(tp=175, fp=0, fn=0, tn=53) == pytest.approx(1.0)
+    assert headline.mcc(tp=101, fp=10, fn=74, tn=43) > 0.2  # STGCNN-MI's row of that run

@@ -231,13 +231,15 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     ttc = pr[pr["warner"] == "ttc"].sort_values("value")
     assert len(ttc) == 5 and ttc["recall"].is_monotonic_increasing
     assert set(pr.loc[pr["warner"] == "cv", "value"]) == {0.0, 0.3, 0.6}
-    # dvc's headline: ADE at the longest horizon trained, the ego-level F1 of the registered
+    # dvc's headline: ADE at the longest horizon trained, the ego-level Matthews correlation of the registered
     # predictor's warner (STGCNN-MI) and of the CV and TTC warners
     headline = json.loads((tmp_path / "headline.json").read_text())
     ade = {"ade15_mi", "ade15_mi_disp", "ade15_stgcnn", "ade15_cv"}
-    assert set(headline) == ade | {"f1_mi", "f1_cv", "f1_ttc"}
+    assert set(headline) == ade | {"mcc_mi", "mcc_cv", "mcc_ttc"}
     assert headline["ade15_mi_disp"] == pytest.approx(both["stgcnn_mi_disp"], rel=1e-3)
-    assert headline["f1_mi"] == pytest.approx(ego.loc["stgcnn_mi", "f1"], rel=1e-3)
+    tp, fp, fn, tn = ego.loc["stgcnn_mi", ["tp", "fp", "fn", "tn"]].astype(float)
+    expected = (tp * tn - fp * fn) / ((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn)) ** 0.5
+    assert headline["mcc_mi"] == pytest.approx(expected, rel=1e-3, abs=1e-4)
     _registered_predictor_loads_back(models, adjacency, mlflow_store)
 
 
