@@ -21,6 +21,7 @@ import pytest
 
 from conftest import REPO
 from lcew import headline
+from lcew.io import write_json
 
 TERMINAL = 200
 DVC = str(Path(sys.executable).with_name("dvc"))
@@ -96,7 +97,7 @@ def repo(tmp_path_factory):
     git("config", "user.name", "test")
     subprocess.run([DVC, "init", "-q"], cwd=repo, check=True)
     for path, values in _summaries(1.0).items():
-        headline.write(repo / path, values)
+        write_json(repo / path, values)
     git("add", "-A")
     git("commit", "-qm", "baseline")
     return repo
@@ -115,7 +116,7 @@ def test_every_declared_metrics_file_is_a_headline_that_loads(repo):
 
 def test_metrics_diff_and_only_changed_experiments_fit_a_terminal(repo):
     for path, values in _summaries(1.1037).items():  # every headline number changes
-        headline.write(repo / path, values)
+        write_json(repo / path, values)
     record = repo / "conf" / "record.yaml"
     record.write_text(record.read_text().replace("duration_min: 90.0", "duration_min: 80.0"))
     names = {k for values in _summaries(1.0).values() for k in values}

@@ -225,7 +225,7 @@ def run(cfg: DictConfig) -> dict:
             name=cfg.registry.name,
             alias=cfg.registry.alias,
         )
-    headline.write(cfg.metrics_file, headline.evaluation(flat, warnings, warner=cfg.registry.model))
+    write_json(cfg.metrics_file, headline.evaluation(flat, warnings, warner=cfg.registry.model))
     return flat
 
 

@@ -15,6 +15,7 @@ from lcew.data.extraction import DataSourceConfig, extract_stage
 from lcew.data.lane_changes import LaneChangeConfig
 from lcew.data.roi import RoiConfig
 from lcew.data.samples import SampleConfig
+from lcew.io import write_json
 
 
 def typed_configs(cfg: DictConfig):
@@ -43,7 +44,7 @@ def run(cfg: DictConfig) -> dict:
         figure_events=cfg.figures.events,
         figure_seed=cfg.figures.seed,
     )
-    headline.write(cfg.metrics_file, headline.pick(summary, headline.EXTRACT))
+    write_json(cfg.metrics_file, headline.pick(summary, headline.EXTRACT))
     return summary
 
 

@@ -6,10 +6,7 @@ DVC draws one column per metric, and hundreds of columns fit no terminal."""
 from __future__ import annotations
 
 import math
-import os
 from typing import Mapping
-
-from lcew.io import write_json
 
 #: significant digits shown: the columns stay narrow; the summary files keep every digit
 DIGITS = 4
@@ -29,10 +26,6 @@ def pick(values: Mapping[str, object], names: Mapping[str, str]) -> dict[str, fl
         if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
             out[name] = _short(v)
     return out
-
-
-def write(path: str | os.PathLike, headline: Mapping[str, float | int]) -> None:
-    write_json(path, dict(headline))
 
 
 #: the recording's and the extraction's yield: how many lane changes there are to learn from

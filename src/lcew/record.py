@@ -9,6 +9,7 @@ from omegaconf import DictConfig
 
 from lcew import headline, stages
 from lcew.config import from_mapping
+from lcew.io import write_json
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.recorder import RecordConfig, record
 
@@ -37,7 +38,7 @@ def run(cfg: DictConfig) -> dict:
         params=stages.resolved(cfg),
         progress=cfg.progress,
     )
-    headline.write(cfg.metrics_file, headline.pick(summary, headline.RECORD))
+    write_json(cfg.metrics_file, headline.pick(summary, headline.RECORD))
     return summary
 
 

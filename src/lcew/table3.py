@@ -108,7 +108,7 @@ def run(cfg: DictConfig) -> dict:
         # dvc metrics and MLflow take finite numbers (a missing pairing gives NaN)
         flat = {k: v for k, v in flat.items() if math.isfinite(v)}
         write_json(cfg.summary_file, flat)
-        headline.write(cfg.metrics_file, headline.table3(flat))
+        write_json(cfg.metrics_file, headline.table3(flat))
         mlflow.log_metrics({k.replace("/", "_").replace("-", "_minus_"): v for k, v in flat.items()})
         for name, table in (
             ("table3", t3),
