@@ -65,7 +65,7 @@ browser:
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null || \
 	  { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null; }; }
 
-## the Optuna study of `python -m lcew.tune` on 127.0.0.1:8080 (DASHBOARD_PORT=...)
+## the Optuna study of `lcew-tune` on 127.0.0.1:8080 (DASHBOARD_PORT=...)
 DASHBOARD_PORT ?= 8080
 DASHBOARD_STORAGE ?= sqlite:///$(CURDIR)/optuna/studies.db
 dashboard: $(STAMP)

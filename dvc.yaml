@@ -1,13 +1,14 @@
 # The LCEW pipeline. Every stage command is a Hydra app (conf/<stage>.yaml); its deps name the
 # code and config it uses, so a change reruns exactly the stages that depend on it. The code
-# deps are the sources the command imports (lcew/code_identity.py: stage_sources; the test
-# tests/test_dvc_deps.py names any missing or extra), the same answer that keeps grid cells.
-# metrics: are each stage's few headline numbers (lcew/headline.py), so that `dvc metrics diff`
-# and `dvc exp show --only-changed` fit a terminal; everything a stage measures is in its
+# deps are the sources the command imports (lcew/pipeline/code_identity.py: stage_sources;
+# `python -m lcew.pipeline.code_identity` rewrites them, tests/test_dvc_deps.py names any
+# missing or extra), the same answer that keeps grid cells. metrics: are each stage's few
+# headline numbers (lcew/pipeline/headline.py), so that `dvc metrics diff` and
+# `dvc exp show --only-changed` fit a terminal; everything a stage measures is in its
 # *_summary.json / table JSON (outs), the report (reports/index.html: every plot) and MLflow.
 stages:
   record:
-    cmd: python -m lcew.record progress=false
+    cmd: lcew-record progress=false
     deps:
       - src/lcew/config.py
       - src/lcew/data/interaction.py
@@ -15,9 +16,9 @@ stages:
       - src/lcew/data/lanelet2.py
       - src/lcew/data/road.py
       - src/lcew/frames.py
-      - src/lcew/headline.py
       - src/lcew/io.py
-      - src/lcew/record.py
+      - src/lcew/pipeline/headline.py
+      - src/lcew/pipeline/record.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/map_export.py
       - src/lcew/simulation/recorder.py
@@ -42,7 +43,7 @@ stages:
           cache: false
 
   extract:
-    cmd: python -m lcew.extract
+    cmd: lcew-extract
     deps:
       - src/lcew/config.py
       - src/lcew/data/extraction.py
@@ -52,10 +53,10 @@ stages:
       - src/lcew/data/road.py
       - src/lcew/data/roi.py
       - src/lcew/data/samples.py
-      - src/lcew/extract.py
       - src/lcew/frames.py
-      - src/lcew/headline.py
       - src/lcew/io.py
+      - src/lcew/pipeline/extract.py
+      - src/lcew/pipeline/headline.py
       - data/raw/sumo_merge
     params:
       - conf/extract.yaml:
@@ -75,7 +76,7 @@ stages:
           cache: false
 
   mi:
-    cmd: python -m lcew.mi progress=false 'kernels=[${grids.kernels}]'
+    cmd: lcew-mi progress=false 'kernels=[${grids.kernels}]'
     deps:
       - src/lcew/config.py
       - src/lcew/data/extraction.py
@@ -89,9 +90,9 @@ stages:
       - src/lcew/io.py
       - src/lcew/kernels/adjacency.py
       - src/lcew/kernels/compiled.py
-      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/mutual_information.py
       - src/lcew/kernels/precompute.py
-      - src/lcew/mi.py
+      - src/lcew/pipeline/mi.py
       - data/extracted/sumo_merge
     params:  # only what changes the adjacency (not batch, backend, n_jobs: results do not depend on them)
       - conf/mi_settings/default.yaml:
@@ -109,12 +110,10 @@ stages:
 
   # The parameter-recovery check of the calibration (conf/calibrate.yaml): the SUMO scenario
   # fitted back to its own recording from a perturbed start; with licensed data:
-  # python -m lcew.calibrate data=interaction.
+  # lcew-calibrate data=interaction.
   calibrate:
-    cmd: python -m lcew.calibrate progress=false
+    cmd: lcew-calibrate progress=false
     deps:
-      - data/extracted/sumo_merge
-      - src/lcew/calibrate.py
       - src/lcew/config.py
       - src/lcew/data/extraction.py
       - src/lcew/data/interaction.py
@@ -123,10 +122,11 @@ stages:
       - src/lcew/data/road.py
       - src/lcew/data/roi.py
       - src/lcew/data/samples.py
-      - src/lcew/extract.py
       - src/lcew/frames.py
-      - src/lcew/headline.py
       - src/lcew/io.py
+      - src/lcew/pipeline/calibrate.py
+      - src/lcew/pipeline/extract.py
+      - src/lcew/pipeline/headline.py
       - src/lcew/simulation/calibration.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/map_export.py
@@ -134,6 +134,7 @@ stages:
       - src/lcew/simulation/runner.py
       - src/lcew/simulation/scenario.py
       - src/lcew/simulation/traffic.py
+      - data/extracted/sumo_merge
     params:
       - conf/calibrate.yaml:
           - n_trials
@@ -158,7 +159,7 @@ stages:
   # of the same config, code and inputs is kept, an interrupted one resumes (persist).
   train:
     cmd: >-
-      python -m lcew.train --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-train --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
       hydra.sweep.dir=logs/multirun/train threads=1 progress=false
       model=${grids.models} horizon=${grids.horizons} seed=${grids.train_seeds}
     deps:  # the code training runs (not the evaluation code beside it)
@@ -174,14 +175,14 @@ stages:
       - src/lcew/io.py
       - src/lcew/kernels/adjacency.py
       - src/lcew/kernels/compiled.py
-      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/mutual_information.py
       - src/lcew/kernels/precompute.py
       - src/lcew/models/data.py
       - src/lcew/models/metrics.py
       - src/lcew/models/module.py
       - src/lcew/models/stgcnn.py
       - src/lcew/models/training.py
-      - src/lcew/train.py
+      - src/lcew/pipeline/train.py
       - data/extracted/sumo_merge
       - data/adjacency/sumo_merge
       - conf/model
@@ -197,7 +198,7 @@ stages:
           persist: true
 
   evaluate:
-    cmd: python -m lcew.evaluate
+    cmd: lcew-evaluate
     deps:
       - src/lcew/config.py
       - src/lcew/data/extraction.py
@@ -207,25 +208,25 @@ stages:
       - src/lcew/data/road.py
       - src/lcew/data/roi.py
       - src/lcew/data/samples.py
-      - src/lcew/evaluate.py
       - src/lcew/frames.py
-      - src/lcew/headline.py
       - src/lcew/io.py
       - src/lcew/kernels/adjacency.py
       - src/lcew/kernels/compiled.py
-      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/mutual_information.py
       - src/lcew/kernels/precompute.py
       - src/lcew/models/baselines.py
       - src/lcew/models/data.py
-      - src/lcew/models/evaluation.py
       - src/lcew/models/metrics.py
       - src/lcew/models/module.py
+      - src/lcew/models/prediction_errors.py
       - src/lcew/models/stgcnn.py
       - src/lcew/models/training.py
-      - src/lcew/registry.py
+      - src/lcew/pipeline/evaluate.py
+      - src/lcew/pipeline/headline.py
+      - src/lcew/pipeline/registry.py
       - src/lcew/risk/compiled.py
-      - src/lcew/risk/evaluation.py
       - src/lcew/risk/obb.py
+      - src/lcew/risk/warning_scores.py
       - src/lcew/risk/warnings.py
       - models
       - data/extracted/sumo_merge
@@ -254,7 +255,7 @@ stages:
   # LCEW reads the checkpoint, the placebo reads LCEW's measured warning rate.
   simulate_none:
     cmd: >-
-      python -m lcew.simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
       hydra.sweep.dir=logs/multirun/simulate_none progress=false
       warning=none penetration=0.0 seed=${grids.eval_seeds}
     deps: &closed_loop_deps
@@ -270,19 +271,20 @@ stages:
       - src/lcew/io.py
       - src/lcew/kernels/adjacency.py
       - src/lcew/kernels/compiled.py
-      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/mutual_information.py
       - src/lcew/kernels/precompute.py
       - src/lcew/models/data.py
       - src/lcew/models/metrics.py
       - src/lcew/models/module.py
       - src/lcew/models/stgcnn.py
       - src/lcew/models/training.py
-      - src/lcew/registry.py
+      - src/lcew/pipeline/online_warner.py
+      - src/lcew/pipeline/registry.py
+      - src/lcew/pipeline/simulate.py
       - src/lcew/risk/compiled.py
       - src/lcew/risk/obb.py
       - src/lcew/risk/warner.py
       - src/lcew/risk/warnings.py
-      - src/lcew/simulate.py
       - src/lcew/simulation/closed_loop.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/metrics.py
@@ -305,7 +307,7 @@ stages:
 
   simulate_ttc:
     cmd: >-
-      python -m lcew.simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
       hydra.sweep.dir=logs/multirun/simulate_ttc progress=false
       warning=ttc penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps: *closed_loop_deps
@@ -321,7 +323,7 @@ stages:
 
   simulate_lcew:
     cmd: >-
-      python -m lcew.simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
       hydra.sweep.dir=logs/multirun/simulate_lcew progress=false
       warning=lcew penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps:
@@ -337,19 +339,20 @@ stages:
       - src/lcew/io.py
       - src/lcew/kernels/adjacency.py
       - src/lcew/kernels/compiled.py
-      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/mutual_information.py
       - src/lcew/kernels/precompute.py
       - src/lcew/models/data.py
       - src/lcew/models/metrics.py
       - src/lcew/models/module.py
       - src/lcew/models/stgcnn.py
       - src/lcew/models/training.py
-      - src/lcew/registry.py
+      - src/lcew/pipeline/online_warner.py
+      - src/lcew/pipeline/registry.py
+      - src/lcew/pipeline/simulate.py
       - src/lcew/risk/compiled.py
       - src/lcew/risk/obb.py
       - src/lcew/risk/warner.py
       - src/lcew/risk/warnings.py
-      - src/lcew/simulate.py
       - src/lcew/simulation/closed_loop.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/metrics.py
@@ -374,7 +377,7 @@ stages:
 
   simulate_placebo:
     cmd: >-
-      python -m lcew.simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
       hydra.sweep.dir=logs/multirun/simulate_placebo progress=false
       warning=placebo penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps:
@@ -390,19 +393,20 @@ stages:
       - src/lcew/io.py
       - src/lcew/kernels/adjacency.py
       - src/lcew/kernels/compiled.py
-      - src/lcew/kernels/mi.py
+      - src/lcew/kernels/mutual_information.py
       - src/lcew/kernels/precompute.py
       - src/lcew/models/data.py
       - src/lcew/models/metrics.py
       - src/lcew/models/module.py
       - src/lcew/models/stgcnn.py
       - src/lcew/models/training.py
-      - src/lcew/registry.py
+      - src/lcew/pipeline/online_warner.py
+      - src/lcew/pipeline/registry.py
+      - src/lcew/pipeline/simulate.py
       - src/lcew/risk/compiled.py
       - src/lcew/risk/obb.py
       - src/lcew/risk/warner.py
       - src/lcew/risk/warnings.py
-      - src/lcew/simulate.py
       - src/lcew/simulation/closed_loop.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/metrics.py
@@ -428,7 +432,7 @@ stages:
   # the no-warning run of one seed again, with SUMO's SSM device logging DRAC (passive: the
   # same dynamics), to cross-check our DRAC definition
   ssm_check:
-    cmd: python -m lcew.simulate warning=none penetration=0.0 seed=${grids.ssm_check_seed} ssm_check=true out_dir=reports/ssm_check progress=false
+    cmd: lcew-simulate warning=none penetration=0.0 seed=${grids.ssm_check_seed} ssm_check=true out_dir=reports/ssm_check progress=false
     deps: *closed_loop_deps
     params:
       - grids.ssm_check_seed
@@ -439,14 +443,14 @@ stages:
       - reports/ssm_check
 
   table3:
-    cmd: python -m lcew.table3
+    cmd: lcew-table3
     deps:
-      - src/lcew/headline.py
       - src/lcew/io.py
+      - src/lcew/pipeline/headline.py
+      - src/lcew/pipeline/table3.py
       - src/lcew/risk/obb.py
+      - src/lcew/simulation/comparison.py
       - src/lcew/simulation/metrics.py
-      - src/lcew/simulation/table3.py
-      - src/lcew/table3.py
       - simulations/none
       - simulations/ttc
       - simulations/lcew
@@ -464,8 +468,42 @@ stages:
 
   # the study on one self-contained page (images embedded, no network), logged to MLflow
   report:
-    cmd: python -m lcew.report
+    cmd: lcew-report
     deps:
+      - src/lcew/config.py
+      - src/lcew/data/extraction.py
+      - src/lcew/data/interaction.py
+      - src/lcew/data/lane_changes.py
+      - src/lcew/data/lanelet2.py
+      - src/lcew/data/road.py
+      - src/lcew/data/roi.py
+      - src/lcew/data/samples.py
+      - src/lcew/frames.py
+      - src/lcew/io.py
+      - src/lcew/kernels/adjacency.py
+      - src/lcew/kernels/compiled.py
+      - src/lcew/kernels/mutual_information.py
+      - src/lcew/kernels/precompute.py
+      - src/lcew/models/baselines.py
+      - src/lcew/models/data.py
+      - src/lcew/models/metrics.py
+      - src/lcew/models/module.py
+      - src/lcew/models/prediction_errors.py
+      - src/lcew/models/stgcnn.py
+      - src/lcew/models/training.py
+      - src/lcew/pipeline/report.py
+      - src/lcew/reporting/build.py
+      - src/lcew/risk/compiled.py
+      - src/lcew/risk/obb.py
+      - src/lcew/risk/warning_scores.py
+      - src/lcew/risk/warnings.py
+      - src/lcew/simulation/config.py
+      - src/lcew/simulation/map_export.py
+      - src/lcew/simulation/reactions.py
+      - src/lcew/simulation/recorder.py
+      - src/lcew/simulation/runner.py
+      - src/lcew/simulation/scenario.py
+      - src/lcew/simulation/traffic.py
       - metrics/record_summary.json
       - metrics/record_per_minute.csv
       - metrics/sumo_merge/table1.csv
@@ -480,40 +518,6 @@ stages:
       - reports/ssm_check
       - simulations/lcew
       - reports/sumo_merge/calibrate
-      - src/lcew/config.py
-      - src/lcew/data/extraction.py
-      - src/lcew/data/interaction.py
-      - src/lcew/data/lane_changes.py
-      - src/lcew/data/lanelet2.py
-      - src/lcew/data/road.py
-      - src/lcew/data/roi.py
-      - src/lcew/data/samples.py
-      - src/lcew/frames.py
-      - src/lcew/io.py
-      - src/lcew/kernels/adjacency.py
-      - src/lcew/kernels/compiled.py
-      - src/lcew/kernels/mi.py
-      - src/lcew/kernels/precompute.py
-      - src/lcew/models/baselines.py
-      - src/lcew/models/data.py
-      - src/lcew/models/evaluation.py
-      - src/lcew/models/metrics.py
-      - src/lcew/models/module.py
-      - src/lcew/models/stgcnn.py
-      - src/lcew/models/training.py
-      - src/lcew/report.py
-      - src/lcew/reporting/build.py
-      - src/lcew/risk/compiled.py
-      - src/lcew/risk/evaluation.py
-      - src/lcew/risk/obb.py
-      - src/lcew/risk/warnings.py
-      - src/lcew/simulation/config.py
-      - src/lcew/simulation/map_export.py
-      - src/lcew/simulation/reactions.py
-      - src/lcew/simulation/recorder.py
-      - src/lcew/simulation/runner.py
-      - src/lcew/simulation/scenario.py
-      - src/lcew/simulation/traffic.py
     params:
       - conf/report.yaml:
     outs:

@@ -27,10 +27,10 @@ from pathlib import Path  # noqa: E402
 import torch  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
 
-from lcew import stages  # noqa: E402
 from lcew.config import from_mapping  # noqa: E402
 from lcew.data.extraction import read_extraction_meta  # noqa: E402
-from lcew.risk.warner import warner_from_config  # noqa: E402
+from lcew.pipeline import stages  # noqa: E402
+from lcew.pipeline.online_warner import warner_from_config  # noqa: E402
 from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop  # noqa: E402
 from lcew.simulation.config import ScenarioConfig, SimConfig  # noqa: E402
 

@@ -1,5 +1,5 @@
 # Stage `calibrate`: fit the SUMO scenario to an extracted data set (paper Fig. 12) with Optuna.
-#   python -m lcew.calibrate data=interaction n_trials=60       (after extracting licensed data)
+#   lcew-calibrate data=interaction n_trials=60       (after extracting licensed data)
 # Default (dvc repro): the parameter-recovery check — the target is the recording of
 # conf/scenario/on_ramp_merge.yaml, and the search starts from a scenario moved off it (`start`).
 defaults:
@@ -46,8 +46,8 @@ summary_file: metrics/${data.name}/calibrate.json   # distances and recovered va
 progress: true
 
 hydra:
-  help:                      # `python -m lcew.calibrate --help`
+  help:                      # `lcew-calibrate --help`
     header: |-
-      lcew.calibrate: an Optuna study fitting the SUMO scenario's demand and driver parameters to an extraction (per-minute speed, density, TTC of LC vehicles).
+      lcew-calibrate: an Optuna study fitting the SUMO scenario's demand and driver parameters to an extraction (per-minute speed, density, TTC of LC vehicles).
       Reads: data/extracted/<data>/, conf/scenario/
       Writes: conf/scenario/calibrated_<data>.yaml, reports/<data>/calibrate/, metrics/<data>/calibrate.json, optuna/studies.db, MLflow runs

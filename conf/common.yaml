@@ -11,7 +11,7 @@ hydra:
       have is refused with the nearest ones. Stage table, data and sweeps: README.md.
   callbacks:
     mlflow_store:            # create the sqlite store before parallel multirun jobs
-      _target_: lcew.tracking.EnsureStoreCallback
+      _target_: lcew.pipeline.tracking.EnsureStoreCallback
       store_dir: ${tracking.store_dir}
   job:
     chdir: false               # DVC runs stages from the repo root; keep relative paths valid

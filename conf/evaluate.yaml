@@ -32,8 +32,8 @@ summary_file: metrics/${data.name}/table2.json
 metrics_file: metrics/${data.name}/evaluate.json  # the headline numbers (dvc metrics)
 
 hydra:
-  help:                      # `python -m lcew.evaluate --help`
+  help:                      # `lcew-evaluate --help`
     header: |-
-      lcew.evaluate: Table 2 (ADE, FDE, RMSE per model and horizon, constant-velocity / -acceleration rows, paired verdicts) and the offline warning table.
+      lcew-evaluate: Table 2 (ADE, FDE, RMSE per model and horizon, constant-velocity / -acceleration rows, paired verdicts) and the offline warning table.
       Reads: models/, data/extracted/<data>/, data/adjacency/<data>/adjacency.pt
       Writes: reports/<data>/table2/, metrics/<data>/evaluate.json, table2.json, warnings.json, warning_pr.csv, MLflow run and registered predictor

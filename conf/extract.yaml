@@ -34,8 +34,8 @@ metrics_file: metrics/${data.name}/extract.json   # the headline numbers (dvc me
 table1_file: metrics/${data.name}/table1.csv
 
 hydra:
-  help:                      # `python -m lcew.extract --help`
+  help:                      # `lcew-extract --help`
     header: |-
-      lcew.extract: trackfiles + lanelet2 map -> road frame (s, d, lanes), complete LC processes, ROI members, Table 1, samples split by LC event.
+      lcew-extract: trackfiles + lanelet2 map -> road frame (s, d, lanes), complete LC processes, ROI members, Table 1, samples split by LC event.
       Reads: data.path (trackfiles .csv/.csv.gz/.parquet and an .osm/.osm_xy map; data=interaction for real INTERACTION files)
       Writes: data/extracted/<data>/ (tracks, events, roi, samples parquet), metrics/<data>/extract.json, extract_summary.json, table1.csv, one MLflow run

@@ -20,8 +20,8 @@ out_file: data/adjacency/${data.name}/adjacency.pt
 summary_file: metrics/${data.name}/mi_summary.json
 
 hydra:
-  help:                      # `python -m lcew.mi --help`
+  help:                      # `lcew-mi --help`
     header: |-
-      lcew.mi: the interaction kernels of every sample: MI adjacency (KSG on positions / displacements) per observed step; L2 and L are recomputed at load.
+      lcew-mi: the interaction kernels of every sample: MI adjacency (KSG on positions / displacements) per observed step; L2 and L are recomputed at load.
       Reads: data/extracted/<data>/
       Writes: data/adjacency/<data>/adjacency.pt (with the MI settings), metrics/<data>/mi_summary.json, one MLflow run

@@ -17,8 +17,8 @@ per_minute_file: metrics/record_per_minute.csv
 progress: true
 
 hydra:
-  help:                      # `python -m lcew.record --help`
+  help:                      # `lcew-record --help`
     header: |-
-      lcew.record: a naturalistic SUMO run of the on-ramp scenario (no warnings), written as INTERACTION trackfiles and a lanelet2 map: the embedded default data set.
+      lcew-record: a naturalistic SUMO run of the on-ramp scenario (no warnings), written as INTERACTION trackfiles and a lanelet2 map: the embedded default data set.
       Reads: conf/scenario/, conf/sim/ (nothing from disk)
       Writes: data/raw/<scenario>/ (trackfile, map), metrics/record.json, record_summary.json, record_per_minute.csv, one MLflow run

@@ -1,4 +1,4 @@
-# Stage `report`: the study on one self-contained page, reports/index.html (python -m lcew.report).
+# Stage `report`: the study on one self-contained page, reports/index.html (lcew-report).
 defaults:
   - common
   - data: sumo_merge
@@ -29,8 +29,8 @@ figures:
 out_file: reports/index.html
 
 hydra:
-  help:                      # `python -m lcew.report --help`
+  help:                      # `lcew-report --help`
     header: |-
-      lcew.report: the whole study on one self-contained HTML page (tables, figures, provenance).
+      lcew-report: the whole study on one self-contained HTML page (tables, figures, provenance).
       Reads: every stage's outputs (conf/report.yaml inputs.*)
       Writes: reports/index.html, one MLflow run

@@ -1,6 +1,6 @@
 # Closed-loop evaluation in SUMO (paper §4), one cell:
-#   python -m lcew.simulate warning=lcew penetration=0.15 seed=2
-#   python -m lcew.simulate --multirun hydra/launcher=joblib warning=none,ttc,lcew,placebo penetration=0.05,0.15,0.25
+#   lcew-simulate warning=lcew penetration=0.15 seed=2
+#   lcew-simulate --multirun hydra/launcher=joblib warning=none,ttc,lcew,placebo penetration=0.05,0.15,0.25
 # warning=none ignores the penetration (nobody is warned): the pipeline runs it once per seed
 # at penetration 0, and Table 3 pairs it with every penetration.
 defaults:
@@ -47,8 +47,8 @@ progress: true
 out_dir: simulations/${warning.kind}/p${penetration}/seed${seed}
 
 hydra:
-  help:                      # `python -m lcew.simulate --help`
+  help:                      # `lcew-simulate --help`
     header: |-
-      lcew.simulate: one closed-loop SUMO cell (warning x penetration x seed) with the online Warner; --multirun for the grid.
+      lcew-simulate: one closed-loop SUMO cell (warning x penetration x seed) with the online Warner; --multirun for the grid.
       Reads: conf/scenario/, the predictor (checkpoint= a path or models:/name@alias), data/extracted/<data>/ (ROI rule, recording seed)
       Writes: simulations/<warning>/p<pen>/seed<seed>/ (summary.json, per-vehicle parquet, reactions), one MLflow run per cell

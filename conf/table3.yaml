@@ -1,4 +1,4 @@
-# Table 3 and Figs. 14-15 from the closed-loop cells under simulations/ (python -m lcew.table3).
+# Table 3 and Figs. 14-15 from the closed-loop cells under simulations/ (lcew-table3).
 defaults:
   - common
   - _self_
@@ -12,8 +12,8 @@ ego_kinds: [mainline]        # the primary population's LC kinds (as simulate's 
 drac_thresholds: [2.4, 3.0]  # m/s^2: Table 3 reports the share of vehicles whose max DRAC exceeds each
 
 hydra:
-  help:                      # `python -m lcew.table3 --help`
+  help:                      # `lcew-table3 --help`
     header: |-
-      lcew.table3: Table 3 (throughput, paired by seed, with intervals and MDE), the safety tables and Figs. 14-15 over the closed-loop cells.
+      lcew-table3: Table 3 (throughput, paired by seed, with intervals and MDE), the safety tables and Figs. 14-15 over the closed-loop cells.
       Reads: simulations/, reports/ssm_check/
       Writes: reports/table3/, metrics/table3.json, table3_summary.json, one MLflow run

@@ -1,5 +1,5 @@
 # Stage `train`: one model x horizon x seed cell (DVC matrix; Hydra multirun:
-#   python -m lcew.train --multirun model=stgcnn,stgcnn_l,stgcnn_mi horizon=15,20,30,40).
+#   lcew-train --multirun model=stgcnn,stgcnn_l,stgcnn_mi horizon=15,20,30,40).
 defaults:
   - common
   - data: sumo_merge
@@ -24,8 +24,8 @@ adjacency_file: data/adjacency/${data.name}/adjacency.pt
 out_dir: models/${model.name}/h${horizon}/seed${seed}
 
 hydra:
-  help:                      # `python -m lcew.train --help`
+  help:                      # `lcew-train --help`
     header: |-
-      lcew.train: one STGCNN / STGCNN-L / STGCNN-MI cell (model x horizon x seed); --multirun for the grid. An interrupted cell resumes exactly.
+      lcew-train: one STGCNN / STGCNN-L / STGCNN-MI cell (model x horizon x seed); --multirun for the grid. An interrupted cell resumes exactly.
       Reads: data/extracted/<data>/, data/adjacency/<data>/adjacency.pt
       Writes: models/<model>/h<horizon>/seed<seed>/ (best.ckpt, last checkpoint, train_summary.json), one MLflow run per cell

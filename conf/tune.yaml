@@ -1,4 +1,4 @@
-# Optuna sweep over model hyper-parameters (python -m lcew.tune n_trials=20).
+# Optuna sweep over model hyper-parameters (lcew-tune n_trials=20).
 # Driven directly (not the Hydra Optuna sweeper: it pins optuna<3, see docs/decisions.md): a study in
 # sqlite storage in the repo, so that a study resumes; pruning through Lightning's callback.
 # Each trial composes conf/train.yaml with `train_overrides` + the sampled values and calls the
@@ -46,8 +46,8 @@ search_space:                # dotted config keys. samples.* (e.g. samples.obs_f
 out_dir: optuna/trials/${study_name}
 
 hydra:
-  help:                      # `python -m lcew.tune --help`
+  help:                      # `lcew-tune --help`
     header: |-
-      lcew.tune: an Optuna study over model / kernel hyper-parameters; each trial a training run (pruned on validation loss).
+      lcew-tune: an Optuna study over model / kernel hyper-parameters; each trial a training run (pruned on validation loss).
       Reads: data/extracted/<data>/ (samples.* / mi.* trials rebuild their own), conf/tune.yaml search_space
       Writes: optuna/studies.db, optuna/trials/<study>/, a parent MLflow run with the trials as children

@@ -1,4 +1,4 @@
-# Offline warnings over a recording with the online Warner (python -m lcew.warn warning.kind=ttc).
+# Offline warnings over a recording with the online Warner (lcew-warn warning.kind=ttc).
 defaults:
   - common
   - warning: lcew
@@ -14,8 +14,8 @@ extracted_dir: data/extracted/${data.name}
 out_file: reports/${data.name}/warnings_${warning.kind}.parquet
 
 hydra:
-  help:                      # `python -m lcew.warn --help`
+  help:                      # `lcew-warn --help`
     header: |-
-      lcew.warn: the online Warner over a recording's LC processes, frame by frame (the object the closed loop uses).
+      lcew-warn: the online Warner over a recording's LC processes, frame by frame (the object the closed loop uses).
       Reads: data/extracted/<data>/, the predictor (checkpoint=)
       Writes: reports/<data>/warnings_<kind>.parquet

@@ -32,7 +32,7 @@ def _outputs_state() -> dict[str, float]:
 #: SUMO, a stage or the MLflow store, or a body that starts a process or SUMO
 HEAVY_FIXTURES = {"short_recording", "extracted", "adjacency", "trained", "mlflow_store"}
 HEAVY_CALLS = (
-    "run_module(",
+    "run_stage(",
     "subprocess",
     "Popen(",
     "run_recording(",
@@ -84,7 +84,7 @@ def checkout_outputs_untouched():
 @pytest.fixture(scope="session")
 def mlflow_store(tmp_path_factory):
     """A real sqlite MLflow store, created once (migrations cost seconds)."""
-    from lcew.tracking import ensure_store
+    from lcew.pipeline.tracking import ensure_store
 
     store = tmp_path_factory.mktemp("mlruns")
     ensure_store(store)
@@ -94,8 +94,8 @@ def mlflow_store(tmp_path_factory):
 @pytest.fixture
 def compose():
     """Compose a stage config from conf/ with overrides, as the Hydra app would (the one
-    composition the project has: ``lcew.stages.compose_stage``)."""
-    from lcew.stages import compose_stage
+    composition the project has: ``lcew.pipeline.stages.compose_stage``)."""
+    from lcew.pipeline.stages import compose_stage
 
     return lambda config_name, overrides=None: compose_stage(config_name, list(overrides or []))
 
@@ -136,8 +136,8 @@ def extract_overrides(tmp_path, store, data_path, prefix, extra=()):
 @pytest.fixture(scope="session")
 def extracted(short_recording, mlflow_store, tmp_path_factory):
     """The `extract` stage run once on the short recording: (folder, summary)."""
-    from lcew.extract import run
-    from lcew.stages import compose_stage
+    from lcew.pipeline.extract import run
+    from lcew.pipeline.stages import compose_stage
 
     tmp = tmp_path_factory.mktemp("extract")
     return tmp, run(
@@ -148,8 +148,8 @@ def extracted(short_recording, mlflow_store, tmp_path_factory):
 @pytest.fixture(scope="session")
 def adjacency(extracted, mlflow_store, tmp_path_factory):
     """The `mi` stage run once on the extraction: (extraction folder, adjacency file, summary)."""
-    from lcew.mi import run
-    from lcew.stages import compose_stage
+    from lcew.pipeline.mi import run
+    from lcew.pipeline.stages import compose_stage
 
     folder, _ = extracted
     tmp = tmp_path_factory.mktemp("mi")
@@ -172,21 +172,22 @@ def adjacency(extracted, mlflow_store, tmp_path_factory):
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _command(module: str, overrides) -> list[str]:
-    return [sys.executable, "-m", f"lcew.{module}", *overrides]
+def _command(stage: str, overrides) -> list[str]:
+    """``lcew-<stage> <overrides>``, the installed command (beside this test run's Python)."""
+    return [str(Path(sys.executable).parent / f"lcew-{stage}"), *overrides]
 
 
 def _env(extra: dict | None) -> dict:
     return {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", **(extra or {})}
 
 
-def run_module(
-    module: str, *overrides: str, cwd: Path | None = REPO, timeout: int = 600, env: dict | None = None
+def run_stage(
+    stage: str, *overrides: str, cwd: Path | None = REPO, timeout: int = 600, env: dict | None = None
 ):
-    """``python -m lcew.<module> <overrides>`` in a subprocess, as a user types it (``env``:
-    variables added to this process's environment)."""
+    """``lcew-<stage> <overrides>`` in a subprocess, as a user types it (``env``: variables
+    added to this process's environment)."""
     return subprocess.run(
-        _command(module, overrides), capture_output=True, text=True, env=_env(env), cwd=cwd, timeout=timeout
+        _command(stage, overrides), capture_output=True, text=True, env=_env(env), cwd=cwd, timeout=timeout
     )
 
 
@@ -196,11 +197,11 @@ def _as_in_a_terminal() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def start_module(module: str, *overrides: str, cwd: Path | None = REPO, **popen) -> subprocess.Popen:
+def start_stage(stage: str, *overrides: str, cwd: Path | None = REPO, **popen) -> subprocess.Popen:
     """The same command started in the background (to signal it, or to poll it), with SIGINT
     as a terminal delivers it."""
     return subprocess.Popen(
-        _command(module, overrides),
+        _command(stage, overrides),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import run_module
+from conftest import run_stage
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = Path("/usr/bin/chromium")
@@ -35,7 +35,7 @@ PREFIX = "test-ui"
 
 
 def _stage(module: str, *overrides: str) -> None:
-    done = run_module(module, *overrides)
+    done = run_stage(module, *overrides)
     assert done.returncode == 0, done.stderr[-3000:]
 
 
@@ -149,7 +149,7 @@ def mlflow_ui(pipeline):
 def _experiment_id(store: Path, name: str) -> str:
     import mlflow
 
-    from lcew.tracking import EXPERIMENT_KIND, EXPERIMENT_KIND_TAG, tracking_uri
+    from lcew.pipeline.tracking import EXPERIMENT_KIND, EXPERIMENT_KIND_TAG, tracking_uri
 
     exp = mlflow.MlflowClient(tracking_uri(store)).get_experiment_by_name(name)
     assert exp.tags.get(EXPERIMENT_KIND_TAG) == EXPERIMENT_KIND  # a model-training experiment
@@ -183,7 +183,7 @@ def test_mlflow_ui_shows_runs_metrics_and_the_table2_artifact(pipeline, browser,
     page.get_by_text("evaluate").first.wait_for(timeout=60_000)
     import mlflow
 
-    from lcew.tracking import tracking_uri
+    from lcew.pipeline.tracking import tracking_uri
 
     client = mlflow.MlflowClient(tracking_uri(pipeline["store"]))
     (run,) = client.search_runs([eval_id])

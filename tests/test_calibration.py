@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from conftest import REPO, run_module
+from conftest import REPO, run_stage
 from lcew.errors import ConfigError
 from lcew.simulation.calibration import (
     Features,
@@ -91,7 +91,7 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         "progress=false",
     ]
     try:
-        done = run_module("calibrate", "n_trials=4", *args)
+        done = run_stage("calibrate", "n_trials=4", *args)
         assert done.returncode == 0, done.stderr[-3000:]
         summary = json.loads((tmp_path / "calibrate.json").read_text())
         assert summary["trials"] == 4 and summary["trials_complete"] >= 1
@@ -128,7 +128,7 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         # a pruned trial is PRUNED in Optuna and its MLflow child run says so
         import mlflow
 
-        from lcew.tracking import tracking_uri
+        from lcew.pipeline.tracking import tracking_uri
 
         client = mlflow.MlflowClient(tracking_uri(tmp_path / "mlruns"))
         parent = client.search_runs(
@@ -143,7 +143,7 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
             st == "KILLED" for s, st in state.values() if s == "PRUNED"
         )
         # a larger budget resumes the same study: the first trials stay as they were
-        done = run_module("calibrate", "n_trials=5", *args)
+        done = run_stage("calibrate", "n_trials=5", *args)
         assert done.returncode == 0, done.stderr[-3000:]
         again = pd.read_csv(tmp_path / "out" / "trials.csv")
         assert len(again) == 5

@@ -156,12 +156,12 @@ def test_ssm_device_is_passive_and_agrees_with_our_drac(baseline, tmp_path):
 
 
 def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
-    """`python -m lcew.simulate warning=ttc`: reaction fits from the data, outputs, MLflow."""
+    """`lcew-simulate warning=ttc`: reaction fits from the data, outputs, MLflow."""
     import json
 
     import mlflow
 
-    from lcew.simulate import run
+    from lcew.pipeline.simulate import run
 
     folder, _ = extracted
     out = tmp_path / "cell"
@@ -200,10 +200,10 @@ def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
 
 
 def test_placebo_cell_warns_at_the_measured_lcew_rate(extracted, mlflow_store, tmp_path, compose):
-    """`python -m lcew.simulate warning=placebo` reads LCEW's rate from its cell's summary."""
+    """`lcew-simulate warning=placebo` reads LCEW's rate from its cell's summary."""
     import json
 
-    from lcew.simulate import run
+    from lcew.pipeline.simulate import run
 
     folder, _ = extracted
     lcew = tmp_path / "lcew.json"
@@ -234,7 +234,7 @@ def test_placebo_cell_warns_at_the_measured_lcew_rate(extracted, mlflow_store, t
 
 def test_recording_seed_is_refused(compose):
     from lcew.errors import ConfigError
-    from lcew.simulate import run
+    from lcew.pipeline.simulate import run
 
     with pytest.raises(ConfigError, match="recording's seed"):
         run(compose("simulate", ["seed=12345"]))
@@ -270,7 +270,7 @@ def _cell_rows():
 def test_table3_pairs_seeds():
     from scipy import stats
 
-    from lcew.simulation.table3 import table3
+    from lcew.simulation.comparison import table3
 
     t = table3(_cell_rows()).set_index("penetration")
     assert list(t.index) == [0.05, 0.15] and (t["seeds"] == 3).all()
@@ -290,7 +290,7 @@ def test_table3_pairs_seeds():
 
 def test_table3_refuses_unpaired_cells():
     from lcew.errors import DataError
-    from lcew.simulation.table3 import check_pairing
+    from lcew.simulation.comparison import check_pairing
 
     ins = pd.DataFrame(
         {
@@ -327,7 +327,7 @@ def _vehicles(drac):
 
 
 def test_primary_population_is_fixed_by_the_no_warning_run_and_paired_by_id():
-    from lcew.simulation.table3 import primary_population, safety_tables
+    from lcew.simulation.comparison import primary_population, safety_tables
 
     vehicles = {}
     for seed in (1, 2):
@@ -360,7 +360,7 @@ def test_primary_population_is_fixed_by_the_no_warning_run_and_paired_by_id():
 def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose):
     import json
 
-    from lcew.table3 import run
+    from lcew.pipeline.table3 import run
 
     ins = pd.DataFrame(
         {
@@ -423,9 +423,9 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
     assert "vehicles leaving the segment in 2 min" in md and "15 min" not in md
     assert json.loads((tmp_path / "out" / "meta.json").read_text()) == {"measured_period": "2 min"}
     # the command prints the table, as evaluate prints Table 2
-    from conftest import run_module
+    from conftest import run_stage
 
-    done = run_module("table3", *overrides)
+    done = run_stage("table3", *overrides)
     assert done.returncode == 0, done.stderr[-2000:]
     shown = done.stdout + done.stderr
     assert (
@@ -439,7 +439,7 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
 
 
 def test_hydra_multirun_runs_cells_in_parallel_processes(extracted, mlflow_store, tmp_path):
-    """`python -m lcew.simulate --multirun hydra/launcher=joblib warning=none,ttc`: one libsumo
+    """`lcew-simulate --multirun hydra/launcher=joblib warning=none,ttc`: one libsumo
     per job process, each cell its own outputs and MLflow run."""
     import json
     import subprocess
@@ -453,7 +453,7 @@ def test_hydra_multirun_runs_cells_in_parallel_processes(extracted, mlflow_store
     cmd = [
         sys.executable,
         "-m",
-        "lcew.simulate",
+        "lcew.pipeline.simulate",
         "--multirun",
         "hydra/launcher=joblib",
         "hydra.launcher.n_jobs=2",

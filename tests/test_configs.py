@@ -9,17 +9,17 @@ from omegaconf import OmegaConf
 from lcew.config import from_mapping
 from lcew.data.roi import RoiConfig
 from lcew.kernels.adjacency import MiConfig
+from lcew.pipeline.stages import resolved
 from lcew.risk.warnings import WARNING_KINDS, WarningConfig
 from lcew.simulation.closed_loop import ClosedLoopConfig
 from lcew.simulation.config import ScenarioConfig, SimConfig
-from lcew.stages import resolved
 
 WARNING_STAGES = ("evaluate", "warn", "simulate")
 
 
 def test_extract_and_record_sections_build(compose):
-    from lcew.extract import typed_configs as extract_typed
-    from lcew.record import typed_configs as record_typed
+    from lcew.pipeline.extract import typed_configs as extract_typed
+    from lcew.pipeline.record import typed_configs as record_typed
 
     data, lc, roi, samples = extract_typed(compose("extract", []))
     assert roi == from_mapping(RoiConfig, resolved(compose("warn", []))["roi"], "roi")
@@ -29,7 +29,7 @@ def test_extract_and_record_sections_build(compose):
 
 
 def test_mi_section_builds(compose):
-    from lcew.mi import typed_configs
+    from lcew.pipeline.mi import typed_configs
 
     mi_cfg, kernels = typed_configs(compose("mi", []))
     assert isinstance(mi_cfg, MiConfig) and set(kernels) == {"mi", "l2", "l"}
@@ -87,9 +87,9 @@ def test_the_optimiser_and_scheduler_are_config(compose):
 
 def test_calibrate_and_data_set_sections_build(compose):
     """calibrate's search space and the case-set config (a global package) compose and build."""
-    from lcew.calibrate import typed_configs as calibrate_typed
-    from lcew.extract import typed_configs as extract_typed
-    from lcew.mi import typed_configs as mi_typed
+    from lcew.pipeline.calibrate import typed_configs as calibrate_typed
+    from lcew.pipeline.extract import typed_configs as extract_typed
+    from lcew.pipeline.mi import typed_configs as mi_typed
 
     plain, cal, start, sim, roi = calibrate_typed(compose("calibrate", []))
     assert set(start) <= set(cal.space) and sim.seed != resolved(compose("record", []))["sim"]["seed"]
@@ -103,7 +103,7 @@ def test_calibrate_and_data_set_sections_build(compose):
 def test_the_online_warner_estimates_mi_as_the_mi_stage_did(compose, data):
     """One MI group (conf/mi_settings/) in mi, warn and simulate: the Warner's MI settings are
     the precompute's, a data set's own MI window included (interaction_cases: 10 frames)."""
-    from lcew.mi import typed_configs as mi_typed
+    from lcew.pipeline.mi import typed_configs as mi_typed
 
     precompute, _ = mi_typed(compose("mi", [f"data={data}"]))
     for stage in ("warn", "simulate"):

@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 
 from conftest import REPO
-from lcew import headline
 from lcew.io import write_json
+from lcew.pipeline import headline
 
 TERMINAL = 200
 DVC = str(Path(sys.executable).with_name("dvc"))

@@ -66,7 +66,7 @@ def test_mlflow_run_has_table1_and_the_event_figure(extracted):
 
 
 def test_same_input_same_outputs(extracted, short_recording, mlflow_store, tmp_path, compose):
-    from lcew.extract import run
+    from lcew.pipeline.extract import run
 
     tmp, _ = extracted
     run(compose("extract", _overrides(tmp_path, mlflow_store, short_recording, "test-extract2")))
@@ -76,7 +76,7 @@ def test_same_input_same_outputs(extracted, short_recording, mlflow_store, tmp_p
 
 def test_interaction_config_runs_on_a_folder_of_csv_files(short_recording, mlflow_store, tmp_path, compose):
     """`data=interaction data.path=DIR`: CSV trackfiles as INTERACTION ships them, map elsewhere."""
-    from lcew.extract import run
+    from lcew.pipeline.extract import run
     from lcew.simulation.recorder import MAP_FILE, TRACKS_FILE
 
     folder = tmp_path / "recorded_trackfiles"
@@ -99,7 +99,7 @@ def test_interaction_config_runs_on_a_folder_of_csv_files(short_recording, mlflo
 
 
 def test_bad_input_writes_nothing(short_recording, mlflow_store, tmp_path, compose):
-    from lcew.extract import run
+    from lcew.pipeline.extract import run
     from lcew.simulation.recorder import MAP_FILE, TRACKS_FILE
 
     folder = tmp_path / "bad"
@@ -118,7 +118,7 @@ def test_bad_input_writes_nothing(short_recording, mlflow_store, tmp_path, compo
 
 
 def test_missing_map_is_a_clear_error(short_recording, mlflow_store, tmp_path, compose):
-    from lcew.extract import run
+    from lcew.pipeline.extract import run
     from lcew.simulation.recorder import TRACKS_FILE
 
     folder = tmp_path / "nomap"

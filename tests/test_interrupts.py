@@ -13,8 +13,8 @@ from pathlib import Path
 import mlflow
 import pytest
 
-from conftest import REPO, run_module, start_module
-from lcew.tracking import tracking_uri
+from conftest import REPO, run_stage, start_stage
+from lcew.pipeline.tracking import tracking_uri
 
 
 def _wait_for_run(store, experiment: str, ready, timeout_s: float = 120.0):
@@ -33,7 +33,7 @@ def _wait_for_run(store, experiment: str, ready, timeout_s: float = 120.0):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_recording_stopped_by_a_signal_says_so_in_one_line_and_in_mlflow(tmp_path, sig):
     store, out = tmp_path / "mlruns", tmp_path / "raw"
-    proc = start_module(
+    proc = start_stage(
         "record",
         "record.duration_min=30",
         "sim.warmup_min=0.5",
@@ -75,7 +75,7 @@ def test_a_parallel_multirun_stopped_by_sigterm_ends_in_one_line(tmp_path):
     store.mkdir()
     client = mlflow.MlflowClient(tracking_uri(store))  # not ensure_store: it sets the global URI
     client.search_experiments()  # the tables exist before the command starts: no race on them
-    proc = start_module(
+    proc = start_stage(
         "record", "--multirun", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
         f"hydra.sweep.dir={tmp_path / 'multirun'}", "sim.seed=1,2",
         "record.duration_min=30", "sim.warmup_min=0.5", f"out_dir={tmp_path}/raw_${{sim.seed}}",
@@ -119,7 +119,7 @@ def _train_args(adjacency, store, cell, *extra):
 def test_training_interrupted_by_ctrl_c_says_at_which_epoch_and_a_rerun_clears_it(adjacency, tmp_path):
     store, cell = tmp_path / "mlruns", tmp_path / "cell"
     args = _train_args(adjacency, store, cell, "trainer.max_epochs=25")
-    proc = start_module("train", *args)
+    proc = start_stage("train", *args)
 
     def two_epochs(client, run):
         return len(client.get_metric_history(run.info.run_id, "val_loss")) >= 2
@@ -137,7 +137,7 @@ def test_training_interrupted_by_ctrl_c_says_at_which_epoch_and_a_rerun_clears_i
     note = killed.data.tags["mlflow.note.content"]
     assert said.startswith("interrupted by SIGINT at epoch ") and note.lower().startswith(said.lower())
     assert not cell.exists()
-    done = run_module("train", *args)
+    done = run_stage("train", *args)
     assert done.returncode == 0, done.stderr[-2000:]
     finished = mlflow.MlflowClient(tracking_uri(store)).get_run(run.info.run_id)
     tags = finished.data.tags
@@ -149,7 +149,7 @@ def test_a_crash_before_training_ends_the_run_failed_with_its_error(adjacency, t
     """Lightning refuses the TPU accelerator (no torch_xla) when the Trainer is made, after the
     run exists: the run ends FAILED with that error, not RUNNING forever."""
     store = tmp_path / "mlruns"
-    done = run_module("train", *_train_args(adjacency, store, tmp_path / "cell", "trainer.accelerator=tpu"))
+    done = run_stage("train", *_train_args(adjacency, store, tmp_path / "cell", "trainer.accelerator=tpu"))
     assert done.returncode != 0
     run = _wait_for_run(store, "lcew/train", lambda c, r: True, 10)
     assert run.info.status == "FAILED" and "torch_xla" in run.data.tags["lcew.error"]  # the TPU package
@@ -157,7 +157,7 @@ def test_a_crash_before_training_ends_the_run_failed_with_its_error(adjacency, t
 
 def test_a_mistyped_trainer_argument_is_one_line_naming_the_nearest(adjacency, tmp_path):
     store = tmp_path / "mlruns"
-    done = run_module("train", *_train_args(adjacency, store, tmp_path / "cell", "+trainer.max_epoch=3"))
+    done = run_stage("train", *_train_args(adjacency, store, tmp_path / "cell", "+trainer.max_epoch=3"))
     assert done.returncode == 2, done.stderr[-2000:]
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "trainer.max_epoch" in lines[0] and "did you mean max_epochs" in lines[0]
@@ -176,7 +176,7 @@ def test_a_mistyped_trainer_argument_is_one_line_naming_the_nearest(adjacency, t
 )
 def test_a_mistyped_or_unknown_key_is_one_line_naming_the_nearest(tmp_path, override, words):
     """A plain typo got Hydra's six-line message and exit 1; `+foo=1` was accepted silently."""
-    done = run_module("train", override, f"tracking.store_dir={tmp_path / 'mlruns'}")
+    done = run_stage("train", override, f"tracking.store_dir={tmp_path / 'mlruns'}")
     assert done.returncode == 2, done.stderr[-2000:]
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and all(w in lines[0] for w in words), lines
@@ -191,7 +191,7 @@ def test_the_pipelines_own_commands_pass_the_override_check():
 
     import yaml
 
-    from lcew.stages import unknown_override
+    from lcew.pipeline.stages import unknown_override
 
     stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
     params = yaml.safe_load((REPO / "params.yaml").read_text())
@@ -206,9 +206,8 @@ def test_the_pipelines_own_commands_pass_the_override_check():
     for stage in stages.values():
         for cmd in stage["cmd"] if isinstance(stage["cmd"], list) else [stage["cmd"]]:
             words = shlex.split(re.sub(r"\$\{([^}]+)\}", fill, cmd))
-            if "-m" in words and words[words.index("-m") + 1].startswith("lcew."):
-                at = words.index("-m")
-                unknown_override(words[at + 1].split(".")[1], words[at + 2 :])
+            if words[0].startswith("lcew-"):
+                unknown_override(words[0].removeprefix("lcew-"), words[1:])
                 checked += 1
     assert checked >= 10
 
@@ -218,10 +217,10 @@ def test_a_cell_being_trained_refuses_a_second_identical_run_in_one_line(adjacen
     config.json / mlflow_run_id; the second now refuses while the first holds the cell."""
     store, cell = tmp_path / "mlruns", tmp_path / "cell"
     args = _train_args(adjacency, store, cell, "trainer.max_epochs=40")
-    first = start_module("train", *args)
+    first = start_stage("train", *args)
     try:
         _wait_for_run(store, "lcew/train", lambda c, r: r.info.status == "RUNNING", 300)
-        second = run_module("train", *args)
+        second = run_stage("train", *args)
         assert second.returncode == 2, second.stderr[-2000:]
         lines = second.stderr.strip().splitlines()
         assert len(lines) == 1 and f"is being trained by process {first.pid}" in lines[0], lines
@@ -236,18 +235,18 @@ def test_a_cell_being_trained_refuses_a_second_identical_run_in_one_line(adjacen
 
 
 def test_every_stage_is_an_installed_command_too(tmp_path):
-    """`lcew-<stage>` is `python -m lcew.<stage>` (pyproject's scripts, installed by the set-up):
-    one per stage config, each with its help and its key check."""
+    """`lcew-<stage>` is `python -m lcew.pipeline.<stage>` (pyproject's scripts, installed by the
+    set-up): one per stage config, each with its help and its key check."""
     import subprocess
     import sys
     import tomllib
 
     scripts = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
     stages = sorted(p.stem for p in (REPO / "conf").glob("*.yaml") if p.stem != "common")
-    assert scripts == {f"lcew-{s}": f"lcew.{s}:main" for s in stages}
+    assert scripts == {f"lcew-{s}": f"lcew.pipeline.{s}:main" for s in stages}
     bin_dir = Path(sys.executable).parent
     shown = subprocess.run([bin_dir / "lcew-extract", "--help"], capture_output=True, text=True, cwd=tmp_path)
-    assert shown.returncode == 0 and shown.stdout.startswith("lcew.extract: "), shown.stderr[-2000:]
+    assert shown.returncode == 0 and shown.stdout.startswith("lcew-extract: "), shown.stderr[-2000:]
     typo = subprocess.run([bin_dir / "lcew-train", "horizn=20"], capture_output=True, text=True, cwd=tmp_path)
     assert typo.returncode == 2 and "did you mean horizon" in typo.stderr, typo.stderr[-2000:]
 
@@ -255,19 +254,19 @@ def test_every_stage_is_an_installed_command_too(tmp_path):
 def test_each_stage_help_says_what_it_does_reads_and_writes():
     """`--help` was Hydra's generic dump; each stage's header now says what it does, reads and
     writes (two as typed in a subprocess, every stage's config composed)."""
-    from lcew.stages import compose_stage
+    from lcew.pipeline.stages import compose_stage
 
     stages = sorted(p.stem for p in (REPO / "conf").glob("*.yaml") if p.stem != "common")
     assert len(stages) >= 11
     for stage in stages:
         header = compose_stage(stage, [], return_hydra_config=True).hydra.help.header
         first, reads, writes = header.splitlines()
-        assert first.startswith(f"lcew.{stage}: ") and reads.startswith("Reads: "), stage
+        assert first.startswith(f"lcew-{stage}: ") and reads.startswith("Reads: "), stage
         assert writes.startswith("Writes: "), stage
     for stage in ("extract", "simulate"):
-        done = run_module(stage, "--help")
+        done = run_stage(stage, "--help")
         assert done.returncode == 0, done.stderr[-2000:]
-        assert done.stdout.startswith(f"lcew.{stage}: ") and "\nWrites: " in done.stdout
+        assert done.stdout.startswith(f"lcew-{stage}: ") and "\nWrites: " in done.stdout
         assert "is powered by Hydra" not in done.stdout
 
 
@@ -280,10 +279,10 @@ def test_readme_smoke_run_as_typed(tmp_path):
     readme = (REPO / "README.md").read_text()
     block = readme.split("A smoke run of every stage", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
     lines = [line.split("   #")[0].strip() for line in block.strip().splitlines()]
-    assert len(lines) == 8 and all(line.startswith("python -m lcew.") for line in lines)
+    assert len(lines) == 8 and all(line.startswith("lcew-") for line in lines)
     for line in lines:
         words = shlex.split(line)
-        done = run_module(words[2].split(".")[1], *words[3:], cwd=tmp_path, timeout=900)
+        done = run_stage(words[0].removeprefix("lcew-"), *words[1:], cwd=tmp_path, timeout=900)
         assert done.returncode == 0, (line, done.stderr[-2000:])
     assert (tmp_path / "reports" / "index.html").exists()
     assert (tmp_path / "reports" / "table3" / "table3.md").read_text().count("in 1 min") == 1

@@ -16,7 +16,7 @@ from lcew.kernels.adjacency import (
     mi_adjacency_step,
     normalize,
 )
-from lcew.kernels.mi import histogram_mi, ksg_mi
+from lcew.kernels.mutual_information import histogram_mi, ksg_mi
 
 
 def _gaussian_pairs(rho, n, batch, seed):

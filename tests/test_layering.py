@@ -1,12 +1,14 @@
 """The package's structure as its imports draw it: no import cycle, the domain packages in one
-order (data, kernels, models, risk, simulation: none imports one after it), and every lcew
-import at module level, where a reader sees it — except where a comment says why not."""
+order (data, kernels, models, risk, simulation: none imports one after it) and free of the
+pipeline (neither its stage helpers nor MLflow: they return data, the stages write and log it),
+and every lcew import at module level, where a reader sees it — except where a comment says why
+not."""
 
 from __future__ import annotations
 
 import ast
 
-from lcew.code_identity import SRC, lcew_imports
+from lcew.pipeline.code_identity import SRC, lcew_imports
 
 #: the domain packages, lowest first: each may import those before it, never one after it
 LAYERS = ("data", "kernels", "models", "risk", "simulation")
@@ -61,6 +63,27 @@ def test_the_domain_packages_import_only_those_below_them():
         if layer(m) in LAYERS and layer(d) in LAYERS and LAYERS.index(layer(d)) > LAYERS.index(layer(m))
     )
     assert not upward, upward
+
+
+def _all_imports(file) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(file.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and not node.level:
+            names.add(node.module or "")
+    return names
+
+
+def test_the_domain_packages_import_neither_the_pipeline_nor_mlflow():
+    found = sorted(
+        f"{m} imports {name}"
+        for m, file in _modules().items()
+        if m.split(".")[1:2] and m.split(".")[1] in (*LAYERS, "reporting")
+        for name in _all_imports(file)
+        if name.split(".")[0] == "mlflow" or name.startswith("lcew.pipeline")
+    )
+    assert not found, found
 
 
 def test_lcew_imports_are_at_module_level_unless_a_comment_says_why():

@@ -1,5 +1,5 @@
 """The commands of `make lint` (part of `make test`) in a checkout where the pipeline has run: the folders it
-writes at the top (optuna/ of `lcew.tune`, mlruns/, data/, ...) must not change the verdict —
+writes at the top (optuna/ of `lcew.pipeline.tune`, mlruns/, data/, ...) must not change the verdict —
 ruff took an `optuna/` folder for first-party code and failed the import order."""
 
 from __future__ import annotations

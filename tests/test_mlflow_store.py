@@ -11,8 +11,8 @@ import pytest
 import sqlalchemy
 
 from lcew.mlflow_store import SCHEME, StoreArtifactRepository
-from lcew.registry import resolve_checkpoint
-from lcew.tracking import ensure_experiment, tracking_uri
+from lcew.pipeline.registry import resolve_checkpoint
+from lcew.pipeline.tracking import ensure_experiment, tracking_uri
 
 #: every test here runs SUMO or several processes (left out of `make test-fast`)
 pytestmark = pytest.mark.integration
@@ -70,7 +70,7 @@ def test_store_locations_may_not_leave_the_store(tmp_path):
 def _log_rounds(store, runs, path, barrier):
     """One cell of a parallel sweep: each round, at the same moment as the other cell, log a
     dataset that is new to the store (what two training cells do with the same samples)."""
-    from lcew.tracking import log_datasets
+    from lcew.pipeline.tracking import log_datasets
 
     for r, run_id in enumerate(runs):
         barrier.wait(timeout=60)  # a cell that died breaks the barrier: no hang

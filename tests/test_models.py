@@ -164,7 +164,7 @@ def test_paired_verdicts_pair_seeds_and_decide_only_when_the_interval_excludes_z
     value serves every seed."""
     import pandas as pd
 
-    from lcew.models.evaluation import paired_verdicts
+    from lcew.models.prediction_errors import paired_verdicts
 
     values = {
         "stgcnn_mi": {0: 1.0, 1: 1.1, 2: 0.9},

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import run_module
+from conftest import run_stage
 from interaction_format import CURB, DASHED, converging_merge, kinked_curve, seg, write_map
 from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import read_lanelet2
@@ -26,8 +26,8 @@ def _frame(road, rows):
 
 
 def _extract(data, into, *extra, data_set="interaction"):
-    """`python -m lcew.extract data=<data_set> data.path=<data>` with every output in ``into``."""
-    return run_module(
+    """`lcew-extract data=<data_set> data.path=<data>` with every output in ``into``."""
+    return run_stage(
         "extract",
         f"data={data_set}",
         f"data.path={data}",
@@ -296,7 +296,7 @@ def test_evaluation_only_data_and_a_model_that_knows_its_mi_window(tmp_path):
     straight_two_lane_map(maps / "DR_Synthetic.osm_xy", xy_attributes=True)
     case_file(data / "DR_Synthetic_val.csv", n_cases=5)
     case_file(one / "DR_Synthetic_one.csv", n_cases=1)
-    run = lambda module, *args: run_module(module, *args, cwd=tmp_path)  # noqa: E731
+    run = lambda module, *args: run_stage(module, *args, cwd=tmp_path)  # noqa: E731
     m = f"data.map_file={maps / 'DR_Synthetic.osm_xy'}"
 
     def ok(done):
@@ -338,7 +338,7 @@ def test_evaluation_only_data_and_a_model_that_knows_its_mi_window(tmp_path):
     assert "frames of the LC processes" in shown.stderr  # one bar over all, not one per block
     import mlflow
 
-    from lcew.tracking import tracking_uri
+    from lcew.pipeline.tracking import tracking_uri
 
     client = mlflow.MlflowClient(tracking_uri(tmp_path / "mlruns"))
     (warned,) = client.search_runs([client.get_experiment_by_name("lcew/warn").experiment_id])

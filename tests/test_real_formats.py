@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import run_module
+from conftest import run_stage
 from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import read_lanelet2
 from lcew.data.road import RoadModel, road_for_tracks
@@ -132,14 +132,14 @@ def test_an_off_map_trackfile_stops_with_one_line(tmp_path):
         [track_rows(i, frames, 10.0 * i + frames, np.full(80, 80.0), 10.0, 0.0) for i in range(1, 6)]
     )
     rows.to_csv(data / "vehicle_tracks_000.csv", index=False)
-    done = run_module("extract", "data=interaction", *_extract_args(tmp_path, data))
+    done = run_stage("extract", "data=interaction", *_extract_args(tmp_path, data))
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in done.stderr
     assert "100% of the track rows lie more than 2 m from every lanelet" in lines[0] and "map.osm" in lines[0]
     assert not (tmp_path / "extracted").exists()
     # the documented switch shows the traceback behind the line
-    shown = run_module(
+    shown = run_stage(
         "extract", "data=interaction", *_extract_args(tmp_path, data), env={"LCEW_TRACEBACK": "1"}
     )
     assert shown.returncode != 0 and "Traceback" in shown.stderr and "DataError" in shown.stderr
@@ -154,7 +154,7 @@ def test_readme_competition_commands_as_typed(tmp_path):
     maps.mkdir()
     straight_two_lane_map(maps / "DR_Synthetic.osm_xy", xy_attributes=True)
     case_file(data / "DR_Synthetic_val.csv", n_cases=5)
-    run = lambda module, *args: run_module(module, *args, cwd=tmp_path)  # noqa: E731
+    run = lambda module, *args: run_stage(module, *args, cwd=tmp_path)  # noqa: E731
     done = run(
         "extract",
         "data=interaction_cases",
@@ -196,7 +196,7 @@ def test_cases_with_the_recorded_lengths_say_what_the_data_has(tmp_path):
     data.mkdir()
     straight_two_lane_map(data / "map.osm")
     case_file(data / "Synthetic_val.csv", n_cases=2)
-    done = run_module("extract", "data=interaction", "lc.complete_only=false", *_extract_args(tmp_path, data))
+    done = run_stage("extract", "data=interaction", "lc.complete_only=false", *_extract_args(tmp_path, data))
     assert done.returncode == 2, done.stderr
     line = done.stderr.strip().splitlines()[-1]
     assert "20 observed + 40 future frames" in line and "span at most 40 frames" in line
@@ -211,7 +211,7 @@ def test_evaluate_on_another_data_set_keeps_fitting_horizons_and_refuses_another
     import torch
 
     from lcew.errors import ConfigError
-    from lcew.models.evaluation import applicable_cells
+    from lcew.models.prediction_errors import applicable_cells
 
     ex = tmp_path / "extracted"
     ex.mkdir()
@@ -237,7 +237,7 @@ def test_evaluate_on_another_data_set_keeps_fitting_horizons_and_refuses_another
 
 
 def test_readme_recorded_trackfiles_with_either_map_variant(tmp_path):
-    """README: `python -m lcew.extract data=interaction data.path=DIR data.map_file=MAP.osm`
+    """README: `lcew-extract data=interaction data.path=DIR data.map_file=MAP.osm`
     (and `.osm_xy`): the same lanes, events and samples from both."""
     from synthetic import lane_change_track
 
@@ -257,7 +257,7 @@ def test_readme_recorded_trackfiles_with_either_map_variant(tmp_path):
     out = {}
     for variant in ("m.osm", "m.osm_xy"):
         folder = tmp_path / variant.replace(".", "_")
-        done = run_module(
+        done = run_stage(
             "extract", "data=interaction", *_extract_args(folder, data, f"data.map_file={maps / variant}")
         )
         assert done.returncode == 0, done.stderr[-2000:]

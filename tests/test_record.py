@@ -138,7 +138,7 @@ def test_bad_config_fails_before_sumo_starts(tmp_path):
         [
             sys.executable,
             "-m",
-            "lcew.record",
+            "lcew.pipeline.record",
             "scenario.demand.ramp_veh_h=-5",
             f"out_dir={out}",
             f"tracking.store_dir={tmp_path / 'mlruns'}",
@@ -163,7 +163,7 @@ def test_bad_config_fails_before_sumo_starts(tmp_path):
 )
 def test_bad_config_from_the_command_line_names_the_field(compose, override, field):
     from lcew.errors import ConfigError
-    from lcew.record import typed_configs
+    from lcew.pipeline.record import typed_configs
 
     with pytest.raises(ConfigError) as err:
         typed_configs(compose("record", [override]))
@@ -171,7 +171,7 @@ def test_bad_config_from_the_command_line_names_the_field(compose, override, fie
 
 
 def test_record_stage_writes_outputs_and_one_mlflow_run(compose, mlflow_store, tmp_path):
-    from lcew.record import run
+    from lcew.pipeline.record import run
 
     cfg = compose(
         "record",
@@ -215,7 +215,7 @@ def test_record_stage_writes_outputs_and_one_mlflow_run(compose, mlflow_store, t
 
 
 def test_crashed_stage_is_failed_in_mlflow_and_leaves_no_output(compose, mlflow_store, tmp_path):
-    from lcew.record import run
+    from lcew.pipeline.record import run
 
     cfg = compose(
         "record",

@@ -13,7 +13,7 @@ from pathlib import Path
 import mlflow
 import pytest
 
-from conftest import extract_overrides, run_module
+from conftest import extract_overrides, run_stage
 from synthetic import straight_two_lane_map
 from test_train_stages import _train_overrides
 
@@ -21,7 +21,7 @@ ENV = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
 
 
 def _run(module: str, *overrides: str) -> subprocess.CompletedProcess:
-    return run_module(module, *overrides, timeout=300)
+    return run_stage(module, *overrides, timeout=300)
 
 
 def _assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str, cells: int = 1) -> str:
@@ -39,7 +39,7 @@ def _assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str, c
 
 
 def _runs(store: Path, prefix: str) -> list:
-    from lcew.tracking import tracking_uri
+    from lcew.pipeline.tracking import tracking_uri
 
     client = mlflow.MlflowClient(tracking_uri(store))
     experiments = [e.experiment_id for e in client.search_experiments() if e.name.startswith(prefix)]
@@ -195,7 +195,7 @@ def test_bad_trackfiles_name_file_row_and_field_and_create_no_run(tmp_path, mlfl
 
 
 def test_a_failed_run_carries_its_error(mlflow_store):
-    from lcew.tracking import stage_run
+    from lcew.pipeline.tracking import stage_run
 
     with pytest.raises(RuntimeError, match="disk on fire"):
         with stage_run(mlflow_store, "rel-failed/stage", stage="stage", params={"a": 1}):

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lcew.reporting.build import ReportInputs, provenance
-from lcew.tracking import hash_paths
+from lcew.pipeline.report import provenance
+from lcew.pipeline.tracking import hash_paths
+from lcew.reporting.build import ReportInputs
 
 
 def test_provenance_hashes_the_inputs_as_they_are_here(tmp_path):

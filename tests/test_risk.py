@@ -274,8 +274,8 @@ def test_warner_incremental_mi_equals_a_full_recomputation(kernel):
 
 
 def test_offline_warn_command_over_a_recording(extracted, tmp_path, compose):
-    """`python -m lcew.warn warning.kind=ttc` over the short recording's LC processes."""
-    from lcew.warn import run
+    """`lcew-warn warning.kind=ttc` over the short recording's LC processes."""
+    from lcew.pipeline.warn import run
 
     folder, summary = extracted
     out = run(

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import run_module
+from conftest import run_stage
 
 
 def _train_overrides(adjacency, store, out_dir, prefix, extra=()):
@@ -32,8 +32,8 @@ def _train_overrides(adjacency, store, out_dir, prefix, extra=()):
 def trained(adjacency, mlflow_store, tmp_path_factory):
     """Three cells: STGCNN-MI (positions and displacements) and STGCNN at horizon 15, 2 epochs
     each."""
-    from lcew.stages import compose_stage
-    from lcew.train import run
+    from lcew.pipeline.stages import compose_stage
+    from lcew.pipeline.train import run
 
     models = tmp_path_factory.mktemp("models")
     out = {}
@@ -83,7 +83,7 @@ def _code_changed() -> bool:
 def test_same_seed_same_weights(trained, adjacency, mlflow_store, tmp_path, compose):
     import torch
 
-    from lcew.train import run
+    from lcew.pipeline.train import run
 
     models, _ = trained
     run(
@@ -116,7 +116,7 @@ class _CrashAtStart(pl.Callback):
 
 def test_crash_is_failed_in_mlflow_and_the_rerun_resumes(adjacency, mlflow_store, tmp_path, compose):
     from lcew.errors import ConfigError
-    from lcew.train import run
+    from lcew.pipeline.train import run
 
     overrides = _train_overrides(
         adjacency,
@@ -151,7 +151,7 @@ def test_crash_is_failed_in_mlflow_and_the_rerun_resumes(adjacency, mlflow_store
 
 def test_horizon_longer_than_the_data_is_refused(adjacency, mlflow_store, tmp_path, compose):
     from lcew.errors import ConfigError
-    from lcew.train import run
+    from lcew.pipeline.train import run
 
     with pytest.raises(ConfigError, match="longer than the extracted futures"):
         run(
@@ -163,8 +163,8 @@ def test_horizon_longer_than_the_data_is_refused(adjacency, mlflow_store, tmp_pa
 
 
 def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store, tmp_path, compose):
-    from lcew.evaluate import run
-    from lcew.tracking import tracking_uri
+    from lcew.pipeline.evaluate import run
+    from lcew.pipeline.tracking import tracking_uri
 
     models, summaries = trained
     extracted_dir, adj_file, _ = adjacency
@@ -250,8 +250,8 @@ def _registered_predictor_loads_back(models, adjacency, store):
 
     from lcew.models.data import bucketed_batches, load_samples
     from lcew.models.training import load_predictor
-    from lcew.registry import example_batch, resolve_checkpoint
-    from lcew.tracking import tracking_uri
+    from lcew.pipeline.registry import example_batch, resolve_checkpoint
+    from lcew.pipeline.tracking import tracking_uri
 
     uri = "models:/lcew-stgcnn-mi@warning"
     ckpt = resolve_checkpoint(uri, store)
@@ -279,7 +279,7 @@ def _registered_predictor_loads_back(models, adjacency, store):
 def test_tune_study_persists_and_resumes(adjacency, mlflow_store, tmp_path, compose):
     import optuna
 
-    from lcew.tune import run
+    from lcew.pipeline.tune import run
 
     extracted_dir, adj_file, _ = adjacency
     storage = f"sqlite:///{tmp_path / 'optuna.db'}"
@@ -312,7 +312,7 @@ def test_tune_rebuilds_adjacency_for_upstream_parameters(
     """A search space with mi.k recomputes the adjacency per value (cached) and trains on it."""
     import optuna
 
-    from lcew.tune import run
+    from lcew.pipeline.tune import run
 
     extracted_dir, adj_file, _ = adjacency
     storage = f"sqlite:///{tmp_path / 'optuna.db'}"
@@ -360,7 +360,7 @@ def test_a_stage_stopped_with_sigterm_is_killed_and_leaves_no_partial_output(mlf
 import time
 from pathlib import Path
 from lcew.io import atomic_dir
-from lcew.tracking import stage_run
+from lcew.pipeline.tracking import stage_run
 with stage_run({str(mlflow_store)!r}, "test-sigterm/stage", stage="stage", params={{}}):
     with atomic_dir(Path({str(tmp_path / "out")!r})) as tmp:
         (tmp / "half.txt").write_text("half")
@@ -379,12 +379,12 @@ with stage_run({str(mlflow_store)!r}, "test-sigterm/stage", stage="stage", param
 
 
 def test_readme_tune_command_runs_trials_as_children_of_one_study_run(adjacency, mlflow_store, tmp_path):
-    """`python -m lcew.tune n_trials=...` as the README types it (inside its own Hydra app),
+    """`lcew-tune n_trials=...` as the README types it (inside its own Hydra app),
     from a checkout whose data/ holds the extraction and adjacency, with a tiny budget."""
 
     import optuna
 
-    from lcew.tracking import tracking_uri
+    from lcew.pipeline.tracking import tracking_uri
 
     extracted_dir, adj_file, _ = adjacency
     (tmp_path / "data" / "extracted").mkdir(parents=True)
@@ -395,17 +395,13 @@ def test_readme_tune_command_runs_trials_as_children_of_one_study_run(adjacency,
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     typed = next(
-        line.split("  #")[0]
-        for line in readme.splitlines()
-        if line.startswith('python -m lcew.tune n_trials=2 "')
+        line.split("  #")[0] for line in readme.splitlines() if line.startswith('lcew-tune n_trials=2 "')
     )
     words = shlex.split(typed)  # as the shell hands them over: the list override in one word
-    assert words[:4] == ["python", "-m", "lcew.tune", "n_trials=2"] and words[4].startswith(
-        "train_overrides=["
-    )
-    done = run_module(
-        words[2].removeprefix("lcew."),
-        *words[3:],
+    assert words[:2] == ["lcew-tune", "n_trials=2"] and words[2].startswith("train_overrides=[")
+    done = run_stage(
+        "tune",
+        *words[1:],
         f"tracking.store_dir={mlflow_store}",
         "tracking.experiment_prefix=test-readme-tune",
         cwd=tmp_path,
@@ -470,10 +466,10 @@ def _dashboard_serves(db, study_name: str) -> None:
 
 
 def test_readme_simulate_with_a_registered_predictor(trained, adjacency, mlflow_store, tmp_path):
-    """The README's `python -m lcew.simulate warning=lcew ... checkpoint=models:/lcew-stgcnn-mi@warning`
+    """The README's `lcew-simulate warning=lcew ... checkpoint=models:/lcew-stgcnn-mi@warning`
     in a subprocess (a short run), after the predictor was published as `evaluate` does."""
 
-    from lcew.registry import publish_predictors
+    from lcew.pipeline.registry import publish_predictors
 
     models, _ = trained
     extracted_dir, adj_file, _ = adjacency
@@ -487,7 +483,7 @@ def test_readme_simulate_with_a_registered_predictor(trained, adjacency, mlflow_
         name="lcew-stgcnn-mi",
         alias="warning",
     )
-    done = run_module(
+    done = run_stage(
         "simulate",
         "warning=lcew",
         "penetration=0.15",
@@ -515,8 +511,8 @@ def test_a_resumed_run_goes_on_from_its_last_epoch_and_equals_an_uninterrupted_o
     Now: the same weights bit for bit, every epoch logged once."""
     import torch
 
-    from lcew.tracking import tracking_uri
-    from lcew.train import run
+    from lcew.pipeline.tracking import tracking_uri
+    from lcew.pipeline.train import run
 
     def overrides(cell):
         return _train_overrides(

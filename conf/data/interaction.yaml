@@ -1,5 +1,5 @@
 # Real INTERACTION data (licensed per user, never committed):
-#   python -m lcew.extract data=interaction data.path=DIR data.map_file=MAP.osm
+#   lcew-extract data=interaction data.path=DIR data.map_file=MAP.osm
 # DIR holds recorded trackfiles (vehicle_tracks_NNN.csv) or competition files (leading case_id).
 name: interaction
 path: null                   # required by extract: data.path=DIR on the command line

@@ -1,8 +1,8 @@
 # @package _global_
 # INTERACTION's competition format (licensed per user, never committed): files whose rows start
 # with case_id, each case a scene of 4 s at 10 Hz (1 s observed + 3 s future):
-#   python -m lcew.extract data=interaction_cases data.path=DIR data.map_file=MAP.osm_xy
-#   python -m lcew.mi data=interaction_cases
+#   lcew-extract data=interaction_cases data.path=DIR data.map_file=MAP.osm_xy
+#   lcew-mi data=interaction_cases
 # A case holds one sample per LC vehicle: its 10 observed and 30 future frames; the LC process
 # need not be complete inside 4 s. Models used on it need T_obs = 10 and horizons <= 30.
 data:

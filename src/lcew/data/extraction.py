@@ -1,4 +1,4 @@
-"""The `extract` stage as a library call: trackfiles + map -> road-frame tracks, LC processes,
+"""The extraction as a library call: trackfiles + map -> road-frame tracks, LC processes,
 ROI membership, Table 1, samples and split.
 
 Output folder (written atomically), one Parquet file per table:
@@ -40,8 +40,6 @@ from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
 from lcew.data.samples import SampleConfig, build_samples
 from lcew.errors import ConfigError, DataError, MissingUpstreamError
 from lcew.frames import FPS
-from lcew.io import atomic_dir, atomic_file, write_json
-from lcew.tracking import hash_paths, stage_run
 
 log = logging.getLogger(__name__)
 
@@ -327,78 +325,3 @@ def choose_events(events: pd.DataFrame, n: int, seed: int) -> list[int]:
     rng = np.random.default_rng(seed)
     ids = events["event_id"].to_numpy()
     return sorted(rng.choice(ids, size=min(n, len(ids)), replace=False).tolist())
-
-
-def extract_stage(
-    src: DataSourceConfig,
-    lc: LaneChangeConfig,
-    roi_cfg: RoiConfig,
-    sample_cfg: SampleConfig,
-    *,
-    out_dir: Path,
-    summary_file: Path,
-    table1_file: Path,
-    store_dir: str | Path,
-    experiment: str,
-    params: dict,
-    figure_events: int = 4,
-    figure_seed: int = 0,
-) -> dict:
-    """The `extract` stage: tables to ``out_dir`` (atomically), Table 1 and a summary for
-    ``dvc metrics``, one MLflow run with both and a figure of chosen events."""
-    import time
-
-    import mlflow
-
-    files, map_file = resolve_inputs(src)
-    # read, validate and extract before the MLflow run starts: bad input leaves no run behind
-    t0 = time.perf_counter()
-    result = extract(src, lc, roi_cfg, sample_cfg)
-    if result.samples.empty:
-        ego = result.events[["scene", "track_id"]].merge(result.tracks[["scene", "track_id", "frame_id"]])
-        frames = ego.groupby(["scene", "track_id"])["frame_id"].agg(lambda f: f.max() - f.min() + 1)
-        raise DataError(
-            f"no samples: each needs {sample_cfg.obs_frames} observed + {sample_cfg.future_frames} future "
-            f"frames (samples.obs_frames, samples.future_frames) of the LC vehicle and its ROI, but the "
-            f"{len(result.events)} LC vehicles' tracks span at most {int(frames.max())} frames "
-            f"(median {int(frames.median())}), with anchors every {sample_cfg.stride} frames of a process "
-            "(samples.stride); lower those for short recordings (4 s competition cases: "
-            "data=interaction_cases, 10 + 30 frames, every frame an anchor)",
-            file=str(src.path),
-            field="samples.obs_frames",
-        )
-    with stage_run(
-        store_dir,
-        experiment,
-        stage="extract",
-        params=params,
-        run_name=f"extract-{src.name}",
-        tags={"data.source": src.name, "data.hash": hash_paths(*files, map_file)},
-        datasets={f"{src.name}-trackfiles": (Path(src.path), "raw")},
-    ):
-        with atomic_dir(out_dir) as tmp:
-            write_extraction(result, tmp)
-        summary = summarize(result)
-        summary["wall_time_s"] = round(time.perf_counter() - t0, 1)
-        write_json(summary_file, summary)
-        with atomic_file(table1_file) as tmp_csv:
-            result.table1.to_csv(tmp_csv, index=False)
-        mlflow.log_metrics({k: float(v) for k, v in summary.items() if v is not None})
-        mlflow.log_table(result.table1, artifact_file="table1.json")
-        mlflow.log_artifact(str(table1_file))
-        mlflow.log_table(result.events.drop(columns=["complete"]), artifact_file="events.json")
-        if figure_events > 0:
-            ids = choose_events(result.events, figure_events, figure_seed)
-            mlflow.log_figure(event_figure(result, ids), "lc_events_road_frame.png")
-        log.info(
-            "%d LC events (%d crossings), %d samples; Table 1: %s; %.0f s",
-            summary["lc_events"],
-            summary["lane_crossings"],
-            summary["samples"],
-            ", ".join(
-                f"{r.risk_type} {'n/a' if pd.isna(r.proportion) else f'{r.proportion:.1%}'}"
-                for r in result.table1.itertuples()
-            ),
-            summary["wall_time_s"],
-        )
-    return summary

@@ -23,7 +23,7 @@ import numpy as np
 
 from lcew.errors import ConfigError
 from lcew.kernels.compiled import ksg_adjacency_entries
-from lcew.kernels.mi import digamma_table, histogram_mi, ksg_mi, tie_noise
+from lcew.kernels.mutual_information import digamma_table, histogram_mi, ksg_mi, tie_noise
 
 #: MI kernels and the signal each computes MI on: the signal is part of the kernel's name, so
 #: that both can be precomputed into one adjacency file and trained side by side
@@ -92,7 +92,7 @@ def check_mi_settings(expected: dict | None, found: dict | None, expected_from: 
         raise ConfigError(
             f"mi.{differ[0]}",
             f"{expected_from} was trained on MI computed with other settings than {found_from}: {listing}; "
-            "use the model's settings (e.g. python -m lcew.mi "
+            "use the model's settings (e.g. lcew-mi "
             + " ".join(f"mi.{k}={expected[k]}" for k in differ)
             + ") or train on these",
         )
@@ -106,7 +106,9 @@ def mi_lookback(cfg: MiConfig) -> int:
     return cfg.window
 
 
-def _signal(pos: np.ndarray, valid: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray]:
+def mi_signal(pos: np.ndarray, valid: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """The series MI is estimated on (``MiConfig.signal``): the positions as they are, or the
+    per-step displacements (valid where both steps are)."""
     if kind == "position":
         return pos, valid
     disp = np.zeros_like(pos)
@@ -132,7 +134,7 @@ def mi_adjacency(
     tie-breaking noise, so that entries do not depend on the order of the rows.
     """
     pos = np.asarray(pos, dtype=np.float64)
-    sig, sig_valid = _signal(pos, np.asarray(valid, dtype=bool), cfg.signal)
+    sig, sig_valid = mi_signal(pos, np.asarray(valid, dtype=bool), cfg.signal)
     n_veh = pos.shape[0]
     steps = np.asarray(steps, dtype=np.int64)
     out = np.zeros((len(steps), n_veh, n_veh))
@@ -163,7 +165,7 @@ def mi_entries(
 ) -> np.ndarray:
     """a_ij of each (step index, i, j) triple: the max over the 4 (s, d) x (s, d) MI estimates
     over the pair's common valid frames of the window ending at ``steps[ti]``; of a pair, the
-    vehicle with the smaller key is scikit-learn's x (see :mod:`lcew.kernels.mi`)."""
+    vehicle with the smaller key is scikit-learn's x (see :mod:`lcew.kernels.mutual_information`)."""
     if cfg.estimator == "ksg" and cfg.backend == "numba":
         w = cfg.window
         return ksg_adjacency_entries(

@@ -1,5 +1,5 @@
-"""Compiled (numba) versions of the hot loops of the MI kernel; :mod:`lcew.kernels.mi` is their
-numpy oracle and the tests hold both to scikit-learn.
+"""Compiled (numba) versions of the hot loops of the MI kernel;
+:mod:`lcew.kernels.mutual_information` is their numpy oracle and the tests hold both to scikit-learn.
 
 One fused loop per (pair, step): the pair's common valid frames of the look-back window are
 gathered once, then each of the four (s, d) x (s, d) combinations is standardised (centred in
@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from lcew.kernels.mi import NOISE_SCALE
+from lcew.kernels.mutual_information import NOISE_SCALE
 
 
 @njit(cache=True, nogil=True)

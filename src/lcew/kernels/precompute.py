@@ -1,4 +1,4 @@
-"""The `mi` stage as a library call: adjacency sequences of every sample for every kernel.
+"""The MI precomputation as a library call: adjacency sequences of every sample for every kernel.
 
 Output ``adjacency.pt`` (``torch.load(..., weights_only=True)``), a dict of tensors:
 
@@ -24,16 +24,13 @@ them needs, then sliced per sample: neighbouring anchors share most pairs and st
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from lcew.data.extraction import read_extraction_meta
 from lcew.data.samples import TrackIndex, sample_windows
-from lcew.io import atomic_file, write_json
 from lcew.kernels.adjacency import (
     MI_KERNELS,
     MiConfig,
@@ -44,7 +41,6 @@ from lcew.kernels.adjacency import (
     mi_settings,
 )
 from lcew.progress import StatusLine
-from lcew.tracking import hash_paths, stage_run
 
 log = logging.getLogger(__name__)
 
@@ -266,83 +262,3 @@ def heatmap_figure(adj: AdjacencySet, positions: list[int], sample_ids: list[int
 def strongest_partners(adj: AdjacencySet, position: int, top: int = 3) -> dict[str, list[int]]:
     """The ego's (agent 0) strongest partners at t0 under each kernel, as agent indices."""
     return {k: np.argsort(-v[position][-1][0])[:top].tolist() for k, v in adj.values.items()}
-
-
-def precompute_stage(
-    extracted_dir: Path,
-    out_file: Path,
-    summary_file: Path,
-    kernels: tuple[str, ...],
-    mi_cfg: MiConfig,
-    *,
-    n_jobs: int,
-    progress: bool,
-    store_dir,
-    experiment: str,
-    params: dict,
-    figure_samples: int = 2,
-    figure_seed: int = 0,
-) -> dict:
-    import mlflow
-
-    extracted_dir = Path(extracted_dir)
-    meta = read_extraction_meta(extracted_dir)
-    with stage_run(
-        store_dir,
-        experiment,
-        stage="mi",
-        params=params,
-        run_name="mi",
-        tags={"data.hash": hash_paths(extracted_dir)},
-    ):
-        tracks = pd.read_parquet(
-            extracted_dir / "tracks.parquet", columns=["scene", "track_id", "frame_id", "s", "d"]
-        )
-        samples = pd.read_parquet(extracted_dir / "samples.parquet")
-        agents = pd.read_parquet(extracted_dir / "sample_agents.parquet")
-        t0 = time.perf_counter()
-        adj = precompute(
-            tracks, samples, agents, meta.obs_frames, kernels, mi_cfg, n_jobs=n_jobs, progress=progress
-        )
-        wall = time.perf_counter() - t0
-        with atomic_file(out_file) as tmp:
-            save(adj, tmp)
-        n = adj.n_agents
-        pair_steps = int((adj.obs_frames * n * (n - 1) // 2).sum())
-        summary = {
-            "samples": int(len(n)),
-            "agents_mean": float(n.mean()),
-            "agents_max": int(n.max()),
-            "pair_steps": pair_steps,
-            "wall_time_s": round(wall, 1),
-            "ms_per_sample": round(1000 * wall / len(n), 2),
-            "n_jobs": n_jobs,
-        }
-        for k, per in adj.values.items():
-            flat = np.concatenate([a.ravel() for a in per])
-            summary[f"{k}_mean"] = float(flat.mean())
-            summary[f"{k}_nonzero_share"] = float((flat > 0).mean())
-        spread = kernel_spread(adj, dict(zip(samples["sample_id"].astype(int), samples["split"])))
-        for r in spread.itertuples():
-            summary[f"{r.kernel}_within_sample_cv_{r.split}"] = round(r.within_cv, 4)
-            summary[f"{r.kernel}_within_sample_std_{r.split}"] = round(r.within_std, 5)
-        write_json(summary_file, summary)
-        mlflow.log_metrics({k: float(v) for k, v in summary.items()})
-        mlflow.log_table(spread, artifact_file="kernel_spread.json")
-        if figure_samples > 0:
-            rng = np.random.default_rng(figure_seed)
-            pos = sorted(rng.choice(len(n), size=min(figure_samples, len(n)), replace=False).tolist())
-            sids = [int(adj.sample_id[p]) for p in pos]
-            mlflow.log_figure(heatmap_figure(adj, pos, sids), "adjacency_heatmaps.png")
-            mlflow.log_dict(
-                {str(s): strongest_partners(adj, p) for p, s in zip(pos, sids)}, "strongest_partners.json"
-            )
-        log.info(
-            "adjacency of %d samples (%d pair-steps) for %s in %.0f s (%.1f ms/sample)",
-            len(n),
-            pair_steps,
-            ", ".join(kernels),
-            wall,
-            summary["ms_per_sample"],
-        )
-    return summary

@@ -64,7 +64,7 @@ def load_samples(
             "model.kernel",
             f"adjacency file has no '{kernel}' kernel "
             f"(has {', '.join(adj.values) or 'none'}); rerun the mi stage with it "
-            f"(grids.kernels in params.yaml, or python -m lcew.mi 'kernels=[...,{kernel}]')",
+            f"(grids.kernels in params.yaml, or lcew-mi 'kernels=[...,{kernel}]')",
         )
     by_id = {int(s): i for i, s in enumerate(adj.sample_id)}
     missing = set(samples["sample_id"].astype(int)) - set(by_id)

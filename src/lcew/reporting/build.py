@@ -21,12 +21,11 @@ import pandas as pd
 
 from lcew.io import atomic_file
 from lcew.kernels.precompute import heatmap_figure, load
-from lcew.models.evaluation import MODEL_LABELS, prediction_figure
+from lcew.models.prediction_errors import MODEL_LABELS, prediction_figure
 from lcew.models.training import find_cells
-from lcew.risk.evaluation import pr_figure
+from lcew.risk.warning_scores import pr_figure
 from lcew.simulation.reactions import lc_accelerations
 from lcew.simulation.recorder import speed_density_figure
-from lcew.tracking import git_commit, hash_paths, tracking_uri
 
 log = logging.getLogger(__name__)
 
@@ -423,36 +422,6 @@ def reactions_section(inp: ReportInputs) -> Section:
     return _section("reactions", "Reactions (Fig. 13)", [(inp.extracted_dir, "extract")], fill)
 
 
-def provenance(inp: ReportInputs, store_dir: str | Path | None) -> dict[str, Any]:
-    """Git commit, the content hash of every input the page was built from (as it is on this
-    machine — the committed dvc.lock holds the hashes of the machine that last ran the
-    pipeline, outputs that need not exist here), MLflow run ids."""
-    from dataclasses import fields
-
-    inputs = []
-    for f in fields(inp):
-        path = getattr(inp, f.name)
-        if isinstance(path, Path):
-            inputs.append((str(path), hash_paths(path) if path.exists() else "not present"))
-    runs = []
-    if store_dir is not None and (Path(store_dir) / "mlflow.db").exists():
-        import mlflow
-
-        client = mlflow.MlflowClient(tracking_uri(store_dir))
-        ids = [e.experiment_id for e in client.search_experiments()]
-        if ids:
-            for stage in ("record", "extract", "mi", "train", "evaluate", "simulate", "table3"):
-                found = client.search_runs(
-                    ids,
-                    f"tags.`lcew.stage` = '{stage}' and attributes.status = 'FINISHED'",
-                    order_by=["attributes.start_time DESC"],
-                    max_results=500,
-                )
-                if found:
-                    runs.append((stage, len(found), found[0].info.run_id))
-    return {"git_commit": git_commit(), "inputs": inputs, "runs": runs}
-
-
 def calibration_section(inp: ReportInputs) -> Section:
     folder = inp.calibrate_dir or Path("reports") / inp.data_name / "calibrate"
 
@@ -477,13 +446,15 @@ def build_report(
     inp: ReportInputs,
     out_file: Path,
     *,
-    store_dir: str | Path | None,
+    provenance: dict[str, Any],
     figure_model: str = "stgcnn_mi",
     figure_samples: int = 2,
     heatmap_samples: int = 2,
     seed: int = 0,
 ) -> dict:
-    """Render the page to ``out_file`` (atomically); returns which sections are complete."""
+    """Render the page to ``out_file`` (atomically); returns which sections are complete.
+    ``provenance``: the page's footer (``git_commit``, ``inputs`` as (path, hash), ``runs`` as
+    (stage, count, latest run id))."""
     import jinja2
 
     sections = [
@@ -500,7 +471,7 @@ def build_report(
         loader=jinja2.FileSystemLoader(TEMPLATE_DIR), autoescape=jinja2.select_autoescape(["html", "j2"])
     )
     html = env.get_template("index.html.j2").render(
-        data_name=inp.data_name, sections=sections, provenance=provenance(inp, store_dir)
+        data_name=inp.data_name, sections=sections, provenance=provenance
     )
     with atomic_file(out_file) as tmp:
         tmp.write_text(html)

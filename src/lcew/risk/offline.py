@@ -1,5 +1,5 @@
 """Running the online :class:`~lcew.risk.warner.Warner` over a recording, frame by frame, for
-the egos of its LC processes (what ``python -m lcew.warn`` writes).
+the egos of its LC processes (what ``lcew-warn`` writes).
 
 Output rows: ``frame_id, ego, warn, location, horizon, first_frame, pair_a, pair_b, direct,
 source`` — one per ego and frame of its LC process.

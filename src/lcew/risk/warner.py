@@ -28,24 +28,19 @@ import numpy as np
 import pandas as pd
 import torch
 
-from lcew.config import from_mapping
 from lcew.data.roi import RoiConfig, in_roi
-from lcew.errors import ConfigError, DataError, require_upstream
+from lcew.errors import DataError
 from lcew.kernels.adjacency import (
     MI_KERNELS,
     MiConfig,
-    _signal,
     adjacency,
-    check_mi_settings,
     mi_config_for,
     mi_entries,
     mi_lookback,
-    mi_settings,
+    mi_signal,
     normalize,
 )
 from lcew.models.data import pad_batch
-from lcew.models.training import load_predictor
-from lcew.registry import resolve_checkpoint
 from lcew.risk.warnings import RoiState, WarningConfig, WarningDecision, decide
 
 STATE_COLUMNS = ("track_id", "s", "d", "v_s", "v_d", "psi_rel", "length", "width", "lane")
@@ -226,7 +221,7 @@ class Warner:
         if len(ti):
             pos, valid = union_pos if union_pos is not None else self._positions(union, t_obs + back)
             mi_cfg = self._mi_cfg
-            sig, sig_valid = _signal(pos, valid, mi_cfg.signal)
+            sig, sig_valid = mi_signal(pos, valid, mi_cfg.signal)
             fresh = mi_entries(sig, sig_valid, np.arange(back, back + t_obs), ti, ii, jj, mi_cfg, keys=union)
             for a, b in ((ii, jj), (jj, ii)):
                 self._mi[ring[ti], slots[a], slots[b]] = fresh
@@ -330,41 +325,3 @@ class Warner:
             pred[k, :, :, : len(ids)].transpose(2, 1, 0) + origins[k][:, None] for k, ids in enumerate(rois)
         ]
         return futures, pasts
-
-
-def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: bool = False) -> Warner:
-    """The online Warner a command's resolved config asks for: ``warning`` (conf/warning/: none
-    | ttc | lcew | placebo), ``roi`` (conf/roi/, the extraction's rule), ``mi`` (conf/mi_settings/,
-    the estimate the mi stage precomputed with) and, for lcew, the predictor in ``checkpoint`` (a
-    path or a ``models:/`` URI of the store; it gives the kernel, and its horizon must be
-    ``warning.horizon``)."""
-
-    warning = from_mapping(WarningConfig, plain["warning"], "warning")
-    roi = from_mapping(RoiConfig, plain["roi"], "roi")
-    mi_cfg = from_mapping(MiConfig, plain["mi"], "mi")
-    predictor, kernel = None, "mi"
-    if warning.kind == "lcew":
-        checkpoint = plain["checkpoint"]
-        model = load_predictor(require_upstream(resolve_checkpoint(checkpoint, store_dir), "train"))
-        kernel = model.hparams.kernel
-        if kernel in MI_KERNELS:  # the online MI must be the one the model learnt on
-            check_mi_settings(
-                model.hparams.get("mi_settings"),
-                mi_settings(mi_cfg),
-                f"checkpoint {checkpoint}",
-                "this command's mi settings (conf/mi_settings/, or the data set's mi:)",
-            )
-        if int(model.hparams.horizon) != warning.horizon:
-            raise ConfigError(
-                "warning.horizon",
-                f"{warning.horizon} frames, but checkpoint {checkpoint} "
-                f"predicts {int(model.hparams.horizon)}",
-            )
-        predictor = lambda x, a, m: model(x, a, m)  # noqa: E731
-    return Warner(
-        WarnerConfig(
-            obs_frames=obs_frames, horizon=warning.horizon, kernel=kernel, roi=roi, mi=mi_cfg, warning=warning
-        ),
-        predictor,
-        profile=profile,
-    )

@@ -33,10 +33,9 @@ from lcew.data.extraction import DataSourceConfig, extract
 from lcew.data.roi import risk_pairs
 from lcew.errors import ConfigError, DataError
 from lcew.frames import FPS
-from lcew.io import atomic_dir, atomic_file, write_json
+from lcew.io import atomic_file
 from lcew.simulation.config import ScenarioConfig
 from lcew.simulation.recorder import RecordConfig, run_recording
-from lcew.tracking import stage_run
 
 log = logging.getLogger(__name__)
 
@@ -467,124 +466,5 @@ def write_scenario(path: Path, tree: dict, name: str, source: str) -> None:
     body = yaml.safe_dump({**tree, "name": name}, sort_keys=False)
     with atomic_file(path) as tmp:
         Path(tmp).write_text(
-            f"# Written by `python -m lcew.calibrate` ({source}); `simulate scenario={name}` runs it.\n"
-            + body
+            f"# Written by `lcew-calibrate` ({source}); `simulate scenario={name}` runs it.\n" + body
         )
-
-
-def calibration_stage(
-    *,
-    extracted_dir: Path,
-    scenario_tree: dict,
-    sim,
-    cal_cfg: CalibrationConfig,
-    roi_cfg,
-    extract_cfgs: tuple,
-    start: dict,
-    study_cfg: StudySettings,
-    out_scenario: Path,
-    out_dir: Path,
-    summary_file: Path,
-    store_dir,
-    experiment: str,
-    params: dict,
-    data_hash: str = "",
-) -> dict:
-    import mlflow
-
-    target, region = target_features(extracted_dir, roi_cfg, cal_cfg.ttc_max_s)
-    log.info(
-        "target %s: %d minutes, %d TTC values, merge area s %.0f-%.0f m",
-        extracted_dir,
-        len(target.traffic),
-        len(target.ttc),
-        *region,
-    )
-    with stage_run(
-        store_dir,
-        experiment,
-        stage="calibrate",
-        params=params,
-        run_name=f"study-{study_cfg.name}",
-        tags={"optuna.study": study_cfg.name, "optuna.storage": study_cfg.storage, "data.hash": data_hash},
-    ) as parent:
-        client = mlflow.MlflowClient()
-
-        def on_trial(t, dist) -> None:
-            child = client.create_run(
-                parent.info.experiment_id,
-                run_name=f"trial-{t.number}",
-                tags={
-                    "mlflow.parentRunId": parent.info.run_id,
-                    "optuna.trial": str(t.number),
-                    "state": t.state.name,
-                },
-            )
-            for k, v in t.params.items():
-                client.log_param(child.info.run_id, k, v)
-            for k, v in (dist or {}).items():
-                client.log_metric(child.info.run_id, f"distance_{k}", v)
-            for step, v in t.intermediate_values.items():
-                client.log_metric(child.info.run_id, "distance_partial", v, step=step)
-            client.set_terminated(child.info.run_id, "FINISHED" if t.state.name == "COMPLETE" else "KILLED")
-            log.info(
-                "trial %d %s: %s", t.number, t.state.name, {k: round(v, 3) for k, v in (dist or {}).items()}
-            )
-
-        study, features = calibrate_study(
-            study_cfg,
-            scenario_tree=scenario_tree,
-            sim=sim,
-            cfg=cal_cfg,
-            target=target,
-            extract_cfgs=extract_cfgs,
-            start=start,
-            on_trial=on_trial,
-        )
-        complete = [t for t in study.trials if t.state.name == "COMPLETE"]
-        if not complete:
-            raise DataError("no calibration trial completed (all pruned or failed)", field="n_trials")
-        best = study.best_trial
-        best_tree = scenario_with(scenario_tree, best.params, cal_cfg.space)
-        if best.number not in features:  # from an earlier run of the study: simulate it again
-            _, features[best.number] = run_trial(best_tree, sim, cal_cfg, target, extract_cfgs)
-        start_trial = study.trials[0] if start else None
-        # the scenario's own values, simulated like a trial: the objective's noise floor (with
-        # the target its recording, a perfect recovery cannot do better than this)
-        true_dist, _ = run_trial(scenario_tree, sim, cal_cfg, target, extract_cfgs)
-        recovery = recovery_table(study, scenario_tree, cal_cfg.space, start)
-        before = {
-            k.removeprefix("distance_"): v for k, v in (start_trial.user_attrs if start_trial else {}).items()
-        }
-        after = {k.removeprefix("distance_"): v for k, v in best.user_attrs.items()}
-        summary = {
-            "trials": len(study.trials),
-            "trials_complete": len(complete),
-            "trials_pruned": sum(t.state.name == "PRUNED" for t in study.trials),
-            "best_trial": best.number,
-            **{f"distance_after_{k}": v for k, v in after.items()},
-            **{f"distance_before_{k}": v for k, v in before.items()},
-            **{f"distance_scenario_{k}": v for k, v in true_dist.items()},
-            **{f"recovered_{r.parameter}": float(r.recovered) for r in recovery.itertuples()},
-        }
-        name = out_scenario.stem
-        write_scenario(out_scenario, best_tree, name, f"study {study_cfg.name}, trial {best.number}")
-        with atomic_dir(out_dir) as tmp:
-            recovery.to_csv(tmp / "parameters.csv", index=False)
-            (tmp / "parameters.md").write_text(recovery.to_markdown(index=False, floatfmt=".3f"))
-            study.trials_dataframe().to_csv(tmp / "trials.csv", index=False)
-            figure = fig12(target, features.get(best.number), features.get(0) if start else None)
-            figure.savefig(tmp / "fig12.png", dpi=120)
-        write_json(summary_file, summary)
-        mlflow.log_metrics({k: float(v) for k, v in summary.items()})
-        mlflow.log_params({f"best.{k}": v for k, v in best.params.items()})
-        mlflow.log_figure(figure, "fig12.png")
-        mlflow.log_table(recovery, artifact_file="parameters.json")
-        mlflow.log_artifact(str(out_scenario))
-        log.info(
-            "calibrated scenario %s (trial %d):\n%s",
-            out_scenario,
-            best.number,
-            recovery.to_string(index=False),
-        )
-    return summary

@@ -30,13 +30,11 @@ from lcew.data.interaction import TRACK_COLUMNS  # the INTERACTION trackfile col
 from lcew.data.lane_changes import lane_crossings
 from lcew.errors import ConfigError
 from lcew.frames import FRAME_MS
-from lcew.io import atomic_dir, atomic_file, write_json
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.map_export import export_lanelet2_map
 from lcew.simulation.runner import SumoRun
 from lcew.simulation.scenario import FLOW_RAMP, SEGMENT_EDGES, build_scenario
 from lcew.simulation.traffic import lane_from_median, merge_area_traffic
-from lcew.tracking import hash_paths, stage_run
 
 log = logging.getLogger(__name__)
 
@@ -249,70 +247,3 @@ def speed_density_figure(per_min: pd.DataFrame):
     b.set_title("congestion over time")
     fig.tight_layout()
     return fig
-
-
-def record(
-    scenario: ScenarioConfig,
-    sim: SimConfig,
-    rec: RecordConfig,
-    *,
-    out_dir: Path,
-    summary_file: Path,
-    per_minute_file: Path,
-    store_dir: str | Path,
-    experiment: str,
-    params: dict,
-    progress: bool = True,
-) -> dict:
-    """The `record` stage: recording, summary JSON (``dvc metrics``), per-minute CSV
-    (``dvc plots``) and one MLflow run with the same numbers and a speed-density figure."""
-    import time
-
-    import mlflow
-
-    with stage_run(
-        store_dir,
-        experiment,
-        stage="record",
-        params=params,
-        run_name=f"record-seed{sim.seed}",
-        tags={"scenario": scenario.name},
-    ):
-        t0 = time.perf_counter()
-        with atomic_dir(out_dir) as tmp:
-            tracks, counters = run_recording(scenario, sim, rec, tmp, progress=progress)
-        wall = time.perf_counter() - t0
-        summary, per_min, _ = summarize(tracks, counters, scenario, sim, rec)
-        summary["wall_time_s"] = round(wall, 1)
-        summary["trackfile_mb"] = round((out_dir / TRACKS_FILE).stat().st_size / 2**20, 2)
-        write_json(summary_file, summary)
-        with atomic_file(per_minute_file) as tmp_csv:
-            per_min.round(4).to_csv(tmp_csv, index=False)
-        mlflow.set_tag("data.hash", hash_paths(out_dir / TRACKS_FILE, out_dir / MAP_FILE))
-        mlflow.log_metrics(
-            {k: float(v) for k, v in summary.items() if isinstance(v, (int, float)) and k != "seed"}
-        )
-        for row in per_min.itertuples():
-            mlflow.log_metrics(
-                {
-                    "minute_mean_speed_mps": row.mean_speed_mps,
-                    "minute_density_veh_per_km_lane": row.density_veh_per_km_lane,
-                },
-                step=int(row.minute),
-            )
-        mlflow.log_table(per_min, artifact_file="record_per_minute.json")
-        mlflow.log_artifact(str(summary_file))
-        mlflow.log_artifact(str(out_dir / MAP_FILE))
-        mlflow.log_figure(speed_density_figure(per_min), "speed_density.png")
-        log.info(
-            "recorded %d vehicles, %d mainline lane changes, %d ramp merges in %.0f s; "
-            "merge-area speed %.2f m/s; collisions %d, teleports %d",
-            summary["vehicles"],
-            summary["lane_changes_mainline"],
-            summary["ramp_merges"],
-            wall,
-            summary["mean_speed_merge_area_mps"],
-            summary["collisions"],
-            summary["teleports"],
-        )
-    return summary

@@ -1,4 +1,4 @@
-"""Closed-loop evaluation cell in SUMO: ``python -m lcew.simulate warning=lcew penetration=0.15 seed=2``.
+"""Closed-loop evaluation cell in SUMO: ``lcew-simulate warning=lcew penetration=0.15 seed=2``.
 
 Writes to ``<out_dir>/`` (all logged to MLflow):
 
@@ -26,18 +26,18 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from lcew import stages
 from lcew.config import check_int, check_number, from_mapping
 from lcew.data.extraction import read_extraction_meta
 from lcew.errors import ConfigError, require_upstream
 from lcew.io import atomic_dir, write_json
-from lcew.registry import resolve_checkpoint
-from lcew.risk.warner import warner_from_config
+from lcew.pipeline import stages
+from lcew.pipeline.online_warner import warner_from_config
+from lcew.pipeline.registry import resolve_checkpoint
+from lcew.pipeline.tracking import stage_run
 from lcew.risk.warnings import WarningConfig
 from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.reactions import fit_reactions
-from lcew.tracking import stage_run
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +72,7 @@ def run(cfg: DictConfig) -> dict:
             else []
         )
     )
-    identity = stages.cell_identity(plain, entry="lcew.simulate", inputs=tuple(inputs))
+    identity = stages.cell_identity(plain, entry="lcew.pipeline.simulate", inputs=tuple(inputs))
     done = finished_cell(out_dir, identity)
     if done is not None:
         log.info("%s p%s seed %s is complete; not rerun (%s)", kind, sim.penetration, sim.seed, out_dir)

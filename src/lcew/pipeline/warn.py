@@ -1,4 +1,4 @@
-"""``python -m lcew.warn``: warnings per frame over a recording's LC processes, from the
+"""``lcew-warn``: warnings per frame over a recording's LC processes, from the
 online Warner (the same object the closed-loop simulation uses)."""
 
 from __future__ import annotations
@@ -10,12 +10,13 @@ import mlflow
 import pandas as pd
 from omegaconf import DictConfig
 
-from lcew import stages
 from lcew.data.extraction import read_extraction_meta
 from lcew.io import atomic_file
+from lcew.pipeline import stages
+from lcew.pipeline.online_warner import warner_from_config
+from lcew.pipeline.tracking import stage_run
 from lcew.risk.offline import warn_over_recording
-from lcew.risk.warner import STATE_COLUMNS, warner_from_config
-from lcew.tracking import stage_run
+from lcew.risk.warner import STATE_COLUMNS
 
 log = logging.getLogger(__name__)
 

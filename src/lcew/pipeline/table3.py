@@ -1,4 +1,4 @@
-"""``python -m lcew.table3``: Table 3 (throughput and the paired comparisons of none / placebo /
+"""``lcew-table3``: Table 3 (throughput and the paired comparisons of none / placebo /
 TTC / LCEW with 95 % intervals), the safety tables (fixed primary population; all LC vehicles
 as secondary), per-cell counts, the SSM cross-check and Figs. 14-15 over the closed-loop cells."""
 
@@ -10,9 +10,10 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from lcew import headline, stages
 from lcew.io import atomic_dir, write_json
-from lcew.simulation.table3 import (
+from lcew.pipeline import headline, stages
+from lcew.pipeline.tracking import stage_run
+from lcew.simulation.comparison import (
     check_pairing,
     count_table,
     distribution_figures,
@@ -21,7 +22,6 @@ from lcew.simulation.table3 import (
     ssm_section,
     table3,
 )
-from lcew.tracking import stage_run
 
 log = logging.getLogger(__name__)
 

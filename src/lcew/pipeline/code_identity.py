@@ -2,7 +2,7 @@
 level or inside functions, transitively — read from the source (``ast``), nothing imported.
 
 One answer for the three questions that need it: a grid cell's identity (a cell is kept while
-the code it ran is unchanged, :func:`lcew.stages.cell_identity`), the ``deps`` of each stage in
+the code it ran is unchanged, :func:`lcew.pipeline.stages.cell_identity`), the ``deps`` of each stage in
 ``dvc.yaml`` (a test holds them equal to :func:`stage_sources`), and which stages an edit
 reruns: editing Table 3's code reruns ``table3``, not the training or closed-loop cells."""
 
@@ -10,20 +10,21 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import re
 from pathlib import Path
 
 #: src/ of the installed (editable) package
-SRC = Path(__file__).resolve().parents[1]
+SRC = Path(__file__).resolve().parents[2]
 
 #: modules that shape how a stage reports, logs or recovers, never what it computes: a change
 #: to them reruns nothing
 EXEMPT = {
     "lcew/errors.py": "error types and their one-line messages",
     "lcew/progress.py": "status lines",
-    "lcew/tracking.py": "MLflow logging, content hashes for tags",
+    "lcew/pipeline/tracking.py": "MLflow logging, content hashes for tags",
     "lcew/mlflow_store.py": "where MLflow artifacts are stored",
-    "lcew/stages.py": "the Hydra entry wrapper, the error rule, cell identities (whether to rerun)",
-    "lcew/code_identity.py": "this answer itself",
+    "lcew/pipeline/stages.py": "the Hydra entry wrapper, the error rule, cell identities (whether to rerun)",
+    "lcew/pipeline/code_identity.py": "this answer itself",
 }
 
 
@@ -50,7 +51,7 @@ def lcew_imports(file: Path, module: str, src: Path = SRC) -> set[str]:
             if base.split(".")[0] != "lcew":
                 continue
             found.add(base)
-            # `from lcew import stages`: the name may itself be a module
+            # `from lcew.pipeline import stages`: the name may itself be a module
             found |= {f"{base}.{a.name}" for a in node.names if module_file(f"{base}.{a.name}", src)}
     return found
 
@@ -93,3 +94,61 @@ def code_hash(entry: str, src: Path = SRC) -> str:
     for rel in stage_sources(entry, src):
         h.update(rel.encode() + b"\0" + (src / rel).read_bytes() + b"\0")
     return h.hexdigest()[:16]
+
+
+def command_entry(cmd: str) -> str:
+    """The module a stage command runs: ``lcew-<stage> ...`` (an installed script: its entry
+    point's module) or ``python -m <module> ...``."""
+    from importlib.metadata import entry_points
+
+    words = cmd.split()
+    if words[:2] == ["python", "-m"] and len(words) > 2:
+        return words[2]
+    scripts = {e.name: e.value.partition(":")[0] for e in entry_points(group="console_scripts")}
+    if words and words[0] in scripts:
+        return scripts[words[0]]
+    raise ValueError(f"not an lcew stage command: {cmd!r}")
+
+
+def sync_dvc_deps(dvc_yaml: Path) -> list[str]:
+    """Rewrite the ``src/`` lines of every stage's ``deps`` in ``dvc_yaml`` to its command's
+    :func:`stage_sources`, leaving every other line (comments, data deps) as it is; returns
+    the stages that changed. Line-based: each stage's ``cmd:`` comes before its ``deps:`` (a
+    ``deps: &anchor`` list is rewritten, a ``deps: *alias`` follows it)."""
+    import yaml
+
+    stages = yaml.safe_load(dvc_yaml.read_text())["stages"]
+    lines = dvc_yaml.read_text().splitlines(keepends=True)
+    out, changed, stage, in_deps = [], [], None, False
+    for line in lines:
+        stripped = line.strip()
+        if line.startswith("  ") and not line.startswith("   ") and stripped.endswith(":"):
+            stage, in_deps = stripped[:-1], False
+        elif stage in stages and re.fullmatch(r"deps:( &\w+)?( +#.*)?", stripped):
+            in_deps = True
+            out.append(line)
+            indent = line[: len(line) - len(line.lstrip())] + "  "
+            wanted = [
+                f"src/{p}" for p in stage_sources(command_entry(" ".join(stages[stage]["cmd"].split())))
+            ]
+            listed = [d for d in stages[stage].get("deps") or [] if str(d).startswith("src/")]
+            if sorted(listed) != wanted:
+                changed.append(stage)
+            out += [f"{indent}- {p}\n" for p in wanted]
+            continue
+        elif in_deps and not stripped.startswith("- "):
+            in_deps = False
+        if in_deps and stripped.startswith("- src/"):
+            continue
+        out.append(line)
+    dvc_yaml.write_text("".join(out))
+    return changed
+
+
+if __name__ == "__main__":  # `python -m lcew.pipeline.code_identity`: dvc.yaml's code deps brought in line
+    import sys
+
+    print(
+        "stages whose code deps changed:",
+        ", ".join(sync_dvc_deps(Path(sys.argv[1] if sys.argv[1:] else "dvc.yaml"))) or "none",
+    )

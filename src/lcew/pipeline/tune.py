@@ -11,13 +11,13 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from lcew import stages
 from lcew.config import check_int
 from lcew.errors import ConfigError
-from lcew.extract import run as extract_run
-from lcew.mi import run as mi_run
-from lcew.tracking import stage_run
-from lcew.train import run as train_run
+from lcew.pipeline import stages
+from lcew.pipeline.extract import run as extract_run
+from lcew.pipeline.mi import run as mi_run
+from lcew.pipeline.tracking import stage_run
+from lcew.pipeline.train import run as train_run
 
 
 def _suggest(trial, name: str, spec: dict):

@@ -12,12 +12,12 @@ from typing import Any, Callable
 
 from omegaconf import DictConfig, OmegaConf
 
-from lcew.code_identity import code_hash
 from lcew.errors import ConfigError, LcewError
-from lcew.tracking import hash_paths, interruption, sigterm_unwinds
+from lcew.pipeline.code_identity import code_hash
+from lcew.pipeline.tracking import hash_paths, interruption, sigterm_unwinds
 
 #: conf/ at the repository root (the package is installed in editable mode from src/)
-CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+CONF_DIR = str(Path(__file__).resolve().parents[3] / "conf")
 HYDRA_VERSION = "1.3"
 
 
@@ -96,7 +96,7 @@ def _quiet_resource_tracker() -> None:
 
 
 #: keys whose children are free (passed on, checked where they are used): Lightning's Trainer
-#: arguments (``lcew.train.check_trainer_keys``), tune's search space, Hydra's own
+#: arguments (``lcew.pipeline.train.check_trainer_keys``), tune's search space, Hydra's own
 FREE_KEYS = ("hydra", "trainer", "search_space")
 
 
@@ -191,7 +191,7 @@ VOLATILE_KEYS = ("progress", "threads", "n_jobs", "tracking", "resume")
 
 def cell_identity(plain: dict, entry: str, inputs: tuple = ()) -> dict:
     """What a finished grid cell was computed from: its config (less :data:`VOLATILE_KEYS`),
-    the sources its command ``entry`` imports (:func:`lcew.code_identity.code_hash`: an edit
+    the sources its command ``entry`` imports (:func:`lcew.pipeline.code_identity.code_hash`: an edit
     to code the cell does not run, Table 3's say, keeps it), and the content of its input
     files. A cell whose stored identity equals this is complete and is not computed again; any
     change to one of them recomputes it (DVC then reruns the grid stage, which skips the
