@@ -60,6 +60,7 @@ stages:
       - data/raw/sumo_merge
     params:
       - conf/extract.yaml:
+      - conf/lc/default.yaml:
       - conf/data/sumo_merge.yaml:
     outs:
       - data/extracted/sumo_merge
@@ -125,8 +126,6 @@ stages:
       - src/lcew/frames.py
       - src/lcew/io.py
       - src/lcew/pipeline/calibrate.py
-      - src/lcew/pipeline/extract.py
-      - src/lcew/pipeline/headline.py
       - src/lcew/simulation/calibration.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/map_export.py
@@ -147,7 +146,10 @@ stages:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
       - conf/roi/default.yaml:
-      - conf/extract.yaml:
+      - conf/extract.yaml:      # the trials are extracted with its samples and LC definition,
+      - conf/lc/default.yaml:
+      - conf/record.yaml:       # ... and recorded with the record stage's settings
+          - record
     outs:
       - conf/scenario/calibrated_sumo_merge.yaml
       - reports/sumo_merge/calibrate
@@ -445,6 +447,7 @@ stages:
   table3:
     cmd: lcew-table3
     deps:
+      - src/lcew/config.py
       - src/lcew/io.py
       - src/lcew/pipeline/headline.py
       - src/lcew/pipeline/table3.py

@@ -25,6 +25,7 @@ import numpy as np  # noqa: E402
 from sklearn.feature_selection import mutual_info_regression  # noqa: E402
 
 from lcew.kernels.adjacency import MiConfig, mi_adjacency  # noqa: E402
+from lcew.pipeline.defaults import default  # noqa: E402
 from legacy_mi import legacy_mi_adjacency  # noqa: E402
 
 
@@ -75,13 +76,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=200)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/mi.json"))
     args = parser.parse_args()
-    cfg = MiConfig()
+    cfg = default(MiConfig)
     pos, valid = roi_history(args.vehicles, cfg.window + args.steps, seed=0)
     steps = np.arange(cfg.window - 1, cfg.window - 1 + args.steps)
     pair_steps = args.vehicles * (args.vehicles - 1) // 2 * args.steps
 
     t_numba, fast = timed(lambda: mi_adjacency(pos, valid, steps, cfg), 3)
-    t_numpy, slow = timed(lambda: mi_adjacency(pos, valid, steps, MiConfig(backend="numpy")), 1)
+    t_numpy, slow = timed(lambda: mi_adjacency(pos, valid, steps, default(MiConfig, backend="numpy")), 1)
     t_legacy, _ = timed(lambda: legacy_mi_adjacency(pos, valid, steps), 1)
     t0 = time.perf_counter()
     ref = [sklearn_adjacency(pos, int(e), cfg) for e in steps[: args.sklearn_steps]]

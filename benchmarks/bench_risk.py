@@ -26,10 +26,10 @@ import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 import torch  # noqa: E402
 
-from lcew.models.module import TrajectoryPredictor  # noqa: E402
+from lcew.pipeline.defaults import predictor, warner_config  # noqa: E402
 from lcew.risk.compiled import obb_pair_hits  # noqa: E402
 from lcew.risk.obb import obb_overlap  # noqa: E402
-from lcew.risk.warner import Warner, WarnerConfig  # noqa: E402
+from lcew.risk.warner import Warner  # noqa: E402
 
 
 def corners(c, psi, length, width):
@@ -115,8 +115,8 @@ def congested_frame(n: int, t: int, rng) -> dict[str, np.ndarray]:
 def bench_warner(n_roi: int, horizon: int, steps: int) -> dict:
     """Latency with the ego's ROI holding ``n_roi`` vehicles (itself included)."""
     torch.set_num_threads(1)
-    cfg = WarnerConfig(obs_frames=20, horizon=horizon, kernel="mi")
-    model = TrajectoryPredictor(kernel="mi", obs_frames=20, horizon=horizon).eval()
+    cfg = warner_config(obs_frames=20, horizon=horizon, kernel="mi")
+    model = predictor("mi", obs_frames=20, horizon=horizon).eval()
     warner = Warner(cfg, predictor=lambda x, a, m: model(x, a, m), profile=True)
     rng = np.random.default_rng(n_roi)
     # 3 lanes; the ego drives in the middle lane at the front: its ROI is every vehicle

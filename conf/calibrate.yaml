@@ -4,6 +4,7 @@
 # conf/scenario/on_ramp_merge.yaml, and the search starts from a scenario moved off it (`start`).
 defaults:
   - common
+  - paths: default
   - scenario: on_ramp_merge  # the scenario searched: its values outside `space` stay as they are
   - sim: default
   - roi: default             # the extraction's ROI (Table 1 pairs) for the TTC feature
@@ -39,7 +40,7 @@ start:                       # the first trial (null: none); the others at the s
   mainline_veh_h: 2000.0
   bottleneck_speed: 8.0
 
-extracted_dir: data/extracted/${data.name}
+extracted_dir: ${paths.extracted}
 out_scenario: conf/scenario/calibrated_${data.name}.yaml   # simulate scenario=calibrated_<data>
 out_dir: reports/${data.name}/calibrate
 summary_file: metrics/${data.name}/calibrate.json   # distances and recovered values (the report's Fig. 12 section)

@@ -1,6 +1,7 @@
 # Stage `evaluate`: Table 2 over every trained cell + constant-velocity / -acceleration rows.
 defaults:
   - common
+  - paths: default
   - data: sumo_merge
   - warning: lcew
   - _self_
@@ -24,9 +25,9 @@ registry:                    # trained predictors as MLflow models (of their tra
   name: lcew-stgcnn-mi       # simulate / warn load with checkpoint=models:/lcew-stgcnn-mi@warning
   alias: warning
 
-models_dir: models
-extracted_dir: data/extracted/${data.name}
-adjacency_file: data/adjacency/${data.name}/adjacency.pt
+models_dir: ${paths.models}
+extracted_dir: ${paths.extracted}
+adjacency_file: ${paths.adjacency}
 out_dir: reports/${data.name}/table2
 summary_file: metrics/${data.name}/table2.json
 metrics_file: metrics/${data.name}/evaluate.json  # the headline numbers (dvc metrics)

@@ -1,20 +1,11 @@
 # Stage `extract`: road frame, LC processes, ROI, Table 1, samples (docs/decisions.md).
 defaults:
   - common
+  - paths: default           # where every stage's outputs are (conf/paths/)
+  - lc: default              # the LC definition (conf/lc/), shared with calibrate's trials
   - _self_                   # before data: a data set's config may set its sample lengths
   - data: sumo_merge
   - roi: default
-
-lc:                          # complete LC processes (paper §3.1)
-  persist_s: 1.0             # the new lane must be held this long after the crossing
-  v_lat_threshold: 0.2       # m/s: |lateral velocity| below this = no lateral motion
-  max_lookback_s: 5.0        # search window for the start before the crossing
-  max_lookahead_s: 8.0       # ... and for the end after it (congested LCs settle slowly)
-  centre_tol_m: 0.8          # end: within this of the new lane's centre
-  kinds: [mainline]          # mainline (discretionary LCs) and/or ramp (merges)
-  crossing_s_range: auto     # auto: the merge area found in the map; null: anywhere; [lo, hi]
-  v_lat_smoothing_frames: 1  # centred moving average of v_d (1 = none)
-  complete_only: true
 
 samples:
   obs_frames: 20             # T_obs: 2 s of history
@@ -28,7 +19,7 @@ figures:
   events: 4                  # LC events drawn in the road frame (MLflow artifact)
   seed: 0
 
-out_dir: data/extracted/${data.name}
+out_dir: ${paths.extracted}
 summary_file: metrics/${data.name}/extract_summary.json
 metrics_file: metrics/${data.name}/extract.json   # the headline numbers (dvc metrics)
 table1_file: metrics/${data.name}/table1.csv

@@ -1,6 +1,7 @@
 # Stage `mi`: adjacency sequences of every sample for every kernel (paper eq. 1-2, 6, 7).
 defaults:
   - common
+  - paths: default
   - mi_settings: default     # the MI estimate (conf/mi_settings/), shared with warn and simulate
   - _self_                   # before data: a data set's config may set its MI window
   - data: sumo_merge
@@ -15,8 +16,8 @@ figures:
   samples: 2                 # heatmaps of A_MI / A_L2 / A_L side by side (MLflow)
   seed: 0
 
-extracted_dir: data/extracted/${data.name}
-out_file: data/adjacency/${data.name}/adjacency.pt
+extracted_dir: ${paths.extracted}
+out_file: ${paths.adjacency}
 summary_file: metrics/${data.name}/mi_summary.json
 
 hydra:

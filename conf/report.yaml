@@ -1,6 +1,7 @@
 # Stage `report`: the study on one self-contained page, reports/index.html (lcew-report).
 defaults:
   - common
+  - paths: default
   - data: sumo_merge
   - _self_
 
@@ -10,10 +11,10 @@ inputs:
   record_per_minute: metrics/record_per_minute.csv
   extract_summary: metrics/${data.name}/extract_summary.json
   table1: metrics/${data.name}/table1.csv
-  extracted_dir: data/extracted/${data.name}
-  adjacency_file: data/adjacency/${data.name}/adjacency.pt
+  extracted_dir: ${paths.extracted}
+  adjacency_file: ${paths.adjacency}
   mi_summary: metrics/${data.name}/mi_summary.json
-  models_dir: models
+  models_dir: ${paths.models}
   table2_dir: reports/${data.name}/table2
   warnings_pr: metrics/${data.name}/warning_pr.csv
   table3_dir: reports/table3

@@ -5,6 +5,7 @@
 # at penetration 0, and Table 3 pairs it with every penetration.
 defaults:
   - common
+  - paths: default
   - scenario: on_ramp_merge
   - sim: default
   - warning: lcew
@@ -37,12 +38,12 @@ closed_loop:
   leader_look_ahead_m: 100.0   # an accelerating reaction is capped by a leader this close
   min_lateral_overlap_m: 0.5 # DRAC: a leader overlaps the follower laterally by at least this
 ssm_check: false             # also run SUMO's SSM device and compare its DRAC with ours
-checkpoint: models/stgcnn_mi/h${warning.horizon}/seed0/best.ckpt
+checkpoint: ${paths.models}/stgcnn_mi/h${warning.horizon}/seed0/best.ckpt
 # placebo: warns at the measured rate (and front share) of LCEW's cell of the same penetration
 # and seed, unless warning.placebo_rate is set > 0
 placebo_rate_from: simulations/lcew/p${penetration}/seed${seed}/summary.json
 record_seed: 12345           # the recording's seed, which evaluation must not reuse
-extracted_dir: data/extracted/${data.name}   # accelerations for the reaction fits (Fig. 13)
+extracted_dir: ${paths.extracted}   # accelerations for the reaction fits (Fig. 13)
 progress: true
 out_dir: simulations/${warning.kind}/p${penetration}/seed${seed}
 

@@ -2,6 +2,7 @@
 #   lcew-train --multirun model=stgcnn,stgcnn_l,stgcnn_mi horizon=15,20,30,40).
 defaults:
   - common
+  - paths: default
   - data: sumo_merge
   - model: stgcnn_mi
   - _self_
@@ -19,9 +20,9 @@ threads: 0                   # torch threads per job (0: all cores); parallel mu
 resume: true                 # continue from the cell's last checkpoint if its config is unchanged
 progress: true
 
-extracted_dir: data/extracted/${data.name}
-adjacency_file: data/adjacency/${data.name}/adjacency.pt
-out_dir: models/${model.name}/h${horizon}/seed${seed}
+extracted_dir: ${paths.extracted}
+adjacency_file: ${paths.adjacency}
+out_dir: ${paths.models}/${model.name}/h${horizon}/seed${seed}
 
 hydra:
   help:                      # `lcew-train --help`

@@ -1,16 +1,17 @@
 # Offline warnings over a recording with the online Warner (lcew-warn warning.kind=ttc).
 defaults:
   - common
+  - paths: default
   - warning: lcew
   - roi: default
   - mi_settings: default     # the MI estimate the predictor's adjacency was built with
   - _self_
   - data: sumo_merge         # last: a data set's config may set its MI window
 
-checkpoint: models/stgcnn_mi/h${warning.horizon}/seed0/best.ckpt   # the lcew predictor (its kernel and horizon)
+checkpoint: ${paths.models}/stgcnn_mi/h${warning.horizon}/seed0/best.ckpt   # the lcew predictor (its kernel and horizon)
 max_events: null             # only the first N LC events (a quick look)
 progress: true
-extracted_dir: data/extracted/${data.name}
+extracted_dir: ${paths.extracted}
 out_file: reports/${data.name}/warnings_${warning.kind}.parquet
 
 hydra:

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from lcew.pipeline.defaults import default
+
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 
 
@@ -108,9 +110,9 @@ def short_recording(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("short_recording")
     run_recording(
-        ScenarioConfig(),
-        SimConfig(seed=11, warmup_min=1.0),
-        RecordConfig(duration_min=3.0),
+        default(ScenarioConfig),
+        default(SimConfig, seed=11, warmup_min=1.0),
+        default(RecordConfig, duration_min=3.0),
         out,
         progress=False,
     )

@@ -9,7 +9,8 @@ import pandas as pd
 import pytest
 
 from lcew.models.baselines import constant_velocity
-from lcew.risk.warner import Warner, WarnerConfig
+from lcew.pipeline.defaults import default, warner_config
+from lcew.risk.warner import Warner
 from lcew.risk.warnings import WarningConfig, WarningDecision
 from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
 from lcew.simulation.config import ScenarioConfig, SimConfig
@@ -19,17 +20,17 @@ from lcew.simulation.scenario import VTYPE_WARNED
 pytestmark = pytest.mark.integration
 
 
-CL = ClosedLoopConfig(measured_min=1.0)
+CL = default(ClosedLoopConfig, measured_min=1.0)
 
 
 def _run(tmp_path, kind, penetration, seed=21, cl=CL, **kw):
     warner = None
     if kind != "none":
-        cfg = WarnerConfig(obs_frames=10, horizon=20, kernel="l2", warning=WarningConfig(kind=kind))
+        cfg = warner_config(obs_frames=10, horizon=20, kernel="l2", warning=default(WarningConfig, kind=kind))
         warner = Warner(cfg, predictor=lambda x, a, m: constant_velocity(x, 20) * m[:, None, None, :])
-    sim = SimConfig(seed=seed, warmup_min=1.0, penetration=penetration)
+    sim = default(SimConfig, seed=seed, warmup_min=1.0, penetration=penetration)
     return run_closed_loop(
-        ScenarioConfig(), sim, cl, warner, tmp_path / f"{kind}{penetration}", progress=False, **kw
+        default(ScenarioConfig), sim, cl, warner, tmp_path / f"{kind}{penetration}", progress=False, **kw
     )
 
 
@@ -86,10 +87,10 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path,
                 traci.vehicle.getTypeID(vid),
             )
 
-    sim = SimConfig(seed=5, warmup_min=1.0, penetration=0.9)
+    sim = default(SimConfig, seed=5, warmup_min=1.0, penetration=0.9)
     cl = dataclasses.replace(CL, response_time_scope=scope)
     r = run_closed_loop(
-        ScenarioConfig(), sim, cl, ForcedWarner(), tmp_path / "forced", progress=False, probe=probe
+        default(ScenarioConfig), sim, cl, ForcedWarner(), tmp_path / "forced", progress=False, probe=probe
     )
     reactions = r.reactions
     assert len(reactions) > 20 and set(reactions["kind"]) == {"speed", "response_time"}

@@ -3,12 +3,15 @@ key renamed in a YAML file or a dataclass (drift between the two) fails here, no
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 from omegaconf import OmegaConf
 
 from lcew.config import from_mapping
 from lcew.data.roi import RoiConfig
 from lcew.kernels.adjacency import MiConfig
+from lcew.pipeline.defaults import default
 from lcew.pipeline.stages import resolved
 from lcew.risk.warnings import WARNING_KINDS, WarningConfig
 from lcew.simulation.closed_loop import ClosedLoopConfig
@@ -52,7 +55,7 @@ def test_simulate_sections_build(compose):
     from_mapping(SimConfig, plain["sim"], "sim")
     cl = from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop")
     assert cl.response_time_scope == "lc" and cl.ego_kinds == ("mainline",)
-    assert from_mapping(RoiConfig, plain["roi"], "roi") == RoiConfig()
+    assert from_mapping(RoiConfig, plain["roi"], "roi") == default(RoiConfig)
 
 
 def test_a_misspelt_key_is_refused(compose):
@@ -110,3 +113,93 @@ def test_the_online_warner_estimates_mi_as_the_mi_stage_did(compose, data):
         online = from_mapping(MiConfig, resolved(compose(stage, [f"data={data}"]))["mi"], "mi")
         assert online == precompute, stage
     assert precompute.window == (10 if data == "interaction_cases" else 30)
+
+
+def _written_twice(cls: type, node: dict, prefix: str) -> list[str]:
+    """Fields of ``cls`` (nested dataclasses followed) that both have a dataclass default and
+    are set in conf/'s ``node``: a value written in two places."""
+    import typing
+
+    twice = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        has_default = f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+        if f.name in node and has_default:
+            twice.append(f"{prefix}.{f.name}")
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint) and isinstance(node.get(f.name), dict):
+            twice += _written_twice(hint, node[f.name], f"{prefix}.{f.name}")
+        args = typing.get_args(hint)
+        if len(args) == 2 and dataclasses.is_dataclass(args[1]) and isinstance(node.get(f.name), dict):
+            for name, item in node[f.name].items():
+                twice += _written_twice(args[1], item, f"{prefix}.{f.name}.{name}")
+    return twice
+
+
+def test_no_setting_has_a_value_in_conf_and_in_the_code(compose):
+    """One source per default: conf/. A dataclass default for a field conf/ also sets is a
+    second copy that tests would run instead of the pipeline's value (issue 24 found four
+    such pairs that disagreed); defaults are allowed only for what conf/ leaves unset."""
+    from lcew.pipeline.defaults import SOURCES
+
+    twice = []
+    for cls, (stage, key) in SOURCES.items():
+        twice += _written_twice(cls, resolved(compose(stage, []))[key], key)
+    assert not twice, f"values both in conf/ and as dataclass defaults: {twice}"
+
+
+@dataclasses.dataclass(frozen=True)
+class _Inner:
+    a: float
+    b: int = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class _Outer:
+    inner: _Inner
+    c: str = "x"
+    d: float = 1.0
+
+
+def test_the_twice_check_finds_a_second_copy():
+    node = {"inner": {"a": 1.0, "b": 4}, "c": "y"}
+    assert _written_twice(_Outer, node, "o") == ["o.inner.b", "o.c"]
+
+
+def test_every_config_a_stage_builds_has_its_place_in_conf():
+    """Each dataclass the stages build from their config is in the defaults table (tests and
+    benchmarks compose it from there), so the check above covers it."""
+    import ast
+    from pathlib import Path
+
+    import lcew.pipeline
+    from lcew.pipeline.defaults import SOURCES
+
+    known = {c.__name__ for c in SOURCES} | {"ReportInputs"}  # the report's inputs are paths only
+    built = set()
+    for file in Path(lcew.pipeline.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(file.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", "")) in (
+                "from_mapping",
+                "composed",
+            ):
+                if node.args and isinstance(node.args[0], ast.Name) and node.args[0].id[0].isupper():
+                    built.add(node.args[0].id)
+    assert built and built <= known, sorted(built - known)
+
+
+def test_the_model_hyper_parameters_are_in_conf_only(compose):
+    """The same for the predictor: conf/model/ holds its hyper-parameters, the constructor none
+    (its optimiser and scheduler default to None only for a predictor loaded for inference)."""
+    import inspect
+
+    from lcew.models.module import TrajectoryPredictor
+
+    node = resolved(compose("train", []))["model"]
+    params = inspect.signature(TrajectoryPredictor.__init__).parameters
+    twice = sorted(
+        name
+        for name, p in params.items()
+        if p.default is not inspect.Parameter.empty and name in node and name not in ("optimizer", "scheduler")
+    )
+    assert not twice, f"model values both in conf/model/ and as constructor defaults: {twice}"

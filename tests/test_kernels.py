@@ -17,6 +17,7 @@ from lcew.kernels.adjacency import (
     normalize,
 )
 from lcew.kernels.mutual_information import histogram_mi, ksg_mi
+from lcew.pipeline.defaults import default
 
 
 def _gaussian_pairs(rho, n, batch, seed):
@@ -56,7 +57,7 @@ def test_adjacency_path_matches_sklearn_pairwise():
     n_veh, frames = 5, 30
     pos = np.cumsum(rng.normal(size=(n_veh, frames, 2)), axis=1)
     valid = np.ones((n_veh, frames), dtype=bool)
-    cfg = MiConfig(window=30)
+    cfg = default(MiConfig, window=30)
     a = mi_adjacency_step(pos, valid, cfg)
     for i in range(n_veh):
         for j in range(n_veh):
@@ -80,7 +81,7 @@ def test_mi_adjacency_is_symmetric_zero_diagonal_and_finite():
     valid[2, :35] = False  # a track that starts late: 15 samples
     valid[3, :45] = False  # too few samples: weight 0
     pos[4, :, :] = 7.0  # a constant series: weight 0
-    a = mi_adjacency(pos, valid, np.array([40, 49]), MiConfig(window=30, min_samples=10))
+    a = mi_adjacency(pos, valid, np.array([40, 49]), default(MiConfig, window=30, min_samples=10))
     assert np.isfinite(a).all()
     np.testing.assert_array_equal(a, np.transpose(a, (0, 2, 1)))
     assert (np.diagonal(a, axis1=1, axis2=2) == 0).all()
@@ -93,7 +94,7 @@ def test_online_step_equals_the_batch_last_step():
     rng = np.random.default_rng(5)
     pos = np.cumsum(rng.normal(size=(8, 45, 2)), axis=1)
     valid = np.ones((8, 45), dtype=bool)
-    cfg = MiConfig()
+    cfg = default(MiConfig)
     batch = mi_adjacency(pos, valid, np.arange(20, 45), cfg)
     np.testing.assert_array_equal(mi_adjacency_step(pos, valid, cfg), batch[-1])
     # and the step only looks at its own window: older history does not matter
@@ -107,8 +108,8 @@ def test_need_mask_limits_work_not_values():
     steps = np.arange(30, 40)
     need = np.zeros((10, 5, 5), dtype=bool)
     need[3:6, 1, 4] = True
-    full = mi_adjacency(pos, valid, steps, MiConfig())
-    part = mi_adjacency(pos, valid, steps, MiConfig(), need=need)
+    full = mi_adjacency(pos, valid, steps, default(MiConfig))
+    part = mi_adjacency(pos, valid, steps, default(MiConfig), need=need)
     np.testing.assert_array_equal(part[3:6, 1, 4], full[3:6, 1, 4])
     np.testing.assert_array_equal(part[3:6, 4, 1], full[3:6, 4, 1])
     assert np.count_nonzero(part) == 6
@@ -120,8 +121,8 @@ def test_displacement_signal_ignores_a_common_trend():
     t = np.arange(30)[None, :, None]
     pos = 10.0 * t + np.cumsum(rng.normal(size=(2, 30, 2)), axis=1)
     valid = np.ones((2, 30), dtype=bool)
-    by_pos = mi_adjacency_step(pos, valid, MiConfig(signal="position"))[0, 1]
-    by_disp = mi_adjacency_step(pos, valid, MiConfig(signal="displacement"))[0, 1]
+    by_pos = mi_adjacency_step(pos, valid, default(MiConfig, signal="position"))[0, 1]
+    by_disp = mi_adjacency_step(pos, valid, default(MiConfig, signal="displacement"))[0, 1]
     assert by_pos > by_disp
 
 
@@ -164,7 +165,7 @@ def test_normalisation_of_eq3():
 )
 def test_bad_mi_config(kwargs, field):
     with pytest.raises(ConfigError) as err:
-        MiConfig(**kwargs)
+        default(MiConfig, **kwargs)
     assert err.value.field == field
 
 
@@ -210,7 +211,7 @@ def test_ksg_counts_exact_duplicates_as_sklearn_does():
 @pytest.mark.parametrize("round_to", [None, 0.01, 0.1])
 def test_stopped_and_rounded_positions_equal_sklearn(backend, round_to):
     pos = _stop_and_go(4, 30, seed=7, round_to=round_to)
-    a = mi_adjacency_step(pos, np.ones((4, 30), dtype=bool), MiConfig(backend=backend))
+    a = mi_adjacency_step(pos, np.ones((4, 30), dtype=bool), default(MiConfig, backend=backend))
     for i in range(4):
         for j in range(i + 1, 4):
             assert a[i, j] == pytest.approx(_sklearn_max4(pos[i], pos[j]), abs=1e-10)
@@ -224,7 +225,7 @@ def test_far_from_the_origin_with_centimetre_spread(backend):
     s = 1000.0 + np.cumsum(rng.uniform(0.001, 0.01, size=(3, frames)), axis=1)
     d = -5.25 + rng.normal(0, 0.03, size=(3, frames))
     pos = np.stack([s, d], axis=-1)
-    a = mi_adjacency_step(pos, np.ones((3, frames), dtype=bool), MiConfig(backend=backend))
+    a = mi_adjacency_step(pos, np.ones((3, frames), dtype=bool), default(MiConfig, backend=backend))
     for i, j in ((0, 1), (0, 2), (1, 2)):
         assert a[i, j] == pytest.approx(_sklearn_max4(pos[i], pos[j]), abs=1e-10)
 
@@ -242,8 +243,8 @@ def test_compiled_kernel_equals_the_numpy_oracle_on_awkward_histories():
     keys = rng.permutation(100)[:n_veh]
     steps = np.arange(29, frames)
     for signal in ("position", "displacement"):
-        fast = mi_adjacency(pos, valid, steps, MiConfig(signal=signal, backend="numba"), keys=keys)
-        slow = mi_adjacency(pos, valid, steps, MiConfig(signal=signal, backend="numpy"), keys=keys)
+        fast = mi_adjacency(pos, valid, steps, default(MiConfig, signal=signal, backend="numba"), keys=keys)
+        slow = mi_adjacency(pos, valid, steps, default(MiConfig, signal=signal, backend="numpy"), keys=keys)
         np.testing.assert_allclose(fast, slow, atol=1e-12)
         assert (fast[:, 2] == 0).all() and (fast[:, 3] == 0).all()
         assert (fast > 0).mean() > 0.3
@@ -254,6 +255,6 @@ def test_entries_do_not_depend_on_the_order_of_the_vehicles():
     valid = np.ones((6, 30), dtype=bool)
     ids = np.array([17, 3, 99, 42, 5, 8])
     perm = np.array([4, 2, 0, 5, 1, 3])
-    a = mi_adjacency(pos, valid, np.array([29]), MiConfig(), keys=ids)[0]
-    b = mi_adjacency(pos[perm], valid[perm], np.array([29]), MiConfig(), keys=ids[perm])[0]
+    a = mi_adjacency(pos, valid, np.array([29]), default(MiConfig), keys=ids)[0]
+    b = mi_adjacency(pos[perm], valid[perm], np.array([29]), default(MiConfig), keys=ids[perm])[0]
     np.testing.assert_array_equal(b, a[np.ix_(perm, perm)])

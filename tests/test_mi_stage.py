@@ -12,6 +12,7 @@ import torch
 
 from lcew.kernels.adjacency import MiConfig, mi_adjacency, mi_config_for, mi_lookback
 from lcew.kernels.precompute import AdjacencySet, kernel_spread, load
+from lcew.pipeline.defaults import default
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +52,7 @@ def test_event_sharing_gives_the_same_values_as_one_sample_alone(adjacency_run, 
     adj = load(tmp / "adj.pt")
     k = int(np.argmax(adj.n_agents))  # the largest sample
     sid = adj.sample_id[k]
-    t_obs, cfg = adj.obs_frames, mi_config_for(kernel, MiConfig())
+    t_obs, cfg = adj.obs_frames, mi_config_for(kernel, default(MiConfig))
     one = samples[samples["sample_id"] == sid]
     win = sample_windows(
         tracks, one, agents[agents["sample_id"] == sid], before=t_obs - 1 + mi_lookback(cfg), after=0

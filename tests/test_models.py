@@ -12,7 +12,7 @@ from lcew.kernels.adjacency import MiConfig, adjacency, normalize
 from lcew.models.baselines import constant_acceleration, constant_velocity
 from lcew.models.data import SampleSet, make_datamodule, pad_batch
 from lcew.models.metrics import error_sums, finalize
-from lcew.models.module import TrajectoryPredictor
+from lcew.pipeline.defaults import default, predictor
 
 T_OBS, F = 8, 6
 
@@ -37,7 +37,7 @@ def synthetic_set(n_samples: int, seed: int, noise: float = 0.0, kernel: str = "
             pos[:, :T_OBS] + 0.05 * rng.normal(size=(n, T_OBS, 2)),
             np.ones((n, T_OBS), bool),
             np.arange(T_OBS),
-            MiConfig(window=T_OBS, min_samples=5),
+            default(MiConfig, window=T_OBS, min_samples=5),
         )
         adj.append(normalize(a).astype(np.float32))
         origin.append(last.astype(np.float32))
@@ -58,7 +58,7 @@ def test_fast_dev_run_for_each_model(kernel):
     """Each model on its own kernel's adjacency: one step trains, and the kernel reaches the
     prediction (the same weights on another kernel's adjacency predict otherwise)."""
     torch.manual_seed(0)
-    model = TrajectoryPredictor(kernel=kernel, obs_frames=T_OBS, horizon=F)
+    model = predictor(kernel, obs_frames=T_OBS, horizon=F)
     trainer = pl.Trainer(
         fast_dev_run=True, logger=False, enable_progress_bar=False, enable_model_summary=False
     )
@@ -77,7 +77,7 @@ def test_fast_dev_run_for_each_model(kernel):
 
 def test_loss_falls_on_a_tiny_synthetic_set():
     pl.seed_everything(0)
-    model = TrajectoryPredictor(kernel="l2", obs_frames=T_OBS, horizon=F, lr=0.01)
+    model = predictor("l2", obs_frames=T_OBS, horizon=F)
     dm = _datamodule()
     with torch.no_grad():
         before = float(torch.stack([model._loss(b) for b in dm.batches["val"]]).mean())
@@ -96,7 +96,7 @@ def test_loss_falls_on_a_tiny_synthetic_set():
 
 def test_permuting_vehicles_permutes_predictions():
     torch.manual_seed(0)
-    model = TrajectoryPredictor(kernel="l2", obs_frames=T_OBS, horizon=F).eval()
+    model = predictor("l2", obs_frames=T_OBS, horizon=F).eval()
     data = synthetic_set(1, seed=5)
     while data.n_agents[0] < 4:
         data = synthetic_set(1, seed=int(data.n_agents[0]) + 6)
@@ -115,7 +115,7 @@ def test_permuting_vehicles_permutes_predictions():
 
 def test_padding_does_not_change_a_sample_prediction():
     torch.manual_seed(1)
-    model = TrajectoryPredictor(kernel="l2", obs_frames=T_OBS, horizon=F).eval()
+    model = predictor("l2", obs_frames=T_OBS, horizon=F).eval()
     data = synthetic_set(6, seed=10)
     i = int(np.argmin(data.n_agents))
     alone = pad_batch([data.obs[i]], [data.fut[i]], [data.adj[i]])

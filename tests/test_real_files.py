@@ -17,6 +17,7 @@ from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import read_lanelet2
 from lcew.data.road import RoadModel, road_for_tracks
 from lcew.errors import DataError
+from lcew.pipeline.defaults import default
 from synthetic import W, case_file, lane_change_track, straight_two_lane_map, track_rows
 
 
@@ -89,7 +90,7 @@ def test_a_taper_ending_in_the_lane_it_merges_into_keeps_its_own_lane(tmp_path):
     lane0 = track_rows(3, frames, x + 30.0, np.full(len(frames), -0.5 * W), 10.0, 0.0)
     tracks = _frame(road, pd.concat([stays, merges, lane0]))
     assert (tracks.loc[tracks["track_id"] == 3, "lane"] == 0).all()
-    cfg = LaneChangeConfig(kinds=("mainline",), complete_only=False)
+    cfg = default(LaneChangeConfig, crossing_s_range=None, kinds=("mainline",), complete_only=False)
     events = extract_lane_changes(tracks, cfg)
     assert list(events["track_id"]) == [2]  # no lane change at the seam
     ev = events.iloc[0]
@@ -260,7 +261,7 @@ def test_no_events_says_how_many_crossings_fell_outside_the_s_range():
         road_kind="mainline",
         d_lane_centre=np.where(ego["y"] > -W, -0.5 * W, -1.5 * W),
     )
-    lc = LaneChangeConfig(crossing_s_range=(500.0, 600.0))
+    lc = default(LaneChangeConfig, crossing_s_range=(500.0, 600.0))
     assert extract_lane_changes(tracks, lc).empty
     msg = no_events_message(tracks, lc, 1)
     assert "1 lane crossing(s) in all, 0 of other kinds" in msg and "1 outside the s range" in msg
@@ -272,9 +273,9 @@ def test_table1_without_any_hazardous_pair_has_no_shares():
     from lcew.data.roi import RoiConfig, risk_table
 
     calm = pd.DataFrame({"ttc_s": [9.0, np.inf], "risk_class": ["direct", "indirect_rear"]})
-    table = risk_table(calm, RoiConfig())
+    table = risk_table(calm, default(RoiConfig))
     assert (table["frequency"] == 0).all() and table["proportion"].isna().all()
-    some = risk_table(calm.assign(ttc_s=[1.0, 2.0]), RoiConfig())
+    some = risk_table(calm.assign(ttc_s=[1.0, 2.0]), default(RoiConfig))
     assert some["proportion"].sum() == pytest.approx(1.0)
 
 

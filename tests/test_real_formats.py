@@ -14,6 +14,7 @@ from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import read_lanelet2
 from lcew.data.road import RoadModel, road_for_tracks
 from lcew.errors import DataError
+from lcew.pipeline.defaults import default
 from lcew.simulation.recorder import MAP_FILE
 from synthetic import W, case_file, straight_two_lane_map, taper_map, track_rows, two_carriageway_map
 
@@ -102,7 +103,10 @@ def test_a_seam_into_a_taper_keeps_the_lane_and_the_merge_crosses_once(tmp_path)
     tracks = road.to_road_frame(_taper_tracks().drop(columns="scene")).assign(scene="s")
     tracks = tracks.sort_values(["scene", "track_id", "frame_id"], ignore_index=True)
     assert (tracks[tracks["track_id"] == 1]["lane"] == 2).all()
-    events = extract_lane_changes(tracks, LaneChangeConfig(kinds=("mainline", "ramp"), complete_only=False))
+    events = extract_lane_changes(
+        tracks,
+        default(LaneChangeConfig, crossing_s_range=None, kinds=("mainline", "ramp"), complete_only=False),
+    )
     assert list(events["track_id"]) == [2]  # no crossing for the car that stays
     ev = events.iloc[0]
     assert (ev["from_lane"], ev["to_lane"]) == (2, 1)
@@ -291,7 +295,7 @@ def test_a_process_never_spans_frames_off_the_road():
             "s": 10.0 * frames,
         }
     )
-    ev = extract_lane_changes(tracks, LaneChangeConfig(complete_only=False, crossing_s_range=None))
+    ev = extract_lane_changes(tracks, default(LaneChangeConfig, complete_only=False, crossing_s_range=None))
     assert len(ev) == 1 and not ev["complete"].iloc[0]
     assert ev["crossing_frame"].iloc[0] == 21 and ev["start_frame"].iloc[0] == 1
     assert ev["end_frame"].iloc[0] == 40  # the last frame on the road, not the track's last (60)

@@ -16,6 +16,7 @@ from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
 from lcew.data.lanelet2 import read_lanelet2
+from lcew.pipeline.defaults import default
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.recorder import (
     MAP_FILE,
@@ -32,12 +33,12 @@ pytestmark = pytest.mark.integration
 
 
 SHORT = dict(warmup_min=1.0)
-REC = RecordConfig(duration_min=2.0)
+REC = default(RecordConfig, duration_min=2.0)
 
 
 def _record(tmp_path_factory, seed: int):
     out = tmp_path_factory.mktemp(f"rec{seed}")
-    scenario, sim = ScenarioConfig(), SimConfig(seed=seed, **SHORT)
+    scenario, sim = default(ScenarioConfig), default(SimConfig, seed=seed, **SHORT)
     tracks, counters = run_recording(scenario, sim, REC, out, progress=False)
     return out, tracks, counters
 
@@ -72,7 +73,7 @@ def test_trackfile_is_in_the_interaction_schema(rec_a):
     # only the analysis segment, after the warm-up: 2 min = 1200 frames
     assert df["frame_id"].min() == 1 and df["frame_id"].max() == 1200
     noise_margin = 1.0
-    assert df["x"].between(-noise_margin, ScenarioConfig().segment_length + noise_margin).all()
+    assert df["x"].between(-noise_margin, default(ScenarioConfig).segment_length + noise_margin).all()
     # velocity agrees with the heading
     speed = np.hypot(df["vx"], df["vy"])
     moving = speed > 1.0
@@ -92,7 +93,9 @@ def test_same_seed_same_recording_other_seed_differs(rec_a, rec_a_again, rec_b):
 
 def test_recording_contains_lane_changes_and_merges(rec_a):
     _, tracks, counters = rec_a
-    summary, per_min, lcs = summarize(tracks, counters, ScenarioConfig(), SimConfig(**SHORT), REC)
+    summary, per_min, lcs = summarize(
+        tracks, counters, default(ScenarioConfig), default(SimConfig, **SHORT), REC
+    )
     assert summary["lane_changes_mainline"] > 0
     assert summary["lane_changes_ramp_vehicles"] > 0
     # a ramp vehicle's lane changes go from the ramp lanes towards the median
@@ -105,7 +108,7 @@ def test_recording_contains_lane_changes_and_merges(rec_a):
 def test_map_parses_and_covers_the_recorded_positions(rec_a):
     out, _, _ = rec_a
     lanelet_map = read_lanelet2(out / MAP_FILE)
-    cfg = ScenarioConfig()
+    cfg = default(ScenarioConfig)
     assert len(lanelet_map.lanelets) == (
         cfg.mainline_lanes + cfg.ramp_lanes + cfg.merge_lanes + cfg.downstream_lanes
     )

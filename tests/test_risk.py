@@ -9,8 +9,9 @@ import shapely
 
 from lcew.errors import DataError
 from lcew.models.baselines import constant_velocity
+from lcew.pipeline.defaults import default, warner_config
 from lcew.risk.obb import drac, extend_forward, heading_from_path, obb_overlap, ttc
-from lcew.risk.warner import Warner, WarnerConfig
+from lcew.risk.warner import Warner
 from lcew.risk.warnings import (
     DT,
     RoiState,
@@ -20,6 +21,9 @@ from lcew.risk.warnings import (
     placebo_warning,
     ttc_warning,
 )
+
+#: the warning definition of conf/warning/ (LCEW's)
+WARNING = default(WarningConfig)
 
 
 def box(cx, cy, psi, length, width):
@@ -160,21 +164,21 @@ def test_staged_cut_in_gives_a_front_warning_at_the_expected_frame():
     # ego in lane 1 at 10 m/s; a slower car ahead in lane 0 cuts into lane 1
     roi = _roi([(1, 0.0, -5.25, 10.0, 0.0, 1), (2, 14.0, -1.75, 6.0, -1.2, 0)])
     future = _cv_future(roi, 40)
-    w = lcew_warning(roi, future)
+    w = lcew_warning(roi, future, WARNING)
     expected = _first_hit_by_shapely(roi, future)
     assert expected is not None and w.warn
     assert w.first_frame == expected and w.location == "front" and w.direct
     assert w.pair == (1, 2) and w.horizon == 40
     # the same cut-in far enough ahead is no warning within 2 s
     far = _roi([(1, 0.0, -5.25, 10.0, 0.0, 1), (2, 60.0, -1.75, 6.0, -1.2, 0)])
-    assert not lcew_warning(far, _cv_future(far, 20)).warn
+    assert not lcew_warning(far, _cv_future(far, 20), WARNING).warn
 
 
 def test_indirect_collision_behind_the_ego_is_a_rear_warning():
     roi = _roi(
         [(1, 0.0, -1.75, 5.0, 0.0, 0), (2, -20.0, -5.25, 12.0, 0.0, 1), (3, -14.0, -5.25, 4.0, 0.0, 1)]
     )
-    w = lcew_warning(roi, _cv_future(roi, 30))
+    w = lcew_warning(roi, _cv_future(roi, 30), WARNING)
     assert w.warn and w.location == "rear" and not w.direct and w.pair == (2, 3)
 
 
@@ -195,7 +199,7 @@ def _frame(rows):
 
 
 def test_warner_sees_a_vehicle_that_appears_mid_stream():
-    cfg = WarnerConfig(obs_frames=5, horizon=10, warning=WarningConfig(kind="ttc"))
+    cfg = warner_config(obs_frames=5, horizon=10, kernel="mi", warning=default(WarningConfig, kind="ttc"))
     warner = Warner(cfg)
     for t in range(8):
         rows = [(1, 10.0 + t, -1.75, 10.0, 0)]
@@ -212,7 +216,7 @@ def test_warner_runs_the_predictor_batched_and_warns():
         calls.append(x.shape[0])
         return constant_velocity(x, 20) * mask[:, None, None, :]
 
-    cfg = WarnerConfig(obs_frames=10, horizon=20, kernel="mi")
+    cfg = warner_config(obs_frames=10, horizon=20, kernel="mi")
     warner = Warner(cfg, predictor=cv)
     out = {}
     for t in range(12):
@@ -234,7 +238,9 @@ def test_warner_runs_the_predictor_batched_and_warns():
 
 @pytest.mark.parametrize("col, value", [("s", np.nan), ("v_s", np.inf), ("length", 0.0), ("width", -1.0)])
 def test_warner_rejects_bad_states(col, value):
-    warner = Warner(WarnerConfig(warning=WarningConfig(kind="none")))
+    warner = Warner(
+        warner_config(obs_frames=20, horizon=20, kernel="mi", warning=default(WarningConfig, kind="none"))
+    )
     frame = _frame([(1, 0.0, -1.75, 10.0, 0), (2, 10.0, -1.75, 10.0, 0)])
     frame.loc[1, col] = value
     with pytest.raises(DataError) as err:
@@ -248,12 +254,12 @@ def test_warner_incremental_mi_equals_a_full_recomputation(kernel):
     from lcew.kernels.adjacency import MiConfig, mi_adjacency, mi_config_for, mi_lookback
 
     rng = np.random.default_rng(3)
-    cfg = WarnerConfig(
+    cfg = warner_config(
         obs_frames=6,
         horizon=5,
         kernel=kernel,
-        mi=MiConfig(window=12, min_samples=5),
-        warning=WarningConfig(kind="lcew"),
+        mi=default(MiConfig, window=12, min_samples=5),
+        warning=default(WarningConfig, kind="lcew"),
     )
     warner = Warner(cfg, predictor=lambda x, a, m: constant_velocity(x, 5) * m[:, None, None, :])
     walks = np.cumsum(rng.normal(0, 0.3, size=(30, 5, 2)), axis=0)
@@ -347,7 +353,7 @@ def _first_overlap_shapely(path_r, psi_r, len_r, path_f, psi_f, len_f, extra):
 def test_a_conflict_already_present_at_t0_is_ongoing_not_a_warning():
     # two cars side by side, boxes overlapping laterally (a sublane graze), both keep going
     roi = _roi([(1, 0.0, -1.75, 5.0, 0.0, 0), (2, 1.0, -3.2, 5.0, 0.0, 1)])
-    w = lcew_warning(roi, _cv_future(roi, 20), past=_cv_past(roi, 5))
+    w = lcew_warning(roi, _cv_future(roi, 20), WARNING, past=_cv_past(roi, 5))
     assert not w.warn and w.ongoing == 1
     # one that conflicted only 0.3 s ago (in the look-back) is ongoing too
     roi = _roi([(1, 0.0, -1.75, 5.0, 0.0, 0), (2, 1.0, -3.6, 5.0, -1.0, 1)])
@@ -361,19 +367,19 @@ def test_a_conflict_already_present_at_t0_is_ongoing_not_a_warning():
             roi.psi_rel,
             roi.v_s,
             roi.lane,
-            WarningConfig(),
+            default(WarningConfig),
         )
         .hit[0, :5]
         .any()
     )
-    assert not lcew_warning(roi, _cv_future(roi, 20), past=past).warn
+    assert not lcew_warning(roi, _cv_future(roi, 20), WARNING, past=past).warn
 
 
 def test_staged_cut_in_ahead_of_a_target_lane_follower_is_a_rear_onset_at_the_right_frame():
     # the ego (lane 0) moves right into lane 1 just ahead of a faster follower there
     roi = _roi([(1, 0.0, -2.2, 8.0, -1.2, 0), (2, -11.0, -5.25, 10.0, 0.0, 1)])
     future = _cv_future(roi, 20)
-    w = lcew_warning(roi, future, past=_cv_past(roi, 5))
+    w = lcew_warning(roi, future, WARNING, past=_cv_past(roi, 5))
     psi_ego = np.full(20, np.arctan2(-1.2, 8.0))
     expected = _first_overlap_shapely(
         future[1], np.zeros(20), 4.5, future[0], psi_ego, 4.5, extra=10.0 * 0.6
@@ -384,7 +390,7 @@ def test_staged_cut_in_ahead_of_a_target_lane_follower_is_a_rear_onset_at_the_ri
 
 def test_closing_on_a_slower_leader_in_the_same_lane_is_a_front_onset_on_physical_overlap():
     roi = _roi([(1, 0.0, -1.75, 12.0, 0.0, 0), (2, 10.0, -1.75, 4.0, 0.0, 0)])
-    w = lcew_warning(roi, _cv_future(roi, 20), past=_cv_past(roi, 5))
+    w = lcew_warning(roi, _cv_future(roi, 20), WARNING, past=_cv_past(roi, 5))
     # same lane, nobody changes lane: no buffer; the 5.5 m bumper gap closes at 8 m/s
     assert w.warn and w.location == "front" and w.direct
     assert w.first_frame == int(np.ceil(5.5 / 8.0 / 0.1))
@@ -393,14 +399,16 @@ def test_closing_on_a_slower_leader_in_the_same_lane_is_a_front_onset_on_physica
 def test_buffer_scope_all_is_the_literal_reading_for_comparison():
     # same-lane following 7.5 m behind at +2 m/s: physically 3.75 s away, with the 6 m buffer 0.75 s
     roi = _roi([(1, 0.0, -1.75, 10.0, 0.0, 0), (2, 12.0, -1.75, 8.0, 0.0, 0)])
-    lateral = lcew_warning(roi, _cv_future(roi, 20), past=_cv_past(roi, 5))
-    literal = lcew_warning(roi, _cv_future(roi, 20), WarningConfig(buffer_scope="all"), past=_cv_past(roi, 5))
+    lateral = lcew_warning(roi, _cv_future(roi, 20), WARNING, past=_cv_past(roi, 5))
+    literal = lcew_warning(
+        roi, _cv_future(roi, 20), default(WarningConfig, buffer_scope="all"), past=_cv_past(roi, 5)
+    )
     assert not lateral.warn
     assert literal.warn and literal.first_frame == int(np.ceil(1.5 / 2.0 / 0.1))
 
 
 def test_placebo_warns_at_its_rate_independently_of_who_else_is_asked():
-    cfg = WarningConfig(kind="placebo", placebo_rate=0.07, placebo_front_share=0.3, placebo_seed=4)
+    cfg = default(WarningConfig, kind="placebo", placebo_rate=0.07, placebo_front_share=0.3, placebo_seed=4)
     roi = _roi([(5, 0.0, -1.75, 10.0, 0.0, 0)])
     draws = [placebo_warning(roi, cfg, frame) for frame in range(20_000)]
     rate = np.mean([w.warn for w in draws])
@@ -421,7 +429,7 @@ def test_heading_config_turns_a_slowly_drifting_box_or_keeps_it(min_step_m, expe
     a = np.column_stack([0.1 * k, -0.0364 * k])  # t0 then 5 future frames
     b = np.column_stack([0.1 * k, np.full(6, -2.0)])
     paths = np.stack([a, b])
-    cfg = WarningConfig(horizon=5, heading_min_step_m=min_step_m, thw_buffer_s=0.0)
+    cfg = default(WarningConfig, horizon=5, heading_min_step_m=min_step_m, thw_buffer_s=0.0)
     pc = pair_conflicts(
         paths, 0, np.array([4.6, 4.6]), np.array([1.8, 1.8]), np.zeros(2), np.ones(2), np.array([0, 1]), cfg
     )

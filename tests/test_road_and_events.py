@@ -12,6 +12,7 @@ from lcew.data.lanelet2 import read_lanelet2
 from lcew.data.road import RoadModel
 from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
 from lcew.data.samples import SampleConfig, build_samples, split_events
+from lcew.pipeline.defaults import default
 from synthetic import W, arc_points, curved_two_lane_map, lane_change_track, straight_two_lane_map
 
 
@@ -46,7 +47,7 @@ def _road_tracks(tmp_path, rows):
 def test_lane_change_start_crossing_end_within_one_frame(tmp_path, direction, from_lane):
     rows, start, crossing, end = lane_change_track(direction=direction, from_lane=from_lane)
     tracks = _road_tracks(tmp_path, rows)
-    ev = extract_lane_changes(tracks, LaneChangeConfig())
+    ev = extract_lane_changes(tracks, default(LaneChangeConfig, crossing_s_range=None))
     assert len(ev) == 1
     e = ev.iloc[0]
     assert abs(e["start_frame"] - start) <= 1
@@ -62,7 +63,7 @@ def test_flicker_across_a_line_is_no_lane_change(tmp_path):
     y = np.full(len(rows), -W + 0.3)  # hugging the line inside lane 0
     y[60:65] = -W - 0.3  # 0.5 s across it, then back
     rows = rows.assign(y=y, vy=0.0)
-    ev = extract_lane_changes(_road_tracks(tmp_path, rows), LaneChangeConfig())
+    ev = extract_lane_changes(_road_tracks(tmp_path, rows), default(LaneChangeConfig, crossing_s_range=None))
     assert ev.empty
 
 
@@ -70,8 +71,8 @@ def test_lane_change_without_a_calm_start_is_incomplete(tmp_path):
     rows, start, crossing, end = lane_change_track(start=5)  # starts before the track is 1 s old
     rows = rows[rows["frame_id"] >= 10]  # lateral motion already under way
     tracks = _road_tracks(tmp_path, rows)
-    assert extract_lane_changes(tracks, LaneChangeConfig()).empty
-    all_ = extract_lane_changes(tracks, LaneChangeConfig(complete_only=False))
+    assert extract_lane_changes(tracks, default(LaneChangeConfig, crossing_s_range=None)).empty
+    all_ = extract_lane_changes(tracks, default(LaneChangeConfig, crossing_s_range=None, complete_only=False))
     assert len(all_) == 1 and not all_.iloc[0]["complete"]
 
 
@@ -98,7 +99,7 @@ def test_roi_membership_of_a_hand_computed_scene():
     events = pd.DataFrame(
         {"event_id": [0], "scene": ["sc"], "track_id": [1], "start_frame": [1], "end_frame": [1]}
     )
-    roi = roi_membership(tracks, events, RoiConfig())
+    roi = roi_membership(tracks, events, default(RoiConfig))
     got = dict(zip(roi["track_id"], roi["area"]))
     assert got == {1: "ego", 2: "front", 4: "rear", 7: "front", 8: "rear"}
     assert roi.loc[roi["track_id"] == 4, "lane_rel"].item() == 1
@@ -118,7 +119,7 @@ def test_table1_classes_pairs_by_their_position_to_the_ego():
     events = pd.DataFrame(
         {"event_id": [0], "scene": ["sc"], "track_id": [1], "start_frame": [1], "end_frame": [1]}
     )
-    cfg = RoiConfig(front_thw_s=5.0)
+    cfg = default(RoiConfig, front_thw_s=5.0)
     roi = roi_membership(tracks, events, cfg)
     pairs = risk_pairs(tracks, roi, events, cfg)
     by_pair = {(r.follower, r.leader): (round(r.ttc_s, 3), r.risk_class) for r in pairs.itertuples()}
@@ -136,9 +137,9 @@ def test_table1_classes_pairs_by_their_position_to_the_ego():
 
 def test_split_is_by_event_seeded_and_sized():
     ids = np.arange(50)
-    a = split_events(ids, SampleConfig(seed=3))
-    b = split_events(ids, SampleConfig(seed=3))
-    c = split_events(ids, SampleConfig(seed=4))
+    a = split_events(ids, default(SampleConfig, seed=3))
+    b = split_events(ids, default(SampleConfig, seed=3))
+    c = split_events(ids, default(SampleConfig, seed=4))
     pd.testing.assert_series_equal(a, b)
     assert not a.equals(c)
     counts = a.value_counts()
@@ -155,10 +156,10 @@ def test_samples_have_full_windows_and_ego_first(tmp_path):
     late = rows[3]
     rows[3] = late[late["frame_id"] >= 45]  # appears late: lacks history at early anchors
     tracks = _road_tracks(tmp_path, pd.concat(rows, ignore_index=True))
-    events = extract_lane_changes(tracks, LaneChangeConfig())
+    events = extract_lane_changes(tracks, default(LaneChangeConfig, crossing_s_range=None))
     assert len(events) == 1
-    roi = roi_membership(tracks, events, RoiConfig(front_thw_s=5.0))
-    cfg = SampleConfig(obs_frames=10, future_frames=20, stride=5)
+    roi = roi_membership(tracks, events, default(RoiConfig, front_thw_s=5.0))
+    cfg = default(SampleConfig, obs_frames=10, future_frames=20, stride=5)
     samples, agents = build_samples(tracks, events, roi, cfg)
     assert len(samples) > 0
     spans = tracks.groupby("track_id")["frame_id"].agg(["min", "max"])
@@ -177,7 +178,7 @@ def test_sumo_map_gives_consistent_lanes_and_the_merge_area(short_recording):
     from lcew.simulation.config import ScenarioConfig
     from lcew.simulation.recorder import MAP_FILE
 
-    cfg = ScenarioConfig()
+    cfg = default(ScenarioConfig)
     road = RoadModel(read_lanelet2(short_recording / MAP_FILE))
     sumo_lane = {lid: ll.tags["sumo_lane"] for lid, ll in road.map.lanelets.items()}
     lanes = {sumo_lane[lid]: road.lane_of[lid] for lid in sumo_lane}

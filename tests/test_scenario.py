@@ -2,20 +2,24 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 
 import pytest
 
 from lcew.config import from_mapping
 from lcew.errors import ConfigError
-from lcew.simulation.config import BottleneckConfig, DemandConfig, DriverConfig, ScenarioConfig, SimConfig
+from lcew.pipeline.defaults import default
+from lcew.pipeline.stages import compose_stage, resolved
+from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.scenario import VTYPE_UNWARNED, VTYPE_WARNED, build_scenario
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    cfg = ScenarioConfig()
+    cfg = default(ScenarioConfig)
     return cfg, build_scenario(cfg, tmp_path_factory.mktemp("scenario"), end_s=60.0, seed=1)
 
 
@@ -77,12 +81,18 @@ def test_two_reaction_time_vtypes_differ_only_in_cc1(built):
 @pytest.mark.parametrize(
     "build, field",
     [
-        (lambda: DemandConfig(mainline_veh_h=-100), "scenario.demand.mainline_veh_h"),
-        (lambda: DriverConfig(car_following="Gipps99"), "scenario.drivers.car_following"),
-        (lambda: SimConfig(penetration=1.5), "sim.penetration"),
-        (lambda: SimConfig(penetration=-0.1), "sim.penetration"),
-        (lambda: BottleneckConfig(speed=0), "scenario.bottleneck.speed"),
-        (lambda: ScenarioConfig(merge_end=100.0), "scenario.merge_end"),
+        (
+            lambda: replace(default(ScenarioConfig).demand, mainline_veh_h=-100),
+            "scenario.demand.mainline_veh_h",
+        ),
+        (
+            lambda: replace(default(ScenarioConfig).drivers, car_following="Gipps99"),
+            "scenario.drivers.car_following",
+        ),
+        (lambda: default(SimConfig, penetration=1.5), "sim.penetration"),
+        (lambda: default(SimConfig, penetration=-0.1), "sim.penetration"),
+        (lambda: replace(default(ScenarioConfig).bottleneck, speed=0), "scenario.bottleneck.speed"),
+        (lambda: default(ScenarioConfig, merge_end=100.0), "scenario.merge_end"),
     ],
 )
 def test_bad_values_name_their_field(build, field):
@@ -92,14 +102,28 @@ def test_bad_values_name_their_field(build, field):
     assert field in str(err.value)
 
 
+def _scenario_tree() -> dict:
+    return copy.deepcopy(resolved(compose_stage("record", []))["scenario"])
+
+
 def test_unknown_key_is_rejected():
+    tree = _scenario_tree()
+    tree["demand"]["mainlne_veh_h"] = 10
     with pytest.raises(ConfigError, match="scenario.demand.mainlne_veh_h"):
-        from_mapping(ScenarioConfig, {"demand": {"mainlne_veh_h": 10}}, "scenario")
+        from_mapping(ScenarioConfig, tree, "scenario")
+
+
+def test_a_setting_conf_lacks_is_refused_naming_it():
+    """conf/ holds every value: a mapping without one is an error, not a silent default."""
+    tree = _scenario_tree()
+    del tree["bottleneck"]["length"]
+    with pytest.raises(ConfigError, match="scenario.bottleneck.length': is required but not set"):
+        from_mapping(ScenarioConfig, tree, "scenario")
 
 
 def test_nested_mapping_builds_nested_dataclasses():
-    cfg = from_mapping(
-        ScenarioConfig, {"bottleneck": {"speed": 3.0}, "demand": {"ramp_veh_h": 1.0}}, "scenario"
-    )
-    assert cfg.bottleneck.speed == 3.0 and cfg.bottleneck.length == BottleneckConfig().length
+    tree = _scenario_tree()
+    tree["bottleneck"]["speed"], tree["demand"]["ramp_veh_h"] = 3.0, 1.0
+    cfg = from_mapping(ScenarioConfig, tree, "scenario")
+    assert cfg.bottleneck.speed == 3.0 and cfg.bottleneck.length == tree["bottleneck"]["length"]
     assert dataclasses.is_dataclass(cfg.demand) and cfg.demand.ramp_veh_h == 1.0

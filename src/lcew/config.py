@@ -11,12 +11,14 @@ from lcew.errors import ConfigError, show
 
 
 def from_mapping(cls: type, data: Mapping[str, Any] | None, prefix: str):
-    """Build dataclass ``cls`` from a plain mapping, recursing into nested dataclasses.
+    """Build dataclass ``cls`` from a plain mapping, recursing into nested dataclasses (a field
+    typed as one, or as ``dict[str, <dataclass>]``).
 
-    Unknown keys are errors (a typo in a YAML file must not be silently ignored); values of
-    fields typed ``int``, ``float``, ``bool`` or ``str`` must have that type (``horizon=abc``
-    is refused here, naming the field, not deep inside the library); lists become tuples (the
-    dataclasses are frozen and hashable).
+    conf/ is where the values are (:mod:`lcew.pipeline.defaults`): a field without a default
+    that the mapping lacks is refused naming it, as are unknown keys (a typo in a YAML file
+    must not be silently ignored); values of fields typed ``int``, ``float``, ``bool`` or
+    ``str`` must have that type (``horizon=abc`` is refused here, naming the field, not deep
+    inside the library); lists become tuples (the dataclasses are frozen and hashable).
     """
     data = dict(data or {})
     known = {f.name: f for f in fields(cls)}
@@ -24,19 +26,37 @@ def from_mapping(cls: type, data: Mapping[str, Any] | None, prefix: str):
     unknown = sorted(set(data) - set(known))
     if unknown:
         raise ConfigError(f"{prefix}.{unknown[0]}", f"unknown key; known keys: {', '.join(sorted(known))}")
+    missing = [
+        n for n, f in known.items() if n not in data and f.default is MISSING and f.default_factory is MISSING
+    ]
+    if missing:
+        raise ConfigError(f"{prefix}.{missing[0]}", "is required but not set (conf/ holds every default)")
     kwargs = {}
     for name, value in data.items():
-        factory = known[name].default_factory
-        if factory is not MISSING and is_dataclass(factory) and isinstance(value, Mapping):
-            kwargs[name] = from_mapping(factory, value, f"{prefix}.{name}")
+        hint, item = hints.get(name), _dict_of_dataclass(hints.get(name))
+        if is_dataclass(hint) and isinstance(value, Mapping):
+            kwargs[name] = from_mapping(hint, value, f"{prefix}.{name}")
+        elif item is not None and isinstance(value, Mapping):
+            kwargs[name] = {k: from_mapping(item, v, f"{prefix}.{name}.{k}") for k, v in value.items()}
         elif isinstance(value, list):
             kwargs[name] = tuple(value)
         else:
-            kwargs[name] = checked_value(f"{prefix}.{name}", value, hints.get(name))
+            kwargs[name] = checked_value(f"{prefix}.{name}", value, hint)
     try:
         return cls(**kwargs)
     except TypeError as exc:  # wrong type that the dataclass could not take
         raise ConfigError(prefix, str(exc)) from exc
+
+
+def _dict_of_dataclass(hint: Any) -> type | None:
+    """``X`` for a hint ``dict[str, X]`` with ``X`` a dataclass, else None."""
+    if typing.get_origin(hint) in (dict, Mapping) or typing.get_origin(hint) is typing.get_origin(
+        Mapping[str, int]
+    ):
+        args = typing.get_args(hint)
+        if len(args) == 2 and is_dataclass(args[1]):
+            return args[1]
+    return None
 
 
 def checked_value(name: str, value: Any, hint: Any) -> Any:

@@ -62,24 +62,24 @@ TRACK_OUT_COLUMNS = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DataSourceConfig:
     """Where the trackfiles and the map are (recorded SUMO data or real INTERACTION files)."""
 
-    name: str = "sumo_merge"
-    path: str | None = "data/raw/sumo_merge"  # None: refused (required for real data)
+    name: str
+    path: str | None  # None: refused (required for real data)
     #: the lanelet2 map; None = the one .osm / .osm_xy file in ``path``
-    map_file: str | None = None
+    map_file: str | None
     #: trackfile names to read (glob, relative to ``path``); None = every .csv / .parquet
-    tracks_glob: str | None = None
-    agent_types: tuple[str, ...] = ("car",)
+    tracks_glob: str | None
+    agent_types: tuple[str, ...]
     #: lanelet ids of the mainline's left border, in driving order; None = the left border
     #: of the carriageway most tracks drive along
-    reference_lanelets: tuple[int, ...] | None = None
+    reference_lanelets: tuple[int, ...] | None
     #: (lat, lon) at which lanelet2's UtmProjector projects an .osm map (INTERACTION: 0, 0)
-    map_origin: tuple[float, float] = (0.0, 0.0)
+    map_origin: tuple[float, float]
     #: rows farther than this from every lanelet are off the map (excluded; most -> error)
-    max_distance_m: float = 2.0
+    max_distance_m: float
 
     def __post_init__(self) -> None:
         if not self.path:

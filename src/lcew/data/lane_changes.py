@@ -27,21 +27,21 @@ from lcew.errors import ConfigError
 from lcew.frames import FPS
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class LaneChangeConfig:
-    persist_s: float = 1.0
-    v_lat_threshold: float = 0.2  # m/s
-    max_lookback_s: float = 5.0
-    max_lookahead_s: float = 8.0
-    centre_tol_m: float = 0.8
+    persist_s: float
+    v_lat_threshold: float  # m/s
+    max_lookback_s: float
+    max_lookahead_s: float
+    centre_tol_m: float
     #: which vehicles' lane changes: "mainline" (discretionary, the paper's focus), "ramp"
-    kinds: tuple[str, ...] = (MAINLINE,)
+    kinds: tuple[str, ...]
     #: only crossings with s in [lo, hi]; "auto" = the merge area found in the map
     #: (see RoadModel.merge_area); None = anywhere on the road
-    crossing_s_range: tuple[float, float] | str | None = None
+    crossing_s_range: tuple[float, float] | str | None
     #: centred moving average of the lateral velocity, frames (1 = none)
-    v_lat_smoothing_frames: int = 1
-    complete_only: bool = True
+    v_lat_smoothing_frames: int
+    complete_only: bool
 
     def __post_init__(self) -> None:
         for name in ("persist_s", "v_lat_threshold", "max_lookback_s", "max_lookahead_s", "centre_tol_m"):

@@ -31,14 +31,14 @@ def risk_class(direct: np.ndarray, both_ahead: np.ndarray) -> np.ndarray:
     return np.where(direct, "direct", np.where(both_ahead, "indirect_forward", "indirect_rear"))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RoiConfig:
-    front_thw_s: float = 5.0
-    rear_range_m: float = 250.0
-    adjacent_lanes: int = 1
-    ttc_threshold_s: float = 5.0
+    front_thw_s: float
+    rear_range_m: float
+    adjacent_lanes: int
+    ttc_threshold_s: float
     #: events per chunk in the vectorised join (bounds memory)
-    chunk_events: int = 64
+    chunk_events: int
 
     def __post_init__(self) -> None:
         for name in ("front_thw_s", "rear_range_m", "ttc_threshold_s"):

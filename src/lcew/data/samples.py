@@ -18,14 +18,14 @@ import pandas as pd
 from lcew.errors import ConfigError, DataError
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SampleConfig:
-    obs_frames: int = 20  # T_obs (not given in the paper: 2 s, swept)
-    future_frames: int = 40  # the longest horizon of the grid
-    stride: int = 10
-    test_share: float = 0.2
-    val_share: float = 0.4
-    seed: int = 0
+    obs_frames: int  # T_obs (not given in the paper: 2 s, swept)
+    future_frames: int  # the longest horizon of the grid
+    stride: int
+    test_share: float
+    val_share: float
+    seed: int
 
     def __post_init__(self) -> None:
         for name in ("obs_frames", "future_frames", "stride"):

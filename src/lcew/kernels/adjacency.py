@@ -31,19 +31,19 @@ MI_KERNELS = {"mi": "position", "mi_displacement": "displacement"}
 KERNELS = (*MI_KERNELS, "l2", "l")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class MiConfig:
-    window: int = 30  # look-back samples of each MI estimate
-    estimator: str = "ksg"  # ksg | histogram
-    k: int = 3  # KSG neighbours
-    bins: int = 5  # histogram bins per axis
+    window: int  # look-back samples of each MI estimate
+    estimator: str  # ksg | histogram
+    k: int  # KSG neighbours
+    bins: int  # histogram bins per axis
     #: position (paper) | displacement; set from the kernel by :func:`mi_config_for`
     signal: str = "position"
-    min_samples: int = 10  # fewer valid samples in the window -> weight 0
+    min_samples: int  # fewer valid samples in the window -> weight 0
     #: (step, pair) entries per batch of the numpy path (bounds memory: batch x window^2)
-    batch: int = 2048
+    batch: int
     #: numba (compiled) | numpy (the oracle); results do not depend on it
-    backend: str = "numba"
+    backend: str
 
     def __post_init__(self) -> None:
         if self.estimator not in ("ksg", "histogram"):
@@ -242,7 +242,9 @@ def adjacency(
     kernel: str, pos: np.ndarray, valid: np.ndarray, steps: np.ndarray, mi_cfg: MiConfig | None = None
 ) -> np.ndarray:
     if kernel in MI_KERNELS:
-        return mi_adjacency(pos, valid, steps, mi_config_for(kernel, mi_cfg or MiConfig()))
+        if mi_cfg is None:
+            raise ValueError(f"the {kernel} kernel needs the MI settings (mi_cfg)")
+        return mi_adjacency(pos, valid, steps, mi_config_for(kernel, mi_cfg))
     if kernel == "l2":
         return l2_adjacency(pos, valid, steps)
     if kernel == "l":

@@ -5,7 +5,6 @@ choice, not Social-STGCNN's bivariate loss). Optimiser: SGD, lr 0.01, 0.002 afte
 
 from __future__ import annotations
 
-import functools
 from typing import Callable
 
 import lightning.pytorch as pl
@@ -64,14 +63,16 @@ class TrajectoryPredictor(pl.LightningModule):
         kernel: str,
         obs_frames: int,
         horizon: int,
-        hidden: int = 16,
-        n_stgcnn: int = 1,
-        n_txpcnn: int = 5,
-        kernel_t: int = 3,
-        dropout: float = 0.0,
-        lr: float = 0.01,
-        position_scale: float = 1.0,
-        inputs: str = "both",
+        hidden: int,
+        n_stgcnn: int,
+        n_txpcnn: int,
+        kernel_t: int,
+        dropout: float,
+        lr: float,
+        position_scale: float,
+        inputs: str,
+        # None: a predictor loaded for inference (the factories are config, not checkpoint
+        # content); a model to train gets conf/model/'s (conf/ holds every value)
         optimizer: Callable | None = None,
         scheduler: Callable | None = None,
         mi_settings: dict | None = None,
@@ -139,10 +140,11 @@ class TrajectoryPredictor(pl.LightningModule):
 
     def configure_optimizers(self):
         """The optimiser and LR scheduler of the model config (``model.optimizer``,
-        ``model.scheduler``: Hydra ``_partial_`` targets, as lightning-hydra-template); plain SGD
-        at ``lr`` without them. The scheduler steps once per epoch."""
-        make = self.optimizer_factory or functools.partial(torch.optim.SGD, lr=self.hparams.lr)
-        opt = make(self.parameters())
+        ``model.scheduler``: Hydra ``_partial_`` targets, as lightning-hydra-template; a null
+        scheduler: none). The scheduler steps once per epoch."""
+        if self.optimizer_factory is None:
+            raise ValueError("no optimiser: a model to train is built from conf/model/ (model.optimizer)")
+        opt = self.optimizer_factory(self.parameters())
         if self.scheduler_factory is None:
             return opt
         sched = self.scheduler_factory(opt)

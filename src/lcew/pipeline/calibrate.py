@@ -11,16 +11,18 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from lcew.config import check_int, from_mapping
+from lcew.data.extraction import DataSourceConfig
+from lcew.data.lane_changes import LaneChangeConfig
 from lcew.data.roi import RoiConfig
+from lcew.data.samples import SampleConfig
 from lcew.errors import ConfigError, DataError, require_upstream
 from lcew.io import atomic_dir, write_json
 from lcew.pipeline import stages
-from lcew.pipeline.extract import typed_configs as extract_configs
 from lcew.pipeline.tracking import hash_paths, stage_run
 from lcew.simulation.calibration import (
     CalibrationConfig,
-    Parameter,
     StudySettings,
+    TrialSetup,
     calibrate_study,
     fig12,
     recovery_table,
@@ -30,6 +32,7 @@ from lcew.simulation.calibration import (
     write_scenario,
 )
 from lcew.simulation.config import ScenarioConfig, SimConfig
+from lcew.simulation.recorder import RecordConfig
 
 log = logging.getLogger(__name__)
 
@@ -37,15 +40,13 @@ log = logging.getLogger(__name__)
 def typed_configs(cfg: DictConfig):
 
     plain = stages.resolved(cfg)
-    cal = dict(plain["calibrate"])
-    space = {}
-    for name, spec in (cal.pop("space") or {}).items():
+    space = plain["calibrate"].get("space") or {}
+    for name, spec in space.items():
         if not isinstance(spec, dict) or not {"path", "low", "high"} <= set(spec):
             raise ConfigError(f"calibrate.space.{name}", "needs path, low and high")
-        space[name] = from_mapping(Parameter, spec, f"calibrate.space.{name}")
     if not space:
         raise ConfigError("calibrate.space", "names no parameter")
-    cal_cfg = from_mapping(CalibrationConfig, {**cal, "space": space}, "calibrate")
+    cal_cfg = from_mapping(CalibrationConfig, plain["calibrate"], "calibrate")
     start = plain.get("start") or {}
     unknown = set(start) - set(space)
     if unknown:
@@ -92,9 +93,15 @@ def run(cfg: DictConfig) -> dict:
     plain, cal_cfg, start, sim, roi_cfg = typed_configs(cfg)
     extracted_dir = require_upstream(cfg.extracted_dir, "extract")
     data_hash = hash_paths(extracted_dir)
-    # trials are extracted like the target
-    _, lc, _, samples = extract_configs(stages.compose_stage("extract", []))
-    extract_cfgs = (lc, roi_cfg, samples)
+    # trials are recorded as the record stage records and extracted with the extract stage's
+    # settings (in the recorder's format, with the target's ROI rule)
+    trial_setup = TrialSetup(
+        record=stages.composed(RecordConfig, "record", "record"),
+        source=stages.composed(DataSourceConfig, "extract", "data", "data=sumo_merge"),
+        lc=stages.composed(LaneChangeConfig, "extract", "lc"),
+        roi=roi_cfg,
+        samples=stages.composed(SampleConfig, "extract", "samples"),
+    )
     scenario_tree = plain["scenario"]
     study_cfg = StudySettings(
         storage=plain["storage"],
@@ -128,7 +135,7 @@ def run(cfg: DictConfig) -> dict:
             sim=sim,
             cfg=cal_cfg,
             target=target,
-            extract_cfgs=extract_cfgs,
+            trial_setup=trial_setup,
             start=start,
             on_trial=on_trial,
         )
@@ -138,10 +145,10 @@ def run(cfg: DictConfig) -> dict:
         best = study.best_trial
         best_tree = scenario_with(scenario_tree, best.params, cal_cfg.space)
         if best.number not in features:  # from an earlier run of the study: simulate it again
-            _, features[best.number] = run_trial(best_tree, sim, cal_cfg, target, extract_cfgs)
+            _, features[best.number] = run_trial(best_tree, sim, cal_cfg, target, trial_setup)
         # the scenario's own values, simulated like a trial: the objective's noise floor (with
         # the target its recording, a perfect recovery cannot do better than this)
-        true_dist, _ = run_trial(scenario_tree, sim, cal_cfg, target, extract_cfgs)
+        true_dist, _ = run_trial(scenario_tree, sim, cal_cfg, target, trial_setup)
         recovery = recovery_table(study, scenario_tree, cal_cfg.space, start)
         summary = study_summary(study, study.trials[0] if start else None, true_dist, recovery)
         name = out_scenario.stem

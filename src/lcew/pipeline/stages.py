@@ -12,6 +12,7 @@ from typing import Any, Callable
 
 from omegaconf import DictConfig, OmegaConf
 
+from lcew.config import from_mapping
 from lcew.errors import ConfigError, LcewError
 from lcew.pipeline.code_identity import code_hash
 from lcew.pipeline.tracking import hash_paths, interruption, sigterm_unwinds
@@ -178,6 +179,17 @@ def compose_stage(config_name: str, overrides: list[str], return_hydra_config: b
         return compose(**kwargs)
     with initialize_config_dir(config_dir=CONF_DIR, version_base=HYDRA_VERSION):
         return compose(**kwargs)
+
+
+@functools.lru_cache(maxsize=64)
+def _composed_node(stage: str, key: str, overrides: tuple[str, ...]) -> dict:
+    return resolved(compose_stage(stage, list(overrides)))[key]
+
+
+def composed(cls: type, stage: str, key: str, *overrides: str):
+    """Typed config ``cls`` from ``key`` of stage config ``stage`` as conf/ composes it (with
+    Hydra ``overrides``): another stage's settings, read from the one place they are kept."""
+    return from_mapping(cls, _composed_node(stage, key, overrides), key)
 
 
 def resolved(cfg: DictConfig) -> dict[str, Any]:

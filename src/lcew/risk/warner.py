@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -51,14 +51,14 @@ _NUMERIC = STATE_COLUMNS[1:]
 Predictor = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class WarnerConfig:
-    obs_frames: int = 20
-    horizon: int = 20  # 2 s (paper §4)
-    kernel: str = "mi"
-    roi: RoiConfig = field(default_factory=RoiConfig)
-    mi: MiConfig = field(default_factory=MiConfig)
-    warning: WarningConfig = field(default_factory=WarningConfig)
+    obs_frames: int
+    horizon: int  # 2 s (paper §4)
+    kernel: str
+    roi: RoiConfig
+    mi: MiConfig
+    warning: WarningConfig
 
 
 class Warner:

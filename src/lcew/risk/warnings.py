@@ -171,12 +171,11 @@ def pair_hits_numpy(centre, psi, speed, length, width, thw, i, j) -> np.ndarray:
 
 
 def lcew_warning(
-    roi: RoiState, future: np.ndarray, cfg: "WarningConfig | None" = None, past: np.ndarray | None = None
+    roi: RoiState, future: np.ndarray, cfg: "WarningConfig", past: np.ndarray | None = None
 ) -> WarningDecision:
     """Warning of the ego (index 0) from ``future (N, F, 2)`` positions (s, d): the earliest
     conflict onset over all ROI pairs (:func:`pair_conflicts`). ``past (N, P, 2)``: the observed
     positions of the ``P`` frames before t0 (ongoing conflicts there are no onsets)."""
-    cfg = cfg or WarningConfig()
     now = np.stack([roi.s, roi.d], axis=-1)[:, None]
     past = np.zeros((len(roi.s), 0, 2)) if past is None else past
     paths = np.concatenate([past, now, future], axis=1)
@@ -262,25 +261,25 @@ def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float 
 WARNING_KINDS = ("none", "ttc", "lcew", "placebo")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class WarningConfig:
     """One warning definition for ``evaluate``, ``warn`` and ``simulate`` (conf/warning/)."""
 
-    kind: str = "lcew"  # none | ttc | lcew | placebo
-    horizon: int = 20  # frames predicted and checked (2 s, paper §4)
-    thw_buffer_s: float = 0.6  # eq. 5 (Lyu et al. 2022)
-    buffer_scope: str = "lateral"  # lateral: the buffer only for laterally interacting pairs; all
-    lateral_move_m: float = 1.0  # moving this far sideways within the horizon = changing lane
-    ongoing_lookback_s: float = 0.5  # a conflict in this observed look-back is ongoing, no onset
+    kind: str  # none | ttc | lcew | placebo
+    horizon: int  # frames predicted and checked (2 s, paper §4)
+    thw_buffer_s: float  # eq. 5 (Lyu et al. 2022)
+    buffer_scope: str  # lateral: the buffer only for laterally interacting pairs; all
+    lateral_move_m: float  # moving this far sideways within the horizon = changing lane
+    ongoing_lookback_s: float  # a conflict in this observed look-back is ongoing, no onset
     #: a box's heading along a path: the chord from this many frames earlier, kept while the
     #: chord is shorter than heading_min_step_m (position noise would turn a slow box at random)
-    heading_chord_frames: int = 5
-    heading_min_step_m: float = 0.5
-    ttc_threshold_s: float = 3.0
-    v_lat_threshold: float = 0.2
-    placebo_rate: float = 0.0  # placebo: warnings per ego-step (LCEW's measured rate)
-    placebo_front_share: float = 0.5
-    placebo_seed: int = 0
+    heading_chord_frames: int
+    heading_min_step_m: float
+    ttc_threshold_s: float
+    v_lat_threshold: float
+    placebo_rate: float  # placebo: warnings per ego-step (LCEW's measured rate)
+    placebo_front_share: float
+    placebo_seed: int
 
     def __post_init__(self) -> None:
         if self.kind not in WARNING_KINDS:

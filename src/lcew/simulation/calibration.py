@@ -22,7 +22,7 @@ from __future__ import annotations
 import copy
 import logging
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +30,9 @@ import pandas as pd
 
 from lcew.config import from_mapping
 from lcew.data.extraction import DataSourceConfig, extract
-from lcew.data.roi import risk_pairs
+from lcew.data.lane_changes import LaneChangeConfig
+from lcew.data.roi import RoiConfig, risk_pairs
+from lcew.data.samples import SampleConfig
 from lcew.errors import ConfigError, DataError
 from lcew.frames import FPS
 from lcew.io import atomic_file
@@ -54,16 +56,16 @@ class Parameter:
             raise ConfigError(f"calibrate.space.{self.path}", f"need low < high, got {self.low}, {self.high}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CalibrationConfig:
     space: dict[str, Parameter]
-    weights: dict[str, float] = field(default_factory=lambda: {"speed": 1.0, "density": 1.0, "ttc": 1.0})
-    trial_minutes: float = 10.0  # simulated minutes recorded per trial (after sim.warmup_min)
-    ttc_max_s: float = 10.0
-    min_minutes: int = 3  # minutes before a trial may be pruned
+    weights: dict[str, float]
+    trial_minutes: float  # simulated minutes recorded per trial (after sim.warmup_min)
+    ttc_max_s: float
+    min_minutes: int  # minutes before a trial may be pruned
     #: a trial is pruned when its partial distance is worse than this percentile of the
     #: completed trials' at the same minute (50: the median pruner; higher: prunes less)
-    prune_percentile: float = 75.0
+    prune_percentile: float
 
     def __post_init__(self) -> None:
         unknown = set(self.weights) - set(FEATURES)
@@ -179,7 +181,7 @@ def run_trial(
     sim,
     cfg: CalibrationConfig,
     target: Features,
-    extract_cfgs: tuple,
+    trial_setup: TrialSetup,
     report=None,
 ) -> tuple[dict[str, float], Features]:
     """Record ``cfg.trial_minutes`` of the scenario, extract it as the target was, and
@@ -200,18 +202,18 @@ def run_trial(
         )
         report(minute, distances(target, sofar, partial_weights)["total"])
 
-    lc_cfg, roi_cfg, sample_cfg = extract_cfgs
     with tempfile.TemporaryDirectory(prefix="lcew-calibrate-") as tmp:
         run_recording(
             scenario,
             sim,
-            RecordConfig(duration_min=cfg.trial_minutes),
+            replace(trial_setup.record, duration_min=cfg.trial_minutes),
             Path(tmp),
             progress=False,
             on_minute=on_minute,
         )
         try:
-            result = extract(DataSourceConfig(name="trial", path=tmp), lc_cfg, roi_cfg, sample_cfg)
+            source = replace(trial_setup.source, name="trial", path=tmp)
+            result = extract(source, trial_setup.lc, trial_setup.roi, trial_setup.samples)
         except DataError as exc:  # e.g. no LC process at all: the scenario is far off
             log.info("trial recording gave no extraction (%s)", exc)
             return {**{k: 10.0 for k in cfg.weights}, "total": 10.0 * sum(cfg.weights.values())}, None
@@ -300,7 +302,7 @@ def _pruner(cfg: CalibrationConfig, n_startup_trials: int):
 
 
 def _trial_worker(
-    storage, study_name, trial_id, params, scenario_tree, sim, cfg, target, extract_cfgs, n_startup_trials
+    storage, study_name, trial_id, params, scenario_tree, sim, cfg, target, trial_setup, n_startup_trials
 ):
     """One trial in its own process (its own libsumo): intermediate distances go to the
     study's storage, the pruner decides there; returns (state, distances, features)."""
@@ -317,10 +319,22 @@ def _trial_worker(
 
     tree = scenario_with(scenario_tree, params, cfg.space)
     try:
-        dist, feats = run_trial(tree, sim, cfg, target, extract_cfgs, report=report)
+        dist, feats = run_trial(tree, sim, cfg, target, trial_setup, report=report)
     except optuna.TrialPruned:
         return "PRUNED", None, None
     return "COMPLETE", dist, feats
+
+
+@dataclass(frozen=True)
+class TrialSetup:
+    """How a trial's recording is made and extracted: as the record stage records (but for its
+    length, ``trial_minutes``) and as the target was extracted."""
+
+    record: RecordConfig
+    source: DataSourceConfig  # the recorder's format (data=sumo_merge); name and path per trial
+    lc: LaneChangeConfig
+    roi: RoiConfig
+    samples: SampleConfig
 
 
 @dataclass(frozen=True)
@@ -342,7 +356,7 @@ def calibrate_study(
     sim,
     cfg: CalibrationConfig,
     target: Features,
-    extract_cfgs: tuple,
+    trial_setup: TrialSetup,
     start: dict[str, float] | None = None,
     on_trial=None,
 ):
@@ -389,7 +403,7 @@ def calibrate_study(
                     sim,
                     cfg,
                     target,
-                    extract_cfgs,
+                    trial_setup,
                     n_startup_trials,
                 )
                 for t in batch

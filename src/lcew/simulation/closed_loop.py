@@ -45,32 +45,32 @@ from lcew.simulation.traffic import lane_from_median, merge_area_traffic
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ClosedLoopConfig:
-    measured_min: float = 15.0
-    lc_v_lat_threshold: float = 0.2  # |lateral speed| above this: in a lane-change process
-    lc_hold_s: float = 1.0  # the process lasts this long after the motion stops
-    speed_reaction_share: float = 0.5  # uniform choice between the two reactions
-    reaction_duration_s: float = 1.0
+    measured_min: float
+    lc_v_lat_threshold: float  # |lateral speed| above this: in a lane-change process
+    lc_hold_s: float  # the process lasts this long after the motion stops
+    speed_reaction_share: float  # uniform choice between the two reactions
+    reaction_duration_s: float
     #: the reaction distributions; `simulate` replaces these placeholders by the truncated
     #: normals fitted to the data's LC accelerations (Fig. 13), within the bounds below
     accel: TruncNormal = field(default_factory=lambda: TruncNormal(0.6, 0.4, 0.05, 2.0))
     decel: TruncNormal = field(default_factory=lambda: TruncNormal(0.8, 0.5, 0.05, 3.0))
-    reaction_min_magnitude: float = 0.05  # m/s^2: the fits' lower bound
-    reaction_max_accel: float = 3.0  # m/s^2: upper bound of the acceleration fit
-    reaction_max_decel: float = 4.5  # m/s^2: upper bound of the deceleration fit
-    leader_look_ahead_m: float = 100.0  # an accelerating reaction is capped by a leader this close
-    jerk_window_s: float = 1.0
-    exit_margin_m: float = 10.0  # states kept past the segment end: throughput crossings
+    reaction_min_magnitude: float  # m/s^2: the fits' lower bound
+    reaction_max_accel: float  # m/s^2: upper bound of the acceleration fit
+    reaction_max_decel: float  # m/s^2: upper bound of the deceleration fit
+    leader_look_ahead_m: float  # an accelerating reaction is capped by a leader this close
+    jerk_window_s: float
+    exit_margin_m: float  # states kept past the segment end: throughput crossings
     #: how long the shortened response time lasts: "lc" until the LC process ends, "trip"
-    response_time_scope: str = "lc"
+    response_time_scope: str
     #: the LC kinds whose vehicles are egos (those the predictor was trained on)
-    ego_kinds: tuple[str, ...] = ("mainline",)
+    ego_kinds: tuple[str, ...]
     #: DRAC: a leader overlaps the follower laterally by at least this (m)
-    min_lateral_overlap_m: float = 0.5
-    ssm_drac_threshold: float = 0.5  # the SSM device logs conflicts above this (cross-check)
+    min_lateral_overlap_m: float
+    ssm_drac_threshold: float  # the SSM device logs conflicts above this (cross-check)
     #: DRAC levels (m/s^2) whose exceedance shares a cell's summary reports
-    drac_thresholds: tuple[float, ...] = (2.4, 3.0)
+    drac_thresholds: tuple[float, ...]
 
     def __post_init__(self) -> None:
         if self.measured_min <= 0:

@@ -7,7 +7,7 @@ fails in milliseconds with a message naming the field.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 from lcew.errors import ConfigError
@@ -23,13 +23,13 @@ def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
         raise ConfigError(name, f"must be {bound}, got {value!r}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class BottleneckConfig:
     """Downstream bottleneck outside the analysis segment; it is what makes congestion."""
 
-    length: float = 300.0
-    speed: float = 4.17
-    lanes: int = 3
+    length: float
+    speed: float
+    lanes: int
 
     def __post_init__(self) -> None:
         _positive("scenario.bottleneck.length", self.length)
@@ -37,12 +37,12 @@ class BottleneckConfig:
         _positive("scenario.bottleneck.lanes", self.lanes)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DemandConfig:
-    mainline_veh_h: float = 2600.0
-    ramp_veh_h: float = 900.0
+    mainline_veh_h: float
+    ramp_veh_h: float
     #: "poisson" (exponential headways, seeded) or "uniform" (fixed headways)
-    arrivals: str = "poisson"
+    arrivals: str
 
     def __post_init__(self) -> None:
         _positive("scenario.demand.mainline_veh_h", self.mainline_veh_h, allow_zero=True)
@@ -55,7 +55,7 @@ class DemandConfig:
             )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DriverConfig:
     """One passenger-car population; two vTypes differ only in the W99 headway ``cc1``.
 
@@ -64,20 +64,20 @@ class DriverConfig:
     ``actionStepLength`` of that size would break W99 (docs/decisions.md, "SUMO"), so it is not used.
     """
 
-    car_following: str = "W99"
-    lane_changing: str = "SL2015"
-    length: float = 4.6
-    width: float = 1.8
-    min_gap: float = 1.5  # W99 cc0 (standstill distance)
-    accel: float = 2.6
-    decel: float = 4.5
-    emergency_decel: float = 9.0
-    max_speed: float = 33.0
-    speed_factor: str = "normc(1,0.1,0.2,2)"
-    headway_unwarned: float = 1.7  # W99 cc1 [s]
-    headway_warned: float = 1.3
+    car_following: str
+    lane_changing: str
+    length: float
+    width: float
+    min_gap: float  # W99 cc0 (standstill distance)
+    accel: float
+    decel: float
+    emergency_decel: float
+    max_speed: float
+    speed_factor: str
+    headway_unwarned: float  # W99 cc1 [s]
+    headway_warned: float
     #: further vType attributes passed to SUMO verbatim (W99 cc2..cc9, lcSpeedGain, ...)
-    vtype_attributes: Mapping[str, Any] = field(default_factory=dict)
+    vtype_attributes: Mapping[str, Any]
 
     def __post_init__(self) -> None:
         if self.car_following not in CAR_FOLLOWING_MODELS:
@@ -107,7 +107,7 @@ class DriverConfig:
             raise ConfigError("scenario.drivers.emergency_decel", "must be >= decel")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ScenarioConfig:
     """Geometry of the on-ramp merge (docs/decisions.md, "SUMO").
 
@@ -116,23 +116,23 @@ class ScenarioConfig:
     bottleneck downstream lie outside it and are never recorded.
     """
 
-    name: str = "sumo_merge"
-    lane_width: float = 3.5
-    upstream_length: float = 200.0
-    mainline_lanes: int = 2
-    ramp_lanes: int = 2
-    downstream_lanes: int = 3
-    merge_start: float = 160.0
-    merge_end: float = 300.0
-    segment_length: float = 440.0
-    ramp_length: float = 260.0
-    ramp_offset: float = 45.0  # lateral distance of the ramp's start from the mainline
-    exit_length: float = 100.0
-    mainline_speed: float = 22.22
-    ramp_speed: float = 16.67
-    bottleneck: BottleneckConfig = field(default_factory=BottleneckConfig)
-    demand: DemandConfig = field(default_factory=DemandConfig)
-    drivers: DriverConfig = field(default_factory=DriverConfig)
+    name: str
+    lane_width: float
+    upstream_length: float
+    mainline_lanes: int
+    ramp_lanes: int
+    downstream_lanes: int
+    merge_start: float
+    merge_end: float
+    segment_length: float
+    ramp_length: float
+    ramp_offset: float  # lateral distance of the ramp's start from the mainline
+    exit_length: float
+    mainline_speed: float
+    ramp_speed: float
+    bottleneck: BottleneckConfig
+    demand: DemandConfig
+    drivers: DriverConfig
 
     def __post_init__(self) -> None:
         for name in (
@@ -165,19 +165,19 @@ class ScenarioConfig:
         return self.mainline_lanes + self.ramp_lanes
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """How one SUMO run is stepped (shared by `record` and `simulate`)."""
 
-    seed: int = 12345
-    step_length: float = 0.1
-    lateral_resolution: float = 0.8  # SL2015 needs a sublane resolution
-    warmup_min: float = 5.0
-    time_to_teleport: float = 300.0
+    seed: int
+    step_length: float
+    lateral_resolution: float  # SL2015 needs a sublane resolution
+    warmup_min: float
+    time_to_teleport: float
     #: 0 counts only physical overlap as a collision (SUMO's default 1 counts minGap too)
-    collision_mingap_factor: float = 0.0
+    collision_mingap_factor: float
     #: share of vehicles carrying the warner (0 for the naturalistic recording)
-    penetration: float = 0.0
+    penetration: float
 
     def __post_init__(self) -> None:
         if not isinstance(self.seed, int) or self.seed < 0:

@@ -42,12 +42,12 @@ TRACKS_FILE = "vehicle_tracks_000.parquet"
 MAP_FILE = "map.osm"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RecordConfig:
-    duration_min: float = 45.0
-    position_noise_std: float = 0.1  # metres, Gaussian on x and y
+    duration_min: float
+    position_noise_std: float  # metres, Gaussian on x and y
     #: a new lane must be held this long to count as a lane change (docs/decisions.md, "LC process": 1 s)
-    lane_change_persist_s: float = 1.0
+    lane_change_persist_s: float
 
     def __post_init__(self) -> None:
         if not self.duration_min or self.duration_min <= 0:
