@@ -200,6 +200,8 @@ def test_the_model_hyper_parameters_are_in_conf_only(compose):
     twice = sorted(
         name
         for name, p in params.items()
-        if p.default is not inspect.Parameter.empty and name in node and name not in ("optimizer", "scheduler")
+        if p.default is not inspect.Parameter.empty
+        and name in node
+        and name not in ("optimizer", "scheduler")
     )
     assert not twice, f"model values both in conf/model/ and as constructor defaults: {twice}"
