@@ -16,6 +16,9 @@ warnings:                    # offline warnings on the test split (conflict onse
   match_tolerance_frames: 10 # a predicted onset matches a true one of the same pair within this
   pr_thw_buffers: [0.0, 0.3, 0.6]          # precision-recall points of the predictors
   pr_ttc_thresholds: [1.0, 2.0, 3.0, 4.0, 5.0]   # ... and of the TTC warner
+  horizons: [20, 30, 40]     # the table also at these F (where models were trained), beside warning.horizon
+  bootstrap: 500             # LC-event resamples of the intervals and the paired comparisons
+  seed: 0                    # of the resamples and of the random warner (at registry.model's warning rate)
   summary_file: metrics/${data.name}/warnings.json
   curves_file: metrics/${data.name}/warning_pr.csv
 

@@ -35,7 +35,8 @@ def _summaries(scale: float) -> dict[str, dict]:
     table2 = {f"{m}/h{h}/{v}/{k}": x(i) for i, (m, h, v, k) in enumerate(t2_keys)}
     fields = ("prevalence", "precision", "recall", "f1", "lead_time_s_mean", "tp", "fp", "fn", "tn")
     w_keys = itertools.product(
-        ("stgcnn", "stgcnn_l", "stgcnn_mi", "cv", "ttc"),
+        ("h20", "h30", "h40"),
+        ("stgcnn", "stgcnn_l", "stgcnn_mi", "cv", "ttc", "always", "never", "random"),
         ("ego", "pair"),
         ("all", "direct", "indirect_forward", "indirect_rear"),
         fields,
@@ -54,7 +55,9 @@ def _summaries(scale: float) -> dict[str, dict]:
     return {
         "metrics/record.json": headline.pick(record, headline.RECORD),
         "metrics/sumo_merge/extract.json": headline.pick(extract, headline.EXTRACT),
-        "metrics/sumo_merge/evaluate.json": headline.evaluation(table2, warnings, warner="stgcnn_mi"),
+        "metrics/sumo_merge/evaluate.json": headline.evaluation(
+            table2, warnings, warner="stgcnn_mi", horizon=20
+        ),
         "metrics/table3.json": headline.table3(table3),
     }
 

@@ -184,13 +184,13 @@ def test_indirect_collision_behind_the_ego_is_a_rear_warning():
 
 def test_ttc_warner_front_and_rear():
     front = _roi([(1, 0.0, -1.75, 10.0, 0.0, 0), (2, 15.0, -1.75, 5.0, 0.0, 0)])  # TTC 2.1 s
-    w = ttc_warning(front, 3.0)
+    w = ttc_warning(front, 3.0, WARNING.v_lat_threshold)
     assert w.warn and w.location == "front" and w.pair == (1, 2)
     rear = _roi([(1, 0.0, -1.75, 5.0, -0.5, 0), (2, -15.0, -5.25, 10.0, 0.0, 1)])  # target lane
-    w = ttc_warning(rear, 3.0)
+    w = ttc_warning(rear, 3.0, WARNING.v_lat_threshold)
     assert w.warn and w.location == "rear"
     calm = _roi([(1, 0.0, -1.75, 5.0, 0.0, 0), (2, 40.0, -1.75, 5.0, 0.0, 0)])
-    assert not ttc_warning(calm, 3.0).warn
+    assert not ttc_warning(calm, 3.0, WARNING.v_lat_threshold).warn
 
 
 def _frame(rows):

@@ -215,7 +215,17 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     # offline warnings at the trained horizon: every warner decided on every test sample
     table = pd.read_csv(tmp_path / "table2" / "warnings.csv")
     ego = table[(table["level"] == "ego") & (table["stratum"] == "all")].set_index("warner")
-    assert set(ego.index) == {"stgcnn_mi", "stgcnn_mi_disp", "stgcnn", "cv", "ttc"}
+    assert set(ego.index) == {
+        "stgcnn_mi",
+        "stgcnn_mi_disp",
+        "stgcnn",
+        "cv",
+        "ttc",
+        "always",
+        "never",
+        "random",
+    }
+    assert (table["horizon"] == 15).all()  # warnings.horizons (20, 30, 40) were not trained
     n_test = ego[["tp", "fp", "fn", "tn"]].sum(axis=1)
     assert n_test.nunique() == 1 and (n_test == ego["n"]).all()
     assert ego["positives"].nunique() == 1  # one truth for all warners
@@ -225,7 +235,23 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     assert (pair["tn"] > 0).all() and (pair["positives"] > 0).all()
     assert set(table["stratum"]) == {"all", "direct", "indirect_forward", "indirect_rear"}
     flat = json.loads((tmp_path / "warn.json").read_text())
-    assert flat["ttc/ego/all/tp"] == ego.loc["ttc", "tp"]
+    assert flat["h15/ttc/ego/all/tp"] == ego.loc["ttc", "tp"]
+    # the trivial warners: always and never warning have MCC 0 (whatever F1 always warning
+    # gets), random warns at STGCNN-MI's rate; a constant score ranks nothing (ROC AUC 0.5,
+    # PR AUC = prevalence)
+    assert ego.loc["always", "mcc"] == 0 and ego.loc["never", "mcc"] == 0
+    assert ego.loc["always", "recall"] == 1 and ego.loc["never", "tp"] == 0
+    assert ego.loc["always", "roc_auc"] == 0.5 and ego.loc["always", "pr_auc"] == pytest.approx(
+        ego.loc["always", "prevalence"]
+    )
+    warned = lambda w: ego.loc[w, "tp"] + ego.loc[w, "fp"]  # noqa: E731
+    n, p = ego.loc["random", "n"], warned("stgcnn_mi") / ego.loc["stgcnn_mi", "n"]
+    assert abs(warned("random") - n * p) <= 4 * (n * p * (1 - p)) ** 0.5 + 1  # a Bernoulli(p) count
+    # intervals by LC event around each warner's MCC, and paired comparisons with STGCNN-MI
+    assert (ego["mcc_lo"] <= ego["mcc"] + 1e-9).all() and (ego["mcc"] <= ego["mcc_hi"] + 1e-9).all()
+    comparisons = pd.read_csv(tmp_path / "table2" / "warnings_comparisons.csv")
+    assert set(comparisons["reference"]) == {"stgcnn_mi"} and "cv" in set(comparisons["warner"])
+    assert "## Offline warnings at F = 15" in (tmp_path / "table2" / "warnings.md").read_text()
     # precision-recall points: a higher TTC threshold warns on a superset, so recall cannot drop
     pr = pd.read_csv(tmp_path / "pr.csv")
     ttc = pr[pr["warner"] == "ttc"].sort_values("value")

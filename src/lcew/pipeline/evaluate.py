@@ -6,6 +6,7 @@ The stage joins the predictors (:mod:`lcew.models.prediction_errors`) and the wa
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -29,38 +30,47 @@ from lcew.models.training import find_cells, load_predictor
 from lcew.pipeline import headline, stages
 from lcew.pipeline.registry import publish_predictors
 from lcew.pipeline.tracking import hash_paths, stage_run
-from lcew.risk.warning_scores import evaluate_warnings, pr_figure
+from lcew.risk.warning_scores import WarningEvaluation, evaluate_warnings, pr_figure, roc_figure
 from lcew.risk.warnings import WarningConfig
 
 log = logging.getLogger(__name__)
 
 
-def warning_table(
+def warning_tables(
     cells: pd.DataFrame,
     extracted_dir: Path,
     adjacency_file: Path,
     warning_cfg: WarningConfig,
     scoring: dict,
-    batch_size: int = 32,
-):
-    """Offline warnings of each model trained at the warning horizon (first seed), CV and TTC."""
-    horizon = warning_cfg.horizon
-    at_h = cells[cells["horizon"] == horizon].sort_values(["model", "seed"]).groupby("model").first()
-    predictors = {}
-    for model_name, row in at_h.iterrows():
-        model = load_predictor(row["checkpoint"])
-        predictors[model_name] = (model, model.hparams.kernel)
-    predictors["cv"] = (None, "l2")
-    return evaluate_warnings(
-        predictors,
-        extracted_dir,
-        adjacency_file,
-        warning_cfg,
-        match_tolerance_frames=int(scoring["match_tolerance_frames"]),
-        pr_thw_buffers=tuple(scoring["pr_thw_buffers"]),
-        pr_ttc_thresholds=tuple(scoring["pr_ttc_thresholds"]),
-        batch_size=batch_size,
-    )
+    batch_size: int,
+    random_rate_of: str,
+) -> dict[int, WarningEvaluation]:
+    """Offline warnings at ``warning.horizon`` and at each of ``warnings.horizons`` that models
+    were trained at: every model trained there (first seed), CV, TTC and the trivial warners."""
+    trained = set(cells["horizon"])
+    horizons = sorted(({warning_cfg.horizon} | set(scoring["horizons"])) & trained)
+    out = {}
+    for horizon in horizons:
+        at_h = cells[cells["horizon"] == horizon].sort_values(["model", "seed"]).groupby("model").first()
+        predictors = {}
+        for model_name, row in at_h.iterrows():
+            model = load_predictor(row["checkpoint"])
+            predictors[model_name] = (model, model.hparams.kernel)
+        predictors["cv"] = (None, "l2")
+        out[horizon] = evaluate_warnings(
+            predictors,
+            extracted_dir,
+            adjacency_file,
+            replace(warning_cfg, horizon=horizon),
+            match_tolerance_frames=int(scoring["match_tolerance_frames"]),
+            pr_thw_buffers=tuple(scoring["pr_thw_buffers"]),
+            pr_ttc_thresholds=tuple(scoring["pr_ttc_thresholds"]),
+            random_rate_of=random_rate_of if random_rate_of in predictors else "cv",
+            bootstrap=int(scoring["bootstrap"]),
+            seed=int(scoring["seed"]),
+            batch_size=batch_size,
+        )
+    return out
 
 
 def run(cfg: DictConfig) -> dict:
@@ -97,8 +107,14 @@ def run(cfg: DictConfig) -> dict:
         t2, verdicts = table2(long), paired_verdicts(long)
         scored = None
         if warning_cfg.horizon in set(cells["horizon"]):
-            scored = warning_table(
-                cells, extracted_dir, adjacency_file, warning_cfg, plain["warnings"], batch_size
+            scored = warning_tables(
+                cells,
+                extracted_dir,
+                adjacency_file,
+                warning_cfg,
+                plain["warnings"],
+                batch_size,
+                random_rate_of=cfg.registry.model,
             )
         with atomic_dir(Path(cfg.out_dir)) as tmp:
             write_tables(tmp, long, t2, verdicts, scored)
@@ -123,20 +139,22 @@ def run(cfg: DictConfig) -> dict:
             name=cfg.registry.name,
             alias=cfg.registry.alias,
         )
-    write_json(cfg.metrics_file, headline.evaluation(flat, warn_flat, warner=cfg.registry.model))
+    summary = headline.evaluation(flat, warn_flat, warner=cfg.registry.model, horizon=warning_cfg.horizon)
+    write_json(cfg.metrics_file, summary)
     return flat
 
 
-def write_tables(folder: Path, long, t2, verdicts, scored) -> None:
+def write_tables(folder: Path, long, t2, verdicts, scored: dict[int, WarningEvaluation] | None) -> None:
     """Table 2 (CSV and Markdown with the verdicts), the per-cell errors and, with ``scored``,
-    the warning tables into ``folder``."""
+    the warning tables into ``folder`` (every horizon, a ``horizon`` column first)."""
     if scored is not None:
-        warn_pairs, warn_egos, warn_table, curves = scored
-        warn_pairs.to_parquet(folder / "warnings_pairs.parquet", index=False)
-        warn_egos.to_csv(folder / "warnings_per_sample.csv", index=False)
-        warn_table.to_csv(folder / "warnings.csv", index=False)
-        (folder / "warnings.md").write_text(warn_table.to_markdown(index=False, floatfmt=".3f"))
-        curves.to_csv(folder / "warning_pr.csv", index=False)
+        table = by_horizon(scored, "table")
+        table.to_csv(folder / "warnings.csv", index=False)
+        (folder / "warnings.md").write_text(warnings_markdown(table, by_horizon(scored, "comparisons")))
+        by_horizon(scored, "egos").to_csv(folder / "warnings_per_sample.csv", index=False)
+        by_horizon(scored, "comparisons").to_csv(folder / "warnings_comparisons.csv", index=False)
+        by_horizon(scored, "curves").to_csv(folder / "warning_pr.csv", index=False)
+        by_horizon(scored, "pairs").to_parquet(folder / "warnings_pairs.parquet", index=False)
     long.to_csv(folder / "errors_long.csv", index=False)
     t2.to_csv(folder / "table2.csv", index=False)
     verdicts.to_csv(folder / "verdicts.csv", index=False)
@@ -156,13 +174,38 @@ def write_tables(folder: Path, long, t2, verdicts, scored) -> None:
     (folder / "table2.md").write_text(md)
 
 
-#: the columns of the warning table that go to the summary and to MLflow
+def by_horizon(scored: dict[int, WarningEvaluation], part: str) -> pd.DataFrame:
+    """One part of every horizon's evaluation in one frame, its ``horizon`` column first."""
+    frames = [getattr(e, part).assign(horizon=h) for h, e in scored.items()]
+    out = pd.concat(frames, ignore_index=True)
+    return out[["horizon", *[c for c in out.columns if c != "horizon"]]]
+
+
+#: the columns of the warning table that go to the summary and to MLflow (MCC the headline:
+#: always, never and random warning cannot win it; F1 secondary)
 WARNING_MEASURES = (
     "prevalence",
+    "mcc",
+    "mcc_lo",
+    "mcc_hi",
+    "balanced_accuracy",
+    "roc_auc",
+    "roc_auc_lo",
+    "roc_auc_hi",
+    "pr_auc",
+    "pr_auc_lo",
+    "pr_auc_hi",
+    "recall_at_far_0_1",
+    "recall_at_far_0_2",
     "precision",
     "recall",
     "f1",
     "lead_time_s_mean",
+    "lead_time_s_median",
+    "lead_time_s_q25",
+    "lead_time_s_q75",
+    "lead_share_ge_1_3s",
+    "lead_share_ge_1_7s",
     "timing_error_s_mean",
     "location_match",
     "tp",
@@ -171,32 +214,78 @@ WARNING_MEASURES = (
     "tn",
 )
 
+#: the ego-level columns of warnings.md (the whole table is warnings.csv)
+MARKDOWN_COLUMNS = (
+    "warner",
+    "n",
+    "prevalence",
+    "mcc",
+    "mcc_lo",
+    "mcc_hi",
+    "balanced_accuracy",
+    "roc_auc",
+    "pr_auc",
+    "recall_at_far_0_1",
+    "f1",
+    "lead_time_s_median",
+    "lead_share_ge_1_3s",
+    "lead_share_ge_1_7s",
+)
 
-def log_warnings(scored, warning_cfg: WarningConfig, scoring: dict) -> dict:
-    """The warning table flattened into its summary file, the curves file, MLflow metrics and
-    the PR figure; returns the flat summary."""
+
+def warnings_markdown(table: pd.DataFrame, comparisons: pd.DataFrame) -> str:
+    """The ego-level table per horizon (all strata pooled), sorted by MCC, and the paired
+    comparisons with the reference warner."""
+    parts = []
+    for h, g in table[(table["level"] == "ego") & (table["stratum"] == "all")].groupby("horizon"):
+        g = g.sort_values("mcc", ascending=False)[[c for c in MARKDOWN_COLUMNS if c in g.columns]]
+        parts.append(
+            f"## Offline warnings at F = {h} (ego level; MCC with a 95 % interval over LC-event "
+            "resamples)\n\n" + g.to_markdown(index=False, floatfmt=".3f")
+        )
+    if len(comparisons):
+        parts.append(
+            "## Each warner minus the reference (paired on the same event resamples)\n\n"
+            + comparisons.to_markdown(index=False, floatfmt=".3f")
+        )
+    return "\n\n".join(parts) + "\n"
+
+
+def log_warnings(scored: dict[int, WarningEvaluation], warning_cfg: WarningConfig, scoring: dict) -> dict:
+    """The warning tables flattened into their summary file (``h<F>/<warner>/<level>/<stratum>/
+    <measure>``), the curves file, MLflow metrics (ego level, all strata) and the ROC and PR
+    figures of the configured horizon; returns the flat summary."""
     import mlflow  # heavy (seconds): only when the stage runs, not for --help
 
-    _, _, warn_table, curves = scored
-    mlflow.log_table(warn_table, artifact_file="warnings.json")
+    table = by_horizon(scored, "table")
+    mlflow.log_table(table, artifact_file="warnings.json")
     warn_flat = {
-        f"{r['warner']}/{r['level']}/{r['stratum']}/{k}": (None if pd.isna(r[k]) else float(r[k]))
-        for r in warn_table.to_dict("records")
+        f"h{r['horizon']}/{r['warner']}/{r['level']}/{r['stratum']}/{k}": (
+            None if pd.isna(r[k]) else float(r[k])
+        )
+        for r in table.to_dict("records")
         for k in WARNING_MEASURES
+        if k in r
     }
     write_json(Path(scoring["summary_file"]), warn_flat)
     curves_file = Path(scoring["curves_file"])
     curves_file.parent.mkdir(parents=True, exist_ok=True)
-    curves.to_csv(curves_file, index=False)
+    by_horizon(scored, "curves").to_csv(curves_file, index=False)
     mlflow.log_metrics(
-        {f"warn_{k.replace('/', '_')}": v for k, v in warn_flat.items() if v is not None and "/all/" in k}
+        {f"warn_{k.replace('/', '_')}": v for k, v in warn_flat.items() if v is not None and "/ego/all/" in k}
     )
-    mlflow.log_figure(pr_figure(curves), "warning_pr.png")
-    log.info(
-        "offline warnings at h=%d:\n%s",
-        warning_cfg.horizon,
-        warn_table[warn_table["stratum"] == "all"].to_string(index=False),
-    )
+    main = scored[warning_cfg.horizon]
+    mlflow.log_figure(pr_figure(main.curves), "warning_pr.png")
+    mlflow.log_figure(roc_figure(main.egos), "warning_roc.png")
+    for h, e in scored.items():
+        ego = e.table[(e.table["level"] == "ego") & (e.table["stratum"] == "all")]
+        log.info(
+            "offline warnings at h=%d (ego level, by MCC):\n%s",
+            h,
+            ego.sort_values("mcc", ascending=False)[[c for c in MARKDOWN_COLUMNS if c in ego]].to_string(
+                index=False
+            ),
+        )
     return warn_flat
 
 

@@ -51,10 +51,13 @@ def mcc(tp: float, fp: float, fn: float, tn: float) -> float:
     return (tp * tn - fp * fn) / den if den else 0.0
 
 
-def evaluation(table2: Mapping[str, float], warnings: Mapping[str, float | None], warner: str) -> dict:
+def evaluation(
+    table2: Mapping[str, float], warnings: Mapping[str, float | None], warner: str, horizon: int
+) -> dict:
     """ADE at the longest horizon evaluated (all ROI vehicles) per model and the constant-
     velocity row; the ego-level Matthews correlation (:func:`mcc`) of LCEW's warner
-    (``warner``, the registered predictor) and of the CV and TTC warners."""
+    (``warner``, the registered predictor) and of the CV and TTC warners at the warning
+    ``horizon``."""
     rows = [k.split("/") for k in table2]
     horizons = [int(h[1:]) for m, h, v, metric in rows if metric == "ade"]
     names = {}
@@ -64,7 +67,7 @@ def evaluation(table2: Mapping[str, float], warnings: Mapping[str, float | None]
         names = {f"ade{h}_{short_model(m)}": f"{m}/h{h}/all/ade" for m in models}
     out = pick(table2, names)
     for w in (warner, *BASELINE_WARNERS):
-        cells = [warnings.get(f"{w}/ego/all/{k}") for k in ("tp", "fp", "fn", "tn")]
+        cells = [warnings.get(f"h{horizon}/{w}/ego/all/{k}") for k in ("tp", "fp", "fn", "tn")]
         if all(isinstance(c, (int, float)) for c in cells):
             out[f"mcc_{short_model(w)}"] = _short(mcc(*cells))
     return out

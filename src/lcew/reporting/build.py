@@ -23,7 +23,7 @@ from lcew.io import atomic_file
 from lcew.kernels.precompute import heatmap_figure, load
 from lcew.models.prediction_errors import MODEL_LABELS, prediction_figure
 from lcew.models.training import find_cells
-from lcew.risk.warning_scores import pr_figure
+from lcew.risk.warning_scores import pr_figure, roc_figure
 from lcew.simulation.reactions import lc_accelerations
 from lcew.simulation.recorder import speed_density_figure
 
@@ -261,47 +261,87 @@ def table2_section(inp: ReportInputs, figure_model: str, figure_samples: int) ->
     )
 
 
+#: the columns of the report's warning tables
+WARNING_EGO_COLUMNS = (
+    "warner",
+    "n",
+    "prevalence",
+    "mcc",
+    "mcc_lo",
+    "mcc_hi",
+    "balanced_accuracy",
+    "roc_auc",
+    "pr_auc",
+    "recall_at_far_0_1",
+    "precision",
+    "recall",
+    "f1",
+    "lead_time_s_median",
+    "lead_share_ge_1_3s",
+    "lead_share_ge_1_7s",
+    "location_match",
+)
+WARNING_PAIR_COLUMNS = (
+    "warner",
+    "stratum",
+    "n",
+    "prevalence",
+    "tp",
+    "fp",
+    "fn",
+    "tn",
+    "mcc",
+    "precision",
+    "recall",
+    "f1",
+)
+
+
 def warnings_section(inp: ReportInputs) -> Section:
     def fill(s: Section) -> None:
-
         w = pd.read_csv(inp.table2_dir / "warnings.csv")
-        cols = [
-            c
-            for c in (
-                "warner",
-                "level",
-                "stratum",
-                "n",
-                "prevalence",
-                "tp",
-                "fp",
-                "fn",
-                "tn",
-                "precision",
-                "recall",
-                "f1",
-                "lead_time_s_mean",
-                "location_match",
+        if "horizon" not in w.columns:  # a table from before the horizons
+            w = w.assign(horizon=0)
+        ego_cols = [c for c in WARNING_EGO_COLUMNS if c in w.columns]
+        for h, g in w[(w["level"] == "ego") & (w["stratum"] == "all")].groupby("horizon"):
+            s.table(
+                g.sort_values("mcc", ascending=False)[ego_cols] if "mcc" in g else g[ego_cols],
+                f"Offline warnings on the test split at F = {h}, ego level (what the driver sees), "
+                "sorted by the Matthews correlation with its 95 % interval over LC-event resamples; "
+                "always, never and random (at STGCNN-MI's rate) warning are the rows any warner must "
+                "beat. ROC / PR AUC rank each warner's score; lead times are of hits, against the "
+                "paper's 1.3 / 1.7 s reaction times.",
             )
-            if c in w.columns
-        ]
-        for level, what in (
-            ("ego", "ego level (what the driver sees: a warning, front or rear)"),
-            ("pair", "pair level (the onset of a conflict of one ROI pair)"),
-        ):
-            part = w[w["level"] == level][cols]
-            if len(part):
-                s.table(
-                    part,
-                    f"Offline warnings on the test split, {what}; prevalence and true "
-                    "negatives are always reported.",
-                )
+        comparisons = inp.table2_dir / "warnings_comparisons.csv"
+        if comparisons.exists():
+            s.table(
+                pd.read_csv(comparisons),
+                "Each warner minus the reference, paired on the same LC-event resamples: an "
+                "interval that holds 0 does not tell the two apart.",
+            )
+        first = w["horizon"].min()
+        pair_cols = [c for c in WARNING_PAIR_COLUMNS if c in w.columns]
+        s.table(
+            w[(w["level"] == "pair") & (w["horizon"] == first)][pair_cols],
+            f"Pair level at F = {first} (the onset of a conflict of one ROI pair), per Table 1 class.",
+        )
         if inp.warnings_pr.exists():
+            curves = pd.read_csv(inp.warnings_pr)
+            if "horizon" in curves.columns:
+                curves = curves[curves["horizon"] == curves["horizon"].min()]
             s.figure(
-                pr_figure(pd.read_csv(inp.warnings_pr)),
+                pr_figure(curves),
                 "Precision against recall (ego level): the predictors over THW_buffer, TTC over "
                 "its threshold.",
             )
+        per_sample = inp.table2_dir / "warnings_per_sample.csv"
+        if per_sample.exists():
+            egos = pd.read_csv(per_sample)
+            if "score" in egos.columns:
+                s.figure(
+                    roc_figure(egos[egos["horizon"] == egos["horizon"].min()]),
+                    "ROC of each warner's score (ego level): recall against the false-alarm rate.",
+                )
 
     return _section("warnings", "Offline warnings", [(inp.table2_dir / "warnings.csv", "evaluate")], fill)
 

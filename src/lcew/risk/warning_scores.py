@@ -15,6 +15,18 @@ against onsets on the true futures of the same ROI pairs.
   and the triggering vehicle) that matches a true onset of that pair at any frame.
 * precision-recall points: the predictors over ``pr_thw_buffers`` (the truth keeps the
   configured buffer) and the TTC warner over ``pr_ttc_thresholds``.
+* trivial warners in every table: ``always``, ``never`` and ``random`` (warning on a seeded
+  random share of the samples equal to the warning rate of ``random_rate_of``); the headline
+  measure is one they cannot win — the Matthews correlation (0 for always and never, ~0 for
+  random; with most ego samples positive, always-warning has the highest F1, which stays a
+  secondary column) — beside balanced accuracy and the threshold-free ROC and PR AUC of a
+  score per warner: the urgency of its earliest predicted onset ((F + 1 - frame) / F, 0
+  without one) for the predictors, 1 / min TTC for TTC.
+* lead time of a hit (the true onset after t0): mean, median, quartiles and the shares of at
+  least 1.3 s and 1.7 s (the paper's warned and unwarned reaction times).
+* intervals by LC event: samples of one event are not independent, so the bootstrap resamples
+  events (percentile intervals of MCC and the AUCs), and warners are compared paired on the
+  same resamples (``comparisons``: each warner minus the reference).
 """
 
 from __future__ import annotations
@@ -30,7 +42,12 @@ from lcew.data.roi import RISK_CLASSES as RISK_STRATA
 from lcew.data.samples import sample_windows
 from lcew.models.baselines import constant_velocity
 from lcew.models.data import bucketed_batches, load_samples
-from lcew.risk.warnings import DT, RoiState, WarningConfig, pair_classes, pair_conflicts, ttc_warning
+from lcew.risk.warnings import DT, RoiState, WarningConfig, min_ttc, pair_classes, pair_conflicts, ttc_warning
+
+#: the trivial warners of every table
+BASELINES = ("always", "never", "random")
+#: reaction times of the paper (s): the lead-time shares are of hits at least this early
+REACTION_TIMES_S = (1.3, 1.7)
 
 #: state columns read at t0 for each sample agent
 STATE_AT_T0 = ("v_s", "v_d", "psi_rel", "length", "width", "lane")
@@ -46,6 +63,7 @@ class SampleScene:
     classes: np.ndarray  # (pairs,) Table 1 class of each pair
     truth_onset: np.ndarray  # (pairs,) true onset frame, 0 none
     truth_ongoing: np.ndarray
+    event_id: int = -1  # the LC event the sample belongs to (the bootstrap's cluster)
 
 
 def _states_at_t0(extracted_dir: Path, sample_ids: np.ndarray) -> dict[int, tuple[np.ndarray, dict]]:
@@ -121,6 +139,7 @@ def _ego_row(
     pred_future: np.ndarray | None,
     stratum: str,
     location: str | None = None,
+    score: float | None = None,
 ) -> dict:
     sel = np.ones(len(pairs), dtype=bool) if stratum == "all" else scene.classes == stratum
     sel &= ~scene.truth_ongoing
@@ -135,10 +154,15 @@ def _ego_row(
     if pred_first:
         q = int(np.flatnonzero(p == pred_first)[0])
         pred_loc = location or _location(now, tuple(pairs[q]), pred_future, pred_first)
+    horizon = scene.true.shape[1]
+    if score is None:  # the urgency of the earliest predicted onset
+        score = (horizon + 1 - pred_first) / horizon if pred_first else 0.0
     return {
         "warner": warner,
         "sample_id": sid,
+        "event_id": scene.event_id,
         "stratum": stratum,
+        "score": float(score),
         "warn": pred_first > 0,
         "true_onset": true_first > 0,
         "pred_frame": pred_first or np.nan,
@@ -149,18 +173,22 @@ def _ego_row(
 
 
 def _ttc_onsets(scene: SampleScene, pairs: np.ndarray, threshold: float, cfg: WarningConfig):
-    """The TTC warner's decision as an onset of its pair (frame 1: 'now', matched at any frame)."""
+    """The TTC warner's decision as an onset of its pair (frame 1: 'now', matched at any frame),
+    its location and its score (1 / min TTC)."""
     w = ttc_warning(scene.roi, threshold, cfg.v_lat_threshold)
     onset = np.zeros(len(pairs), dtype=int)
     if w.warn:
         other = int(np.flatnonzero(scene.roi.ids == w.pair[1])[0])
         q = np.flatnonzero((pairs[:, 0] == 0) & (pairs[:, 1] == other))
         onset[q] = 1
-    return onset, w.location
+    t = min_ttc(scene.roi, cfg.v_lat_threshold)[0]
+    return onset, w.location, (1.0 / t if np.isfinite(t) and t > 0 else 0.0)
 
 
 def build_scenes(extracted_dir: Path, test, cfg: WarningConfig) -> dict[int, SampleScene]:
     states = _states_at_t0(Path(extracted_dir), test.sample_id)
+    samples = pd.read_parquet(Path(extracted_dir) / "samples.parquet", columns=["sample_id", "event_id"])
+    event_of = dict(zip(samples["sample_id"].astype(int), samples["event_id"].astype(int)))
     t_obs = test.obs[0].shape[1]
     n_past = min(cfg.lookback_frames, t_obs - 1)
     scenes = {}
@@ -180,12 +208,23 @@ def build_scenes(extracted_dir: Path, test, cfg: WarningConfig) -> dict[int, Sam
         )
         past = (test.obs[i][:, t_obs - 1 - n_past : t_obs - 1] + origin[:, None]).astype(float)
         true = (test.fut[i] + origin[:, None]).astype(float)
-        scene = SampleScene(roi, past, true, np.array([]), np.array([]), np.array([]))
+        scene = SampleScene(roi, past, true, np.array([]), np.array([]), np.array([]), event_of[sid])
         c = _onsets(scene, true, cfg)
         scene.classes = pair_classes(roi.s, c.pairs)
         scene.truth_onset, scene.truth_ongoing = c.onset, c.ongoing
         scenes[sid] = scene
     return scenes
+
+
+@dataclasses.dataclass
+class WarningEvaluation:
+    """The offline evaluation of every warner at one horizon."""
+
+    pairs: pd.DataFrame  # pair-level rows
+    egos: pd.DataFrame  # ego-level rows (warner, sample, stratum, score, warn, truth, frames)
+    table: pd.DataFrame  # warner x level x stratum: counts, scores, lead times, intervals
+    curves: pd.DataFrame  # precision-recall points over each warner's parameter
+    comparisons: pd.DataFrame  # each warner minus the reference, paired by event resample
 
 
 def evaluate_warnings(
@@ -194,16 +233,18 @@ def evaluate_warnings(
     adjacency_file: Path,
     cfg: WarningConfig,
     *,
-    match_tolerance_frames: int = 10,
-    pr_thw_buffers=(0.0, 0.3, 0.6),
-    pr_ttc_thresholds=(1.0, 2.0, 3.0, 4.0, 5.0),
-    batch_size: int = 32,
-):
+    match_tolerance_frames: int,
+    pr_thw_buffers,
+    pr_ttc_thresholds,
+    random_rate_of: str,
+    bootstrap: int,
+    seed: int,
+    batch_size: int,
+) -> WarningEvaluation:
     """``predictors``: name -> (model or None for constant velocity, kernel for its adjacency).
-
-    Returns ``(pairs, egos, summary, curves)``: the pair-level and ego-level rows, the table
-    (warner x level x stratum) and the precision-recall points.
-    """
+    ``random_rate_of``: the predictor whose warning rate the random warner has (and the
+    reference of the comparisons); ``bootstrap`` event resamples (seeded by ``seed``, as the
+    random warner)."""
     horizon = cfg.horizon
     pair_rows, ego_rows, curve_rows = [], [], []
     scenes = None
@@ -234,9 +275,9 @@ def evaluate_warnings(
         egos_all = []
         for sid, scene in scenes.items():
             pairs = np.stack(np.triu_indices(len(scene.roi.ids), 1), axis=1)
-            onset, loc = _ttc_onsets(scene, pairs, threshold, cfg)
+            onset, loc, score = _ttc_onsets(scene, pairs, threshold, cfg)
             rows = [
-                _ego_row("ttc", sid, scene, onset, pairs, None, st, loc)
+                _ego_row("ttc", sid, scene, onset, pairs, None, st, loc, score)
                 for st in (("all", *RISK_STRATA) if main else ("all",))
             ]
             egos_all.append(rows[0])
@@ -244,9 +285,39 @@ def evaluate_warnings(
                 pair_rows.append(_pair_rows("ttc", sid, scene, onset, 0, any_frame=True))
                 ego_rows += rows
         curve_rows.append(_curve_point("ttc", "ttc_threshold_s", threshold, egos_all))
+    egos = pd.DataFrame(ego_rows)
+    ego_rows += _baseline_rows(scenes, egos, random_rate_of, seed)
     pairs = pd.concat(pair_rows, ignore_index=True)
     egos = pd.DataFrame(ego_rows)
-    return pairs, egos, summarize_warnings(pairs, egos), pd.DataFrame(curve_rows)
+    table = summarize_warnings(pairs, egos)
+    intervals, comparisons = event_bootstrap(egos, random_rate_of, bootstrap, seed)
+    table = table.merge(intervals, on=["warner", "level", "stratum"], how="left")
+    return WarningEvaluation(pairs, egos, table, pd.DataFrame(curve_rows), comparisons)
+
+
+def _baseline_rows(scenes: dict[int, SampleScene], egos: pd.DataFrame, rate_of: str, seed: int) -> list[dict]:
+    """Ego rows of the trivial warners: always, never, and random at ``rate_of``'s warning rate
+    (a warning "now" on every candidate pair: what a warner that ignores the scene can do)."""
+    mine = egos[(egos["warner"] == rate_of) & (egos["stratum"] == "all")]
+    if mine.empty:
+        raise ValueError(f"random_rate_of={rate_of!r} is not among the evaluated warners")
+    rate = float(mine["warn"].mean())
+    rng = np.random.default_rng(seed)
+    rows = []
+    for sid, scene in scenes.items():
+        pairs = np.stack(np.triu_indices(len(scene.roi.ids), 1), axis=1)
+        u = float(rng.random())
+        for name, warns, score in (
+            ("always", True, 1.0),
+            ("never", False, 0.0),
+            ("random", u < rate, 1.0 - u),
+        ):
+            onset = np.full(len(pairs), int(warns))
+            rows += [
+                _ego_row(name, sid, scene, onset, pairs, None, st, None, score)
+                for st in ("all", *RISK_STRATA)
+            ]
+    return rows
 
 
 def _curve_point(warner: str, parameter: str, value: float, egos: list[dict]) -> dict:
@@ -292,12 +363,14 @@ def summarize_warnings(pairs: pd.DataFrame, egos: pd.DataFrame) -> pd.DataFrame:
                     int((~warn & true).sum()),
                     int((~warn & ~true).sum()),
                 ),
-                "lead_time_s_mean": float(hits["true_frame"].mean() * DT) if len(hits) else np.nan,
+                **threshold_free(true, g["score"].to_numpy(float)),
+                **recall_at_false_alarm_rates(true, g["score"].to_numpy(float)),
+                **lead_times(hits["true_frame"].to_numpy(float) * DT),
                 "timing_error_s_mean": float((hits["pred_frame"] - hits["true_frame"]).mean() * DT)
-                if len(hits) and name != "ttc"
+                if len(hits) and name not in ("ttc", *BASELINES)
                 else np.nan,
                 "location_match": float((hits["pred_location"] == hits["true_location"]).mean())
-                if len(hits)
+                if len(hits) and name not in BASELINES
                 else np.nan,
             }
         )
@@ -309,6 +382,110 @@ def summarize_warnings(pairs: pd.DataFrame, egos: pd.DataFrame) -> pd.DataFrame:
         kind="stable",
         ignore_index=True,
     )
+
+
+def threshold_free(true: np.ndarray, score: np.ndarray, weight: np.ndarray | None = None) -> dict:
+    """ROC AUC and PR AUC (average precision) of a score against the truth (NaN where the truth
+    has one class only): a constant score has ROC AUC 0.5 and PR AUC = prevalence."""
+    from sklearn.metrics import average_precision_score, roc_auc_score
+
+    w = np.ones(len(true)) if weight is None else weight
+    if not (w * true).any() or not (w * ~true).any():  # one class only (in a resample, too)
+        return {"roc_auc": np.nan, "pr_auc": np.nan}
+    return {
+        "roc_auc": float(roc_auc_score(true, score, sample_weight=weight)),
+        "pr_auc": float(average_precision_score(true, score, sample_weight=weight)),
+    }
+
+
+#: false-alarm rates (share of ego samples without a true onset that are warned) at which
+#: the warners' recalls are compared
+FALSE_ALARM_RATES = (0.1, 0.2)
+
+
+def recall_at_false_alarm_rates(true: np.ndarray, score: np.ndarray) -> dict:
+    """The best recall a threshold on the score reaches without exceeding each false-alarm
+    rate (``recall_at_far_0_1``, ...): warners compared at the same false-alarm rate."""
+    from sklearn.metrics import roc_curve
+
+    out = {}
+    for far in FALSE_ALARM_RATES:
+        key = f"recall_at_far_{str(far).replace('.', '_')}"
+        if true.all() or not true.any():
+            out[key] = np.nan
+            continue
+        fpr, tpr, _ = roc_curve(true, score)
+        out[key] = float(tpr[fpr <= far + 1e-12].max())
+    return out
+
+
+def lead_times(lead_s: np.ndarray) -> dict:
+    """Mean, median and quartiles of the hits' lead times and the shares at least as early as
+    each of the paper's reaction times (``lead_share_ge_1_3s``, ...)."""
+    has = len(lead_s) > 0
+    q25, q50, q75 = np.percentile(lead_s, [25, 50, 75]) if has else (np.nan,) * 3
+    out = {
+        "lead_time_s_mean": float(lead_s.mean()) if has else np.nan,
+        "lead_time_s_median": float(q50),
+        "lead_time_s_q25": float(q25),
+        "lead_time_s_q75": float(q75),
+    }
+    for r in REACTION_TIMES_S:
+        out[f"lead_share_ge_{str(r).replace('.', '_')}s"] = (
+            float((lead_s >= r - 1e-9).mean()) if has else np.nan
+        )
+    return out
+
+
+def event_bootstrap(
+    egos: pd.DataFrame, reference: str, n_boot: int, seed: int, level: float = 0.95
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Percentile intervals of each warner's ego-level MCC, ROC AUC and PR AUC (stratum all),
+    resampling LC events with replacement (their samples share vehicles and moments); and each
+    warner minus ``reference`` on the same resamples (paired): mean difference, interval, and
+    the share of resamples in which the reference is better."""
+    g = egos[egos["stratum"] == "all"]
+    events = np.sort(g["event_id"].unique())
+    rng = np.random.default_rng(seed)
+    counts = rng.multinomial(len(events), np.full(len(events), 1 / len(events)), size=n_boot)  # (B, E)
+    lo_q, hi_q = 100 * (1 - level) / 2, 100 * (1 + level) / 2
+    boot, rows = {}, []
+    for name, w in g.groupby("warner", sort=False):
+        w = w.sort_values("sample_id")
+        col = np.searchsorted(events, w["event_id"].to_numpy())
+        weight = counts[:, col]  # (B, samples): each sample weighs as often as its event is drawn
+        true, warn = w["true_onset"].to_numpy(bool), w["warn"].to_numpy(bool)
+        score = w["score"].to_numpy(float)
+        tp, fp = weight @ (warn & true), weight @ (warn & ~true)
+        fn, tn = weight @ (~warn & true), weight @ (~warn & ~true)
+        den = np.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
+        mcc = np.divide(tp * tn - fp * fn, den, out=np.zeros(n_boot), where=den > 0)
+        aucs = np.array([list(threshold_free(true, score, wb).values()) for wb in weight])  # (B, 2)
+        boot[name] = {"mcc": mcc, "roc_auc": aucs[:, 0], "pr_auc": aucs[:, 1]}
+        row = {"warner": name, "level": "ego", "stratum": "all"}
+        for measure, values in boot[name].items():
+            row[f"{measure}_lo"], row[f"{measure}_hi"] = np.nanpercentile(values, [lo_q, hi_q])
+        rows.append(row)
+    comparisons = []
+    for name in boot:
+        if name == reference or reference not in boot:
+            continue
+        for measure in ("mcc", "roc_auc", "pr_auc"):
+            d = boot[name][measure] - boot[reference][measure]
+            comparisons.append(
+                {
+                    "warner": name,
+                    "reference": reference,
+                    "measure": measure,
+                    "difference_mean": float(np.nanmean(d)),
+                    "lo": float(np.nanpercentile(d, lo_q)),
+                    "hi": float(np.nanpercentile(d, hi_q)),
+                    "reference_better_share": float(np.nanmean(d < 0)),
+                    "events": len(events),
+                    "resamples": n_boot,
+                }
+            )
+    return pd.DataFrame(rows), pd.DataFrame(comparisons)
 
 
 def _pair_summary(name: str, stratum: str, g: pd.DataFrame) -> dict:
@@ -348,7 +525,15 @@ def _counts(tp: int, fp: int, fn: int, tn: int, positives: int | None = None, n:
         "precision": tp / (tp + fp) if tp + fp else np.nan,
         "recall": tp / (tp + fn) if tp + fn else np.nan,
         "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else np.nan,
+        "mcc": _mcc(tp, fp, fn, tn),
+        "balanced_accuracy": 0.5 * (tp / (tp + fn) + tn / (tn + fp)) if tp + fn and tn + fp else np.nan,
     }
+
+
+def _mcc(tp: int, fp: int, fn: int, tn: int) -> float:
+    """Matthews correlation; 0 where a margin is empty (always or never warning)."""
+    den = np.sqrt(float(tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
+    return float((tp * tn - fp * fn) / den) if den else 0.0
 
 
 def pr_figure(curves: pd.DataFrame):
@@ -371,6 +556,32 @@ def pr_figure(curves: pd.DataFrame):
     ax.set_xlim(0, 1.02)
     ax.set_ylim(0, 1.02)
     ax.set_title("Warnings on the test split: conflict onsets within the horizon", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def roc_figure(egos: pd.DataFrame):
+    """ROC curves (ego level) of each warner's score, the trivial warners included."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from sklearn.metrics import roc_curve
+
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    g = egos[egos["stratum"] == "all"]
+    for name, w in g.groupby("warner", sort=False):
+        true = w["true_onset"].to_numpy(bool)
+        if true.all() or not true.any():
+            continue
+        fpr, tpr, _ = roc_curve(true, w["score"].to_numpy(float))
+        auc = threshold_free(true, w["score"].to_numpy(float))["roc_auc"]
+        ax.plot(fpr, tpr, label=f"{name} (AUC {auc:.2f})", ls=":" if name in BASELINES else "-")
+    ax.plot([0, 1], [0, 1], color="grey", lw=0.5)
+    ax.set_xlabel("false-alarm rate (ego samples without a true onset that are warned)")
+    ax.set_ylabel("recall (ego level)")
+    ax.set_title("Warnings on the test split: ROC of each warner's score", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
     return fig

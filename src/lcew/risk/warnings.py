@@ -217,13 +217,24 @@ def placebo_warning(roi: RoiState, cfg: "WarningConfig", frame: int) -> WarningD
     return WarningDecision(ego, True, "front" if u[1] < cfg.placebo_front_share else "rear", source="placebo")
 
 
-def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float = 0.2) -> WarningDecision:
-    """TTC baseline: the ego against its leader and follower in the current and target lane.
-
-    The target lane is the adjacent lane the ego moves towards (lateral velocity beyond
-    ``v_lat_threshold``), else both adjacent lanes. Location: front if a leader triggers it.
-    """
+def ttc_warning(roi: RoiState, threshold_s: float, v_lat_threshold: float) -> WarningDecision:
+    """TTC baseline: the ego against its leader and follower in the current and target lane
+    (:func:`min_ttc`); it warns when the smallest TTC is below ``threshold_s``. Location: front
+    if a leader triggers it."""
+    t, location, other = min_ttc(roi, v_lat_threshold)
     ego = int(roi.ids[0])
+    if t < threshold_s:
+        return WarningDecision(
+            ego, True, location, pair=(ego, int(roi.ids[other])), direct=True, source="ttc"
+        )
+    return WarningDecision(ego, False, source="ttc")
+
+
+def min_ttc(roi: RoiState, v_lat_threshold: float) -> tuple[float, str | None, int | None]:
+    """The smallest TTC of the ego (row 0) with its leader and follower in the current and the
+    target lane — the adjacent lane it moves towards (lateral velocity beyond
+    ``v_lat_threshold``), else both adjacent lanes — with the location (front: a leader) and
+    the other vehicle's row; ``(inf, None, None)`` when nobody closes in."""
     lane0 = int(roi.lane[0])
     if roi.v_d[0] < -v_lat_threshold:
         lanes = {lane0, lane0 + 1}  # moving right: lane index grows
@@ -249,13 +260,8 @@ def ttc_warning(roi: RoiState, threshold_s: float = 3.0, v_lat_threshold: float 
             gap = ds_centre - 0.5 * (roi.length[other] + roi.length[0])
             t = float(ttc(gap, v_f, v_l))
             if t < best[0]:
-                best = (t, location, other)
-    t, location, other = best
-    if t < threshold_s:
-        return WarningDecision(
-            ego, True, location, pair=(ego, int(roi.ids[other])), direct=True, source="ttc"
-        )
-    return WarningDecision(ego, False, source="ttc")
+                best = (t, location, int(other))
+    return best
 
 
 WARNING_KINDS = ("none", "ttc", "lcew", "placebo")

@@ -1,0 +1,107 @@
+"""The offline warning scores on hand-made rows: trivial warners cannot win the headline, the
+threshold-free scores rank, lead times against the reaction times, intervals by LC event."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lcew.risk.warning_scores import (
+    _counts,
+    event_bootstrap,
+    lead_times,
+    recall_at_false_alarm_rates,
+    threshold_free,
+)
+
+
+def _egos(warner: str, true, warn, score, events) -> pd.DataFrame:
+    n = len(true)
+    return pd.DataFrame(
+        {
+            "warner": warner,
+            "sample_id": np.arange(n),
+            "event_id": events,
+            "stratum": "all",
+            "score": score,
+            "warn": warn,
+            "true_onset": true,
+        }
+    )
+
+
+def test_always_and_never_warning_have_no_correlation_whatever_their_f1():
+    # 175 of 228 positive (the default data's ego prevalence): always warning has the best F1
+    always, never = _counts(175, 53, 0, 0), _counts(0, 0, 175, 53)
+    model = _counts(101, 10, 74, 43)
+    assert always["f1"] > model["f1"]
+    assert always["mcc"] == 0 and never["mcc"] == 0 and model["mcc"] > 0.2
+    assert always["balanced_accuracy"] == 0.5 and model["balanced_accuracy"] > 0.5
+
+
+def test_a_constant_score_ranks_nothing_and_a_perfect_one_everything():
+    true = np.array([1, 1, 1, 0, 0, 1, 0, 1], dtype=bool)
+    constant = threshold_free(true, np.ones(len(true)))
+    assert constant["roc_auc"] == 0.5 and constant["pr_auc"] == pytest.approx(true.mean())
+    perfect = threshold_free(true, true.astype(float) + 0.1 * np.arange(len(true)))
+    assert perfect["roc_auc"] == 1.0 and perfect["pr_auc"] == 1.0
+    assert np.isnan(threshold_free(np.ones(3, dtype=bool), np.arange(3.0))["roc_auc"])
+
+
+def test_lead_time_shares_against_the_reaction_times():
+    lead = np.array([0.2, 0.8, 1.3, 1.5, 1.7, 2.0])
+    out = lead_times(lead)
+    assert out["lead_share_ge_1_3s"] == pytest.approx(4 / 6) and out["lead_share_ge_1_7s"] == pytest.approx(
+        2 / 6
+    )
+    assert out["lead_time_s_median"] == pytest.approx(1.4)
+    assert np.isnan(lead_times(np.array([]))["lead_time_s_median"])
+
+
+def test_intervals_resample_events_not_samples():
+    """Ten copies of each of 40 events hold no more information than the 40 events: the event
+    bootstrap gives them about the same interval (a sample bootstrap would narrow it ~3x)."""
+    rng = np.random.default_rng(1)
+    true = rng.random(40) < 0.6
+    warn = np.where(rng.random(40) < 0.75, true, ~true)
+    one = _egos("m", true, warn, warn.astype(float), np.arange(40))
+    ten = _egos(
+        "m",
+        np.repeat(true, 10),
+        np.repeat(warn, 10),
+        np.repeat(warn, 10).astype(float),
+        np.repeat(np.arange(40), 10),
+    )
+    (a, _), (b, _) = event_bootstrap(one, "m", 800, 0), event_bootstrap(ten, "m", 800, 0)
+    width = lambda t: float(t["mcc_hi"].iloc[0] - t["mcc_lo"].iloc[0])  # noqa: E731
+    assert width(a) > 0.1 and 0.7 < width(b) / width(a) < 1.4
+
+
+def test_paired_comparisons_tell_a_better_warner_from_the_reference():
+    rng = np.random.default_rng(2)
+    events = np.repeat(np.arange(60), 3)
+    true = rng.random(len(events)) < 0.6
+    good = np.where(rng.random(len(events)) < 0.95, true, ~true)
+    coin = rng.random(len(events)) < 0.6
+    egos = pd.concat(
+        [
+            _egos("ref", true, coin, coin.astype(float), events),
+            _egos("good", true, good, good.astype(float), events),
+            _egos("same", true, coin, coin.astype(float), events),
+        ]
+    )
+    intervals, comparisons = event_bootstrap(egos, "ref", 500, 0)
+    mcc = comparisons[comparisons["measure"] == "mcc"].set_index("warner")
+    assert mcc.loc["good", "lo"] > 0 and mcc.loc["good", "reference_better_share"] < 0.01
+    assert mcc.loc["same", "difference_mean"] == 0 and mcc.loc["same", "lo"] == 0 == mcc.loc["same", "hi"]
+    assert set(intervals["warner"]) == {"ref", "good", "same"} and (comparisons["events"] == 60).all()
+
+
+def test_recall_at_a_fixed_false_alarm_rate():
+    # 5 negatives: one warned at the top score is a 20 % false-alarm rate
+    true = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0], dtype=bool)
+    score = np.array([0.9, 0.8, 0.3, 0.2, 0.95, 0.1, 0.1, 0.1, 0.1])
+    out = recall_at_false_alarm_rates(true, score)
+    assert out["recall_at_far_0_1"] == 0.0  # the top score is a false alarm
+    assert out["recall_at_far_0_2"] == 1.0  # above 0.1 after it: every positive
