@@ -273,7 +273,7 @@ def fig12(target: Features, best: Features | None, start: Features | None):
 #: SUMO's defaults of vType attributes a scenario may leave out (the "true" value in a
 #: parameter-recovery check when the recording did not set them)
 SUMO_DEFAULTS = {
-    "drivers.vtype_attributes.cc2": 4.0,
+    "drivers.vtype_attributes.cc2": 8.0,  # not VISSIM's 4.0 (tests/test_sumo_defaults.py runs SUMO)
     "drivers.vtype_attributes.lcAssertive": 1.0,
     "drivers.vtype_attributes.lcCooperative": 1.0,
     "drivers.vtype_attributes.lcSpeedGain": 1.0,
