@@ -48,7 +48,9 @@ def test_penetration_zero_is_identical_to_no_warning(baseline, tmp_path):
 
 @pytest.mark.parametrize("kind", ["ttc", "lcew"])
 def test_warners_run_warn_and_react(baseline, tmp_path, kind):
-    r = _run(tmp_path, kind, 0.5)
+    # two measured minutes: in one, conf/'s scenario gave the TTC warner no warning to react to
+    cl = dataclasses.replace(CL, measured_min=2.0)
+    r = _run(tmp_path, kind, 0.5, cl=cl)
     s = r.summary
     assert s["reactions"] > 0 and len(r.reactions) == s["reactions"]
     assert s["reactions_speed"] + s["reactions_response_time"] == s["reactions"]
@@ -63,7 +65,7 @@ def test_warners_run_warn_and_react(baseline, tmp_path, kind):
     # in congestion some LC vehicle closes on a leader (DRAC > 0) and none is undefined
     assert s["lc_vehicles"] > 0 and (r.per_vehicle["max_drac"] > 0).any()
     assert np.isfinite(r.per_vehicle["max_drac"]).all()
-    assert len(r.per_minute) == 1 and r.per_minute["mean_speed_mps"].iloc[0] > 0
+    assert len(r.per_minute) == cl.measured_min and (r.per_minute["mean_speed_mps"] > 0).all()
 
 
 class ForcedWarner:
@@ -97,7 +99,7 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path,
     assert set(reactions["location"]) == {"front", "rear"}
     # one reaction per reaction_duration_s at most, while the warning goes on every step
     assert reactions.groupby("vehicle")["time"].diff().dropna().min() > CL.reaction_duration_s
-    checked = {"brake": 0, "accel": 0, "type": 0}
+    checked = {"brake": 0, "brake_as_drawn": 0, "accel": 0, "type": 0}
     for rx in reactions.itertuples():
         before, after = seen[round(rx.time, 1), rx.vehicle], seen.get((round(rx.time + 0.1, 1), rx.vehicle))
         if after is None:
@@ -111,13 +113,17 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path,
             # the reaction: SUMO then spreads the braking to standstill over the duration
             floor = max(rx.accel, -before[1] / CL.reaction_duration_s)
             assert after[0] <= floor + 1e-6
-            checked["brake"] += after[0] == pytest.approx(rx.accel, abs=1e-6)
+            checked["brake"] += 1
+            checked["brake_as_drawn"] += after[0] == pytest.approx(rx.accel, abs=1e-6)
         else:
             assert 0 <= rx.accel <= rx.accel_drawn  # accelerate for a rear warning, into room
             if rx.accel > 0:
                 assert after[0] == pytest.approx(rx.accel, abs=1e-6)
                 checked["accel"] += 1
-    assert min(checked.values()) > 3, checked
+    # every branch seen several times; some brakings exactly as drawn (the others harder: W99's own)
+    assert min(checked["brake"], checked["accel"], checked["type"]) > 3 and checked["brake_as_drawn"] > 0, (
+        checked
+    )
     # the shortened response time: scope lc reverts the vType when the LC process is over
     # (the ego is asked about no more), scope trip keeps it
     first_short = reactions[reactions["kind"] == "response_time"].groupby("vehicle")["time"].min()
