@@ -233,7 +233,15 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     assert 0 < ego["prevalence"].iloc[0] < 1
     pair = table[(table["level"] == "pair") & (table["stratum"] == "all")].set_index("warner")
     assert (pair["tn"] > 0).all() and (pair["positives"] > 0).all()
-    assert set(table["stratum"]) == {"all", "direct", "indirect_forward", "indirect_rear"}
+    graded = {f"severity:{g}" for g in ("severe", "moderate", "mild")} | {
+        "band:<10 m",
+        "band:10-25 m",
+        "band:>=25 m",
+    }
+    assert set(table["stratum"]) == {"all", "direct", "indirect_forward", "indirect_rear"} | graded
+    by_grade = table[(table["level"] == "ego") & table["stratum"].str.startswith("severity:")]
+    per_warner = by_grade.groupby("warner")["positives"].sum()
+    assert (per_warner == ego.loc[per_warner.index, "positives"]).all()  # every true conflict graded once
     flat = json.loads((tmp_path / "warn.json").read_text())
     assert flat["h15/ttc/ego/all/tp"] == ego.loc["ttc", "tp"]
     # the trivial warners: always and never warning have MCC 0 (whatever F1 always warning
@@ -252,6 +260,14 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     comparisons = pd.read_csv(tmp_path / "table2" / "warnings_comparisons.csv")
     assert set(comparisons["reference"]) == {"stgcnn_mi"} and "cv" in set(comparisons["warner"])
     assert "## Offline warnings at F = 15" in (tmp_path / "table2" / "warnings.md").read_text()
+    # episodes: never warning has none and raises no false alarm, always warning misses no conflict
+    episodes = pd.read_csv(tmp_path / "table2" / "warnings_episodes.csv").set_index("warner")
+    assert (
+        episodes.loc["never", "warning_episodes_per_lc"]
+        == 0
+        == episodes.loc["never", "false_alarms_per_hour"]
+    )
+    assert episodes.loc["always", "missed_conflict_episodes_per_lc"] == 0
     # precision-recall points: a higher TTC threshold warns on a superset, so recall cannot drop
     pr = pd.read_csv(tmp_path / "pr.csv")
     ttc = pr[pr["warner"] == "ttc"].sort_values("value")

@@ -9,8 +9,10 @@ import pytest
 
 from lcew.risk.warning_scores import (
     _counts,
+    episode_table,
     event_bootstrap,
     lead_times,
+    pair_severity,
     recall_at_false_alarm_rates,
     threshold_free,
 )
@@ -105,3 +107,33 @@ def test_recall_at_a_fixed_false_alarm_rate():
     out = recall_at_false_alarm_rates(true, score)
     assert out["recall_at_far_0_1"] == 0.0  # the top score is a false alarm
     assert out["recall_at_far_0_2"] == 1.0  # above 0.1 after it: every positive
+
+
+def test_episodes_are_runs_of_consecutive_anchors():
+    # one LC event, anchors every 10 frames with a gap between 20 and 40
+    egos = _egos("m", [0, 1, 0, 0, 1], [1, 1, 0, 1, 0], 0.0, 7).assign(t0=[0, 10, 20, 40, 50])
+    row = episode_table(egos.astype({"warn": bool, "true_onset": bool}), spacing=10).iloc[0]
+    assert row["warning_episodes_per_lc"] == 2  # anchors 0-10, and 40
+    assert row["conflict_episodes_per_lc"] == 2  # 10, and 50
+    assert row["false_alarm_episodes_per_lc"] == 1  # 40 warns with no conflict in its run
+    assert row["missed_conflict_episodes_per_lc"] == 1  # 50 is not warned
+    assert row["false_alarms_per_lc"] == 2  # anchors 0 and 40
+    assert row["false_alarms_per_hour"] == pytest.approx(2 / (5 * 10 * 0.1 / 3600))
+
+
+def test_severity_of_a_closing_pair_from_its_true_future():
+    """A follower 5 m (bumper to bumper) behind its leader over a 1 s future: closing at 4 m/s
+    its TTC falls below 1 s and its DRAC above 3 m/s^2 (severe); closing at 1 m/s from 20 m,
+    the pair stays far from both."""
+    frames = np.arange(1, 11) * 0.1
+    length = np.array([4.0, 4.0])
+
+    def pair(gap, closing):
+        leader = 4.0 + gap + 10.0 * frames
+        follower = (10.0 + closing) * frames
+        return np.stack([np.stack([follower, 0 * frames], -1), np.stack([leader, 0 * frames], -1)])
+
+    min_ttc, max_drac = pair_severity(pair(5.0, 4.0), length, 0, 1)
+    assert 0 < min_ttc < 1.0 and max_drac > 3.0
+    min_ttc, max_drac = pair_severity(pair(20.0, 1.0), length, 0, 1)
+    assert min_ttc > 10 and max_drac < 0.1

@@ -30,7 +30,13 @@ from lcew.models.training import find_cells, load_predictor
 from lcew.pipeline import headline, stages
 from lcew.pipeline.registry import publish_predictors
 from lcew.pipeline.tracking import hash_paths, stage_run
-from lcew.risk.warning_scores import WarningEvaluation, evaluate_warnings, pr_figure, roc_figure
+from lcew.risk.warning_scores import (
+    EGO_SUMMARY_COLUMNS,
+    WarningEvaluation,
+    evaluate_warnings,
+    pr_figure,
+    roc_figure,
+)
 from lcew.risk.warnings import WarningConfig
 
 log = logging.getLogger(__name__)
@@ -153,6 +159,7 @@ def write_tables(folder: Path, long, t2, verdicts, scored: dict[int, WarningEval
         (folder / "warnings.md").write_text(warnings_markdown(table, by_horizon(scored, "comparisons")))
         by_horizon(scored, "egos").to_csv(folder / "warnings_per_sample.csv", index=False)
         by_horizon(scored, "comparisons").to_csv(folder / "warnings_comparisons.csv", index=False)
+        by_horizon(scored, "episodes").to_csv(folder / "warnings_episodes.csv", index=False)
         by_horizon(scored, "curves").to_csv(folder / "warning_pr.csv", index=False)
         by_horizon(scored, "pairs").to_parquet(folder / "warnings_pairs.parquet", index=False)
     long.to_csv(folder / "errors_long.csv", index=False)
@@ -182,54 +189,25 @@ def by_horizon(scored: dict[int, WarningEvaluation], part: str) -> pd.DataFrame:
 
 
 #: the columns of the warning table that go to the summary and to MLflow (MCC the headline:
-#: always, never and random warning cannot win it; F1 secondary)
+#: always, never and random warning cannot win it; F1 secondary): the compared ones, their
+#: other intervals and quantiles, and the confusion counts
 WARNING_MEASURES = (
-    "prevalence",
-    "mcc",
-    "mcc_lo",
-    "mcc_hi",
-    "balanced_accuracy",
-    "roc_auc",
+    *(c for c in EGO_SUMMARY_COLUMNS if c not in ("warner", "n")),
     "roc_auc_lo",
     "roc_auc_hi",
-    "pr_auc",
     "pr_auc_lo",
     "pr_auc_hi",
-    "recall_at_far_0_1",
     "recall_at_far_0_2",
-    "precision",
-    "recall",
-    "f1",
     "lead_time_s_mean",
-    "lead_time_s_median",
     "lead_time_s_q25",
     "lead_time_s_q75",
-    "lead_share_ge_1_3s",
-    "lead_share_ge_1_7s",
     "timing_error_s_mean",
-    "location_match",
+    "conflict_episodes_per_lc",
+    "false_alarms_per_lc",
     "tp",
     "fp",
     "fn",
     "tn",
-)
-
-#: the ego-level columns of warnings.md (the whole table is warnings.csv)
-MARKDOWN_COLUMNS = (
-    "warner",
-    "n",
-    "prevalence",
-    "mcc",
-    "mcc_lo",
-    "mcc_hi",
-    "balanced_accuracy",
-    "roc_auc",
-    "pr_auc",
-    "recall_at_far_0_1",
-    "f1",
-    "lead_time_s_median",
-    "lead_share_ge_1_3s",
-    "lead_share_ge_1_7s",
 )
 
 
@@ -238,7 +216,7 @@ def warnings_markdown(table: pd.DataFrame, comparisons: pd.DataFrame) -> str:
     comparisons with the reference warner."""
     parts = []
     for h, g in table[(table["level"] == "ego") & (table["stratum"] == "all")].groupby("horizon"):
-        g = g.sort_values("mcc", ascending=False)[[c for c in MARKDOWN_COLUMNS if c in g.columns]]
+        g = g.sort_values("mcc", ascending=False)[[c for c in EGO_SUMMARY_COLUMNS if c in g.columns]]
         parts.append(
             f"## Offline warnings at F = {h} (ego level; MCC with a 95 % interval over LC-event "
             "resamples)\n\n" + g.to_markdown(index=False, floatfmt=".3f")
@@ -282,7 +260,7 @@ def log_warnings(scored: dict[int, WarningEvaluation], warning_cfg: WarningConfi
         log.info(
             "offline warnings at h=%d (ego level, by MCC):\n%s",
             h,
-            ego.sort_values("mcc", ascending=False)[[c for c in MARKDOWN_COLUMNS if c in ego]].to_string(
+            ego.sort_values("mcc", ascending=False)[[c for c in EGO_SUMMARY_COLUMNS if c in ego]].to_string(
                 index=False
             ),
         )

@@ -23,7 +23,7 @@ from lcew.io import atomic_file
 from lcew.kernels.precompute import heatmap_figure, load
 from lcew.models.prediction_errors import MODEL_LABELS, prediction_figure
 from lcew.models.training import find_cells
-from lcew.risk.warning_scores import pr_figure, roc_figure
+from lcew.risk.warning_scores import EGO_SUMMARY_COLUMNS, pr_figure, roc_figure
 from lcew.simulation.reactions import lc_accelerations
 from lcew.simulation.recorder import speed_density_figure
 
@@ -261,26 +261,7 @@ def table2_section(inp: ReportInputs, figure_model: str, figure_samples: int) ->
     )
 
 
-#: the columns of the report's warning tables
-WARNING_EGO_COLUMNS = (
-    "warner",
-    "n",
-    "prevalence",
-    "mcc",
-    "mcc_lo",
-    "mcc_hi",
-    "balanced_accuracy",
-    "roc_auc",
-    "pr_auc",
-    "recall_at_far_0_1",
-    "precision",
-    "recall",
-    "f1",
-    "lead_time_s_median",
-    "lead_share_ge_1_3s",
-    "lead_share_ge_1_7s",
-    "location_match",
-)
+#: the columns of the report's pair-level warning table
 WARNING_PAIR_COLUMNS = (
     "warner",
     "stratum",
@@ -302,7 +283,7 @@ def warnings_section(inp: ReportInputs) -> Section:
         w = pd.read_csv(inp.table2_dir / "warnings.csv")
         if "horizon" not in w.columns:  # a table from before the horizons
             w = w.assign(horizon=0)
-        ego_cols = [c for c in WARNING_EGO_COLUMNS if c in w.columns]
+        ego_cols = [c for c in EGO_SUMMARY_COLUMNS if c in w.columns]
         for h, g in w[(w["level"] == "ego") & (w["stratum"] == "all")].groupby("horizon"):
             s.table(
                 g.sort_values("mcc", ascending=False)[ego_cols] if "mcc" in g else g[ego_cols],
@@ -320,6 +301,16 @@ def warnings_section(inp: ReportInputs) -> Section:
                 "interval that holds 0 does not tell the two apart.",
             )
         first = w["horizon"].min()
+        graded = w[(w["level"] == "ego") & (w["horizon"] == first) & w["stratum"].str.contains(":")]
+        if len(graded):
+            cols = [c for c in ("warner", "stratum", "positives", "recall", "mcc", "roc_auc") if c in w]
+            s.table(
+                graded[graded["warner"].isin(("stgcnn_mi", "cv", "ttc", "always", "random"))][cols],
+                f"Ego level at F = {first} by the truth's severity (the true future of the conflicting "
+                "pair: severe = min TTC < 1.5 s or max DRAC > 3 m/s², moderate = min TTC < 3 s) and "
+                "by the distance of its first conflict from the ego: that grade's conflicts against "
+                "every sample without one; recall = the share of them warned.",
+            )
         pair_cols = [c for c in WARNING_PAIR_COLUMNS if c in w.columns]
         s.table(
             w[(w["level"] == "pair") & (w["horizon"] == first)][pair_cols],

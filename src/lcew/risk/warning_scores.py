@@ -42,12 +42,46 @@ from lcew.data.roi import RISK_CLASSES as RISK_STRATA
 from lcew.data.samples import sample_windows
 from lcew.models.baselines import constant_velocity
 from lcew.models.data import bucketed_batches, load_samples
+from lcew.risk.obb import drac, ttc
 from lcew.risk.warnings import DT, RoiState, WarningConfig, min_ttc, pair_classes, pair_conflicts, ttc_warning
 
 #: the trivial warners of every table
 BASELINES = ("always", "never", "random")
 #: reaction times of the paper (s): the lead-time shares are of hits at least this early
 REACTION_TIMES_S = (1.3, 1.7)
+
+#: grades of a true conflict by its pair's true future: severe below this min TTC (s) or above
+#: this max DRAC (m/s^2, Table 3's upper threshold), moderate below the second TTC, else mild
+SEVERE_TTC_S, SEVERE_DRAC_MPS2, MODERATE_TTC_S = 1.5, 3.0, 3.0
+SEVERITIES = ("severe", "moderate", "mild")
+#: distance bands (m, |s| from the ego at t0 of the nearer vehicle of the first true-onset pair)
+DISTANCE_BANDS_M = (10.0, 25.0)
+
+#: the ego-level columns a reader compares warners by (warnings.md and the report; the whole
+#: table is warnings.csv)
+EGO_SUMMARY_COLUMNS = (
+    "warner",
+    "n",
+    "prevalence",
+    "mcc",
+    "mcc_lo",
+    "mcc_hi",
+    "balanced_accuracy",
+    "roc_auc",
+    "pr_auc",
+    "recall_at_far_0_1",
+    "precision",
+    "recall",
+    "f1",
+    "lead_time_s_median",
+    "lead_share_ge_1_3s",
+    "lead_share_ge_1_7s",
+    "warning_episodes_per_lc",
+    "false_alarm_episodes_per_lc",
+    "missed_conflict_episodes_per_lc",
+    "false_alarms_per_hour",
+    "location_match",
+)
 
 #: state columns read at t0 for each sample agent
 STATE_AT_T0 = ("v_s", "v_d", "psi_rel", "length", "width", "lane")
@@ -64,6 +98,9 @@ class SampleScene:
     truth_onset: np.ndarray  # (pairs,) true onset frame, 0 none
     truth_ongoing: np.ndarray
     event_id: int = -1  # the LC event the sample belongs to (the bootstrap's cluster)
+    t0: int = -1  # its anchor frame (consecutive anchors of an event make episodes)
+    severity: str = "none"  # of its most severe true conflict (SEVERITIES), none without one
+    band: str = "none"  # distance band of its first true conflict
 
 
 def _states_at_t0(extracted_dir: Path, sample_ids: np.ndarray) -> dict[int, tuple[np.ndarray, dict]]:
@@ -161,6 +198,9 @@ def _ego_row(
         "warner": warner,
         "sample_id": sid,
         "event_id": scene.event_id,
+        "t0": scene.t0,
+        "severity": scene.severity,
+        "band": scene.band,
         "stratum": stratum,
         "score": float(score),
         "warn": pred_first > 0,
@@ -185,10 +225,46 @@ def _ttc_onsets(scene: SampleScene, pairs: np.ndarray, threshold: float, cfg: Wa
     return onset, w.location, (1.0 / t if np.isfinite(t) and t > 0 else 0.0)
 
 
+def pair_severity(true: np.ndarray, length: np.ndarray, a: int, b: int) -> tuple[float, float]:
+    """Min TTC and max DRAC of rows ``a``, ``b`` along their true future ``true (N, F, 2)``:
+    longitudinal, the rear vehicle behind the front one at each frame, as if in one lane (the
+    conflicts are mostly lane changes into a gap); overlapping boxes count as TTC 0."""
+    s_a, s_b = true[a, :, 0], true[b, :, 0]
+    if len(s_a) < 2:
+        return np.inf, 0.0
+    v_a, v_b = np.gradient(s_a) / DT, np.gradient(s_b) / DT
+    a_rear = s_a <= s_b
+    gap = np.abs(s_b - s_a) - 0.5 * (length[a] + length[b])
+    v_rear, v_front = np.where(a_rear, v_a, v_b), np.where(a_rear, v_b, v_a)
+    t = ttc(gap, v_rear, v_front)
+    return float(np.min(np.where(np.isnan(t), 0.0, t))), float(np.max(drac(gap, v_rear, v_front)))
+
+
+def grade_truth(scene: SampleScene, pairs: np.ndarray) -> tuple[str, str]:
+    """The sample's severity (its most severe true-onset pair, :data:`SEVERITIES`) and the
+    distance band of its first true-onset pair; ``("none", "none")`` without a true onset."""
+    onset = np.where(scene.truth_ongoing, 0, scene.truth_onset)
+    if not (onset > 0).any():
+        return "none", "none"
+    worst = len(SEVERITIES) - 1
+    for q in np.flatnonzero(onset > 0):
+        min_ttc, max_drac = pair_severity(scene.true, scene.roi.length, *pairs[q])
+        severe = min_ttc < SEVERE_TTC_S or max_drac > SEVERE_DRAC_MPS2
+        worst = min(worst, 0 if severe else 1 if min_ttc < MODERATE_TTC_S else 2)
+    first = pairs[int(np.flatnonzero(onset == onset[onset > 0].min())[0])]
+    near = min(abs(scene.roi.s[k] - scene.roi.s[0]) for k in first if k != 0)  # the other, or the nearer
+    lo, hi = DISTANCE_BANDS_M
+    band = f"<{lo:g} m" if near < lo else f"{lo:g}-{hi:g} m" if near < hi else f">={hi:g} m"
+    return SEVERITIES[worst], band
+
+
 def build_scenes(extracted_dir: Path, test, cfg: WarningConfig) -> dict[int, SampleScene]:
     states = _states_at_t0(Path(extracted_dir), test.sample_id)
-    samples = pd.read_parquet(Path(extracted_dir) / "samples.parquet", columns=["sample_id", "event_id"])
+    samples = pd.read_parquet(
+        Path(extracted_dir) / "samples.parquet", columns=["sample_id", "event_id", "t0"]
+    )
     event_of = dict(zip(samples["sample_id"].astype(int), samples["event_id"].astype(int)))
+    t0_of = dict(zip(samples["sample_id"].astype(int), samples["t0"].astype(int)))
     t_obs = test.obs[0].shape[1]
     n_past = min(cfg.lookback_frames, t_obs - 1)
     scenes = {}
@@ -208,10 +284,13 @@ def build_scenes(extracted_dir: Path, test, cfg: WarningConfig) -> dict[int, Sam
         )
         past = (test.obs[i][:, t_obs - 1 - n_past : t_obs - 1] + origin[:, None]).astype(float)
         true = (test.fut[i] + origin[:, None]).astype(float)
-        scene = SampleScene(roi, past, true, np.array([]), np.array([]), np.array([]), event_of[sid])
+        scene = SampleScene(
+            roi, past, true, np.array([]), np.array([]), np.array([]), event_of[sid], t0_of[sid]
+        )
         c = _onsets(scene, true, cfg)
         scene.classes = pair_classes(roi.s, c.pairs)
         scene.truth_onset, scene.truth_ongoing = c.onset, c.ongoing
+        scene.severity, scene.band = grade_truth(scene, c.pairs)
         scenes[sid] = scene
     return scenes
 
@@ -225,6 +304,7 @@ class WarningEvaluation:
     table: pd.DataFrame  # warner x level x stratum: counts, scores, lead times, intervals
     curves: pd.DataFrame  # precision-recall points over each warner's parameter
     comparisons: pd.DataFrame  # each warner minus the reference, paired by event resample
+    episodes: pd.DataFrame  # per warner: warning / conflict episodes, false alarms per LC and hour
 
 
 def evaluate_warnings(
@@ -292,7 +372,69 @@ def evaluate_warnings(
     table = summarize_warnings(pairs, egos)
     intervals, comparisons = event_bootstrap(egos, random_rate_of, bootstrap, seed)
     table = table.merge(intervals, on=["warner", "level", "stratum"], how="left")
-    return WarningEvaluation(pairs, egos, table, pd.DataFrame(curve_rows), comparisons)
+    spacing = _anchor_spacing(egos)
+    episodes = episode_table(egos, spacing)
+    table = table.merge(
+        episodes.assign(level="ego", stratum="all"), on=["warner", "level", "stratum"], how="left"
+    )
+    return WarningEvaluation(pairs, egos, table, pd.DataFrame(curve_rows), comparisons, episodes)
+
+
+def _anchor_spacing(egos: pd.DataFrame) -> int:
+    """Frames between consecutive anchors of an LC event (``samples.stride``)."""
+    steps = egos.sort_values(["event_id", "t0"]).groupby("event_id")["t0"].diff().dropna()
+    steps = steps[steps > 0]
+    return int(steps.min()) if len(steps) else 1
+
+
+def _runs(flags: np.ndarray, t0: np.ndarray, spacing: int) -> list[np.ndarray]:
+    """Index arrays of the maximal runs of True over consecutive anchors (``t0`` sorted)."""
+    runs, current = [], []
+    for k in range(len(flags)):
+        if flags[k] and current and t0[k] - t0[current[-1]] == spacing:
+            current.append(k)
+            continue
+        if current:
+            runs.append(np.array(current))
+        current = [k] if flags[k] else []
+    if current:
+        runs.append(np.array(current))
+    return runs
+
+
+def episode_table(egos: pd.DataFrame, spacing: int) -> pd.DataFrame:
+    """Episodes per LC event and warner (stratum all): a warning episode is a run of warned
+    anchors in a row, a conflict episode a run of anchors with a true onset. False-alarm
+    episodes hold no anchor with a true onset, missed conflict episodes no warned anchor;
+    false alarms per hour count warned anchors without a true onset over the time the test
+    anchors span (one anchor per ``spacing`` frames of LC driving). Plain driving outside LC
+    processes is not sampled, so silence there is not measured."""
+    rows = []
+    for name, w in egos[egos["stratum"] == "all"].groupby("warner", sort=False):
+        counts = {"warning": 0, "conflict": 0, "false_alarm": 0, "missed": 0}
+        false_alarms = 0
+        for _, e in w.sort_values(["event_id", "t0"]).groupby("event_id"):
+            warn, true, t0 = e["warn"].to_numpy(bool), e["true_onset"].to_numpy(bool), e["t0"].to_numpy()
+            warned, conflicts = _runs(warn, t0, spacing), _runs(true, t0, spacing)
+            counts["warning"] += len(warned)
+            counts["conflict"] += len(conflicts)
+            counts["false_alarm"] += sum(not true[r].any() for r in warned)
+            counts["missed"] += sum(not warn[r].any() for r in conflicts)
+            false_alarms += int((warn & ~true).sum())
+        n_events, hours = w["event_id"].nunique(), len(w) * spacing * DT / 3600
+        rows.append(
+            {
+                "warner": name,
+                "lc_events": n_events,
+                "warning_episodes_per_lc": counts["warning"] / n_events,
+                "conflict_episodes_per_lc": counts["conflict"] / n_events,
+                "false_alarm_episodes_per_lc": counts["false_alarm"] / n_events,
+                "missed_conflict_episodes_per_lc": counts["missed"] / n_events,
+                "false_alarms_per_lc": false_alarms / n_events,
+                "false_alarms_per_hour": false_alarms / hours if hours else np.nan,
+            }
+        )
+    return pd.DataFrame(rows)
 
 
 def _baseline_rows(scenes: dict[int, SampleScene], egos: pd.DataFrame, rate_of: str, seed: int) -> list[dict]:
@@ -374,7 +516,9 @@ def summarize_warnings(pairs: pd.DataFrame, egos: pd.DataFrame) -> pd.DataFrame:
                 else np.nan,
             }
         )
-    order = {s: k for k, s in enumerate(("all", *RISK_STRATA))}
+    out += _graded_rows(egos)
+    graded = [f"severity:{g}" for g in SEVERITIES] + [f"band:{b}" for b in _band_names()]
+    order = {s: k for k, s in enumerate(("all", *RISK_STRATA, *graded))}
     table = pd.DataFrame(out)
     return table.sort_values(
         ["level", "warner", "stratum"],
@@ -382,6 +526,40 @@ def summarize_warnings(pairs: pd.DataFrame, egos: pd.DataFrame) -> pd.DataFrame:
         kind="stable",
         ignore_index=True,
     )
+
+
+def _band_names() -> list[str]:
+    lo, hi = DISTANCE_BANDS_M
+    return [f"<{lo:g} m", f"{lo:g}-{hi:g} m", f">={hi:g} m"]
+
+
+def _graded_rows(egos: pd.DataFrame) -> list[dict]:
+    """Ego-level rows per severity grade and distance band of the truth: the positives of that
+    grade against every negative sample (a warning carries no grade, so precision there is
+    against all negatives); recall is the share of that grade's conflicts warned."""
+    rows = []
+    base = egos[egos["stratum"] == "all"]
+    for column, values in (("severity", SEVERITIES), ("band", _band_names())):
+        for value in values:
+            for name, g in base.groupby("warner", sort=False):
+                g = g[(g[column] == value) | ~g["true_onset"].astype(bool)]
+                warn, true = g["warn"].to_numpy(bool), g["true_onset"].to_numpy(bool)
+                rows.append(
+                    {
+                        "warner": name,
+                        "level": "ego",
+                        "stratum": f"{column}:{value}",
+                        "n": len(g),
+                        **_counts(
+                            int((warn & true).sum()),
+                            int((warn & ~true).sum()),
+                            int((~warn & true).sum()),
+                            int((~warn & ~true).sum()),
+                        ),
+                        **threshold_free(true, g["score"].to_numpy(float)),
+                    }
+                )
+    return rows
 
 
 def threshold_free(true: np.ndarray, score: np.ndarray, weight: np.ndarray | None = None) -> dict:
