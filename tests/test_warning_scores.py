@@ -133,7 +133,12 @@ def test_severity_of_a_closing_pair_from_its_true_future():
         follower = (10.0 + closing) * frames
         return np.stack([np.stack([follower, 0 * frames], -1), np.stack([leader, 0 * frames], -1)])
 
-    min_ttc, max_drac = pair_severity(pair(5.0, 4.0), length, 0, 1)
+    width = np.array([1.8, 1.8])
+    min_ttc, max_drac = pair_severity(pair(5.0, 4.0), length, width, 0, 1)
     assert 0 < min_ttc < 1.0 and max_drac > 3.0
-    min_ttc, max_drac = pair_severity(pair(20.0, 1.0), length, 0, 1)
+    min_ttc, max_drac = pair_severity(pair(20.0, 1.0), length, width, 0, 1)
     assert min_ttc > 10 and max_drac < 0.1
+    # the same closing pair a lane apart (3.5 m) is in nobody's path: no TTC, no DRAC
+    beside = pair(5.0, 4.0)
+    beside[1, :, 1] = 3.5
+    assert pair_severity(beside, length, width, 0, 1) == (np.inf, 0.0)

@@ -50,8 +50,9 @@ BASELINES = ("always", "never", "random")
 #: reaction times of the paper (s): the lead-time shares are of hits at least this early
 REACTION_TIMES_S = (1.3, 1.7)
 
-#: grades of a true conflict by its pair's true future: severe below this min TTC (s) or above
-#: this max DRAC (m/s^2, Table 3's upper threshold), moderate below the second TTC, else mild
+#: grades of a true conflict by its pair's true future where the two are in one path: severe
+#: below this min TTC (s) or above this max DRAC (m/s^2, Table 3's upper threshold), moderate
+#: below the second TTC, else mild (never in one path: mild)
 SEVERE_TTC_S, SEVERE_DRAC_MPS2, MODERATE_TTC_S = 1.5, 3.0, 3.0
 SEVERITIES = ("severe", "moderate", "mild")
 #: distance bands (m, |s| from the ego at t0 of the nearer vehicle of the first true-onset pair)
@@ -225,17 +226,24 @@ def _ttc_onsets(scene: SampleScene, pairs: np.ndarray, threshold: float, cfg: Wa
     return onset, w.location, (1.0 / t if np.isfinite(t) and t > 0 else 0.0)
 
 
-def pair_severity(true: np.ndarray, length: np.ndarray, a: int, b: int) -> tuple[float, float]:
-    """Min TTC and max DRAC of rows ``a``, ``b`` along their true future ``true (N, F, 2)``:
-    longitudinal, the rear vehicle behind the front one at each frame, as if in one lane (the
-    conflicts are mostly lane changes into a gap); overlapping boxes count as TTC 0."""
+def pair_severity(
+    true: np.ndarray, length: np.ndarray, width: np.ndarray, a: int, b: int
+) -> tuple[float, float]:
+    """Min TTC and max DRAC of rows ``a``, ``b`` along their true future ``true (N, F, 2)``,
+    at the frames where they overlap laterally (one is in the other's path: ``|d_a - d_b|``
+    below half their widths' sum), the rear vehicle closing on the front one along s;
+    overlapping boxes count as TTC 0. Never in each other's path within the horizon:
+    ``(inf, 0)`` (a conflict of the lengthened boxes only)."""
     s_a, s_b = true[a, :, 0], true[b, :, 0]
     if len(s_a) < 2:
         return np.inf, 0.0
     v_a, v_b = np.gradient(s_a) / DT, np.gradient(s_b) / DT
+    in_path = np.abs(true[a, :, 1] - true[b, :, 1]) < 0.5 * (width[a] + width[b])
+    if not in_path.any():
+        return np.inf, 0.0
     a_rear = s_a <= s_b
-    gap = np.abs(s_b - s_a) - 0.5 * (length[a] + length[b])
-    v_rear, v_front = np.where(a_rear, v_a, v_b), np.where(a_rear, v_b, v_a)
+    gap = (np.abs(s_b - s_a) - 0.5 * (length[a] + length[b]))[in_path]
+    v_rear, v_front = np.where(a_rear, v_a, v_b)[in_path], np.where(a_rear, v_b, v_a)[in_path]
     t = ttc(gap, v_rear, v_front)
     return float(np.min(np.where(np.isnan(t), 0.0, t))), float(np.max(drac(gap, v_rear, v_front)))
 
@@ -248,7 +256,7 @@ def grade_truth(scene: SampleScene, pairs: np.ndarray) -> tuple[str, str]:
         return "none", "none"
     worst = len(SEVERITIES) - 1
     for q in np.flatnonzero(onset > 0):
-        min_ttc, max_drac = pair_severity(scene.true, scene.roi.length, *pairs[q])
+        min_ttc, max_drac = pair_severity(scene.true, scene.roi.length, scene.roi.width, *pairs[q])
         severe = min_ttc < SEVERE_TTC_S or max_drac > SEVERE_DRAC_MPS2
         worst = min(worst, 0 if severe else 1 if min_ttc < MODERATE_TTC_S else 2)
     first = pairs[int(np.flatnonzero(onset == onset[onset > 0].min())[0])]
