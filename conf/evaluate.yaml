@@ -19,8 +19,6 @@ warnings:                    # offline warnings on the test split (conflict onse
   horizons: [20, 30, 40]     # the table also at these F (where models were trained), beside warning.horizon
   bootstrap: 500             # LC-event resamples of the intervals and the paired comparisons
   seed: 0                    # of the resamples and of the random warner (at registry.model's warning rate)
-  summary_file: metrics/${data.name}/warnings.json
-  curves_file: metrics/${data.name}/warning_pr.csv
 
 registry:                    # trained predictors as MLflow models (of their training runs)
   enabled: true
@@ -33,6 +31,8 @@ extracted_dir: ${paths.extracted}
 adjacency_file: ${paths.adjacency}
 out_dir: reports/${data.name}/table2
 summary_file: metrics/${data.name}/table2.json
+warnings_file: metrics/${data.name}/warnings.json        # the warning table, flat
+warning_curves_file: metrics/${data.name}/warning_pr.csv # its precision-recall points (dvc plots)
 metrics_file: metrics/${data.name}/evaluate.json  # the headline numbers (dvc metrics)
 
 hydra:

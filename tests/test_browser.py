@@ -66,8 +66,8 @@ def pipeline(adjacency, extracted, tmp_path_factory):
         f"summary_file={root / 't2.json'}",
         f"metrics_file={root / 'evaluate.json'}",
         "warning.horizon=15",
-        f"warnings.summary_file={root / 'warn.json'}",
-        f"warnings.curves_file={root / 'pr.csv'}",
+        f"warnings_file={root / 'warn.json'}",
+        f"warning_curves_file={root / 'pr.csv'}",
         *track,
     )
     mi_summary = adj_file.parent / "mi.json"

@@ -183,8 +183,8 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
                 f"tracking.store_dir={mlflow_store}",
                 "tracking.experiment_prefix=test-eval",
                 "warning.horizon=15",
-                f"warnings.summary_file={tmp_path / 'warn.json'}",
-                f"warnings.curves_file={tmp_path / 'pr.csv'}",
+                f"warnings_file={tmp_path / 'warn.json'}",
+                f"warning_curves_file={tmp_path / 'pr.csv'}",
             ],
         )
     )

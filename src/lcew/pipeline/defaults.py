@@ -17,6 +17,7 @@ from lcew.data.samples import SampleConfig
 from lcew.kernels.adjacency import MiConfig
 from lcew.pipeline import stages
 from lcew.risk.warner import WarnerConfig
+from lcew.risk.warning_scores import WarningScoring
 from lcew.risk.warnings import WarningConfig
 from lcew.simulation.calibration import CalibrationConfig
 from lcew.simulation.closed_loop import ClosedLoopConfig
@@ -36,6 +37,7 @@ SOURCES: dict[type, tuple[str, str]] = {
     CalibrationConfig: ("calibrate", "calibrate"),
     WarningConfig: ("simulate", "warning"),
     ClosedLoopConfig: ("simulate", "closed_loop"),
+    WarningScoring: ("evaluate", "warnings"),
 }
 
 T = TypeVar("T")

@@ -33,6 +33,7 @@ from lcew.pipeline.tracking import hash_paths, stage_run
 from lcew.risk.warning_scores import (
     EGO_SUMMARY_COLUMNS,
     WarningEvaluation,
+    WarningScoring,
     evaluate_warnings,
     pr_figure,
     roc_figure,
@@ -47,14 +48,14 @@ def warning_tables(
     extracted_dir: Path,
     adjacency_file: Path,
     warning_cfg: WarningConfig,
-    scoring: dict,
+    scoring: WarningScoring,
     batch_size: int,
     random_rate_of: str,
 ) -> dict[int, WarningEvaluation]:
     """Offline warnings at ``warning.horizon`` and at each of ``warnings.horizons`` that models
     were trained at: every model trained there (first seed), CV, TTC and the trivial warners."""
     trained = set(cells["horizon"])
-    horizons = sorted(({warning_cfg.horizon} | set(scoring["horizons"])) & trained)
+    horizons = sorted(({warning_cfg.horizon} | set(scoring.horizons)) & trained)
     out = {}
     for horizon in horizons:
         at_h = cells[cells["horizon"] == horizon].sort_values(["model", "seed"]).groupby("model").first()
@@ -68,12 +69,8 @@ def warning_tables(
             extracted_dir,
             adjacency_file,
             replace(warning_cfg, horizon=horizon),
-            match_tolerance_frames=int(scoring["match_tolerance_frames"]),
-            pr_thw_buffers=tuple(scoring["pr_thw_buffers"]),
-            pr_ttc_thresholds=tuple(scoring["pr_ttc_thresholds"]),
+            scoring,
             random_rate_of=random_rate_of if random_rate_of in predictors else "cv",
-            bootstrap=int(scoring["bootstrap"]),
-            seed=int(scoring["seed"]),
             batch_size=batch_size,
         )
     return out
@@ -84,6 +81,7 @@ def run(cfg: DictConfig) -> dict:
     MLflow run with both, the predictors published; returns Table 2 flattened."""
     plain = stages.resolved(cfg)
     warning_cfg = from_mapping(WarningConfig, plain["warning"], "warning")
+    scoring = from_mapping(WarningScoring, plain["warnings"], "warnings")
     batch_size = check_int("batch_size", plain["batch_size"], minimum=1)
     extracted_dir = require_upstream(cfg.extracted_dir, "extract")
     adjacency_file = require_upstream(cfg.adjacency_file, "mi")
@@ -118,7 +116,7 @@ def run(cfg: DictConfig) -> dict:
                 extracted_dir,
                 adjacency_file,
                 warning_cfg,
-                plain["warnings"],
+                scoring,
                 batch_size,
                 random_rate_of=cfg.registry.model,
             )
@@ -126,7 +124,8 @@ def run(cfg: DictConfig) -> dict:
             write_tables(tmp, long, t2, verdicts, scored)
         flat = {f"{r.model}/h{r.horizon}/{r.vehicles}/{r.metric}": float(r.mean) for r in t2.itertuples()}
         write_json(cfg.summary_file, flat)
-        warn_flat = {} if scored is None else log_warnings(scored, warning_cfg, plain["warnings"])
+        files = Path(cfg.warnings_file), Path(cfg.warning_curves_file)
+        warn_flat = {} if scored is None else log_warnings(scored, warning_cfg, *files)
         log_table2(flat, t2, verdicts, Path(cfg.out_dir))
         if cfg.figures.samples and cfg.figures.model in set(cells["model"]):
             log_prediction_figure(
@@ -229,7 +228,9 @@ def warnings_markdown(table: pd.DataFrame, comparisons: pd.DataFrame) -> str:
     return "\n\n".join(parts) + "\n"
 
 
-def log_warnings(scored: dict[int, WarningEvaluation], warning_cfg: WarningConfig, scoring: dict) -> dict:
+def log_warnings(
+    scored: dict[int, WarningEvaluation], warning_cfg: WarningConfig, summary_file: Path, curves_file: Path
+) -> dict:
     """The warning tables flattened into their summary file (``h<F>/<warner>/<level>/<stratum>/
     <measure>``), the curves file, MLflow metrics (ego level, all strata) and the ROC and PR
     figures of the configured horizon; returns the flat summary."""
@@ -245,8 +246,7 @@ def log_warnings(scored: dict[int, WarningEvaluation], warning_cfg: WarningConfi
         for k in WARNING_MEASURES
         if k in r
     }
-    write_json(Path(scoring["summary_file"]), warn_flat)
-    curves_file = Path(scoring["curves_file"])
+    write_json(summary_file, warn_flat)
     curves_file.parent.mkdir(parents=True, exist_ok=True)
     by_horizon(scored, "curves").to_csv(curves_file, index=False)
     mlflow.log_metrics(

@@ -40,6 +40,7 @@ import torch
 
 from lcew.data.roi import RISK_CLASSES as RISK_STRATA
 from lcew.data.samples import sample_windows
+from lcew.errors import ConfigError
 from lcew.models.baselines import constant_velocity
 from lcew.models.data import bucketed_batches, load_samples
 from lcew.risk.obb import drac, ttc
@@ -303,6 +304,26 @@ def build_scenes(extracted_dir: Path, test, cfg: WarningConfig) -> dict[int, Sam
     return scenes
 
 
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class WarningScoring:
+    """How the offline evaluation scores the warners (conf/evaluate.yaml, ``warnings``)."""
+
+    match_tolerance_frames: int  # a predicted onset matches a true one of the same pair within this
+    pr_thw_buffers: tuple[float, ...]  # precision-recall points of the predictors
+    pr_ttc_thresholds: tuple[float, ...]  # ... and of the TTC warner
+    horizons: tuple[int, ...]  # scored besides warning.horizon, where models were trained
+    bootstrap: int  # LC-event resamples of the intervals and comparisons
+    seed: int  # of the resamples and of the random warner
+
+    def __post_init__(self) -> None:
+        if self.match_tolerance_frames < 0:
+            raise ConfigError(
+                "warnings.match_tolerance_frames", f"must be >= 0, got {self.match_tolerance_frames}"
+            )
+        if self.bootstrap < 1:
+            raise ConfigError("warnings.bootstrap", f"must be >= 1, got {self.bootstrap}")
+
+
 @dataclasses.dataclass
 class WarningEvaluation:
     """The offline evaluation of every warner at one horizon."""
@@ -320,19 +341,15 @@ def evaluate_warnings(
     extracted_dir: Path,
     adjacency_file: Path,
     cfg: WarningConfig,
+    scoring: WarningScoring,
     *,
-    match_tolerance_frames: int,
-    pr_thw_buffers,
-    pr_ttc_thresholds,
     random_rate_of: str,
-    bootstrap: int,
-    seed: int,
     batch_size: int,
 ) -> WarningEvaluation:
     """``predictors``: name -> (model or None for constant velocity, kernel for its adjacency).
     ``random_rate_of``: the predictor whose warning rate the random warner has (and the
-    reference of the comparisons); ``bootstrap`` event resamples (seeded by ``seed``, as the
-    random warner)."""
+    reference of the comparisons)."""
+    match_tolerance_frames, seed = scoring.match_tolerance_frames, scoring.seed
     horizon = cfg.horizon
     pair_rows, ego_rows, curve_rows = [], [], []
     scenes = None
@@ -342,7 +359,7 @@ def evaluate_warnings(
             scenes = build_scenes(extracted_dir, test, cfg)
         preds = _predictions(model, test, horizon, batch_size)
         order = {int(s): i for i, s in enumerate(test.sample_id)}
-        for thw in sorted(set(pr_thw_buffers) | {cfg.thw_buffer_s}):
+        for thw in sorted(set(scoring.pr_thw_buffers) | {cfg.thw_buffer_s}):
             c_thw = dataclasses.replace(cfg, thw_buffer_s=float(thw))
             main = thw == cfg.thw_buffer_s  # the configured warner: all tables
             egos_all = []
@@ -358,7 +375,7 @@ def evaluate_warnings(
                     pair_rows.append(_pair_rows(name, sid, scene, c.onset, match_tolerance_frames))
                     ego_rows += rows
             curve_rows.append(_curve_point(name, "thw_buffer_s", thw, egos_all))
-    for threshold in sorted(set(pr_ttc_thresholds) | {cfg.ttc_threshold_s}):
+    for threshold in sorted(set(scoring.pr_ttc_thresholds) | {cfg.ttc_threshold_s}):
         main = threshold == cfg.ttc_threshold_s
         egos_all = []
         for sid, scene in scenes.items():
@@ -378,7 +395,7 @@ def evaluate_warnings(
     pairs = pd.concat(pair_rows, ignore_index=True)
     egos = pd.DataFrame(ego_rows)
     table = summarize_warnings(pairs, egos)
-    intervals, comparisons = event_bootstrap(egos, random_rate_of, bootstrap, seed)
+    intervals, comparisons = event_bootstrap(egos, random_rate_of, scoring.bootstrap, seed)
     table = table.merge(intervals, on=["warner", "level", "stratum"], how="left")
     spacing = _anchor_spacing(egos)
     episodes = episode_table(egos, spacing)
