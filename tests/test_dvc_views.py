@@ -22,6 +22,7 @@ import pytest
 from conftest import REPO
 from lcew.io import write_json
 from lcew.pipeline import headline
+from lcew.risk.warning_scores import matthews
 
 TERMINAL = 200
 DVC = str(Path(sys.executable).with_name("dvc"))
@@ -33,7 +34,7 @@ def _summaries(scale: float) -> dict[str, dict]:
     models = ("stgcnn", "stgcnn_l", "stgcnn_mi", "cv", "ca")
     t2_keys = itertools.product(models, (15, 20, 30, 40), ("all", "ego"), ("ade", "fde", "rmse_x", "rmse_y"))
     table2 = {f"{m}/h{h}/{v}/{k}": x(i) for i, (m, h, v, k) in enumerate(t2_keys)}
-    fields = ("prevalence", "precision", "recall", "f1", "lead_time_s_mean", "tp", "fp", "fn", "tn")
+    fields = ("prevalence", "mcc", "precision", "recall", "f1", "lead_time_s_mean", "tp", "fp", "fn", "tn")
     w_keys = itertools.product(
         ("h20", "h30", "h40"),
         ("stgcnn", "stgcnn_l", "stgcnn_mi", "cv", "ttc", "always", "never", "random"),
@@ -144,7 +145,7 @@ def test_the_headline_rounds_and_drops_what_dvc_cannot_show():
 def test_the_warning_headline_is_one_a_trivial_warner_cannot_win():
     # default data's ego level: 175 positives of 228 (prevalence 0.77); always warning has
     # F1 0.87, above every model (0.67-0.71), and Matthews correlation 0
-    assert headline.mcc(tp=175, fp=53, fn=0, tn=0) == 0.0
-    assert headline.mcc(tp=0, fp=0, fn=175, tn=53) == 0.0
-    assert headline.mcc(tp=175, fp=0, fn=0, tn=53) == pytest.approx(1.0)
-    assert headline.mcc(tp=101, fp=10, fn=74, tn=43) > 0.2  # STGCNN-MI's row of that run
+    assert matthews(tp=175, fp=53, fn=0, tn=0) == 0.0
+    assert matthews(tp=0, fp=0, fn=175, tn=53) == 0.0
+    assert matthews(tp=175, fp=0, fn=0, tn=53) == pytest.approx(1.0)
+    assert matthews(tp=101, fp=10, fn=74, tn=43) > 0.2  # STGCNN-MI's row of that run

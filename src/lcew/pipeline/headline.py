@@ -43,19 +43,11 @@ def short_model(name: str) -> str:
 BASELINE_WARNERS = ("cv", "ttc")
 
 
-def mcc(tp: float, fp: float, fn: float, tn: float) -> float:
-    """Matthews correlation of a confusion table; 0 where a margin is empty (a warner that
-    always or never warns). F1 would not do as a headline: with most ego samples positive
-    (prevalence 0.77 on the default data) always warning scores F1 0.87, above every model."""
-    den = math.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
-    return (tp * tn - fp * fn) / den if den else 0.0
-
-
 def evaluation(
     table2: Mapping[str, float], warnings: Mapping[str, float | None], warner: str, horizon: int
 ) -> dict:
     """ADE at the longest horizon evaluated (all ROI vehicles) per model and the constant-
-    velocity row; the ego-level Matthews correlation (:func:`mcc`) of LCEW's warner
+    velocity row; the ego-level Matthews correlation (the warning table's ``mcc``) of LCEW's warner
     (``warner``, the registered predictor) and of the CV and TTC warners at the warning
     ``horizon``."""
     rows = [k.split("/") for k in table2]
@@ -66,10 +58,9 @@ def evaluation(
         models = sorted({m for m, hh, v, metric in rows if hh == f"h{h}" and m != "ca"})
         names = {f"ade{h}_{short_model(m)}": f"{m}/h{h}/all/ade" for m in models}
     out = pick(table2, names)
-    for w in (warner, *BASELINE_WARNERS):
-        cells = [warnings.get(f"h{horizon}/{w}/ego/all/{k}") for k in ("tp", "fp", "fn", "tn")]
-        if all(isinstance(c, (int, float)) for c in cells):
-            out[f"mcc_{short_model(w)}"] = _short(mcc(*cells))
+    # read, not recomputed: the warning table has it (lcew.risk.warning_scores.matthews)
+    mcc = {f"mcc_{short_model(w)}": f"h{horizon}/{w}/ego/all/mcc" for w in (warner, *BASELINE_WARNERS)}
+    out.update(pick(warnings, mcc))
     return out
 
 

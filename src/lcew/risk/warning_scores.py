@@ -491,12 +491,7 @@ def _curve_point(warner: str, parameter: str, value: float, egos: list[dict]) ->
     """Ego-level precision, recall and F1 of one warner setting (a precision-recall point)."""
     g = pd.DataFrame(egos)
     warn, true = g["warn"].to_numpy(bool), g["true_onset"].to_numpy(bool)
-    c = _counts(
-        int((warn & true).sum()),
-        int((warn & ~true).sum()),
-        int((~warn & true).sum()),
-        int((~warn & ~true).sum()),
-    )
+    c = _ego_counts(warn, true)
     return {
         "warner": warner,
         "parameter": parameter,
@@ -524,12 +519,7 @@ def summarize_warnings(pairs: pd.DataFrame, egos: pd.DataFrame) -> pd.DataFrame:
                 "level": "ego",
                 "stratum": stratum,
                 "n": len(g),
-                **_counts(
-                    int((warn & true).sum()),
-                    int((warn & ~true).sum()),
-                    int((~warn & true).sum()),
-                    int((~warn & ~true).sum()),
-                ),
+                **_ego_counts(warn, true),
                 **threshold_free(true, g["score"].to_numpy(float)),
                 **recall_at_false_alarm_rates(true, g["score"].to_numpy(float)),
                 **lead_times(hits["true_frame"].to_numpy(float) * DT),
@@ -575,12 +565,7 @@ def _graded_rows(egos: pd.DataFrame) -> list[dict]:
                         "level": "ego",
                         "stratum": f"{column}:{value}",
                         "n": len(g),
-                        **_counts(
-                            int((warn & true).sum()),
-                            int((warn & ~true).sum()),
-                            int((~warn & true).sum()),
-                            int((~warn & ~true).sum()),
-                        ),
+                        **_ego_counts(warn, true),
                         **threshold_free(true, g["score"].to_numpy(float)),
                     }
                 )
@@ -715,6 +700,16 @@ def _pair_summary(name: str, stratum: str, g: pd.DataFrame) -> dict:
     }
 
 
+def _ego_counts(warn: np.ndarray, true: np.ndarray) -> dict:
+    """:func:`_counts` of ego-level decisions against the truth (boolean arrays)."""
+    return _counts(
+        int((warn & true).sum()),
+        int((warn & ~true).sum()),
+        int((~warn & true).sum()),
+        int((~warn & ~true).sum()),
+    )
+
+
 def _counts(tp: int, fp: int, fn: int, tn: int, positives: int | None = None, n: int | None = None) -> dict:
     n = tp + fp + fn + tn if n is None else n
     positives = tp + fn if positives is None else positives
@@ -728,13 +723,15 @@ def _counts(tp: int, fp: int, fn: int, tn: int, positives: int | None = None, n:
         "precision": tp / (tp + fp) if tp + fp else np.nan,
         "recall": tp / (tp + fn) if tp + fn else np.nan,
         "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else np.nan,
-        "mcc": _mcc(tp, fp, fn, tn),
+        "mcc": matthews(tp, fp, fn, tn),
         "balanced_accuracy": 0.5 * (tp / (tp + fn) + tn / (tn + fp)) if tp + fn and tn + fp else np.nan,
     }
 
 
-def _mcc(tp: int, fp: int, fn: int, tn: int) -> float:
-    """Matthews correlation; 0 where a margin is empty (always or never warning)."""
+def matthews(tp: float, fp: float, fn: float, tn: float) -> float:
+    """Matthews correlation of a confusion table; 0 where a margin is empty (a warner that
+    always or never warns). F1 would not do as a headline: with most ego samples positive
+    (prevalence 0.77 on the default data) always warning scores F1 0.87, above every model."""
     den = np.sqrt(float(tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
     return float((tp * tn - fp * fn) / den) if den else 0.0
 
