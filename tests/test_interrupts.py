@@ -286,3 +286,54 @@ def test_readme_smoke_run_as_typed(tmp_path):
         assert done.returncode == 0, (line, done.stderr[-2000:])
     assert (tmp_path / "reports" / "index.html").exists()
     assert (tmp_path / "reports" / "table3" / "table3.md").read_text().count("in 1 min") == 1
+
+
+@pytest.mark.parametrize("presses", [1, 2])
+def test_ctrl_c_inside_a_batch_stops_at_the_next_batch_and_twice_at_once(presses):
+    """One Ctrl-C during fit is held to the next batch boundary: raised wherever the main thread
+    was (inside the MLflow logger's sqlite write, CI's stop 33) it left the store locked and the
+    KILLED status waited 20 s per write. The step that got it runs to its end; a second press
+    stops inside it."""
+    import lightning.pytorch as pl
+    import torch
+    from torch.utils.data import DataLoader, TensorDataset
+
+    from lcew.models.training import CtrlCBetweenBatches
+
+    finished_steps = []
+
+    class SignalledInStep(pl.LightningModule):
+        def __init__(self):
+            super().__init__()
+            self.w = torch.nn.Parameter(torch.zeros(1))
+
+        def training_step(self, batch, index):
+            if index == 1:
+                for _ in range(presses):
+                    os.kill(os.getpid(), signal.SIGINT)
+            sum(range(10_000))  # the bytecode boundaries a handler's KeyboardInterrupt would land on
+            finished_steps.append(index)
+            return (self.w - batch[0]).pow(2).sum()
+
+        def configure_optimizers(self):
+            return torch.optim.SGD(self.parameters(), lr=0.1)
+
+        def train_dataloader(self):
+            return DataLoader(TensorDataset(torch.ones(6, 1)), batch_size=1)
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal
+    try:
+        trainer = pl.Trainer(
+            max_epochs=1,
+            callbacks=[CtrlCBetweenBatches()],
+            logger=False,
+            enable_checkpointing=False,
+            enable_progress_bar=False,
+            enable_model_summary=False,
+        )
+        with pytest.raises(SystemExit):  # Lightning's graceful shutdown after a KeyboardInterrupt
+            trainer.fit(SignalledInStep())
+    finally:
+        signal.signal(signal.SIGINT, previous)  # Lightning's shutdown leaves SIGINT ignored
+    assert trainer.interrupted
+    assert finished_steps == ([0, 1] if presses == 1 else [0])

@@ -75,6 +75,54 @@ def EpochStatus(cell: str, every_s: float = 60.0):
     return _EpochStatus()
 
 
+def CtrlCBetweenBatches():
+    """Lightning callback: Ctrl-C during ``fit`` stops the run at the next batch boundary, not
+    wherever the main thread happens to be. Raised inside an MLflow write (the logger's metrics,
+    every batch) the KeyboardInterrupt left SQLite's write lock with the interrupted connection,
+    and every later write of the run (its KILLED status too) waited out the store's 20 s busy
+    timeout; raised inside ``torch.save`` it would leave a torn ``last.ckpt``. A second Ctrl-C
+    stops at once. (Lightning already defers SIGTERM this way: ``trainer.received_sigterm``.)"""
+    import signal
+    import threading
+
+    import lightning.pytorch as pl
+
+    class _CtrlCBetweenBatches(pl.Callback):
+        def __init__(self) -> None:
+            self.requested = False
+            self._previous = None
+
+        def _on_sigint(self, signum, frame) -> None:
+            if self.requested:
+                raise KeyboardInterrupt
+            self.requested = True
+
+        def _stop_if_requested(self, *_) -> None:
+            if self.requested:
+                raise KeyboardInterrupt
+
+        def on_fit_start(self, trainer, module) -> None:
+            self.requested = False
+            if threading.current_thread() is threading.main_thread():  # handlers: main thread only
+                self._previous = signal.signal(signal.SIGINT, self._on_sigint)
+
+        def _restore(self, *_) -> None:
+            if self._previous is not None:
+                signal.signal(signal.SIGINT, self._previous)
+                self._previous = None
+
+        # before a batch: no store write or checkpoint save is in progress there
+        on_train_batch_start = on_validation_batch_start = _stop_if_requested
+
+        def on_fit_end(self, trainer, module) -> None:
+            self._restore()
+            self._stop_if_requested()  # asked for during the last epoch's end: still a stop
+
+        on_exception = _restore
+
+    return _CtrlCBetweenBatches()
+
+
 def load_predictor(checkpoint: Path):
     """A trained predictor from a checkpoint, loaded with ``weights_only=True``."""
 

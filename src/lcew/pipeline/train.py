@@ -34,7 +34,7 @@ from lcew.data.extraction import read_extraction_meta
 from lcew.errors import ConfigError, DataError, LcewError, require_upstream
 from lcew.io import write_json
 from lcew.models.module import check_model_config
-from lcew.models.training import EpochStatus, TrainingError, cell_module_and_data
+from lcew.models.training import CtrlCBetweenBatches, EpochStatus, TrainingError, cell_module_and_data
 from lcew.pipeline import stages
 from lcew.pipeline.tracking import (
     artifact_root,
@@ -231,7 +231,7 @@ def train_cell(cell: Cell, tracked: CellRun) -> dict[str, Any]:
             status_lines = [] if cell.progress else [EpochStatus(cell.name)]
             trainer = pl.Trainer(
                 logger=logger,
-                callbacks=[checkpoint, last, *status_lines, *tracked.callbacks],
+                callbacks=[CtrlCBetweenBatches(), checkpoint, last, *status_lines, *tracked.callbacks],
                 enable_progress_bar=cell.progress,
                 enable_model_summary=False,
                 default_root_dir=str(work),
