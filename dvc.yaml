@@ -21,6 +21,7 @@ stages:
       - src/lcew/pipeline/record.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/map_export.py
+      - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/recorder.py
       - src/lcew/simulation/runner.py
       - src/lcew/simulation/scenario.py
@@ -129,6 +130,7 @@ stages:
       - src/lcew/simulation/calibration.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/map_export.py
+      - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/recorder.py
       - src/lcew/simulation/runner.py
       - src/lcew/simulation/scenario.py
@@ -290,6 +292,7 @@ stages:
       - src/lcew/simulation/closed_loop.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
       - src/lcew/simulation/runner.py
       - src/lcew/simulation/scenario.py
@@ -358,6 +361,7 @@ stages:
       - src/lcew/simulation/closed_loop.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
       - src/lcew/simulation/runner.py
       - src/lcew/simulation/scenario.py
@@ -412,6 +416,7 @@ stages:
       - src/lcew/simulation/closed_loop.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
       - src/lcew/simulation/runner.py
       - src/lcew/simulation/scenario.py
@@ -502,6 +507,7 @@ stages:
       - src/lcew/risk/warnings.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/map_export.py
+      - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
       - src/lcew/simulation/recorder.py
       - src/lcew/simulation/runner.py

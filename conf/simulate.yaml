@@ -23,6 +23,7 @@ sim:
 closed_loop:
   measured_min: 15.0         # after sim.warmup_min (5 min)
   lc_v_lat_threshold: 0.2
+  ego_from: intent           # intent: an LC process (an ego) from SUMO's blinker on; lateral: from lateral motion only
   lc_hold_s: 1.0
   speed_reaction_share: 0.5  # speed adjustment vs shorter response time, drawn uniformly
   reaction_duration_s: 1.0

@@ -174,6 +174,28 @@ def adjacency(extracted, mlflow_store, tmp_path_factory):
 REPO = Path(__file__).resolve().parents[1]
 
 
+def straight_road(directory: Path, length_m: float = 3000.0) -> Path:
+    """A one-lane straight SUMO network (edge ``ab`` along +x, built by the wheel's
+    netconvert from plain node and edge XML), for tests of a single car-following pair."""
+    import sumo
+
+    net = directory / "line.net.xml"
+    if not net.exists():
+        (directory / "n.nod.xml").write_text(
+            f'<nodes><node id="a" x="0" y="0"/><node id="b" x="{length_m}" y="0"/></nodes>'
+        )
+        (directory / "e.edg.xml").write_text(
+            '<edges><edge id="ab" from="a" to="b" numLanes="1" speed="30"/></edges>'
+        )
+        netconvert = Path(sumo.SUMO_HOME) / "bin" / "netconvert"
+        subprocess.run(
+            [netconvert, "-n", directory / "n.nod.xml", "-e", directory / "e.edg.xml", "-o", net],
+            check=True,
+            capture_output=True,
+        )
+    return net
+
+
 def _command(stage: str, overrides) -> list[str]:
     """``lcew-<stage> <overrides>``, the installed command (beside this test run's Python)."""
     return [str(Path(sys.executable).parent / f"lcew-{stage}"), *overrides]

@@ -119,7 +119,8 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         assert "lcSpeedGain" in section.blocks[0]["html"]
         # the written scenario is a conf/scenario config that simulate composes by name
         cfg = compose("simulate", [f"scenario={name}"])
-        best = first.loc[first["value"].idxmin()]
+        complete = first[first["state"] == "COMPLETE"]  # a pruned trial's value is its last report
+        best = complete.loc[complete["value"].idxmin()]
         assert cfg.scenario.bottleneck.speed == pytest.approx(best["params_bottleneck_speed"])
         assert cfg.scenario.name == name
         assert yaml.safe_load(scenario_file.read_text())["drivers"]["headway_unwarned"] == pytest.approx(

@@ -91,9 +91,11 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path,
 
     sim = default(SimConfig, seed=5, warmup_min=1.0, penetration=0.9)
     cl = dataclasses.replace(CL, response_time_scope=scope)
-    r = run_closed_loop(
-        default(ScenarioConfig), sim, cl, ForcedWarner(), tmp_path / "forced", progress=False, probe=probe
+    scenario = default(ScenarioConfig)  # the shortened response time as the warned vType's cc1
+    scenario = dataclasses.replace(
+        scenario, drivers=dataclasses.replace(scenario.drivers, response="headway")
     )
+    r = run_closed_loop(scenario, sim, cl, ForcedWarner(), tmp_path / "forced", progress=False, probe=probe)
     reactions = r.reactions
     assert len(reactions) > 20 and set(reactions["kind"]) == {"speed", "response_time"}
     assert set(reactions["location"]) == {"front", "rear"}
@@ -138,6 +140,38 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path,
         assert len(reverted) >= len(shortened) // 2 > 0
     else:
         assert not reverted
+
+
+@pytest.mark.parametrize("ego_from", ["intent", "lateral"])
+def test_an_intent_timed_warning_reaches_the_ego_before_its_lateral_motion(tmp_path, ego_from):
+    """Egos from SUMO's blinker on: the first warning of most LC egos comes before they move
+    sideways (median lead above 1 s); from lateral motion, never before. A warned ego's later
+    reaction delays take the warned reaction time."""
+    lateral = {}
+
+    def probe(traci, t):
+        for vid in traci.vehicle.getIDList():
+            if abs(traci.vehicle.getLateralSpeed(vid)) > CL.lc_v_lat_threshold and vid not in lateral:
+                x = traci.vehicle.getPosition(vid)[0]
+                if 0 <= x <= default(ScenarioConfig).segment_length:
+                    lateral[vid] = round(t, 1)
+
+    sim = default(SimConfig, seed=5, warmup_min=1.0, penetration=0.9)
+    cl = dataclasses.replace(CL, ego_from=ego_from, measured_min=2.0)
+    r = run_closed_loop(
+        default(ScenarioConfig), sim, cl, ForcedWarner(), tmp_path / ego_from, progress=False, probe=probe
+    )
+    first_warning = r.reactions.groupby("vehicle")["time"].min()
+    moved = first_warning[first_warning.index.isin(list(lateral))]
+    lead = pd.Series({v: lateral[v] - t for v, t in moved.items()})
+    assert len(lead) > 10
+    if ego_from == "intent":
+        assert (lead > 0).mean() > 0.6 and lead.median() > 1.0, lead.describe()
+    else:
+        assert (lead <= 0.1 + 1e-9).all(), lead[lead > 0.1]
+    s = r.summary
+    assert s["reaction_delays_brake"] > 0 and s["reaction_delays_cut_in"] > 0
+    assert 0 < s["reaction_delays_warned"] < s["reaction_delays_brake"] + s["reaction_delays_cut_in"]
 
 
 def test_an_acceleration_is_capped_by_the_room_ahead():

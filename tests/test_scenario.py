@@ -68,13 +68,23 @@ def test_outer_ramp_lane_ends_and_ramp_has_a_solid_line(built):
         assert lane.get("changeLeft") is not None
 
 
-def test_two_reaction_time_vtypes_differ_only_in_cc1(built):
+def test_the_warned_vtype_differs_only_in_cc1_and_only_under_response_headway(built, tmp_path):
+    """response=delay (default): a warning shortens the reaction time, not the headway, so the
+    two vTypes are the same drivers; response=headway: the warned one has cc1 = headway_warned."""
     cfg, files = built
-    vtypes = {v.get("id"): dict(v.attrib) for v in ET.parse(files.routes).getroot().iter("vType")}
-    a, b = vtypes[VTYPE_UNWARNED], vtypes[VTYPE_WARNED]
-    assert float(a["cc1"]) == cfg.drivers.headway_unwarned
-    assert float(b["cc1"]) == cfg.drivers.headway_warned
+
+    def vtypes(routes):
+        found = {v.get("id"): dict(v.attrib) for v in ET.parse(routes).getroot().iter("vType")}
+        return found[VTYPE_UNWARNED], found[VTYPE_WARNED]
+
+    a, b = vtypes(files.routes)
+    assert cfg.drivers.response == "delay"
+    assert float(a["cc1"]) == float(b["cc1"]) == cfg.drivers.headway_unwarned
     assert a["carFollowModel"] == "W99" and a["laneChangeModel"] == "SL2015"
+    assert {k for k in a if a[k] != b.get(k)} == {"id"}
+    headway = replace(cfg, drivers=replace(cfg.drivers, response="headway"))
+    a, b = vtypes(build_scenario(headway, tmp_path, end_s=60.0, seed=1).routes)
+    assert float(a["cc1"]) == cfg.drivers.headway_unwarned and float(b["cc1"]) == cfg.drivers.headway_warned
     assert {k for k in a if a[k] != b.get(k)} == {"id", "cc1"}
 
 

@@ -5,33 +5,19 @@ drives exactly as one with the tabled value, and not as with VISSIM's 4.0."""
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import straight_road
 from lcew.simulation.calibration import SUMO_DEFAULTS
 
 
 def _follower_trace(tmp: Path, cc2: float | None) -> np.ndarray:
     import libsumo
-    import sumo
 
-    net = tmp / "line.net.xml"
-    if not net.exists():
-        (tmp / "n.nod.xml").write_text(
-            '<nodes><node id="a" x="0" y="0"/><node id="b" x="3000" y="0"/></nodes>'
-        )
-        (tmp / "e.edg.xml").write_text(
-            '<edges><edge id="ab" from="a" to="b" numLanes="1" speed="30"/></edges>'
-        )
-        netconvert = Path(sumo.SUMO_HOME) / "bin" / "netconvert"
-        subprocess.run(
-            [netconvert, "-n", tmp / "n.nod.xml", "-e", tmp / "e.edg.xml", "-o", net],
-            check=True,
-            capture_output=True,
-        )
+    net = straight_road(tmp)
     extra = "" if cc2 is None else f' cc2="{cc2}"'
     routes = tmp / f"r{cc2}.rou.xml"
     routes.write_text(

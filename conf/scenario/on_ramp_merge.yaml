@@ -33,8 +33,16 @@ drivers:
   emergency_decel: 9.0
   max_speed: 33.0
   speed_factor: normc(1,0.1,0.2,2)
-  headway_unwarned: 1.7      # W99 cc1 [s]: response time without a warning (paper §4)
-  headway_warned: 1.3        # ... and with one
+  headway_unwarned: 1.7      # W99 cc1 [s]: the desired time gap of every driver
+  headway_warned: 1.3        # response=headway: a warned driver's cc1 instead
+  # the paper's response time (§4): 1.7 s without a warning, 1.3 s with one. delay: a
+  # perception-reaction time after each stimulus (src/lcew/simulation/reaction_time.py);
+  # headway: the earlier reading as W99 cc1 above (a capacity knob, kept to compare with)
+  response: delay
+  reaction_time_unwarned: 1.7
+  reaction_time_warned: 1.3
+  reaction_stimulus_decel: 0.5   # m/s^2: the leader braking harder than this is a stimulus
+  reaction_look_ahead_m: 100.0   # a leader farther away is none
   vtype_attributes:          # further vType attributes, verbatim (e.g. cc2, lcSpeedGain)
     lcLaneDiscipline: 1.0    # SL2015 otherwise parks many cars astride a lane line in congestion,
                              # and their lane changes never settle in the new lane

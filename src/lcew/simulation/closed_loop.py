@@ -44,11 +44,18 @@ from lcew.simulation.traffic import lane_from_median, merge_area_traffic
 
 log = logging.getLogger(__name__)
 
+#: SUMO's signal bits of the right and the left blinker (VEH_SIGNAL_BLINKER_RIGHT | _LEFT)
+BLINKERS = 0b11
+
 
 @dataclass(frozen=True, kw_only=True)
 class ClosedLoopConfig:
     measured_min: float
     lc_v_lat_threshold: float  # |lateral speed| above this: in a lane-change process
+    #: when an LC process starts: "intent" at SUMO's blinker (the LC model's wish, before the
+    #: vehicle moves sideways: a warning can act on the decision) or lateral motion; "lateral"
+    #: at the lateral motion alone
+    ego_from: str
     lc_hold_s: float  # the process lasts this long after the motion stops
     speed_reaction_share: float  # uniform choice between the two reactions
     reaction_duration_s: float
@@ -83,6 +90,8 @@ class ClosedLoopConfig:
             raise ConfigError(
                 "closed_loop.drac_thresholds", f"must be positive numbers, got {list(self.drac_thresholds)}"
             )
+        if self.ego_from not in ("intent", "lateral"):
+            raise ConfigError("closed_loop.ego_from", f"must be 'intent' or 'lateral', got {self.ego_from!r}")
         if self.response_time_scope not in ("lc", "trip"):
             raise ConfigError(
                 "closed_loop.response_time_scope", f"must be 'lc' or 'trip', got {self.response_time_scope!r}"
@@ -153,8 +162,12 @@ class _ClosedLoop:
     who is in an LC process, the measured states, ending reactions, the warner's inputs, and
     carrying warnings out as reactions."""
 
-    def __init__(self, scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopConfig, traci):
-        self.scenario, self.sim, self.cfg, self.traci = scenario, sim, cfg, traci
+    def __init__(self, scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopConfig, run: SumoRun):
+        self.scenario, self.sim, self.cfg, self.traci = scenario, sim, cfg, run.traci
+        self.delays = run.delays  # the drivers' reaction times (None: response=headway)
+        self.busy = run.busy  # under a commanded speed reaction: no reaction delay starts
+        d = scenario.drivers  # a warned driver's desired time gap (the leader cap's)
+        self._warned_headway = d.headway_warned if d.response == "headway" else d.headway_unwarned
         self.equipped: dict[str, bool] = {}
         self.equip_draw: dict[str, float] = {}  # equipped at penetration p iff draw < p
         self.ego_kind_ok: dict[str, bool] = {}
@@ -177,7 +190,7 @@ class _ClosedLoop:
 
     def observe(self, st) -> _StepView:
         """Equipment of vehicles seen for the first time (drawn from seed and id); LC processes
-        (lateral speed above the threshold on the segment, held ``lc_hold_s``)."""
+        (a blinker on or lateral speed above the threshold on the segment, held ``lc_hold_s``)."""
         cfg, sim = self.cfg, self.sim
         for vid in st.ids:
             if vid not in self.equipped:
@@ -188,7 +201,10 @@ class _ClosedLoop:
         lane = lane_from_median(st.y, self.scenario.lane_width, self.scenario.merge_lanes)
         v_d = st.speed * np.sin(st.psi)
         ids = np.array(st.ids, dtype=object)
-        for vid in ids[inside & (np.abs(v_d) > cfg.lc_v_lat_threshold)]:
+        in_lc = np.abs(v_d) > cfg.lc_v_lat_threshold
+        if cfg.ego_from == "intent":
+            in_lc |= (st.signals & BLINKERS) != 0
+        for vid in ids[inside & in_lc]:
             self.lc_until[vid] = st.time + cfg.lc_hold_s
         eq = np.fromiter((self.equipped[v] for v in st.ids), dtype=bool, count=len(st.ids))
         return _StepView(st.time, ids, inside, lane, v_d, eq)
@@ -221,6 +237,8 @@ class _ClosedLoop:
                 del self.speed_reacting[vid]
                 if vid in present:
                     end_speed_reaction(traci, vid)
+        for vid in [v for v in self.busy if self.reacting_until.get(v, -1) < t]:
+            self.busy.discard(vid)
         for vid in list(self.short_type):
             if vid not in present:
                 del self.short_type[vid]
@@ -229,7 +247,11 @@ class _ClosedLoop:
                 and self.lc_until.get(vid, -1) < t
                 and self.reacting_until.get(vid, -1) < t
             ):
-                traci.vehicle.setType(vid, self.short_type.pop(vid))
+                own_type = self.short_type.pop(vid)
+                if self.delays is not None:
+                    self.delays.warned.discard(vid)
+                else:
+                    traci.vehicle.setType(vid, own_type)
         if measured:
             self.counts["short_type_vehicle_s"] += self.sim.step_length * len(self.short_type)
 
@@ -285,15 +307,22 @@ class _ClosedLoop:
             )
             if kind == "response_time" and vid not in self.short_type:
                 self.short_type[vid] = self.traci.vehicle.getTypeID(vid)
-            applied = apply_reaction(
-                self.traci,
-                vid,
-                kind,
-                accel,
-                cfg.reaction_duration_s,
-                self.scenario.drivers.headway_warned,
-                look_ahead_m=cfg.leader_look_ahead_m,
-            )
+            if kind == "response_time" and self.delays is not None:
+                self.delays.warned.add(vid)  # its next reactions take reaction_time_warned
+                applied = float("nan")
+            else:
+                if kind == "speed" and self.delays is not None:
+                    self.delays.cancel(self.traci, vid)  # the warning's reaction replaces the delay
+                    self.busy.add(vid)
+                applied = apply_reaction(
+                    self.traci,
+                    vid,
+                    kind,
+                    accel,
+                    cfg.reaction_duration_s,
+                    self._warned_headway,
+                    look_ahead_m=cfg.leader_look_ahead_m,
+                )
             self.reactions.append(Reaction(t, vid, w.location, kind, accel, applied))
             self.reacting_until[vid] = t + cfg.reaction_duration_s
             if kind == "speed" and applied > 0:  # only accelerations leave the safe speed
@@ -341,7 +370,7 @@ def run_closed_loop(
     wall = {"sumo_s": 0.0, "warner_s": 0.0}
     warner_on = warm - (warner.history_frames if warner is not None else 0)
     with SumoRun(files, scenario, sim, extra_args=extra) as run:
-        loop = _ClosedLoop(scenario, sim, cfg, run.traci)
+        loop = _ClosedLoop(scenario, sim, cfg, run)
         every = round(300 / step)  # without a bar: a line per 5 simulated min
         for k in tqdm(range(warm + measured), desc="closed loop", disable=not progress, mininterval=2):
             t0 = wallclock.perf_counter()
@@ -368,6 +397,7 @@ def run_closed_loop(
             loop.react(warner.step(states, egos), view.t, measured=k >= warm)
             wall["warner_s"] += wallclock.perf_counter() - t0
         counters = run.counters.as_dict()
+        delay_counts = reaction_delay_counts(run.delays, warm * step)
     reaction_table = pd.DataFrame(
         [r.__dict__ for r in loop.reactions], columns=list(Reaction.__dataclass_fields__)
     )
@@ -392,12 +422,25 @@ def run_closed_loop(
     result.summary["warn_front_share"] = (
         counts["ego_steps_warned_front"] / counts["ego_steps_warned"] if counts["ego_steps_warned"] else 0.5
     )
+    result.summary.update(delay_counts)
     result.summary.update({f"wall_{k}": round(v, 2) for k, v in wall.items()})
     if ssm_check:
         result.ssm_check = drac_cross_check(
             result.per_vehicle, ssm_follower_drac(ssm_file, t_start=warm * step), cfg.ssm_drac_threshold
         )
     return result
+
+
+def reaction_delay_counts(delays, t_start: float) -> dict[str, int]:
+    """The measured reaction delays by stimulus, and how many took the warned reaction time."""
+    if delays is None:
+        return {"reaction_delays_brake": 0, "reaction_delays_cut_in": 0, "reaction_delays_warned": 0}
+    measured = [o for o in delays.onsets if o[0] >= t_start]
+    return {
+        "reaction_delays_brake": sum(o[2] == "brake" for o in measured),
+        "reaction_delays_cut_in": sum(o[2] == "cut_in" for o in measured),
+        "reaction_delays_warned": sum(o[3] == delays.warned_s for o in measured),
+    }
 
 
 def summarize_run(

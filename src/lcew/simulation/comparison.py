@@ -46,6 +46,9 @@ COUNTS = (
     "ego_steps_warned",
     "reactions",
     "short_type_vehicle_s",
+    "reaction_delays_brake",
+    "reaction_delays_cut_in",
+    "reaction_delays_warned",
 )
 
 

@@ -15,6 +15,8 @@ from lcew.errors import ConfigError
 #: Car-following models of SUMO the scenario accepts (names as SUMO spells them).
 CAR_FOLLOWING_MODELS = ("W99", "IDM", "Krauss", "EIDM", "ACC", "CACC", "Wiedemann")
 LANE_CHANGE_MODELS = ("SL2015", "LC2013")
+#: how the paper's response time is carried out (DriverConfig)
+RESPONSE_MODELS = ("delay", "headway")
 
 
 def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
@@ -57,11 +59,17 @@ class DemandConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class DriverConfig:
-    """One passenger-car population; two vTypes differ only in the W99 headway ``cc1``.
+    """One passenger-car population and how the paper's *response time* (1.7 s without a
+    warning, 1.3 s with one) is carried out, ``response``:
 
-    The headway time is how the paper's *response time* is modelled (docs/decisions.md, "SUMO"):
-    ``headway_unwarned`` for drivers without a warning, ``headway_warned`` after one.
-    ``actionStepLength`` of that size would break W99 (docs/decisions.md, "SUMO"), so it is not used.
+    * ``delay`` (default): a perception–reaction time, :mod:`lcew.simulation.reaction_time` —
+      after a stimulus (the leader brakes, a vehicle cuts in) a driver goes on as before for
+      ``reaction_time_unwarned`` s, a warned one for ``reaction_time_warned`` s;
+    * ``headway``: the earlier reading, a warned driver's vType with the W99 desired time gap
+      ``cc1 = headway_warned`` instead of ``headway_unwarned`` — a capacity knob, not a faster
+      reaction (docs/decisions.md, "Reaction time"); kept to compare with.
+
+    ``headway_unwarned`` is every driver's W99 ``cc1`` under ``delay``.
     """
 
     car_following: str
@@ -75,7 +83,12 @@ class DriverConfig:
     max_speed: float
     speed_factor: str
     headway_unwarned: float  # W99 cc1 [s]
-    headway_warned: float
+    headway_warned: float  # the warned vType's cc1 under response=headway
+    response: str  # delay | headway
+    reaction_time_unwarned: float  # s, response=delay
+    reaction_time_warned: float
+    reaction_stimulus_decel: float  # m/s^2: a leader braking harder than this is a stimulus
+    reaction_look_ahead_m: float  # leaders farther away are no stimulus
     #: further vType attributes passed to SUMO verbatim (W99 cc2..cc9, lcSpeedGain, ...)
     vtype_attributes: Mapping[str, Any]
 
@@ -100,9 +113,18 @@ class DriverConfig:
             "max_speed",
             "headway_unwarned",
             "headway_warned",
+            "reaction_time_unwarned",
+            "reaction_time_warned",
+            "reaction_stimulus_decel",
+            "reaction_look_ahead_m",
         ):
             _positive(f"scenario.drivers.{name}", getattr(self, name))
         _positive("scenario.drivers.min_gap", self.min_gap, allow_zero=True)
+        if self.response not in RESPONSE_MODELS:
+            raise ConfigError(
+                "scenario.drivers.response",
+                f"must be one of {', '.join(RESPONSE_MODELS)}, got {self.response!r}",
+            )
         if self.emergency_decel < self.decel:
             raise ConfigError("scenario.drivers.emergency_decel", "must be >= decel")
 

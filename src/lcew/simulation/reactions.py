@@ -10,9 +10,12 @@ One of two reactions, drawn uniformly:
   holds the warned headway (:func:`leader_capped_accel`). Overriding the safe speed for
   either let a mild brake replace a needed hard one, and an acceleration run into the leader:
   collisions that came from the reaction model, not from the warnings;
-* the shorter response time: the vType whose W99 ``cc1`` is ``headway_warned`` (1.3 s instead
-  of 1.7 s), switched with ``setType`` since cc1 cannot change at run time (docs/decisions.md, "SUMO"). The
-  driver keeps it for the rest of the trip: the paper gives equipped, warned drivers 1.3 s.
+* the shorter response time: under ``drivers.response=delay`` (default) the driver's
+  perception–reaction time becomes ``reaction_time_warned`` (1.3 s instead of 1.7 s,
+  :mod:`lcew.simulation.reaction_time`); under ``response=headway`` the vType whose W99
+  ``cc1`` is ``headway_warned``, switched with ``setType`` since cc1 cannot change at run time
+  (docs/decisions.md, "SUMO"). It lasts for the LC process (``response_time_scope=lc``) or the
+  rest of the trip (``trip``).
 """
 
 from __future__ import annotations

@@ -16,7 +16,9 @@ import numpy as np
 
 from lcew.errors import SimulationError
 from lcew.simulation.config import ScenarioConfig, SimConfig
+from lcew.simulation.reaction_time import ReactionDelays, leader_of
 from lcew.simulation.scenario import ScenarioFiles
+from lcew.simulation.traffic import lane_from_median
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +40,8 @@ class StepStates:
     accel: np.ndarray
     length: np.ndarray
     width: np.ndarray
+    leaders: list[tuple[str, float]]  # (leader id or "", gap in m) within the look-ahead
+    signals: np.ndarray  # SUMO's signal bits (1: right blinker, 2: left blinker, 8: brake light)
 
 
 @dataclass
@@ -117,6 +121,20 @@ class SumoRun:
         self._dims: dict[str, tuple[float, float]] = {}
         self._decel = scenario.drivers.decel
         self._emergency_decel = scenario.drivers.emergency_decel
+        d = scenario.drivers
+        #: the drivers' reaction times (response=delay), None under response=headway
+        self.delays = (
+            ReactionDelays(
+                unwarned_s=d.reaction_time_unwarned,
+                warned_s=d.reaction_time_warned,
+                stimulus_decel=d.reaction_stimulus_decel,
+                look_ahead_m=d.reaction_look_ahead_m,
+            )
+            if d.response == "delay"
+            else None
+        )
+        #: vehicles under a commanded warning reaction (no reaction delay is started for them)
+        self.busy: set[str] = set()
 
     def __enter__(self) -> "SumoRun":
         import libsumo
@@ -124,7 +142,15 @@ class SumoRun:
         import traci.constants as tc
 
         self.traci = libsumo
-        self._vars = (tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ANGLE, tc.VAR_ACCELERATION)
+        self._vars = (
+            tc.VAR_POSITION,
+            tc.VAR_SPEED,
+            tc.VAR_ANGLE,
+            tc.VAR_ACCELERATION,
+            tc.VAR_LEADER,
+            tc.VAR_SIGNALS,
+        )
+        self._leader_param = {tc.VAR_LEADER: self.scenario.drivers.reaction_look_ahead_m}
         try:
             libsumo.start(sumo_command(self.files, self.sim, extra=self.extra_args))
         except Exception as exc:  # libsumo raises its own TraCIException
@@ -149,14 +175,18 @@ class SumoRun:
             raise SimulationError(f"SUMO step failed at t={self.time:.1f}s: {exc}") from exc
         now = None
         for vid in sumo.simulation.getDepartedIDList():
-            sumo.vehicle.subscribe(vid, self._vars)
+            sumo.vehicle.subscribe(vid, self._vars, 0, 2**31, self._leader_param)
             self._dims[vid] = (sumo.vehicle.getLength(vid), sumo.vehicle.getWidth(vid))
             now = self.time if now is None else now
             self.inserted[vid] = round(now, 3)
         for vid in sumo.simulation.getArrivedIDList():
             self._dims.pop(vid, None)
         self._count_safety_events()
-        return self._collect()
+        states = self._collect()
+        if self.delays is not None:
+            lanes = lane_from_median(states.y, self.scenario.lane_width, self.scenario.merge_lanes)
+            self.delays.step(sumo, states.time, states.ids, states.accel, states.leaders, lanes, self.busy)
+        return states
 
     def _count_safety_events(self) -> None:
         sumo, c = self.traci, self.counters
@@ -178,12 +208,16 @@ class SumoRun:
         angle = np.empty(n)
         accel = np.empty(n)
         dims = np.empty((n, 2))
+        signals = np.empty(n, dtype=np.int64)
+        leaders = []
         for i, vid in enumerate(ids):
             r = results[vid]
             pos[i] = r[tc.VAR_POSITION]
             speed[i] = r[tc.VAR_SPEED]
             angle[i] = r[tc.VAR_ANGLE]
             accel[i] = r[tc.VAR_ACCELERATION]
+            signals[i] = r[tc.VAR_SIGNALS]
+            leaders.append(leader_of(r, tc.VAR_LEADER))
             dims[i] = self._dims[vid]
         psi = np.radians(90.0 - angle)
         psi = (psi + math.pi) % (2 * math.pi) - math.pi
@@ -191,7 +225,7 @@ class SumoRun:
         cx = pos[:, 0] - np.cos(psi) * dims[:, 0] / 2
         cy = pos[:, 1] - np.sin(psi) * dims[:, 0] / 2
         self._count_brakes(ids, accel)
-        return StepStates(self.time, ids, cx, cy, speed, psi, accel, dims[:, 0], dims[:, 1])
+        return StepStates(self.time, ids, cx, cy, speed, psi, accel, dims[:, 0], dims[:, 1], leaders, signals)
 
     def _count_brakes(self, ids: list[str], accel: np.ndarray) -> None:
         c = self.counters

@@ -217,7 +217,12 @@ def demand_schedule(cfg: ScenarioConfig, end_s: float, seed: int) -> pd.DataFram
 def _routes_xml(cfg: ScenarioConfig, end_s: float, seed: int) -> str:
     rows = [
         _vtype_xml(cfg, VTYPE_UNWARNED, cfg.drivers.headway_unwarned),
-        _vtype_xml(cfg, VTYPE_WARNED, cfg.drivers.headway_warned),
+        # under response=delay a warning shortens the reaction time, not the headway
+        _vtype_xml(
+            cfg,
+            VTYPE_WARNED,
+            cfg.drivers.headway_warned if cfg.drivers.response == "headway" else cfg.drivers.headway_unwarned,
+        ),
     ]
     for v in demand_schedule(cfg, end_s, seed).itertuples():
         rows.append(
