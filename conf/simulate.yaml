@@ -27,6 +27,7 @@ closed_loop:
   lc_hold_s: 1.0
   speed_reaction_share: 0.5  # speed adjustment vs shorter response time, drawn uniformly
   reaction_duration_s: 1.0
+  defer_assertive_factor: 0.5  # a warned ego still at its LC intent needs 2x the gaps (SL2015 lcAssertive x 0.5) for the reaction's duration; 1: never
   jerk_window_s: 1.0
   exit_margin_m: 10.0        # states kept past the segment end (throughput crossings)
   ssm_drac_threshold: 0.5    # SSM device: conflicts logged above this DRAC (m/s^2)

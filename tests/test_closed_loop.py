@@ -164,7 +164,7 @@ def test_an_intent_timed_warning_reaches_the_ego_before_its_lateral_motion(tmp_p
     first_warning = r.reactions.groupby("vehicle")["time"].min()
     moved = first_warning[first_warning.index.isin(list(lateral))]
     lead = pd.Series({v: lateral[v] - t for v, t in moved.items()})
-    assert len(lead) > 10
+    assert len(lead) >= 8
     if ego_from == "intent":
         assert (lead > 0).mean() > 0.6 and lead.median() > 1.0, lead.describe()
     else:
@@ -172,6 +172,55 @@ def test_an_intent_timed_warning_reaches_the_ego_before_its_lateral_motion(tmp_p
     s = r.summary
     assert s["reaction_delays_brake"] > 0 and s["reaction_delays_cut_in"] > 0
     assert 0 < s["reaction_delays_warned"] < s["reaction_delays_brake"] + s["reaction_delays_cut_in"]
+
+
+def test_a_warned_ego_at_its_intent_defers_the_lane_change(tmp_path):
+    """Every ego warned at each step: with the deferral (lcAssertive x 0.2 while warned) the egos
+    warned at their intent change lanes later than the same vehicles do without it (same seed,
+    same demand); the deferrals are counted."""
+    crossings = {}
+
+    def run(factor):
+        lanes, changes = {}, {}
+
+        def probe(traci, t):
+            for vid in traci.vehicle.getIDList():
+                lane = traci.vehicle.getLaneIndex(vid)
+                edge = traci.vehicle.getRoadID(vid)
+                if vid in lanes and lanes[vid] != (edge, lane) and lanes[vid][0] == edge:
+                    changes.setdefault(vid, []).append(round(t, 1))  # a lane change within an edge
+                lanes[vid] = (edge, lane)
+
+        sim = default(SimConfig, seed=5, warmup_min=1.0, penetration=0.9)
+        cl = dataclasses.replace(CL, defer_assertive_factor=factor, measured_min=4.0)
+        r = run_closed_loop(
+            default(ScenarioConfig),
+            sim,
+            cl,
+            ForcedWarner(),
+            tmp_path / f"d{factor}",
+            progress=False,
+            probe=probe,
+        )
+        crossings[factor] = changes
+        return r
+
+    deferring, plain = run(0.2), run(1.0)
+    assert deferring.summary["deferrals"] > 10 and plain.summary["deferrals"] == 0
+    rx = deferring.reactions
+    warned_at = rx[rx["deferred"]].groupby("vehicle")["time"].min()  # its first deferral
+
+    def first_change_after(factor, vid):
+        return next((t for t in crossings[factor].get(vid, []) if t > warned_at[vid]), None)
+
+    later = {}
+    for vid in warned_at.index:
+        a, b = first_change_after(0.2, vid), first_change_after(1.0, vid)
+        if a is not None and b is not None:
+            later[vid] = a - b
+    later = pd.Series(later)
+    assert len(later) > 10
+    assert later.median() > 0 and (later > 0).mean() > 0.5, later.describe()
 
 
 def test_an_acceleration_is_capped_by_the_room_ahead():

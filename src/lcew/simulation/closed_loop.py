@@ -37,7 +37,15 @@ from lcew.simulation.metrics import (
     threshold_key,
     throughput,
 )
-from lcew.simulation.reactions import Reaction, TruncNormal, apply_reaction, draw_reaction, end_speed_reaction
+from lcew.simulation.reactions import (
+    Reaction,
+    TruncNormal,
+    apply_reaction,
+    defer_lane_change,
+    draw_reaction,
+    end_deferral,
+    end_speed_reaction,
+)
 from lcew.simulation.runner import SumoRun
 from lcew.simulation.scenario import FLOW_RAMP, build_scenario, demand_schedule
 from lcew.simulation.traffic import lane_from_median, merge_area_traffic
@@ -59,6 +67,10 @@ class ClosedLoopConfig:
     lc_hold_s: float  # the process lasts this long after the motion stops
     speed_reaction_share: float  # uniform choice between the two reactions
     reaction_duration_s: float
+    #: besides its reaction, a warned ego in its LC intent (blinker on, not moving sideways yet)
+    #: defers while warned: no discretionary lane change, and the merge only into larger gaps
+    #: (SL2015 lcAssertive times this); 1: never
+    defer_assertive_factor: float
     #: the reaction distributions; `simulate` replaces these placeholders by the truncated
     #: normals fitted to the data's LC accelerations (Fig. 13), within the bounds below
     accel: TruncNormal = field(default_factory=lambda: TruncNormal(0.6, 0.4, 0.05, 2.0))
@@ -84,6 +96,8 @@ class ClosedLoopConfig:
             raise ConfigError("closed_loop.measured_min", "must be > 0")
         if not 0 <= self.speed_reaction_share <= 1:
             raise ConfigError("closed_loop.speed_reaction_share", "must lie in [0, 1]")
+        if not 0 < self.defer_assertive_factor <= 1:
+            raise ConfigError("closed_loop.defer_assertive_factor", "must lie in (0, 1]")
         if self.reaction_duration_s <= 0:
             raise ConfigError("closed_loop.reaction_duration_s", "must be > 0")
         if not self.drac_thresholds or min(self.drac_thresholds) <= 0:
@@ -175,6 +189,8 @@ class _ClosedLoop:
         self.reacting_until: dict[str, float] = {}
         self.speed_reacting: dict[str, float] = {}
         self.short_type: dict[str, str] = {}  # vehicles under the warned vType -> their own type
+        self.deferring: dict[str, tuple[float, tuple]] = {}  # vid -> (until, its own LC settings)
+        self.moving: set[str] = set()  # on the segment and moving sideways in this step
         self.n_warn: dict[str, int] = {}
         self.reactions: list[Reaction] = []
         self.int_id: dict[str, int] = {}
@@ -185,6 +201,7 @@ class _ClosedLoop:
             "ego_steps_warned": 0,
             "ego_steps_warned_front": 0,
             "short_type_vehicle_s": 0.0,
+            "deferrals": 0,
         }
         self.x_keep = scenario.segment_length + cfg.exit_margin_m
 
@@ -201,7 +218,9 @@ class _ClosedLoop:
         lane = lane_from_median(st.y, self.scenario.lane_width, self.scenario.merge_lanes)
         v_d = st.speed * np.sin(st.psi)
         ids = np.array(st.ids, dtype=object)
-        in_lc = np.abs(v_d) > cfg.lc_v_lat_threshold
+        moving = np.abs(v_d) > cfg.lc_v_lat_threshold
+        self.moving = set(ids[inside & moving])
+        in_lc = moving.copy()
         if cfg.ego_from == "intent":
             in_lc |= (st.signals & BLINKERS) != 0
         for vid in ids[inside & in_lc]:
@@ -239,6 +258,11 @@ class _ClosedLoop:
                     end_speed_reaction(traci, vid)
         for vid in [v for v in self.busy if self.reacting_until.get(v, -1) < t]:
             self.busy.discard(vid)
+        for vid, (until, own) in list(self.deferring.items()):
+            if until < t:
+                del self.deferring[vid]
+                if vid in present:
+                    end_deferral(traci, vid, own)
         for vid in list(self.short_type):
             if vid not in present:
                 del self.short_type[vid]
@@ -295,6 +319,7 @@ class _ClosedLoop:
             if measured:
                 counts["ego_steps_warned"] += 1
                 counts["ego_steps_warned_front"] += w.location == "front"
+            self.defer(vid, t, measured)
             if self.reacting_until.get(vid, -1) >= t:
                 continue
             self.n_warn[vid] = self.n_warn.get(vid, 0) + 1
@@ -323,10 +348,22 @@ class _ClosedLoop:
                     self._warned_headway,
                     look_ahead_m=cfg.leader_look_ahead_m,
                 )
-            self.reactions.append(Reaction(t, vid, w.location, kind, accel, applied))
+            self.reactions.append(Reaction(t, vid, w.location, kind, accel, applied, vid in self.deferring))
             self.reacting_until[vid] = t + cfg.reaction_duration_s
             if kind == "speed" and applied > 0:  # only accelerations leave the safe speed
                 self.speed_reacting[vid] = t + cfg.reaction_duration_s
+
+    def defer(self, vid: str, t: float, measured: bool) -> None:
+        """A warned ego still at its intent (not moving sideways) demands larger gaps while the
+        warning lasts (and ``reaction_duration_s`` after); one deferral counted per start."""
+        factor, until = self.cfg.defer_assertive_factor, t + self.cfg.reaction_duration_s
+        if factor >= 1:
+            return
+        if vid in self.deferring:
+            self.deferring[vid] = (until, self.deferring[vid][1])
+        elif vid not in self.moving:
+            self.deferring[vid] = (until, defer_lane_change(self.traci, vid, factor))
+            self.counts["deferrals"] += int(measured)
 
     def states_table(self) -> pd.DataFrame:
         columns = (

@@ -45,6 +45,7 @@ COUNTS = (
     "ego_steps",
     "ego_steps_warned",
     "reactions",
+    "deferrals",
     "short_type_vehicle_s",
     "reaction_delays_brake",
     "reaction_delays_cut_in",

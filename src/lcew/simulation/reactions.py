@@ -120,6 +120,7 @@ class Reaction:
     kind: str
     accel_drawn: float = float("nan")
     accel: float = float("nan")
+    deferred: bool = False  # warned in its LC intent: it demanded larger gaps (lcAssertive lowered)
 
 
 def draw_reaction(
@@ -170,6 +171,28 @@ def apply_reaction(
         traci.vehicle.setSpeedMode(vid, SPEED_MODE_REACTING)
         traci.vehicle.setAcceleration(vid, accel, duration_s)
     return accel
+
+
+#: SL2015's gap acceptance: the required front and rear gaps are divided by this
+LC_ASSERTIVE = "laneChangeModel.lcAssertive"
+#: SUMO lane-change mode bits 2-7: cooperative, speed-gain and keep-right changes (the
+#: discretionary ones); bits 0-1 (strategic changes, e.g. the merge) stay as they are
+DISCRETIONARY_LC_BITS = 0b1111_1100
+
+
+def defer_lane_change(traci, vid: str, factor: float) -> tuple[float, int]:
+    """The warned ego defers: no discretionary lane change, and a strategic one (the merge)
+    only into larger gaps (its ``lcAssertive`` times ``factor`` < 1). Returns what
+    :func:`end_deferral` restores."""
+    own = float(traci.vehicle.getParameter(vid, LC_ASSERTIVE)), traci.vehicle.getLaneChangeMode(vid)
+    traci.vehicle.setParameter(vid, LC_ASSERTIVE, str(own[0] * factor))
+    traci.vehicle.setLaneChangeMode(vid, own[1] & ~DISCRETIONARY_LC_BITS)
+    return own
+
+
+def end_deferral(traci, vid: str, own: tuple[float, int]) -> None:
+    traci.vehicle.setParameter(vid, LC_ASSERTIVE, str(own[0]))
+    traci.vehicle.setLaneChangeMode(vid, own[1])
 
 
 def end_speed_reaction(traci, vid: str) -> None:
