@@ -28,7 +28,6 @@ calibrate:
   space:                     # name: {path in the scenario config, low, high}
     mainline_veh_h: {path: demand.mainline_veh_h, low: 1800.0, high: 3400.0}
     ramp_veh_h: {path: demand.ramp_veh_h, low: 500.0, high: 1300.0}
-    bottleneck_speed: {path: bottleneck.speed, low: 3.0, high: 9.0}
     cc0: {path: drivers.min_gap, low: 1.0, high: 3.0}
     cc1: {path: drivers.headway_unwarned, low: 0.9, high: 2.5}
     cc2: {path: drivers.vtype_attributes.cc2, low: 2.0, high: 8.0}
@@ -38,7 +37,6 @@ calibrate:
 start:                       # the first trial (null: none); the others at the scenario's values
   cc1: 2.3
   mainline_veh_h: 2000.0
-  bottleneck_speed: 8.0
 
 extracted_dir: ${paths.extracted}
 out_scenario: conf/scenario/calibrated_${data.name}.yaml   # simulate scenario=calibrated_<data>

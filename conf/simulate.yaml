@@ -32,7 +32,7 @@ closed_loop:
   exit_margin_m: 10.0        # states kept past the segment end (throughput crossings)
   ssm_drac_threshold: 0.5    # SSM device: conflicts logged above this DRAC (m/s^2)
   response_time_scope: lc    # lc: the 1.3 s response time lasts for the LC process; trip: for the rest of the trip
-  ego_kinds: [mainline]      # whose LC processes are warned: the LC kinds the predictor was trained on
+  ego_kinds: [mainline, ramp] # whose LC processes are warned: the LC kinds the predictor was trained on
   drac_thresholds: [2.4, 3.0] # m/s^2: the summary's shares of LC vehicles above each max DRAC
   reaction_min_magnitude: 0.05  # m/s^2: the reaction fits (Fig. 13) cover [this, max]
   reaction_max_accel: 3.0

@@ -8,7 +8,7 @@ out_dir: reports/table3
 summary_file: metrics/table3_summary.json
 metrics_file: metrics/table3.json          # the headline numbers (dvc metrics)
 ssm_check_dir: reports/ssm_check   # the no-warning run with SUMO's SSM device (optional)
-ego_kinds: [mainline]        # the primary population's LC kinds (as simulate's closed_loop.ego_kinds)
+ego_kinds: [mainline, ramp]  # the primary population's LC kinds (as simulate's closed_loop.ego_kinds)
 drac_thresholds: [2.4, 3.0]  # m/s^2: Table 3 reports the share of vehicles whose max DRAC exceeds each
 
 hydra:

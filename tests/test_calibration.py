@@ -121,7 +121,7 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         cfg = compose("simulate", [f"scenario={name}"])
         complete = first[first["state"] == "COMPLETE"]  # a pruned trial's value is its last report
         best = complete.loc[complete["value"].idxmin()]
-        assert cfg.scenario.bottleneck.speed == pytest.approx(best["params_bottleneck_speed"])
+        assert cfg.scenario.demand.mainline_veh_h == pytest.approx(best["params_mainline_veh_h"])
         assert cfg.scenario.name == name
         assert yaml.safe_load(scenario_file.read_text())["drivers"]["headway_unwarned"] == pytest.approx(
             best["params_cc1"]

@@ -147,14 +147,19 @@ def test_an_intent_timed_warning_reaches_the_ego_before_its_lateral_motion(tmp_p
     """Egos from SUMO's blinker on: the first warning of most LC egos comes before they move
     sideways (median lead above 1 s); from lateral motion, never before. A warned ego's later
     reaction delays take the warned reaction time."""
-    lateral = {}
+    lateral, blinked = {}, set()  # first lateral motion on the segment; blinker on before it
 
     def probe(traci, t):
         for vid in traci.vehicle.getIDList():
-            if abs(traci.vehicle.getLateralSpeed(vid)) > CL.lc_v_lat_threshold and vid not in lateral:
-                x = traci.vehicle.getPosition(vid)[0]
-                if 0 <= x <= default(ScenarioConfig).segment_length:
-                    lateral[vid] = round(t, 1)
+            if (
+                vid in lateral
+                or not 0 <= traci.vehicle.getPosition(vid)[0] <= default(ScenarioConfig).segment_length
+            ):
+                continue
+            if traci.vehicle.getSignals(vid) & 0b11:
+                blinked.add(vid)
+            if abs(traci.vehicle.getLateralSpeed(vid)) > CL.lc_v_lat_threshold:
+                lateral[vid] = round(t, 1)
 
     sim = default(SimConfig, seed=5, warmup_min=1.0, penetration=0.9)
     cl = dataclasses.replace(CL, ego_from=ego_from, measured_min=2.0)
@@ -162,7 +167,8 @@ def test_an_intent_timed_warning_reaches_the_ego_before_its_lateral_motion(tmp_p
         default(ScenarioConfig), sim, cl, ForcedWarner(), tmp_path / ego_from, progress=False, probe=probe
     )
     first_warning = r.reactions.groupby("vehicle")["time"].min()
-    moved = first_warning[first_warning.index.isin(list(lateral))]
+    # the egos whose intent SUMO showed (a blinker before the first lateral motion)
+    moved = first_warning[first_warning.index.isin([v for v in lateral if v in blinked])]
     lead = pd.Series({v: lateral[v] - t for v, t in moved.items()})
     assert len(lead) >= 8
     if ego_from == "intent":
@@ -192,7 +198,7 @@ def test_a_warned_ego_at_its_intent_defers_the_lane_change(tmp_path):
                 lanes[vid] = (edge, lane)
 
         sim = default(SimConfig, seed=5, warmup_min=1.0, penetration=0.9)
-        cl = dataclasses.replace(CL, defer_assertive_factor=factor, measured_min=4.0)
+        cl = dataclasses.replace(CL, defer_assertive_factor=factor, measured_min=5.0)
         r = run_closed_loop(
             default(ScenarioConfig),
             sim,
@@ -220,6 +226,7 @@ def test_a_warned_ego_at_its_intent_defers_the_lane_change(tmp_path):
             later[vid] = a - b
     later = pd.Series(later)
     assert len(later) > 10
+    print(later.sort_values().round(1).to_list())
     assert later.median() > 0 and (later > 0).mean() > 0.5, later.describe()
 
 

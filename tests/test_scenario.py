@@ -53,7 +53,8 @@ def test_bottleneck_downstream_of_segment_is_slow(built):
     assert start_x >= cfg.segment_length - 1e-6
 
 
-def test_outer_ramp_lane_ends_and_ramp_has_a_solid_line(built):
+def test_the_rightmost_merge_lanes_end_and_ramp_has_a_solid_line(built):
+    """4 -> 2 lanes by default: both ramp lanes end in the merge area (every ramp car merges)."""
     cfg, files = built
     root = ET.parse(files.net).getroot()
     from_merge = {
@@ -61,8 +62,10 @@ def test_outer_ramp_lane_ends_and_ramp_has_a_solid_line(built):
         for c in root.iter("connection")
         if c.get("from") == "merge" and c.get("to") == "main_down"
     }
+    drop = cfg.merge_lanes - cfg.downstream_lanes
+    assert drop == cfg.ramp_lanes == 2
     assert "0" not in from_merge  # mandatory merge: lane 0 has no successor
-    assert from_merge == {str(i) for i in range(1, cfg.merge_lanes)}
+    assert from_merge == {str(i) for i in range(drop, cfg.merge_lanes)}
     for lane in _lanes(files.net)["ramp"]:
         assert "passenger" not in (lane.get("changeLeft") or "") + (lane.get("changeRight") or "")
         assert lane.get("changeLeft") is not None

@@ -5,7 +5,7 @@ lane_width: 3.5
 upstream_length: 200.0       # mainline lead-in before the segment (not recorded)
 mainline_lanes: 2
 ramp_lanes: 2
-downstream_lanes: 3
+downstream_lanes: 2
 merge_start: 160.0           # the ramp joins here: 4-lane merge area
 merge_end: 300.0             # the outer ramp lane ends here (mandatory merge)
 segment_length: 440.0
@@ -14,10 +14,10 @@ ramp_offset: 45.0            # lateral distance of the ramp's start from the mai
 exit_length: 100.0
 mainline_speed: 22.22        # m/s (80 km/h)
 ramp_speed: 16.67
-bottleneck:                  # outside the segment: what makes congestion (docs/decisions.md, "SUMO")
-  length: 300.0
-  speed: 5.0
-  lanes: 3
+bottleneck:                  # the edge past the segment; at mainline speed it is inert: the merge
+  length: 300.0              # (4 -> 2 lanes, every ramp car merges) is the active bottleneck, its
+  speed: 22.22               # queue upstream of merge_end (docs/decisions.md, "Bottleneck"); a
+  lanes: 2                   # lower speed puts a downstream bottleneck back (the old 5.0 m/s, 3 lanes)
 demand:
   mainline_veh_h: 2600.0
   ramp_veh_h: 900.0

@@ -218,7 +218,9 @@ class _ClosedLoop:
         lane = lane_from_median(st.y, self.scenario.lane_width, self.scenario.merge_lanes)
         v_d = st.speed * np.sin(st.psi)
         ids = np.array(st.ids, dtype=object)
-        moving = np.abs(v_d) > cfg.lc_v_lat_threshold
+        # SUMO's lateral speed within the lane: the ramp's curve and its angled junction
+        # with the merge area move a car sideways in x, y without any lane change
+        moving = np.abs(st.speed_lat) > cfg.lc_v_lat_threshold
         self.moving = set(ids[inside & moving])
         in_lc = moving.copy()
         if cfg.ego_from == "intent":

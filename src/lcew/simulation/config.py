@@ -27,7 +27,8 @@ def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
 
 @dataclass(frozen=True, kw_only=True)
 class BottleneckConfig:
-    """Downstream bottleneck outside the analysis segment; it is what makes congestion."""
+    """The edge past the analysis segment: at mainline speed inert (the merge is the active
+    bottleneck), slower a downstream bottleneck."""
 
     length: float
     speed: float

@@ -42,6 +42,7 @@ class StepStates:
     width: np.ndarray
     leaders: list[tuple[str, float]]  # (leader id or "", gap in m) within the look-ahead
     signals: np.ndarray  # SUMO's signal bits (1: right blinker, 2: left blinker, 8: brake light)
+    speed_lat: np.ndarray  # lateral speed relative to the lane (SL2015), m/s
 
 
 @dataclass
@@ -149,6 +150,7 @@ class SumoRun:
             tc.VAR_ACCELERATION,
             tc.VAR_LEADER,
             tc.VAR_SIGNALS,
+            tc.VAR_SPEED_LAT,
         )
         self._leader_param = {tc.VAR_LEADER: self.scenario.drivers.reaction_look_ahead_m}
         try:
@@ -209,6 +211,7 @@ class SumoRun:
         accel = np.empty(n)
         dims = np.empty((n, 2))
         signals = np.empty(n, dtype=np.int64)
+        speed_lat = np.empty(n)
         leaders = []
         for i, vid in enumerate(ids):
             r = results[vid]
@@ -217,6 +220,7 @@ class SumoRun:
             angle[i] = r[tc.VAR_ANGLE]
             accel[i] = r[tc.VAR_ACCELERATION]
             signals[i] = r[tc.VAR_SIGNALS]
+            speed_lat[i] = r[tc.VAR_SPEED_LAT]
             leaders.append(leader_of(r, tc.VAR_LEADER))
             dims[i] = self._dims[vid]
         psi = np.radians(90.0 - angle)
@@ -225,7 +229,9 @@ class SumoRun:
         cx = pos[:, 0] - np.cos(psi) * dims[:, 0] / 2
         cy = pos[:, 1] - np.sin(psi) * dims[:, 0] / 2
         self._count_brakes(ids, accel)
-        return StepStates(self.time, ids, cx, cy, speed, psi, accel, dims[:, 0], dims[:, 1], leaders, signals)
+        return StepStates(
+            self.time, ids, cx, cy, speed, psi, accel, dims[:, 0], dims[:, 1], leaders, signals, speed_lat
+        )
 
     def _count_brakes(self, ids: list[str], accel: np.ndarray) -> None:
         c = self.counters

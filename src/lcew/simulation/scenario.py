@@ -9,8 +9,9 @@ Layout (x = distance along the mainline, median border on y = 0, lanes to the ri
     main_up   [0, merge_start]            mainline_lanes
     ramp      joins at merge_start        ramp_lanes       solid line between its lanes
     merge     [merge_start, merge_end]    mainline + ramp  outer ramp lane has no successor
-    main_down [merge_end, segment_length] downstream_lanes inner ramp lane becomes right lane
-    bottleneck, exit                      downstream lanes outside the segment: congestion
+    main_down [merge_end, segment_length] downstream_lanes the rightmost merge lanes end there
+    bottleneck, exit                      outside the segment; inert at mainline speed (the
+                                          merge is the active bottleneck), slow if configured
 
 Lane indices are SUMO's (0 = rightmost) inside SUMO; every lcew table uses the
 *lane counted from the median* instead, which is the same number on every edge.
