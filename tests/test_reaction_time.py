@@ -75,7 +75,14 @@ def test_stimuli_are_a_leader_starting_to_brake_or_a_closer_vehicle_cutting_in()
     cut-in, a new leader after the follower's own lane change or farther away is not."""
     from lcew.simulation.reaction_time import ReactionDelays
 
-    delays = ReactionDelays(unwarned_s=1.7, warned_s=1.3, stimulus_decel=0.5, look_ahead_m=100.0)
+    delays = ReactionDelays(
+        unwarned_s=1.7,
+        warned_s=1.3,
+        stimulus_decel=0.5,
+        look_ahead_m=100.0,
+        release_ttc_s=1.0,
+        release_gap_m=1.5,
+    )
     ids = ["a", "b", "c", "d"]
     lanes = np.array([0, 0, 1, 1])
     leaders = [("b", 10.0), ("", np.inf), ("d", 30.0), ("", np.inf)]

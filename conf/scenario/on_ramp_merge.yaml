@@ -43,6 +43,7 @@ drivers:
   reaction_time_warned: 1.3
   reaction_stimulus_decel: 0.5   # m/s^2: the leader braking harder than this is a stimulus
   reaction_look_ahead_m: 100.0   # a leader farther away is none
+  reaction_release_ttc_s: 1.0    # a looming collision (TTC below this, or the gap below min_gap) is seen at once
   vtype_attributes:          # further vType attributes, verbatim (e.g. cc2, lcSpeedGain)
     lcLaneDiscipline: 1.0    # SL2015 otherwise parks many cars astride a lane line in congestion,
                              # and their lane changes never settle in the new lane

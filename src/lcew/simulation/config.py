@@ -90,6 +90,7 @@ class DriverConfig:
     reaction_time_warned: float
     reaction_stimulus_decel: float  # m/s^2: a leader braking harder than this is a stimulus
     reaction_look_ahead_m: float  # leaders farther away are no stimulus
+    reaction_release_ttc_s: float  # a looming collision (TTC below this, or gap < min_gap) ends a delay
     #: further vType attributes passed to SUMO verbatim (W99 cc2..cc9, lcSpeedGain, ...)
     vtype_attributes: Mapping[str, Any]
 
@@ -118,6 +119,7 @@ class DriverConfig:
             "reaction_time_warned",
             "reaction_stimulus_decel",
             "reaction_look_ahead_m",
+            "reaction_release_ttc_s",
         ):
             _positive(f"scenario.drivers.{name}", getattr(self, name))
         _positive("scenario.drivers.min_gap", self.min_gap, allow_zero=True)

@@ -14,7 +14,10 @@ So the delay is explicit: a *stimulus* for a follower is its leader starting to 
 merge). For its reaction time the follower goes on with the acceleration it had before the
 stimulus, ignoring the leader (SUMO's safe speed off, the acceleration limits kept); then
 SUMO's car following takes over again — braking as hard as the gap then needs, up to the
-emergency deceleration. A warned driver's reaction time is the shorter one.
+emergency deceleration. A warned driver's reaction time is the shorter one. A collision about
+to happen is seen at once (a looming leader: TTC below ``release_ttc_s`` or the bumper gap
+below ``release_gap_m``) and ends the delay early; without that, a 90-min recording of the
+merge queue had 27 collisions, cars driven through their braking leaders.
 """
 
 from __future__ import annotations
@@ -47,13 +50,22 @@ class ReactionDelays:
     warned_s: float
     stimulus_decel: float  # m/s^2: a leader braking harder than this is a stimulus
     look_ahead_m: float  # a leader farther away is no stimulus
+    release_ttc_s: float  # a delay ends early when the TTC to the leader falls below this ...
+    release_gap_m: float  # ... or the bumper gap below this
     active: dict[str, Delay] = field(default_factory=dict)
     warned: set[str] = field(default_factory=set)  # drivers whose reaction time is warned_s
-    counts: dict[str, int] = field(default_factory=lambda: {"brake": 0, "cut_in": 0})
+    counts: dict[str, int] = field(default_factory=lambda: {"brake": 0, "cut_in": 0, "released": 0})
     onsets: list[tuple[float, str, str, float]] = field(default_factory=list)  # (t, vid, stimulus, delay)
     _leader: dict[str, tuple[str, float]] = field(default_factory=dict)
     _accel: dict[str, float] = field(default_factory=dict)
     _lane: dict[str, int] = field(default_factory=dict)
+
+    def _looming(self, row: dict, vid: str, leaders, speed: np.ndarray) -> bool:
+        leader, gap = leaders[row[vid]]
+        if not leader or leader not in row:
+            return False
+        closing = speed[row[vid]] - speed[row[leader]]
+        return gap < self.release_gap_m or (closing > 0 and gap / closing < self.release_ttc_s)
 
     def cancel(self, traci, vid: str) -> None:
         """End ``vid``'s delay now (a warning reaction takes over the driver)."""
@@ -97,16 +109,23 @@ class ReactionDelays:
         accel: np.ndarray,
         leaders: list[tuple[str, float]],
         lanes: np.ndarray,
+        speed: np.ndarray,
         busy: set[str] = frozenset(),
     ) -> None:
-        """Release the delays that are over, start one for each new stimulus (``busy``:
-        drivers under a commanded warning reaction, who get none)."""
+        """Release the delays that are over or whose collision looms, start one for each new
+        stimulus (``busy``: drivers under a commanded warning reaction, who get none)."""
         present = set(ids)
+        if self.active:
+            row = {v: i for i, v in enumerate(ids)}
         for vid, delay in list(self.active.items()):
-            if delay.until <= t + 1e-9 or vid not in present:
+            if vid not in present:
                 del self.active[vid]
-                if vid in present:
-                    traci.vehicle.setSpeedMode(vid, SPEED_MODE_DEFAULT)
+                continue
+            looming = self._looming(row, vid, leaders, speed)
+            if delay.until <= t + 1e-9 or looming:
+                del self.active[vid]
+                self.counts["released"] += looming and delay.until > t + 1e-9
+                traci.vehicle.setSpeedMode(vid, SPEED_MODE_DEFAULT)
         own_accel = dict(zip(ids, accel.tolist()))
         for vid, stimulus in self.stimuli(ids, accel, leaders, lanes):
             if vid in busy:  # acting on a warning already (a commanded reaction)

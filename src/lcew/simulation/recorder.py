@@ -98,7 +98,9 @@ def _record_in(
     log.info("map: %d lanelets", n_lanes)
 
     chunks = []
-    ids: dict[str, int] = {}
+    ids: dict[str, int] = {}  # SUMO id -> the track id of its current stay on the segment
+    last_frame: dict[str, int] = {}
+    next_track = 1
     from tqdm import tqdm
 
     with SumoRun(files, scenario, sim) as run:
@@ -122,7 +124,12 @@ def _record_in(
                 continue
             vids = [st.ids[i] for i in inside]
             for v in vids:
-                ids.setdefault(v, len(ids) + 1)
+                # a vehicle SUMO teleported (stuck for time_to_teleport) and put back later is
+                # a new track: a trackfile's track has no frame gaps
+                if v not in ids or last_frame[v] != frame - 1:
+                    ids[v] = next_track
+                    next_track += 1
+                last_frame[v] = frame
             chunks.append(
                 pd.DataFrame(
                     {

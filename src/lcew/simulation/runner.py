@@ -130,6 +130,8 @@ class SumoRun:
                 warned_s=d.reaction_time_warned,
                 stimulus_decel=d.reaction_stimulus_decel,
                 look_ahead_m=d.reaction_look_ahead_m,
+                release_ttc_s=d.reaction_release_ttc_s,
+                release_gap_m=d.min_gap,
             )
             if d.response == "delay"
             else None
@@ -187,7 +189,9 @@ class SumoRun:
         states = self._collect()
         if self.delays is not None:
             lanes = lane_from_median(states.y, self.scenario.lane_width, self.scenario.merge_lanes)
-            self.delays.step(sumo, states.time, states.ids, states.accel, states.leaders, lanes, self.busy)
+            self.delays.step(
+                sumo, states.time, states.ids, states.accel, states.leaders, lanes, states.speed, self.busy
+            )
         return states
 
     def _count_safety_events(self) -> None:
