@@ -105,6 +105,18 @@ def test_recording_contains_lane_changes_and_merges(rec_a):
     assert len(per_min) == 2 and (per_min["mean_speed_mps"] > 0).all()
 
 
+def test_a_teleported_vehicle_comes_back_as_a_new_track_without_frame_gaps(tmp_path):
+    """SUMO teleports a car stuck for time_to_teleport and puts it back further on; with 5 s
+    (not 300) it does so often in the merge queue. Every track of the trackfile is gap-free
+    (extract refuses a gap): a car that came back is another track."""
+    scenario, sim = default(ScenarioConfig), default(SimConfig, seed=7, time_to_teleport=5.0, **SHORT)
+    tracks, counters = run_recording(scenario, sim, REC, tmp_path, progress=False)
+    assert counters["teleports"] > 0
+    written = pd.read_parquet(tmp_path / TRACKS_FILE).sort_values(["track_id", "frame_id"])
+    steps = written.groupby("track_id")["frame_id"].diff().dropna()
+    assert (steps == 1).all(), steps[steps != 1].head()
+
+
 def test_map_parses_and_covers_the_recorded_positions(rec_a):
     out, _, _ = rec_a
     lanelet_map = read_lanelet2(out / MAP_FILE)
