@@ -10,7 +10,7 @@ defaults:
 samples:
   obs_frames: 20             # T_obs: 2 s of history
   future_frames: 40          # the longest horizon in params.yaml grids.horizons
-  stride: 10                 # anchor frames every 1 s of an LC process (cost of mi and train scales with it)
+  stride: 20                 # anchor frames every 2 s of an LC process (cost of mi and train scales with it)
   test_share: 0.2            # of the LC events (paper §3.3)
   val_share: 0.4             # of the remaining events
   seed: 0

@@ -6,7 +6,7 @@ defaults:
   - _self_
 
 record:
-  duration_min: 90.0         # after sim.warmup_min: >= 150 complete mainline LCs in the merge area
+  duration_min: 30.0         # after sim.warmup_min: ~575 complete LCs (~90 mainline, ~480 merges: 90 min gave 1723, 9949 samples)
   position_noise_std: 0.1    # m, drone-like Gaussian noise on x and y
   lane_change_persist_s: 1.0 # a lane change counts when the new lane is held this long
 

@@ -122,7 +122,7 @@ def test_metrics_diff_and_only_changed_experiments_fit_a_terminal(repo):
     for path, values in _summaries(1.1037).items():  # every headline number changes
         write_json(repo / path, values)
     record = repo / "conf" / "record.yaml"
-    record.write_text(record.read_text().replace("duration_min: 90.0", "duration_min: 80.0"))
+    record.write_text(record.read_text().replace("duration_min: 30.0", "duration_min: 20.0"))
     names = {k for values in _summaries(1.0).values() for k in values}
     commands = readme_view_commands()
     assert sorted(commands) == ["dvc exp show --only-changed", "dvc metrics diff"]
