@@ -12,7 +12,7 @@ from lcew.models.baselines import constant_velocity
 from lcew.pipeline.defaults import default, warner_config
 from lcew.risk.warner import Warner
 from lcew.risk.warnings import WarningConfig, WarningDecision
-from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
+from lcew.simulation.closed_loop import ClosedLoopConfig, origin_kind, run_closed_loop
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.scenario import VTYPE_WARNED
 
@@ -60,7 +60,8 @@ def test_warners_run_warn_and_react(baseline, tmp_path, kind):
     assert 0 < s["warn_rate_per_ego_step"] < 1
     warned = r.per_vehicle.loc[r.per_vehicle["reactions"] > 0]
     assert warned["equipped"].all()  # only equipped vehicles are warned
-    assert not r.reactions["vehicle"].str.startswith("ramp.").any()  # egos: mainline LCs
+    # egos: the LC kinds of closed_loop.ego_kinds (mainline LCs and ramp merges), both warned
+    assert set(r.reactions["vehicle"].map(origin_kind)) == set(CL.ego_kinds) == {"mainline", "ramp"}
     assert 0 < s["equipped_lc_share"] < s["equipped_share"] <= 1
     # in congestion some LC vehicle closes on a leader (DRAC > 0) and none is undefined
     assert s["lc_vehicles"] > 0 and (r.per_vehicle["max_drac"] > 0).any()
