@@ -157,20 +157,29 @@ def apply_reaction(
     if accel < 0:  # braking: the safe speed stays on (W99 may brake harder)
         traci.vehicle.setAcceleration(vid, accel, duration_s)
         return accel
+    speed = traci.vehicle.getSpeed(vid)
     leader = traci.vehicle.getLeader(vid, look_ahead_m)
     if leader and leader[0]:
         accel = leader_capped_accel(
-            accel,
-            traci.vehicle.getSpeed(vid),
-            traci.vehicle.getSpeed(leader[0]),
-            leader[1],
-            duration_s,
-            headway_s,
+            accel, speed, traci.vehicle.getSpeed(leader[0]), leader[1], duration_s, headway_s
         )
+    lane_end = room_to_lane_end(traci, vid)
+    if lane_end < look_ahead_m:  # a merging car waiting at its lane's end: the end is a standing leader
+        accel = leader_capped_accel(accel, speed, 0.0, lane_end, duration_s, headway_s)
     if accel > 0:
         traci.vehicle.setSpeedMode(vid, SPEED_MODE_REACTING)
         traci.vehicle.setAcceleration(vid, accel, duration_s)
     return accel
+
+
+def room_to_lane_end(traci, vid: str) -> float:
+    """Metres the vehicle can drive on in its lane (and the lanes that continue it on its
+    route) before the lane ends, e.g. the ramp lanes in the merge area (SUMO's best lanes)."""
+    lane = traci.vehicle.getLaneID(vid)
+    for best in traci.vehicle.getBestLanes(vid):
+        if best[0] == lane:
+            return max(0.0, float(best[1]) - traci.vehicle.getLanePosition(vid))
+    return float("inf")
 
 
 #: SL2015's gap acceptance: the required front and rear gaps are divided by this
