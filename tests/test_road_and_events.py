@@ -183,9 +183,12 @@ def test_sumo_map_gives_consistent_lanes_and_the_merge_area(short_recording):
     sumo_lane = {lid: ll.tags["sumo_lane"] for lid, ll in road.map.lanelets.items()}
     lanes = {sumo_lane[lid]: road.lane_of[lid] for lid in sumo_lane}
     kinds = {sumo_lane[lid]: road.kind_of[lid] for lid in sumo_lane}
-    assert lanes["main_up_1"] == lanes["merge_3"] == lanes["main_down_2"] == 0
-    assert lanes["ramp_1"] == lanes["merge_1"] == lanes["main_down_0"] == 2
+    # 4 -> 2 lanes: both ramp lanes end in the merge area (merge_0, merge_1 have no successor)
+    assert lanes["main_up_1"] == lanes["merge_3"] == lanes["main_down_1"] == 0
+    assert lanes["main_up_0"] == lanes["merge_2"] == lanes["main_down_0"] == 1
+    assert lanes["ramp_1"] == lanes["merge_1"] == 2
     assert lanes["ramp_0"] == lanes["merge_0"] == 3
+    assert "main_down_2" not in lanes
     assert kinds["ramp_0"] == kinds["ramp_1"] == "ramp" and kinds["merge_0"] == "mainline"
     assert road.merge_area() == pytest.approx((cfg.merge_start, cfg.merge_end), abs=1e-6)
     assert road.reference.length == pytest.approx(cfg.segment_length, abs=1e-6)

@@ -480,10 +480,13 @@ def _baseline_rows(scenes: dict[int, SampleScene], egos: pd.DataFrame, rate_of: 
             ("random", u < rate, 1.0 - u),
         ):
             onset = np.full(len(pairs), int(warns))
-            rows += [
-                _ego_row(name, sid, scene, onset, pairs, None, st, None, score)
-                for st in ("all", *RISK_STRATA)
-            ]
+            for st in ("all", *RISK_STRATA):
+                row = _ego_row(name, sid, scene, onset, pairs, None, st, None, score)
+                # the ego-level decision is the baseline's, also where no pair can be scored (an
+                # ego alone in its ROI, or with only ongoing conflicts): "always" warned only
+                # where a pair was, and so scored MCC 0.17 on merge-heavy data
+                row["warn"] = bool(warns)
+                rows.append(row)
     return rows
 
 
