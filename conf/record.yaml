@@ -6,7 +6,7 @@ defaults:
   - _self_
 
 record:
-  duration_min: 30.0         # after sim.warmup_min: ~575 complete LCs (~90 mainline, ~480 merges: 90 min gave 1723, 9949 samples)
+  duration_min: 30.0         # after sim.warmup_min: 498 LC events, 1494 samples (76 mainline LCs, 320 merges; 90 min gave 1723 events, 9949 samples at 1 s)
   position_noise_std: 0.1    # m, drone-like Gaussian noise on x and y
   lane_change_persist_s: 1.0 # a lane change counts when the new lane is held this long
 
