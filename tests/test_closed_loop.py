@@ -178,6 +178,8 @@ def test_an_intent_timed_warning_reaches_the_ego_before_its_lateral_motion(tmp_p
         assert (lead <= 0.1 + 1e-9).all(), lead[lead > 0.1]
     s = r.summary
     assert s["reaction_delays_brake"] > 0 and s["reaction_delays_cut_in"] > 0
+    # the merge queue has looming collisions that end a delay early (18 and 38 at seed 5)
+    assert 0 < s["reaction_delays_released"] < s["reaction_delays_brake"] + s["reaction_delays_cut_in"]
     assert 0 < s["reaction_delays_warned"] < s["reaction_delays_brake"] + s["reaction_delays_cut_in"]
 
 

@@ -471,14 +471,21 @@ def run_closed_loop(
 
 
 def reaction_delay_counts(delays, t_start: float) -> dict[str, int]:
-    """The measured reaction delays by stimulus, and how many took the warned reaction time."""
+    """The measured reaction delays by stimulus, how many took the warned reaction time, and how
+    many a looming collision ended early."""
     if delays is None:
-        return {"reaction_delays_brake": 0, "reaction_delays_cut_in": 0, "reaction_delays_warned": 0}
+        return {
+            "reaction_delays_brake": 0,
+            "reaction_delays_cut_in": 0,
+            "reaction_delays_warned": 0,
+            "reaction_delays_released": 0,
+        }
     measured = [o for o in delays.onsets if o[0] >= t_start]
     return {
         "reaction_delays_brake": sum(o[2] == "brake" for o in measured),
         "reaction_delays_cut_in": sum(o[2] == "cut_in" for o in measured),
         "reaction_delays_warned": sum(o[3] == delays.warned_s for o in measured),
+        "reaction_delays_released": sum(t >= t_start for t in delays.releases),
     }
 
 

@@ -50,6 +50,7 @@ COUNTS = (
     "reaction_delays_brake",
     "reaction_delays_cut_in",
     "reaction_delays_warned",
+    "reaction_delays_released",
 )
 
 

@@ -56,6 +56,7 @@ class ReactionDelays:
     warned: set[str] = field(default_factory=set)  # drivers whose reaction time is warned_s
     counts: dict[str, int] = field(default_factory=lambda: {"brake": 0, "cut_in": 0, "released": 0})
     onsets: list[tuple[float, str, str, float]] = field(default_factory=list)  # (t, vid, stimulus, delay)
+    releases: list[float] = field(default_factory=list)  # when a looming collision ended a delay
     _leader: dict[str, tuple[str, float]] = field(default_factory=dict)
     _accel: dict[str, float] = field(default_factory=dict)
     _lane: dict[str, int] = field(default_factory=dict)
@@ -124,15 +125,16 @@ class ReactionDelays:
             looming = self._looming(row, vid, leaders, speed)
             if delay.until <= t + 1e-9 or looming:
                 del self.active[vid]
-                self.counts["released"] += looming and delay.until > t + 1e-9
+                if looming and delay.until > t + 1e-9:
+                    self.counts["released"] += 1
+                    self.releases.append(t)
                 traci.vehicle.setSpeedMode(vid, SPEED_MODE_DEFAULT)
-        own_accel = dict(zip(ids, accel.tolist()))
         for vid, stimulus in self.stimuli(ids, accel, leaders, lanes):
             if vid in busy:  # acting on a warning already (a commanded reaction)
                 continue
             # SUMO moved everyone in this step from the previous step's states: the follower
             # has not answered the stimulus yet, and holds the acceleration it had
-            hold = own_accel[vid]
+            hold = self._accel[vid]  # this step's, which stimuli() just kept
             delay = self.reaction_time(vid)
             self.active[vid] = Delay(t, t + delay, hold, stimulus)
             self.counts[stimulus] += 1

@@ -29,13 +29,12 @@ import pandas as pd
 
 from lcew.errors import ConfigError
 from lcew.frames import FPS
+from lcew.simulation.reaction_time import SPEED_MODE_DEFAULT, SPEED_MODE_IGNORE_LEADER
 from lcew.simulation.scenario import VTYPE_WARNED
 
-#: SUMO speed modes: while an acceleration reaction lasts, the acceleration limits stay but
-#: W99's speed does not bound the command (else W99 caps any acceleration, docs/decisions.md; the leader
-#: cap takes the safe speed's place); afterwards the default (all checks) comes back.
-SPEED_MODE_REACTING = 30
-SPEED_MODE_DEFAULT = 31
+# SUMO speed modes: while an acceleration reaction lasts, the acceleration limits stay but
+# W99's speed does not bound the command (else W99 caps any acceleration, docs/decisions.md; the
+# leader cap takes the safe speed's place); afterwards the default (all checks) comes back.
 
 
 @dataclass(frozen=True)
@@ -167,7 +166,7 @@ def apply_reaction(
     if lane_end < look_ahead_m:  # a merging car waiting at its lane's end: the end is a standing leader
         accel = leader_capped_accel(accel, speed, 0.0, lane_end, duration_s, headway_s)
     if accel > 0:
-        traci.vehicle.setSpeedMode(vid, SPEED_MODE_REACTING)
+        traci.vehicle.setSpeedMode(vid, SPEED_MODE_IGNORE_LEADER)
         traci.vehicle.setAcceleration(vid, accel, duration_s)
     return accel
 
