@@ -20,6 +20,7 @@ stages:
       - src/lcew/pipeline/headline.py
       - src/lcew/pipeline/record.py
       - src/lcew/simulation/config.py
+      - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/map_export.py
       - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/recorder.py
@@ -129,6 +130,7 @@ stages:
       - src/lcew/pipeline/calibrate.py
       - src/lcew/simulation/calibration.py
       - src/lcew/simulation/config.py
+      - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/map_export.py
       - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/recorder.py
@@ -261,7 +263,7 @@ stages:
     cmd: >-
       lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
       hydra.sweep.dir=logs/multirun/simulate_none progress=false
-      warning=none penetration=0.0 seed=${grids.eval_seeds}
+      warning=none penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps: &closed_loop_deps
       - src/lcew/config.py
       - src/lcew/data/extraction.py
@@ -291,6 +293,7 @@ stages:
       - src/lcew/risk/warnings.py
       - src/lcew/simulation/closed_loop.py
       - src/lcew/simulation/config.py
+      - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/metrics.py
       - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
@@ -303,6 +306,7 @@ stages:
       - conf/mi_settings
     params: &closed_loop_params
       - grids.eval_seeds
+      - grids.penetrations
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
@@ -360,6 +364,7 @@ stages:
       - src/lcew/risk/warnings.py
       - src/lcew/simulation/closed_loop.py
       - src/lcew/simulation/config.py
+      - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/metrics.py
       - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
@@ -415,6 +420,7 @@ stages:
       - src/lcew/risk/warnings.py
       - src/lcew/simulation/closed_loop.py
       - src/lcew/simulation/config.py
+      - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/metrics.py
       - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
@@ -439,10 +445,11 @@ stages:
   # the no-warning run of one seed again, with SUMO's SSM device logging DRAC (passive: the
   # same dynamics), to cross-check our DRAC definition
   ssm_check:
-    cmd: lcew-simulate warning=none penetration=0.0 seed=${grids.ssm_check_seed} ssm_check=true out_dir=reports/ssm_check progress=false
+    cmd: lcew-simulate warning=none penetration=${grids.ssm_check_penetration} seed=${grids.ssm_check_seed} ssm_check=true out_dir=reports/ssm_check progress=false
     deps: *closed_loop_deps
     params:
       - grids.ssm_check_seed
+      - grids.ssm_check_penetration
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
@@ -506,6 +513,7 @@ stages:
       - src/lcew/risk/warning_scores.py
       - src/lcew/risk/warnings.py
       - src/lcew/simulation/config.py
+      - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/map_export.py
       - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py

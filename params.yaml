@@ -9,11 +9,13 @@ grids:
   models: stgcnn,stgcnn_l,stgcnn_mi
   horizons: 15,20,30,40
   train_seeds: "0"          # with >= 2 seeds Table 2 gives a 95 % interval and paired verdicts
-  # closed loop (Table 3): no warning once per seed (it ignores the penetration), placebo, TTC
-  # and LCEW per penetration and seed; the same seed pairs the four methods. 8 seeds give
+  # closed loop (Table 3): no warning, placebo, TTC and LCEW per penetration and seed (the
+  # penetration is the demand's LC share, conf/simulate.yaml closed_loop.penetration_as, so the
+  # no-warning arm runs at each); the same seed and penetration pair the four methods. 8 seeds give
   # t intervals with 7 degrees of freedom; more: grids.eval_seeds=1,2,...,16 (table3 reports
   # the minimum detectable throughput difference at the seeds used)
   penetrations: 0.05,0.15,0.25
   eval_seeds: 1,2,3,4,5,6,7,8
-  ssm_check_seed: 1         # the run whose DRAC is cross-checked against SUMO's SSM device
+  ssm_check_seed: 1         # the run whose DRAC is cross-checked against SUMO's SSM device ...
+  ssm_check_penetration: 0.25  # ... at this penetration's demand (paired with that no-warning cell)
   jobs: 2                   # cells run in parallel (processes; one libsumo / torch thread each)

@@ -31,7 +31,7 @@ calibrate:
     cc0: {path: drivers.min_gap, low: 1.0, high: 3.0}
     cc1: {path: drivers.headway_unwarned, low: 0.9, high: 2.5}
     cc2: {path: drivers.vtype_attributes.cc2, low: 2.0, high: 8.0}
-    lcAssertive: {path: drivers.vtype_attributes.lcAssertive, low: 0.5, high: 2.0}
+    lcAssertive: {path: drivers.lc_assertive_median, low: 0.5, high: 2.0}
     lcCooperative: {path: drivers.vtype_attributes.lcCooperative, low: 0.3, high: 1.0}
     lcSpeedGain: {path: drivers.vtype_attributes.lcSpeedGain, low: 0.5, high: 3.0}
 start:                       # the first trial (null: none); the others at the scenario's values

@@ -1,8 +1,8 @@
 # Closed-loop evaluation in SUMO (paper §4), one cell:
 #   lcew-simulate warning=lcew penetration=0.15 seed=2
 #   lcew-simulate --multirun hydra/launcher=joblib warning=none,ttc,lcew,placebo penetration=0.05,0.15,0.25
-# warning=none ignores the penetration (nobody is warned): the pipeline runs it once per seed
-# at penetration 0, and Table 3 pairs it with every penetration.
+# warning=none warns nobody, at the penetration's demand (closed_loop.penetration_as=lc_demand):
+# the pipeline runs it at every penetration and Table 3 pairs it by penetration and seed.
 defaults:
   - common
   - paths: default
@@ -22,6 +22,11 @@ sim:
 
 closed_loop:
   measured_min: 15.0         # after sim.warmup_min (5 min)
+  # the paper's penetration (Table 3's footnote): LC vehicles with the warner / all vehicles --
+  # lc_demand: the cell's demand has that LC share (scenario.demand.lc_share) and its LC vehicles
+  # carry the warner, so LC demand rises with it in every arm; equipped_share: a share of all
+  # vehicles equipped at the scenario's free demand (the earlier reading, to compare with)
+  penetration_as: lc_demand
   lc_v_lat_threshold: 0.2
   ego_from: intent           # intent: an LC process (an ego) from SUMO's blinker on; lateral: from lateral motion only
   lc_hold_s: 1.0
@@ -34,6 +39,7 @@ closed_loop:
   response_time_scope: lc    # lc: the 1.3 s response time lasts for the LC process; trip: for the rest of the trip
   ego_kinds: [mainline, ramp] # whose LC processes are warned: the LC kinds the predictor was trained on
   drac_thresholds: [2.4, 3.0] # m/s^2: the summary's shares of LC vehicles above each max DRAC
+  ttc_levels_s: [1.5, 3.0]    # s: ... and below each min TTC (as follower or leader)
   reaction_min_magnitude: 0.05  # m/s^2: the reaction fits (Fig. 13) cover [this, max]
   reaction_max_accel: 3.0
   reaction_max_decel: 4.5

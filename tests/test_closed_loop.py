@@ -20,7 +20,8 @@ from lcew.simulation.scenario import VTYPE_WARNED
 pytestmark = pytest.mark.integration
 
 
-CL = default(ClosedLoopConfig, measured_min=1.0)
+# the warning mechanics on the free demand: a share of all vehicles equipped
+CL = default(ClosedLoopConfig, measured_min=1.0, penetration_as="equipped_share")
 
 
 def _run(tmp_path, kind, penetration, seed=21, cl=CL, **kw):

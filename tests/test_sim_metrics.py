@@ -30,6 +30,19 @@ def test_drac_uses_the_nearest_laterally_overlapping_leader():
     assert d.loc["l", "leader"] == "far"  # 6 m/s behind a stopped car 12 m ahead
     assert d.loc["l", "drac"] == pytest.approx(36 / 24)
     assert d.loc["far", "drac"] == 0.0 and pd.isna(d.loc["far", "leader"])
+    # TTC against the same leader: 10 m at 4 m/s closing; l: 12 m at 6 m/s; none ahead: inf
+    assert d.loc["f", "ttc"] == pytest.approx(2.5) and d.loc["l", "ttc"] == pytest.approx(2.0)
+    assert np.isinf(d.loc["far", "ttc"])
+    m = per_vehicle_metrics(s, None, step_s=0.1).set_index("vehicle")
+    assert m.loc["f", "min_ttc"] == pytest.approx(2.5) and m.loc["l", "min_ttc_as_leader"] == pytest.approx(
+        2.5
+    )
+    assert np.isinf(m.loc["f", "min_ttc_as_leader"])  # nobody behind f
+
+
+def test_ttc_is_infinite_when_the_follower_is_not_closing_in():
+    s = _states([(0.0, "f", 0.0, 0.0, 5.0, 0.0), (0.0, "l", 14.0, 0.0, 6.0, 0.0)])
+    assert np.isinf(leader_drac(s).set_index("vehicle").loc["f", "ttc"])
 
 
 def test_jerk_over_a_window_does_not_scale_with_the_step():

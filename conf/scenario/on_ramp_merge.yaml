@@ -22,6 +22,15 @@ demand:
   mainline_veh_h: 2600.0
   ramp_veh_h: 900.0
   arrivals: poisson          # poisson | uniform
+  # the composition (simulate sets lc_share to the penetration, closed_loop.penetration_as):
+  # null: free -- every driver changes lanes at will (the recording); a share p: of the same
+  # total veh/h a share p are LC vehicles -- ramp merges (lc_ramp_fraction of them) and mainline
+  # drivers asked to change lanes once, at a point drawn in lc_window_m -- and every other
+  # mainline driver keeps its lane (src/lcew/simulation/lc_demand.py)
+  lc_share: null
+  lc_ramp_fraction: 0.8      # the recording's mix: 320 merges and 76 mainline LC vehicles in 30 min
+  lc_window_m: [20.0, 280.0] # x of the request: on the segment, ending before the lane drop
+  lc_request_s: 30.0         # s the request stands (SL2015 changes when its gap acceptance allows)
 drivers:
   car_following: W99
   lane_changing: SL2015
@@ -44,6 +53,13 @@ drivers:
   reaction_stimulus_decel: 0.5   # m/s^2: the leader braking harder than this is a stimulus
   reaction_look_ahead_m: 100.0   # a leader farther away is none
   reaction_release_ttc_s: 1.0    # a looming collision (TTC below this, or the gap below min_gap) is seen at once
+  # gap acceptance with error: each driver's SL2015 lcAssertive (the gaps it requires are
+  # divided by it) drawn lognormal: median 1 (SUMO's default), log-sd 0.3 -- 90 % of drivers in
+  # [0.61, 1.64], some accepting too small gaps, some waiting for too large ones
+  lc_assertive_median: 1.0
+  lc_assertive_log_sd: 0.3
   vtype_attributes:          # further vType attributes, verbatim (e.g. cc2, lcSpeedGain)
     lcLaneDiscipline: 1.0    # SL2015 otherwise parks many cars astride a lane line in congestion,
                              # and their lane changes never settle in the new lane
+    lcTimeToImpatience: 30.0 # s blocked until a driver's impatience reaches 1 (lcAssertive x 1.5);
+                             # SUMO's default: never (read from SUMO 1.28; lcImpatience starts at 0)

@@ -2,9 +2,12 @@
 evaluation seed, a share of equipped vehicles, warnings during their lane changes and the
 drivers' reactions (:mod:`lcew.simulation.reactions`).
 
-Pairing: whether a vehicle is equipped is drawn from (seed, vehicle id) alone, so the same seed
-equips the same vehicles under every warner, and penetration 0 never touches SUMO (identical
-to no warning). Reactions are drawn from (seed, vehicle id, warning count).
+Penetration (``penetration_as``): the paper's, as demand (``lc_demand``, the default) — the
+cell's demand has an LC share p and its LC vehicles by design (ramp merges, mainline drivers
+asked to change) carry the warner — or a share p of all vehicles equipped at the scenario's
+free demand (``equipped_share``, drawn from (seed, vehicle id)). Either way the same seed and
+penetration equip the same vehicles under every warner, and penetration 0 never touches SUMO
+(identical to no warning). Reactions are drawn from (seed, vehicle id, warning count).
 
 A vehicle is in its lane-change process while its lateral speed exceeds
 ``lc_v_lat_threshold`` and for ``lc_hold_s`` after; equipped vehicles in that process are the
@@ -17,6 +20,7 @@ of a seed, which makes the paired comparison tighter, and the warm-up costs no w
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time as wallclock
 import zlib
@@ -47,13 +51,15 @@ from lcew.simulation.reactions import (
     end_speed_reaction,
 )
 from lcew.simulation.runner import SumoRun
-from lcew.simulation.scenario import FLOW_RAMP, build_scenario, demand_schedule
+from lcew.simulation.scenario import FLOW_RAMP, ROLE_CHANGE, ROLE_MERGE, build_scenario
 from lcew.simulation.traffic import lane_from_median, merge_area_traffic
 
 log = logging.getLogger(__name__)
 
 #: SUMO's signal bits of the right and the left blinker (VEH_SIGNAL_BLINKER_RIGHT | _LEFT)
 BLINKERS = 0b11
+#: ClosedLoopConfig.penetration_as
+PENETRATION_MEANINGS = ("lc_demand", "equipped_share")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -90,6 +96,14 @@ class ClosedLoopConfig:
     ssm_drac_threshold: float  # the SSM device logs conflicts above this (cross-check)
     #: DRAC levels (m/s^2) whose exceedance shares a cell's summary reports
     drac_thresholds: tuple[float, ...]
+    #: TTC levels (s): a cell's summary reports the share of LC vehicles whose min TTC falls below
+    ttc_levels_s: tuple[float, ...]
+    #: what the penetration p means. "lc_demand" (the paper's, Table 3's footnote: LC vehicles
+    #: with the warner / all vehicles): the run's demand gets an LC share p (scenario.demand.
+    #: lc_share), and its LC vehicles -- ramp merges and mainline drivers asked to change --
+    #: carry the warner: more LC demand at a higher p, in every arm. "equipped_share": a share
+    #: p of all vehicles carries it, at the scenario's own (free) demand
+    penetration_as: str
 
     def __post_init__(self) -> None:
         if self.measured_min <= 0:
@@ -103,6 +117,11 @@ class ClosedLoopConfig:
         if not self.drac_thresholds or min(self.drac_thresholds) <= 0:
             raise ConfigError(
                 "closed_loop.drac_thresholds", f"must be positive numbers, got {list(self.drac_thresholds)}"
+            )
+        if self.penetration_as not in PENETRATION_MEANINGS:
+            raise ConfigError(
+                "closed_loop.penetration_as",
+                f"must be one of {', '.join(PENETRATION_MEANINGS)}, got {self.penetration_as!r}",
             )
         if self.ego_from not in ("intent", "lateral"):
             raise ConfigError("closed_loop.ego_from", f"must be 'intent' or 'lateral', got {self.ego_from!r}")
@@ -176,8 +195,17 @@ class _ClosedLoop:
     who is in an LC process, the measured states, ending reactions, the warner's inputs, and
     carrying warnings out as reactions."""
 
-    def __init__(self, scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopConfig, run: SumoRun):
+    def __init__(
+        self, scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopConfig, run: SumoRun, schedule
+    ):
         self.scenario, self.sim, self.cfg, self.traci = scenario, sim, cfg, run.traci
+        #: under an LC-share demand the LC vehicles by design carry the warner (draw 0: equipped
+        #: at any p > 0), the lane keepers never (1); else a uniform draw per vehicle
+        self.lc_by_design = (
+            {v: r in (ROLE_MERGE, ROLE_CHANGE) for v, r in zip(schedule["vehicle"], schedule["role"])}
+            if cfg.penetration_as == "lc_demand"
+            else None
+        )
         self.delays = run.delays  # the drivers' reaction times (None: response=headway)
         self.busy = run.busy  # under a commanded speed reaction: no reaction delay starts
         d = scenario.drivers  # a warned driver's desired time gap (the leader cap's)
@@ -211,7 +239,10 @@ class _ClosedLoop:
         cfg, sim = self.cfg, self.sim
         for vid in st.ids:
             if vid not in self.equipped:
-                self.equip_draw[vid] = float(_draw(sim.seed, vid).random())
+                if self.lc_by_design is not None:
+                    self.equip_draw[vid] = 0.0 if self.lc_by_design.get(vid, False) else 1.0
+                else:
+                    self.equip_draw[vid] = float(_draw(sim.seed, vid).random())
                 self.equipped[vid] = bool(sim.penetration > 0 and self.equip_draw[vid] < sim.penetration)
                 self.ego_kind_ok[vid] = origin_kind(vid) in cfg.ego_kinds
         inside = (st.x >= 0) & (st.x <= self.scenario.segment_length)
@@ -384,6 +415,16 @@ class _ClosedLoop:
         return pd.DataFrame({c: np.concatenate([r[n] for r in self.rows]) for n, c in enumerate(columns)})
 
 
+def run_scenario(scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopConfig) -> ScenarioConfig:
+    """The scenario a cell runs: under ``penetration_as: lc_demand`` its demand with the LC
+    share of the cell's penetration (every arm of a penetration and seed gets the same)."""
+    if cfg.penetration_as != "lc_demand":
+        return scenario
+    return dataclasses.replace(
+        scenario, demand=dataclasses.replace(scenario.demand, lc_share=sim.penetration)
+    )
+
+
 def run_closed_loop(
     scenario: ScenarioConfig,
     sim: SimConfig,
@@ -403,13 +444,14 @@ def run_closed_loop(
 
     step = sim.step_length
     warm, measured = round(sim.warmup_min * 60 / step), round(cfg.measured_min * 60 / step)
+    scenario = run_scenario(scenario, sim, cfg)
     files = build_scenario(scenario, workdir, end_s=(warm + measured) * step, seed=sim.seed)
     ssm_file = Path(workdir) / "ssm.xml"
     extra = ssm_args(ssm_file, cfg.ssm_drac_threshold) if ssm_check else None
     wall = {"sumo_s": 0.0, "warner_s": 0.0}
     warner_on = warm - (warner.history_frames if warner is not None else 0)
     with SumoRun(files, scenario, sim, extra_args=extra) as run:
-        loop = _ClosedLoop(scenario, sim, cfg, run)
+        loop = _ClosedLoop(scenario, sim, cfg, run, files.schedule)
         every = round(300 / step)  # without a bar: a line per 5 simulated min
         for k in tqdm(range(warm + measured), desc="closed loop", disable=not progress, mininterval=2):
             t0 = wallclock.perf_counter()
@@ -453,8 +495,19 @@ def run_closed_loop(
     )
     counts = loop.counts
     result.summary.update(counts)
-    schedule = demand_schedule(scenario, (warm + measured) * step, sim.seed)
+    schedule = files.schedule
     result.insertions = schedule.assign(inserted_s=schedule["vehicle"].map(run.inserted))
+    requested = {v for v, t in run.roles.requested.items() if t >= warm * step}
+    every = result.every
+    changed = set(every.loc[every["lc"], "vehicle"])
+    result.summary.update(
+        {
+            "lc_share_demand": scenario.demand.lc_share,  # None: free demand
+            # mainline LC vehicles asked to change in the measured period, and how many did
+            "lc_requests": len(requested),
+            "lc_requests_changed": len(requested & changed),
+        }
+    )
     result.summary["warn_rate_per_ego_step"] = (
         counts["ego_steps_warned"] / counts["ego_steps"] if counts["ego_steps"] else 0.0
     )
@@ -543,6 +596,13 @@ def summarize_run(
             f"max_drac{role}_share_above_{threshold_key(thr)}": float((per_vehicle[col] > thr).mean())
             for role, col in (("", "max_drac"), ("_as_leader", "max_drac_as_leader"))
             for thr in cfg.drac_thresholds
+        },
+        # the conflict tail per LC vehicle: min TTC (as follower or as leader) below each level
+        **{
+            f"min_ttc_share_below_{threshold_key(level)}": float(
+                (np.minimum(per_vehicle["min_ttc"], per_vehicle["min_ttc_as_leader"]) < level).mean()
+            )
+            for level in cfg.ttc_levels_s
         },
         "box_overlap_vehicles": int((per_vehicle["box_overlap_steps"] > 0).sum()),
         "max_jerk_mean": float(per_vehicle["max_jerk"].mean()),

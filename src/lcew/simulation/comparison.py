@@ -6,7 +6,10 @@ method of a seed) and which vehicles are equipped at each penetration. Every com
 mean of per-seed differences with a 95 % t interval, and for throughput also the minimum
 detectable difference (two-sided 5 %, power 80 %) at the seeds used.
 
-* ``none`` warns nobody: its cell at penetration 0 pairs with every penetration.
+* ``none`` warns nobody; it runs at each penetration's demand (``penetration_as: lc_demand``,
+  the LC share rises with the penetration) and pairs with the methods of that penetration and
+  seed. Under ``equipped_share`` the demand is one for all penetrations: a single no-warning
+  cell of the seed (any penetration) pairs with every penetration.
 * comparisons: LCEW - none, LCEW - TTC, LCEW - placebo, TTC - placebo, placebo - none
   (the placebo warns at LCEW's rate: LCEW - placebo is what the warning *says*, placebo - none
   what reacting *does*).
@@ -72,25 +75,36 @@ def load_cells(root: Path) -> tuple[pd.DataFrame, dict, dict]:
 
 
 PAIRING_COLUMNS = ["vehicle", "depart_s", "edge", "lane", "speed_factor"]
+#: the drivers' gap acceptance and demand roles (cells written before them lack the columns)
+PAIRING_COLUMNS_IF_PRESENT = ["lc_assertive", "role", "lc_at_m"]
+
+
+def _reference(cells: list, pen: float):
+    """The no-warning cell a cell of ``pen`` pairs with: the one at ``pen``, else any of the
+    seed (one demand for all penetrations), else the seed's first cell."""
+    nones = [(k, v) for k, v in cells if k[0] == "none"]
+    return next(((k, v) for k, v in nones if k[1] == pen), nones[0] if nones else cells[0])
 
 
 def check_pairing(insertions: dict) -> dict:
-    """Every method's insertion list of a seed (vehicle, scheduled departure, edge, lane,
-    speed factor) equals the no-warning run's; else a DataError naming the seed, the cell and
-    the first vehicle that differs. Also measures how often the *actual* insertion time
-    differed from the no-warning run's (a full entry lane delays it: an outcome, reported)."""
+    """Every method's insertion list of a seed and penetration (vehicle, scheduled departure,
+    edge, lane, speed factor, gap acceptance, role) equals that of the no-warning run it pairs
+    with; else a DataError naming the seed, the cell and the first vehicle that differs. Also
+    measures how often the *actual* insertion time differed from the no-warning run's (a full
+    entry lane delays it: an outcome, reported)."""
     by_seed: dict[int, list] = {}
     for key, ins in insertions.items():
         by_seed.setdefault(key[2], []).append((key, ins.sort_values("vehicle", ignore_index=True)))
     delayed, compared = 0, 0
     for seed, cells in by_seed.items():
-        ref_key, ref = next(((k, v) for k, v in cells if k[0] == "none"), cells[0])
         for key, ins in cells:
-            if not ins[PAIRING_COLUMNS].equals(ref[PAIRING_COLUMNS]):
+            ref_key, ref = _reference(cells, key[1])
+            columns = PAIRING_COLUMNS + [c for c in PAIRING_COLUMNS_IF_PRESENT if c in ins and c in ref]
+            if not ins[columns].equals(ref[columns]):
                 m = ins.merge(ref, on="vehicle", how="outer", suffixes=("", "_ref"), indicator=True)
                 differs = m["_merge"] != "both"
-                for c in PAIRING_COLUMNS[1:]:
-                    differs |= m[c] != m[f"{c}_ref"]
+                for c in columns[1:]:
+                    differs |= (m[c] != m[f"{c}_ref"]) & ~(m[c].isna() & m[f"{c}_ref"].isna())
                 bad = m[differs].iloc[0]
                 raise DataError(
                     f"seed {seed}: the insertions of {key[0]} p{key[1]} differ from "
@@ -132,9 +146,12 @@ def min_detectable(x) -> float:
 
 def _per_penetration(cells: pd.DataFrame):
     """(penetration, cells of that penetration with the seed's no-warning cell added)."""
-    base = cells[cells["warning"] == "none"].drop_duplicates("seed")  # it ignores the penetration
+    nones = cells[cells["warning"] == "none"]
     for pen in sorted(set(cells.loc[cells["warning"] != "none", "penetration"])):
         g = cells[(cells["penetration"] == pen) & (cells["warning"] != "none")]
+        base = nones[nones["penetration"] == pen]
+        if base.empty:  # one demand for every penetration (equipped_share): any of the seed's
+            base = nones.drop_duplicates("seed")
         yield pen, pd.concat([g, base.assign(penetration=pen)], ignore_index=True)
 
 
@@ -190,8 +207,9 @@ SAFETY_MEASURES = safety_measures()
 
 
 def _cell_vehicles(vehicles: dict, warning: str, pen: float, seed: int) -> pd.DataFrame | None:
-    """The vehicles of a cell; a no-warning cell of the seed at any penetration will do."""
-    if warning != "none":
+    """The vehicles of a cell; for no warning the seed's cell at ``pen``, else at any
+    penetration (one demand for all of them: equipped_share)."""
+    if warning != "none" or ("none", pen, seed) in vehicles:
         return vehicles.get((warning, pen, seed))
     keys = sorted(k for k in vehicles if k[0] == "none" and k[2] == seed)
     return vehicles[keys[0]] if keys else None
@@ -289,6 +307,8 @@ def ssm_section(ssm_dir: Path, cells: pd.DataFrame) -> dict | None:
     s = json.loads(f.read_text())
     out = dict(s["ssm_check"])
     plain = cells[(cells["warning"] == "none") & (cells["seed"] == s["seed"])]
+    if (plain["penetration"] == float(s["penetration"])).any():
+        plain = plain[plain["penetration"] == float(s["penetration"])]
     if len(plain):
         out["same_throughput_as_plain_run"] = bool(plain["throughput"].iloc[0] == s["throughput"])
     out.update({"seed": s["seed"], "wall_s": s.get("wall_sumo_s", float("nan"))})

@@ -46,12 +46,45 @@ class DemandConfig:
     ramp_veh_h: float
     #: "poisson" (exponential headways, seeded) or "uniform" (fixed headways)
     arrivals: str
+    #: the demand's composition. None: free -- the two flows above, every driver changes lanes
+    #: at will (the recording). A share p: the paper's penetration as demand (Table 3's footnote:
+    #: LC vehicles / all vehicles) -- the same total veh/h, of which a share p are LC vehicles:
+    #: ramp merges (``lc_ramp_fraction`` of them) and mainline drivers asked to change to the
+    #: other mainline lane at a drawn point of ``lc_window_m``; every other mainline driver
+    #: keeps its lane (:mod:`lcew.simulation.lc_demand`)
+    lc_share: float | None
+    lc_ramp_fraction: float
+    lc_window_m: tuple[float, float]  # x range where a mainline LC vehicle is asked to change
+    lc_request_s: float  # how long that request stands (SUMO changes when the gap allows)
 
     def __post_init__(self) -> None:
         _positive("scenario.demand.mainline_veh_h", self.mainline_veh_h, allow_zero=True)
         _positive("scenario.demand.ramp_veh_h", self.ramp_veh_h, allow_zero=True)
         if self.mainline_veh_h + self.ramp_veh_h <= 0:
             raise ConfigError("scenario.demand", "total demand must be > 0 veh/h")
+        s = self.lc_share
+        if s is not None and (s != s or not 0.0 <= s <= 1.0):
+            raise ConfigError("scenario.demand.lc_share", f"must be null or lie in [0, 1], got {s!r}")
+        if not 0.0 <= self.lc_ramp_fraction <= 1.0:
+            raise ConfigError(
+                "scenario.demand.lc_ramp_fraction", f"must lie in [0, 1], got {self.lc_ramp_fraction!r}"
+            )
+        lo_hi = tuple(self.lc_window_m)
+        if len(lo_hi) != 2 or not 0.0 <= lo_hi[0] <= lo_hi[1]:
+            raise ConfigError(
+                "scenario.demand.lc_window_m", f"must be [low, high] with 0 <= low <= high, got {list(lo_hi)}"
+            )
+        _positive("scenario.demand.lc_request_s", self.lc_request_s)
+
+    def rates(self) -> tuple[float, float, float]:
+        """(mainline veh/h, ramp veh/h, share of mainline vehicles that are LC vehicles)."""
+        if self.lc_share is None:
+            return self.mainline_veh_h, self.ramp_veh_h, float("nan")
+        total = self.mainline_veh_h + self.ramp_veh_h
+        lc = self.lc_share * total
+        ramp = lc * self.lc_ramp_fraction
+        main = total - ramp
+        return main, ramp, ((lc - ramp) / main if main > 0 else 0.0)
         if self.arrivals not in ("poisson", "uniform"):
             raise ConfigError(
                 "scenario.demand.arrivals", f"must be 'poisson' or 'uniform', got {self.arrivals!r}"
@@ -91,6 +124,13 @@ class DriverConfig:
     reaction_stimulus_decel: float  # m/s^2: a leader braking harder than this is a stimulus
     reaction_look_ahead_m: float  # leaders farther away are no stimulus
     reaction_release_ttc_s: float  # a looming collision (TTC below this, or gap < min_gap) ends a delay
+    #: gap acceptance with error (SL2015 divides the gaps it requires by lcAssertive): each
+    #: driver's lcAssertive is drawn lognormal, median ``lc_assertive_median``, log-sd
+    #: ``lc_assertive_log_sd`` (0: every driver the median) -- some accept gaps too small,
+    #: some wait for too large ones; lcImpatience / lcTimeToImpatience in vtype_attributes
+    #: let a blocked driver's acceptance grow while it waits
+    lc_assertive_median: float
+    lc_assertive_log_sd: float
     #: further vType attributes passed to SUMO verbatim (W99 cc2..cc9, lcSpeedGain, ...)
     vtype_attributes: Mapping[str, Any]
 
@@ -120,9 +160,16 @@ class DriverConfig:
             "reaction_stimulus_decel",
             "reaction_look_ahead_m",
             "reaction_release_ttc_s",
+            "lc_assertive_median",
         ):
             _positive(f"scenario.drivers.{name}", getattr(self, name))
         _positive("scenario.drivers.min_gap", self.min_gap, allow_zero=True)
+        _positive("scenario.drivers.lc_assertive_log_sd", self.lc_assertive_log_sd, allow_zero=True)
+        if "lcAssertive" in self.vtype_attributes:
+            raise ConfigError(
+                "scenario.drivers.vtype_attributes.lcAssertive",
+                "is drawn per driver: set lc_assertive_median (and lc_assertive_log_sd 0 for one value)",
+            )
         if self.response not in RESPONSE_MODELS:
             raise ConfigError(
                 "scenario.drivers.response",
@@ -160,6 +207,10 @@ class ScenarioConfig:
     drivers: DriverConfig
 
     def __post_init__(self) -> None:
+        if self.demand.lc_window_m[1] > self.segment_length:
+            raise ConfigError(
+                "scenario.demand.lc_window_m", "must lie within the segment [0, segment_length]"
+            )
         for name in (
             "lane_width",
             "upstream_length",

@@ -31,7 +31,8 @@ from lcew.risk.obb import drac
 def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5) -> pd.DataFrame:
     """DRAC of every vehicle-step against its laterally overlapping leader (0 without one).
 
-    Returns ``time, vehicle, leader, gap, drac, box_overlap``.
+    Returns ``time, vehicle, leader, gap, drac, ttc, box_overlap``; ``ttc`` is the gap over
+    the closing speed against the same leader (inf when not closing or without a leader).
     """
     out = []
     for t, g in states.groupby("time", sort=True):
@@ -51,6 +52,8 @@ def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5) -> pd.DataFram
         has = np.isfinite(cand[np.arange(len(x)), lead])
         g_min = np.where(has, cand[np.arange(len(x)), lead], np.nan)
         d = np.where(has, drac(np.where(has, g_min, 1.0), v, np.where(has, v[lead], v)), 0.0)
+        closing = np.where(has, v - v[lead], 0.0)
+        ttc = np.where(closing > 0, np.where(has, g_min, 0.0) / np.where(closing > 0, closing, 1.0), np.inf)
         out.append(
             pd.DataFrame(
                 {
@@ -59,6 +62,7 @@ def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5) -> pd.DataFram
                     "leader": np.where(has, ids[lead], None),
                     "gap": g_min,
                     "drac": d,
+                    "ttc": ttc,
                     "box_overlap": boxed,
                 }
             )
@@ -87,23 +91,27 @@ def per_vehicle_metrics(
     jerk_window_s: float = 1.0,
     min_overlap_m: float = 0.5,
 ) -> pd.DataFrame:
-    """Per vehicle of ``vehicles`` (None: all): max DRAC as follower (``max_drac``) and as
-    leader (``max_drac_as_leader``, of whoever follows it), max jerk, max deceleration, and its
-    steps in box overlap with a car ahead (where DRAC is undefined)."""
+    """Per vehicle of ``vehicles`` (None: all): max DRAC and min TTC as follower (``max_drac``,
+    ``min_ttc``) and as leader (``max_drac_as_leader``, ``min_ttc_as_leader``: of whoever
+    follows it), max jerk, max deceleration, and its steps in box overlap with a car ahead
+    (where DRAC is undefined)."""
     sub = states if vehicles is None else states[states["vehicle"].isin(vehicles)]
     d = leader_drac(states, min_overlap_m)
-    as_leader = d[d["leader"].notna()].groupby("leader")["drac"].max()
+    led = d[d["leader"].notna()].groupby("leader")
+    as_leader, ttc_as_leader = led["drac"].max(), led["ttc"].min()
     if vehicles is not None:
         d = d[d["vehicle"].isin(vehicles)]
     out = pd.DataFrame(
         {
             "max_drac": d.groupby("vehicle")["drac"].max(),
+            "min_ttc": d.groupby("vehicle")["ttc"].min(),
             "box_overlap_steps": d.groupby("vehicle")["box_overlap"].sum().astype(int),
             "max_jerk": windowed_jerk(sub, step_s, jerk_window_s),
             "max_decel": (-sub.groupby("vehicle")["accel"].min()).clip(lower=0.0),
         }
     )
     out["max_drac_as_leader"] = as_leader.reindex(out.index).fillna(0.0)
+    out["min_ttc_as_leader"] = ttc_as_leader.reindex(out.index).fillna(np.inf)
     out.index.name = "vehicle"
     return out.reset_index()
 

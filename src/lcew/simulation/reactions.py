@@ -29,6 +29,7 @@ import pandas as pd
 
 from lcew.errors import ConfigError
 from lcew.frames import FPS
+from lcew.simulation.lc_demand import DISCRETIONARY_LC_BITS, LC_ASSERTIVE
 from lcew.simulation.reaction_time import SPEED_MODE_DEFAULT, SPEED_MODE_IGNORE_LEADER
 from lcew.simulation.scenario import VTYPE_WARNED
 
@@ -179,13 +180,6 @@ def room_to_lane_end(traci, vid: str) -> float:
         if best[0] == lane:
             return max(0.0, float(best[1]) - traci.vehicle.getLanePosition(vid))
     return float("inf")
-
-
-#: SL2015's gap acceptance: the required front and rear gaps are divided by this
-LC_ASSERTIVE = "laneChangeModel.lcAssertive"
-#: SUMO lane-change mode bits 2-7: cooperative, speed-gain and keep-right changes (the
-#: discretionary ones); bits 0-1 (strategic changes, e.g. the merge) stay as they are
-DISCRETIONARY_LC_BITS = 0b1111_1100
 
 
 def defer_lane_change(traci, vid: str, factor: float) -> tuple[float, int]:

@@ -16,6 +16,7 @@ import numpy as np
 
 from lcew.errors import SimulationError
 from lcew.simulation.config import ScenarioConfig, SimConfig
+from lcew.simulation.lc_demand import DemandRoles
 from lcew.simulation.reaction_time import ReactionDelays, leader_of
 from lcew.simulation.scenario import ScenarioFiles
 from lcew.simulation.traffic import lane_from_median
@@ -138,6 +139,16 @@ class SumoRun:
         )
         #: vehicles under a commanded warning reaction (no reaction delay is started for them)
         self.busy: set[str] = set()
+        #: the demand's gap acceptance and lane-change roles (None: a schedule-less route file)
+        self.roles = (
+            DemandRoles(
+                files.schedule,
+                mainline_lanes=scenario.mainline_lanes,
+                request_s=scenario.demand.lc_request_s,
+            )
+            if files.schedule is not None
+            else None
+        )
 
     def __enter__(self) -> "SumoRun":
         import libsumo
@@ -183,12 +194,16 @@ class SumoRun:
             self._dims[vid] = (sumo.vehicle.getLength(vid), sumo.vehicle.getWidth(vid))
             now = self.time if now is None else now
             self.inserted[vid] = round(now, 3)
+            if self.roles is not None:
+                self.roles.on_depart(sumo, vid)
         for vid in sumo.simulation.getArrivedIDList():
             self._dims.pop(vid, None)
         self._count_safety_events()
         states = self._collect()
+        lanes = lane_from_median(states.y, self.scenario.lane_width, self.scenario.merge_lanes)
+        if self.roles is not None:
+            self.roles.step(sumo, states.time, states.ids, states.x, lanes)
         if self.delays is not None:
-            lanes = lane_from_median(states.y, self.scenario.lane_width, self.scenario.merge_lanes)
             self.delays.step(
                 sumo, states.time, states.ids, states.accel, states.leaders, lanes, states.speed, self.busy
             )

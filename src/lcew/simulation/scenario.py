@@ -48,6 +48,9 @@ class ScenarioFiles:
     net: Path
     routes: Path
     directory: Path
+    #: the demand written to ``routes`` (:func:`demand_schedule`): what SumoRun applies at
+    #: each departure (gap acceptance, a kept lane) and along the way (a requested change)
+    schedule: pd.DataFrame | None = None
 
 
 def _sumo_binary(name: str) -> str:
@@ -179,18 +182,33 @@ def _draw_speed_factor(spec: str, rng: np.random.Generator, n: int) -> np.ndarra
     return out
 
 
+#: a vehicle's part in the demand (the ``role`` column of :func:`demand_schedule`)
+ROLE_FREE = "free"  # free demand: changes lanes at will
+ROLE_MERGE = "merge"  # a ramp vehicle under an LC share: must merge
+ROLE_CHANGE = "change"  # a mainline LC vehicle: asked to change lanes at lc_at_m
+ROLE_KEEP = "keep"  # a mainline vehicle under an LC share that keeps its lane
+
+
 def demand_schedule(cfg: ScenarioConfig, end_s: float, seed: int) -> pd.DataFrame:
-    """Every vehicle to insert: ``vehicle, depart_s, edge, lane, speed_factor``, drawn from
-    ``seed`` alone (numpy, not SUMO's RNG), so that every run of a seed — whatever its warner
-    does — gets the same demand: the same vehicles, departure times, lanes and drivers. (SUMO's
-    own flows draw from the simulation's RNG, whose stream shifts once reactions change the
-    traffic: the insertions of two methods of one seed then diverge.)"""
-    dem = cfg.demand
+    """Every vehicle to insert: ``vehicle, depart_s, edge, lane, speed_factor, lc_assertive,
+    role, lc_at_m``, drawn from ``seed`` alone (numpy, not SUMO's RNG), so that every run of a
+    seed — whatever its warner does — gets the same demand: the same vehicles, departure times,
+    lanes and drivers. (SUMO's own flows draw from the simulation's RNG, whose stream shifts
+    once reactions change the traffic: the insertions of two methods of one seed then diverge.)
+
+    ``lc_assertive`` is the driver's gap acceptance (SL2015, :class:`DriverConfig`); ``role``
+    and ``lc_at_m`` (the x where a mainline LC vehicle is asked to change, else NaN) the
+    demand's composition (``demand.lc_share``)."""
+    dem, d = cfg.demand, cfg.drivers
+    mainline_veh_h, ramp_veh_h, change_share = dem.rates()
     rng = np.random.default_rng([seed, 0xDE3A])
+    # the drivers' gap acceptance and the roles from a stream of their own: the arrivals
+    # and speed factors of a seed stay what they are whatever these settings
+    driver_rng = np.random.default_rng([seed, 0x1CA5])
     parts = []
     for prefix, edge, lanes, rate in (
-        (FLOW_MAINLINE, "main_in", cfg.mainline_lanes, dem.mainline_veh_h),
-        (FLOW_RAMP, "ramp", cfg.ramp_lanes, dem.ramp_veh_h),
+        (FLOW_MAINLINE, "main_in", cfg.mainline_lanes, mainline_veh_h),
+        (FLOW_RAMP, "ramp", cfg.ramp_lanes, ramp_veh_h),
     ):
         if rate <= 0:
             continue
@@ -201,21 +219,35 @@ def demand_schedule(cfg: ScenarioConfig, end_s: float, seed: int) -> pd.DataFram
         else:
             t = np.arange(0.0, end_s, headway)
         t = t[t < end_s]
+        n = len(t)
+        assertive = d.lc_assertive_median * np.exp(d.lc_assertive_log_sd * driver_rng.standard_normal(n))
+        lc_at = np.full(n, np.nan)
+        if dem.lc_share is None:
+            role = np.full(n, ROLE_FREE, dtype=object)
+        elif prefix == FLOW_RAMP:
+            role = np.full(n, ROLE_MERGE, dtype=object)
+        else:
+            changes = driver_rng.random(n) < change_share
+            role = np.where(changes, ROLE_CHANGE, ROLE_KEEP).astype(object)
+            lc_at[changes] = driver_rng.uniform(*dem.lc_window_m, int(changes.sum()))
         parts.append(
             pd.DataFrame(
                 {
-                    "vehicle": [f"{prefix}.{k}" for k in range(len(t))],
+                    "vehicle": [f"{prefix}.{k}" for k in range(n)],
                     "depart_s": np.round(t, 1),
                     "edge": edge,
-                    "lane": rng.integers(0, lanes, len(t)),
-                    "speed_factor": np.round(_draw_speed_factor(cfg.drivers.speed_factor, rng, len(t)), 4),
+                    "lane": rng.integers(0, lanes, n),
+                    "speed_factor": np.round(_draw_speed_factor(d.speed_factor, rng, n), 4),
+                    "lc_assertive": np.round(assertive, 4),
+                    "role": role,
+                    "lc_at_m": np.round(lc_at, 1),
                 }
             )
         )
     return pd.concat(parts, ignore_index=True).sort_values(["depart_s", "vehicle"], ignore_index=True)
 
 
-def _routes_xml(cfg: ScenarioConfig, end_s: float, seed: int) -> str:
+def _routes_xml(cfg: ScenarioConfig, schedule: pd.DataFrame) -> str:
     rows = [
         _vtype_xml(cfg, VTYPE_UNWARNED, cfg.drivers.headway_unwarned),
         # under response=delay a warning shortens the reaction time, not the headway
@@ -225,7 +257,7 @@ def _routes_xml(cfg: ScenarioConfig, end_s: float, seed: int) -> str:
             cfg.drivers.headway_warned if cfg.drivers.response == "headway" else cfg.drivers.headway_unwarned,
         ),
     ]
-    for v in demand_schedule(cfg, end_s, seed).itertuples():
+    for v in schedule.itertuples():
         rows.append(
             f'  <trip id="{v.vehicle}" type="{VTYPE_UNWARNED}" depart="{v.depart_s:.1f}" '
             f'from="{v.edge}" to="exit" departLane="{v.lane}" departSpeed="max" '
@@ -272,6 +304,7 @@ def build_scenario(cfg: ScenarioConfig, directory: Path, *, end_s: float, seed: 
     if result.returncode != 0 or not net.exists():
         raise SimulationError(f"netconvert failed ({result.returncode}): {result.stderr.strip()}")
     routes = directory / "merge.rou.xml"
-    routes.write_text(_routes_xml(cfg, end_s, seed))
+    schedule = demand_schedule(cfg, end_s, seed)
+    routes.write_text(_routes_xml(cfg, schedule))
     log.info("built scenario network %s", net)
-    return ScenarioFiles(net=net, routes=routes, directory=directory)
+    return ScenarioFiles(net=net, routes=routes, directory=directory, schedule=schedule)

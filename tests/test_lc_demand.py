@@ -1,0 +1,161 @@
+"""The demand's lane-change side: each driver's gap acceptance, and the paper's penetration as
+demand (an LC share p of all vehicles; its LC vehicles carry the warner, the other mainline
+drivers keep their lane)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from lcew.errors import ConfigError
+from lcew.pipeline.defaults import default
+from lcew.risk.warnings import WarningDecision
+from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
+from lcew.simulation.config import ScenarioConfig, SimConfig
+from lcew.simulation.scenario import ROLE_CHANGE, ROLE_FREE, ROLE_KEEP, ROLE_MERGE, demand_schedule
+
+HOUR = 3600.0
+
+
+def _with(scenario: ScenarioConfig, *, demand: dict | None = None, drivers: dict | None = None):
+    return dataclasses.replace(
+        scenario,
+        demand=dataclasses.replace(scenario.demand, **(demand or {})),
+        drivers=dataclasses.replace(scenario.drivers, **(drivers or {})),
+    )
+
+
+def test_an_lc_share_keeps_the_total_demand_and_splits_it_into_roles():
+    base = default(ScenarioConfig)
+    total = base.demand.mainline_veh_h + base.demand.ramp_veh_h
+    free = demand_schedule(base, 2 * HOUR, seed=4)
+    assert set(free["role"]) == {ROLE_FREE} and free["lc_at_m"].isna().all()
+    for share in (0.05, 0.25):
+        sched = demand_schedule(_with(base, demand={"lc_share": share}), 2 * HOUR, seed=4)
+        assert len(sched) / 2 == pytest.approx(total, rel=0.05)  # the same veh/h in all
+        roles = sched["role"].value_counts(normalize=True)
+        assert roles[ROLE_MERGE] + roles[ROLE_CHANGE] == pytest.approx(share, abs=0.015)
+        assert roles[ROLE_MERGE] / (roles[ROLE_MERGE] + roles[ROLE_CHANGE]) == pytest.approx(
+            base.demand.lc_ramp_fraction, abs=0.08
+        )
+        ramp = sched["vehicle"].str.startswith("ramp.")
+        assert (sched.loc[ramp, "role"] == ROLE_MERGE).all()
+        assert set(sched.loc[~ramp, "role"]) == {ROLE_CHANGE, ROLE_KEEP}
+        at = sched.loc[sched["role"] == ROLE_CHANGE, "lc_at_m"]
+        lo, hi = base.demand.lc_window_m
+        assert at.between(lo, hi).all() and at.std() > (hi - lo) / 5  # spread over the window
+        assert sched.loc[sched["role"] != ROLE_CHANGE, "lc_at_m"].isna().all()
+
+
+def test_gap_acceptance_is_drawn_per_driver_without_moving_the_arrivals():
+    base = default(ScenarioConfig)
+    spread = demand_schedule(_with(base, drivers={"lc_assertive_log_sd": 0.3}), HOUR, seed=9)
+    one = demand_schedule(_with(base, drivers={"lc_assertive_log_sd": 0.0}), HOUR, seed=9)
+    cols = ["vehicle", "depart_s", "lane", "speed_factor"]
+    assert spread[cols].equals(one[cols])  # the arrivals and speed factors of the seed stay
+    assert (one["lc_assertive"] == base.drivers.lc_assertive_median).all()
+    log_a = np.log(spread["lc_assertive"])
+    assert abs(np.median(log_a) - np.log(base.drivers.lc_assertive_median)) < 0.05
+    assert log_a.std() == pytest.approx(0.3, abs=0.03)
+
+
+def test_bad_demand_composition_is_refused_naming_the_field():
+    base = default(ScenarioConfig)
+    with pytest.raises(ConfigError, match="scenario.demand.lc_share"):
+        _with(base, demand={"lc_share": 1.5})
+    with pytest.raises(ConfigError, match="scenario.demand.lc_window_m"):
+        _with(base, demand={"lc_window_m": (300.0, 100.0)})
+    with pytest.raises(ConfigError, match="scenario.demand.lc_window_m"):
+        _with(base, demand={"lc_window_m": (0.0, base.segment_length + 1)})
+    with pytest.raises(ConfigError, match="vtype_attributes.lcAssertive"):
+        _with(base, drivers={"vtype_attributes": {"lcAssertive": 1.2}})
+
+
+class _WarnEveryEgo:
+    history_frames = 0
+
+    def __init__(self):
+        self.egos = set()
+
+    def step(self, states, egos):
+        self.egos.update(egos)
+        return {e: WarningDecision(e, True, "front", 20, 1) for e in egos}
+
+
+@pytest.mark.integration
+def test_the_papers_penetration_is_lc_demand_and_its_lc_vehicles_carry_the_warner(tmp_path):
+    """Under penetration_as=lc_demand: the realised penetration (equipped LC vehicles / all
+    vehicles) rises with p; lane keepers never change lanes; mainline LC vehicles change after
+    their point when asked; every driver runs with its drawn lcAssertive; the warner is asked
+    only about LC vehicles by design; the arms of one penetration and seed share the demand."""
+    cl = default(ClosedLoopConfig, measured_min=3.0, penetration_as="lc_demand")
+    seen_assertive, x_at_change = {}, {}
+    lanes = {}
+
+    def probe(traci, t):
+        for vid in traci.vehicle.getIDList():
+            if vid not in seen_assertive:
+                seen_assertive[vid] = float(traci.vehicle.getParameter(vid, "laneChangeModel.lcAssertive"))
+            key = (traci.vehicle.getRoadID(vid), traci.vehicle.getLaneIndex(vid))
+            if vid in lanes and lanes[vid][0] == key[0] and lanes[vid][1] != key[1]:
+                x_at_change.setdefault(vid, traci.vehicle.getPosition(vid)[0])
+            lanes[vid] = key
+
+    runs, assertive = {}, {}
+    for p in (0.05, 0.25):
+        seen_assertive.clear(), x_at_change.clear(), lanes.clear()
+        sim = default(SimConfig, seed=3, warmup_min=1.0, penetration=p)
+        runs[p] = run_closed_loop(
+            default(ScenarioConfig), sim, cl, None, tmp_path / f"none{p}", progress=False, probe=probe
+        )
+        assertive[p] = dict(seen_assertive)
+    role = dict(zip(runs[0.25].insertions["vehicle"], runs[0.25].insertions["role"]))
+    # the mainline's changes of lane (x of the front bumper), run p = 0.25: only the asked
+    keepers = {v: x for v, x in x_at_change.items() if role.get(v) == ROLE_KEEP}
+    assert not keepers, keepers
+    low, high = runs[0.05].summary, runs[0.25].summary
+    assert 0 < low["equipped_lc_share"] < high["equipped_lc_share"]
+    assert low["lc_share_demand"] == 0.05 and high["lc_share_demand"] == 0.25
+    for p, r in runs.items():
+        ins, every = r.insertions, r.every
+        role = dict(zip(ins["vehicle"], ins["role"]))
+        lc = set(every.loc[every["lc"], "vehicle"])
+        assert lc and not {v for v in lc if role[v] == ROLE_KEEP}  # keepers keep their lane
+        assert every.loc[every["lc"], "equipped"].all()  # ... and the LC vehicles carry the warner
+        assert not every.loc[every["vehicle"].map(role) == ROLE_KEEP, "equipped"].any()
+        drawn = dict(zip(ins["vehicle"], ins["lc_assertive"]))
+        checked = [v for v in assertive[p] if v in drawn]
+        assert len(checked) > 50  # SUMO reports the parameter to 2 decimals
+        assert all(assertive[p][v] == pytest.approx(drawn[v], abs=0.006) for v in checked)
+    changed = runs[0.25].insertions.query("role == @ROLE_CHANGE").set_index("vehicle")["lc_at_m"]
+    moved = {v: x for v, x in x_at_change.items() if v in changed.index}
+    assert len(moved) >= 3 and all(x >= changed[v] for v, x in moved.items())
+    assert high["lc_requests"] >= high["lc_requests_changed"] > 0
+    # a warned arm of the same penetration and seed: same demand, egos only LC vehicles by design
+    warner = _WarnEveryEgo()
+    sim = default(SimConfig, seed=3, warmup_min=1.0, penetration=0.25)
+    warned = run_closed_loop(default(ScenarioConfig), sim, cl, warner, tmp_path / "warned", progress=False)
+    cols = ["vehicle", "depart_s", "lane", "speed_factor", "lc_assertive", "role", "lc_at_m"]
+    assert warned.insertions[cols].equals(runs[0.25].insertions[cols])
+    ego_roles = set(warned.insertions.set_index("vehicle").loc[warned.reactions["vehicle"], "role"])
+    assert warned.summary["reactions"] > 0 and ego_roles <= {ROLE_MERGE, ROLE_CHANGE}
+
+
+@pytest.mark.integration
+def test_drivers_who_accept_smaller_gaps_merge_into_harder_braking(tmp_path):
+    """Gap acceptance is a lever on LC risk: with every driver's lcAssertive at 2 (half the
+    gaps) the merge produces more hard brakes and a higher mean max DRAC than at 0.5 (measured
+    at seed 5, 3 min: 55 vs 17 hard brakes, 1.41 vs 0.41 m/s^2)."""
+    cl = default(ClosedLoopConfig, measured_min=3.0, penetration_as="equipped_share")
+    out = {}
+    for median in (0.5, 2.0):
+        scenario = _with(
+            default(ScenarioConfig), drivers={"lc_assertive_median": median, "lc_assertive_log_sd": 0.0}
+        )
+        sim = default(SimConfig, seed=5, warmup_min=2.0, penetration=0.0)
+        out[median] = run_closed_loop(scenario, sim, cl, None, tmp_path / f"a{median}", progress=False)
+    timid, bold = out[0.5], out[2.0]
+    assert bold.summary["hard_brakes"] > 1.5 * timid.summary["hard_brakes"]
+    assert bold.per_vehicle["max_drac"].mean() > timid.per_vehicle["max_drac"].mean()
