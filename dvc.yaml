@@ -465,6 +465,7 @@ stages:
       - src/lcew/pipeline/table3.py
       - src/lcew/risk/obb.py
       - src/lcew/simulation/comparison.py
+      - src/lcew/simulation/inference.py
       - src/lcew/simulation/metrics.py
       - simulations/none
       - simulations/ttc
@@ -512,9 +513,12 @@ stages:
       - src/lcew/risk/obb.py
       - src/lcew/risk/warning_scores.py
       - src/lcew/risk/warnings.py
+      - src/lcew/simulation/comparison.py
       - src/lcew/simulation/config.py
+      - src/lcew/simulation/inference.py
       - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/map_export.py
+      - src/lcew/simulation/metrics.py
       - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
       - src/lcew/simulation/recorder.py

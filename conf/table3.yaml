@@ -10,6 +10,20 @@ metrics_file: metrics/table3.json          # the headline numbers (dvc metrics)
 ssm_check_dir: reports/ssm_check   # the no-warning run with SUMO's SSM device (optional)
 ego_kinds: [mainline, ramp]  # the primary population's LC kinds (as simulate's closed_loop.ego_kinds)
 drac_thresholds: [2.4, 3.0]  # m/s^2: Table 3 reports the share of vehicles whose max DRAC exceeds each
+ttc_levels_s: [1.5]          # s: ... and whose min TTC (as follower or leader) falls below each
+# Fixed before the run (issue 26): per penetration one primary safety and one primary efficiency
+# endpoint for one comparison; every other outcome x comparison is secondary; Holm within each
+# family. Safety: the share of the pre-treatment population with min TTC < 1.5 s (the conflict
+# criterion; the DRAC tail above 2.4 m/s^2 held ~2 % of LC vehicles per cell in the pilot: too
+# rare to compare at these seeds). Efficiency: throughput at the segment's end (the paper's).
+endpoints:
+  comparison: [lcew, none]
+  safety: ttc_below_1_5
+  efficiency: throughput
+  population_depart_margin_s: 60.0  # scheduled departures up to this long before the measured
+                                    # period ends count (time to reach the segment)
+  bootstrap_resamples: 2000  # cluster bootstrap of the LC-event-level differences (seeds resampled)
+  bootstrap_seed: 0
 
 hydra:
   help:                      # `lcew-table3 --help`

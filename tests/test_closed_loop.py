@@ -513,14 +513,21 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
     assert headline == {"lcew-none_p15": 12}  # the one comparison in the headline
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
         "counts.csv",
+        "endpoints.csv",
         "fig14_max_drac.png",
         "fig15_decel_jerk.png",
         "meta.json",
+        "outliers.csv",
+        "per_seed.csv",
         "safety.csv",
         "safety_primary.csv",
         "table3.csv",
         "table3.md",
     ]
+    endpoints = pd.read_csv(tmp_path / "out" / "endpoints.csv")
+    primary = endpoints[endpoints["family"] == "primary"]
+    assert sorted(primary["outcome"]) == ["throughput", "ttc_below_1_5"]
+    assert set(primary["comparison"]) == {"lcew - none"}
     # the header says the cells' measured period (2 min here), not a fixed "15 min"
     md = (tmp_path / "out" / "table3.md").read_text()
     assert "vehicles leaving the segment in 2 min" in md and "15 min" not in md

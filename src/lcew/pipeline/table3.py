@@ -14,10 +14,14 @@ from lcew.io import atomic_dir, write_json
 from lcew.pipeline import headline, stages
 from lcew.pipeline.tracking import stage_run
 from lcew.simulation.comparison import (
+    ENDPOINT_COLUMNS,
     check_pairing,
     count_table,
     distribution_figures,
+    endpoint_tables,
     load_cells,
+    outlier_cells,
+    population_window,
     safety_tables,
     ssm_section,
     table3,
@@ -43,7 +47,24 @@ def run(cfg: DictConfig) -> dict:
     ego_kinds = tuple(cfg.ego_kinds)
     t3 = table3(cells)
     thresholds = tuple(float(t) for t in cfg.drac_thresholds)
-    primary, secondary = safety_tables(cells, vehicles, ego_kinds, thresholds)
+    ep = cfg.endpoints
+    window = population_window(cells, float(ep.population_depart_margin_s))
+    primary, secondary = safety_tables(cells, vehicles, ego_kinds, thresholds, insertions, window)
+    endpoints, per_seed = endpoint_tables(
+        cells,
+        vehicles,
+        insertions,
+        ego_kinds=ego_kinds,
+        window=window,
+        primary_comparison=tuple(ep.comparison),
+        primary_safety=ep.safety,
+        primary_efficiency=ep.efficiency,
+        ttc_levels=tuple(float(t) for t in cfg.ttc_levels_s),
+        drac_thresholds=thresholds,
+        resamples=int(ep.bootstrap_resamples),
+        boot_seed=int(ep.bootstrap_seed),
+    )
+    outliers = outlier_cells(cells)
     counts = count_table(cells)
     ssm = ssm_section(Path(cfg.ssm_check_dir), cells)
     period = measured_period(cells)
@@ -52,8 +73,10 @@ def run(cfg: DictConfig) -> dict:
         "Differences are means of per-seed differences with 95 % t intervals; `_mde` is the "
         "smallest difference these seeds detect (5 %, power 80 %).\n\n"
         + t3.to_markdown(index=False, floatfmt=".3g")
-        + "\n\n## Safety, primary population (equipped LC vehicles of the no-warning run, "
-        "paired by id)\n\n"
+        + "\n\n"
+        + endpoints_markdown(endpoints, ep)
+        + outliers_markdown(outliers)
+        + "\n## Safety, primary population (equipped vehicles fixed by the demand, paired by id)\n\n"
         + primary.to_markdown(index=False, floatfmt=".3g")
         + "\n\n## Safety per method: primary and secondary (all LC vehicles of each run)\n\n"
         + secondary.to_markdown(index=False, floatfmt=".3g")
@@ -85,9 +108,13 @@ def run(cfg: DictConfig) -> dict:
             primary.to_csv(tmp / "safety_primary.csv", index=False)
             secondary.to_csv(tmp / "safety.csv", index=False)
             counts.to_csv(tmp / "counts.csv", index=False)
+            endpoints.to_csv(tmp / "endpoints.csv", index=False)
+            per_seed.to_csv(tmp / "per_seed.csv", index=False)
+            outliers.to_csv(tmp / "outliers.csv", index=False)
             (tmp / "table3.md").write_text(md)
             write_json(tmp / "meta.json", {"measured_period": period})
-            for name, fig in distribution_figures(cells, vehicles, ego_kinds, thresholds).items():
+            figures = distribution_figures(cells, vehicles, ego_kinds, thresholds, insertions, window)
+            for name, fig in figures.items():
                 fig.savefig(tmp / name, dpi=120)
         flat = {
             f"p{r['penetration']}/{k}": float(v)
@@ -103,6 +130,11 @@ def run(cfg: DictConfig) -> dict:
                 for r in primary.to_dict("records")
             }
         )
+        if len(endpoints):
+            for r in endpoints[endpoints["family"] == "primary"].to_dict("records"):
+                key = f"p{r['penetration']}/primary/{r['outcome']}"
+                flat.update({f"{key}/difference": r["difference"], f"{key}/p_holm": r["p_holm"]})
+                flat[f"{key}/mde"] = r["mde"]
         if ssm is not None:
             flat.update({f"ssm_check/{k}": float(v) for k, v in ssm.items()})
         # dvc metrics and MLflow take finite numbers (a missing pairing gives NaN)
@@ -115,6 +147,7 @@ def run(cfg: DictConfig) -> dict:
             ("safety_primary", primary),
             ("safety", secondary),
             ("counts", counts),
+            ("endpoints", endpoints),
         ):
             mlflow.log_table(table, artifact_file=f"{name}.json")
         mlflow.log_artifacts(cfg.out_dir)
@@ -125,6 +158,37 @@ def run(cfg: DictConfig) -> dict:
         t3.to_markdown(index=False, floatfmt=".3g"),
     )
     return flat
+
+
+def endpoints_markdown(endpoints, ep) -> str:
+    """The primary endpoints (named in conf/table3.yaml before the run) and the secondary
+    comparisons that Holm's adjustment keeps below 5 %."""
+    if endpoints.empty:
+        return ""
+    cols = [c for c in ENDPOINT_COLUMNS if c in endpoints]
+    primary = endpoints[endpoints["family"] == "primary"][cols]
+    secondary = endpoints[(endpoints["family"] == "secondary") & (endpoints["verdict"] != "cannot tell")][
+        cols
+    ]
+    return (
+        f"## Primary endpoints ({' - '.join(ep.comparison)}): safety `{ep.safety}` over the "
+        f"population fixed by the demand, efficiency `{ep.efficiency}`\n\n"
+        "Per-seed differences (mean, 95 % t interval, seeds up / down and the sign test's p, the "
+        "paired t test's p and its Holm adjustment over the primary family, the minimum detectable "
+        "difference); `event_*`: the per-vehicle differences pooled over seeds with a cluster "
+        "bootstrap interval (seeds resampled). `cannot tell`: Holm-adjusted p >= 0.05.\n\n"
+        + primary.to_markdown(index=False, floatfmt=".3g")
+        + f"\n\n## Secondary comparisons with a Holm-adjusted p < 0.05 ({len(secondary)} of "
+        f"{int((endpoints['family'] == 'secondary').sum())}; all in endpoints.csv)\n\n"
+        + (secondary.to_markdown(index=False, floatfmt=".3g") if len(secondary) else "none")
+        + "\n"
+    )
+
+
+def outliers_markdown(outliers) -> str:
+    if outliers.empty:
+        return "\n## Outlier cells\n\nnone (no teleports, collisions or gridlock)\n"
+    return "\n## Outlier cells (named, not dropped)\n\n" + outliers.to_markdown(index=False) + "\n"
 
 
 @stages.stage_main("table3")

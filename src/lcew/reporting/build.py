@@ -24,6 +24,7 @@ from lcew.kernels.precompute import heatmap_figure, load
 from lcew.models.prediction_errors import MODEL_LABELS, prediction_figure
 from lcew.models.training import find_cells
 from lcew.risk.warning_scores import EGO_SUMMARY_COLUMNS, pr_figure, roc_figure
+from lcew.simulation.comparison import ENDPOINT_COLUMNS
 from lcew.simulation.reactions import lc_accelerations
 from lcew.simulation.recorder import speed_density_figure
 
@@ -371,13 +372,34 @@ def table3_section(inp: ReportInputs) -> Section:
             "differences are means of per-seed paired differences with 95 % t intervals "
             "(_mde: the smallest difference these seeds would detect).",
         )
+        endpoints_file = inp.table3_dir / "endpoints.csv"
+        if endpoints_file.exists():
+            endpoints = pd.read_csv(endpoints_file)
+            keep = [c for c in ENDPOINT_COLUMNS if c in endpoints.columns and c != "population"]
+            s.table(
+                endpoints.loc[endpoints["family"] == "primary", keep],
+                "Primary endpoints, fixed in conf/table3.yaml before the run: per penetration "
+                "one safety endpoint (share of the population with min TTC < 1.5 s) and one "
+                "efficiency endpoint (throughput) for LCEW − none; per-seed differences with "
+                "95 % t intervals, seeds up / down with the sign test, the paired t test's p "
+                "adjusted by Holm over the primary family, the minimum detectable difference, "
+                "and the LC-event-level difference with a cluster-bootstrap interval (seeds "
+                "resampled). 'cannot tell': adjusted p ≥ 0.05. Secondary comparisons: "
+                "endpoints.csv.",
+            )
+        outliers_file = inp.table3_dir / "outliers.csv"
+        if outliers_file.exists():
+            outliers = pd.read_csv(outliers_file)
+            if len(outliers):
+                s.table(outliers, "Outlier cells (teleports, collisions, gridlock): named, not dropped.")
         primary = pd.read_csv(inp.table3_dir / "safety_primary.csv")
         s.table(
             primary,
-            "Safety, primary population (the equipped vehicles that change lane in a "
-            "seed's no-warning run, measured in every method's run, paired by id): "
-            "differences of the share with max DRAC above 2.4 / 3 m/s² (as follower, "
-            "and of the follower behind it) and of mean max deceleration / jerk.",
+            "Safety, primary population (the equipped vehicles whose scheduled departure "
+            "lies in the measured period: fixed by the demand, the same ids in every "
+            "method's run, paired by id): differences of the share with max DRAC above "
+            "2.4 / 3 m/s² (as follower, and of the follower behind it) and of mean max "
+            "deceleration / jerk.",
         )
         counts = pd.read_csv(inp.table3_dir / "counts.csv")
         keep = [c for c in counts.columns if not c.endswith("_ci95")]

@@ -233,16 +233,20 @@ class _ClosedLoop:
         }
         self.x_keep = scenario.segment_length + cfg.exit_margin_m
 
+    def equipment_draw(self, vid: str) -> float:
+        """Equipped at penetration p iff this < p: from the demand's roles under lc_demand (0:
+        an LC vehicle by design, 1: a lane keeper), else drawn from (seed, vehicle id)."""
+        if self.lc_by_design is not None:
+            return 0.0 if self.lc_by_design.get(vid, False) else 1.0
+        return float(_draw(self.sim.seed, vid).random())
+
     def observe(self, st) -> _StepView:
         """Equipment of vehicles seen for the first time (drawn from seed and id); LC processes
         (a blinker on or lateral speed above the threshold on the segment, held ``lc_hold_s``)."""
         cfg, sim = self.cfg, self.sim
         for vid in st.ids:
             if vid not in self.equipped:
-                if self.lc_by_design is not None:
-                    self.equip_draw[vid] = 0.0 if self.lc_by_design.get(vid, False) else 1.0
-                else:
-                    self.equip_draw[vid] = float(_draw(sim.seed, vid).random())
+                self.equip_draw[vid] = self.equipment_draw(vid)
                 self.equipped[vid] = bool(sim.penetration > 0 and self.equip_draw[vid] < sim.penetration)
                 self.ego_kind_ok[vid] = origin_kind(vid) in cfg.ego_kinds
         inside = (st.x >= 0) & (st.x <= self.scenario.segment_length)
@@ -496,7 +500,12 @@ def run_closed_loop(
     counts = loop.counts
     result.summary.update(counts)
     schedule = files.schedule
-    result.insertions = schedule.assign(inserted_s=schedule["vehicle"].map(run.inserted))
+    # the equipment of every scheduled vehicle (also those never seen): Table 3's population
+    # is drawn from the schedule, identical in every arm of a seed and penetration
+    result.insertions = schedule.assign(
+        inserted_s=schedule["vehicle"].map(run.inserted),
+        equip_draw=[loop.equipment_draw(v) for v in schedule["vehicle"]],
+    )
     requested = {v for v, t in run.roles.requested.items() if t >= warm * step}
     every = result.every
     changed = set(every.loc[every["lc"], "vehicle"])
@@ -614,5 +623,6 @@ def summarize_run(
         "seed": sim.seed,
         "penetration": sim.penetration,
         "measured_min": float(cfg.measured_min),  # the period throughput counts (Table 3's header)
+        "measured_from_s": float(t_start),
     }
     return ClosedLoopResult(summary, per_vehicle, per_minute, reactions, every=every)

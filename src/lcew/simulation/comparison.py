@@ -13,10 +13,18 @@ detectable difference (two-sided 5 %, power 80 %) at the seeds used.
 * comparisons: LCEW - none, LCEW - TTC, LCEW - placebo, TTC - placebo, placebo - none
   (the placebo warns at LCEW's rate: LCEW - placebo is what the warning *says*, placebo - none
   what reacting *does*).
-* **primary population** (safety): fixed before treatment — the equipped vehicles (at that
-  penetration, the same ids under every method) that change lane in the seed's no-warning
-  run, measured over their whole time on the segment in every method's run and paired by id.
-  The **secondary** population is all LC vehicles of each run (it selects on an outcome).
+* **primary population** (safety): fixed before treatment from the demand alone — the
+  equipped vehicles (at that penetration) of the ego kinds whose *scheduled* departure lies in
+  the measured period (less a margin to reach the segment): the same ids under every method of
+  a seed, measured over their whole time on the segment in each method's run, paired by id.
+  The **LC subgroup** is symmetric: those of them that changed lane in *any* method's run of the
+  seed and penetration. The secondary table's "all LC vehicles of each run" selects on an
+  outcome and is kept only as a description. (Cells written before the schedule carried the
+  equipment draw fall back to the earlier rule: equipped vehicles that changed lane in the
+  no-warning run.)
+* **endpoints** fixed in conf/table3.yaml before the run: one primary safety and one primary
+  efficiency endpoint per penetration for the primary comparison; every other measure and
+  comparison is secondary; Holm within each family (:mod:`lcew.simulation.inference`).
 * per-cell counts (collisions, teleports, emergency brakes, warned ego-steps, reactions,
   time under the shortened response time) as per-cell means with intervals, per penetration.
 """
@@ -30,6 +38,14 @@ import numpy as np
 import pandas as pd
 
 from lcew.errors import DataError
+from lcew.simulation.inference import (
+    cluster_bootstrap,
+    holm,
+    mean_ci,
+    min_detectable,
+    paired_seed_test,
+    verdict,
+)
 from lcew.simulation.metrics import threshold_key
 
 METHODS = ("none", "placebo", "ttc", "lcew")
@@ -76,7 +92,7 @@ def load_cells(root: Path) -> tuple[pd.DataFrame, dict, dict]:
 
 PAIRING_COLUMNS = ["vehicle", "depart_s", "edge", "lane", "speed_factor"]
 #: the drivers' gap acceptance and demand roles (cells written before them lack the columns)
-PAIRING_COLUMNS_IF_PRESENT = ["lc_assertive", "role", "lc_at_m"]
+PAIRING_COLUMNS_IF_PRESENT = ["lc_assertive", "role", "lc_at_m", "equip_draw"]
 
 
 def _reference(cells: list, pen: float):
@@ -121,27 +137,6 @@ def check_pairing(insertions: dict) -> dict:
         "cells_checked": len(insertions),
         "actual_insertion_time_differs_share": delayed / compared if compared else 0.0,
     }
-
-
-def mean_ci(x) -> tuple[float, float]:
-    from scipy import stats
-
-    x = np.asarray(x, dtype=float)
-    x = x[np.isfinite(x)]
-    if len(x) < 2:
-        return (float(x.mean()) if len(x) else np.nan), np.nan
-    return float(x.mean()), float(stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
-
-
-def min_detectable(x) -> float:
-    """Smallest true mean difference a paired t test on these seeds detects (5 %, 80 %)."""
-    from scipy import stats
-
-    x = np.asarray(x, dtype=float)
-    if len(x) < 2:
-        return np.nan
-    n = len(x)
-    return float((stats.t.ppf(0.975, n - 1) + stats.t.ppf(0.8, n - 1)) * x.std(ddof=1) / np.sqrt(n))
 
 
 def _per_penetration(cells: pd.DataFrame):
@@ -215,8 +210,27 @@ def _cell_vehicles(vehicles: dict, warning: str, pen: float, seed: int) -> pd.Da
     return vehicles[keys[0]] if keys else None
 
 
-def primary_population(vehicles: dict, seed: int, pen: float, ego_kinds=("mainline",)) -> np.ndarray:
-    """Equipped vehicles (at ``pen``) that change lane in the seed's no-warning run."""
+def primary_population(
+    vehicles: dict,
+    seed: int,
+    pen: float,
+    ego_kinds=("mainline",),
+    insertions: dict | None = None,
+    window: tuple[float, float] | None = None,
+) -> np.ndarray:
+    """The equipped vehicles (at ``pen``) of ``ego_kinds`` whose scheduled departure lies in
+    ``window`` (from the seed's insertion schedule: the same ids under every method); without
+    a schedule that carries the equipment draw, the earlier rule: equipped vehicles that change
+    lane in the seed's no-warning run."""
+    sched = _cell_schedule(insertions or {}, pen, seed)
+    if sched is not None and "equip_draw" in sched and window is not None:
+        origin = np.where(sched["vehicle"].str.split(".").str[0] == "ramp", "ramp", "mainline")
+        sel = (
+            (sched["equip_draw"] < pen)
+            & pd.Series(origin, index=sched.index).isin(ego_kinds)
+            & sched["depart_s"].between(window[0], window[1], inclusive="left")
+        )
+        return sched.loc[sel, "vehicle"].to_numpy()
     base = _cell_vehicles(vehicles, "none", pen, seed)
     if base is None or "equip_draw" not in base:
         return np.array([], dtype=object)
@@ -224,8 +238,33 @@ def primary_population(vehicles: dict, seed: int, pen: float, ego_kinds=("mainli
     return base.loc[sel, "vehicle"].to_numpy()
 
 
+def _cell_schedule(insertions: dict, pen: float, seed: int) -> pd.DataFrame | None:
+    """The insertion schedule of a seed and penetration (identical in every arm: checked)."""
+    keys = sorted(k for k in insertions if k[1] == pen and k[2] == seed) or sorted(
+        k for k in insertions if k[0] == "none" and k[2] == seed
+    )
+    return insertions[keys[0]] if keys else None
+
+
+def population_window(cells: pd.DataFrame, margin_s: float) -> tuple[float, float] | None:
+    """Scheduled departures that count: the measured period less ``margin_s`` at its end
+    (time to reach the segment); None for cells that did not record their period."""
+    if not {"measured_from_s", "measured_min"} <= set(cells.columns):
+        return None
+    start = cells["measured_from_s"].dropna()
+    if start.empty:
+        return None
+    t0 = float(start.iloc[0])
+    return t0, t0 + 60.0 * float(cells["measured_min"].dropna().iloc[0]) - margin_s
+
+
 def safety_tables(
-    cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",), drac_thresholds=DRAC_THRESHOLDS
+    cells: pd.DataFrame,
+    vehicles: dict,
+    ego_kinds=("mainline",),
+    drac_thresholds=DRAC_THRESHOLDS,
+    insertions: dict | None = None,
+    window: tuple[float, float] | None = None,
 ):
     """(primary: paired differences over the fixed population, secondary: all LC vehicles of
     each run, per method and penetration)."""
@@ -235,7 +274,7 @@ def safety_tables(
         per_seed = []
         for r in g.itertuples():
             v = _cell_vehicles(vehicles, r.warning, pen, int(r.seed))
-            pop = primary_population(vehicles, int(r.seed), pen, ego_kinds)
+            pop = primary_population(vehicles, int(r.seed), pen, ego_kinds, insertions, window)
             fixed = v[v["vehicle"].isin(pop)]
             lc = v[v["lc"]] if "lc" in v else v
             per_seed.append(
@@ -316,7 +355,12 @@ def ssm_section(ssm_dir: Path, cells: pd.DataFrame) -> dict | None:
 
 
 def distribution_figures(
-    cells: pd.DataFrame, vehicles: dict, ego_kinds=("mainline",), drac_thresholds=DRAC_THRESHOLDS
+    cells: pd.DataFrame,
+    vehicles: dict,
+    ego_kinds=("mainline",),
+    drac_thresholds=DRAC_THRESHOLDS,
+    insertions: dict | None = None,
+    window: tuple[float, float] | None = None,
 ) -> dict:
     """Fig. 14 (max DRAC, both roles) and Fig. 15 (max deceleration, max jerk) per method over
     the primary population of every (seed, penetration)."""
@@ -329,7 +373,7 @@ def distribution_figures(
     for pen, g in _per_penetration(cells):
         for r in g.itertuples():
             v = _cell_vehicles(vehicles, r.warning, pen, int(r.seed))
-            pop = primary_population(vehicles, int(r.seed), pen, ego_kinds)
+            pop = primary_population(vehicles, int(r.seed), pen, ego_kinds, insertions, window)
             parts.append(v[v["vehicle"].isin(pop)].assign(warning=r.warning))
     pool = (
         pd.concat(parts, ignore_index=True)
@@ -364,7 +408,7 @@ def distribution_figures(
     for ax in axes:
         for thr in drac_thresholds:
             ax.axvline(thr, color="grey", ls=":", lw=1)
-    fig14.suptitle("Fig. 14: max DRAC, primary population (equipped LC vehicles of the no-warning run)")
+    fig14.suptitle("Fig. 14: max DRAC, primary population (equipped vehicles fixed by the demand)")
     fig14.tight_layout()
     fig15, axes = plt.subplots(1, 2, figsize=(11, 4))
     panel(axes[0], "max_decel", "max deceleration [m/s²]")
@@ -372,3 +416,198 @@ def distribution_figures(
     fig15.suptitle("Fig. 15: max deceleration and max jerk, primary population")
     fig15.tight_layout()
     return {"fig14_max_drac.png": fig14, "fig15_decel_jerk.png": fig15}
+
+
+# ----------------------------------------------------------------------------- endpoints
+
+#: per-cell outcomes (one value per run): throughput, and harm = emergency brakes + collisions
+CELL_OUTCOMES = ("throughput", "harm_events", "hard_brakes")
+#: the populations an outcome per vehicle is reported over
+POPULATIONS = ("population", "lc_subgroup")
+
+
+def vehicle_outcomes(ttc_levels=(1.5,), drac_thresholds=DRAC_THRESHOLDS) -> dict:
+    """Per-vehicle outcomes of the endpoint tables; a run's value is their mean over the
+    population's vehicles it measured (a share is the mean of 0 / 1). Vehicles of cells
+    written before a column existed give NaN, not 0."""
+
+    def min_ttc(v):
+        if "min_ttc" not in v:
+            return pd.Series(np.nan, index=v.index)
+        return np.minimum(v["min_ttc"], v["min_ttc_as_leader"])
+
+    out = {
+        f"ttc_below_{threshold_key(level)}": lambda v, level=level: (
+            (min_ttc(v) < level).where(min_ttc(v).notna()).astype(float)
+        )
+        for level in ttc_levels
+    }
+    for role, col in (("follower", "max_drac"), ("leader", "max_drac_as_leader")):
+        for thr in drac_thresholds:
+            out[f"drac_{role}_above_{threshold_key(thr)}"] = lambda v, col=col, thr=thr: (
+                v[col] > thr
+            ).astype(float)
+    out["max_decel"] = lambda v: v["max_decel"].astype(float)
+    out["max_jerk"] = lambda v: v["max_jerk"].astype(float)
+    return out
+
+
+def _cell_outcome(summary, name: str) -> float:
+    if name == "harm_events":
+        return float(summary.get("emergency_brakes", np.nan)) + float(summary.get("collisions", np.nan))
+    return float(summary.get(name, np.nan))
+
+
+def endpoint_tables(
+    cells: pd.DataFrame,
+    vehicles: dict,
+    insertions: dict,
+    *,
+    ego_kinds,
+    window,
+    primary_comparison: tuple[str, str],
+    primary_safety: str,
+    primary_efficiency: str,
+    ttc_levels=(1.5,),
+    drac_thresholds=DRAC_THRESHOLDS,
+    resamples: int = 2000,
+    boot_seed: int = 0,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(every comparison x outcome x population x penetration with its statistics, family and
+    Holm-adjusted verdict; the per-seed values beside them)."""
+    outcomes = vehicle_outcomes(ttc_levels, drac_thresholds)
+    rows, per_seed = [], []
+    for pen, g in _per_penetration(cells):
+        values: dict = {}  # (seed, warning, population) -> per-vehicle outcome frame
+        cell_values: dict = {}  # (seed, warning) -> {outcome: value}
+        for seed, gs in g.groupby("seed"):
+            seed = int(seed)
+            pop = primary_population(vehicles, seed, pen, ego_kinds, insertions, window)
+            runs = {r.warning: _cell_vehicles(vehicles, r.warning, pen, seed) for r in gs.itertuples()}
+            changed = set()
+            for v in runs.values():
+                if v is not None and "lc" in v:
+                    changed |= set(v.loc[v["lc"] & v["vehicle"].isin(pop), "vehicle"])
+            for r in gs.itertuples():
+                cell_values[seed, r.warning] = {c: _cell_outcome(r._asdict(), c) for c in CELL_OUTCOMES}
+                v = runs[r.warning]
+                if v is None:
+                    continue
+                fixed = v[v["vehicle"].isin(pop)].set_index("vehicle")
+                frame = pd.DataFrame({k: f(fixed) for k, f in outcomes.items()}, index=fixed.index)
+                values[seed, r.warning, "population"] = frame
+                values[seed, r.warning, "lc_subgroup"] = frame[frame.index.isin(changed)]
+                per_seed.append(
+                    {
+                        "penetration": pen,
+                        "seed": seed,
+                        "warning": r.warning,
+                        "population": len(pop),
+                        "measured": len(fixed),
+                        "lc_subgroup": int(fixed.index.isin(changed).sum()),
+                        **cell_values[seed, r.warning],
+                        **frame.mean().to_dict(),
+                    }
+                )
+        seeds = sorted({k[0] for k in cell_values})
+        for a, b in COMPARISONS:
+            if not any((s, a) in cell_values for s in seeds) or not any((s, b) in cell_values for s in seeds):
+                continue
+            for name in CELL_OUTCOMES:
+                d = [
+                    cell_values[s, a][name] - cell_values[s, b][name]
+                    for s in seeds
+                    if (s, a) in cell_values and (s, b) in cell_values
+                ]
+                rows.append(
+                    {"penetration": pen, "outcome": name, "population": "cells", "comparison": f"{a} - {b}"}
+                    | paired_seed_test(d)
+                )
+            for name in outcomes:
+                for population in POPULATIONS:
+                    d, clusters, events = [], [], 0
+                    for s in seeds:
+                        va, vb = values.get((s, a, population)), values.get((s, b, population))
+                        if va is None or vb is None:
+                            continue
+                        d.append(va[name].mean() - vb[name].mean())
+                        both = va[name].to_frame("a").join(vb[name].to_frame("b"), how="inner").dropna()
+                        clusters.append((both["a"] - both["b"]).to_numpy())
+                        events += len(both)
+                    event_mean, lo, hi = cluster_bootstrap(clusters, resamples, boot_seed)
+                    rows.append(
+                        {
+                            "penetration": pen,
+                            "outcome": name,
+                            "population": population,
+                            "comparison": f"{a} - {b}",
+                        }
+                        | paired_seed_test(d)
+                        | {"events": events, "event_difference": event_mean, "event_lo": lo, "event_hi": hi}
+                    )
+    table = pd.DataFrame(rows)
+    if table.empty:
+        return table, pd.DataFrame(per_seed)
+    primary = (table["comparison"] == " - ".join(primary_comparison)) & (
+        ((table["outcome"] == primary_safety) & (table["population"] == "population"))
+        | (table["outcome"] == primary_efficiency)
+    )
+    table.insert(0, "family", np.where(primary, "primary", "secondary"))
+    table["p_holm"] = np.nan
+    for fam in ("primary", "secondary"):
+        sel = table["family"] == fam
+        table.loc[sel, "p_holm"] = holm(table.loc[sel, "p"].to_numpy())
+    table["verdict"] = [verdict(d, p) for d, p in zip(table["difference"], table["p_holm"])]
+    return table, pd.DataFrame(per_seed)
+
+
+#: the columns of the endpoint tables a reader compares by (endpoints.csv has them all)
+ENDPOINT_COLUMNS = [
+    "penetration",
+    "outcome",
+    "population",
+    "comparison",
+    "seeds",
+    "difference",
+    "ci95",
+    "seeds_up",
+    "seeds_down",
+    "p_sign",
+    "p",
+    "p_holm",
+    "verdict",
+    "mde",
+    "events",
+    "event_difference",
+    "event_lo",
+    "event_hi",
+]
+
+
+#: a run whose merge area averaged below this speed (m/s) is named as gridlocked
+GRIDLOCK_SPEED_MPS = 1.0
+
+
+def outlier_cells(cells: pd.DataFrame) -> pd.DataFrame:
+    """Cells to name beside the statistics: teleports, collisions or gridlock."""
+    rows = []
+    for r in cells.itertuples():
+        s = r._asdict()
+        why = []
+        if s.get("teleports", 0) > 0:
+            why.append(f"{int(s['teleports'])} teleports")
+        if s.get("collisions", 0) > 0:
+            why.append(f"{int(s['collisions'])} collisions")
+        speed = s.get("mean_speed_merge_area_mps", np.nan)
+        if np.isfinite(speed) and speed < GRIDLOCK_SPEED_MPS:
+            why.append(f"gridlock (merge-area speed {speed:.2f} m/s)")
+        if why:
+            rows.append(
+                {
+                    "warning": r.warning,
+                    "penetration": r.penetration,
+                    "seed": int(r.seed),
+                    "why": ", ".join(why),
+                }
+            )
+    return pd.DataFrame(rows, columns=["warning", "penetration", "seed", "why"])

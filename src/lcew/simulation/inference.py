@@ -1,0 +1,116 @@
+"""The statistics of Table 3, fixed before the run (conf/table3.yaml ``endpoints``).
+
+Every comparison of two methods is paired: by seed (a seed fixes the demand) and, for the
+per-vehicle outcomes, by vehicle id within a seed.
+
+* per-seed differences: mean, 95 % t interval, the paired t test's p, the sign test's p (how
+  many seeds favour each method, ties dropped) and the minimum detectable difference (two-sided
+  5 %, power 80 %) at the seeds used;
+* LC-event level: the per-vehicle differences pooled over seeds, with a cluster bootstrap that
+  resamples whole seeds (the vehicles of one seed share its traffic: they are no independent
+  draws) for a 95 % percentile interval;
+* Holm's step-down adjustment within a family of tests (the primary endpoints; the secondary
+  comparisons).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def mean_ci(x) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % t interval (NaN below two values)."""
+    from scipy import stats
+
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if len(x) < 2:
+        return (float(x.mean()) if len(x) else np.nan), np.nan
+    return float(x.mean()), float(stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
+
+
+def min_detectable(x) -> float:
+    """Smallest true mean difference a paired t test on these values detects with power 80 %
+    at two-sided 5 % (their spread, their number)."""
+    from scipy import stats
+
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if len(x) < 2:
+        return np.nan
+    n = len(x)
+    return float((stats.t.ppf(0.975, n - 1) + stats.t.ppf(0.8, n - 1)) * x.std(ddof=1) / np.sqrt(n))
+
+
+def sign_test(d) -> tuple[int, int, float]:
+    """(seeds with a positive difference, with a negative one, two-sided binomial p)."""
+    from scipy import stats
+
+    d = np.asarray(d, dtype=float)
+    d = d[np.isfinite(d)]
+    pos, neg = int((d > 0).sum()), int((d < 0).sum())
+    p = float(stats.binomtest(pos, pos + neg, 0.5).pvalue) if pos + neg else 1.0
+    return pos, neg, p
+
+
+def paired_seed_test(d) -> dict:
+    """The per-seed differences ``d`` summarised: mean, ci95, p (paired t), sign test, MDE."""
+    from scipy import stats
+
+    d = np.asarray(d, dtype=float)
+    d = d[np.isfinite(d)]
+    mean, ci = mean_ci(d)
+    if len(d) >= 2 and d.std(ddof=1) > 0:
+        p = float(stats.ttest_1samp(d, 0.0).pvalue)
+    else:  # one seed, or every seed the same difference: a t test says nothing
+        p = np.nan if len(d) < 2 else (1.0 if mean == 0 else 0.0)
+    pos, neg, p_sign = sign_test(d)
+    return {
+        "seeds": len(d),
+        "difference": mean,
+        "ci95": ci,
+        "p": p,
+        "seeds_up": pos,
+        "seeds_down": neg,
+        "p_sign": p_sign,
+        "mde": min_detectable(d),
+    }
+
+
+def cluster_bootstrap(clusters: list[np.ndarray], resamples: int, seed: int) -> tuple[float, float, float]:
+    """Pooled mean of the per-event differences and its 95 % percentile interval from
+    resampling whole clusters (seeds) with replacement; NaN without two non-empty clusters."""
+    clusters = [np.asarray(c, dtype=float)[np.isfinite(c)] for c in clusters]
+    clusters = [c for c in clusters if len(c)]
+    if not clusters:
+        return np.nan, np.nan, np.nan
+    sums = np.array([c.sum() for c in clusters])
+    counts = np.array([len(c) for c in clusters], dtype=float)
+    mean = float(sums.sum() / counts.sum())
+    if len(clusters) < 2:
+        return mean, np.nan, np.nan
+    pick = np.random.default_rng(seed).integers(0, len(clusters), size=(resamples, len(clusters)))
+    boot = sums[pick].sum(axis=1) / counts[pick].sum(axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return mean, float(lo), float(hi)
+
+
+def holm(p) -> np.ndarray:
+    """Holm's step-down adjusted p values (NaN stays NaN and is not counted in the family)."""
+    p = np.asarray(p, dtype=float)
+    out = np.full(len(p), np.nan)
+    ok = np.flatnonzero(np.isfinite(p))
+    if not len(ok):
+        return out
+    order = ok[np.argsort(p[ok], kind="stable")]
+    m = len(order)
+    adjusted = np.maximum.accumulate(np.minimum(1.0, (m - np.arange(m)) * p[order]))
+    out[order] = adjusted
+    return out
+
+
+def verdict(difference: float, p_adjusted: float, alpha: float = 0.05) -> str:
+    """ "higher" / "lower" when the adjusted test rejects at ``alpha``, else "cannot tell"."""
+    if not np.isfinite(p_adjusted) or p_adjusted >= alpha:
+        return "cannot tell"
+    return "higher" if difference > 0 else "lower"

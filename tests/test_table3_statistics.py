@@ -1,0 +1,141 @@
+"""Table 3's statistics fixed before the run: Holm, the sign test, the paired t test, the
+cluster bootstrap over seeds, the population drawn from the demand and the endpoint families."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from lcew.simulation.comparison import endpoint_tables, outlier_cells, primary_population
+from lcew.simulation.inference import cluster_bootstrap, holm, paired_seed_test, sign_test, verdict
+
+
+def test_holm_steps_down_and_keeps_the_order():
+    # sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1 -> 0.02, 0.03, 0.06, 0.04 -> running max
+    adjusted = holm([0.01, 0.04, 0.03, 0.005])
+    np.testing.assert_allclose(adjusted, [0.03, 0.06, 0.06, 0.02])
+    assert np.isnan(holm([0.2, np.nan])[1]) and holm([0.2, np.nan])[0] == pytest.approx(
+        0.2
+    )  # NaN not counted
+    assert holm([0.9, 0.8, 0.7]).max() <= 1.0
+
+
+def test_paired_seed_test_is_the_paired_t_test_with_a_sign_test_beside_it():
+    a = np.array([600.0, 612, 590, 640, 605, 598])
+    b = np.array([590.0, 600, 595, 610, 600, 590])
+    r = paired_seed_test(a - b)
+    assert r["p"] == pytest.approx(stats.ttest_rel(a, b).pvalue)
+    assert (r["seeds_up"], r["seeds_down"]) == (5, 1)
+    assert r["p_sign"] == pytest.approx(stats.binomtest(5, 6, 0.5).pvalue)
+    assert sign_test([1.0, 2.0, 0.0, -1.0]) == (2, 1, pytest.approx(1.0))  # ties dropped
+    assert r["mde"] > 0 and r["seeds"] == 6
+
+
+def test_the_cluster_bootstrap_is_wider_than_treating_events_as_independent():
+    rng = np.random.default_rng(3)
+    # 8 seeds, 60 events each, a seed effect of sd 1 and event noise of sd 0.2
+    clusters = [rng.normal(rng.normal(0, 1), 0.2, 60) for _ in range(8)]
+    mean, lo, hi = cluster_bootstrap(clusters, 2000, seed=0)
+    pooled = np.concatenate(clusters)
+    assert mean == pytest.approx(pooled.mean())
+    naive = 2 * 1.96 * pooled.std(ddof=1) / np.sqrt(len(pooled))
+    assert hi - lo > 3 * naive
+    assert lo < mean < hi
+    assert np.isnan(cluster_bootstrap([np.ones(5)], 100, 0)[1])  # one seed: no interval
+
+
+def test_verdicts_follow_the_adjusted_p():
+    assert verdict(-2.0, 0.01) == "lower" and verdict(3.0, 0.049) == "higher"
+    assert verdict(3.0, 0.2) == "cannot tell" and verdict(3.0, np.nan) == "cannot tell"
+
+
+def _schedule():
+    """a, b: equipped LC vehicles by design departing in the window; k: a lane keeper; late:
+    equipped, but scheduled after the window."""
+    return pd.DataFrame(
+        {
+            "vehicle": ["main.a", "ramp.b", "main.k", "main.late"],
+            "depart_s": [310.0, 320.0, 330.0, 1190.0],
+            "edge": ["main_in", "ramp", "main_in", "main_in"],
+            "lane": [0, 1, 0, 1],
+            "speed_factor": 1.0,
+            "equip_draw": [0.0, 0.0, 1.0, 0.0],
+        }
+    )
+
+
+def _run(ttc_a, ttc_b, lc_a, lc_b, speed=5.0):
+    return pd.DataFrame(
+        {
+            "vehicle": ["main.a", "ramp.b", "main.k", "main.late"],
+            "max_drac": [0.5, 0.5, 4.0, 4.0],
+            "max_drac_as_leader": 0.0,
+            "min_ttc": [ttc_a, ttc_b, 0.5, 0.5],
+            "min_ttc_as_leader": np.inf,
+            "max_decel": 1.0,
+            "max_jerk": 1.0,
+            "lc": [lc_a, lc_b, False, True],
+            "equip_draw": [0.0, 0.0, 1.0, 0.0],
+            "origin": ["mainline", "ramp", "mainline", "mainline"],
+        }
+    )
+
+
+def test_the_population_comes_from_the_demand_and_the_endpoints_form_two_families():
+    seeds = (1, 2, 3, 4)
+    vehicles, insertions, rows = {}, {}, []
+    for s in seeds:
+        # no warning: a in conflict (TTC 1.0) and changes lane, b neither; under LCEW a keeps
+        # its lane (it leaves the "LC vehicles of the run"), both are out of conflict
+        vehicles[("none", 0.25, s)] = _run(1.0, 4.0, True, False)
+        vehicles[("lcew", 0.25, s)] = _run(4.0, 4.0, False, False)
+        for w in ("none", "lcew"):
+            insertions[(w, 0.25, s)] = _schedule()
+            rows.append(
+                {
+                    "warning": w,
+                    "penetration": 0.25,
+                    "seed": s,
+                    "throughput": 600 + (5 * s if w == "lcew" else 0),
+                    "emergency_brakes": 3,
+                    "collisions": 0,
+                    "hard_brakes": 5,
+                    "teleports": 2 if (w, s) == ("lcew", 3) else 0,
+                    "mean_speed_merge_area_mps": 0.4 if (w, s) == ("none", 4) else 5.0,
+                    "measured_from_s": 300.0,
+                    "measured_min": 15.0,
+                }
+            )
+    cells = pd.DataFrame(rows)
+    window = (300.0, 300.0 + 900.0 - 60.0)
+    pop = primary_population(vehicles, 1, 0.25, ("mainline", "ramp"), insertions, window)
+    assert sorted(pop) == ["main.a", "ramp.b"]  # not the keeper, not the late departure
+    table, per_seed = endpoint_tables(
+        cells,
+        vehicles,
+        insertions,
+        ego_kinds=("mainline", "ramp"),
+        window=window,
+        primary_comparison=("lcew", "none"),
+        primary_safety="ttc_below_1_5",
+        primary_efficiency="throughput",
+        resamples=500,
+    )
+    prim = table[table["family"] == "primary"].set_index("outcome")
+    assert sorted(prim.index) == ["throughput", "ttc_below_1_5"]
+    assert prim.loc["ttc_below_1_5", "difference"] == pytest.approx(-0.5)  # 1 of 2 -> 0 of 2
+    assert prim.loc["ttc_below_1_5", "events"] == 8 and prim.loc["ttc_below_1_5", "event_difference"] == -0.5
+    assert prim.loc["throughput", "difference"] == pytest.approx(12.5)
+    assert (prim.loc["throughput", "seeds_up"], prim.loc["throughput", "seeds_down"]) == (4, 0)
+    assert prim.loc["ttc_below_1_5", "verdict"] == "lower"  # the same -0.5 in every seed
+    # Holm within the primary family only: its adjusted p's are those of these 2 tests
+    np.testing.assert_allclose(prim["p_holm"], holm(prim["p"].to_numpy()))
+    assert prim.loc["throughput", "p"] > 0 and prim.loc["ttc_below_1_5", "p"] == 0.0
+    # the LC subgroup is symmetric: a changed lane in one arm, so it is in the subgroup of both
+    sub = table[(table["outcome"] == "ttc_below_1_5") & (table["population"] == "lc_subgroup")].iloc[0]
+    assert sub["family"] == "secondary" and sub["events"] == 4 and sub["difference"] == pytest.approx(-1.0)
+    assert set(per_seed["lc_subgroup"]) == {1} and set(per_seed["measured"]) == {2}
+    named = outlier_cells(cells)
+    assert sorted(named["why"]) == ["2 teleports", "gridlock (merge-area speed 0.40 m/s)"]
