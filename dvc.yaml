@@ -279,6 +279,7 @@ stages:
       - src/lcew/kernels/compiled.py
       - src/lcew/kernels/mutual_information.py
       - src/lcew/kernels/precompute.py
+      - src/lcew/models/baselines.py
       - src/lcew/models/data.py
       - src/lcew/models/metrics.py
       - src/lcew/models/module.py
@@ -330,6 +331,22 @@ stages:
       - simulations/ttc:
           persist: true
 
+  simulate_cv:
+    cmd: >-
+      lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      hydra.sweep.dir=logs/multirun/simulate_cv progress=false
+      warning=cv penetration=${grids.penetrations} seed=${grids.eval_seeds}
+    deps: *closed_loop_deps
+    params:
+      - grids.eval_seeds
+      - grids.penetrations
+      - conf/simulate.yaml:
+      - conf/scenario/on_ramp_merge.yaml:
+      - conf/sim/default.yaml:
+    outs:
+      - simulations/cv:
+          persist: true
+
   simulate_lcew:
     cmd: >-
       lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
@@ -350,6 +367,7 @@ stages:
       - src/lcew/kernels/compiled.py
       - src/lcew/kernels/mutual_information.py
       - src/lcew/kernels/precompute.py
+      - src/lcew/models/baselines.py
       - src/lcew/models/data.py
       - src/lcew/models/metrics.py
       - src/lcew/models/module.py
@@ -406,6 +424,7 @@ stages:
       - src/lcew/kernels/compiled.py
       - src/lcew/kernels/mutual_information.py
       - src/lcew/kernels/precompute.py
+      - src/lcew/models/baselines.py
       - src/lcew/models/data.py
       - src/lcew/models/metrics.py
       - src/lcew/models/module.py
@@ -469,6 +488,7 @@ stages:
       - src/lcew/simulation/metrics.py
       - simulations/none
       - simulations/ttc
+      - simulations/cv
       - simulations/lcew
       - simulations/placebo
       - reports/ssm_check

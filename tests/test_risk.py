@@ -236,6 +236,34 @@ def test_warner_runs_the_predictor_batched_and_warns():
     assert not out[3].warn
 
 
+def test_the_cv_warner_of_the_config_is_the_lcew_rule_on_constant_velocity_predictions(compose, tmp_path):
+    """warning=cv (Table 3's constant-velocity arm) as simulate builds it: the decisions of
+    the lcew rule fed constant-velocity predictions, step by step; it warns the ego closing in
+    on a slow car and not the one cruising alone."""
+    from lcew.pipeline import stages
+    from lcew.pipeline.online_warner import warner_from_config
+
+    plain = stages.resolved(compose("simulate", ["warning=cv"]))
+    built = warner_from_config(plain, obs_frames=10, store_dir=tmp_path)
+    assert built.cfg.warning.kind == "cv" and built.cfg.kernel == "l"  # no MI for an unused adjacency
+    horizon = built.cfg.warning.horizon
+    by_hand = Warner(
+        warner_config(obs_frames=10, horizon=horizon, kernel="l", warning=built.cfg.warning),
+        predictor=lambda x, a, m: constant_velocity(x, horizon) * m[:, None, None, :],
+    )
+    warned = set()
+    for t in range(14):
+        rows = [
+            (1, 1.0 * t, -1.75, 10.0, 0),
+            (2, 18.0 + 0.2 * t, -1.75, 2.0, 0),
+            (3, -200.0 + t, -5.25, 10.0, 1),
+        ]
+        a, b = built.step(_frame(rows), egos=[1, 3]), by_hand.step(_frame(rows), egos=[1, 3])
+        assert a == b
+        warned |= {e for e, d in a.items() if d.warn}
+    assert warned == {1}
+
+
 @pytest.mark.parametrize("col, value", [("s", np.nan), ("v_s", np.inf), ("length", 0.0), ("width", -1.0)])
 def test_warner_rejects_bad_states(col, value):
     warner = Warner(

@@ -1,6 +1,6 @@
 # The one warning definition shared by `evaluate`, `warn` and `simulate` (docs/method.md, "Conflicts
-# and warnings"): pick a warner with warning=none|ttc|lcew|placebo, override any value below.
-kind: lcew                   # none | ttc | lcew | placebo
+# and warnings"): pick a warner with warning=none|ttc|lcew|placebo|cv, override any value below.
+kind: lcew                   # none | ttc | lcew | placebo | cv
 horizon: 20                  # frames predicted and checked for conflicts (2 s, paper §4)
 thw_buffer_s: 0.6            # eq. 5: rear box lengthened by current speed x this
 buffer_scope: lateral        # lateral: only pairs in different lanes / changing lane; all: every pair (literal reading)

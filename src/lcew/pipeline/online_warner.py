@@ -9,6 +9,7 @@ from lcew.config import from_mapping
 from lcew.data.roi import RoiConfig
 from lcew.errors import ConfigError, require_upstream
 from lcew.kernels.adjacency import MI_KERNELS, MiConfig, check_mi_settings, mi_settings
+from lcew.models.baselines import constant_velocity
 from lcew.models.training import load_predictor
 from lcew.pipeline.registry import resolve_checkpoint
 from lcew.risk.warner import Warner, WarnerConfig
@@ -17,7 +18,7 @@ from lcew.risk.warnings import WarningConfig
 
 def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: bool = False) -> Warner:
     """The online Warner a command's resolved config asks for: ``warning`` (conf/warning/: none
-    | ttc | lcew | placebo), ``roi`` (conf/roi/, the extraction's rule), ``mi`` (conf/mi_settings/,
+    | ttc | lcew | placebo | cv), ``roi`` (conf/roi/, the extraction's rule), ``mi`` (conf/mi_settings/,
     the estimate the mi stage precomputed with) and, for lcew, the predictor in ``checkpoint`` (a
     path or a ``models:/`` URI of the store; it gives the kernel, and its horizon must be
     ``warning.horizon``)."""
@@ -44,6 +45,11 @@ def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: b
                 f"predicts {int(model.hparams.horizon)}",
             )
         predictor = lambda x, a, m: model(x, a, m)  # noqa: E731
+    elif warning.kind == "cv":
+        # the same conflict rule on constant-velocity predictions; no adjacency is used, so
+        # the cheapest kernel (the MI of every step would be computed for nothing)
+        kernel, horizon = "l", warning.horizon
+        predictor = lambda x, a, m: constant_velocity(x, horizon) * m[:, None, None, :]  # noqa: E731
     return Warner(
         WarnerConfig(
             obs_frames=obs_frames, horizon=warning.horizon, kernel=kernel, roi=roi, mi=mi_cfg, warning=warning

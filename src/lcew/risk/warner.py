@@ -41,7 +41,7 @@ from lcew.kernels.adjacency import (
     normalize,
 )
 from lcew.models.data import pad_batch
-from lcew.risk.warnings import RoiState, WarningConfig, WarningDecision, decide
+from lcew.risk.warnings import PREDICTIVE_KINDS, RoiState, WarningConfig, WarningDecision, decide
 
 STATE_COLUMNS = ("track_id", "s", "d", "v_s", "v_d", "psi_rel", "length", "width", "lane")
 _NUMERIC = STATE_COLUMNS[1:]
@@ -63,8 +63,8 @@ class WarnerConfig:
 
 class Warner:
     def __init__(self, cfg: WarnerConfig, predictor: Predictor | None = None, profile: bool = False):
-        if cfg.warning.kind == "lcew" and predictor is None:
-            raise DataError("the lcew warner needs a predictor", field="predictor")
+        if cfg.warning.kind in PREDICTIVE_KINDS and predictor is None:
+            raise DataError(f"the {cfg.warning.kind} warner needs a predictor", field="predictor")
         self.cfg = cfg
         self.predictor = predictor
         # the MI settings of the model's kernel (its signal), once: not per step
@@ -272,7 +272,7 @@ class Warner:
                 )
             )
             self.last_roi[ego] = ids[rows]
-        if self.cfg.warning.kind == "lcew":
+        if self.cfg.warning.kind in PREDICTIVE_KINDS:
             futures, pasts = self._predict(rois)
         else:
             futures = pasts = [None] * len(egos)

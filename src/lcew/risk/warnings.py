@@ -264,14 +264,17 @@ def min_ttc(roi: RoiState, v_lat_threshold: float) -> tuple[float, str | None, i
     return best
 
 
-WARNING_KINDS = ("none", "ttc", "lcew", "placebo")
+WARNING_KINDS = ("none", "ttc", "lcew", "placebo", "cv")
+#: the warners that apply the conflict rule to predicted trajectories: lcew (the trained
+#: predictor) and cv (constant-velocity predictions: does the learned predictor add anything?)
+PREDICTIVE_KINDS = ("lcew", "cv")
 
 
 @dataclass(frozen=True, kw_only=True)
 class WarningConfig:
     """One warning definition for ``evaluate``, ``warn`` and ``simulate`` (conf/warning/)."""
 
-    kind: str  # none | ttc | lcew | placebo
+    kind: str  # none | ttc | lcew | placebo | cv
     horizon: int  # frames predicted and checked (2 s, paper §4)
     thw_buffer_s: float  # eq. 5 (Lyu et al. 2022)
     buffer_scope: str  # lateral: the buffer only for laterally interacting pairs; all
@@ -334,5 +337,5 @@ def decide(
     if cfg.kind == "placebo":
         return placebo_warning(roi, cfg, frame)
     if future is None:
-        raise ConfigError("warning.kind", "the lcew warner needs predicted trajectories")
-    return lcew_warning(roi, future, cfg, past)
+        raise ConfigError("warning.kind", f"the {cfg.kind} warner needs predicted trajectories")
+    return lcew_warning(roi, future, cfg, past)  # lcew and cv: one conflict rule

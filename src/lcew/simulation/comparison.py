@@ -10,9 +10,10 @@ detectable difference (two-sided 5 %, power 80 %) at the seeds used.
   the LC share rises with the penetration) and pairs with the methods of that penetration and
   seed. Under ``equipped_share`` the demand is one for all penetrations: a single no-warning
   cell of the seed (any penetration) pairs with every penetration.
-* comparisons: LCEW - none, LCEW - TTC, LCEW - placebo, TTC - placebo, placebo - none
-  (the placebo warns at LCEW's rate: LCEW - placebo is what the warning *says*, placebo - none
-  what reacting *does*).
+* comparisons: LCEW - none, LCEW - TTC, LCEW - placebo, LCEW - CV, TTC - placebo, CV - none,
+  placebo - none (the placebo warns at LCEW's rate: LCEW - placebo is what the warning *says*,
+  placebo - none what reacting *does*; CV is LCEW's conflict rule on constant-velocity
+  predictions: LCEW - CV is what the learned predictor adds).
 * **primary population** (safety): fixed before treatment from the demand alone — the
   equipped vehicles (at that penetration) of the ego kinds whose *scheduled* departure lies in
   the measured period (less a margin to reach the segment): the same ids under every method of
@@ -48,12 +49,14 @@ from lcew.simulation.inference import (
 )
 from lcew.simulation.metrics import threshold_key
 
-METHODS = ("none", "placebo", "ttc", "lcew")
+METHODS = ("none", "placebo", "ttc", "cv", "lcew")
 COMPARISONS = (
     ("lcew", "none"),
     ("lcew", "ttc"),
     ("lcew", "placebo"),
+    ("lcew", "cv"),  # does the learned predictor add anything over constant velocity?
     ("ttc", "placebo"),
+    ("cv", "none"),
     ("placebo", "none"),
 )
 DRAC_FIGURE_CAP = 5.0  # m/s^2: the x range of Fig. 14; the thresholds lie inside
