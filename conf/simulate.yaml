@@ -40,6 +40,7 @@ closed_loop:
   ego_kinds: [mainline, ramp] # whose LC processes are warned: the LC kinds the predictor was trained on
   drac_thresholds: [2.4, 3.0] # m/s^2: the summary's shares of LC vehicles above each max DRAC
   ttc_levels_s: [1.5, 3.0]    # s: ... and below each min TTC (as follower or leader)
+  warning_lead_window_s: 5.0  # a warning episode begun this long before an ego's conflict (TTC < 1.5 s) warned of it
   reaction_min_magnitude: 0.05  # m/s^2: the reaction fits (Fig. 13) cover [this, max]
   reaction_max_accel: 3.0
   reaction_max_decel: 4.5

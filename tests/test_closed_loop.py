@@ -59,6 +59,10 @@ def test_warners_run_warn_and_react(baseline, tmp_path, kind):
     # warnings are counted per ego-step; reactions are gated to one per second per driver
     assert s["ego_steps"] > s["ego_steps_warned"] >= s["reactions"]
     assert 0 < s["warn_rate_per_ego_step"] < 1
+    # the warnings as episodes: at least one per warned ego, at most one per warned ego-step
+    assert 0 < s["warned_egos"] <= s["egos"]
+    assert s["warned_egos"] <= s["warning_episodes"] <= s["ego_steps_warned"]
+    assert s["warning_episodes_per_warned_ego"] == pytest.approx(s["warning_episodes"] / s["warned_egos"])
     warned = r.per_vehicle.loc[r.per_vehicle["reactions"] > 0]
     assert warned["equipped"].all()  # only equipped vehicles are warned
     # egos: the LC kinds of closed_loop.ego_kinds (mainline LCs and ramp merges), both warned

@@ -106,3 +106,29 @@ def test_ssm_output_is_read_as_the_follower_max_drac(tmp_path):
     c = drac_cross_check(ours, ssm, threshold=0.5)
     assert (c["ours_above"], c["ssm_above"], c["both_above"]) == (2, 1, 1)
     assert c["agreement"] == 0.75 and "spearman_both" not in c
+
+
+def test_warning_episodes_and_their_lead_before_a_conflict():
+    from lcew.simulation.metrics import conflict_onsets, warning_episodes, warning_leads
+
+    step = 0.1
+    times = [1.0, 1.1, 1.2, 2.0, 2.1, 5.0]  # a: three episodes (1.0-1.2, 2.0-2.1, 5.0)
+    warned = pd.DataFrame({"time": times + [3.0], "vehicle": ["a"] * 6 + ["b"]})
+    ep = warning_episodes(warned, step)
+    assert ep.groupby("vehicle").size().to_dict() == {"a": 3, "b": 1}
+    assert ep[ep["vehicle"] == "a"]["start"].tolist() == [1.0, 2.0, 5.0]
+    onsets = pd.Series({"a": 3.5, "b": 10.0, "c": 4.0})  # c was never an ego
+    leads = warning_leads(ep, onsets, egos={"a", "b"}, window_s=3.0).set_index("vehicle")
+    assert leads.loc["a", "lead_s"] == pytest.approx(2.5)  # from the earliest start within 3 s (1.0)
+    assert np.isnan(leads.loc["b", "lead_s"]) and "c" not in leads.index  # b's warning: 7 s before
+    # onsets from the leader table: the first time a vehicle is in a pair below the level
+    s = _states(
+        [(t, "f", 10.0 * t, 0.0, 10.0, 0.0) for t in (0.0, 1.0, 2.0)]
+        + [(t, "l", 30.0 + 2.0 * t, 0.0, 2.0, 0.0) for t in (0.0, 1.0, 2.0)]
+    )
+    from lcew.simulation.metrics import leader_drac
+
+    d = leader_drac(s)  # gaps 26, 18, 10 m at 8 m/s closing: TTC 3.25, 2.25, 1.25 s
+    on = conflict_onsets(d, 1.5, t_start=0.0)
+    assert on.to_dict() == {"f": 2.0, "l": 2.0}
+    assert conflict_onsets(d, 1.5, t_start=2.5).empty

@@ -35,11 +35,15 @@ from lcew.data.lane_changes import lane_crossings
 from lcew.errors import ConfigError
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.metrics import (
+    conflict_onsets,
     drac_cross_check,
+    leader_drac,
     per_vehicle_metrics,
     ssm_follower_drac,
     threshold_key,
     throughput,
+    warning_episodes,
+    warning_leads,
 )
 from lcew.simulation.reactions import (
     Reaction,
@@ -97,7 +101,10 @@ class ClosedLoopConfig:
     #: DRAC levels (m/s^2) whose exceedance shares a cell's summary reports
     drac_thresholds: tuple[float, ...]
     #: TTC levels (s): a cell's summary reports the share of LC vehicles whose min TTC falls below
+    #: each; the first is the conflict whose warning lead time the summary reports
     ttc_levels_s: tuple[float, ...]
+    #: a warning episode that began at most this long before an ego's conflict warned of it
+    warning_lead_window_s: float
     #: what the penetration p means. "lc_demand" (the paper's, Table 3's footnote: LC vehicles
     #: with the warner / all vehicles): the run's demand gets an LC share p (scenario.demand.
     #: lc_share), and its LC vehicles -- ramp merges and mainline drivers asked to change --
@@ -148,6 +155,8 @@ class ClosedLoopResult:
     ssm_check: dict | None = None
     every: pd.DataFrame | None = None  # every vehicle on the segment (lc, equip_draw flags)
     insertions: pd.DataFrame | None = None
+    #: per vehicle its first min-TTC conflict (below closed_loop.ttc_levels_s[0]) when measured
+    conflict_onsets: pd.Series | None = None
 
 
 def origin_kind(vid: str) -> str:
@@ -221,6 +230,8 @@ class _ClosedLoop:
         self.moving: set[str] = set()  # on the segment and moving sideways in this step
         self.n_warn: dict[str, int] = {}
         self.reactions: list[Reaction] = []
+        self.warned_steps: list[tuple[float, str]] = []  # measured warned ego-steps (episodes)
+        self.egos: set[str] = set()  # vehicles the warner was asked about in the measured period
         self.int_id: dict[str, int] = {}
         self.name_of: dict[int, str] = {}
         self.rows: list[tuple] = []
@@ -351,9 +362,12 @@ class _ClosedLoop:
             counts["ego_steps"] += len(decisions)
         for ego, w in decisions.items():
             vid = self.name_of[ego]
+            if measured:
+                self.egos.add(vid)
             if not w.warn:
                 continue
             if measured:
+                self.warned_steps.append((t, vid))
                 counts["ego_steps_warned"] += 1
                 counts["ego_steps_warned_front"] += w.location == "front"
             self.defer(vid, t, measured)
@@ -499,6 +513,15 @@ def run_closed_loop(
     )
     counts = loop.counts
     result.summary.update(counts)
+    result.summary.update(
+        closed_loop_warning_measures(
+            pd.DataFrame(loop.warned_steps, columns=["time", "vehicle"]),
+            loop.egos,
+            result.conflict_onsets,
+            step,
+            cfg.warning_lead_window_s,
+        )
+    )
     schedule = files.schedule
     # the equipment of every scheduled vehicle (also those never seen): Table 3's population
     # is drawn from the schedule, identical in every arm of a seed and penetration
@@ -530,6 +553,36 @@ def run_closed_loop(
             result.per_vehicle, ssm_follower_drac(ssm_file, t_start=warm * step), cfg.ssm_drac_threshold
         )
     return result
+
+
+#: reaction times of the paper (s): the shares of warned conflicts with at least this lead
+REACTION_TIMES_S = (1.3, 1.7)
+
+
+def closed_loop_warning_measures(
+    warned: pd.DataFrame, egos: set, onsets: pd.Series, step_s: float, window_s: float
+) -> dict:
+    """The cell's warnings as the offline table scores them (issue 27 item 7): warning
+    episodes (consecutive warned ego-steps) per warned ego — flicker —, and for the egos' own
+    conflicts (first min-TTC onset in the measured period) whether a warning episode began in
+    the ``window_s`` before, and how long before (lead)."""
+    episodes = warning_episodes(warned, step_s)
+    leads = warning_leads(episodes, onsets, egos, window_s)
+    warned_egos = episodes["vehicle"].nunique()
+    lead = leads["lead_s"].dropna()
+    out = {
+        "egos": len(egos),
+        "warned_egos": int(warned_egos),
+        "warning_episodes": len(episodes),
+        "warning_episodes_per_warned_ego": len(episodes) / warned_egos if warned_egos else 0.0,
+        "ego_conflicts": len(leads),
+        "ego_conflicts_warned_share": float(leads["lead_s"].notna().mean()) if len(leads) else float("nan"),
+        "warning_lead_s_median": float(lead.median()) if len(lead) else float("nan"),
+    }
+    for r in REACTION_TIMES_S:
+        key = f"warning_lead_share_ge_{threshold_key(r)}s"
+        out[key] = float((lead >= r).mean()) if len(lead) else float("nan")
+    return out
 
 
 def reaction_delay_counts(delays, t_start: float) -> dict[str, int]:
@@ -571,7 +624,10 @@ def summarize_run(
     lc_vehicles = np.unique(states["vehicle"].to_numpy()[cross["row"].to_numpy()])
     # every vehicle on the segment: Table 3's primary population is fixed before treatment
     # (from the no-warning run) and measured in every method's run, LC or not there
-    every = per_vehicle_metrics(states, None, sim.step_length, cfg.jerk_window_s, cfg.min_lateral_overlap_m)
+    leaders = leader_drac(states, cfg.min_lateral_overlap_m)
+    every = per_vehicle_metrics(
+        states, None, sim.step_length, cfg.jerk_window_s, cfg.min_lateral_overlap_m, leaders=leaders
+    )
     eq = states.groupby("vehicle")["equipped"].first()
     every["equipped"] = every["vehicle"].map(eq)
     every["lc"] = every["vehicle"].isin(lc_vehicles)
@@ -625,4 +681,5 @@ def summarize_run(
         "measured_min": float(cfg.measured_min),  # the period throughput counts (Table 3's header)
         "measured_from_s": float(t_start),
     }
-    return ClosedLoopResult(summary, per_vehicle, per_minute, reactions, every=every)
+    onsets = conflict_onsets(leaders, cfg.ttc_levels_s[0], t_start)
+    return ClosedLoopResult(summary, per_vehicle, per_minute, reactions, every=every, conflict_onsets=onsets)

@@ -73,6 +73,11 @@ COUNTS = (
     "reaction_delays_cut_in",
     "reaction_delays_warned",
     "reaction_delays_released",
+    "warning_episodes",
+    "warning_episodes_per_warned_ego",
+    "ego_conflicts",
+    "ego_conflicts_warned_share",
+    "warning_lead_s_median",
 )
 
 

@@ -90,13 +90,14 @@ def per_vehicle_metrics(
     step_s: float,
     jerk_window_s: float = 1.0,
     min_overlap_m: float = 0.5,
+    leaders: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """Per vehicle of ``vehicles`` (None: all): max DRAC and min TTC as follower (``max_drac``,
     ``min_ttc``) and as leader (``max_drac_as_leader``, ``min_ttc_as_leader``: of whoever
     follows it), max jerk, max deceleration, and its steps in box overlap with a car ahead
-    (where DRAC is undefined)."""
+    (where DRAC is undefined). ``leaders``: :func:`leader_drac` of ``states`` if computed."""
     sub = states if vehicles is None else states[states["vehicle"].isin(vehicles)]
-    d = leader_drac(states, min_overlap_m)
+    d = leader_drac(states, min_overlap_m) if leaders is None else leaders
     led = d[d["leader"].notna()].groupby("leader")
     as_leader, ttc_as_leader = led["drac"].max(), led["ttc"].min()
     if vehicles is not None:
@@ -186,3 +187,46 @@ def drac_cross_check(per_vehicle: pd.DataFrame, ssm: pd.Series, threshold: float
 def threshold_key(threshold: float) -> str:
     """2.4 -> "2_4", 3.0 -> "3" (metric and column names)."""
     return f"{threshold:g}".replace(".", "_")
+
+
+def conflict_onsets(leaders: pd.DataFrame, ttc_level_s: float, t_start: float) -> pd.Series:
+    """Per vehicle the first time (at or after ``t_start``) it is in a follower-leader pair of
+    :func:`leader_drac` with TTC below ``ttc_level_s``, as follower or as leader."""
+    c = leaders[(leaders["ttc"] < ttc_level_s) & (leaders["time"] >= t_start)]
+    both = pd.concat(
+        [
+            c[["vehicle", "time"]],
+            c.loc[c["leader"].notna(), ["leader", "time"]].rename(columns={"leader": "vehicle"}),
+        ]
+    )
+    return both.groupby("vehicle")["time"].min()
+
+
+def warning_episodes(warned: pd.DataFrame, step_s: float) -> pd.DataFrame:
+    """``warned``: (time, vehicle) of the warned ego-steps -> one row per warning episode
+    (consecutive warned steps of a vehicle): ``vehicle, start, end``."""
+    if warned.empty:
+        return pd.DataFrame(columns=["vehicle", "start", "end"])
+    w = warned.sort_values(["vehicle", "time"], ignore_index=True)
+    t, v = w["time"].to_numpy(), w["vehicle"].to_numpy()
+    new = np.ones(len(w), dtype=bool)
+    new[1:] = (v[1:] != v[:-1]) | (t[1:] - t[:-1] > 1.5 * step_s)
+    episode = np.cumsum(new)
+    return w.groupby(episode).agg(vehicle=("vehicle", "first"), start=("time", "min"), end=("time", "max"))
+
+
+def warning_leads(episodes: pd.DataFrame, onsets: pd.Series, egos: set, window_s: float) -> pd.DataFrame:
+    """Per conflict onset of an ego (``onsets``: vehicle -> time): whether a warning episode of
+    that vehicle started within ``window_s`` before it (or at it), and the lead time from the
+    earliest such start; NaN lead without one."""
+    rows = []
+    starts = episodes.groupby("vehicle")["start"].apply(np.sort) if len(episodes) else {}
+    for vid, tc in onsets.items():
+        if vid not in egos:
+            continue
+        s = starts[vid] if vid in starts else np.array([])
+        before = s[(s <= tc) & (s >= tc - window_s)]
+        rows.append(
+            {"vehicle": vid, "onset": tc, "lead_s": float(tc - before.min()) if len(before) else np.nan}
+        )
+    return pd.DataFrame(rows, columns=["vehicle", "onset", "lead_s"])
