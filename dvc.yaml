@@ -296,6 +296,7 @@ stages:
       - src/lcew/simulation/config.py
       - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/placebo.py
       - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
       - src/lcew/simulation/runner.py
@@ -384,6 +385,7 @@ stages:
       - src/lcew/simulation/config.py
       - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/placebo.py
       - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
       - src/lcew/simulation/runner.py
@@ -441,6 +443,7 @@ stages:
       - src/lcew/simulation/config.py
       - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/placebo.py
       - src/lcew/simulation/reaction_time.py
       - src/lcew/simulation/reactions.py
       - src/lcew/simulation/runner.py

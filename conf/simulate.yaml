@@ -48,8 +48,12 @@ closed_loop:
   min_lateral_overlap_m: 0.5 # DRAC: a leader overlaps the follower laterally by at least this
 ssm_check: false             # also run SUMO's SSM device and compare its DRAC with ours
 checkpoint: ${paths.models}/stgcnn_mi/h${warning.horizon}/seed0/best.ckpt
-# placebo: warns at the measured rate (and front share) of LCEW's cell of the same penetration
-# and seed, unless warning.placebo_rate is set > 0
+# placebo: matched to LCEW's cell of the same penetration and seed (placebo_rate_from).
+# episodes (default): each vehicle gets LCEW's warning episodes of it (number, durations,
+# locations) at random times within its LC window -- the same dose, unrelated to conflicts
+# (src/lcew/simulation/placebo.py); rate: warns at LCEW's measured rate per ego-step (and front
+# share), unless warning.placebo_rate is set > 0 (the earlier placebo: it got 1.5x LCEW's dose)
+placebo_match: episodes
 placebo_rate_from: simulations/lcew/p${penetration}/seed${seed}/summary.json
 record_seed: 12345           # the recording's seed, which evaluation must not reuse
 extracted_dir: ${paths.extracted}   # accelerations for the reaction fits (Fig. 13)

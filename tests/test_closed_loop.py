@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from lcew.errors import ConfigError
 from lcew.models.baselines import constant_velocity
 from lcew.pipeline.defaults import default, warner_config
 from lcew.risk.warner import Warner
@@ -307,7 +308,7 @@ def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
 
 
 def test_placebo_cell_warns_at_the_measured_lcew_rate(extracted, mlflow_store, tmp_path, compose):
-    """`lcew-simulate warning=placebo` reads LCEW's rate from its cell's summary."""
+    """`lcew-simulate warning=placebo placebo_match=rate` reads LCEW's rate from its cell's summary."""
     import json
 
     from lcew.pipeline.simulate import run
@@ -326,6 +327,7 @@ def test_placebo_cell_warns_at_the_measured_lcew_rate(extracted, mlflow_store, t
                 "closed_loop.measured_min=1.0",
                 f"extracted_dir={folder / 'extracted'}",
                 f"placebo_rate_from={lcew}",
+                "placebo_match=rate",
                 f"out_dir={tmp_path / 'cell'}",
                 f"tracking.store_dir={mlflow_store}",
                 "tracking.experiment_prefix=test-placebo",
@@ -337,6 +339,53 @@ def test_placebo_cell_warns_at_the_measured_lcew_rate(extracted, mlflow_store, t
     sd = (0.2 * 0.8 / summary["ego_steps"]) ** 0.5
     assert abs(summary["warn_rate_per_ego_step"] - 0.2) < 4 * sd
     assert summary["reactions"] > 0
+
+
+def test_a_dose_matched_placebo_cell_takes_its_episodes_from_the_source_cell(
+    extracted, mlflow_store, tmp_path, compose
+):
+    """`lcew-simulate warning=placebo` (placebo_match=episodes) after a warned cell of the same
+    penetration and seed (a TTC cell stands in for LCEW's): it warns only vehicles the source
+    warned, with as many episodes, and reports its dose against the source's."""
+    from lcew.pipeline.simulate import run
+
+    folder, _ = extracted
+    common = [
+        "penetration=0.25",
+        "seed=3",
+        "sim.warmup_min=1.0",
+        "closed_loop.measured_min=2.0",
+        f"extracted_dir={folder / 'extracted'}",
+        f"tracking.store_dir={mlflow_store}",
+        "tracking.experiment_prefix=test-dose",
+        "progress=false",
+    ]
+    source = run(compose("simulate", common + ["warning=ttc", f"out_dir={tmp_path / 'src'}"]))
+    placebo = run(
+        compose(
+            "simulate",
+            common
+            + [
+                "warning=placebo",
+                f"placebo_rate_from={tmp_path / 'src' / 'summary.json'}",
+                f"out_dir={tmp_path / 'pl'}",
+            ],
+        )
+    )
+    src_ep = pd.read_parquet(tmp_path / "src" / "warnings.parquet")
+    pl_ep = pd.read_parquet(tmp_path / "pl" / "warnings.parquet")
+    assert len(src_ep) > 10 and set(pl_ep["vehicle"]) <= set(src_ep["vehicle"])
+    assert placebo["placebo_match"] == "episodes" and placebo["reactions"] > 0
+    # measured at seed 3: episodes 0.92, warned ego-steps 0.88, reactions 0.84 of the source's
+    # (a vehicle whose LC process is shorter in this run gets less of its episodes)
+    assert 0.8 < placebo["dose_ratio_warning_episodes"] <= 1.0
+    assert 0.7 < placebo["dose_ratio_ego_steps_warned"] <= 1.0
+    assert 0.65 < placebo["dose_ratio_reactions"] < 1.35 and source["reactions"] > 0
+    missing = compose(
+        "simulate", common + ["warning=placebo", f"placebo_rate_from={tmp_path / 'no' / 'summary.json'}"]
+    )
+    with pytest.raises(ConfigError, match="placebo_rate_from.*warnings.parquet does not exist"):
+        run(missing)
 
 
 def test_recording_seed_is_refused(compose):

@@ -24,6 +24,7 @@ import logging
 import tempfile
 from pathlib import Path
 
+import pandas as pd
 from omegaconf import DictConfig
 
 from lcew.config import check_int, check_number, from_mapping
@@ -37,6 +38,7 @@ from lcew.pipeline.tracking import stage_run
 from lcew.risk.warnings import WarningConfig
 from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
 from lcew.simulation.config import ScenarioConfig, SimConfig
+from lcew.simulation.placebo import DosePlacebo
 from lcew.simulation.reactions import fit_reactions
 
 log = logging.getLogger(__name__)
@@ -56,9 +58,19 @@ def run(cfg: DictConfig) -> dict:
     require_upstream(cfg.extracted_dir, "extract")  # after the config checks: they need no data
     kind = from_mapping(WarningConfig, plain["warning"], "warning").kind
     cl = from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop")
-    if kind == "placebo" and not cfg.warning.placebo_rate:
+    dose = kind == "placebo" and cfg.placebo_match == "episodes"
+    if cfg.placebo_match not in ("episodes", "rate"):
+        raise ConfigError("placebo_match", f"must be 'episodes' or 'rate', got {cfg.placebo_match!r}")
+    if kind == "placebo" and not dose and not cfg.warning.placebo_rate:
         cfg = placebo_from_lcew(cfg)
         plain = stages.resolved(cfg)
+    lcew_cell = Path(cfg.placebo_rate_from).parent
+    if dose and not (lcew_cell / "warnings.parquet").exists():
+        raise ConfigError(
+            "placebo_rate_from",
+            f"{lcew_cell / 'warnings.parquet'} does not exist: run the LCEW cell of this penetration "
+            "and seed first (`dvc repro simulate_lcew`), or placebo_match=rate",
+        )
     checkpoint = None
     if kind == "lcew":  # a file, or a registered model: models:/lcew-stgcnn-mi@warning
         checkpoint = require_upstream(resolve_checkpoint(cfg.checkpoint, cfg.tracking.store_dir), "train")
@@ -71,6 +83,7 @@ def run(cfg: DictConfig) -> dict:
             if kind == "placebo" and Path(cfg.placebo_rate_from).exists()
             else []
         )
+        + ([lcew_cell / "warnings.parquet"] if dose else [])
     )
     identity = stages.cell_identity(plain, entry="lcew.pipeline.simulate", inputs=tuple(inputs))
     done = finished_cell(out_dir, identity)
@@ -82,7 +95,9 @@ def run(cfg: DictConfig) -> dict:
     )  # only for a cell that runs
     cl = dataclasses.replace(cl, accel=accel, decel=decel)
     warner = None
-    if kind != "none":
+    if dose:  # LCEW's episodes of each vehicle at random times of its LC window
+        warner = DosePlacebo(pd.read_parquet(lcew_cell / "warnings.parquet"), seed=sim.seed)
+    elif kind != "none":
         meta = read_extraction_meta(Path(cfg.extracted_dir))
         warner = warner_from_config(
             stages.resolved(cfg), obs_frames=meta.obs_frames, store_dir=cfg.tracking.store_dir
@@ -112,7 +127,9 @@ def run(cfg: DictConfig) -> dict:
                 )
             summary = {
                 **result.summary,
+                **(dose_ratios(result.summary, lcew_cell / "summary.json") if kind == "placebo" else {}),
                 "warning": kind,
+                "placebo_match": cfg.placebo_match if kind == "placebo" else None,
                 "placebo_rate": float(cfg.warning.placebo_rate),
                 "accel_fit": dataclasses.asdict(accel),
                 "decel_fit": dataclasses.asdict(decel),
@@ -122,6 +139,7 @@ def run(cfg: DictConfig) -> dict:
             result.insertions.to_parquet(tmp / "insertions.parquet", index=False)
             result.per_minute.to_csv(tmp / "per_minute.csv", index=False)
             result.reactions.to_parquet(tmp / "reactions.parquet", index=False)
+            result.warnings.to_parquet(tmp / "warnings.parquet", index=False)
             if result.ssm_check is not None:
                 write_json(tmp / "ssm_check.json", result.ssm_check)
                 summary["ssm_check"] = result.ssm_check
@@ -156,6 +174,24 @@ def run(cfg: DictConfig) -> dict:
         summary["wall_warner_s"],
     )
     return summary
+
+
+#: the dose a placebo cell is matched to LCEW's on (Table 3's dose table)
+DOSE_KEYS = ("reactions", "short_type_vehicle_s", "warning_episodes", "ego_steps_warned")
+
+
+def dose_ratios(summary: dict, lcew_summary: Path) -> dict:
+    """The placebo's dose over LCEW's of the same penetration and seed (1: matched)."""
+    import json
+
+    if not lcew_summary.exists():
+        return {}
+    lcew = json.loads(lcew_summary.read_text())
+    return {
+        f"dose_ratio_{k}": (float(summary[k]) / float(lcew[k]) if lcew.get(k) else float("nan"))
+        for k in DOSE_KEYS
+        if k in summary
+    }
 
 
 def finished_cell(out_dir: Path, identity: dict) -> dict | None:

@@ -45,6 +45,7 @@ from lcew.simulation.metrics import (
     warning_episodes,
     warning_leads,
 )
+from lcew.simulation.placebo import episode_table
 from lcew.simulation.reactions import (
     Reaction,
     TruncNormal,
@@ -157,6 +158,8 @@ class ClosedLoopResult:
     insertions: pd.DataFrame | None = None
     #: per vehicle its first min-TTC conflict (below closed_loop.ttc_levels_s[0]) when measured
     conflict_onsets: pd.Series | None = None
+    #: the warning episodes with each vehicle's LC window (:func:`lcew.simulation.placebo.episode_table`)
+    warnings: pd.DataFrame | None = None
 
 
 def origin_kind(vid: str) -> str:
@@ -230,8 +233,10 @@ class _ClosedLoop:
         self.moving: set[str] = set()  # on the segment and moving sideways in this step
         self.n_warn: dict[str, int] = {}
         self.reactions: list[Reaction] = []
-        self.warned_steps: list[tuple[float, str]] = []  # measured warned ego-steps (episodes)
-        self.egos: set[str] = set()  # vehicles the warner was asked about in the measured period
+        #: every warned ego-step (time, vehicle, location) and ego-step (time, vehicle) since
+        #: the warner is on: the cell's warning episodes and LC windows
+        self.warned_steps: list[tuple[float, str, str]] = []
+        self.ego_steps: list[tuple[float, str]] = []
         self.int_id: dict[str, int] = {}
         self.name_of: dict[int, str] = {}
         self.rows: list[tuple] = []
@@ -362,12 +367,11 @@ class _ClosedLoop:
             counts["ego_steps"] += len(decisions)
         for ego, w in decisions.items():
             vid = self.name_of[ego]
-            if measured:
-                self.egos.add(vid)
+            self.ego_steps.append((t, vid))
             if not w.warn:
                 continue
+            self.warned_steps.append((t, vid, w.location))
             if measured:
-                self.warned_steps.append((t, vid))
                 counts["ego_steps_warned"] += 1
                 counts["ego_steps_warned_front"] += w.location == "front"
             self.defer(vid, t, measured)
@@ -470,6 +474,8 @@ def run_closed_loop(
     warner_on = warm - (warner.history_frames if warner is not None else 0)
     with SumoRun(files, scenario, sim, extra_args=extra) as run:
         loop = _ClosedLoop(scenario, sim, cfg, run, files.schedule)
+        if hasattr(warner, "bind"):  # a DosePlacebo plans by vehicle
+            warner.bind(loop.name_of)
         every = round(300 / step)  # without a bar: a line per 5 simulated min
         for k in tqdm(range(warm + measured), desc="closed loop", disable=not progress, mininterval=2):
             t0 = wallclock.perf_counter()
@@ -513,10 +519,14 @@ def run_closed_loop(
     )
     counts = loop.counts
     result.summary.update(counts)
+    warned = pd.DataFrame(loop.warned_steps, columns=["time", "vehicle", "location"])
+    ego_steps = pd.DataFrame(loop.ego_steps, columns=["time", "vehicle"])
+    result.warnings = episode_table(warned, ego_steps, step)
+    in_period = warm * step - 1e-9
     result.summary.update(
         closed_loop_warning_measures(
-            pd.DataFrame(loop.warned_steps, columns=["time", "vehicle"]),
-            loop.egos,
+            warned.loc[warned["time"] >= in_period, ["time", "vehicle"]],
+            set(ego_steps.loc[ego_steps["time"] >= in_period, "vehicle"]),
             result.conflict_onsets,
             step,
             cfg.warning_lead_window_s,

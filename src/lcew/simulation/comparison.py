@@ -78,6 +78,8 @@ COUNTS = (
     "ego_conflicts",
     "ego_conflicts_warned_share",
     "warning_lead_s_median",
+    "dose_ratio_reactions",  # placebo / LCEW of the same penetration and seed (1: matched)
+    "dose_ratio_short_type_vehicle_s",
 )
 
 
