@@ -41,6 +41,8 @@ closed_loop:
   drac_thresholds: [2.4, 3.0] # m/s^2: the summary's shares of LC vehicles above each max DRAC
   ttc_levels_s: [1.5, 3.0]    # s: ... and below each min TTC (as follower or leader)
   warning_lead_window_s: 5.0  # a warning episode begun this long before an ego's conflict (TTC < 1.5 s) warned of it
+  mdrac_prt_s: 1.0            # s: MDRAC (Kuang et al. 2015) = closing speed / (2 (TTC - PRT)); inf when TTC <= PRT
+  pet_levels_s: [1.0]         # s: the summary's share of LC vehicles whose lane change left a PET below each
   reaction_min_magnitude: 0.05  # m/s^2: the reaction fits (Fig. 13) cover [this, max]
   reaction_max_accel: 3.0
   reaction_max_decel: 4.5

@@ -132,3 +132,46 @@ def test_warning_episodes_and_their_lead_before_a_conflict():
     on = conflict_onsets(d, 1.5, t_start=0.0)
     assert on.to_dict() == {"f": 2.0, "l": 2.0}
     assert conflict_onsets(d, 1.5, t_start=2.5).empty
+
+
+def test_mdrac_waits_out_the_reaction_time():
+    s = _states(
+        [
+            (0.0, "f", 0.0, 0.0, 10.0, 0.0),
+            (0.0, "l", 14.0, 0.5, 6.0, 0.0),  # 10 m ahead, closing 4 m/s: TTC 2.5 s
+            (0.0, "far", 30.0, 0.0, 0.0, 0.0),  # 12 m ahead of l at 6 m/s: TTC 2.0 s
+            (0.0, "g", 60.0, 0.0, 20.0, 0.0),
+            (0.0, "h", 72.0, 0.0, 5.0, 0.0),  # 8 m ahead of g, closing 15 m/s: TTC 0.53 s
+        ]
+    )
+    d = leader_drac(s, prt_s=1.0).set_index("vehicle")
+    assert d.loc["f", "mdrac"] == pytest.approx(4 / (2 * 1.5))
+    assert d.loc["l", "mdrac"] == pytest.approx(6 / (2 * 1.0))
+    assert np.isinf(d.loc["g", "mdrac"])  # TTC below the reaction time: no braking after it avoids it
+    assert d.loc["far", "mdrac"] == 0.0
+    m = per_vehicle_metrics(s, None, step_s=0.1, prt_s=1.0).set_index("vehicle")
+    assert np.isinf(m.loc["h", "max_mdrac_as_leader"]) and m.loc["f", "max_mdrac"] == pytest.approx(4 / 3)
+
+
+def test_the_pet_of_a_lane_change_is_the_time_its_follower_takes_to_its_rear():
+    from lcew.data.lane_changes import lane_crossings
+    from lcew.simulation.metrics import lane_change_pet
+
+    rows = []
+    for k in range(40):
+        t = round(0.1 * k, 1)
+        # c drives at 5 m/s and moves from lane 0 to lane 1 at t = 1.0 (x = 25, rear at 23)
+        rows.append((t, "c", 20.0 + 5.0 * t, 0.0, 5.0, 0.0, 0 if t < 1.0 else 1))
+        # f in lane 1 at 10 m/s, at x = 5 when c enters: its front (x + 2) reaches 23 at t = 2.6
+        rows.append((t, "f", -5.0 + 10.0 * t, 3.5, 10.0, 0.0, 1))
+    s = pd.DataFrame(rows, columns=["time", "vehicle", "x", "y", "speed", "accel", "lane"]).assign(
+        length=4.0, width=2.0
+    )
+    s = s.sort_values(["vehicle", "time"], ignore_index=True)
+    key = pd.factorize(s["vehicle"])[0]
+    cross = lane_crossings(key, s["lane"].to_numpy(), 5)
+    pet = lane_change_pet(s, cross)
+    assert pet.to_dict() == {"c": pytest.approx(1.6)}
+    # a follower already past the LC vehicle's rear: PET 0
+    late = s.assign(x=np.where(s["vehicle"] == "f", s["x"] + 16.5, s["x"]))
+    assert lane_change_pet(late, cross)["c"] == 0.0

@@ -37,6 +37,7 @@ from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.metrics import (
     conflict_onsets,
     drac_cross_check,
+    lane_change_pet,
     leader_drac,
     per_vehicle_metrics,
     ssm_follower_drac,
@@ -106,6 +107,10 @@ class ClosedLoopConfig:
     ttc_levels_s: tuple[float, ...]
     #: a warning episode that began at most this long before an ego's conflict warned of it
     warning_lead_window_s: float
+    #: MDRAC's perception-reaction time (s): the DRAC of a driver braking only after it
+    mdrac_prt_s: float
+    #: PET levels (s): the summary's shares of LC vehicles whose lane change left a shorter one
+    pet_levels_s: tuple[float, ...]
     #: what the penetration p means. "lc_demand" (the paper's, Table 3's footnote: LC vehicles
     #: with the warner / all vehicles): the run's demand gets an LC share p (scenario.demand.
     #: lc_share), and its LC vehicles -- ramp merges and mainline drivers asked to change --
@@ -634,10 +639,11 @@ def summarize_run(
     lc_vehicles = np.unique(states["vehicle"].to_numpy()[cross["row"].to_numpy()])
     # every vehicle on the segment: Table 3's primary population is fixed before treatment
     # (from the no-warning run) and measured in every method's run, LC or not there
-    leaders = leader_drac(states, cfg.min_lateral_overlap_m)
+    leaders = leader_drac(states, cfg.min_lateral_overlap_m, cfg.mdrac_prt_s)
     every = per_vehicle_metrics(
         states, None, sim.step_length, cfg.jerk_window_s, cfg.min_lateral_overlap_m, leaders=leaders
     )
+    every["min_pet"] = every["vehicle"].map(lane_change_pet(states, cross))  # NaN: no lane change
     eq = states.groupby("vehicle")["equipped"].first()
     every["equipped"] = every["vehicle"].map(eq)
     every["lc"] = every["vehicle"].isin(lc_vehicles)
@@ -678,6 +684,16 @@ def summarize_run(
                 (np.minimum(per_vehicle["min_ttc"], per_vehicle["min_ttc_as_leader"]) < level).mean()
             )
             for level in cfg.ttc_levels_s
+        },
+        **{
+            f"max_mdrac_share_above_{threshold_key(thr)}": float(
+                (np.maximum(per_vehicle["max_mdrac"], per_vehicle["max_mdrac_as_leader"]) > thr).mean()
+            )
+            for thr in cfg.drac_thresholds
+        },
+        **{
+            f"min_pet_share_below_{threshold_key(level)}": float((per_vehicle["min_pet"] < level).mean())
+            for level in cfg.pet_levels_s
         },
         "box_overlap_vehicles": int((per_vehicle["box_overlap_steps"] > 0).sum()),
         "max_jerk_mean": float(per_vehicle["max_jerk"].mean()),

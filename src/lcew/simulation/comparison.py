@@ -436,7 +436,7 @@ CELL_OUTCOMES = ("throughput", "harm_events", "hard_brakes")
 POPULATIONS = ("population", "lc_subgroup")
 
 
-def vehicle_outcomes(ttc_levels=(1.5,), drac_thresholds=DRAC_THRESHOLDS) -> dict:
+def vehicle_outcomes(ttc_levels=(1.5,), drac_thresholds=DRAC_THRESHOLDS, pet_levels=(1.0,)) -> dict:
     """Per-vehicle outcomes of the endpoint tables; a run's value is their mean over the
     population's vehicles it measured (a share is the mean of 0 / 1). Vehicles of cells
     written before a column existed give NaN, not 0."""
@@ -457,6 +457,18 @@ def vehicle_outcomes(ttc_levels=(1.5,), drac_thresholds=DRAC_THRESHOLDS) -> dict
             out[f"drac_{role}_above_{threshold_key(thr)}"] = lambda v, col=col, thr=thr: (
                 v[col] > thr
             ).astype(float)
+    for thr in drac_thresholds:  # MDRAC, either role (inf: TTC below the reaction time)
+        out[f"mdrac_above_{threshold_key(thr)}"] = lambda v, thr=thr: (
+            (np.maximum(v["max_mdrac"], v["max_mdrac_as_leader"]) > thr).astype(float)
+            if "max_mdrac" in v
+            else pd.Series(np.nan, index=v.index)
+        )
+    for level in pet_levels:  # PET of the vehicle's lane changes (NaN: it changed none)
+        out[f"pet_below_{threshold_key(level)}"] = lambda v, level=level: (
+            (v["min_pet"] < level).astype(float).where(v["min_pet"].notna())
+            if "min_pet" in v
+            else pd.Series(np.nan, index=v.index)
+        )
     out["max_decel"] = lambda v: v["max_decel"].astype(float)
     out["max_jerk"] = lambda v: v["max_jerk"].astype(float)
     return out

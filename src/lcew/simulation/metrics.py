@@ -28,11 +28,13 @@ import pandas as pd
 from lcew.risk.obb import drac
 
 
-def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5) -> pd.DataFrame:
+def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5, prt_s: float = 1.0) -> pd.DataFrame:
     """DRAC of every vehicle-step against its laterally overlapping leader (0 without one).
 
-    Returns ``time, vehicle, leader, gap, drac, ttc, box_overlap``; ``ttc`` is the gap over
-    the closing speed against the same leader (inf when not closing or without a leader).
+    Returns ``time, vehicle, leader, gap, drac, ttc, mdrac, box_overlap``; ``ttc`` is the gap
+    over the closing speed against the same leader (inf when not closing or without a leader);
+    ``mdrac`` the DRAC of a driver who reacts only after ``prt_s`` (Kuang et al. 2015:
+    closing speed / (2 (TTC - PRT)), inf when TTC <= PRT: no braking after the reaction avoids it).
     """
     out = []
     for t, g in states.groupby("time", sort=True):
@@ -54,6 +56,12 @@ def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5) -> pd.DataFram
         d = np.where(has, drac(np.where(has, g_min, 1.0), v, np.where(has, v[lead], v)), 0.0)
         closing = np.where(has, v - v[lead], 0.0)
         ttc = np.where(closing > 0, np.where(has, g_min, 0.0) / np.where(closing > 0, closing, 1.0), np.inf)
+        margin = ttc - prt_s
+        mdrac = np.where(
+            closing > 0,
+            np.where(margin > 0, closing / (2.0 * np.where(margin > 0, margin, 1.0)), np.inf),
+            0.0,
+        )
         out.append(
             pd.DataFrame(
                 {
@@ -63,6 +71,7 @@ def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5) -> pd.DataFram
                     "gap": g_min,
                     "drac": d,
                     "ttc": ttc,
+                    "mdrac": mdrac,
                     "box_overlap": boxed,
                 }
             )
@@ -91,21 +100,24 @@ def per_vehicle_metrics(
     jerk_window_s: float = 1.0,
     min_overlap_m: float = 0.5,
     leaders: pd.DataFrame | None = None,
+    prt_s: float = 1.0,
 ) -> pd.DataFrame:
-    """Per vehicle of ``vehicles`` (None: all): max DRAC and min TTC as follower (``max_drac``,
-    ``min_ttc``) and as leader (``max_drac_as_leader``, ``min_ttc_as_leader``: of whoever
-    follows it), max jerk, max deceleration, and its steps in box overlap with a car ahead
-    (where DRAC is undefined). ``leaders``: :func:`leader_drac` of ``states`` if computed."""
+    """Per vehicle of ``vehicles`` (None: all): max DRAC, min TTC and max MDRAC as follower
+    (``max_drac``, ``min_ttc``, ``max_mdrac``) and as leader (``max_drac_as_leader``,
+    ``min_ttc_as_leader``, ``max_mdrac_as_leader``: of whoever follows it), max jerk, max
+    deceleration, and its steps in box overlap with a car ahead (where DRAC is undefined).
+    ``leaders``: :func:`leader_drac` of ``states`` if computed."""
     sub = states if vehicles is None else states[states["vehicle"].isin(vehicles)]
-    d = leader_drac(states, min_overlap_m) if leaders is None else leaders
+    d = leader_drac(states, min_overlap_m, prt_s) if leaders is None else leaders
     led = d[d["leader"].notna()].groupby("leader")
-    as_leader, ttc_as_leader = led["drac"].max(), led["ttc"].min()
+    as_leader, ttc_as_leader, mdrac_as_leader = led["drac"].max(), led["ttc"].min(), led["mdrac"].max()
     if vehicles is not None:
         d = d[d["vehicle"].isin(vehicles)]
     out = pd.DataFrame(
         {
             "max_drac": d.groupby("vehicle")["drac"].max(),
             "min_ttc": d.groupby("vehicle")["ttc"].min(),
+            "max_mdrac": d.groupby("vehicle")["mdrac"].max(),
             "box_overlap_steps": d.groupby("vehicle")["box_overlap"].sum().astype(int),
             "max_jerk": windowed_jerk(sub, step_s, jerk_window_s),
             "max_decel": (-sub.groupby("vehicle")["accel"].min()).clip(lower=0.0),
@@ -113,6 +125,7 @@ def per_vehicle_metrics(
     )
     out["max_drac_as_leader"] = as_leader.reindex(out.index).fillna(0.0)
     out["min_ttc_as_leader"] = ttc_as_leader.reindex(out.index).fillna(np.inf)
+    out["max_mdrac_as_leader"] = mdrac_as_leader.reindex(out.index).fillna(0.0)
     out.index.name = "vehicle"
     return out.reset_index()
 
@@ -230,3 +243,36 @@ def warning_leads(episodes: pd.DataFrame, onsets: pd.Series, egos: set, window_s
             {"vehicle": vid, "onset": tc, "lead_s": float(tc - before.min()) if len(before) else np.nan}
         )
     return pd.DataFrame(rows, columns=["vehicle", "onset", "lead_s"])
+
+
+def lane_change_pet(states: pd.DataFrame, crossings: pd.DataFrame) -> pd.Series:
+    """Post-encroachment time of each lane change (``crossings`` rows of
+    :func:`lcew.data.lane_changes.lane_crossings` on ``states`` sorted by vehicle and time):
+    from the moment the LC vehicle is in the new lane until the front of the nearest vehicle
+    behind it in that lane reaches the point where the LC vehicle's rear was — the time the
+    follower had between the two occupying the same road. 0 when that front is already past
+    it; inf when no follower reaches it in the states. Per vehicle the minimum over its lane
+    changes."""
+    if crossings.empty:
+        return pd.Series(dtype=float, name="min_pet")
+    veh, t, x = states["vehicle"].to_numpy(), states["time"].to_numpy(), states["x"].to_numpy()
+    half = 0.5 * states["length"].to_numpy()
+    lane = states["lane"].to_numpy()
+    by_time = states.groupby("time").indices
+    by_vehicle = states.groupby("vehicle").indices
+    out = {}
+    for r in crossings.itertuples():
+        row = r.row
+        tc, rear = t[row], x[row] - half[row]
+        now = by_time[tc]
+        behind = now[(lane[now] == r.to_lane) & (x[now] < x[row]) & (veh[now] != veh[row])]
+        if not len(behind):
+            continue
+        f = behind[np.argmax(x[behind])]
+        mine = by_vehicle[veh[f]]
+        later = mine[t[mine] >= tc]
+        front = x[later] + half[later]
+        reached = np.flatnonzero(front >= rear)
+        pet = float(t[later[reached[0]]] - tc) if len(reached) else np.inf
+        out[veh[row]] = min(out.get(veh[row], np.inf), pet)
+    return pd.Series(out, dtype=float, name="min_pet")
