@@ -22,6 +22,10 @@ endpoints:
   efficiency: throughput
   population_depart_margin_s: 60.0  # scheduled departures up to this long before the measured
                                     # period ends count (time to reach the segment)
+  # the effects the study is sized for, relative to the no-warning mean: a quarter fewer
+  # conflicts; 5 % more throughput (between the paper's +2.7 % and +9.1 %). The primary rows
+  # report how many paired seeds give 80 % power for them at the spread measured
+  effects: {ttc_below_1_5: -0.25, throughput: 0.05}
   bootstrap_resamples: 2000  # cluster bootstrap of the LC-event-level differences (seeds resampled)
   bootstrap_seed: 0
 

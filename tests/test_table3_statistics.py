@@ -122,8 +122,13 @@ def test_the_population_comes_from_the_demand_and_the_endpoints_form_two_familie
         primary_safety="ttc_below_1_5",
         primary_efficiency="throughput",
         resamples=500,
+        effects={"ttc_below_1_5": -0.25, "throughput": 0.05},
     )
     prim = table[table["family"] == "primary"].set_index("outcome")
+    # sized for 5 % of the no-warning throughput (600 vehicles: 30) at the spread of the seeds
+    assert prim.loc["throughput", "effect"] == pytest.approx(30.0)
+    assert prim.loc["throughput", "seeds_for_80pct_power"] >= 2
+    assert table.loc[table["family"] == "secondary", "seeds_for_80pct_power"].isna().all()
     assert sorted(prim.index) == ["throughput", "ttc_below_1_5"]
     assert prim.loc["ttc_below_1_5", "difference"] == pytest.approx(-0.5)  # 1 of 2 -> 0 of 2
     assert prim.loc["ttc_below_1_5", "events"] == 8 and prim.loc["ttc_below_1_5", "event_difference"] == -0.5
@@ -139,3 +144,13 @@ def test_the_population_comes_from_the_demand_and_the_endpoints_form_two_familie
     assert set(per_seed["lc_subgroup"]) == {1} and set(per_seed["measured"]) == {2}
     named = outlier_cells(cells)
     assert sorted(named["why"]) == ["2 teleports", "gridlock (merge-area speed 0.40 m/s)"]
+
+
+def test_seeds_for_power_is_the_first_n_whose_mde_reaches_the_effect():
+    from lcew.simulation.inference import seeds_for_power
+
+    n = seeds_for_power(10.0, 10.0)
+    mde = lambda k: (stats.t.ppf(0.975, k - 1) + stats.t.ppf(0.8, k - 1)) * 10.0 / np.sqrt(k)  # noqa: E731
+    assert mde(n) <= 10.0 < mde(n - 1)
+    assert 3.0 < seeds_for_power(10.0, 5.0) / n < 4.5  # half the effect: about four times the seeds
+    assert np.isnan(seeds_for_power(0.0, 5.0)) and np.isnan(seeds_for_power(10.0, 0.0))

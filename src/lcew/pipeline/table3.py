@@ -63,6 +63,7 @@ def run(cfg: DictConfig) -> dict:
         drac_thresholds=thresholds,
         resamples=int(ep.bootstrap_resamples),
         boot_seed=int(ep.bootstrap_seed),
+        effects={k: float(v) for k, v in ep.effects.items()},
     )
     outliers = outlier_cells(cells)
     counts = count_table(cells)
@@ -135,6 +136,7 @@ def run(cfg: DictConfig) -> dict:
                 key = f"p{r['penetration']}/primary/{r['outcome']}"
                 flat.update({f"{key}/difference": r["difference"], f"{key}/p_holm": r["p_holm"]})
                 flat[f"{key}/mde"] = r["mde"]
+                flat[f"{key}/seeds_for_80pct_power"] = r["seeds_for_80pct_power"]
         if ssm is not None:
             flat.update({f"ssm_check/{k}": float(v) for k, v in ssm.items()})
         # dvc metrics and MLflow take finite numbers (a missing pairing gives NaN)

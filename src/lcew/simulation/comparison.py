@@ -45,6 +45,7 @@ from lcew.simulation.inference import (
     mean_ci,
     min_detectable,
     paired_seed_test,
+    seeds_for_power,
     verdict,
 )
 from lcew.simulation.metrics import threshold_key
@@ -494,6 +495,7 @@ def endpoint_tables(
     drac_thresholds=DRAC_THRESHOLDS,
     resamples: int = 2000,
     boot_seed: int = 0,
+    effects: dict | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(every comparison x outcome x population x penetration with its statistics, family and
     Holm-adjusted verdict; the per-seed values beside them)."""
@@ -536,23 +538,23 @@ def endpoint_tables(
             if not any((s, a) in cell_values for s in seeds) or not any((s, b) in cell_values for s in seeds):
                 continue
             for name in CELL_OUTCOMES:
-                d = [
-                    cell_values[s, a][name] - cell_values[s, b][name]
-                    for s in seeds
-                    if (s, a) in cell_values and (s, b) in cell_values
-                ]
+                both = [s for s in seeds if (s, a) in cell_values and (s, b) in cell_values]
+                d = [cell_values[s, a][name] - cell_values[s, b][name] for s in both]
+                ref = float(pd.Series([cell_values[s, b][name] for s in both], dtype=float).mean())
                 rows.append(
                     {"penetration": pen, "outcome": name, "population": "cells", "comparison": f"{a} - {b}"}
                     | paired_seed_test(d)
+                    | {"reference_mean": ref}
                 )
             for name in outcomes:
                 for population in POPULATIONS:
-                    d, clusters, events = [], [], 0
+                    d, clusters, events, refs = [], [], 0, []
                     for s in seeds:
                         va, vb = values.get((s, a, population)), values.get((s, b, population))
                         if va is None or vb is None:
                             continue
                         d.append(va[name].mean() - vb[name].mean())
+                        refs.append(vb[name].mean())
                         both = va[name].to_frame("a").join(vb[name].to_frame("b"), how="inner").dropna()
                         clusters.append((both["a"] - both["b"]).to_numpy())
                         events += len(both)
@@ -566,6 +568,7 @@ def endpoint_tables(
                         }
                         | paired_seed_test(d)
                         | {"events": events, "event_difference": event_mean, "event_lo": lo, "event_hi": hi}
+                        | {"reference_mean": float(pd.Series(refs, dtype=float).mean())}
                     )
     table = pd.DataFrame(rows)
     if table.empty:
@@ -580,6 +583,13 @@ def endpoint_tables(
         sel = table["family"] == fam
         table.loc[sel, "p_holm"] = holm(table.loc[sel, "p"].to_numpy())
     table["verdict"] = [verdict(d, p) for d, p in zip(table["difference"], table["p_holm"])]
+    # power of the primary endpoints for the effect stated in the config (relative to the
+    # reference arm's mean), from the spread of these per-seed differences
+    rel = table["outcome"].map(dict(effects or {}))
+    table["effect"] = np.where(table["family"] == "primary", rel * table["reference_mean"], np.nan)
+    table["seeds_for_80pct_power"] = [
+        seeds_for_power(sd, e) if np.isfinite(e) else np.nan for sd, e in zip(table["sd"], table["effect"])
+    ]
     return table, pd.DataFrame(per_seed)
 
 
@@ -599,6 +609,8 @@ ENDPOINT_COLUMNS = [
     "p_holm",
     "verdict",
     "mde",
+    "effect",
+    "seeds_for_80pct_power",
     "events",
     "event_difference",
     "event_lo",

@@ -74,6 +74,7 @@ def paired_seed_test(d) -> dict:
         "seeds_down": neg,
         "p_sign": p_sign,
         "mde": min_detectable(d),
+        "sd": float(d.std(ddof=1)) if len(d) >= 2 else np.nan,
     }
 
 
@@ -114,3 +115,17 @@ def verdict(difference: float, p_adjusted: float, alpha: float = 0.05) -> str:
     if not np.isfinite(p_adjusted) or p_adjusted >= alpha:
         return "cannot tell"
     return "higher" if difference > 0 else "lower"
+
+
+def seeds_for_power(sd: float, effect: float, power: float = 0.8, alpha: float = 0.05, most: int = 10_000):
+    """The fewest paired seeds whose t test detects a true mean difference ``effect`` with
+    ``power`` at two-sided ``alpha``, given the per-seed differences' standard deviation ``sd``
+    (the normal-approximation power of the paired t test); NaN without a spread to go on."""
+    from scipy import stats
+
+    if not (np.isfinite(sd) and sd > 0 and np.isfinite(effect) and effect != 0):
+        return np.nan
+    for n in range(2, most + 1):
+        if (stats.t.ppf(1 - alpha / 2, n - 1) + stats.t.ppf(power, n - 1)) * sd / np.sqrt(n) <= abs(effect):
+            return n
+    return np.nan
