@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha1
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 
-.PHONY: venv repro table2-study test test-fast test-all lint ui dashboard browser bench clean-venv
+.PHONY: venv repro table2-study table3-study test test-fast test-all lint ui dashboard browser bench clean-venv
 
 venv: $(STAMP)
 
@@ -32,6 +32,12 @@ STUDY_SEEDS ?= 0,1,2
 table2-study: $(STAMP)
 	dvc exp run -S 'grids.kernels="mi,mi_displacement,l2,l"' \
 	  -S 'grids.models="stgcnn,stgcnn_l,stgcnn_mi,stgcnn_mi_disp"' -S 'grids.train_seeds="$(STUDY_SEEDS)"' evaluate
+
+## Table 3's study: the closed loop at the seeds the pilot sized for 80 % power (README
+## "Table 3"); cells already computed are not rerun, so an interrupted study resumes
+TABLE3_SEEDS ?= 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16
+table3-study: $(STAMP)
+	dvc exp run -S 'grids.eval_seeds="$(TABLE3_SEEDS)"' table3
 
 ## fast tests (default CI run), the real-browser checks of the MLflow UI and the report included
 test: $(STAMP) browser lint

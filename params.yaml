@@ -11,11 +11,13 @@ grids:
   train_seeds: "0"          # with >= 2 seeds Table 2 gives a 95 % interval and paired verdicts
   # closed loop (Table 3): no warning, placebo, TTC and LCEW per penetration and seed (the
   # penetration is the demand's LC share, conf/simulate.yaml closed_loop.penetration_as, so the
-  # no-warning arm runs at each); the same seed and penetration pair the four methods. 8 seeds give
-  # t intervals with 7 degrees of freedom; more: grids.eval_seeds=1,2,...,16 (table3 reports
-  # the minimum detectable throughput difference at the seeds used)
+  # no-warning arm runs at each); the same seed and penetration pair the five methods. The
+  # default's 2 seeds keep `make repro` within its time (a closed-loop seed of all five arms
+  # and three penetrations costs ~45 CPU-min: docs/decisions.md "Table 3's grid"); they show
+  # the pipeline, not an effect: table3 prints each primary endpoint's MDE and the seeds that
+  # 80 % power needs. The study: `make table3-study` (16 seeds, resumes cell by cell)
   penetrations: 0.05,0.15,0.25
-  eval_seeds: 1,2,3,4,5,6,7,8
+  eval_seeds: 1,2
   ssm_check_seed: 1         # the run whose DRAC is cross-checked against SUMO's SSM device ...
   ssm_check_penetration: 0.25  # ... at this penetration's demand (paired with that no-warning cell)
   jobs: 2                   # cells run in parallel (processes; one libsumo / torch thread each)

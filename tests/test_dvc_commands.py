@@ -28,8 +28,8 @@ def readme_commands() -> list[str]:
     return commands
 
 
-def makefile_study_command() -> str:
-    out = subprocess.run(["make", "-n", "table2-study"], cwd=REPO, capture_output=True, text=True).stdout
+def makefile_study_command(target: str = "table2-study") -> str:
+    out = subprocess.run(["make", "-n", target], cwd=REPO, capture_output=True, text=True).stdout
     line = next(ln for ln in out.replace("\\\n", " ").splitlines() if "dvc exp run" in ln)
     return line.strip()
 
@@ -38,10 +38,13 @@ def test_the_readme_shows_the_study_and_the_closed_loop_commands():
     commands = readme_commands()
     assert any("grids.eval_seeds" in c for c in commands)
     assert any("grids.train_seeds" in c and "stgcnn_mi_disp" in c for c in commands)
-    assert makefile_study_command() in commands  # the README shows what the target runs
+    # the README shows what each study target runs
+    assert makefile_study_command() in commands and makefile_study_command("table3-study") in commands
 
 
-@pytest.mark.parametrize("command", readme_commands() + [makefile_study_command()])
+@pytest.mark.parametrize(
+    "command", readme_commands() + [makefile_study_command(), makefile_study_command("table3-study")]
+)
 def test_readme_dvc_exp_run_command_as_typed(command, tmp_path):
     args = shlex.split(command)
     target = next((a for a in reversed(args) if not a.startswith("-") and "=" not in a), None)
