@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from lcew.simulation.comparison import endpoint_tables, outlier_cells, primary_population
+from lcew.simulation.comparison import PopulationRule, endpoint_tables, outlier_cells, primary_population
 from lcew.simulation.inference import cluster_bootstrap, holm, paired_seed_test, sign_test, verdict
 
 
@@ -66,20 +66,20 @@ def _schedule():
     )
 
 
-def _run(ttc_a, ttc_b, lc_a, lc_b, speed=5.0):
-    return pd.DataFrame(
-        {
-            "vehicle": ["main.a", "ramp.b", "main.k", "main.late"],
-            "max_drac": [0.5, 0.5, 4.0, 4.0],
-            "max_drac_as_leader": 0.0,
-            "min_ttc": [ttc_a, ttc_b, 0.5, 0.5],
-            "min_ttc_as_leader": np.inf,
-            "max_decel": 1.0,
-            "max_jerk": 1.0,
-            "lc": [lc_a, lc_b, False, True],
-            "equip_draw": [0.0, 0.0, 1.0, 0.0],
-            "origin": ["mainline", "ramp", "mainline", "mainline"],
-        }
+#: what a cell's all_vehicles.parquet holds besides the outcomes a test varies
+CALM = {"max_drac_as_leader": 0.0, "min_ttc_as_leader": np.inf, "max_decel": 1.0, "max_jerk": 1.0}
+
+
+def _run(ttc_a, ttc_b, lc_a, lc_b):
+    """One run's vehicles of :func:`_schedule`: a and b with the TTCs and lane changes given;
+    the keeper and the late one in deep conflict (they must not count)."""
+    ids = _schedule()
+    return ids[["vehicle", "equip_draw"]].assign(
+        max_drac=[0.5, 0.5, 4.0, 4.0],
+        min_ttc=[ttc_a, ttc_b, 0.5, 0.5],
+        lc=[lc_a, lc_b, False, True],
+        origin=["mainline", "ramp", "mainline", "mainline"],
+        **CALM,
     )
 
 
@@ -110,14 +110,13 @@ def test_the_population_comes_from_the_demand_and_the_endpoints_form_two_familie
             )
     cells = pd.DataFrame(rows)
     window = (300.0, 300.0 + 900.0 - 60.0)
-    pop = primary_population(vehicles, 1, 0.25, ("mainline", "ramp"), insertions, window)
+    rule = PopulationRule(("mainline", "ramp"), insertions, window)
+    pop = primary_population(vehicles, 1, 0.25, rule)
     assert sorted(pop) == ["main.a", "ramp.b"]  # not the keeper, not the late departure
     table, per_seed = endpoint_tables(
         cells,
         vehicles,
-        insertions,
-        ego_kinds=("mainline", "ramp"),
-        window=window,
+        rule,
         primary_comparison=("lcew", "none"),
         primary_safety="ttc_below_1_5",
         primary_efficiency="throughput",

@@ -15,6 +15,7 @@ from lcew.pipeline import headline, stages
 from lcew.pipeline.tracking import stage_run
 from lcew.simulation.comparison import (
     ENDPOINT_COLUMNS,
+    PopulationRule,
     check_pairing,
     count_table,
     distribution_figures,
@@ -49,13 +50,12 @@ def run(cfg: DictConfig) -> dict:
     thresholds = tuple(float(t) for t in cfg.drac_thresholds)
     ep = cfg.endpoints
     window = population_window(cells, float(ep.population_depart_margin_s))
-    primary, secondary = safety_tables(cells, vehicles, ego_kinds, thresholds, insertions, window)
+    rule = PopulationRule(ego_kinds, insertions, window)
+    primary, secondary = safety_tables(cells, vehicles, rule, thresholds)
     endpoints, per_seed = endpoint_tables(
         cells,
         vehicles,
-        insertions,
-        ego_kinds=ego_kinds,
-        window=window,
+        rule,
         primary_comparison=tuple(ep.comparison),
         primary_safety=ep.safety,
         primary_efficiency=ep.efficiency,
@@ -114,7 +114,7 @@ def run(cfg: DictConfig) -> dict:
             outliers.to_csv(tmp / "outliers.csv", index=False)
             (tmp / "table3.md").write_text(md)
             write_json(tmp / "meta.json", {"measured_period": period})
-            figures = distribution_figures(cells, vehicles, ego_kinds, thresholds, insertions, window)
+            figures = distribution_figures(cells, vehicles, rule, thresholds)
             for name, fig in figures.items():
                 fig.savefig(tmp / name, dpi=120)
         flat = {

@@ -33,6 +33,7 @@ detectable difference (two-sided 5 %, power 80 %) at the seeds used.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -221,19 +222,26 @@ def _cell_vehicles(vehicles: dict, warning: str, pen: float, seed: int) -> pd.Da
     return vehicles[keys[0]] if keys else None
 
 
+@dataclass(frozen=True)
+class PopulationRule:
+    """Who Table 3's primary population is: the equipped vehicles of ``ego_kinds`` whose
+    scheduled departure lies in ``window``, read from the cells' ``insertions`` (without them,
+    or for cells written before the schedule carried the equipment draw, the earlier rule)."""
+
+    ego_kinds: tuple[str, ...] = ("mainline",)
+    insertions: dict | None = None
+    window: tuple[float, float] | None = None
+
+
 def primary_population(
-    vehicles: dict,
-    seed: int,
-    pen: float,
-    ego_kinds=("mainline",),
-    insertions: dict | None = None,
-    window: tuple[float, float] | None = None,
+    vehicles: dict, seed: int, pen: float, rule: PopulationRule = PopulationRule()
 ) -> np.ndarray:
-    """The equipped vehicles (at ``pen``) of ``ego_kinds`` whose scheduled departure lies in
-    ``window`` (from the seed's insertion schedule: the same ids under every method); without
-    a schedule that carries the equipment draw, the earlier rule: equipped vehicles that change
-    lane in the seed's no-warning run."""
-    sched = _cell_schedule(insertions or {}, pen, seed)
+    """The equipped vehicles (at ``pen``) of the rule's ego kinds whose scheduled departure lies
+    in its window (from the seed's insertion schedule: the same ids under every method);
+    without a schedule that carries the equipment draw, the earlier rule: equipped vehicles
+    that change lane in the seed's no-warning run."""
+    ego_kinds, window = rule.ego_kinds, rule.window
+    sched = _cell_schedule(rule.insertions or {}, pen, seed)
     if sched is not None and "equip_draw" in sched and window is not None:
         origin = np.where(sched["vehicle"].str.split(".").str[0] == "ramp", "ramp", "mainline")
         sel = (
@@ -272,10 +280,8 @@ def population_window(cells: pd.DataFrame, margin_s: float) -> tuple[float, floa
 def safety_tables(
     cells: pd.DataFrame,
     vehicles: dict,
-    ego_kinds=("mainline",),
+    rule: PopulationRule = PopulationRule(),
     drac_thresholds=DRAC_THRESHOLDS,
-    insertions: dict | None = None,
-    window: tuple[float, float] | None = None,
 ):
     """(primary: paired differences over the fixed population, secondary: all LC vehicles of
     each run, per method and penetration)."""
@@ -285,7 +291,7 @@ def safety_tables(
         per_seed = []
         for r in g.itertuples():
             v = _cell_vehicles(vehicles, r.warning, pen, int(r.seed))
-            pop = primary_population(vehicles, int(r.seed), pen, ego_kinds, insertions, window)
+            pop = primary_population(vehicles, int(r.seed), pen, rule)
             fixed = v[v["vehicle"].isin(pop)]
             lc = v[v["lc"]] if "lc" in v else v
             per_seed.append(
@@ -368,10 +374,8 @@ def ssm_section(ssm_dir: Path, cells: pd.DataFrame) -> dict | None:
 def distribution_figures(
     cells: pd.DataFrame,
     vehicles: dict,
-    ego_kinds=("mainline",),
+    rule: PopulationRule = PopulationRule(),
     drac_thresholds=DRAC_THRESHOLDS,
-    insertions: dict | None = None,
-    window: tuple[float, float] | None = None,
 ) -> dict:
     """Fig. 14 (max DRAC, both roles) and Fig. 15 (max deceleration, max jerk) per method over
     the primary population of every (seed, penetration)."""
@@ -384,7 +388,7 @@ def distribution_figures(
     for pen, g in _per_penetration(cells):
         for r in g.itertuples():
             v = _cell_vehicles(vehicles, r.warning, pen, int(r.seed))
-            pop = primary_population(vehicles, int(r.seed), pen, ego_kinds, insertions, window)
+            pop = primary_population(vehicles, int(r.seed), pen, rule)
             parts.append(v[v["vehicle"].isin(pop)].assign(warning=r.warning))
     pool = (
         pd.concat(parts, ignore_index=True)
@@ -484,10 +488,8 @@ def _cell_outcome(summary, name: str) -> float:
 def endpoint_tables(
     cells: pd.DataFrame,
     vehicles: dict,
-    insertions: dict,
+    rule: PopulationRule,
     *,
-    ego_kinds,
-    window,
     primary_comparison: tuple[str, str],
     primary_safety: str,
     primary_efficiency: str,
@@ -506,7 +508,7 @@ def endpoint_tables(
         cell_values: dict = {}  # (seed, warning) -> {outcome: value}
         for seed, gs in g.groupby("seed"):
             seed = int(seed)
-            pop = primary_population(vehicles, seed, pen, ego_kinds, insertions, window)
+            pop = primary_population(vehicles, seed, pen, rule)
             runs = {r.warning: _cell_vehicles(vehicles, r.warning, pen, seed) for r in gs.itertuples()}
             changed = set()
             for v in runs.values():
