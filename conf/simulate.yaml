@@ -60,6 +60,10 @@ placebo_rate_from: simulations/lcew/p${penetration}/seed${seed}/summary.json
 record_seed: 12345           # the recording's seed, which evaluation must not reuse
 extracted_dir: ${paths.extracted}   # accelerations for the reaction fits (Fig. 13)
 progress: true
+# torch threads of a cell (0: torch's default, all cores). The warner's batches are small and
+# the grid runs cells in parallel processes: more threads only spin (two 2-thread cells on 2
+# cores made the CV predictor 35x slower: 4.7 vs 0.13 ms a step)
+threads: 1
 out_dir: simulations/${warning.kind}/p${penetration}/seed${seed}
 
 hydra:

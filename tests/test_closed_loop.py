@@ -285,7 +285,11 @@ def test_simulate_cell_end_to_end(extracted, mlflow_store, tmp_path, compose):
         "tracking.experiment_prefix=test-sim",
         "progress=false",
     ]
+    import torch
+
+    torch.set_num_threads(2)
     summary = run(compose("simulate", overrides))
+    assert torch.get_num_threads() == 1  # a cell is one thread (conf/simulate.yaml threads)
     assert json.loads((out / "summary.json").read_text())["throughput"] == summary["throughput"]
     assert summary["accel_fit"]["mean"] > 0 and summary["decel_fit"]["std"] > 0
     assert len(pd.read_parquet(out / "per_vehicle.parquet")) == summary["lc_vehicles"]

@@ -51,6 +51,7 @@ def run(cfg: DictConfig) -> dict:
     # the top-level values the user types (sim.* interpolates them): named as typed
     check_number("penetration", plain["penetration"], low=0.0, high=1.0)
     check_int("seed", plain["seed"], minimum=0)
+    threads = check_int("threads", plain["threads"], minimum=0)
     scenario = from_mapping(ScenarioConfig, plain["scenario"], "scenario")
     sim = from_mapping(SimConfig, plain["sim"], "sim")
     if sim.seed == cfg.record_seed:
@@ -94,6 +95,10 @@ def run(cfg: DictConfig) -> dict:
         Path(cfg.extracted_dir), cl.reaction_max_accel, cl.reaction_max_decel, cl.reaction_min_magnitude
     )  # only for a cell that runs
     cl = dataclasses.replace(cl, accel=accel, decel=decel)
+    if threads > 0:
+        import torch
+
+        torch.set_num_threads(threads)
     warner = None
     if dose:  # LCEW's episodes of each vehicle at random times of its LC window
         warner = DosePlacebo(pd.read_parquet(lcew_cell / "warnings.parquet"), seed=sim.seed)
@@ -188,7 +193,7 @@ def dose_ratios(summary: dict, lcew_summary: Path) -> dict:
         return {}
     lcew = json.loads(lcew_summary.read_text())
     return {
-        f"dose_ratio_{k}": (float(summary[k]) / float(lcew[k]) if lcew.get(k) else float("nan"))
+        f"dose_ratio_{k}": (float(summary[k]) / float(lcew[k]) if lcew.get(k) else None)
         for k in DOSE_KEYS
         if k in summary
     }

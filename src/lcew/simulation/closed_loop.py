@@ -580,7 +580,8 @@ def closed_loop_warning_measures(
     """The cell's warnings as the offline table scores them (issue 27 item 7): warning
     episodes (consecutive warned ego-steps) per warned ego — flicker —, and for the egos' own
     conflicts (first min-TTC onset in the measured period) whether a warning episode began in
-    the ``window_s`` before, and how long before (lead)."""
+    the ``window_s`` before, and how long before (lead). A share or median of nothing is None
+    (JSON null: strict JSON has no NaN, and NaN != NaN breaks a rerun's comparison)."""
     episodes = warning_episodes(warned, step_s)
     leads = warning_leads(episodes, onsets, egos, window_s)
     warned_egos = episodes["vehicle"].nunique()
@@ -591,12 +592,12 @@ def closed_loop_warning_measures(
         "warning_episodes": len(episodes),
         "warning_episodes_per_warned_ego": len(episodes) / warned_egos if warned_egos else 0.0,
         "ego_conflicts": len(leads),
-        "ego_conflicts_warned_share": float(leads["lead_s"].notna().mean()) if len(leads) else float("nan"),
-        "warning_lead_s_median": float(lead.median()) if len(lead) else float("nan"),
+        "ego_conflicts_warned_share": float(leads["lead_s"].notna().mean()) if len(leads) else None,
+        "warning_lead_s_median": float(lead.median()) if len(lead) else None,
     }
     for r in REACTION_TIMES_S:
         key = f"warning_lead_share_ge_{threshold_key(r)}s"
-        out[key] = float((lead >= r).mean()) if len(lead) else float("nan")
+        out[key] = float((lead >= r).mean()) if len(lead) else None
     return out
 
 

@@ -99,7 +99,11 @@ def load_cells(root: Path) -> tuple[pd.DataFrame, dict, dict]:
             insertions[key] = pd.read_parquet(ins)
     if not summaries:
         raise DataError("no closed-loop cells (run `dvc repro simulate_none` first)", file=str(root))
-    return pd.DataFrame(summaries), vehicles, insertions
+    cells = pd.DataFrame(summaries)
+    for c in COUNTS:  # undefined shares and medians are JSON null: NaN here
+        if c in cells:
+            cells[c] = pd.to_numeric(cells[c])
+    return cells, vehicles, insertions
 
 
 PAIRING_COLUMNS = ["vehicle", "depart_s", "edge", "lane", "speed_factor"]
