@@ -3,7 +3,8 @@ the wall time of the same SUMO run without warnings), in one process: the same s
 scenario run without a warner, with the TTC warner and with the LCEW warner (the trained
 STGCNN-MI at 2 s), and the ratio of each run's wall time to the no-warning run's. Also splits
 the time into SUMO stepping and the warning loop (states, ROI, MI, inference, OBB, reactions),
-and counts ego-steps.
+counts ego-steps, and per warner step (all egos of a step in one batch) its latency (p50 / p99),
+its egos and the ROI sizes the scenario produces (largest, p99): the size bench_risk.py times.
 
     python benchmarks/bench_closed_loop.py [--measured-min 15] [--penetration 0.25]   # ~4 min
 
@@ -24,6 +25,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
 
@@ -73,6 +75,18 @@ def main() -> None:
                 stages.resolved(cfg), obs_frames=meta.obs_frames, store_dir=cfg.tracking.store_dir
             )
         )
+        steps = []  # per warner step: seconds, egos, largest ROI
+        if warner is not None:
+            step = warner.step
+
+            def timed(states, egos, step=step, warner=warner, steps=steps):
+                t0 = time.perf_counter()
+                out = step(states, egos)
+                sizes = [len(warner.last_roi[e]) for e in out]
+                steps.append((time.perf_counter() - t0, len(out), max(sizes, default=0)))
+                return out
+
+            warner.step = timed
         with tempfile.TemporaryDirectory() as work:
             t0 = time.perf_counter()
             r = run_closed_loop(scenario, sim, dataclasses.replace(cl), warner, Path(work), progress=False)
@@ -88,6 +102,17 @@ def main() -> None:
             "throughput": s["throughput"],
             "warner_ms_per_ego_step": round(1e3 * s["wall_warner_s"] / max(s["ego_steps"], 1), 3),
         }
+        busy = [x for x in steps if x[1]]  # steps with an ego asked about
+        if busy:
+            sec, egos, roi = (np.array(c, dtype=float) for c in zip(*busy))
+            rows[kind].update(
+                warner_step_ms_p50=round(1e3 * float(np.percentile(sec, 50)), 3),
+                warner_step_ms_p99=round(1e3 * float(np.percentile(sec, 99)), 3),
+                egos_per_step_mean=round(float(egos.mean()), 2),
+                egos_per_step_max=int(egos.max()),
+                roi_size_max=int(roi.max()),
+                roi_size_p99=float(np.percentile(roi, 99)),
+            )
     base = rows["none"]["wall_s"] if "none" in rows else None
     for row in rows.values():
         row["ratio_to_none"] = round(row["wall_s"] / base, 3) if base else None

@@ -5,7 +5,10 @@
 * ``Warner.step`` latency at F = 40 with the newest MI step, a batched STGCNN-MI forward pass
   (untrained weights: same cost) and all-pairs OBB, over ``--steps`` steps after warm-up:
   p50/p99 and the breakdown (MI, model, OBB + decision, bookkeeping = the rest) at 40 ROI
-  vehicles (target p99 <= 10 ms, stretch 5 ms), and the curve over ROI sizes 10-80.
+  vehicles (target p99 <= 10 ms, stretch 5 ms), and the curve over ROI sizes 10-80 (44: the
+  largest ROI the closed-loop scenario produced, benchmarks/bench_closed_loop.py);
+* the conflict test of one ROI (all pairs, F = 40 and the 0.5 s look-back) with the pairs out
+  of reach skipped against every pair tested, at the same ROI sizes (identical verdicts).
 
     python benchmarks/bench_risk.py [--pairs 100000] [--steps 1000] [--out benchmarks/results/risk.json]
 """
@@ -30,6 +33,7 @@ from lcew.pipeline.defaults import predictor, warner_config  # noqa: E402
 from lcew.risk.compiled import obb_pair_hits  # noqa: E402
 from lcew.risk.obb import obb_overlap  # noqa: E402
 from lcew.risk.warner import Warner  # noqa: E402
+from lcew.risk.warnings import pair_conflicts, reachable_pairs  # noqa: E402
 
 
 def corners(c, psi, length, width):
@@ -161,6 +165,42 @@ def bench_warner(n_roi: int, horizon: int, steps: int) -> dict:
     }
 
 
+def bench_pair_skip(n_roi: int, horizon: int, repeats: int) -> dict:
+    """pair_conflicts on a congested ROI of ``n_roi`` vehicles with constant-velocity paths
+    (some changing lane), skipping unreachable pairs vs testing every pair."""
+    cfg = warner_config(obs_frames=20, horizon=horizon, kernel="mi").warning
+    rng = np.random.default_rng(n_roi)
+    f = congested_frame(n_roi + (-n_roi) % 3, 0, rng)
+    f = {c: v[:n_roi] for c, v in f.items()}
+    n_past = cfg.lookback_frames
+    k = 0.1 * (np.arange(n_past + 1 + horizon) - n_past)
+    v_d = np.where(np.arange(n_roi) % 7 == 0, 0.8, 0.0)  # every 7th car moves left
+    paths = np.stack([f["s"][:, None] + k * f["v_s"][:, None], f["d"][:, None] + k * v_d[:, None]], axis=-1)
+    args = (paths, n_past, f["length"], f["width"], f["psi_rel"], f["v_s"], f["lane"], cfg)
+    times = {}
+    for skip in (True, False):
+        pair_conflicts(*args, skip_unreachable=skip)  # warm
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            out = pair_conflicts(*args, skip_unreachable=skip)
+        times[skip] = (time.perf_counter() - t0) / repeats
+        hits = out.hit
+    near = reachable_pairs(
+        np.ascontiguousarray(paths), f["length"], f["width"], f["v_s"],
+        np.full(len(out.pairs), cfg.thw_buffer_s), out.pairs[:, 0], out.pairs[:, 1],
+    )  # fmt: skip
+    same = np.array_equal(pair_conflicts(*args).hit, hits)
+    return {
+        "roi_size": n_roi,
+        "pairs": len(out.pairs),
+        "pairs_tested": int(near.sum()),
+        "skip_ms": round(1e3 * times[True], 3),
+        "every_pair_ms": round(1e3 * times[False], 3),
+        "ratio": round(times[False] / times[True], 2),
+        "identical_hits": bool(same),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--pairs", type=int, default=100_000)
@@ -171,7 +211,8 @@ def main() -> None:
     out = {
         "obb": bench_obb(args.pairs),
         "warner_step_40": bench_warner(40, 40, args.steps),
-        "warner_curve": [bench_warner(n, 40, args.curve_steps) for n in (10, 20, 40, 60, 80)],
+        "warner_curve": [bench_warner(n, 40, args.curve_steps) for n in (10, 20, 40, 44, 60, 80)],
+        "pair_skip": [bench_pair_skip(n, 40, 200) for n in (20, 44, 80)],
     }
     text = json.dumps(out, indent=2)
     print(text)

@@ -245,7 +245,8 @@ def test_the_cv_warner_of_the_config_is_the_lcew_rule_on_constant_velocity_predi
 
     plain = stages.resolved(compose("simulate", ["warning=cv"]))
     built = warner_from_config(plain, obs_frames=10, store_dir=tmp_path)
-    assert built.cfg.warning.kind == "cv" and built.cfg.kernel == "l"  # no MI for an unused adjacency
+    assert built.cfg.warning.kind == "cv" and built.cfg.kernel is None  # no adjacency built
+    # by hand: with an L adjacency built every step, which constant velocity ignores
     horizon = built.cfg.warning.horizon
     by_hand = Warner(
         warner_config(obs_frames=10, horizon=horizon, kernel="l", warning=built.cfg.warning),
@@ -356,6 +357,34 @@ def test_compiled_pair_test_equals_the_numpy_oracle_and_shapely():
                 box(*centre[b, k], psi[b, k], length[b], width[b])
             )
             assert fast[p, k] == ref
+
+
+@pytest.mark.parametrize("scope", ["lateral", "all"])
+def test_skipping_pairs_out_of_reach_leaves_every_conflict_unchanged(scope):
+    """pair_conflicts puts only the pairs whose grown path boxes meet through the OBB test: on
+    queues of 60 vehicles with headways near the reach (boxes just touching, just apart), trucks,
+    lane changers and reversing cars, its conflicts equal those of every pair tested."""
+    import dataclasses
+
+    cfg = dataclasses.replace(WARNING, buffer_scope=scope)
+    rng = np.random.default_rng(11)
+    hits = 0
+    for _ in range(20):
+        n, frames, n_past = 60, 26, 5
+        lane = rng.integers(0, 3, n)
+        length, width = rng.uniform(3.5, 12, n), rng.uniform(1.6, 2.5, n)
+        speed0 = rng.uniform(-0.5, 12, n)
+        s0 = np.cumsum(rng.choice([4.0, 6.0, 8.0, 20.0], n) * rng.uniform(0.9, 1.1, n))
+        v = np.stack([speed0 * rng.uniform(0.5, 1.5, n), rng.normal(0, 0.6, n)], -1)
+        k = 0.1 * (np.arange(frames) - n_past)
+        paths = np.stack([s0, -1.75 - 3.5 * lane], -1)[:, None] + k[None, :, None] * v[:, None]
+        psi0 = rng.normal(0, 0.05, n)
+        args = (paths, n_past, length, width, psi0, speed0, lane, cfg)
+        fast, every = pair_conflicts(*args), pair_conflicts(*args, skip_unreachable=False)
+        for field in ("pairs", "lateral", "hit", "ongoing", "onset"):
+            np.testing.assert_array_equal(getattr(fast, field), getattr(every, field))
+        hits += int(every.hit.any(axis=1).sum())
+    assert hits > 100  # the scenes hold conflicts the skip could have lost
 
 
 # -- the conflict / onset definition (one for truth, predictions, the Warner, the closed loop) --

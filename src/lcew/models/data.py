@@ -94,24 +94,26 @@ def load_samples(
 
 
 def pad_batch(obs, fut, adj) -> dict[str, torch.Tensor]:
-    """Stack samples of different sizes into padded tensors with a node mask."""
+    """Stack samples of different sizes into padded tensors with a node mask (``adj`` None:
+    no adjacency, ``a`` None — for a predictor that reads none)."""
     b = len(obs)
     n = max(len(o) for o in obs)
     t_obs, horizon = obs[0].shape[1], fut[0].shape[1]
     x = np.zeros((b, 2, t_obs, n), dtype=np.float32)
     y = np.zeros((b, 2, horizon, n), dtype=np.float32)
-    a = np.zeros((b, t_obs, n, n), dtype=np.float32)
+    a = None if adj is None else np.zeros((b, t_obs, n, n), dtype=np.float32)
     mask = np.zeros((b, n), dtype=bool)
-    for i, (o, f, g) in enumerate(zip(obs, fut, adj)):
+    for i, (o, f) in enumerate(zip(obs, fut)):
         k = len(o)
         x[i, :, :, :k] = o.transpose(2, 1, 0)
         y[i, :, :, :k] = f.transpose(2, 1, 0)
-        a[i, :, :k, :k] = g
+        if a is not None:
+            a[i, :, :k, :k] = adj[i]
         mask[i, :k] = True
     return {
         "x": torch.from_numpy(x),
         "y": torch.from_numpy(y),
-        "a": torch.from_numpy(a),
+        "a": None if a is None else torch.from_numpy(a),
         "mask": torch.from_numpy(mask),
     }
 

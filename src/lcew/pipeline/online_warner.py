@@ -46,9 +46,9 @@ def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: b
             )
         predictor = lambda x, a, m: model(x, a, m)  # noqa: E731
     elif warning.kind == "cv":
-        # the same conflict rule on constant-velocity predictions; no adjacency is used, so
-        # the cheapest kernel (the MI of every step would be computed for nothing)
-        kernel, horizon = "l", warning.horizon
+        # the same conflict rule on constant-velocity predictions, which read no adjacency:
+        # none is built (kernel None)
+        kernel, horizon = None, warning.horizon
         predictor = lambda x, a, m: constant_velocity(x, horizon) * m[:, None, None, :]  # noqa: E731
     return Warner(
         WarnerConfig(

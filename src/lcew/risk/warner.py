@@ -55,7 +55,7 @@ Predictor = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 class WarnerConfig:
     obs_frames: int
     horizon: int  # 2 s (paper §4)
-    kernel: str
+    kernel: str | None  # None: the predictor reads no adjacency (constant velocity): none is built
     roi: RoiConfig
     mi: MiConfig
     warning: WarningConfig
@@ -306,16 +306,16 @@ class Warner:
             at = np.searchsorted(union, ids)
             pos, valid = union_pos[0][at, -t_obs:], union_pos[1][at, -t_obs:]
             pasts.append(pos[:, t_obs - 1 - n_past : t_obs - 1])
-            if self.cfg.kernel not in MI_KERNELS:
+            if self.cfg.kernel in MI_KERNELS:
+                adj.append(normalize(adjs[k]).astype(np.float32))
+            elif self.cfg.kernel is not None:
                 a = adjacency(self.cfg.kernel, pos, valid, np.arange(t_obs))
-            else:
-                a = adjs[k]
+                adj.append(normalize(a).astype(np.float32))
             last = pos[:, -1]
             obs.append((pos - last[:, None]).astype(np.float32))
-            adj.append(normalize(a).astype(np.float32))
             origins.append(last)
         dummy = [np.zeros((len(o), self.cfg.horizon, 2), dtype=np.float32) for o in obs]
-        b = pad_batch(obs, dummy, adj)
+        b = pad_batch(obs, dummy, adj if self.cfg.kernel is not None else None)
         t0 = clock() if clock else 0.0
         with torch.no_grad():
             pred = self.predictor(b["x"], b["a"], b["mask"]).numpy()  # (B, 2, F, N)

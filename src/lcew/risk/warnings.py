@@ -87,6 +87,7 @@ def pair_conflicts(
     speed0: np.ndarray,
     lane0: np.ndarray,
     cfg: "WarningConfig",
+    skip_unreachable: bool = True,
 ) -> PairConflicts:
     """The one definition of a *conflict* and its *onset* (docs/method.md, "Conflicts and warnings").
 
@@ -97,7 +98,8 @@ def pair_conflicts(
     either vehicle changing lane within the horizon, :func:`lane_changers`); other pairs
     conflict on physical overlap only (``buffer_scope="all"`` buffers every pair, the literal
     reading). An *onset* is a conflict at a future frame of a pair not in conflict at t0 nor
-    at the observed frames before it.
+    at the observed frames before it. Only pairs that can meet (:func:`reachable_pairs`) go
+    through the OBB test (``skip_unreachable=False``: every pair, the same verdicts).
     """
 
     n, frames, _ = paths.shape
@@ -113,22 +115,56 @@ def pair_conflicts(
     lateral = (lane0[i] != lane0[j]) | moving[i] | moving[j]
     buffered = lateral if cfg.buffer_scope == "lateral" else np.ones(len(i), dtype=bool)
     thw = np.where(buffered, cfg.thw_buffer_s, 0.0)
-    speed = np.repeat(np.asarray(speed0, dtype=np.float64)[:, None], frames, axis=1)
-    hit = obb_pair_hits(
-        np.ascontiguousarray(paths, dtype=np.float64),
-        psi,
-        speed,
-        np.asarray(length, dtype=np.float64),
-        np.asarray(width, dtype=np.float64),
-        thw,
-        i.astype(np.int64),
-        j.astype(np.int64),
-    )
+    paths = np.ascontiguousarray(paths, dtype=np.float64)
+    length = np.asarray(length, dtype=np.float64)
+    width = np.asarray(width, dtype=np.float64)
+    speed0 = np.asarray(speed0, dtype=np.float64)
+    if skip_unreachable:
+        near = reachable_pairs(paths, length, width, speed0, thw, i, j)
+    else:
+        near = np.ones(len(i), dtype=bool)
+    hit = np.zeros((len(i), frames), dtype=bool)
+    if near.any():
+        hit[near] = obb_pair_hits(
+            paths,
+            psi,
+            np.repeat(speed0[:, None], frames, axis=1),
+            length,
+            width,
+            thw[near],
+            i[near].astype(np.int64),
+            j[near].astype(np.int64),
+        )
     ongoing = hit[:, : n_past + 1].any(axis=1)
     future = hit[:, n_past + 1 :]
     new = ~ongoing & future.any(axis=1)
     onset = np.where(new, future.argmax(axis=1) + 1, 0) if future.shape[1] else np.zeros(len(i), int)
     return PairConflicts(np.stack([i, j], axis=1), lateral, hit, ongoing, onset)
+
+
+def reachable_pairs(
+    paths: np.ndarray,
+    length: np.ndarray,
+    width: np.ndarray,
+    speed0: np.ndarray,
+    thw: np.ndarray,
+    i: np.ndarray,
+    j: np.ndarray,
+) -> np.ndarray:
+    """Pairs ``(i[p], j[p])`` that can conflict at some frame of ``paths (N, frames, 2)``: their
+    paths' bounding boxes, each grown by the vehicle's bounding-circle radius (the broad phase's
+    ``hypot(L/2 + v THW, W/2)`` at the pair's buffer), overlap in s and in d. A pair outside it
+    is farther apart than the broad phase's radii at every frame, so the OBB test could not hit:
+    skipping it leaves every verdict unchanged. In a 250 m ROI most pairs are tens of metres
+    apart over a 2 s horizon, and this test is O(P) instead of the kernel's O(P x frames)."""
+    # each vehicle's radius at the largest buffer of any pair (>= its radius in every pair):
+    # per vehicle, not per pair, so the test costs a few comparisons a pair
+    buffer = float(thw.max()) if len(thw) else 0.0
+    r = np.hypot(0.5 * length + np.maximum(speed0, 0.0) * buffer, 0.5 * width) + 5e-7
+    lo, hi = paths.min(axis=1), paths.max(axis=1)  # (N, 2) over all frames
+    s_lo, s_hi, d_lo, d_hi = lo[:, 0] - r, hi[:, 0] + r, lo[:, 1] - r, hi[:, 1] + r
+    # the 5e-7 a radius (1e-6 a pair) lies above the kernel's 1e-9: rounding stays safe
+    return (s_lo[i] <= s_hi[j]) & (s_lo[j] <= s_hi[i]) & (d_lo[i] <= d_hi[j]) & (d_lo[j] <= d_hi[i])
 
 
 def pair_classes(s0: np.ndarray, pairs: np.ndarray) -> np.ndarray:
