@@ -489,6 +489,7 @@ stages:
       - src/lcew/simulation/comparison.py
       - src/lcew/simulation/inference.py
       - src/lcew/simulation/metrics.py
+      - src/lcew/simulation/tail.py
       - simulations/none
       - simulations/ttc
       - simulations/cv

@@ -28,6 +28,15 @@ endpoints:
   effects: {ttc_below_1_5: -0.25, throughput: 0.05}
   bootstrap_resamples: 2000  # cluster bootstrap of the LC-event-level differences (seeds resampled)
   bootstrap_seed: 0
+# The DRAC tail beyond what the seeds can count (issue 26 item 1): a generalised Pareto fit to the
+# per-vehicle max DRAC (either role, the primary population) above `threshold`, per arm and
+# penetration, extrapolated to the DRAC thresholds, with intervals from resampling seeds; and
+# the primary comparison's difference of those tail probabilities
+tail:
+  threshold: 1.0             # m/s^2: below the thresholds, above the body (per-vehicle medians ~0.4-1.4)
+  min_exceedances: 20        # fewer finite excesses: no fit (NaN with a note)
+  bootstrap_resamples: 300
+  bootstrap_seed: 0
 
 hydra:
   help:                      # `lcew-table3 --help`

@@ -580,6 +580,8 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
         "safety_primary.csv",
         "table3.csv",
         "table3.md",
+        "tail.csv",
+        "tail_comparison.csv",
     ]
     endpoints = pd.read_csv(tmp_path / "out" / "endpoints.csv")
     primary = endpoints[endpoints["family"] == "primary"]

@@ -153,3 +153,73 @@ def test_seeds_for_power_is_the_first_n_whose_mde_reaches_the_effect():
     assert mde(n) <= 10.0 < mde(n - 1)
     assert 3.0 < seeds_for_power(10.0, 5.0) / n < 4.5  # half the effect: about four times the seeds
     assert np.isnan(seeds_for_power(0.0, 5.0)) and np.isnan(seeds_for_power(10.0, 0.0))
+
+
+# -- the DRAC tail by peaks over threshold ---------------------------------------------------
+
+
+def _tail_sample(rng, n, share, shape=0.2, scale=0.5, threshold=1.0):
+    """Values below ``threshold`` but for a ``share`` whose excesses are GPD(shape, scale)."""
+    from scipy import stats
+
+    x = rng.uniform(0, threshold, n)
+    k = rng.random(n) < share
+    x[k] = threshold + stats.genpareto.rvs(shape, scale=scale, size=int(k.sum()), random_state=rng)
+    return x
+
+
+def test_the_gpd_tail_recovers_a_probability_too_rare_to_count():
+    """P(max DRAC > 3) = share x S_GPD(2) = 0.1 x 0.053 = 0.53 %: the fit over the ~1000
+    excesses of 1 m/s² of 5 seeds x 2000 vehicles gets it (over 20 draws: mean 0.544 %, sd
+    0.058 %), its seed-resampled interval covers the truth, and beyond the data, where counting
+    gives 0, it still answers."""
+    from scipy import stats
+
+    from lcew.simulation.tail import pot_table, tail_estimate
+
+    truth = 0.1 * stats.genpareto.sf(2.0, 0.2, scale=0.5)
+    rng = np.random.default_rng(3)
+    by_seed = {s: _tail_sample(rng, 2000, 0.1) for s in range(5)}
+    est = tail_estimate(np.concatenate(list(by_seed.values())), 1.0, 3.0, 20)
+    assert est["shape"] == pytest.approx(0.2, abs=0.2) and est["scale"] == pytest.approx(0.5, rel=0.3)
+    assert est["p_pot"] == pytest.approx(truth, rel=0.3)
+    # the seed-resampled interval: over 10 studies of 10 seeds x 1000 vehicles most cover it
+    covered = 0
+    for study in range(10):
+        seeds = {s: _tail_sample(rng, 1000, 0.1) for s in range(10)}
+        row = pot_table({("none", 0.25): seeds}, 1.0, [3.0], 20, 100, study).iloc[0]
+        assert row["seeds"] == 10 and row["p_pot_ci95_low"] < row["p_pot"] < row["p_pot_ci95_high"]
+        covered += bool(row["p_pot_ci95_low"] <= truth <= row["p_pot_ci95_high"])
+    assert covered >= 7
+    far = tail_estimate(np.concatenate(list(by_seed.values())), 1.0, 20.0, 20)
+    assert far["p_empirical"] == 0.0 and 0 < far["p_pot"] < est["p_pot"]
+
+
+def test_the_tail_without_enough_excesses_is_no_fit_and_infinities_count():
+    from lcew.simulation.tail import tail_estimate
+
+    rng = np.random.default_rng(0)
+    few = tail_estimate(_tail_sample(rng, 200, 0.02), 1.0, 3.0, 20)
+    assert np.isnan(few["p_pot"]) and "no fit" in few["note"]
+    x = _tail_sample(rng, 2000, 0.1)
+    with_inf = tail_estimate(np.concatenate([x, [np.inf] * 10]), 1.0, 3.0, 20)
+    plain = tail_estimate(x, 1.0, 3.0, 20)
+    # 10 overlapping closers (infinite DRAC) add 10 / 2010 to the tail, the fit unchanged
+    assert with_inf["shape"] == pytest.approx(plain["shape"])
+    assert with_inf["p_pot"] == pytest.approx((plain["p_pot"] * 2000 + 10) / 2010)
+
+
+def test_the_paired_tail_comparison_sees_a_doubled_tail_and_not_an_equal_one():
+    from lcew.simulation.tail import pot_comparison
+
+    rng = np.random.default_rng(5)
+    seeds = range(8)
+    samples = {
+        ("none", 0.25): {s: _tail_sample(rng, 500, 0.08) for s in seeds},
+        ("lcew", 0.25): {s: _tail_sample(rng, 500, 0.16) for s in seeds},
+        ("ttc", 0.25): {s: _tail_sample(rng, 500, 0.08) for s in seeds},
+    }
+    up = pot_comparison(samples, ("lcew", "none"), 1.0, [2.4], 20, 200, 0).iloc[0]
+    same = pot_comparison(samples, ("ttc", "none"), 1.0, [2.4], 20, 200, 0).iloc[0]
+    assert up["verdict"] == "higher" and up["ci95_low"] > 0 and up["seeds"] == 8
+    assert same["verdict"] == "cannot tell" and same["ci95_low"] < 0 < same["ci95_high"]

@@ -26,7 +26,9 @@ from lcew.simulation.comparison import (
     safety_tables,
     ssm_section,
     table3,
+    tail_samples,
 )
+from lcew.simulation.tail import pot_comparison, pot_table
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +67,11 @@ def run(cfg: DictConfig) -> dict:
         boot_seed=int(ep.bootstrap_seed),
         effects={k: float(v) for k, v in ep.effects.items()},
     )
+    tc = cfg.tail
+    samples = tail_samples(cells, vehicles, rule)
+    tail_args = (float(tc.threshold), thresholds, int(tc.min_exceedances), int(tc.bootstrap_resamples))
+    tail = pot_table(samples, *tail_args, int(tc.bootstrap_seed))
+    tail_diff = pot_comparison(samples, tuple(ep.comparison), *tail_args, int(tc.bootstrap_seed))
     outliers = outlier_cells(cells)
     counts = count_table(cells)
     ssm = ssm_section(Path(cfg.ssm_check_dir), cells)
@@ -76,6 +83,7 @@ def run(cfg: DictConfig) -> dict:
         + t3.to_markdown(index=False, floatfmt=".3g")
         + "\n\n"
         + endpoints_markdown(endpoints, ep)
+        + tail_markdown(tail, tail_diff, float(tc.threshold))
         + outliers_markdown(outliers)
         + "\n## Safety, primary population (equipped vehicles fixed by the demand, paired by id)\n\n"
         + primary.to_markdown(index=False, floatfmt=".3g")
@@ -112,6 +120,8 @@ def run(cfg: DictConfig) -> dict:
             endpoints.to_csv(tmp / "endpoints.csv", index=False)
             per_seed.to_csv(tmp / "per_seed.csv", index=False)
             outliers.to_csv(tmp / "outliers.csv", index=False)
+            tail.to_csv(tmp / "tail.csv", index=False)
+            tail_diff.to_csv(tmp / "tail_comparison.csv", index=False)
             (tmp / "table3.md").write_text(md)
             write_json(tmp / "meta.json", {"measured_period": period})
             figures = distribution_figures(cells, vehicles, rule, thresholds)
@@ -137,6 +147,11 @@ def run(cfg: DictConfig) -> dict:
                 flat.update({f"{key}/difference": r["difference"], f"{key}/p_holm": r["p_holm"]})
                 flat[f"{key}/mde"] = r["mde"]
                 flat[f"{key}/seeds_for_80pct_power"] = r["seeds_for_80pct_power"]
+        for r in tail.to_dict("records"):
+            flat[f"p{r['penetration']}/tail/{r['warning']}/drac_gt_{r['level']:g}"] = r["p_pot"]
+        for r in tail_diff.to_dict("records"):
+            key = f"p{r['penetration']}/tail/{r['comparison'].replace(' ', '')}/drac_gt_{r['level']:g}"
+            flat[key] = r["difference"]
         if ssm is not None:
             flat.update({f"ssm_check/{k}": float(v) for k, v in ssm.items()})
         # dvc metrics and MLflow take finite numbers (a missing pairing gives NaN)
@@ -150,6 +165,7 @@ def run(cfg: DictConfig) -> dict:
             ("safety", secondary),
             ("counts", counts),
             ("endpoints", endpoints),
+            ("tail", tail),
         ):
             mlflow.log_table(table, artifact_file=f"{name}.json")
         mlflow.log_artifacts(cfg.out_dir)
@@ -184,6 +200,21 @@ def endpoints_markdown(endpoints, ep) -> str:
         f"{int((endpoints['family'] == 'secondary').sum())}; all in endpoints.csv)\n\n"
         + (secondary.to_markdown(index=False, floatfmt=".3g") if len(secondary) else "none")
         + "\n"
+    )
+
+
+def tail_markdown(tail, tail_diff, threshold: float) -> str:
+    """The peaks-over-threshold estimates of the DRAC tail and the primary comparison's."""
+    if tail.empty:
+        return ""
+    return (
+        f"\n## DRAC tail, peaks over threshold (GPD fitted above {threshold:g} m/s², primary "
+        "population, max DRAC of either role)\n\n"
+        "`p_empirical`: the share above the level; `p_pot`: the fitted tail probability, with a "
+        "95 % interval from resampling seeds; no fit with too few excesses (`note`).\n\n"
+        + tail.to_markdown(index=False, floatfmt=".3g")
+        + "\n\n"
+        + (tail_diff.to_markdown(index=False, floatfmt=".3g") + "\n" if len(tail_diff) else "")
     )
 
 

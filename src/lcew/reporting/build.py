@@ -387,6 +387,23 @@ def table3_section(inp: ReportInputs) -> Section:
                 "resampled). 'cannot tell': adjusted p ≥ 0.05. Secondary comparisons: "
                 "endpoints.csv.",
             )
+        tail_file = inp.table3_dir / "tail.csv"
+        if tail_file.exists():
+            s.table(
+                pd.read_csv(tail_file).drop(columns=["note"]),
+                "DRAC tail by peaks over threshold: a generalised Pareto fit to the per-vehicle "
+                "max DRAC (either role, primary population) above the threshold, per method and "
+                "penetration; p_pot is the fitted probability of exceeding the level, with a 95 % "
+                "interval from resampling seeds, beside the counted share (p_empirical). NaN: "
+                "too few excesses to fit (tail.csv says how many).",
+            )
+            diff_file = inp.table3_dir / "tail_comparison.csv"
+            if diff_file.exists() and len(diff := pd.read_csv(diff_file)):
+                s.table(
+                    diff,
+                    "The primary comparison's difference of the fitted tail probabilities "
+                    "(paired seeds resampled).",
+                )
         outliers_file = inp.table3_dir / "outliers.csv"
         if outliers_file.exists():
             outliers = pd.read_csv(outliers_file)

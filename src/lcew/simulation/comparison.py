@@ -337,6 +337,23 @@ def safety_tables(
     return pd.DataFrame(primary), pd.DataFrame(secondary)
 
 
+def tail_samples(cells: pd.DataFrame, vehicles: dict, rule: PopulationRule) -> dict:
+    """Per (warning, penetration) and seed: the max DRAC of either role of each vehicle of the
+    primary population that the run measured (the values the peaks-over-threshold fit pools)."""
+    out: dict = {}
+    for pen, g in _per_penetration(cells):
+        for r in g.itertuples():
+            v = _cell_vehicles(vehicles, r.warning, pen, int(r.seed))
+            if v is None:
+                continue
+            fixed = v[v["vehicle"].isin(primary_population(vehicles, int(r.seed), pen, rule))]
+            values = np.maximum(
+                fixed["max_drac"].to_numpy(float), fixed["max_drac_as_leader"].to_numpy(float)
+            )
+            out.setdefault((r.warning, pen), {})[int(r.seed)] = values
+    return out
+
+
 def count_table(cells: pd.DataFrame) -> pd.DataFrame:
     """Per method and penetration: per-cell means of the counts, with 95 % intervals."""
     rows = []
