@@ -139,13 +139,16 @@ stages:
       - src/lcew/simulation/traffic.py
       - data/extracted/sumo_merge
     params:
+      - conf/target/extraction.yaml:
       - conf/calibrate.yaml:
           - n_trials
           - seed
           - n_startup_trials
-          - trial_seed
+          - trial_seeds
+          - noise_seeds
           - trial_warmup_min
           - calibrate
+          - steps
           - start
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:

@@ -1,5 +1,6 @@
-# Stage `calibrate`: fit the SUMO scenario to an extracted data set (paper Fig. 12) with Optuna.
-#   lcew-calibrate data=interaction n_trials=60       (after extracting licensed data)
+# Stage `calibrate`: fit the SUMO scenario to data (paper Fig. 12) with Optuna, in two steps.
+#   lcew-calibrate target=paper                        (the paper's site: Table 1, throughput)
+#   lcew-calibrate data=interaction n_trials=30        (after extracting licensed data)
 # Default (dvc repro): the parameter-recovery check — the target is the recording of
 # conf/scenario/on_ramp_merge.yaml, and the search starts from a scenario moved off it (`start`).
 defaults:
@@ -9,22 +10,29 @@ defaults:
   - sim: default
   - roi: default             # the extraction's ROI (Table 1 pairs) for the TTC feature
   - _self_
-  - data: sumo_merge         # the target: any extracted data set
+  - data: sumo_merge         # the extracted data set (the target with target=extraction)
+  - target: extraction       # what the scenario is fitted to: extraction | paper (conf/target/)
 
-study_name: calibrate-${data.name}
+study_name: calibrate-${target.name}
 storage: sqlite:///optuna/calibrate.db   # resumes: a rerun adds trials up to n_trials
-n_trials: 16
+n_trials: 8                  # per step
 n_jobs: 2                    # trials at a time, each in its own process (one libsumo each)
 seed: 0                      # TPE sampler; trials run in synchronous batches, so seed -> same study
 n_startup_trials: 4          # random trials before TPE, and before the pruner may act
-trial_seed: 7                # SUMO seed of every trial (another than the recording's 12345)
+# SUMO seeds every trial records (its distance is their mean: one seed's noise does not pick the
+# winner), all others than the recording's 12345; the noise floor simulates the reference
+# parameters (recovery: the recording's own; paper: the calibrated ones) at other seeds again
+trial_seeds: [7, 8, 9]
+noise_seeds: [21, 22, 23]
 trial_warmup_min: 3.0        # simulated warm-up before a trial records
 calibrate:
-  trial_minutes: 8.0         # simulated minutes recorded per trial
+  trial_minutes: 5.0         # simulated minutes recorded per trial and seed
   ttc_max_s: 10.0            # TTC feature: finite values up to this
   min_minutes: 3             # a trial reports its speed/density distance every minute; prunable after this
   prune_percentile: 75.0     # ... when worse than this percentile of the completed trials at that minute
-  weights: {speed: 1.0, density: 1.0, ttc: 1.0}   # objective = sum of weight x Wasserstein / target std
+  throughput_tolerance: 0.05 # a 5 % throughput error counts 1
+  share_tolerance: 0.05      # Table 1: a summed share error of 0.05 counts 1
+  exit_margin_m: 10.0        # a track ending this close to the road's end left it
   space:                     # name: {path in the scenario config, low, high}
     mainline_veh_h: {path: demand.mainline_veh_h, low: 1800.0, high: 3400.0}
     ramp_veh_h: {path: demand.ramp_veh_h, low: 500.0, high: 1300.0}
@@ -34,19 +42,32 @@ calibrate:
     lcAssertive: {path: drivers.lc_assertive_median, low: 0.5, high: 2.0}
     lcCooperative: {path: drivers.vtype_attributes.lcCooperative, low: 0.3, high: 1.0}
     lcSpeedGain: {path: drivers.vtype_attributes.lcSpeedGain, low: 0.5, high: 3.0}
-start:                       # the first trial (null: none); the others at the scenario's values
+# Two steps, one study each: the traffic state first (demand and car following), then, from its
+# best, the lane changes (gap acceptance, cooperation). Per target, the features each step fits
+steps:
+  traffic:
+    parameters: [mainline_veh_h, ramp_veh_h, cc0, cc1, cc2]
+    weights:
+      extraction: {speed: 1.0, density: 1.0, throughput: 1.0}
+      paper: {throughput: 1.0}  # the target=... kind's features
+  lane_changes:
+    parameters: [lcAssertive, lcCooperative, lcSpeedGain]
+    weights:
+      extraction: {ttc: 1.0, table1: 1.0}
+      paper: {table1: 1.0}
+start:                       # the first trial of its step (null: none); the others at the scenario's values
   cc1: 2.3
   mainline_veh_h: 2000.0
 
 extracted_dir: ${paths.extracted}
-out_scenario: conf/scenario/calibrated_${data.name}.yaml   # simulate scenario=calibrated_<data>
-out_dir: reports/${data.name}/calibrate
-summary_file: metrics/${data.name}/calibrate.json   # distances and recovered values (the report's Fig. 12 section)
+out_scenario: conf/scenario/calibrated_${target.name}.yaml   # simulate scenario=calibrated_<target>
+out_dir: reports/${target.name}/calibrate
+summary_file: metrics/${target.name}/calibrate.json   # distances and recovered values (the report's Fig. 12 section)
 progress: true
 
 hydra:
   help:                      # `lcew-calibrate --help`
     header: |-
-      lcew-calibrate: an Optuna study fitting the SUMO scenario's demand and driver parameters to an extraction (per-minute speed, density, TTC of LC vehicles).
+      lcew-calibrate: two Optuna studies fitting the SUMO scenario, first its demand and car following, then its lane changes, to an extraction (per-minute speed, density, throughput; TTC of LC vehicles, Table 1) or to the paper's site (target=paper: Table 1, throughput), each trial over several SUMO seeds, against the noise floor.
       Reads: data/extracted/<data>/, conf/scenario/
-      Writes: conf/scenario/calibrated_<data>.yaml, reports/<data>/calibrate/, metrics/<data>/calibrate.json, optuna/studies.db, MLflow runs
+      Writes: conf/scenario/calibrated_<target>.yaml, reports/<target>/calibrate/, metrics/<target>/calibrate.json, optuna/calibrate.db, MLflow runs

@@ -58,7 +58,57 @@ def test_identifiability_tells_a_flat_parameter_from_one_the_objective_pins():
     space = {"a": Parameter("x.a", 0.0, 1.0), "b": Parameter("x.b", 0.0, 1.0)}
     ident = identifiability(trials, space).set_index("parameter")
     assert ident.loc["a", "identified"] == "yes" and ident.loc["b", "identified"] == "no"
+    assert ident.loc["a", "span_p"] < 0.01 < ident.loc["b", "span_p"]
     assert identifiability(trials.head(5), space)["identified"].eq("too few trials").all()
+
+
+def test_a_flat_objective_identifies_nothing_in_a_small_study():
+    """16 trials, the best 4 judged: their span of a parameter the objective ignores is under half
+    its range in a third of the studies (P = 4 / 8 - 3 / 16: the old rule's false "yes"; with
+    pruning and 3 of 9 trials judged it is a half); the permutation rule says "yes" in about 5 %
+    of them, as a 5 % test should."""
+    rng = np.random.default_rng(2)
+    space = {"a": Parameter("x.a", 0.0, 1.0)}
+    spans, verdicts = [], []
+    for study in range(100):
+        trials = pd.DataFrame({"value": rng.random(16), "params_a": rng.uniform(0, 1, 16)})
+        row = identifiability(trials, space, permutations=400, seed=study).iloc[0]
+        spans.append(row["top_span_share"])
+        verdicts.append(row["identified"])
+    assert np.mean(np.array(spans) < 0.5) > 0.2
+    assert np.mean(np.array(verdicts) == "yes") <= 0.12
+
+
+def test_throughput_and_table1_distances_by_hand():
+    target = Features(
+        pd.DataFrame({"speed": [], "density": []}), np.zeros(0), 400.0, np.array([0.5, 0.3, 0.2])
+    )
+    sim = Features(pd.DataFrame({"speed": [], "density": []}), np.zeros(0), 440.0, np.array([0.6, 0.3, 0.1]))
+    d = distances(target, sim, {"throughput": 1.0, "table1": 2.0}, 0.05, 0.05)
+    # 10 % too many over a 5 % tolerance: 2; shares off by 0.1 + 0 + 0.1 over 0.05: 4
+    assert d["throughput"] == pytest.approx(2.0) and d["table1"] == pytest.approx(4.0)
+    assert d["total"] == pytest.approx(2.0 + 2 * 4.0)
+    nothing = Features(pd.DataFrame({"speed": [], "density": []}), np.zeros(0))
+    assert distances(target, nothing, {"throughput": 1.0, "table1": 1.0})["total"] == 20.0
+
+
+def test_exit_rate_counts_tracks_that_leave_at_the_downstream_end():
+    """A 2-minute scene: three cars reach s = 400 and leave before the end, one ends at 200 (it
+    left by an off-ramp or was lost), one is still at 400 on the last frame: 3 in 2 min, 22.5
+    per 15 min."""
+    from lcew.frames import FPS
+    from lcew.simulation.calibration import exit_rate
+
+    rows = []
+    last = 2 * 60 * FPS
+    for track, (end_s, end_frame) in enumerate([(400, 100), (398, 500), (400, 900), (200, 300), (400, last)]):
+        for f in range(end_frame - 50, end_frame + 1):
+            rows.append(
+                {"scene": 0, "track_id": track, "frame_id": max(f, 1), "s": end_s - (end_frame - f) * 0.5}
+            )
+    tracks = pd.DataFrame(rows)
+    tracks.loc[0, "frame_id"] = 1  # the scene starts at frame 1
+    assert exit_rate(tracks, margin_m=10.0) == pytest.approx(22.5)
 
 
 def test_a_parameter_path_outside_the_scenario_is_refused():
@@ -78,6 +128,8 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
     scenario_file = REPO / "conf" / "scenario" / f"{name}.yaml"
     args = [
         f"extracted_dir={folder / 'extracted'}",
+        "trial_seeds=[7]",
+        "noise_seeds=[21,22]",
         "calibrate.trial_minutes=2",
         "trial_warmup_min=1",
         "calibrate.min_minutes=1",
@@ -94,14 +146,23 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         done = run_stage("calibrate", "n_trials=4", *args)
         assert done.returncode == 0, done.stderr[-3000:]
         summary = json.loads((tmp_path / "calibrate.json").read_text())
-        assert summary["trials"] == 4 and summary["trials_complete"] >= 1
-        first = pd.read_csv(tmp_path / "out" / "trials.csv")
+        assert summary["traffic/trials"] == 4 and summary["traffic/trials_complete"] >= 1
+        assert summary["lane_changes/trials"] == 4
+        trials = pd.read_csv(tmp_path / "out" / "trials.csv")
+        first = trials[trials["step"] == "traffic"].reset_index(drop=True)
         params = pd.read_csv(tmp_path / "out" / "parameters.csv").set_index("parameter")
+        assert params.loc["cc1", "step"] == "traffic" and params.loc["lcAssertive", "step"] == "lane_changes"
         # trial 0 is the perturbed start of conf/calibrate.yaml; "true" is the recording's value
         assert first.loc[0, "params_cc1"] == pytest.approx(2.3) and params.loc["cc1", "true"] == 1.7
-        assert summary["distance_before_total"] == pytest.approx(first.loc[0, "value"])
-        assert summary["distance_after_total"] <= summary["distance_before_total"]
-        assert summary["distance_scenario_total"] > 0  # the scenario's own values: the noise floor
+        assert summary["traffic/distance_before_total"] == pytest.approx(first.loc[0, "value"])
+        assert summary["traffic/distance_after_total"] <= summary["traffic/distance_before_total"]
+        # the second step searches from the first one's best: its trials keep those values
+        lc = trials[trials["step"] == "lane_changes"]
+        assert "params_cc1" not in lc.dropna(axis=1, how="all").columns
+        floor = pd.read_csv(tmp_path / "out" / "noise_floor.csv")
+        assert sorted(set(floor["seed"])) == [21, 22] and set(floor["step"]) == {"traffic", "lane_changes"}
+        assert summary["traffic/noise_floor_mean"] > 0 and summary["traffic/noise_floor_sd"] >= 0
+        assert 0 <= summary["traffic/trials_within_noise"] <= summary["traffic/trials_complete"]
         assert (tmp_path / "out" / "fig12.png").stat().st_size > 10_000
         # the report's calibration section shows the recovery table and Fig. 12
         from dataclasses import fields
@@ -115,13 +176,16 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
             if f.name not in ("data_name", "calibrate_dir")
         }
         section = calibration_section(ReportInputs(data_name="x", calibrate_dir=tmp_path / "out", **dummy))
-        assert section.missing is None and [b["kind"] for b in section.blocks] == ["table", "figure"]
+        assert section.missing is None and [b["kind"] for b in section.blocks] == ["table", "table", "figure"]
         assert "lcSpeedGain" in section.blocks[0]["html"]
         # the written scenario is a conf/scenario config that simulate composes by name
         cfg = compose("simulate", [f"scenario={name}"])
         complete = first[first["state"] == "COMPLETE"]  # a pruned trial's value is its last report
         best = complete.loc[complete["value"].idxmin()]
         assert cfg.scenario.demand.mainline_veh_h == pytest.approx(best["params_mainline_veh_h"])
+        lc_done = lc[lc["state"] == "COMPLETE"]
+        best_lc = lc_done.loc[lc_done["value"].idxmin()]
+        assert cfg.scenario.drivers.lc_assertive_median == pytest.approx(best_lc["params_lcAssertive"])
         assert cfg.scenario.name == name
         assert yaml.safe_load(scenario_file.read_text())["drivers"]["headway_unwarned"] == pytest.approx(
             best["params_cc1"]
@@ -138,8 +202,16 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         children = client.search_runs(
             [parent.info.experiment_id], f"tags.`mlflow.parentRunId` = '{parent.info.run_id}'"
         )
-        state = {int(r.data.tags["optuna.trial"]): (r.data.tags["state"], r.info.status) for r in children}
-        assert {n: s for n, (s, _) in state.items()} == dict(zip(first["number"], first["state"]))
+        state = {
+            (r.data.tags["calibrate.step"], int(r.data.tags["optuna.trial"])): (
+                r.data.tags["state"],
+                r.info.status,
+            )
+            for r in children
+        }
+        assert {k: s for k, (s, _) in state.items()} == {
+            (r.step, r.number): r.state for r in trials.itertuples()
+        }
         assert "PRUNED" in set(first["state"]) and all(
             st == "KILLED" for s, st in state.values() if s == "PRUNED"
         )
@@ -147,7 +219,86 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         done = run_stage("calibrate", "n_trials=5", *args)
         assert done.returncode == 0, done.stderr[-3000:]
         again = pd.read_csv(tmp_path / "out" / "trials.csv")
+        again = again[again["step"] == "traffic"].reset_index(drop=True)
         assert len(again) == 5
         pd.testing.assert_series_equal(again["value"].head(4), first["value"], check_names=False)
     finally:
         scenario_file.unlink(missing_ok=True)
+
+
+def test_a_trial_over_seeds_is_the_mean_of_its_seeds(extracted, compose):
+    """run_trial over seeds 7 and 8 gives each distance as the mean of the one-seed trials, the
+    seeds' spread as total_sd, and the two recordings' minutes pooled."""
+    from dataclasses import replace
+
+    from lcew.data.extraction import DataSourceConfig
+    from lcew.data.lane_changes import LaneChangeConfig
+    from lcew.data.samples import SampleConfig
+    from lcew.pipeline import stages
+    from lcew.pipeline.calibrate import typed_configs
+    from lcew.simulation.calibration import TrialSetup, run_trial, target_features
+    from lcew.simulation.recorder import RecordConfig
+
+    folder, _ = extracted
+    cfg = compose(
+        "calibrate",
+        [f"extracted_dir={folder / 'extracted'}", "trial_warmup_min=1", "calibrate.trial_minutes=2"],
+    )
+    plain, cal, _, sim, roi, steps, _ = typed_configs(cfg)
+    setup = TrialSetup(
+        record=stages.composed(RecordConfig, "record", "record"),
+        source=stages.composed(DataSourceConfig, "extract", "data", "data=sumo_merge"),
+        lc=stages.composed(LaneChangeConfig, "extract", "lc"),
+        roi=roi,
+        samples=stages.composed(SampleConfig, "extract", "samples"),
+    )
+    target, _ = target_features(folder / "extracted", roi, cal.ttc_max_s, cal.exit_margin_m)
+    step = replace(cal, weights={"speed": 1.0, "density": 1.0, "throughput": 1.0})
+    one = [run_trial(plain["scenario"], sim, step, target, setup, seeds=(s,)) for s in (7, 8)]
+    both, feats = run_trial(plain["scenario"], sim, step, target, setup, seeds=(7, 8))
+    for k in ("speed", "density", "throughput", "total"):
+        assert both[k] == pytest.approx((one[0][0][k] + one[1][0][k]) / 2)
+    assert both["total_sd"] == pytest.approx(abs(one[0][0]["total"] - one[1][0]["total"]) / np.sqrt(2))
+    assert one[0][0]["total"] != one[1][0]["total"]  # the seeds differ: the mean is not one of them
+    assert len(feats.traffic) == len(one[0][1].traffic) + len(one[1][1].traffic)
+
+
+def test_calibrate_to_the_paper_site_as_the_readme_shows(tmp_path):
+    """`lcew-calibrate target=paper` (README): no extraction needed; the traffic step fits the
+    paper's 15-min throughput, the lane-change step Table 1's shares, under the name paper_site;
+    the parameters have defaults, not true values."""
+    args = [
+        "target=paper",
+        "n_trials=2",
+        "trial_seeds=[7]",
+        "noise_seeds=[21]",
+        "calibrate.trial_minutes=2",
+        "trial_warmup_min=1",
+        "n_startup_trials=1",
+        f"extracted_dir={tmp_path / 'absent'}",  # not read
+        f"storage=sqlite:///{tmp_path / 'studies.db'}",
+        f"out_scenario={tmp_path / 'calibrated_paper_site.yaml'}",
+        f"out_dir={tmp_path / 'out'}",
+        f"summary_file={tmp_path / 'calibrate.json'}",
+        f"tracking.store_dir={tmp_path / 'mlruns'}",
+        "progress=false",
+    ]
+    done = run_stage("calibrate", *args)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads((tmp_path / "calibrate.json").read_text())
+    assert summary["traffic/trials"] == 2 and summary["lane_changes/trials"] == 2
+    # the features each step fitted for this target, and what the best trial simulated
+    assert summary["traffic/distance_after_throughput"] >= 0 and "traffic/distance_after_speed" not in summary
+    assert summary["lane_changes/distance_after_table1"] >= 0
+    assert 0 < summary["traffic/best_throughput_per_15min"] < 2000
+    shares = [
+        summary[f"lane_changes/best_table1_{c}"] for c in ("direct", "indirect_forward", "indirect_rear")
+    ]
+    assert sum(shares) == pytest.approx(1.0)
+    params = pd.read_csv(tmp_path / "out" / "parameters.csv")
+    assert "default" in params and "true" not in params and "error_share_of_range" not in params
+    assert len(pd.read_csv(tmp_path / "out" / "noise_floor.csv")) == 2  # 2 steps x 1 seed
+    assert (
+        yaml.safe_load((tmp_path / "calibrated_paper_site.yaml").read_text())["name"]
+        == "calibrated_paper_site"
+    )

@@ -94,8 +94,16 @@ def test_calibrate_and_data_set_sections_build(compose):
     from lcew.pipeline.extract import typed_configs as extract_typed
     from lcew.pipeline.mi import typed_configs as mi_typed
 
-    plain, cal, start, sim, roi = calibrate_typed(compose("calibrate", []))
+    plain, cal, start, sim, roi, steps, seeds = calibrate_typed(compose("calibrate", []))
     assert set(start) <= set(cal.space) and sim.seed != resolved(compose("record", []))["sim"]["seed"]
+    # the two steps split the space; no trial or noise seed is the recording's
+    assert [s.name for s in steps] == ["traffic", "lane_changes"]
+    assert sorted(p for s in steps for p in s.space) == sorted(cal.space)
+    record_seed = resolved(compose("record", []))["sim"]["seed"]
+    assert len(seeds["trial_seeds"]) >= 3 and record_seed not in seeds["trial_seeds"] + seeds["noise_seeds"]
+    assert not set(seeds["trial_seeds"]) & set(seeds["noise_seeds"])
+    paper = calibrate_typed(compose("calibrate", ["target=paper"]))[5]
+    assert [s.weights for s in paper] == [{"throughput": 1.0}, {"table1": 1.0}]
     data, lc, _, samples = extract_typed(compose("extract", ["data=interaction_cases", "data.path=x"]))
     assert (samples.obs_frames, samples.future_frames, lc.complete_only) == (10, 30, False)
     mi_cfg, _ = mi_typed(compose("mi", ["data=interaction_cases"]))

@@ -1,11 +1,11 @@
 """Stage `calibrate`: the SUMO scenario fitted to an extracted data set with Optuna, written
 as a scenario config that ``simulate scenario=<name>`` takes (``lcew-calibrate
-data=interaction n_trials=60``); see :mod:`lcew.simulation.calibration`."""
+data=interaction``, ``lcew-calibrate target=paper``); see :mod:`lcew.simulation.calibration`."""
 
 from __future__ import annotations
 
 import logging
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from omegaconf import DictConfig
@@ -13,18 +13,20 @@ from omegaconf import DictConfig
 from lcew.config import check_int, from_mapping
 from lcew.data.extraction import DataSourceConfig
 from lcew.data.lane_changes import LaneChangeConfig
-from lcew.data.roi import RoiConfig
+from lcew.data.roi import RISK_CLASSES, RoiConfig
 from lcew.data.samples import SampleConfig
 from lcew.errors import ConfigError, DataError, require_upstream
 from lcew.io import atomic_dir, write_json
 from lcew.pipeline import stages
 from lcew.pipeline.tracking import hash_paths, stage_run
 from lcew.simulation.calibration import (
+    TARGET_KINDS,
     CalibrationConfig,
     StudySettings,
     TrialSetup,
     calibrate_study,
     fig12,
+    paper_features,
     recovery_table,
     run_trial,
     scenario_with,
@@ -35,6 +37,15 @@ from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.recorder import RecordConfig
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Step:
+    """One study of the calibration: the parameters it searches and the features it fits."""
+
+    name: str
+    space: dict
+    weights: dict[str, float]
 
 
 def typed_configs(cfg: DictConfig):
@@ -51,48 +62,75 @@ def typed_configs(cfg: DictConfig):
     unknown = set(start) - set(space)
     if unknown:
         raise ConfigError("start", f"names parameters outside calibrate.space: {sorted(unknown)}")
+    kind = plain["target"]["kind"]
+    if kind not in TARGET_KINDS:
+        raise ConfigError("target.kind", f"must be one of {', '.join(TARGET_KINDS)}, got {kind!r}")
+    steps = []
+    for name, spec in (plain.get("steps") or {}).items():
+        params = list(spec.get("parameters") or [])
+        outside = [p for p in params if p not in cal_cfg.space]
+        if outside or not params:
+            raise ConfigError(
+                f"steps.{name}.parameters", f"must name parameters of calibrate.space, got {params}"
+            )
+        weights = (spec.get("weights") or {}).get(kind)
+        if not weights:
+            raise ConfigError(f"steps.{name}.weights.{kind}", "names no feature for this target")
+        steps.append(
+            Step(name, {p: cal_cfg.space[p] for p in params}, {k: float(v) for k, v in weights.items()})
+        )
+    if not steps:
+        raise ConfigError("steps", "names no step")
+    seeds = {}
+    for key in ("trial_seeds", "noise_seeds"):
+        values = plain.get(key) or []
+        if not values:
+            raise ConfigError(key, "needs at least one SUMO seed")
+        seeds[key] = tuple(check_int(key, v) for v in values)
     from_mapping(ScenarioConfig, plain["scenario"], "scenario")  # a bad base fails before SUMO
     sim = from_mapping(SimConfig, plain["sim"], "sim")
-    sim = replace(
-        sim,
-        seed=check_int("trial_seed", plain["trial_seed"]),
-        warmup_min=float(plain["trial_warmup_min"]),
-    )
+    sim = replace(sim, seed=seeds["trial_seeds"][0], warmup_min=float(plain["trial_warmup_min"]))
     roi = from_mapping(RoiConfig, plain["roi"], "roi")
-    return plain, cal_cfg, start, sim, roi
+    return plain, cal_cfg, start, sim, roi, steps, seeds
 
 
-def study_name(plain: dict, data_hash: str) -> str:
-    """``study_name`` plus a digest of what the trials depend on (space, weights, target,
-    scenario, seeds): the sqlite storage resumes a study only when rerun with the same
+def study_name(plain: dict, data_hash: str, step: str) -> str:
+    """``study_name``, the step, and a digest of what the trials depend on (space, weights,
+    target, scenario, seeds): the sqlite storage resumes a study only when rerun with the same
     settings (a larger ``n_trials`` continues it), never mixes trials of another config."""
     import hashlib
     import json
 
     keys = (
         "calibrate",
+        "steps",
+        "target",
         "start",
         "scenario",
         "sim",
         "roi",
         "seed",
-        "trial_seed",
+        "trial_seeds",
         "trial_warmup_min",
         "extracted_dir",
     )
     settings = {**{k: plain.get(k) for k in keys}, "data.hash": data_hash}
     digest = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()
-    return f"{plain['study_name']}-{digest[:8]}"
+    return f"{plain['study_name']}-{step}-{digest[:8]}"
 
 
 def run(cfg: DictConfig) -> dict:
-    """The study (resumed from its storage), the best trial written as a scenario config, the
-    recovery table and Fig. 12, one MLflow run with a child run per trial."""
+    """The studies, step by step (resumed from their storage), the best trial of the last written
+    as a scenario config, the noise floor, the recovery table and Fig. 12, one MLflow run with
+    a child run per trial."""
     import mlflow  # heavy (seconds): only when the stage runs, not for --help
+    import pandas as pd
 
-    plain, cal_cfg, start, sim, roi_cfg = typed_configs(cfg)
-    extracted_dir = require_upstream(cfg.extracted_dir, "extract")
-    data_hash = hash_paths(extracted_dir)
+    plain, cal_cfg, start, sim, roi_cfg, steps, seeds = typed_configs(cfg)
+    target_cfg = plain["target"]
+    paper = target_cfg["kind"] == "paper"
+    extracted_dir = None if paper else require_upstream(cfg.extracted_dir, "extract")
+    data_hash = "paper" if paper else hash_paths(extracted_dir)
     # trials are recorded as the record stage records and extracted with the extract stage's
     # settings (in the recorder's format, with the target's ROI rule)
     trial_setup = TrialSetup(
@@ -102,88 +140,127 @@ def run(cfg: DictConfig) -> dict:
         roi=roi_cfg,
         samples=stages.composed(SampleConfig, "extract", "samples"),
     )
-    scenario_tree = plain["scenario"]
-    study_cfg = StudySettings(
-        storage=plain["storage"],
-        name=study_name(plain, data_hash),
-        n_trials=check_int("n_trials", plain["n_trials"], minimum=1),
-        n_jobs=check_int("n_jobs", plain["n_jobs"], minimum=1),
-        seed=check_int("seed", plain["seed"]),
-        n_startup_trials=check_int("n_startup_trials", plain["n_startup_trials"], minimum=1),
-    )
     out_scenario, out_dir = Path(cfg.out_scenario), Path(cfg.out_dir)
-    target, region = target_features(extracted_dir, roi_cfg, cal_cfg.ttc_max_s)
-    log.info(
-        "target %s: %d minutes, %d TTC values, merge area s %.0f-%.0f m",
-        extracted_dir,
-        len(target.traffic),
-        len(target.ttc),
-        *region,
-    )
+    if paper:
+        target = paper_features(target_cfg["throughput_per_15min"], target_cfg["table1"])
+        log.info("target: the paper's site (%s)", {k: v for k, v in target_cfg.items() if k != "kind"})
+    else:
+        target, region = target_features(extracted_dir, roi_cfg, cal_cfg.ttc_max_s, cal_cfg.exit_margin_m)
+        log.info(
+            "target %s: %d minutes, %d TTC values, %.0f vehicles out per 15 min, merge area s %.0f-%.0f m",
+            extracted_dir,
+            len(target.traffic),
+            len(target.ttc),
+            target.throughput,
+            *region,
+        )
+    check_int("n_trials", plain["n_trials"], minimum=1)
     with stage_run(
         cfg.tracking.store_dir,
         stages.experiment_name(cfg, "calibrate"),
         stage="calibrate",
         params=plain,
-        run_name=f"study-{study_cfg.name}",
-        tags={"optuna.study": study_cfg.name, "optuna.storage": study_cfg.storage, "data.hash": data_hash},
+        run_name=f"study-{plain['study_name']}",
+        tags={"optuna.storage": plain["storage"], "data.hash": data_hash, "target": target_cfg["name"]},
     ) as parent:
         on_trial = trial_runs(mlflow.MlflowClient(), parent)
-        study, features = calibrate_study(
-            study_cfg,
-            scenario_tree=scenario_tree,
-            sim=sim,
-            cfg=cal_cfg,
-            target=target,
-            trial_setup=trial_setup,
-            start=start,
-            on_trial=on_trial,
-        )
-        complete = [t for t in study.trials if t.state.name == "COMPLETE"]
-        if not complete:
-            raise DataError("no calibration trial completed (all pruned or failed)", field="n_trials")
-        best = study.best_trial
-        best_tree = scenario_with(scenario_tree, best.params, cal_cfg.space)
-        if best.number not in features:  # from an earlier run of the study: simulate it again
-            _, features[best.number] = run_trial(best_tree, sim, cal_cfg, target, trial_setup)
-        # the scenario's own values, simulated like a trial: the objective's noise floor (with
-        # the target its recording, a perfect recovery cannot do better than this)
-        true_dist, _ = run_trial(scenario_tree, sim, cal_cfg, target, trial_setup)
-        recovery = recovery_table(study, scenario_tree, cal_cfg.space, start)
-        summary = study_summary(study, study.trials[0] if start else None, true_dist, recovery)
+        tree = plain["scenario"]
+        results = []
+        for step in steps:
+            study_cfg = StudySettings(
+                storage=plain["storage"],
+                name=study_name(plain, data_hash, step.name),
+                n_trials=int(plain["n_trials"]),
+                n_jobs=check_int("n_jobs", plain["n_jobs"], minimum=1),
+                seed=check_int("seed", plain["seed"]),
+                n_startup_trials=check_int("n_startup_trials", plain["n_startup_trials"], minimum=1),
+                trial_seeds=seeds["trial_seeds"],
+            )
+            step_cfg = replace(cal_cfg, space=step.space, weights=step.weights)
+            step_start = {k: v for k, v in start.items() if k in step.space}
+            log.info("step %s: %s fitted to %s", step.name, list(step.space), list(step.weights))
+            study, features = calibrate_study(
+                study_cfg,
+                scenario_tree=tree,
+                sim=sim,
+                cfg=step_cfg,
+                target=target,
+                trial_setup=trial_setup,
+                start=step_start,
+                on_trial=lambda t, d, step=step.name: on_trial(t, d, step),
+            )
+            if not any(t.state.name == "COMPLETE" for t in study.trials):
+                raise DataError(
+                    f"no trial of step {step.name} completed (all pruned or failed)", field="n_trials"
+                )
+            best = study.best_trial
+            best_tree = scenario_with(tree, best.params, step.space)
+            if best.number not in features:  # from an earlier run of the study: simulate it again
+                _, features[best.number] = run_trial(best_tree, sim, step_cfg, target, trial_setup,
+                                                     seeds=seeds["trial_seeds"])  # fmt: skip
+            recovery = recovery_table(study, plain["scenario"], step.space, step_start).assign(step=step.name)
+            results.append((step, step_cfg, study, features, recovery, tree))
+            tree = best_tree
+        # the noise floor: the reference parameters simulated at other seeds. Recovery check
+        # (the target is the scenario's own recording): its true values, which no trial can
+        # beat but by seed luck; paper: the calibrated scenario, whose distance at unseen seeds
+        # is the fit's honest value
+        reference = tree if paper else plain["scenario"]
+        floor = noise_floor(reference, sim, [(s.name, c) for s, c, *_ in results], target, trial_setup,
+                            seeds["noise_seeds"])  # fmt: skip
+        summary, recovery = study_summary(results, start, floor)
+        if paper:  # no true values: the scenario's own are its defaults before the fit
+            recovery = recovery.rename(columns={"true": "default"}).drop(columns="error_share_of_range")
         name = out_scenario.stem
-        write_scenario(out_scenario, best_tree, name, f"study {study_cfg.name}, trial {best.number}")
+        last = results[-1][2]
+        write_scenario(out_scenario, tree, name, f"studies {', '.join(r[2].study_name for r in results)}")
         with atomic_dir(out_dir) as tmp:
             recovery.to_csv(tmp / "parameters.csv", index=False)
             (tmp / "parameters.md").write_text(recovery.to_markdown(index=False, floatfmt=".3f"))
-            study.trials_dataframe().to_csv(tmp / "trials.csv", index=False)
-            figure = fig12(target, features.get(best.number), features.get(0) if start else None)
+            pd.concat(
+                [r[2].trials_dataframe().assign(step=r[0].name) for r in results], ignore_index=True
+            ).to_csv(tmp / "trials.csv", index=False)
+            pd.DataFrame(floor).to_csv(tmp / "noise_floor.csv", index=False)
+            first = results[0]
+            best_feats = results[-1][3].get(last.best_trial.number)
+            start_feats = first[3].get(0) if start else None
+            figure = fig12(target, best_feats, start_feats)
             figure.savefig(tmp / "fig12.png", dpi=120)
         write_json(cfg.summary_file, summary)
-        mlflow.log_metrics({k: float(v) for k, v in summary.items()})
-        mlflow.log_params({f"best.{k}": v for k, v in best.params.items()})
+        mlflow.log_metrics({k: float(v) for k, v in summary.items() if isinstance(v, (int, float))})
+        for step, _, study, *_ in results:
+            mlflow.log_params({f"best.{step.name}.{k}": v for k, v in study.best_params.items()})
         mlflow.log_figure(figure, "fig12.png")
         mlflow.log_table(recovery, artifact_file="parameters.json")
         mlflow.log_artifact(str(out_scenario))
-        log.info(
-            "calibrated scenario %s (trial %d):\n%s",
-            out_scenario,
-            best.number,
-            recovery.to_string(index=False),
-        )
+        log.info("calibrated scenario %s:\n%s", out_scenario, recovery.to_string(index=False))
     return summary
+
+
+def noise_floor(tree: dict, sim, steps: list, target, trial_setup, seeds) -> list[dict]:
+    """Per noise seed and step: the distance of ``tree`` simulated at that seed (one
+    recording per seed, every step's features read off it)."""
+    rows = []
+    for seed in seeds:
+        for name, step_cfg in steps:
+            dist, _ = run_trial(tree, sim, step_cfg, target, trial_setup, seeds=(seed,))
+            rows.append(
+                {"step": name, "seed": int(seed), **{k: v for k, v in dist.items() if k != "total_sd"}}
+            )
+    return rows
 
 
 def trial_runs(client, parent):
     """The callback that records each finished trial as a child run of the study's run."""
 
-    def on_trial(t, dist) -> None:
+    def on_trial(t, dist, step: str) -> None:
         child = client.create_run(
             parent.info.experiment_id,
-            run_name=f"trial-{t.number}",
+            run_name=f"{step}-trial-{t.number}",
             tags={
                 "mlflow.parentRunId": parent.info.run_id,
                 "optuna.trial": str(t.number),
+                "calibrate.step": step,
                 "state": t.state.name,
             },
         )
@@ -191,32 +268,58 @@ def trial_runs(client, parent):
             client.log_param(child.info.run_id, k, v)
         for k, v in (dist or {}).items():
             client.log_metric(child.info.run_id, f"distance_{k}", v)
-        for step, v in t.intermediate_values.items():
-            client.log_metric(child.info.run_id, "distance_partial", v, step=step)
+        for step_no, v in t.intermediate_values.items():
+            client.log_metric(child.info.run_id, "distance_partial", v, step=step_no)
         client.set_terminated(child.info.run_id, "FINISHED" if t.state.name == "COMPLETE" else "KILLED")
-        log.info("trial %d %s: %s", t.number, t.state.name, {k: round(v, 3) for k, v in (dist or {}).items()})
+        shown = {k: round(v, 3) for k, v in (dist or {}).items()}
+        log.info("%s trial %d %s: %s", step, t.number, t.state.name, shown)
 
     return on_trial
 
 
-def study_summary(study, start_trial, true_dist: dict, recovery) -> dict:
-    """Trials, the distances before (the start trial), after (the best) and of the scenario's
-    own values, and each parameter's recovery."""
-    best = study.best_trial
-    before = {
-        k.removeprefix("distance_"): v for k, v in (start_trial.user_attrs if start_trial else {}).items()
-    }
-    after = {k.removeprefix("distance_"): v for k, v in best.user_attrs.items()}
-    return {
-        "trials": len(study.trials),
-        "trials_complete": sum(t.state.name == "COMPLETE" for t in study.trials),
-        "trials_pruned": sum(t.state.name == "PRUNED" for t in study.trials),
-        "best_trial": best.number,
-        **{f"distance_after_{k}": v for k, v in after.items()},
-        **{f"distance_before_{k}": v for k, v in before.items()},
-        **{f"distance_scenario_{k}": v for k, v in true_dist.items()},
-        **{f"recovered_{r.parameter}": float(r.recovered) for r in recovery.itertuples()},
-    }
+def study_summary(results, start: dict, floor: list[dict]):
+    """Per step: trials, the distances before (the start trial), after (the best, mean over the
+    trial seeds) and of the noise floor (mean and sd over the noise seeds), whether the best
+    lies within the floor, how many trials do; each parameter's recovery. Also the recovery
+    table of all steps with the floor's verdict."""
+    import numpy as np
+    import pandas as pd
+
+    out, tables = {}, []
+    for step, _, study, features, recovery, _ in results:
+        name = step.name
+        best = study.best_trial
+        feats = features.get(best.number)
+        if feats is not None:  # what the best trial simulated (pooled over its seeds)
+            out[f"{name}/best_throughput_per_15min"] = float(feats.throughput)
+            for cls, share in zip(RISK_CLASSES, feats.table1 if feats.table1 is not None else []):
+                out[f"{name}/best_table1_{cls}"] = float(share)
+        done = [t for t in study.trials if t.state.name == "COMPLETE"]
+        first = study.trials[0] if start and any(k in step.space for k in start) else None
+        before = {k.removeprefix("distance_"): v for k, v in (first.user_attrs if first else {}).items()}
+        after = {k.removeprefix("distance_"): v for k, v in best.user_attrs.items()}
+        totals = np.array([r["total"] for r in floor if r["step"] == name])
+        floor_mean = float(totals.mean())
+        floor_sd = float(totals.std(ddof=1)) if len(totals) > 1 else 0.0
+        band = floor_mean + 2 * floor_sd
+        out.update(
+            {
+                f"{name}/trials": len(study.trials),
+                f"{name}/trials_complete": len(done),
+                f"{name}/trials_pruned": sum(t.state.name == "PRUNED" for t in study.trials),
+                f"{name}/best_trial": best.number,
+                **{f"{name}/distance_after_{k}": v for k, v in after.items()},
+                **{f"{name}/distance_before_{k}": v for k, v in before.items()},
+                f"{name}/noise_floor_mean": floor_mean,
+                f"{name}/noise_floor_sd": floor_sd,
+                # trials no worse than the reference at other seeds (mean + 2 sd): the objective
+                # cannot rank these apart from it
+                f"{name}/trials_within_noise": int(sum(t.value <= band for t in done)),
+                **{f"recovered_{r.parameter}": float(r.recovered) for r in recovery.itertuples()},
+            }
+        )
+        tables.append(recovery)
+    return out, pd.concat(tables, ignore_index=True)
 
 
 @stages.stage_main("calibrate")

@@ -499,10 +499,22 @@ def calibration_section(inp: ReportInputs) -> Section:
         params = pd.read_csv(folder / "parameters.csv")
         s.table(
             params.drop(columns=["path"]),
-            "Calibration (parameter-recovery check on the default data): each searched parameter's "
-            "value in the recorded scenario, the perturbed start, the best trial's value, its error "
-            "as a share of the search range, and whether the objective identifies it.",
+            "Calibration, step by step (traffic state, then lane changes; on the default data the "
+            "parameter-recovery check): each searched parameter's value in the scenario (true: "
+            "the recorded one), the start, the best trial's value (distances averaged over the "
+            "trial seeds), its error as a share of the search range, the span of the best "
+            "quarter of trials and how often a random pick spans less (span_p); identified only "
+            "when span_p < 0.05.",
         )
+        floor_file = folder / "noise_floor.csv"
+        if floor_file.exists():
+            floor = pd.read_csv(floor_file)
+            s.table(
+                floor,
+                "Noise floor: the reference parameters (recovery: the recorded ones; paper: the "
+                "calibrated ones) simulated at other SUMO seeds, each step's distances. A best "
+                "trial within the floor's mean + 2 sd cannot be told from the reference.",
+            )
         s.png(
             (folder / "fig12.png").read_bytes(),
             "Fig. 12 style: per-minute speed against density in the merge area and the TTC of LC "

@@ -9,7 +9,17 @@ and the target distribution, each divided by the target's standard deviation (sc
 * ``speed``: per-minute mean speed in the merge area;
 * ``density``: per-minute mean density in the merge area (vehicles per km, all lanes);
 * ``ttc``: TTC of the LC vehicles with their leaders and followers (Table 1's direct pairs,
-  finite and below ``ttc_max_s``).
+  finite and below ``ttc_max_s``);
+* ``throughput``: vehicles leaving the observed road per 15 min, as a relative error over
+  ``throughput_tolerance``;
+* ``table1``: the shares of Table 1's risk classes, the summed absolute error over
+  ``share_tolerance``.
+
+The target is an extraction (a recording: the user's, or the default data set's for the
+parameter-recovery check) or the paper's site (``paper_features``: Table 1's shares and the
+≈ 410 vehicles in 15 min of its 5 % row; Fig. 12's speed–density values are not in the text).
+A trial records each of its SUMO seeds and averages the distances (one seed's noise would
+otherwise pick the winner); the same parameters simulated at other seeds give the noise floor.
 
 Speed and density are known minute by minute while SUMO runs: the trial reports their
 distance so far after each simulated minute and Optuna's pruner may stop it (the distance
@@ -22,7 +32,7 @@ from __future__ import annotations
 import copy
 import logging
 import tempfile
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +41,7 @@ import pandas as pd
 from lcew.config import from_mapping
 from lcew.data.extraction import DataSourceConfig, extract
 from lcew.data.lane_changes import LaneChangeConfig
-from lcew.data.roi import RoiConfig, risk_pairs
+from lcew.data.roi import RISK_CLASSES, RoiConfig, risk_pairs, risk_table
 from lcew.data.samples import SampleConfig
 from lcew.errors import ConfigError, DataError
 from lcew.frames import FPS
@@ -41,7 +51,10 @@ from lcew.simulation.recorder import RecordConfig, run_recording
 
 log = logging.getLogger(__name__)
 
-FEATURES = ("speed", "density", "ttc")
+FEATURES = ("speed", "density", "ttc", "throughput", "table1")
+TARGET_KINDS = ("extraction", "paper")
+#: a feature of a trial that simulated nothing of it (no LC event, no vehicle out)
+MISSING_DISTANCE = 10.0
 
 
 @dataclass(frozen=True)
@@ -59,13 +72,17 @@ class Parameter:
 @dataclass(frozen=True, kw_only=True)
 class CalibrationConfig:
     space: dict[str, Parameter]
-    weights: dict[str, float]
     trial_minutes: float  # simulated minutes recorded per trial (after sim.warmup_min)
     ttc_max_s: float
     min_minutes: int  # minutes before a trial may be pruned
     #: a trial is pruned when its partial distance is worse than this percentile of the
     #: completed trials' at the same minute (50: the median pruner; higher: prunes less)
     prune_percentile: float
+    throughput_tolerance: float  # relative: an error of this much counts 1
+    share_tolerance: float  # Table 1's shares: a summed absolute error of this much counts 1
+    exit_margin_m: float  # a track ending this close to the road's downstream end left it
+    #: feature -> weight of the step being run (set per step, conf/calibrate.yaml steps)
+    weights: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         unknown = set(self.weights) - set(FEATURES)
@@ -110,9 +127,53 @@ def ttc_values(pairs: pd.DataFrame, ttc_max_s: float) -> np.ndarray:
 class Features:
     traffic: pd.DataFrame  # minute, speed, density
     ttc: np.ndarray
+    throughput: float = float("nan")  # vehicles leaving the road per 15 min
+    table1: np.ndarray | None = None  # shares of RISK_CLASSES (NaN: no hazardous event)
 
     def values(self, name: str) -> np.ndarray:
         return self.ttc if name == "ttc" else self.traffic[name].to_numpy(dtype=float)
+
+
+def exit_rate(tracks: pd.DataFrame, margin_m: float) -> float:
+    """Vehicles leaving the observed road per 15 min: per scene, the tracks whose last position
+    lies within ``margin_m`` of the farthest s any vehicle reached and that end before the
+    scene's last frame, over the scene's minutes."""
+    exits, minutes = 0, 0.0
+    for _, g in tracks.groupby("scene") if "scene" in tracks else [(0, tracks)]:
+        last = g.sort_values("frame_id").groupby("track_id").tail(1)
+        end_s, end_frame = float(g["s"].max()), int(g["frame_id"].max())
+        exits += int(((last["s"] >= end_s - margin_m) & (last["frame_id"] < end_frame)).sum())
+        minutes += (end_frame - int(g["frame_id"].min()) + 1) / (60 * FPS)
+    return 15.0 * exits / minutes if minutes else float("nan")
+
+
+def table1_shares(table1: pd.DataFrame) -> np.ndarray:
+    """Table 1's proportions in RISK_CLASSES order (NaN where it has no hazardous event)."""
+    return table1.set_index("risk_type").reindex(list(RISK_CLASSES))["proportion"].to_numpy(dtype=float)
+
+
+def paper_features(throughput_per_15min: float, table1: dict[str, float]) -> Features:
+    """The paper's site as a target: its Table 1 shares and its 15-min throughput (§3.2, §4)."""
+    missing = [c for c in RISK_CLASSES if c not in table1]
+    if missing:
+        raise ConfigError(f"paper_site.table1.{missing[0]}", "the paper's share of this class is needed")
+    return Features(
+        pd.DataFrame({"speed": [], "density": []}),
+        np.zeros(0),
+        float(throughput_per_15min),
+        np.array([float(table1[c]) for c in RISK_CLASSES]),
+    )
+
+
+def pooled(features: list[Features]) -> Features:
+    """One trial's seeds as one sample: their minutes and TTCs pooled, the rates averaged."""
+    tables = [f.table1 for f in features if f.table1 is not None]
+    return Features(
+        pd.concat([f.traffic for f in features], ignore_index=True),
+        np.concatenate([f.ttc for f in features]),
+        float(np.nanmean([f.throughput for f in features])) if features else float("nan"),
+        np.nanmean(np.stack(tables), axis=0) if tables else None,
+    )
 
 
 def scene_traffic(tracks: pd.DataFrame, region: tuple[float, float]) -> pd.DataFrame:
@@ -124,22 +185,52 @@ def scene_traffic(tracks: pd.DataFrame, region: tuple[float, float]) -> pd.DataF
     return pd.concat(parts, ignore_index=True)
 
 
-def extraction_features(extraction, region: tuple[float, float], ttc_max_s: float) -> Features:
+def extraction_features(
+    extraction, region: tuple[float, float], ttc_max_s: float, exit_margin_m: float
+) -> Features:
     """Features of an :class:`~lcew.data.extraction.Extraction` (a trial's recording)."""
-    return Features(scene_traffic(extraction.tracks, region), ttc_values(extraction.pairs, ttc_max_s))
+    return Features(
+        scene_traffic(extraction.tracks, region),
+        ttc_values(extraction.pairs, ttc_max_s),
+        exit_rate(extraction.tracks, exit_margin_m),
+        table1_shares(extraction.table1),
+    )
 
 
-def distances(target: Features, sim: Features, weights: dict[str, float]) -> dict[str, float]:
-    """Per feature: Wasserstein distance / target std; ``total``: their weighted sum."""
+def distances(
+    target: Features,
+    sim: Features,
+    weights: dict[str, float],
+    throughput_tolerance: float = 0.05,
+    share_tolerance: float = 0.05,
+) -> dict[str, float]:
+    """Per feature: Wasserstein distance / target std for the distributions, the relative
+    throughput error / its tolerance, the summed share error of Table 1 / its tolerance;
+    ``total``: their weighted sum."""
     from scipy.stats import wasserstein_distance
 
     out = {}
     for name in weights:
+        if name == "throughput":
+            if not np.isfinite(target.throughput):
+                raise DataError("the target has no throughput (no vehicle left the road)", field=name)
+            err = abs(sim.throughput - target.throughput) / (throughput_tolerance * target.throughput)
+            out[name] = float(err) if np.isfinite(sim.throughput) else MISSING_DISTANCE
+            continue
+        if name == "table1":
+            if target.table1 is None or not np.isfinite(target.table1).all():
+                raise DataError("the target has no Table 1 shares (no hazardous event)", field=name)
+            ok = sim.table1 is not None and np.isfinite(sim.table1).all()
+            err = (
+                float(np.abs(sim.table1 - target.table1).sum() / share_tolerance) if ok else MISSING_DISTANCE
+            )
+            out[name] = err
+            continue
         a, b = target.values(name), sim.values(name)
         if len(a) == 0:
             raise DataError(f"the target has no '{name}' values (too short, or no LC events)", field=name)
         scale = float(np.std(a)) or 1.0
-        out[name] = float(wasserstein_distance(a, b) / scale) if len(b) else 10.0  # nothing simulated
+        out[name] = float(wasserstein_distance(a, b) / scale) if len(b) else MISSING_DISTANCE
     out["total"] = float(sum(weights[k] * out[k] for k in weights))
     return out
 
@@ -183,14 +274,31 @@ def run_trial(
     target: Features,
     trial_setup: TrialSetup,
     report=None,
-) -> tuple[dict[str, float], Features]:
-    """Record ``cfg.trial_minutes`` of the scenario, extract it as the target was, and
-    return the distances and the features. ``report(minute, partial_distance)`` is called
-    after every simulated minute (it may raise ``optuna.TrialPruned``)."""
+    seeds: tuple[int, ...] | None = None,
+) -> tuple[dict[str, float], Features | None]:
+    """Record ``cfg.trial_minutes`` of the scenario at each of ``seeds`` (default: ``sim.seed``),
+    extract each as the target was; return the distances averaged over the seeds (with
+    ``total_sd``, their spread) and the seeds' pooled features. ``report(minute,
+    partial_distance)`` is called after every simulated minute of the first seed (it may raise
+    ``optuna.TrialPruned``)."""
+    seeds = tuple(seeds) if seeds else (sim.seed,)
+    per_seed, feats = [], []
+    for k, seed in enumerate(seeds):
+        d, f = _one_recording(scenario_tree, replace(sim, seed=int(seed)), cfg, target, trial_setup,
+                              report if k == 0 else None)  # fmt: skip
+        per_seed.append(d)
+        if f is not None:
+            feats.append(f)
+    out = {name: float(np.mean([d[name] for d in per_seed])) for name in per_seed[0]}
+    out["total_sd"] = float(np.std([d["total"] for d in per_seed], ddof=1)) if len(seeds) > 1 else 0.0
+    return out, (pooled(feats) if feats else None)
 
+
+def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
     scenario = from_mapping(ScenarioConfig, scenario_tree, "scenario")
     region = (scenario.merge_start, scenario.merge_end)
-    partial_weights = {k: w for k, w in cfg.weights.items() if k != "ttc"}
+    partial_weights = {k: w for k, w in cfg.weights.items() if k in ("speed", "density")}
+    tolerances = (cfg.throughput_tolerance, cfg.share_tolerance)
 
     def on_minute(minute: int, chunks: list[pd.DataFrame]) -> None:
         if report is None or minute < cfg.min_minutes or not partial_weights:
@@ -200,7 +308,7 @@ def run_trial(
             region_traffic(df["x"].to_numpy(), df["speed"].to_numpy(), df["frame_id"].to_numpy(), region),
             np.zeros(0),
         )
-        report(minute, distances(target, sofar, partial_weights)["total"])
+        report(minute, distances(target, sofar, partial_weights, *tolerances)["total"])
 
     with tempfile.TemporaryDirectory(prefix="lcew-calibrate-") as tmp:
         run_recording(
@@ -216,26 +324,53 @@ def run_trial(
             result = extract(source, trial_setup.lc, trial_setup.roi, trial_setup.samples)
         except DataError as exc:  # e.g. no LC process at all: the scenario is far off
             log.info("trial recording gave no extraction (%s)", exc)
-            return {**{k: 10.0 for k in cfg.weights}, "total": 10.0 * sum(cfg.weights.values())}, None
-    feats = extraction_features(result, result.road_info["merge_area_s"] or region, cfg.ttc_max_s)
-    return distances(target, feats, cfg.weights), feats
+            missing = {k: MISSING_DISTANCE for k in cfg.weights}
+            return {**missing, "total": MISSING_DISTANCE * sum(cfg.weights.values())}, None
+    area = result.road_info["merge_area_s"] or region
+    feats = extraction_features(result, area, cfg.ttc_max_s, cfg.exit_margin_m)
+    return distances(target, feats, cfg.weights, *tolerances), feats
 
 
 def identifiability(
-    trials: pd.DataFrame, space: dict[str, Parameter], top_share: float = 0.25, min_trials: int = 8
+    trials: pd.DataFrame,
+    space: dict[str, Parameter],
+    top_share: float = 0.25,
+    min_trials: int = 8,
+    permutations: int = 2000,
+    seed: int = 0,
 ) -> pd.DataFrame:
-    """Per parameter: the range the best ``top_share`` of the completed trials span, as a
-    share of the search range. Near 1: about as good anywhere — the objective is flat in it
-    (the data cannot identify it): "no"; below 0.5: "yes"; fewer than ``min_trials``
-    completed trials: "too few trials"."""
+    """Per parameter: the range the best ``top_share`` of the completed trials span, as a share
+    of the search range, and how often as many trials picked at random span no more
+    (``span_p``, a permutation test). A few trials span little by chance — the best 4 of 16
+    cover under half of a flat parameter's range in a third of the studies, 3 of 9 in half — so a
+    parameter counts as identified ("yes") only when ``span_p`` < 0.05: the objective's best
+    trials cluster in it more tightly than a random pick would; "no" otherwise; fewer than
+    ``min_trials`` completed trials: "too few trials"."""
     done = trials.dropna(subset=["value"]).sort_values("value")
-    top = done.head(max(2, int(np.ceil(top_share * len(done)))))
+    k = max(2, int(np.ceil(top_share * len(done))))
+    top = done.head(k)
+    rng = np.random.default_rng(seed)
     rows = []
     for name, p in space.items():
         col = f"params_{name}"
+        values = done[col].to_numpy(dtype=float)
         span = float((top[col].max() - top[col].min()) / (p.high - p.low))
-        verdict = "too few trials" if len(done) < min_trials else ("yes" if span < 0.5 else "no")
-        rows.append({"parameter": name, "top_span_share": span, "identified": verdict})
+        if len(done) < min_trials:
+            rows.append(
+                {"parameter": name, "top_span_share": span, "span_p": np.nan, "identified": "too few trials"}
+            )
+            continue
+        picks = np.argsort(rng.random((permutations, len(values))), axis=1)[:, :k]
+        spans = (values[picks].max(axis=1) - values[picks].min(axis=1)) / (p.high - p.low)
+        p_value = float((np.sum(spans <= span + 1e-12) + 1) / (permutations + 1))
+        rows.append(
+            {
+                "parameter": name,
+                "top_span_share": span,
+                "span_p": p_value,
+                "identified": "yes" if p_value < 0.05 else "no",
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -302,7 +437,17 @@ def _pruner(cfg: CalibrationConfig, n_startup_trials: int):
 
 
 def _trial_worker(
-    storage, study_name, trial_id, params, scenario_tree, sim, cfg, target, trial_setup, n_startup_trials
+    storage,
+    study_name,
+    trial_id,
+    params,
+    scenario_tree,
+    sim,
+    cfg,
+    target,
+    trial_setup,
+    n_startup_trials,
+    seeds,
 ):
     """One trial in its own process (its own libsumo): intermediate distances go to the
     study's storage, the pruner decides there; returns (state, distances, features)."""
@@ -319,7 +464,7 @@ def _trial_worker(
 
     tree = scenario_with(scenario_tree, params, cfg.space)
     try:
-        dist, feats = run_trial(tree, sim, cfg, target, trial_setup, report=report)
+        dist, feats = run_trial(tree, sim, cfg, target, trial_setup, report=report, seeds=seeds)
     except optuna.TrialPruned:
         return "PRUNED", None, None
     return "COMPLETE", dist, feats
@@ -347,6 +492,7 @@ class StudySettings:
     n_jobs: int = 1  # trials at a time, each in its own process
     seed: int = 0  # TPE sampler
     n_startup_trials: int = 4  # random trials before TPE, and before the pruner acts
+    trial_seeds: tuple[int, ...] = (7,)  # SUMO seeds each trial records (distances averaged)
 
 
 def calibrate_study(
@@ -405,6 +551,7 @@ def calibrate_study(
                     target,
                     trial_setup,
                     n_startup_trials,
+                    study_cfg.trial_seeds,
                 )
                 for t in batch
             )
@@ -422,7 +569,9 @@ def calibrate_study(
     return study, features
 
 
-def target_features(extracted_dir: Path, roi_cfg, ttc_max_s: float) -> tuple[Features, tuple[float, float]]:
+def target_features(
+    extracted_dir: Path, roi_cfg, ttc_max_s: float, exit_margin_m: float
+) -> tuple[Features, tuple[float, float]]:
     """Features of an extracted data set (the ``extract`` stage's folder) and its merge area."""
     import json
 
@@ -444,7 +593,13 @@ def target_features(extracted_dir: Path, roi_cfg, ttc_max_s: float) -> tuple[Fea
     roi = pd.read_parquet(extracted_dir / "roi.parquet")
     events = pd.read_parquet(extracted_dir / "events.parquet")
     pairs = risk_pairs(tracks, roi, events, roi_cfg)
-    return Features(scene_traffic(tracks, region), ttc_values(pairs, ttc_max_s)), region
+    features = Features(
+        scene_traffic(tracks, region),
+        ttc_values(pairs, ttc_max_s),
+        exit_rate(tracks, exit_margin_m),
+        table1_shares(risk_table(pairs, roi_cfg)),
+    )
+    return features, region
 
 
 def recovery_table(study, scenario_tree: dict, space: dict[str, Parameter], start: dict) -> pd.DataFrame:
@@ -467,6 +622,7 @@ def recovery_table(study, scenario_tree: dict, space: dict[str, Parameter], star
                 "recovered": best[name],
                 "error_share_of_range": None if true is None else abs(best[name] - true) / (p.high - p.low),
                 "top_span_share": ident.loc[name, "top_span_share"],
+                "span_p": ident.loc[name, "span_p"],
                 "identified": ident.loc[name, "identified"],
             }
         )
