@@ -233,15 +233,22 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     assert 0 < ego["prevalence"].iloc[0] < 1
     pair = table[(table["level"] == "pair") & (table["stratum"] == "all")].set_index("warner")
     assert (pair["tn"] > 0).all() and (pair["positives"] > 0).all()
-    graded = {f"severity:{g}" for g in ("severe", "moderate", "mild")} | {
-        "band:<10 m",
-        "band:10-25 m",
-        "band:>=25 m",
-    }
+    graded = (
+        {f"severity:{g}" for g in ("severe", "moderate", "mild")}
+        | {
+            "band:<10 m",
+            "band:10-25 m",
+            "band:>=25 m",
+        }
+        | {f"relevance:{r}" for r in ("direct", "near_indirect", "far_indirect")}
+    )
     assert set(table["stratum"]) == {"all", "direct", "indirect_forward", "indirect_rear"} | graded
     by_grade = table[(table["level"] == "ego") & table["stratum"].str.startswith("severity:")]
     per_warner = by_grade.groupby("warner")["positives"].sum()
     assert (per_warner == ego.loc[per_warner.index, "positives"]).all()  # every true conflict graded once
+    by_relevance = table[(table["level"] == "ego") & table["stratum"].str.startswith("relevance:")]
+    per_warner = by_relevance.groupby("warner")["positives"].sum()
+    assert (per_warner == ego.loc[per_warner.index, "positives"]).all()
     flat = json.loads((tmp_path / "warn.json").read_text())
     assert flat["h15/ttc/ego/all/tp"] == ego.loc["ttc", "tp"]
     # the trivial warners: always and never warning have MCC 0 (whatever F1 always warning

@@ -142,3 +142,53 @@ def test_severity_of_a_closing_pair_from_its_true_future():
     beside = pair(5.0, 4.0)
     beside[1, :, 1] = 3.5
     assert pair_severity(beside, length, width, 0, 1) == (np.inf, 0.0)
+
+
+def test_pet_of_a_cut_in_from_its_true_future():
+    """A car 10 m ahead of a follower moves into its lane (reaching its path at 0.5 s); its rear
+    bumper then marks the conflict point (17 m), which the follower, 8 m/s faster and its front
+    bumper 6 m short of it, reaches 0.33-0.4 s later: a severe PET. The same cut-in 40 m ahead:
+    the follower does not reach the point within the 2 s horizon (inf); never in one path: inf."""
+    from lcew.risk.warning_scores import pair_pet
+
+    frames = np.arange(1, 21) * 0.1
+    length, width = np.array([4.0, 4.0]), np.array([1.8, 1.8])
+
+    def cut_in(ahead):
+        follower = np.stack([18.0 * frames, 0 * frames], -1)
+        d = np.clip(3.5 - 3.5 * frames, 0.0, None)  # in the follower's lane (|d| < 1.8) from 0.5 s on
+        merger = np.stack([4.0 + ahead + 10.0 * frames, d], -1)
+        return np.stack([follower, merger])
+
+    pet = pair_pet(cut_in(10.0), length, width, 0, 1)
+    assert 0.3 <= pet <= 0.45
+    assert pair_pet(cut_in(40.0), length, width, 0, 1) == np.inf
+    # ahead by 1 m only, the follower's front is already past the merger's rear: PET 0
+    assert pair_pet(cut_in(1.0), length, width, 0, 1) == 0.0
+    beside = cut_in(10.0)
+    beside[1, :, 1] = 3.5
+    assert pair_pet(beside, length, width, 0, 1) == np.inf
+
+
+def test_a_conflict_is_graded_by_who_it_involves():
+    """First true onset between the ego and another: direct; between its two nearest others:
+    near_indirect; between two vehicles 60 and 70 m behind, with nearer ones between: far."""
+    from lcew.risk.warning_scores import SampleScene, grade_truth
+    from lcew.risk.warnings import RoiState
+
+    s = np.array([0.0, 8.0, -7.0, -20.0, -35.0, -60.0, -70.0])
+    n = len(s)
+    roi = RoiState(np.arange(n), s, np.zeros(n), np.full(n, 5.0), np.zeros(n), np.zeros(n),
+                   np.full(n, 4.5), np.full(n, 1.8), np.zeros(n, int))  # fmt: skip
+    pairs = np.stack(np.triu_indices(n, 1), axis=1)
+    true = np.repeat(np.stack([s, np.zeros(n)], -1)[:, None], 20, axis=1)
+
+    def grade(a, b):
+        onset = np.zeros(len(pairs), int)
+        onset[int(np.flatnonzero((pairs[:, 0] == a) & (pairs[:, 1] == b))[0])] = 5
+        scene = SampleScene(roi, np.zeros((n, 0, 2)), true, np.array([""] * len(pairs)), onset,
+                            np.zeros(len(pairs), bool))  # fmt: skip
+        return grade_truth(scene, pairs)
+
+    assert grade(0, 1)[2] == "direct" and grade(1, 2)[2] == "near_indirect"
+    assert grade(5, 6)[2] == "far_indirect" and grade(5, 6)[1] == ">=25 m"

@@ -55,7 +55,14 @@ REACTION_TIMES_S = (1.3, 1.7)
 #: below this min TTC (s) or above this max DRAC (m/s^2, Table 3's upper threshold), moderate
 #: below the second TTC, else mild (never in one path: mild)
 SEVERE_TTC_S, SEVERE_DRAC_MPS2, MODERATE_TTC_S = 1.5, 3.0, 3.0
+#: ... or below this post-encroachment time (s; PET < 1 s: a serious conflict, Allen et al.
+#: 1978, and the closed loop's pet_levels_s), moderate below the second
+SEVERE_PET_S, MODERATE_PET_S = 1.0, 2.0
 SEVERITIES = ("severe", "moderate", "mild")
+#: who a true conflict involves: the ego; two others among the ego's NEAR_VEHICLES nearest
+#: ROI members at t0 (by |s|: the few vehicles a driver watches); others farther away
+RELEVANCES = ("direct", "near_indirect", "far_indirect")
+NEAR_VEHICLES = 3
 #: distance bands (m, |s| from the ego at t0 of the nearer vehicle of the first true-onset pair)
 DISTANCE_BANDS_M = (10.0, 25.0)
 
@@ -103,6 +110,7 @@ class SampleScene:
     t0: int = -1  # its anchor frame (consecutive anchors of an event make episodes)
     severity: str = "none"  # of its most severe true conflict (SEVERITIES), none without one
     band: str = "none"  # distance band of its first true conflict
+    relevance: str = "none"  # who its first true conflict involves (RELEVANCES)
 
 
 def _states_at_t0(extracted_dir: Path, sample_ids: np.ndarray) -> dict[int, tuple[np.ndarray, dict]]:
@@ -203,6 +211,7 @@ def _ego_row(
         "t0": scene.t0,
         "severity": scene.severity,
         "band": scene.band,
+        "relevance": scene.relevance,
         "stratum": stratum,
         "score": float(score),
         "warn": pred_first > 0,
@@ -249,22 +258,48 @@ def pair_severity(
     return float(np.min(np.where(np.isnan(t), 0.0, t))), float(np.max(drac(gap, v_rear, v_front)))
 
 
-def grade_truth(scene: SampleScene, pairs: np.ndarray) -> tuple[str, str]:
-    """The sample's severity (its most severe true-onset pair, :data:`SEVERITIES`) and the
-    distance band of its first true-onset pair; ``("none", "none")`` without a true onset."""
+def pair_pet(true: np.ndarray, length: np.ndarray, width: np.ndarray, a: int, b: int) -> float:
+    """Post-encroachment time of rows ``a``, ``b`` along their true future ``true (N, F, 2)``:
+    at the first frame where one enters the other's path (``|d_a - d_b|`` below half their
+    widths' sum) the front one's rear bumper marks the conflict point; the PET is the time until
+    the rear one's front bumper reaches it (0 if it already has: the boxes overlap); inf when
+    they never share a path, or the rear one does not reach the point within the horizon."""
+    in_path = np.abs(true[a, :, 1] - true[b, :, 1]) < 0.5 * (width[a] + width[b])
+    if not in_path.any():
+        return np.inf
+    k = int(np.argmax(in_path))
+    front, rear = (a, b) if true[a, k, 0] > true[b, k, 0] else (b, a)
+    point = true[front, k, 0] - 0.5 * length[front]
+    reached = np.flatnonzero(true[rear, k:, 0] + 0.5 * length[rear] >= point)
+    return float(reached[0] * DT) if len(reached) else np.inf
+
+
+def grade_truth(scene: SampleScene, pairs: np.ndarray) -> tuple[str, str, str]:
+    """The sample's severity (its most severe true-onset pair by min TTC, max DRAC and PET,
+    :data:`SEVERITIES`), the distance band of its first true-onset pair and who that pair
+    involves (:data:`RELEVANCES`); ``("none", "none", "none")`` without a true onset."""
     onset = np.where(scene.truth_ongoing, 0, scene.truth_onset)
     if not (onset > 0).any():
-        return "none", "none"
+        return "none", "none", "none"
     worst = len(SEVERITIES) - 1
+    roi = scene.roi
     for q in np.flatnonzero(onset > 0):
-        min_ttc, max_drac = pair_severity(scene.true, scene.roi.length, scene.roi.width, *pairs[q])
-        severe = min_ttc < SEVERE_TTC_S or max_drac > SEVERE_DRAC_MPS2
-        worst = min(worst, 0 if severe else 1 if min_ttc < MODERATE_TTC_S else 2)
+        min_ttc, max_drac = pair_severity(scene.true, roi.length, roi.width, *pairs[q])
+        pet = pair_pet(scene.true, roi.length, roi.width, *pairs[q])
+        severe = min_ttc < SEVERE_TTC_S or max_drac > SEVERE_DRAC_MPS2 or pet < SEVERE_PET_S
+        moderate = min_ttc < MODERATE_TTC_S or pet < MODERATE_PET_S
+        worst = min(worst, 0 if severe else 1 if moderate else 2)
     first = pairs[int(np.flatnonzero(onset == onset[onset > 0].min())[0])]
-    near = min(abs(scene.roi.s[k] - scene.roi.s[0]) for k in first if k != 0)  # the other, or the nearer
+    near = min(abs(roi.s[k] - roi.s[0]) for k in first if k != 0)  # the other, or the nearer
     lo, hi = DISTANCE_BANDS_M
     band = f"<{lo:g} m" if near < lo else f"{lo:g}-{hi:g} m" if near < hi else f">={hi:g} m"
-    return SEVERITIES[worst], band
+    if 0 in first:
+        relevance = "direct"
+    else:
+        rank = np.argsort(np.argsort(np.abs(roi.s[1:] - roi.s[0]), kind="stable"), kind="stable") + 1
+        nearest = {0, *(int(r) for r in np.flatnonzero(rank <= NEAR_VEHICLES) + 1)}
+        relevance = "near_indirect" if set(int(k) for k in first) <= nearest else "far_indirect"
+    return SEVERITIES[worst], band, relevance
 
 
 def build_scenes(extracted_dir: Path, test, cfg: WarningConfig) -> dict[int, SampleScene]:
@@ -299,7 +334,7 @@ def build_scenes(extracted_dir: Path, test, cfg: WarningConfig) -> dict[int, Sam
         c = _onsets(scene, true, cfg)
         scene.classes = pair_classes(roi.s, c.pairs)
         scene.truth_onset, scene.truth_ongoing = c.onset, c.ongoing
-        scene.severity, scene.band = grade_truth(scene, c.pairs)
+        scene.severity, scene.band, scene.relevance = grade_truth(scene, c.pairs)
         scenes[sid] = scene
     return scenes
 
@@ -535,7 +570,11 @@ def summarize_warnings(pairs: pd.DataFrame, egos: pd.DataFrame) -> pd.DataFrame:
             }
         )
     out += _graded_rows(egos)
-    graded = [f"severity:{g}" for g in SEVERITIES] + [f"band:{b}" for b in _band_names()]
+    graded = (
+        [f"severity:{g}" for g in SEVERITIES]
+        + [f"band:{b}" for b in _band_names()]
+        + [f"relevance:{r}" for r in RELEVANCES]
+    )
     order = {s: k for k, s in enumerate(("all", *RISK_STRATA, *graded))}
     table = pd.DataFrame(out)
     return table.sort_values(
@@ -552,12 +591,12 @@ def _band_names() -> list[str]:
 
 
 def _graded_rows(egos: pd.DataFrame) -> list[dict]:
-    """Ego-level rows per severity grade and distance band of the truth: the positives of that
+    """Ego-level rows per severity grade, distance band and relevance of the truth: the positives of that
     grade against every negative sample (a warning carries no grade, so precision there is
     against all negatives); recall is the share of that grade's conflicts warned."""
     rows = []
     base = egos[egos["stratum"] == "all"]
-    for column, values in (("severity", SEVERITIES), ("band", _band_names())):
+    for column, values in (("severity", SEVERITIES), ("band", _band_names()), ("relevance", RELEVANCES)):
         for value in values:
             for name, g in base.groupby("warner", sort=False):
                 g = g[(g[column] == value) | ~g["true_onset"].astype(bool)]
