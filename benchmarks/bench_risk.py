@@ -201,6 +201,51 @@ def bench_pair_skip(n_roi: int, horizon: int, repeats: int) -> dict:
     }
 
 
+def bench_decide_batch(n_egos: int, n_roi: int, horizon: int, repeats: int) -> dict:
+    """The conflict decisions of one closed-loop step (``n_egos`` egos with ROIs of ``n_roi``
+    vehicles, constant-velocity futures): batched over the egos (one kernel call) against one
+    call per ego."""
+    from lcew.risk.warnings import RoiState, lcew_warning, lcew_warnings
+
+    cfg = warner_config(obs_frames=20, horizon=horizon, kernel="mi").warning
+    n_past = cfg.lookback_frames
+    rng = np.random.default_rng(n_egos)
+    rois, futures, pasts = [], [], []
+    for e in range(n_egos):
+        f = congested_frame(n_roi + (-n_roi) % 3, e, rng)
+        f = {c: v[:n_roi] for c, v in f.items()}
+        v_d = np.where(np.arange(n_roi) % 7 == e % 7, 0.8, 0.0)
+        rois.append(RoiState(f["track_id"], f["s"], f["d"], f["v_s"], v_d, f["psi_rel"], f["length"],
+                             f["width"], f["lane"]))  # fmt: skip
+        k = 0.1 * np.arange(1, horizon + 1)
+        futures.append(
+            np.stack([f["s"][:, None] + k * f["v_s"][:, None], f["d"][:, None] + k * v_d[:, None]], -1)
+        )
+        kp = 0.1 * np.arange(-n_past, 0)
+        pasts.append(
+            np.stack([f["s"][:, None] + kp * f["v_s"][:, None], f["d"][:, None] + kp * v_d[:, None]], -1)
+        )
+    times = {}
+    for name, call in (
+        ("batched", lambda: lcew_warnings(rois, futures, cfg, pasts)),
+        ("per_ego", lambda: [lcew_warning(r, fu, cfg, p) for r, fu, p in zip(rois, futures, pasts)]),
+    ):
+        call()
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            out = call()
+        times[name] = (time.perf_counter() - t0) / repeats
+        times[name + "_out"] = out
+    return {
+        "egos": n_egos,
+        "roi_size": n_roi,
+        "batched_ms": round(1e3 * times["batched"], 3),
+        "per_ego_ms": round(1e3 * times["per_ego"], 3),
+        "ratio": round(times["per_ego"] / times["batched"], 2),
+        "identical_decisions": times["batched_out"] == times["per_ego_out"],
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--pairs", type=int, default=100_000)
@@ -213,6 +258,8 @@ def main() -> None:
         "warner_step_40": bench_warner(40, 40, args.steps),
         "warner_curve": [bench_warner(n, 40, args.curve_steps) for n in (10, 20, 40, 44, 60, 80)],
         "pair_skip": [bench_pair_skip(n, 40, 200) for n in (20, 44, 80)],
+        # the closed loop's egos per step: 11 on average, 21 at most (bench_closed_loop.py)
+        "decide_batch": [bench_decide_batch(e, 40, 20, 50) for e in (11, 21)],
     }
     text = json.dumps(out, indent=2)
     print(text)

@@ -39,6 +39,8 @@ def test_bench_risk_writes_verdict_agreement_and_latency_breakdown(tmp_path):
     # the skipped pairs change no verdict; in a congested 80-vehicle ROI most are out of reach
     assert all(s["identical_hits"] for s in r["pair_skip"])
     assert r["pair_skip"][-1]["pairs_tested"] < r["pair_skip"][-1]["pairs"] / 2
+    assert [b["egos"] for b in r["decide_batch"]] == [11, 21]
+    assert all(b["identical_decisions"] for b in r["decide_batch"])
 
 
 def test_bench_map_sets_up_a_real_format_map_and_keeps_lanes_without_the_prefilter(tmp_path):

@@ -387,6 +387,27 @@ def test_skipping_pairs_out_of_reach_leaves_every_conflict_unchanged(scope):
     assert hits > 100  # the scenes hold conflicts the skip could have lost
 
 
+def test_the_egos_of_a_step_batched_get_the_decisions_each_gets_alone():
+    """lcew_warnings over ROIs of 2-50 vehicles (one kernel call for all their pairs) equals
+    lcew_warning per ROI, decision for decision, and some of them warn."""
+    from lcew.risk.warnings import lcew_warnings
+
+    rng = np.random.default_rng(8)
+    rois, futures, pasts = [], [], []
+    for n in (2, 7, 50, 1, 23, 12):
+        s = np.sort(rng.uniform(-80, 40, n))
+        s[0], lane = 0.0, rng.integers(0, 3, n)
+        v_s, v_d = rng.uniform(0, 12, n), rng.normal(0, 0.5, n)
+        roi = RoiState(np.arange(n) + 100 * n, s, -1.75 - 3.5 * lane, v_s, v_d, rng.normal(0, 0.03, n),
+                       rng.uniform(3.5, 10, n), np.full(n, 1.8), lane)  # fmt: skip
+        rois.append(roi)
+        futures.append(_cv_future(roi, 20))
+        pasts.append(_cv_past(roi, 5))
+    batched = lcew_warnings(rois, futures, WARNING, pasts)
+    alone = [lcew_warning(r, f, WARNING, past=p) for r, f, p in zip(rois, futures, pasts)]
+    assert batched == alone and sum(d.warn for d in alone) >= 2
+
+
 # -- the conflict / onset definition (one for truth, predictions, the Warner, the closed loop) --
 
 

@@ -41,7 +41,7 @@ from lcew.kernels.adjacency import (
     normalize,
 )
 from lcew.models.data import pad_batch
-from lcew.risk.warnings import PREDICTIVE_KINDS, RoiState, WarningConfig, WarningDecision, decide
+from lcew.risk.warnings import PREDICTIVE_KINDS, RoiState, WarningConfig, WarningDecision, decide_many
 
 STATE_COLUMNS = ("track_id", "s", "d", "v_s", "v_d", "psi_rel", "length", "width", "lane")
 _NUMERIC = STATE_COLUMNS[1:]
@@ -277,10 +277,8 @@ class Warner:
         else:
             futures = pasts = [None] * len(egos)
         t_decide = clock() if clock else 0.0
-        out = {
-            ego: decide(self.cfg.warning, st, fut, past, self.frame)
-            for ego, st, fut, past in zip(egos.tolist(), states_of, futures, pasts)
-        }
+        decisions = decide_many(self.cfg.warning, states_of, futures, pasts, self.frame)
+        out = dict(zip(egos.tolist(), decisions))
         if clock:
             t_end = clock()
             self.last_timing["decide"] = t_end - t_decide

@@ -101,9 +101,27 @@ def pair_conflicts(
     at the observed frames before it. Only pairs that can meet (:func:`reachable_pairs`) go
     through the OBB test (``skip_unreachable=False``: every pair, the same verdicts).
     """
+    scene = (paths, length, width, psi0, speed0, lane0)
+    return pair_conflicts_many([scene], n_past, cfg, skip_unreachable)[0]
 
+
+def pair_conflicts_many(
+    scenes: list[tuple], n_past: int, cfg: "WarningConfig", skip_unreachable: bool = True
+) -> list[PairConflicts]:
+    """:func:`pair_conflicts` of several ROIs at once (``scenes``: its ``paths, length, width,
+    psi0, speed0, lane0`` per ROI, all with the same frames): one array pass and one OBB kernel
+    call over the pairs of every ROI (the online Warner's egos of a step), the same result as
+    one call per ROI."""
+    sizes = np.array([len(s[0]) for s in scenes], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    cat = lambda k, dtype=np.float64: np.concatenate([np.asarray(s[k], dtype=dtype) for s in scenes])  # noqa: E731
+    paths = np.ascontiguousarray(np.concatenate([s[0] for s in scenes]), dtype=np.float64)
+    length, width, psi0, speed0 = cat(1), cat(2), cat(3), cat(4)
+    lane0 = cat(5, None)
+    local = [np.triu_indices(int(n), 1) for n in sizes]
+    i = np.concatenate([a + o for (a, _), o in zip(local, offsets)]).astype(np.int64)
+    j = np.concatenate([b + o for (_, b), o in zip(local, offsets)]).astype(np.int64)
     n, frames, _ = paths.shape
-    i, j = np.triu_indices(n, 1)
     psi = np.empty((n, frames))
     psi[:, 0] = psi0
     if frames > 1:
@@ -115,31 +133,40 @@ def pair_conflicts(
     lateral = (lane0[i] != lane0[j]) | moving[i] | moving[j]
     buffered = lateral if cfg.buffer_scope == "lateral" else np.ones(len(i), dtype=bool)
     thw = np.where(buffered, cfg.thw_buffer_s, 0.0)
-    paths = np.ascontiguousarray(paths, dtype=np.float64)
-    length = np.asarray(length, dtype=np.float64)
-    width = np.asarray(width, dtype=np.float64)
-    speed0 = np.asarray(speed0, dtype=np.float64)
     if skip_unreachable:
         near = reachable_pairs(paths, length, width, speed0, thw, i, j)
     else:
         near = np.ones(len(i), dtype=bool)
     hit = np.zeros((len(i), frames), dtype=bool)
+    ongoing = np.zeros(len(i), dtype=bool)
+    onset = np.zeros(len(i), dtype=np.int64)
     if near.any():
-        hit[near] = obb_pair_hits(
+        tested = obb_pair_hits(
             paths,
             psi,
             np.repeat(speed0[:, None], frames, axis=1),
             length,
             width,
             thw[near],
-            i[near].astype(np.int64),
-            j[near].astype(np.int64),
+            i[near],
+            j[near],
         )
-    ongoing = hit[:, : n_past + 1].any(axis=1)
-    future = hit[:, n_past + 1 :]
-    new = ~ongoing & future.any(axis=1)
-    onset = np.where(new, future.argmax(axis=1) + 1, 0) if future.shape[1] else np.zeros(len(i), int)
-    return PairConflicts(np.stack([i, j], axis=1), lateral, hit, ongoing, onset)
+        hit[near] = tested
+        # onsets of the tested pairs only: the others never conflict
+        was = tested[:, : n_past + 1].any(axis=1)
+        future = tested[:, n_past + 1 :]
+        new = ~was & future.any(axis=1)
+        ongoing[near] = was
+        if future.shape[1]:
+            onset[near] = np.where(new, future.argmax(axis=1) + 1, 0)
+    out, lo = [], 0
+    for a, b in local:
+        hi = lo + len(a)
+        out.append(
+            PairConflicts(np.stack([a, b], axis=1), lateral[lo:hi], hit[lo:hi], ongoing[lo:hi], onset[lo:hi])
+        )
+        lo = hi
+    return out
 
 
 def reachable_pairs(
@@ -212,35 +239,55 @@ def lcew_warning(
     """Warning of the ego (index 0) from ``future (N, F, 2)`` positions (s, d): the earliest
     conflict onset over all ROI pairs (:func:`pair_conflicts`). ``past (N, P, 2)``: the observed
     positions of the ``P`` frames before t0 (ongoing conflicts there are no onsets)."""
-    now = np.stack([roi.s, roi.d], axis=-1)[:, None]
-    past = np.zeros((len(roi.s), 0, 2)) if past is None else past
-    paths = np.concatenate([past, now, future], axis=1)
-    n_past = past.shape[1]
-    c = pair_conflicts(paths, n_past, roi.length, roi.width, roi.psi_rel, roi.v_s, roi.lane, cfg)
-    horizon = future.shape[1]
-    ego = int(roi.ids[0])
-    ongoing = int(c.ongoing.sum())
-    if not c.onset.any():
-        return WarningDecision(ego, False, horizon=horizon, ongoing=ongoing)
-    first = np.where(c.onset > 0, c.onset, horizon + 1)
-    p = int(np.argmin(first))  # earliest onset (ties: first listed pair)
-    k = int(first[p])
-    a, b = c.pairs[p]
-    at = n_past + k  # the onset's column in paths
-    where = 0.5 * (paths[a, at, 0] + paths[b, at, 0])
-    if a == 0 or b == 0:  # direct: where the other vehicle is
-        where = paths[b if a == 0 else a, at, 0]
-    location = "front" if where > paths[0, at, 0] else "rear"
-    return WarningDecision(
-        ego,
-        True,
-        location,
-        horizon,
-        k,
-        (int(roi.ids[a]), int(roi.ids[b])),
-        bool(a == 0 or b == 0),
-        ongoing=ongoing,
-    )
+    return lcew_warnings([roi], [future], cfg, [past])[0]
+
+
+def lcew_warnings(
+    rois: list[RoiState], futures: list[np.ndarray], cfg: "WarningConfig", pasts: list | None = None
+) -> list[WarningDecision]:
+    """:func:`lcew_warning` of several egos (the online Warner's egos of a step): their pairs
+    through one :func:`pair_conflicts_many` call; every past must have as many frames."""
+    pasts = pasts or [None] * len(rois)
+    scenes, all_paths = [], []
+    for roi, future, past in zip(rois, futures, pasts):
+        now = np.stack([roi.s, roi.d], axis=-1)[:, None]
+        past = np.zeros((len(roi.s), 0, 2)) if past is None else past
+        paths = np.concatenate([past, now, future], axis=1)
+        all_paths.append(paths)
+        scenes.append((paths, roi.length, roi.width, roi.psi_rel, roi.v_s, roi.lane))
+    if not rois:
+        return []
+    n_past = all_paths[0].shape[1] - 1 - futures[0].shape[1]
+    out = []
+    for roi, paths, c in zip(rois, all_paths, pair_conflicts_many(scenes, n_past, cfg)):
+        horizon = paths.shape[1] - 1 - n_past
+        ego = int(roi.ids[0])
+        ongoing = int(c.ongoing.sum())
+        if not c.onset.any():
+            out.append(WarningDecision(ego, False, horizon=horizon, ongoing=ongoing))
+            continue
+        first = np.where(c.onset > 0, c.onset, horizon + 1)
+        p = int(np.argmin(first))  # earliest onset (ties: first listed pair)
+        k = int(first[p])
+        a, b = c.pairs[p]
+        at = n_past + k  # the onset's column in paths
+        where = 0.5 * (paths[a, at, 0] + paths[b, at, 0])
+        if a == 0 or b == 0:  # direct: where the other vehicle is
+            where = paths[b if a == 0 else a, at, 0]
+        location = "front" if where > paths[0, at, 0] else "rear"
+        out.append(
+            WarningDecision(
+                ego,
+                True,
+                location,
+                horizon,
+                k,
+                (int(roi.ids[a]), int(roi.ids[b])),
+                bool(a == 0 or b == 0),
+                ongoing=ongoing,
+            )
+        )
+    return out
 
 
 def placebo_warning(roi: RoiState, cfg: "WarningConfig", frame: int) -> WarningDecision:
@@ -375,3 +422,12 @@ def decide(
     if future is None:
         raise ConfigError("warning.kind", f"the {cfg.kind} warner needs predicted trajectories")
     return lcew_warning(roi, future, cfg, past)  # lcew and cv: one conflict rule
+
+
+def decide_many(cfg: WarningConfig, rois: list[RoiState], futures: list, pasts: list, frame: int = 0) -> list:
+    """:func:`decide` for the egos of one step; the predictive warners batch their conflict test."""
+    if cfg.kind in PREDICTIVE_KINDS:
+        if any(f is None for f in futures):
+            raise ConfigError("warning.kind", f"the {cfg.kind} warner needs predicted trajectories")
+        return lcew_warnings(rois, futures, cfg, pasts)
+    return [decide(cfg, roi, None, None, frame) for roi in rois]
