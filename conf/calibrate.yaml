@@ -34,8 +34,9 @@ calibrate:
   share_tolerance: 0.05      # Table 1: a summed share error of 0.05 counts 1
   exit_margin_m: 10.0        # a track ending this close to the road's end left it
   space:                     # name: {path in the scenario config, low, high}
-    mainline_veh_h: {path: demand.mainline_veh_h, low: 1800.0, high: 3400.0}
-    ramp_veh_h: {path: demand.ramp_veh_h, low: 500.0, high: 1300.0}
+    # demand down to the paper's 410 vehicles in 15 min (1640 veh/h in all) and up to congestion
+    mainline_veh_h: {path: demand.mainline_veh_h, low: 1000.0, high: 3400.0}
+    ramp_veh_h: {path: demand.ramp_veh_h, low: 200.0, high: 1300.0}
     cc0: {path: drivers.min_gap, low: 1.0, high: 3.0}
     cc1: {path: drivers.headway_unwarned, low: 0.9, high: 2.5}
     cc2: {path: drivers.vtype_attributes.cc2, low: 2.0, high: 8.0}

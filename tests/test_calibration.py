@@ -231,13 +231,8 @@ def test_a_trial_over_seeds_is_the_mean_of_its_seeds(extracted, compose):
     seeds' spread as total_sd, and the two recordings' minutes pooled."""
     from dataclasses import replace
 
-    from lcew.data.extraction import DataSourceConfig
-    from lcew.data.lane_changes import LaneChangeConfig
-    from lcew.data.samples import SampleConfig
-    from lcew.pipeline import stages
-    from lcew.pipeline.calibrate import typed_configs
-    from lcew.simulation.calibration import TrialSetup, run_trial, target_features
-    from lcew.simulation.recorder import RecordConfig
+    from lcew.pipeline.calibrate import trial_setup_for, typed_configs
+    from lcew.simulation.calibration import run_trial, target_features
 
     folder, _ = extracted
     cfg = compose(
@@ -245,13 +240,7 @@ def test_a_trial_over_seeds_is_the_mean_of_its_seeds(extracted, compose):
         [f"extracted_dir={folder / 'extracted'}", "trial_warmup_min=1", "calibrate.trial_minutes=2"],
     )
     plain, cal, _, sim, roi, steps, _ = typed_configs(cfg)
-    setup = TrialSetup(
-        record=stages.composed(RecordConfig, "record", "record"),
-        source=stages.composed(DataSourceConfig, "extract", "data", "data=sumo_merge"),
-        lc=stages.composed(LaneChangeConfig, "extract", "lc"),
-        roi=roi,
-        samples=stages.composed(SampleConfig, "extract", "samples"),
-    )
+    setup = trial_setup_for(roi)
     target, _ = target_features(folder / "extracted", roi, cal.ttc_max_s, cal.exit_margin_m)
     step = replace(cal, weights={"speed": 1.0, "density": 1.0, "throughput": 1.0})
     one = [run_trial(plain["scenario"], sim, step, target, setup, seeds=(s,)) for s in (7, 8)]

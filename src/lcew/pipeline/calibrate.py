@@ -94,6 +94,18 @@ def typed_configs(cfg: DictConfig):
     return plain, cal_cfg, start, sim, roi, steps, seeds
 
 
+def trial_setup_for(roi_cfg: RoiConfig) -> TrialSetup:
+    """Trials are recorded as the record stage records and extracted with the extract stage's
+    settings (in the recorder's format, with the target's ROI rule)."""
+    return TrialSetup(
+        record=stages.composed(RecordConfig, "record", "record"),
+        source=stages.composed(DataSourceConfig, "extract", "data", "data=sumo_merge"),
+        lc=stages.composed(LaneChangeConfig, "extract", "lc"),
+        roi=roi_cfg,
+        samples=stages.composed(SampleConfig, "extract", "samples"),
+    )
+
+
 def study_name(plain: dict, data_hash: str, step: str) -> str:
     """``study_name``, the step, and a digest of what the trials depend on (space, weights,
     target, scenario, seeds): the sqlite storage resumes a study only when rerun with the same
@@ -131,15 +143,7 @@ def run(cfg: DictConfig) -> dict:
     paper = target_cfg["kind"] == "paper"
     extracted_dir = None if paper else require_upstream(cfg.extracted_dir, "extract")
     data_hash = "paper" if paper else hash_paths(extracted_dir)
-    # trials are recorded as the record stage records and extracted with the extract stage's
-    # settings (in the recorder's format, with the target's ROI rule)
-    trial_setup = TrialSetup(
-        record=stages.composed(RecordConfig, "record", "record"),
-        source=stages.composed(DataSourceConfig, "extract", "data", "data=sumo_merge"),
-        lc=stages.composed(LaneChangeConfig, "extract", "lc"),
-        roi=roi_cfg,
-        samples=stages.composed(SampleConfig, "extract", "samples"),
-    )
+    trial_setup = trial_setup_for(roi_cfg)
     out_scenario, out_dir = Path(cfg.out_scenario), Path(cfg.out_dir)
     if paper:
         target = paper_features(target_cfg["throughput_per_15min"], target_cfg["table1"])
