@@ -267,6 +267,21 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     comparisons = pd.read_csv(tmp_path / "table2" / "warnings_comparisons.csv")
     assert set(comparisons["reference"]) == {"stgcnn_mi"} and "cv" in set(comparisons["warner"])
     assert "## Offline warnings at F = 15" in (tmp_path / "table2" / "warnings.md").read_text()
+    # the seed table: each predictor at its training seed (one here), the same MCC as the table's
+    seeds = pd.read_csv(tmp_path / "table2" / "warnings_seeds.csv").set_index("warner")
+    assert (
+        set(seeds.index) == {"stgcnn_mi", "stgcnn_mi_disp", "stgcnn", "cv"}
+        and seeds.loc["stgcnn", "seed"] == 0
+    )
+    for w in seeds.index:
+        assert seeds.loc[w, "mcc"] == pytest.approx(ego.loc[w, "mcc"])
+    over_seeds = pd.read_csv(tmp_path / "table2" / "warnings_seed_comparisons.csv").set_index("warner")
+    assert (over_seeds["seeds"] == 1).all() and over_seeds[
+        "mcc_seed_lo"
+    ].isna().all()  # one seed: no t interval
+    assert over_seeds.loc["cv", "mcc_difference"] == pytest.approx(
+        ego.loc["stgcnn_mi", "mcc"] - ego.loc["cv", "mcc"]
+    )
     # episodes: never warning has none and raises no false alarm, always warning misses no conflict
     episodes = pd.read_csv(tmp_path / "table2" / "warnings_episodes.csv").set_index("warner")
     assert (

@@ -192,3 +192,28 @@ def test_a_conflict_is_graded_by_who_it_involves():
 
     assert grade(0, 1)[2] == "direct" and grade(1, 2)[2] == "near_indirect"
     assert grade(5, 6)[2] == "far_indirect" and grade(5, 6)[1] == ">=25 m"
+
+
+def test_over_training_seeds_the_reference_is_compared_seed_by_seed_and_by_event():
+    """Three seeds of a warner right on 80 % of 60 events' samples against constant velocity
+    (one seed, right on 55 %) and a copy of the reference: better than CV with both intervals
+    above 0; the copy cannot be told apart (difference 0)."""
+    from lcew.risk.warning_scores import seed_table
+
+    rng = np.random.default_rng(4)
+    events = np.repeat(np.arange(60), 5)
+    true = rng.random(len(events)) < 0.5
+    rows = []
+    for s in (0, 1, 2):
+        right = rng.random(len(events)) < 0.8
+        warn = np.where(right, true, ~true)
+        for name in ("stgcnn_mi", "copy"):
+            rows.append(_egos(name, true, warn, warn.astype(float), events).assign(seed=s))
+    right = rng.random(len(events)) < 0.55
+    rows.append(_egos("cv", true, np.where(right, true, ~true), right.astype(float), events).assign(seed=-1))
+    per_seed, cmp = seed_table(pd.concat(rows, ignore_index=True), "stgcnn_mi", 300, 0)
+    assert len(per_seed) == 7 and set(per_seed["seed"]) == {-1, 0, 1, 2}
+    cmp = cmp.set_index("warner")
+    assert cmp.loc["cv", "seeds"] == 3 and cmp.loc["cv", "verdict"] == "better"
+    assert cmp.loc["cv", "mcc_seed_lo"] > 0 and cmp.loc["cv", "mcc_event_lo"] > 0
+    assert cmp.loc["copy", "mcc_difference"] == 0 and cmp.loc["copy", "verdict"] == "cannot tell"

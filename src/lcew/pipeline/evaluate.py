@@ -58,11 +58,18 @@ def warning_tables(
     horizons = sorted(({warning_cfg.horizon} | set(scoring.horizons)) & trained)
     out = {}
     for horizon in horizons:
-        at_h = cells[cells["horizon"] == horizon].sort_values(["model", "seed"]).groupby("model").first()
-        predictors = {}
+        here = cells[cells["horizon"] == horizon].sort_values(["model", "seed"])
+        at_h = here.groupby("model").first()
+        predictors, first_seeds, other_seeds = {}, {}, {}
         for model_name, row in at_h.iterrows():
             model = load_predictor(row["checkpoint"])
             predictors[model_name] = (model, model.hparams.kernel)
+            first_seeds[model_name] = int(row["seed"])
+            rest = here[(here["model"] == model_name) & (here["seed"] != row["seed"])]
+            if len(rest):  # the other training seeds: the seed table only
+                other_seeds[model_name] = [
+                    (int(r.seed), load_predictor(r.checkpoint)) for r in rest.itertuples()
+                ]
         predictors["cv"] = (None, "l2")
         out[horizon] = evaluate_warnings(
             predictors,
@@ -72,6 +79,8 @@ def warning_tables(
             scoring,
             random_rate_of=random_rate_of if random_rate_of in predictors else "cv",
             batch_size=batch_size,
+            other_seeds=other_seeds,
+            first_seeds=first_seeds,
         )
     return out
 
@@ -155,9 +164,16 @@ def write_tables(folder: Path, long, t2, verdicts, scored: dict[int, WarningEval
     if scored is not None:
         table = by_horizon(scored, "table")
         table.to_csv(folder / "warnings.csv", index=False)
-        (folder / "warnings.md").write_text(warnings_markdown(table, by_horizon(scored, "comparisons")))
+        (folder / "warnings.md").write_text(
+            warnings_markdown(
+                table, by_horizon(scored, "comparisons"), by_horizon(scored, "seed_comparisons")
+            )
+        )
         by_horizon(scored, "egos").to_csv(folder / "warnings_per_sample.csv", index=False)
         by_horizon(scored, "comparisons").to_csv(folder / "warnings_comparisons.csv", index=False)
+        by_horizon(scored, "seeds").to_csv(folder / "warnings_seeds.csv", index=False)
+        seed_cmp = by_horizon(scored, "seed_comparisons")
+        seed_cmp.to_csv(folder / "warnings_seed_comparisons.csv", index=False)
         by_horizon(scored, "episodes").to_csv(folder / "warnings_episodes.csv", index=False)
         by_horizon(scored, "curves").to_csv(folder / "warning_pr.csv", index=False)
         by_horizon(scored, "pairs").to_parquet(folder / "warnings_pairs.parquet", index=False)
@@ -210,9 +226,9 @@ WARNING_MEASURES = (
 )
 
 
-def warnings_markdown(table: pd.DataFrame, comparisons: pd.DataFrame) -> str:
-    """The ego-level table per horizon (all strata pooled), sorted by MCC, and the paired
-    comparisons with the reference warner."""
+def warnings_markdown(table: pd.DataFrame, comparisons: pd.DataFrame, seed_comparisons=None) -> str:
+    """The ego-level table per horizon (all strata pooled), sorted by MCC, the paired
+    comparisons with the reference warner, and those over the training seeds."""
     parts = []
     for h, g in table[(table["level"] == "ego") & (table["stratum"] == "all")].groupby("horizon"):
         g = g.sort_values("mcc", ascending=False)[[c for c in EGO_SUMMARY_COLUMNS if c in g.columns]]
@@ -224,6 +240,12 @@ def warnings_markdown(table: pd.DataFrame, comparisons: pd.DataFrame) -> str:
         parts.append(
             "## Each warner minus the reference (paired on the same event resamples)\n\n"
             + comparisons.to_markdown(index=False, floatfmt=".3f")
+        )
+    if seed_comparisons is not None and len(seed_comparisons):
+        parts.append(
+            "## The reference minus each warner over the training seeds (`_seed_`: t interval "
+            "over the seeds, with 2 or more; `mcc_event_`: LC events resampled, the same "
+            "resample for every seed)\n\n" + seed_comparisons.to_markdown(index=False, floatfmt=".3f")
         )
     return "\n\n".join(parts) + "\n"
 

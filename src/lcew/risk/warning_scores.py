@@ -369,6 +369,10 @@ class WarningEvaluation:
     curves: pd.DataFrame  # precision-recall points over each warner's parameter
     comparisons: pd.DataFrame  # each warner minus the reference, paired by event resample
     episodes: pd.DataFrame  # per warner: warning / conflict episodes, false alarms per LC and hour
+    #: per warner and training seed: MCC, ROC AUC, PR AUC (ego level, all strata)
+    seeds: pd.DataFrame = dataclasses.field(default_factory=pd.DataFrame)
+    #: the reference minus each warner over the training seeds, clustered by event
+    seed_comparisons: pd.DataFrame = dataclasses.field(default_factory=pd.DataFrame)
 
 
 def evaluate_warnings(
@@ -380,10 +384,14 @@ def evaluate_warnings(
     *,
     random_rate_of: str,
     batch_size: int,
+    other_seeds: dict[str, list[tuple[int, object]]] | None = None,
+    first_seeds: dict[str, int] | None = None,
 ) -> WarningEvaluation:
     """``predictors``: name -> (model or None for constant velocity, kernel for its adjacency).
     ``random_rate_of``: the predictor whose warning rate the random warner has (and the
-    reference of the comparisons)."""
+    reference of the comparisons). ``other_seeds``: name -> (seed, model) of the same model
+    trained at other seeds, scored at the configured warner only for the seed table;
+    ``first_seeds``: the seed each of ``predictors`` was trained at."""
     match_tolerance_frames, seed = scoring.match_tolerance_frames, scoring.seed
     horizon = cfg.horizon
     pair_rows, ego_rows, curve_rows = [], [], []
@@ -425,6 +433,22 @@ def evaluate_warnings(
                 pair_rows.append(_pair_rows("ttc", sid, scene, onset, 0, any_frame=True))
                 ego_rows += rows
         curve_rows.append(_curve_point("ttc", "ttc_threshold_s", threshold, egos_all))
+    seed_rows = [
+        {**r, "seed": (first_seeds or {}).get(r["warner"], -1)}
+        for r in ego_rows
+        if r["stratum"] == "all" and r["warner"] in predictors
+    ]
+    for name, trained in (other_seeds or {}).items():
+        kernel = predictors[name][1]
+        test = load_samples(extracted_dir, adjacency_file, kernel, horizon, splits=("test",))["test"]
+        order = {int(s): i for i, s in enumerate(test.sample_id)}
+        for train_seed, model in trained:
+            preds = _predictions(model, test, horizon, batch_size)
+            for sid, scene in scenes.items():
+                c = _onsets(scene, preds[sid] + test.origin[order[sid]][:, None], cfg)
+                row = _ego_row(name, sid, scene, c.onset, c.pairs, None, "all")
+                seed_rows.append({**row, "seed": train_seed})
+    per_seed, seed_comparisons = seed_table(pd.DataFrame(seed_rows), random_rate_of, scoring.bootstrap, seed)
     egos = pd.DataFrame(ego_rows)
     ego_rows += _baseline_rows(scenes, egos, random_rate_of, seed)
     pairs = pd.concat(pair_rows, ignore_index=True)
@@ -437,7 +461,64 @@ def evaluate_warnings(
     table = table.merge(
         episodes.assign(level="ego", stratum="all"), on=["warner", "level", "stratum"], how="left"
     )
-    return WarningEvaluation(pairs, egos, table, pd.DataFrame(curve_rows), comparisons, episodes)
+    return WarningEvaluation(
+        pairs, egos, table, pd.DataFrame(curve_rows), comparisons, episodes, per_seed, seed_comparisons
+    )
+
+
+def seed_table(egos: pd.DataFrame, reference: str, n_boot: int, seed: int, level: float = 0.95):
+    """Per warner and training seed the ego-level MCC, ROC AUC and PR AUC; and per warner the
+    reference minus it, seed by seed (a warner trained once — constant velocity — pairs with
+    every seed of the reference), averaged over the seeds: a t interval over the seeds (with 2
+    or more) and a percentile interval from resampling LC events, the same resample for every
+    seed (samples of one event share vehicles and moments). ``egos``: rows of stratum all with
+    a ``seed`` column."""
+    if egos.empty:
+        return pd.DataFrame(), pd.DataFrame()
+    events = np.sort(egos["event_id"].unique())
+    rng = np.random.default_rng([seed, 27])
+    counts = rng.multinomial(len(events), np.full(len(events), 1 / len(events)), size=n_boot)
+    lo_q, hi_q = 100 * (1 - level) / 2, 100 * (1 + level) / 2
+    point, boot, rows = {}, {}, []
+    for (name, s), w in egos.groupby(["warner", "seed"], sort=False):
+        w = w.sort_values("sample_id")
+        true, warn = w["true_onset"].to_numpy(bool), w["warn"].to_numpy(bool)
+        score = w["score"].to_numpy(float)
+        c = _ego_counts(warn, true)
+        point[name, s] = {"mcc": c["mcc"], **threshold_free(true, score)}
+        weight = counts[:, np.searchsorted(events, w["event_id"].to_numpy())]
+        tp, fp = weight @ (warn & true), weight @ (warn & ~true)
+        fn, tn = weight @ (~warn & true), weight @ (~warn & ~true)
+        den = np.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
+        boot[name, s] = np.divide(tp * tn - fp * fn, den, out=np.zeros(n_boot), where=den > 0)
+        rows.append({"warner": name, "seed": int(s), "n": len(w), **point[name, s]})
+    per_seed = pd.DataFrame(rows)
+    ref_seeds = sorted(s for n, s in point if n == reference)
+    comparisons = []
+    for name in per_seed["warner"].unique():
+        if name == reference or not ref_seeds:
+            continue
+        mine = sorted(s for n, s in point if n == name)
+        pairs = [(r, r if r in mine else mine[0]) for r in ref_seeds if r in mine or len(mine) == 1]
+        if not pairs:
+            continue
+        row = {"reference": reference, "warner": name, "seeds": len(pairs)}
+        for measure in ("mcc", "roc_auc", "pr_auc"):
+            d = np.array([point[reference, a][measure] - point[name, b][measure] for a, b in pairs])
+            mean, (lo, hi) = float(np.mean(d)), (np.nan, np.nan)
+            if len(d) >= 2:
+                from scipy import stats
+
+                half = stats.t.ppf(0.5 + level / 2, len(d) - 1) * np.std(d, ddof=1) / np.sqrt(len(d))
+                lo, hi = mean - half, mean + half
+            row[f"{measure}_difference"] = mean
+            row[f"{measure}_seed_lo"], row[f"{measure}_seed_hi"] = lo, hi
+        diff = np.mean([boot[reference, a] - boot[name, b] for a, b in pairs], axis=0)
+        row["mcc_event_lo"], row["mcc_event_hi"] = np.percentile(diff, [lo_q, hi_q])
+        decided = row["mcc_event_lo"] > 0 or row["mcc_event_hi"] < 0
+        row["verdict"] = ("better" if row["mcc_event_lo"] > 0 else "worse") if decided else "cannot tell"
+        comparisons.append(row)
+    return per_seed, pd.DataFrame(comparisons)
 
 
 def _anchor_spacing(egos: pd.DataFrame) -> int:
