@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from lcew.risk.warnings import WarningDecision
+from lcew.simulation.metrics import warning_episodes
 
 #: the columns of a cell's warnings.parquet (one row per warning episode)
 EPISODE_COLUMNS = ["vehicle", "start", "end", "steps", "location", "window_steps"]
@@ -75,8 +76,6 @@ class DosePlacebo:
 def episode_table(warned: pd.DataFrame, ego_steps: pd.DataFrame, step_s: float) -> pd.DataFrame:
     """A cell's warning episodes (``warned``: time, vehicle, location of each warned ego-step)
     with each vehicle's LC window (``ego_steps``: time, vehicle of each ego-step)."""
-    from lcew.simulation.metrics import warning_episodes
-
     episodes = warning_episodes(warned[["time", "vehicle"]], step_s)
     if episodes.empty:
         return pd.DataFrame(columns=EPISODE_COLUMNS)
