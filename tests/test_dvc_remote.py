@@ -68,6 +68,8 @@ def test_pushed_results_pull_into_a_fresh_clone_that_then_has_nothing_to_rerun(t
     (first / "dvc.lock").unlink()
     record = first / "conf" / "record.yaml"
     record.write_text(record.read_text().replace("duration_min: 30.0", "duration_min: 1.0", 1))
+    sim = first / "conf" / "sim" / "default.yaml"
+    sim.write_text(sim.read_text().replace("warmup_min: 5.0", "warmup_min: 1.0", 1))
     git = lambda cwd, *a: _run(cwd, "git", "-c", "user.email=t@lcew", "-c", "user.name=t", *a)  # noqa: E731
     git(first, "init", "-q")
     git(first, "add", "-A")

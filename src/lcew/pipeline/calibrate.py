@@ -20,11 +20,13 @@ from lcew.io import atomic_dir, write_json
 from lcew.pipeline import stages
 from lcew.pipeline.tracking import hash_paths, stage_run
 from lcew.simulation.calibration import (
+    MISSING_DISTANCE,
     TARGET_KINDS,
     CalibrationConfig,
     StudySettings,
     TrialSetup,
     calibrate_study,
+    distances,
     fig12,
     paper_features,
     recovery_table,
@@ -243,14 +245,18 @@ def run(cfg: DictConfig) -> dict:
 
 def noise_floor(tree: dict, sim, steps: list, target, trial_setup, seeds) -> list[dict]:
     """Per noise seed and step: the distance of ``tree`` simulated at that seed (one
-    recording per seed, every step's features read off it)."""
+    recording per seed, every step's distances read off its features)."""
     rows = []
     for seed in seeds:
+        _, feats = run_trial(tree, sim, steps[0][1], target, trial_setup, seeds=(seed,))
         for name, step_cfg in steps:
-            dist, _ = run_trial(tree, sim, step_cfg, target, trial_setup, seeds=(seed,))
-            rows.append(
-                {"step": name, "seed": int(seed), **{k: v for k, v in dist.items() if k != "total_sd"}}
-            )
+            if feats is None:  # the recording gave no extraction
+                dist = {k: MISSING_DISTANCE for k in step_cfg.weights}
+                dist["total"] = MISSING_DISTANCE * sum(step_cfg.weights.values())
+            else:
+                tolerances = (step_cfg.throughput_tolerance, step_cfg.share_tolerance)
+                dist = distances(target, feats, step_cfg.weights, *tolerances)
+            rows.append({"step": name, "seed": int(seed), **dist})
     return rows
 
 
