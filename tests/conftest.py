@@ -174,6 +174,20 @@ def adjacency(extracted, mlflow_store, tmp_path_factory):
 REPO = Path(__file__).resolve().parents[1]
 
 
+def readme_commands(*prefixes: str) -> list[str]:
+    """The README's command lines (in ```bash blocks) that start with one of ``prefixes``,
+    comments cut: the commands a test runs as typed."""
+    import re
+
+    text = (REPO / "README.md").read_text()
+    return [
+        line.split("#")[0].strip()
+        for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S)
+        for line in block.splitlines()
+        if line.startswith(prefixes)
+    ]
+
+
 def straight_road(directory: Path, length_m: float = 3000.0) -> Path:
     """A one-lane straight SUMO network (edge ``ab`` along +x, built by the wheel's
     netconvert from plain node and edge XML), for tests of a single car-following pair."""

@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import hashlib
 import os
-import re
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-from conftest import REPO
+from conftest import REPO, readme_commands
 
 BIN = Path(sys.executable).parent
 
@@ -37,19 +36,8 @@ def _digest(folder: Path) -> dict[str, str]:
     }
 
 
-def _readme_remote_commands() -> list[str]:
-    """The README's `dvc remote ...`, `dvc push` and `dvc pull` lines, as typed."""
-    text = (REPO / "README.md").read_text()
-    return [
-        line.split("#")[0].strip()
-        for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S)
-        for line in block.splitlines()
-        if line.startswith(("dvc remote", "dvc push", "dvc pull"))
-    ]
-
-
 def test_pushed_results_pull_into_a_fresh_clone_that_then_has_nothing_to_rerun(tmp_path):
-    commands = _readme_remote_commands()
+    commands = readme_commands("dvc remote", "dvc push", "dvc pull")
     assert commands == ["dvc remote add -d shared /path/to/dvc-store", "dvc push", "dvc pull"]
     # the project's tracked files as a repository of their own (what a clone holds)
     first = tmp_path / "first"

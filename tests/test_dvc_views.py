@@ -10,7 +10,6 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import re
 import shlex
 import shutil
 import subprocess
@@ -19,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO
+from conftest import REPO, readme_commands
 from lcew.io import write_json
 from lcew.pipeline import headline
 from lcew.risk.warning_scores import matthews
@@ -65,13 +64,7 @@ def _summaries(scale: float) -> dict[str, dict]:
 
 def readme_view_commands() -> list[str]:
     """The README's `dvc metrics ...` / `dvc exp show ...` lines, comments cut."""
-    text = (REPO / "README.md").read_text()
-    return [
-        line.split("#")[0].strip()
-        for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S)
-        for line in block.splitlines()
-        if line.startswith(("dvc metrics", "dvc exp show"))
-    ]
+    return readme_commands("dvc metrics", "dvc exp show")
 
 
 def _dvc(repo: Path, *args: str) -> str:
