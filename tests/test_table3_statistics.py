@@ -33,6 +33,17 @@ def test_paired_seed_test_is_the_paired_t_test_with_a_sign_test_beside_it():
     assert r["mde"] > 0 and r["seeds"] == 6
 
 
+def test_seeds_that_all_differ_by_the_same_count_are_not_a_decided_difference():
+    """Two seeds with one emergency brake fewer each: no spread, so no t test; the p is the sign
+    test's (0.5 for 2 seeds of one sign), not 0 (which made Holm call it "lower"); 8 seeds of
+    one sign are unlikely by chance (p = 2 / 2^8)."""
+    two = paired_seed_test(np.array([-1.0, -1.0]))
+    assert two["p"] == pytest.approx(0.5) and verdict(two["difference"], two["p"]) == "cannot tell"
+    eight = paired_seed_test(np.full(8, -1.0))
+    assert eight["p"] == pytest.approx(2 / 2**8) and verdict(eight["difference"], eight["p"]) == "lower"
+    assert np.isnan(paired_seed_test(np.array([-1.0]))["p"])
+
+
 def test_the_cluster_bootstrap_is_wider_than_treating_events_as_independent():
     rng = np.random.default_rng(3)
     # 8 seeds, 60 events each, a seed effect of sd 1 and event noise of sd 0.2
@@ -133,10 +144,12 @@ def test_the_population_comes_from_the_demand_and_the_endpoints_form_two_familie
     assert prim.loc["ttc_below_1_5", "events"] == 8 and prim.loc["ttc_below_1_5", "event_difference"] == -0.5
     assert prim.loc["throughput", "difference"] == pytest.approx(12.5)
     assert (prim.loc["throughput", "seeds_up"], prim.loc["throughput", "seeds_down"]) == (4, 0)
-    assert prim.loc["ttc_below_1_5", "verdict"] == "lower"  # the same -0.5 in every seed
+    # the same -0.5 in every seed: no spread, no t test; the sign test's 2 / 2^4 decides nothing
+    assert prim.loc["ttc_below_1_5", "p"] == pytest.approx(0.125)
+    assert prim.loc["ttc_below_1_5", "verdict"] == "cannot tell"
     # Holm within the primary family only: its adjusted p's are those of these 2 tests
     np.testing.assert_allclose(prim["p_holm"], holm(prim["p"].to_numpy()))
-    assert prim.loc["throughput", "p"] > 0 and prim.loc["ttc_below_1_5", "p"] == 0.0
+    assert prim.loc["throughput", "p"] > 0
     # the LC subgroup is symmetric: a changed lane in one arm, so it is in the subgroup of both
     sub = table[(table["outcome"] == "ttc_below_1_5") & (table["population"] == "lc_subgroup")].iloc[0]
     assert sub["family"] == "secondary" and sub["events"] == 4 and sub["difference"] == pytest.approx(-1.0)

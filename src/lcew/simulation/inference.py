@@ -60,11 +60,14 @@ def paired_seed_test(d) -> dict:
     d = np.asarray(d, dtype=float)
     d = d[np.isfinite(d)]
     mean, ci = mean_ci(d)
+    pos, neg, p_sign = sign_test(d)
     if len(d) >= 2 and d.std(ddof=1) > 0:
         p = float(stats.ttest_1samp(d, 0.0).pvalue)
-    else:  # one seed, or every seed the same difference: a t test says nothing
-        p = np.nan if len(d) < 2 else (1.0 if mean == 0 else 0.0)
-    pos, neg, p_sign = sign_test(d)
+    else:
+        # one seed, or every seed the same difference (counts often are: two seeds of -1
+        # emergency brake each): the t test is undefined, and p = 0 there once gave a "lower"
+        # verdict from 2 seeds. The sign test's exact p says how often the seeds agree by chance
+        p = np.nan if len(d) < 2 else p_sign
     return {
         "seeds": len(d),
         "difference": mean,
