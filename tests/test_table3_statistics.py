@@ -236,3 +236,22 @@ def test_the_paired_tail_comparison_sees_a_doubled_tail_and_not_an_equal_one():
     same = pot_comparison(samples, ("ttc", "none"), 1.0, [2.4], 20, 200, 0).iloc[0]
     assert up["verdict"] == "higher" and up["ci95_low"] > 0 and up["seeds"] == 8
     assert same["verdict"] == "cannot tell" and same["ci95_low"] < 0 < same["ci95_high"]
+
+
+def test_two_seeds_give_no_cluster_interval_and_no_tail_verdict():
+    """Two seeds resample into 3 distinct draws: an "interval" from them excluded 0 for a tail
+    difference of two seeds (the fresh-clone run's LCEW - none at 15 and 25 %); under 5 seeds
+    no interval, no verdict; the point estimates stay."""
+    from lcew.simulation.tail import pot_comparison, pot_table
+
+    rng = np.random.default_rng(6)
+    mean, lo, hi = cluster_bootstrap([rng.normal(0, 1, 50), rng.normal(1, 1, 50)], 500, 0)
+    assert np.isfinite(mean) and np.isnan(lo) and np.isnan(hi)
+    samples = {
+        ("none", 0.15): {s: _tail_sample(rng, 500, 0.16) for s in (1, 2)},
+        ("lcew", 0.15): {s: _tail_sample(rng, 500, 0.08) for s in (1, 2)},
+    }
+    row = pot_comparison(samples, ("lcew", "none"), 1.0, [2.4], 20, 200, 0).iloc[0]
+    assert row["difference"] < 0 and np.isnan(row["ci95_low"]) and row["verdict"] == "cannot tell"
+    table = pot_table(samples, 1.0, [2.4], 20, 200, 0)
+    assert table["p_pot"].notna().all() and table["p_pot_ci95_low"].isna().all()

@@ -81,9 +81,16 @@ def paired_seed_test(d) -> dict:
     }
 
 
+#: a cluster bootstrap over fewer clusters (seeds) has too few distinct resamples for a 95 %
+#: interval — 2 seeds: 3, 3: 10, 4: 35, 5: 126 — and gave "intervals" that excluded 0 from two
+#: seeds: below this, no interval
+MIN_CLUSTERS = 5
+
+
 def cluster_bootstrap(clusters: list[np.ndarray], resamples: int, seed: int) -> tuple[float, float, float]:
     """Pooled mean of the per-event differences and its 95 % percentile interval from
-    resampling whole clusters (seeds) with replacement; NaN without two non-empty clusters."""
+    resampling whole clusters (seeds) with replacement; no interval (NaN) under
+    :data:`MIN_CLUSTERS` non-empty clusters."""
     clusters = [np.asarray(c, dtype=float)[np.isfinite(c)] for c in clusters]
     clusters = [c for c in clusters if len(c)]
     if not clusters:
@@ -91,7 +98,7 @@ def cluster_bootstrap(clusters: list[np.ndarray], resamples: int, seed: int) -> 
     sums = np.array([c.sum() for c in clusters])
     counts = np.array([len(c) for c in clusters], dtype=float)
     mean = float(sums.sum() / counts.sum())
-    if len(clusters) < 2:
+    if len(clusters) < MIN_CLUSTERS:
         return mean, np.nan, np.nan
     pick = np.random.default_rng(seed).integers(0, len(clusters), size=(resamples, len(clusters)))
     boot = sums[pick].sum(axis=1) / counts[pick].sum(axis=1)

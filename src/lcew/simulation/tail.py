@@ -6,7 +6,8 @@ generalised Pareto distribution (GPD) fitted to the excesses over a lower thresh
 extrapolates it: ``P(X > x) = n_u / n * S_GPD(x - u)`` (Pickands–Balkema–de Haan; Coles 2001,
 ch. 4). Infinite values (a closing pair already overlapping) exceed every level and are counted,
 not fitted. Intervals resample seeds (the cluster: vehicles of one run share its traffic), and
-a comparison resamples the same seeds in both arms (they are paired by seed).
+a comparison resamples the same seeds in both arms (they are paired by seed); under
+``MIN_CLUSTERS`` seeds there is no interval and no verdict.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 from scipy import stats
+
+from lcew.simulation.inference import MIN_CLUSTERS
 
 TAIL_COLUMNS = (
     "penetration",
@@ -112,7 +115,7 @@ def pot_table(
         pooled = np.concatenate(per_seed) if per_seed else np.zeros(0)
         est = tail_estimates(pooled, threshold, levels, min_exceedances)
         lo = hi = np.full(len(levels), np.nan)
-        if len(per_seed) >= 2 and np.isfinite(est[0]["p_pot"]):
+        if len(per_seed) >= MIN_CLUSTERS and np.isfinite(est[0]["p_pot"]):
             rng = np.random.default_rng([seed, int(round(1000 * pen))])
             k = len(per_seed)
             draws = [
@@ -153,7 +156,7 @@ def pot_comparison(
 
         diff = diff_of(np.arange(len(seeds))) if seeds else np.full(len(levels), np.nan)
         lo = hi = np.full(len(levels), np.nan)
-        if len(seeds) >= 2 and np.isfinite(diff).any():
+        if len(seeds) >= MIN_CLUSTERS and np.isfinite(diff).any():
             rng = np.random.default_rng([seed, int(round(1000 * pen)), 1])
             k = len(seeds)
             lo, hi = _percentiles(
