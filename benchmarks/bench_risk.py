@@ -225,24 +225,23 @@ def bench_decide_batch(n_egos: int, n_roi: int, horizon: int, repeats: int) -> d
         pasts.append(
             np.stack([f["s"][:, None] + kp * f["v_s"][:, None], f["d"][:, None] + kp * v_d[:, None]], -1)
         )
-    times = {}
+    times, decisions = {}, {}
     for name, call in (
         ("batched", lambda: lcew_warnings(rois, futures, cfg, pasts)),
         ("per_ego", lambda: [lcew_warning(r, fu, cfg, p) for r, fu, p in zip(rois, futures, pasts)]),
     ):
-        call()
+        decisions[name] = call()  # also the warm-up
         t0 = time.perf_counter()
         for _ in range(repeats):
-            out = call()
+            call()
         times[name] = (time.perf_counter() - t0) / repeats
-        times[name + "_out"] = out
     return {
         "egos": n_egos,
         "roi_size": n_roi,
         "batched_ms": round(1e3 * times["batched"], 3),
         "per_ego_ms": round(1e3 * times["per_ego"], 3),
         "ratio": round(times["per_ego"] / times["batched"], 2),
-        "identical_decisions": times["batched_out"] == times["per_ego_out"],
+        "identical_decisions": decisions["batched"] == decisions["per_ego"],
     }
 
 

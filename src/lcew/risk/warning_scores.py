@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
+from scipy import stats
 
 from lcew.data.roi import RISK_CLASSES as RISK_STRATA
 from lcew.data.samples import sample_windows
@@ -507,8 +508,6 @@ def seed_table(egos: pd.DataFrame, reference: str, n_boot: int, seed: int, level
             d = np.array([point[reference, a][measure] - point[name, b][measure] for a, b in pairs])
             mean, (lo, hi) = float(np.mean(d)), (np.nan, np.nan)
             if len(d) >= 2:
-                from scipy import stats
-
                 half = stats.t.ppf(0.5 + level / 2, len(d) - 1) * np.std(d, ddof=1) / np.sqrt(len(d))
                 lo, hi = mean - half, mean + half
             row[f"{measure}_difference"] = mean

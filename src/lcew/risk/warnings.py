@@ -180,7 +180,7 @@ def reachable_pairs(
 ) -> np.ndarray:
     """Pairs ``(i[p], j[p])`` that can conflict at some frame of ``paths (N, frames, 2)``: their
     paths' bounding boxes, each grown by the vehicle's bounding-circle radius (the broad phase's
-    ``hypot(L/2 + v THW, W/2)`` at the pair's buffer), overlap in s and in d. A pair outside it
+    ``hypot(L/2 + v THW, W/2)`` at the largest buffer of any pair), overlap in s and in d. A pair outside it
     is farther apart than the broad phase's radii at every frame, so the OBB test could not hit:
     skipping it leaves every verdict unchanged. In a 250 m ROI most pairs are tens of metres
     apart over a 2 s horizon, and this test is O(P) instead of the kernel's O(P x frames)."""
