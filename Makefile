@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha1
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 
-.PHONY: venv repro table2-study table3-study test test-fast test-all lint ui dashboard browser bench clean-venv
+.PHONY: venv repro table2-study table3-study test test-fast test-all lint ui dashboard browser bench lab-up lab-down clean-venv
 
 venv: $(STAMP)
 
@@ -76,6 +76,13 @@ DASHBOARD_PORT ?= 8080
 DASHBOARD_STORAGE ?= sqlite:///$(CURDIR)/optuna/studies.db
 dashboard: $(STAMP)
 	$(BIN)/optuna-dashboard $(DASHBOARD_STORAGE) --host 127.0.0.1 --port $(DASHBOARD_PORT)
+
+## a lab on this machine (README "On a cluster"): PostgreSQL, mlflow server, a Ray head, loopback only (root)
+lab-up: $(STAMP)
+	$(BIN)/python -m lcew.lab up
+
+lab-down: $(STAMP)
+	$(BIN)/python -m lcew.lab down
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done

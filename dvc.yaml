@@ -163,12 +163,12 @@ stages:
       - metrics/sumo_merge/calibrate.json:
           cache: false
 
-  # The training grid: one Hydra multirun, its cells spread over ${grids.jobs} processes by the
-  # joblib launcher (a cluster launcher takes its place without code changes). A finished cell
+  # The training grid: one Hydra multirun, its cells spread by ${grids.launcher} (2 joblib
+  # processes; `hydra/launcher=cluster` runs them on Ray, by config alone). A finished cell
   # of the same config, code and inputs is kept, an interrupted one resumes (persist).
   train:
     cmd: >-
-      lcew-train --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-train --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/train threads=1 progress=false
       model=${grids.models} horizon=${grids.horizons} seed=${grids.train_seeds}
     deps:  # the code training runs (not the evaluation code beside it)
@@ -264,7 +264,7 @@ stages:
   # LCEW reads the checkpoint, the placebo reads LCEW's measured warning rate.
   simulate_none:
     cmd: >-
-      lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-simulate --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/simulate_none progress=false
       warning=none penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps: &closed_loop_deps
@@ -321,7 +321,7 @@ stages:
 
   simulate_ttc:
     cmd: >-
-      lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-simulate --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/simulate_ttc progress=false
       warning=ttc penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps: *closed_loop_deps
@@ -337,7 +337,7 @@ stages:
 
   simulate_cv:
     cmd: >-
-      lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-simulate --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/simulate_cv progress=false
       warning=cv penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps: *closed_loop_deps
@@ -353,7 +353,7 @@ stages:
 
   simulate_lcew:
     cmd: >-
-      lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-simulate --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/simulate_lcew progress=false
       warning=lcew penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps:
@@ -411,7 +411,7 @@ stages:
 
   simulate_placebo:
     cmd: >-
-      lcew-simulate --multirun hydra/launcher=joblib hydra.launcher.n_jobs=${grids.jobs}
+      lcew-simulate --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/simulate_placebo progress=false
       warning=placebo penetration=${grids.penetrations} seed=${grids.eval_seeds}
     deps:

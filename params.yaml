@@ -20,4 +20,6 @@ grids:
   eval_seeds: 1,2
   ssm_check_seed: 1         # the run whose DRAC is cross-checked against SUMO's SSM device ...
   ssm_check_penetration: 0.25  # ... at this penetration's demand (paired with that no-warning cell)
-  jobs: 2                   # cells run in parallel (processes; one libsumo / torch thread each)
+  # how the grid stages run their cells: 2 processes here (one libsumo / torch thread each);
+  # on a Ray cluster (README "On a cluster"): -S 'grids.launcher="hydra/launcher=cluster"'
+  launcher: hydra/launcher=joblib hydra.launcher.n_jobs=2

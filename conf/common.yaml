@@ -3,6 +3,7 @@
 tracking:
   store_dir: mlruns            # sqlite store mlruns/mlflow.db, artifacts in mlruns/artifacts
   experiment_prefix: lcew      # experiments are named <prefix>/<stage>
+  uri: ${oc.env:MLFLOW_TRACKING_URI,null}  # a tracking server (http://host:5000) instead of the store above
 
 hydra:
   help:
@@ -13,6 +14,7 @@ hydra:
     mlflow_store:            # create the sqlite store before parallel multirun jobs
       _target_: lcew.pipeline.tracking.EnsureStoreCallback
       store_dir: ${tracking.store_dir}
+      uri: ${tracking.uri}
   job:
     chdir: false               # DVC runs stages from the repo root; keep relative paths valid
   run:

@@ -8,8 +8,9 @@ defaults:
   - _self_
 
 study_name: stgcnn_mi_h20
-storage: sqlite:///optuna/studies.db
-n_trials: 10
+storage: sqlite:///optuna/studies.db   # one machine; workers on several: postgresql://user@host/optuna
+n_trials: 10                 # the study's, all workers together
+worker: 0                    # this worker's index: `--multirun worker=0,1` runs two of one study
 timeout_s: null
 sampler_seed: 0
 pruner:
@@ -46,6 +47,11 @@ search_space:                # dotted config keys. samples.* (e.g. samples.obs_f
 out_dir: optuna/trials/${study_name}
 
 hydra:
+  callbacks:
+    optuna_study:            # a multirun creates the study once, before its workers start
+      _target_: lcew.pipeline.tune.CreateStudyCallback
+      storage: ${storage}
+      study_name: ${study_name}
   help:                      # `lcew-tune --help`
     header: |-
       lcew-tune: an Optuna study over model / kernel hyper-parameters; each trial a training run (pruned on validation loss).

@@ -14,6 +14,8 @@ import pytest
 from lcew.pipeline.defaults import default
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+# a tracking server named in the user's environment is not where tests log (the lab test sets its own)
+os.environ.pop("MLFLOW_TRACKING_URI", None)
 
 
 #: the pipeline's output folders in the checkout: tests write into temporary folders, never here

@@ -38,6 +38,15 @@ class Interrupted(SystemExit):
         return f"interrupted by {self.signal_name}" + (f" {self.where}" if self.where else "")
 
 
+class CellFailed(Exception):
+    """A grid cell's one-line error on its way back from a cluster worker to the launching
+    process, which prints it and exits 2 (in a Ray worker a ``SystemExit`` kills the worker,
+    and Ray retries the cell and reports a crash)."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+
+
 class ConfigError(LcewError, ValueError):
     """A configuration value is invalid (raised before any expensive work starts)."""
 

@@ -12,7 +12,7 @@ from omegaconf import DictConfig
 
 from lcew.config import from_mapping
 from lcew.pipeline import stages
-from lcew.pipeline.tracking import git_commit, hash_paths, stage_run, tracking_uri
+from lcew.pipeline.tracking import git_commit, hash_paths, server_uri, stage_run, tracking_uri
 from lcew.reporting.build import ReportInputs, build_report
 
 
@@ -61,7 +61,7 @@ def provenance(inp: ReportInputs, store_dir: str | Path | None) -> dict[str, Any
         if isinstance(path, Path):
             inputs.append((str(path), hash_paths(path) if path.exists() else "not present"))
     runs = []
-    if store_dir is not None and (Path(store_dir) / "mlflow.db").exists():
+    if store_dir is not None and (server_uri() or (Path(store_dir) / "mlflow.db").exists()):
         import mlflow  # heavy (seconds): only when the stage runs, not for --help
 
         client = mlflow.MlflowClient(tracking_uri(store_dir))

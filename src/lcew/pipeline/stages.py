@@ -13,13 +13,16 @@ from typing import Any, Callable
 from omegaconf import DictConfig, OmegaConf
 
 from lcew.config import from_mapping
-from lcew.errors import ConfigError, LcewError
+from lcew.errors import CellFailed, ConfigError, LcewError
 from lcew.pipeline.code_identity import code_hash
-from lcew.pipeline.tracking import hash_paths, interruption, sigterm_unwinds
+from lcew.pipeline.tracking import hash_paths, interruption, sigterm_unwinds, use_server
 
 #: conf/ at the repository root (the package is installed in editable mode from src/)
 CONF_DIR = str(Path(__file__).resolve().parents[3] / "conf")
 HYDRA_VERSION = "1.3"
+#: set in a cluster worker's cell (:mod:`lcew.pipeline.launchers`): an error travels back as
+#: :class:`~lcew.errors.CellFailed` for the launching process to print, instead of exiting
+REMOTE_CELL_ENV = "LCEW_REMOTE_CELL"
 
 
 def stage_main(config_name: str) -> Callable:
@@ -52,12 +55,15 @@ def stage_main(config_name: str) -> Callable:
                     raise ConfigError(
                         missing[0], f"is required but not set: add {missing[0]}=... on the command line"
                     )
+                use_server(cfg.get("tracking", {}).get("uri"))
                 with sigterm_unwinds():
                     return task(cfg)
             except LcewError as exc:
                 if os.environ.get("LCEW_TRACEBACK", "") not in ("", "0"):
                     raise
                 _log_to_files(task.__module__, exc)
+                if os.environ.get(REMOTE_CELL_ENV):
+                    raise CellFailed(str(exc)) from None
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 raise SystemExit(2) from None
 

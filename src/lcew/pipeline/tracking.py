@@ -1,4 +1,5 @@
-"""MLflow tracking on the project's sqlite store (``mlruns/mlflow.db``, artifacts in ``mlruns/artifacts``).
+"""MLflow tracking on the project's sqlite store (``mlruns/mlflow.db``, artifacts in ``mlruns/artifacts``),
+or on a tracking server (``tracking.uri=http://…`` or ``MLFLOW_TRACKING_URI``: a lab's shared one).
 
 MLflow >= 3.13 refuses the plain ``./mlruns`` file store, so every stage goes through
 :func:`stage_run`, which points MLflow at the sqlite store, creates the experiment with an
@@ -27,8 +28,25 @@ from lcew.errors import Interrupted
 log = logging.getLogger(__name__)
 
 
+#: MLflow's own variable; ``tracking.uri`` (conf/common.yaml) sets it for the stage's processes
+TRACKING_URI_ENV = "MLFLOW_TRACKING_URI"
+
+
+def server_uri() -> str | None:
+    """The tracking server (any URI MLflow takes) the environment names, or None: the
+    embedded sqlite store of ``tracking.store_dir``."""
+    return os.environ.get(TRACKING_URI_ENV, "").strip() or None
+
+
+def use_server(uri: str | None) -> None:
+    """``tracking.uri`` of a stage's config: when set, every run of this process and its cells
+    (which inherit the environment, or get it from the cluster launcher) goes there."""
+    if uri:
+        os.environ[TRACKING_URI_ENV] = str(uri)
+
+
 def tracking_uri(store_dir: str | os.PathLike) -> str:
-    return f"sqlite:///{Path(store_dir).resolve() / 'mlflow.db'}"
+    return server_uri() or f"sqlite:///{Path(store_dir).resolve() / 'mlflow.db'}"
 
 
 def artifact_root(store_dir: str | os.PathLike) -> str:
@@ -44,12 +62,21 @@ def artifact_root(store_dir: str | os.PathLike) -> str:
     return store_uri("artifacts")
 
 
+def experiment_artifacts(store_dir: str | os.PathLike, name: str) -> str | None:
+    """A new experiment's artifact location: inside the sqlite store (movable with it), or
+    None on a server — the server's own (its artifact proxy, ``mlflow-artifacts:/``), so that
+    clients on other machines reach the artifacts through it."""
+    return None if server_uri() else f"{artifact_root(store_dir)}/{name}"
+
+
 def ensure_store(store_dir: str | os.PathLike) -> str:
-    """Create the store (runs MLflow's DB migrations once) and return its tracking URI."""
+    """Create the store (runs MLflow's DB migrations once) and return its tracking URI; with a
+    tracking server, its URI (the server keeps its own store)."""
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
     import mlflow
 
-    Path(store_dir).mkdir(parents=True, exist_ok=True)
+    if not server_uri():
+        Path(store_dir).mkdir(parents=True, exist_ok=True)
     uri = tracking_uri(store_dir)
     mlflow.set_tracking_uri(uri)
     return uri
@@ -73,7 +100,7 @@ def ensure_experiment(store_dir: str | os.PathLike, name: str) -> str:
     try:
         return mlflow.create_experiment(
             name,
-            artifact_location=f"{artifact_root(store_dir)}/{name}",
+            artifact_location=experiment_artifacts(store_dir, name),
             tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND},
         )
     except Exception:  # created concurrently by a parallel job
@@ -285,6 +312,11 @@ except ImportError:  # pragma: no cover - hydra is a dependency
 
 #: tries of :func:`log_datasets` against a concurrent insert of the same dataset
 DATASET_LOG_ATTEMPTS = 5
+#: how the backends word that insert's failure (sqlite; PostgreSQL, directly or through a server)
+DUPLICATE_DATASET_MESSAGES = (
+    "UNIQUE constraint failed: datasets.",
+    'duplicate key value violates unique constraint "dataset_pk"',
+)
 
 
 def log_datasets(
@@ -313,11 +345,12 @@ def log_datasets(
                 return
             except MlflowException as exc:
                 # Two cells of a parallel sweep logging the same new dataset race inside MLflow's
-                # sqlite store (look-up, then insert): the loser's insert breaks the unique
-                # (experiment, name, digest) key and its transaction is rolled back. Once the
-                # winner has committed, a retry finds the dataset and links it to this run.
+                # store (look-up, then insert) — sqlite, PostgreSQL and a server over either: the
+                # loser's insert breaks the unique (experiment, name, digest) key and its
+                # transaction is rolled back. Once the winner has committed, a retry finds the
+                # dataset and links it to this run.
                 last = attempt == DATASET_LOG_ATTEMPTS - 1
-                if last or "UNIQUE constraint failed: datasets." not in str(exc):
+                if last or not any(m in str(exc) for m in DUPLICATE_DATASET_MESSAGES):
                     raise
                 time.sleep(0.05 * (attempt + 1))
 
@@ -339,13 +372,14 @@ class EnsureStoreCallback(_HydraCallback):
     of one sqlite file crash (docs/decisions.md, "Python stack") — and one parent run for the sweep
     (``sweep-<stage>``, its overrides as a tag) whose children are the cells."""
 
-    def __init__(self, store_dir: str) -> None:
-        self.store_dir = store_dir
+    def __init__(self, store_dir: str, uri: str | None = None) -> None:
+        self.store_dir, self.uri = store_dir, uri
         self.parent_run_id: str | None = None
 
     def on_multirun_start(self, config, **kwargs) -> None:
         import mlflow
 
+        use_server(self.uri)
         ensure_store(self.store_dir)
         stage = config.hydra.job.name
         experiment = f"{config.tracking.experiment_prefix}/{stage}"

@@ -37,9 +37,9 @@ from lcew.models.module import check_model_config
 from lcew.models.training import CtrlCBetweenBatches, EpochStatus, TrainingError, cell_module_and_data
 from lcew.pipeline import stages
 from lcew.pipeline.tracking import (
-    artifact_root,
     clear_interruption,
     ensure_experiment,
+    experiment_artifacts,
     flatten,
     git_commit,
     interruption,
@@ -333,7 +333,7 @@ def _cell_logger(work: Path, resume_from: str | None, cell: Cell, tracked: CellR
     logger = MLFlowLogger(
         experiment_name=experiment,
         tracking_uri=tracking_uri(store_dir),
-        artifact_location=f"{artifact_root(store_dir)}/{experiment}",
+        artifact_location=experiment_artifacts(store_dir, experiment),
         run_name=tracked.run_name or f"{cell.model_cfg['name']}-h{cell.horizon}-seed{cell.seed}",
         run_id=run_id,
         tags={

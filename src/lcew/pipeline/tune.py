@@ -1,5 +1,7 @@
-"""Optuna sweep of the predictor's hyper-parameters (conf/tune.yaml): persistent sqlite study,
-median pruning on the validation loss, every trial the `train` stage's function.
+"""Optuna sweep of the predictor's hyper-parameters (conf/tune.yaml): persistent study (sqlite, or
+a PostgreSQL URL for workers on several machines), median pruning on the validation loss, every
+trial the `train` stage's function. ``--multirun worker=0,1,...`` runs workers of one study in
+parallel (``hydra/launcher=cluster``: on a Ray cluster); the study is created once before they start.
 
 Search-space keys under ``samples.`` (e.g. ``samples.obs_frames``, T_obs) or ``mi.`` (e.g.
 ``mi.window``, ``mi.k``) make a trial rebuild its samples and/or adjacency first with the
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from lcew.config import check_int
@@ -104,14 +107,13 @@ def run(cfg: DictConfig):
             raise ConfigError(f"search_space.{name}.type", "must be float, int or categorical")
     stages.compose_stage("train", plain["train_overrides"])  # a bad base cell fails here
     storage = plain["storage"]
-    if storage.startswith("sqlite:///"):
-        Path(storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
-    study = optuna.create_study(
+    worker = check_int("worker", plain["worker"], minimum=0)
+    create_study(storage, cfg.study_name)
+    study = optuna.load_study(
         study_name=cfg.study_name,
         storage=storage,
-        load_if_exists=True,
-        direction="minimize",
-        sampler=optuna.samplers.TPESampler(seed=cfg.sampler_seed),
+        # workers of one study sample apart (the same seed would propose the same values)
+        sampler=optuna.samplers.TPESampler(seed=cfg.sampler_seed + worker),
         pruner=optuna.pruners.MedianPruner(
             n_startup_trials=cfg.pruner.n_startup_trials, n_warmup_steps=cfg.pruner.n_warmup_steps
         ),
@@ -122,8 +124,8 @@ def run(cfg: DictConfig):
         stages.experiment_name(cfg, "tune"),
         stage="tune",
         params=plain,
-        run_name=f"study-{cfg.study_name}",
-        tags={"optuna.study": cfg.study_name, "optuna.storage": storage},
+        run_name=f"study-{cfg.study_name}" + (f"-worker{worker}" if worker else ""),
+        tags={"optuna.study": cfg.study_name, "optuna.storage": _without_password(storage)},
     ) as parent:
 
         def objective(trial) -> float:
@@ -154,7 +156,12 @@ def run(cfg: DictConfig):
             return summary["best_val_loss"]
 
         done = sum(t.state.is_finished() for t in study.trials)
-        study.optimize(objective, n_trials=max(0, n_trials - done), timeout=cfg.timeout_s, catch=())
+        # n_trials is the study's, all workers together: each stops once the study has them
+        # (workers that start a trial at the same moment can add one each beyond it)
+        enough = optuna.study.MaxTrialsCallback(n_trials, states=None)
+        study.optimize(
+            objective, n_trials=max(0, n_trials - done), timeout=cfg.timeout_s, catch=(), callbacks=[enough]
+        )
         states = [t.state.name for t in study.trials]
         mlflow.log_metrics(
             {
@@ -168,6 +175,38 @@ def run(cfg: DictConfig):
             mlflow.log_params({f"best.{k}": v for k, v in study.best_params.items()})
             mlflow.set_tag("optuna.best_trial", str(study.best_trial.number))
     return study
+
+
+def create_study(storage: str, study_name: str) -> None:
+    """The study in its storage, once: two workers creating a new study at the same moment
+    crash one of them, so a multirun creates it before its workers start
+    (:class:`CreateStudyCallback`) and a worker only loads it."""
+    import optuna
+
+    if storage.startswith("sqlite:///"):
+        Path(storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+    optuna.create_study(study_name=study_name, storage=storage, load_if_exists=True, direction="minimize")
+
+
+def _without_password(url: str) -> str:
+    """A storage URL as a tag: ``postgresql://user:secret@host/db`` without the secret."""
+    from sqlalchemy.engine import make_url
+
+    try:
+        return make_url(url).render_as_string(hide_password=True)
+    except Exception:  # not an SQLAlchemy URL (a journal file): nothing to hide
+        return url
+
+
+class CreateStudyCallback(Callback):
+    """Hydra callback of `tune` (conf/tune.yaml): a multirun's study is created in the launching
+    process before any worker starts."""
+
+    def __init__(self, storage: str, study_name: str) -> None:
+        self.storage, self.study_name = storage, study_name
+
+    def on_multirun_start(self, config, **kwargs) -> None:
+        create_study(self.storage, self.study_name)
 
 
 @stages.stage_main("tune")
