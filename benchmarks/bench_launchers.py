@@ -2,7 +2,7 @@
 short cells and for long ones, and the scale-out of a grid of equal CPU-bound cells over two Ray
 nodes on loopback (1 CPU each) against one.
 
-    python benchmarks/bench_launchers.py [--long-s 60] [--cells 8]
+    python benchmarks/bench_launchers.py [--long-s 60] [--cells 8] [--out benchmarks/results/launchers.json]
 
 The cells are a stand-in Hydra app (sleep, or a busy loop for the scale-out), so that the numbers
 are the launchers' own. Everything runs in a network namespace of its own (root: Ray binds every
@@ -121,6 +121,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--long-s", type=float, default=60.0)
     parser.add_argument("--cells", type=int, default=8)
+    parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "launchers.json")
     parser.add_argument("--inside", help=argparse.SUPPRESS)  # the namespace it runs in
     ns = parser.parse_args()
     if ns.inside:
@@ -143,6 +144,9 @@ def main() -> None:
             subprocess.run(["kill", "-9", pid], capture_output=True)
         subprocess.run(["ip", "netns", "del", netns], capture_output=True)
     r = json.loads(done.stdout.strip().splitlines()[-1])
+    r["ray_vs_joblib_short"] = r["ray"]["short_ms_per_cell"] / r["joblib"]["short_ms_per_cell"]
+    ns.out.parent.mkdir(parents=True, exist_ok=True)
+    ns.out.write_text(json.dumps(r, indent=1))
     print(f"Grids on 2 slots of this machine ({os.cpu_count()} cores), the stand-in cell's own time excluded")
     print(f"{'launcher':8} {'short: ms/cell':>15} {'long: s beyond ' + str(int(r['long_s'])) + ' s':>22}")
     for name in ("joblib", "ray"):

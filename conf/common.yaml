@@ -3,7 +3,8 @@
 tracking:
   store_dir: mlruns            # sqlite store mlruns/mlflow.db, artifacts in mlruns/artifacts
   experiment_prefix: lcew      # experiments are named <prefix>/<stage>
-  uri: ${oc.env:MLFLOW_TRACKING_URI,null}  # a tracking server (http://host:5000) instead of the store above
+  uri: null                  # a tracking server (http://host:5000) instead of the store above;
+                             # null: MLFLOW_TRACKING_URI's, where it names a server
 
 hydra:
   help:

@@ -4,9 +4,12 @@ temporary file) and write the figures its table quotes."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,3 +54,14 @@ def test_bench_map_sets_up_a_real_format_map_and_keeps_lanes_without_the_prefilt
     # without the R-tree prefilter gives the same lanes
     assert r["lanelets"] == 25 and r["setup_total_s"] >= r["lanelet2_load_s"] > 0
     assert r["one_road_model_without_rtree_s"] > 0 and r["target_s"] == 2.0
+
+
+@pytest.mark.slow  # minutes: Ray starts three times
+@pytest.mark.skipif(os.geteuid() != 0, reason="a network namespace of its own needs root")
+def test_bench_launchers_reports_both_launchers_and_the_scale_out(tmp_path):
+    out = tmp_path / "launchers.json"
+    _run("bench_launchers.py", "--long-s", "2", "--cells", "2", "--out", str(out))
+    r = json.loads(out.read_text())
+    assert r["joblib"]["short_ms_per_cell"] > 0 and r["ray"]["short_ms_per_cell"] > 0
+    assert r["ray"]["long_grid_s"] >= 2.0 and r["joblib"]["long_grid_s"] >= 2.0  # the cells' own 2 s
+    assert r["scale_out"]["one_node_s"] >= 2 * r["scale_out"]["cell_s"]  # 4 cells on 1 CPU: 2 rounds at least

@@ -122,6 +122,7 @@ def test_a_parameter_path_outside_the_scenario_is_refused():
         scenario_with(base, {"bad": 0.5}, space)
 
 
+@pytest.mark.slow  # ~2 min of SUMO trials; the README's calibrate command runs in the default set
 def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extracted, tmp_path, compose):
     folder, _ = extracted
     name = f"calibrated_test_{tmp_path.name[-12:].replace('-', '_')}"
@@ -226,6 +227,7 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         scenario_file.unlink(missing_ok=True)
 
 
+@pytest.mark.slow  # four SUMO runs
 def test_a_trial_over_seeds_is_the_mean_of_its_seeds(extracted, compose):
     """run_trial over seeds 7 and 8 gives each distance as the mean of the one-seed trials, the
     seeds' spread as total_sd, and the two recordings' minutes pooled."""

@@ -149,7 +149,8 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path,
         assert not reverted
 
 
-@pytest.mark.parametrize("ego_from", ["intent", "lateral"])
+# the lateral variant (the old design's timing, never ahead) is the slow set's: 40 s of SUMO
+@pytest.mark.parametrize("ego_from", ["intent", pytest.param("lateral", marks=pytest.mark.slow)])
 def test_an_intent_timed_warning_reaches_the_ego_before_its_lateral_motion(tmp_path, ego_from):
     """Egos from SUMO's blinker on: the first warning of most LC egos comes before they move
     sideways (median lead above 1 s); from lateral motion, never before. A warned ego's later

@@ -11,6 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from conftest import REPO, readme_commands
 
 BIN = Path(sys.executable).parent
@@ -36,6 +38,7 @@ def _digest(folder: Path) -> dict[str, str]:
     }
 
 
+@pytest.mark.slow  # 3 min: a project copy, a recording, two DVC repositories
 def test_pushed_results_pull_into_a_fresh_clone_that_then_has_nothing_to_rerun(tmp_path):
     commands = readme_commands("dvc remote", "dvc push", "dvc pull")
     assert commands == ["dvc remote add -d shared /path/to/dvc-store", "dvc push", "dvc pull"]

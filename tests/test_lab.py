@@ -25,6 +25,14 @@ pytestmark = pytest.mark.skipif(
 )
 
 
+def _alive(pid: int) -> bool:
+    """Running, not a zombie left for an init that does not reap (this machine's)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 #: 4 processes logging the same new datasets to one server at once (PostgreSQL behind it): the
 #: race of parallel cells, which failed 7 of 20 rounds through a server before the retry knew it
 RACE = textwrap.dedent(
@@ -126,6 +134,11 @@ def test_the_readme_lab_runs_grids_on_ray_with_tracking_and_studies_on_servers_l
             "ttc",
         ]
 
+        # the same grid under the joblib launcher finds every cell complete: the same cells
+        ckpts = {p: p.stat().st_mtime_ns for p in (work / "models").glob("*/h15/seed0/best.ckpt")}
+        sh(commands[1].replace("hydra/launcher=cluster", "hydra/launcher=joblib"))
+        assert {p: p.stat().st_mtime_ns for p in ckpts} == ckpts
+
         # a bad cell ends the sweep with its one line and exit 2, not Ray's crash and retries
         bad = sh(
             "python -m lcew.lab exec -- lcew-simulate --multirun hydra/launcher=cluster seed=-1,-2",
@@ -154,14 +167,13 @@ def test_the_readme_lab_runs_grids_on_ray_with_tracking_and_studies_on_servers_l
         )
     finally:
         sh(commands[-1], cwd=REPO)
-    assert not lab.running() and not any(os.path.exists(f"/proc/{pid}") for pid in started)
+    assert not lab.running() and not any(_alive(pid) for pid in started)
 
     for stage, n_cells in (("train", 2), ("simulate", 2)):
         runs = found[stage]
-        sweeps = {r["id"]: r for r in runs if r["name"] == f"sweep-{stage}"}
-        finished = [i for i, r in sweeps.items() if r["status"] == "FINISHED"]
-        children = [r for r in runs if r["parent"] in finished]
-        assert len(finished) == 1 and len(children) == n_cells
+        finished = {r["id"] for r in runs if r["name"] == f"sweep-{stage}" and r["status"] == "FINISHED"}
+        children = [r for r in runs if r["parent"] in finished]  # the joblib rerun of train: no cell
+        assert len(children) == n_cells and len({r["parent"] for r in children}) == 1, runs
         assert {r["status"] for r in children} == {"FINISHED"}
         assert all(r["artifacts"].startswith("mlflow-artifacts:/") for r in runs)  # the server's proxy
     assert {tuple(r["datasets"]) for r in found["train"] if r["parent"]} == {("adjacency", "samples")}

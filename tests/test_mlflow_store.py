@@ -109,3 +109,31 @@ def test_parallel_cells_logging_the_same_new_dataset_both_record_it(tmp_path):
             row[0] for row in db.execute(sqlalchemy.text("SELECT digest FROM datasets ORDER BY digest"))
         ]
     assert digests == sorted(f"digest-{r}" for r in range(rounds))
+
+
+def test_a_tracking_server_in_the_environment_replaces_the_sqlite_store(monkeypatch, tmp_path):
+    """``tracking.uri`` / ``MLFLOW_TRACKING_URI``: every client goes to the server, which keeps its
+    own artifact location (its proxy); without it, the sqlite store and a movable location."""
+    from lcew.pipeline.tracking import TRACKING_URI_ENV, experiment_artifacts, use_server
+
+    assert tracking_uri(tmp_path).startswith("sqlite:///") and experiment_artifacts(tmp_path, "x").startswith(
+        SCHEME
+    )
+    use_server(None)  # tracking.uri unset: nothing changes
+    assert tracking_uri(tmp_path).startswith("sqlite:///")
+    monkeypatch.setenv(TRACKING_URI_ENV, "")  # set but empty, as `export MLFLOW_TRACKING_URI=` leaves it
+    assert tracking_uri(tmp_path).startswith("sqlite:///")
+    # MLflow writes the store it was last pointed at into the variable: not a server
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_path / 'other' / 'mlflow.db'}")
+    assert tracking_uri(tmp_path) == f"sqlite:///{tmp_path.resolve() / 'mlflow.db'}"
+    use_server("http://127.0.0.1:5999")
+    assert tracking_uri(tmp_path) == "http://127.0.0.1:5999" and experiment_artifacts(tmp_path, "x") is None
+
+
+def test_a_study_storage_tag_hides_the_password():
+    from lcew.pipeline.tune import _without_password
+
+    assert (
+        _without_password("postgresql://lcew:s3cret@db:5432/optuna") == "postgresql://lcew:***@db:5432/optuna"
+    )
+    assert _without_password("sqlite:///optuna/studies.db") == "sqlite:///optuna/studies.db"

@@ -229,13 +229,16 @@ def test_outputs_follow_the_umask(tmp_path):
     assert stat.S_IMODE((tmp_path / "summary.json").stat().st_mode) == 0o644
 
 
-def test_a_multirun_with_a_bad_cell_exits_2_and_its_sweep_run_is_failed(tmp_path):
+@pytest.mark.parametrize(
+    "launcher", [["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], []], ids=["joblib", "basic"]
+)
+def test_a_multirun_with_a_bad_cell_exits_2_and_its_sweep_run_is_failed(tmp_path, launcher):
+    """Under the joblib launcher and Hydra's in-process one (the Ray launcher: tests/test_lab.py)."""
     store = tmp_path / "mlruns"
     done = _run(
         "simulate",
         "--multirun",
-        "hydra/launcher=joblib",
-        "hydra.launcher.n_jobs=2",
+        *launcher,
         "warning=none",
         "seed=-1,-2",
         f"tracking.store_dir={store}",

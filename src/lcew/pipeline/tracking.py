@@ -33,9 +33,13 @@ TRACKING_URI_ENV = "MLFLOW_TRACKING_URI"
 
 
 def server_uri() -> str | None:
-    """The tracking server (any URI MLflow takes) the environment names, or None: the
-    embedded sqlite store of ``tracking.store_dir``."""
-    return os.environ.get(TRACKING_URI_ENV, "").strip() or None
+    """The tracking server the environment names, or None: the embedded sqlite store of
+    ``tracking.store_dir``. A ``sqlite:`` or plain-path value is not a server and is ignored:
+    MLflow's ``set_tracking_uri`` writes the store it was last pointed at into the variable
+    (MLflow 3.18), so every process after the first (tests, a sweep's cells) would otherwise
+    follow another store than its ``tracking.store_dir``."""
+    uri = os.environ.get(TRACKING_URI_ENV, "").strip()
+    return uri if "://" in uri and not uri.startswith(("sqlite:", "file:")) else None
 
 
 def use_server(uri: str | None) -> None:
