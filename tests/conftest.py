@@ -69,10 +69,17 @@ def _is_integration(item) -> bool:
     return _heavy(getattr(item, "function", None), item.module)
 
 
+#: files that take minutes, first: `make test`'s two workers (pytest-xdist) take one file at a
+#: time each in this order, so that neither is left with one of these at the end
+RUN_FIRST = ("test_lab.py", "test_browser.py", "test_reliability.py", "test_closed_loop.py")
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if _is_integration(item):
             item.add_marker(pytest.mark.integration)
+    rank = {name: i for i, name in enumerate(RUN_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(RUN_FIRST)))  # stable: files keep their order
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -72,24 +72,33 @@ BAD_TRAIN = [
 ]
 
 
+#: the bad values the command line also gets (exit 2, one line): the in-process check below
+#: covers every case, the wrapper is the same for all
+BAD_TRAIN_COMMANDS = (0, 3, 7)
+
+
 def test_bad_train_values_are_one_line_errors_before_any_output_or_run(trained_cell, adjacency, mlflow_store):
+    from lcew.errors import ConfigError
+    from lcew.pipeline.stages import compose_stage
+    from lcew.pipeline.train import run as train_run
+
     cell, _ = trained_cell
     before = {p.name: p.read_bytes() for p in (cell / "best.ckpt", cell / "train_summary.json")}
     stamp = (cell / "best.ckpt").stat().st_mtime_ns
 
-    def bad(case):
-        override, _ = case
-        return _run(
-            "train",
-            *_train_overrides(
-                adjacency, mlflow_store, cell, "rel-bad", ["horizon=15", "trainer.max_epochs=1", override]
-            ),
+    def overrides(override):
+        return _train_overrides(
+            adjacency, mlflow_store, cell, "rel-bad", ["horizon=15", "trainer.max_epochs=1", override]
         )
 
+    for override, message in BAD_TRAIN:  # the stage's own function, as `tune` calls it
+        with pytest.raises(ConfigError) as raised:
+            train_run(compose_stage("train", overrides(override)))
+        assert message in str(raised.value)
     with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(bad, BAD_TRAIN))
-    for (_, message), done in zip(BAD_TRAIN, results):
-        _assert_one_line_error(done, message)
+        results = list(pool.map(lambda i: _run("train", *overrides(BAD_TRAIN[i][0])), BAD_TRAIN_COMMANDS))
+    for i, done in zip(BAD_TRAIN_COMMANDS, results):
+        _assert_one_line_error(done, BAD_TRAIN[i][1])
     assert {p: (cell / p).read_bytes() for p in before} == before
     assert (cell / "best.ckpt").stat().st_mtime_ns == stamp
     assert not (cell.parent / f".{cell.name}.training").exists()
