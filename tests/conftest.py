@@ -69,8 +69,9 @@ def _is_integration(item) -> bool:
     return _heavy(getattr(item, "function", None), item.module)
 
 
-#: files that take minutes, first: `make test`'s two workers (pytest-xdist) take one file at a
-#: time each in this order, so that neither is left with one of these at the end
+#: files that take minutes, first: `make test`'s two workers (pytest-xdist, one file at a time,
+#: in this order: --no-loadscope-reorder, since xdist would put the files with most tests first
+#: and the one-test lab last) start with these, so that neither is left with one at the end
 RUN_FIRST = ("test_lab.py", "test_browser.py", "test_reliability.py", "test_closed_loop.py")
 
 
