@@ -69,18 +69,10 @@ def _is_integration(item) -> bool:
     return _heavy(getattr(item, "function", None), item.module)
 
 
-#: files that take minutes, first: `make test`'s two workers (pytest-xdist, one file at a time,
-#: in this order: --no-loadscope-reorder, since xdist would put the files with most tests first
-#: and the one-test lab last) start with these, so that neither is left with one at the end
-RUN_FIRST = ("test_lab.py", "test_browser.py", "test_reliability.py", "test_closed_loop.py")
-
-
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if _is_integration(item):
             item.add_marker(pytest.mark.integration)
-    rank = {name: i for i, name in enumerate(RUN_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(RUN_FIRST)))  # stable: files keep their order
 
 
 @pytest.fixture(scope="session", autouse=True)
