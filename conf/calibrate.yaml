@@ -67,6 +67,10 @@ summary_file: metrics/${target.name}/calibrate.json   # distances and recovered 
 progress: true
 
 hydra:
+  callbacks:
+    optuna_storage:          # a multirun creates the storage's tables once, before its cells start
+      _target_: lcew.pipeline.tune.CreateStudyCallback
+      storage: ${storage}
   help:                      # `lcew-calibrate --help`
     header: |-
       lcew-calibrate: two Optuna studies fitting the SUMO scenario, first its demand and car following, then its lane changes, to an extraction (per-minute speed, density, throughput; TTC of LC vehicles, Table 1) or to the paper's site (target=paper: Table 1, throughput), each trial over several SUMO seeds, against the noise floor.

@@ -199,14 +199,23 @@ def _without_password(url: str) -> str:
 
 
 class CreateStudyCallback(Callback):
-    """Hydra callback of `tune` (conf/tune.yaml): a multirun's study is created in the launching
-    process before any worker starts."""
+    """Hydra callback of `tune` and `calibrate` (conf/tune.yaml, conf/calibrate.yaml): before a
+    multirun's workers start, the launching process creates the storage's tables and, given a
+    name, the study (cells creating them at once on a new PostgreSQL database crash: a unique
+    violation in PostgreSQL's catalog, seen with two calibrate cells)."""
 
-    def __init__(self, storage: str, study_name: str) -> None:
+    def __init__(self, storage: str, study_name: str | None = None) -> None:
         self.storage, self.study_name = storage, study_name
 
     def on_multirun_start(self, config, **kwargs) -> None:
-        create_study(self.storage, self.study_name)
+        if self.study_name:
+            create_study(self.storage, self.study_name)
+            return
+        import optuna
+
+        if self.storage.startswith("sqlite:///"):
+            Path(self.storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+        optuna.storages.get_storage(self.storage)  # an RDB storage creates its tables
 
 
 @stages.stage_main("tune")
