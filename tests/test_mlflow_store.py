@@ -131,9 +131,9 @@ def test_a_tracking_server_in_the_environment_replaces_the_sqlite_store(monkeypa
 
 
 def test_a_study_storage_tag_hides_the_password():
-    from lcew.pipeline.tune import _without_password
+    from lcew.io import without_password
 
     assert (
-        _without_password("postgresql://lcew:s3cret@db:5432/optuna") == "postgresql://lcew:***@db:5432/optuna"
+        without_password("postgresql://lcew:s3cret@db:5432/optuna") == "postgresql://lcew:***@db:5432/optuna"
     )
-    assert _without_password("sqlite:///optuna/studies.db") == "sqlite:///optuna/studies.db"
+    assert without_password("sqlite:///optuna/studies.db") == "sqlite:///optuna/studies.db"

@@ -68,3 +68,21 @@ def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
 def write_json(path: str | os.PathLike, data: Any) -> None:
     with atomic_file(path) as tmp:
         tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def prepare_storage(url: str) -> str:
+    """An Optuna / SQLAlchemy storage URL, usable: a sqlite file's folder is created (the
+    database server of a ``postgresql://`` URL keeps its own). Returns the URL."""
+    if url.startswith("sqlite:///"):
+        Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+    return url
+
+
+def without_password(url: str) -> str:
+    """A storage URL as a tag or log line: ``postgresql://user:secret@host/db`` without the secret."""
+    from sqlalchemy.engine import make_url
+
+    try:
+        return make_url(url).render_as_string(hide_password=True)
+    except Exception:  # not an SQLAlchemy URL (a journal file): nothing to hide
+        return url

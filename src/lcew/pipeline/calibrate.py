@@ -16,7 +16,7 @@ from lcew.data.lane_changes import LaneChangeConfig
 from lcew.data.roi import RISK_CLASSES, RoiConfig
 from lcew.data.samples import SampleConfig
 from lcew.errors import ConfigError, DataError, require_upstream
-from lcew.io import atomic_dir, write_json
+from lcew.io import atomic_dir, without_password, write_json
 from lcew.pipeline import stages
 from lcew.pipeline.tracking import hash_paths, stage_run
 from lcew.simulation.calibration import (
@@ -167,7 +167,11 @@ def run(cfg: DictConfig) -> dict:
         stage="calibrate",
         params=plain,
         run_name=f"study-{plain['study_name']}",
-        tags={"optuna.storage": plain["storage"], "data.hash": data_hash, "target": target_cfg["name"]},
+        tags={
+            "optuna.storage": without_password(plain["storage"]),
+            "data.hash": data_hash,
+            "target": target_cfg["name"],
+        },
     ) as parent:
         on_trial = trial_runs(mlflow.MlflowClient(), parent)
         tree = plain["scenario"]

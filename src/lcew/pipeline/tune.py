@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 
 from lcew.config import check_int
 from lcew.errors import ConfigError
+from lcew.io import prepare_storage, without_password
 from lcew.pipeline import stages
 from lcew.pipeline.extract import run as extract_run
 from lcew.pipeline.mi import run as mi_run
@@ -125,7 +126,7 @@ def run(cfg: DictConfig):
         stage="tune",
         params=plain,
         run_name=f"study-{cfg.study_name}" + (f"-worker{worker}" if worker else ""),
-        tags={"optuna.study": cfg.study_name, "optuna.storage": _without_password(storage)},
+        tags={"optuna.study": cfg.study_name, "optuna.storage": without_password(storage)},
     ) as parent:
 
         def objective(trial) -> float:
@@ -183,19 +184,9 @@ def create_study(storage: str, study_name: str) -> None:
     (:class:`CreateStudyCallback`) and a worker only loads it."""
     import optuna
 
-    if storage.startswith("sqlite:///"):
-        Path(storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
-    optuna.create_study(study_name=study_name, storage=storage, load_if_exists=True, direction="minimize")
-
-
-def _without_password(url: str) -> str:
-    """A storage URL as a tag: ``postgresql://user:secret@host/db`` without the secret."""
-    from sqlalchemy.engine import make_url
-
-    try:
-        return make_url(url).render_as_string(hide_password=True)
-    except Exception:  # not an SQLAlchemy URL (a journal file): nothing to hide
-        return url
+    optuna.create_study(
+        study_name=study_name, storage=prepare_storage(storage), load_if_exists=True, direction="minimize"
+    )
 
 
 class CreateStudyCallback(Callback):
@@ -213,9 +204,7 @@ class CreateStudyCallback(Callback):
             return
         import optuna
 
-        if self.storage.startswith("sqlite:///"):
-            Path(self.storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
-        optuna.storages.get_storage(self.storage)  # an RDB storage creates its tables
+        optuna.storages.get_storage(prepare_storage(self.storage))  # an RDB storage creates its tables
 
 
 @stages.stage_main("tune")

@@ -45,7 +45,7 @@ from lcew.data.roi import RISK_CLASSES, RoiConfig, risk_pairs, risk_table
 from lcew.data.samples import SampleConfig
 from lcew.errors import ConfigError, DataError
 from lcew.frames import FPS
-from lcew.io import atomic_file
+from lcew.io import atomic_file, prepare_storage
 from lcew.simulation.config import ScenarioConfig
 from lcew.simulation.recorder import RecordConfig, run_recording
 
@@ -517,8 +517,7 @@ def calibrate_study(
 
     storage, n_trials, n_jobs = study_cfg.storage, study_cfg.n_trials, study_cfg.n_jobs
     n_startup_trials = study_cfg.n_startup_trials
-    if storage.startswith("sqlite:///"):
-        Path(storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+    prepare_storage(storage)
     study = optuna.create_study(
         study_name=study_cfg.name,
         storage=storage,
