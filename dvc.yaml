@@ -189,6 +189,7 @@ stages:
       - src/lcew/models/data.py
       - src/lcew/models/metrics.py
       - src/lcew/models/module.py
+      - src/lcew/models/predictor.py
       - src/lcew/models/stgcnn.py
       - src/lcew/models/training.py
       - src/lcew/pipeline/train.py
@@ -226,10 +227,9 @@ stages:
       - src/lcew/models/baselines.py
       - src/lcew/models/data.py
       - src/lcew/models/metrics.py
-      - src/lcew/models/module.py
       - src/lcew/models/prediction_errors.py
+      - src/lcew/models/predictor.py
       - src/lcew/models/stgcnn.py
-      - src/lcew/models/training.py
       - src/lcew/pipeline/evaluate.py
       - src/lcew/pipeline/headline.py
       - src/lcew/pipeline/registry.py
@@ -284,10 +284,8 @@ stages:
       - src/lcew/kernels/precompute.py
       - src/lcew/models/baselines.py
       - src/lcew/models/data.py
-      - src/lcew/models/metrics.py
-      - src/lcew/models/module.py
+      - src/lcew/models/predictor.py
       - src/lcew/models/stgcnn.py
-      - src/lcew/models/training.py
       - src/lcew/pipeline/online_warner.py
       - src/lcew/pipeline/registry.py
       - src/lcew/pipeline/simulate.py
@@ -373,10 +371,8 @@ stages:
       - src/lcew/kernels/precompute.py
       - src/lcew/models/baselines.py
       - src/lcew/models/data.py
-      - src/lcew/models/metrics.py
-      - src/lcew/models/module.py
+      - src/lcew/models/predictor.py
       - src/lcew/models/stgcnn.py
-      - src/lcew/models/training.py
       - src/lcew/pipeline/online_warner.py
       - src/lcew/pipeline/registry.py
       - src/lcew/pipeline/simulate.py
@@ -431,10 +427,8 @@ stages:
       - src/lcew/kernels/precompute.py
       - src/lcew/models/baselines.py
       - src/lcew/models/data.py
-      - src/lcew/models/metrics.py
-      - src/lcew/models/module.py
+      - src/lcew/models/predictor.py
       - src/lcew/models/stgcnn.py
-      - src/lcew/models/training.py
       - src/lcew/pipeline/online_warner.py
       - src/lcew/pipeline/registry.py
       - src/lcew/pipeline/simulate.py
@@ -530,10 +524,9 @@ stages:
       - src/lcew/models/baselines.py
       - src/lcew/models/data.py
       - src/lcew/models/metrics.py
-      - src/lcew/models/module.py
       - src/lcew/models/prediction_errors.py
+      - src/lcew/models/predictor.py
       - src/lcew/models/stgcnn.py
-      - src/lcew/models/training.py
       - src/lcew/pipeline/report.py
       - src/lcew/reporting/build.py
       - src/lcew/risk/compiled.py

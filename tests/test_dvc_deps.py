@@ -64,7 +64,7 @@ def test_the_closure_follows_imports_inside_functions_and_across_packages():
     # lcew.pipeline.mi imports the precompute, which imports the compiled kernel; the warner loads the
     # predictor only inside warner_from_config
     assert "lcew/kernels/compiled.py" in import_closure("lcew.pipeline.mi")
-    assert "lcew/models/training.py" in import_closure("lcew.pipeline.warn")
+    assert "lcew/models/predictor.py" in import_closure("lcew.pipeline.warn")
     # the exemptions are real modules (a renamed one must not silently widen the rule)
     assert all((SRC / p).exists() for p in EXEMPT)
 

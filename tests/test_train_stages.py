@@ -313,7 +313,7 @@ def _registered_predictor_loads_back(models, adjacency, store):
     import torch
 
     from lcew.models.data import bucketed_batches, load_samples
-    from lcew.models.training import load_predictor
+    from lcew.models.predictor import load_predictor
     from lcew.pipeline.registry import example_batch, resolve_checkpoint
     from lcew.pipeline.tracking import tracking_uri
 

@@ -13,7 +13,7 @@ import torch
 from lcew.config import check_int, check_number, checked_value
 from lcew.errors import ConfigError
 from lcew.models.metrics import accumulate, error_sums, finalize
-from lcew.models.stgcnn import SocialSTGCNN
+from lcew.models.predictor import backbone, predict
 
 #: hyper-parameters that come from the training data, not from conf/model/: the history and
 #: horizon lengths, and the MI settings of the adjacency (a model knows its own MI window)
@@ -86,32 +86,12 @@ class TrajectoryPredictor(pl.LightningModule):
         # optimiser and scheduler factories are config, not checkpoint content
         self.save_hyperparameters(logger=False, ignore=["optimizer", "scheduler"])
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
-        self.net = SocialSTGCNN(
-            obs_frames,
-            horizon,
-            in_channels=4 if inputs == "both" else 2,
-            hidden=hidden,
-            n_stgcnn=n_stgcnn,
-            n_txpcnn=n_txpcnn,
-            kernel_t=kernel_t,
-            dropout=dropout,
-        )
+        self.net = backbone(obs_frames, horizon, hidden, n_stgcnn, n_txpcnn, kernel_t, dropout, inputs)
         self._val_sums = None
-
-    def features(self, x: torch.Tensor) -> torch.Tensor:
-        """Translation-invariant inputs from positions relative to the last observed one:
-        those positions, the per-step displacements (Social-STGCNN's input), or both."""
-        disp = torch.diff(x, dim=2, prepend=x[:, :, :1])
-        if self.hparams.inputs == "position":
-            return x
-        if self.hparams.inputs == "displacement":
-            return disp
-        return torch.cat([x, disp], dim=1)
 
     def forward(self, x: torch.Tensor, a: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Future positions relative to the last observed one, in metres: ``(B, 2, F, N)``."""
-        scale = self.hparams.position_scale
-        return self.net(self.features(x) / scale, a, mask) * scale
+        return predict(self.net, x, a, mask, self.hparams.inputs, self.hparams.position_scale)
 
     def _loss(self, batch, pred: torch.Tensor | None = None) -> torch.Tensor:
         if pred is None:

@@ -20,7 +20,7 @@ from lcew.kernels.precompute import read_mi_settings
 from lcew.models.baselines import constant_acceleration, constant_velocity
 from lcew.models.data import bucketed_batches, load_samples
 from lcew.models.metrics import METRICS, accumulate, error_sums, finalize
-from lcew.models.training import load_predictor
+from lcew.models.predictor import load_predictor
 
 log = logging.getLogger(__name__)
 

@@ -1,5 +1,5 @@
 """Training of one model x horizon x seed cell as library calls: the module and data of a cell,
-a status line per minute, loading a trained predictor, finding the trained cells.
+a status line per minute (loading and finding trained predictors: :mod:`lcew.models.predictor`).
 
 The cell's folder, its resume and its MLflow run are the train stage's
 (:mod:`lcew.pipeline.train`).
@@ -7,19 +7,14 @@ The cell's folder, its resume and its MLflow run are the train stage's
 
 from __future__ import annotations
 
-import inspect
 import logging
 from pathlib import Path
-
-import pandas as pd
-import torch
 
 from lcew.data.extraction import read_extraction_meta
 from lcew.errors import LcewError
 from lcew.kernels.adjacency import MI_KERNELS
 from lcew.kernels.precompute import read_mi_settings
 from lcew.models.data import load_samples, make_datamodule
-from lcew.models.module import TrajectoryPredictor
 from lcew.progress import StatusLine
 
 log = logging.getLogger(__name__)
@@ -121,30 +116,3 @@ def CtrlCBetweenBatches():
         on_exception = _restore
 
     return _CtrlCBetweenBatches()
-
-
-def load_predictor(checkpoint: Path):
-    """A trained predictor from a checkpoint, loaded with ``weights_only=True``."""
-
-    blob = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    # checkpoints from before the optimiser became config carry its settings as hparams
-    known = set(inspect.signature(TrajectoryPredictor.__init__).parameters)
-    model = TrajectoryPredictor(**{k: v for k, v in blob["hyper_parameters"].items() if k in known})
-    model.load_state_dict(blob["state_dict"])
-    return model.eval()
-
-
-def find_cells(models_dir: Path) -> pd.DataFrame:
-    """Trained cells: models/<model>/h<horizon>/seed<seed>/best.ckpt."""
-    rows = []
-    for ckpt in sorted(Path(models_dir).glob("*/h*/seed*/best.ckpt")):
-        seed_dir, h_dir, m_dir = ckpt.parent, ckpt.parent.parent, ckpt.parent.parent.parent
-        rows.append(
-            {
-                "model": m_dir.name,
-                "horizon": int(h_dir.name[1:]),
-                "seed": int(seed_dir.name[4:]),
-                "checkpoint": ckpt,
-            }
-        )
-    return pd.DataFrame(rows, columns=["model", "horizon", "seed", "checkpoint"])

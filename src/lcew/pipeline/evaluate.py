@@ -26,7 +26,7 @@ from lcew.models.prediction_errors import (
     prediction_figure,
     table2,
 )
-from lcew.models.training import find_cells, load_predictor
+from lcew.models.predictor import find_cells, load_predictor
 from lcew.pipeline import headline, stages
 from lcew.pipeline.registry import publish_predictors
 from lcew.pipeline.tracking import hash_paths, stage_run

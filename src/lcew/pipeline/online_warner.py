@@ -9,9 +9,6 @@ from lcew.config import from_mapping
 from lcew.data.roi import RoiConfig
 from lcew.errors import ConfigError, require_upstream
 from lcew.kernels.adjacency import MI_KERNELS, MiConfig, check_mi_settings, mi_settings
-from lcew.models.baselines import constant_velocity
-from lcew.models.training import load_predictor
-from lcew.pipeline.registry import resolve_checkpoint
 from lcew.risk.warner import Warner, WarnerConfig
 from lcew.risk.warnings import WarningConfig
 
@@ -28,6 +25,10 @@ def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: b
     mi_cfg = from_mapping(MiConfig, plain["mi"], "mi")
     predictor, kernel = None, "mi"
     if warning.kind == "lcew":
+        # Lightning and MLflow's pyfunc take seconds to import: only an lcew warner loads them
+        from lcew.models.predictor import load_predictor  # noqa: PLC0415 (import cost, above)
+        from lcew.pipeline.registry import resolve_checkpoint  # noqa: PLC0415 (import cost, above)
+
         checkpoint = plain["checkpoint"]
         model = load_predictor(require_upstream(resolve_checkpoint(checkpoint, store_dir), "train"))
         kernel = model.hparams.kernel
@@ -46,6 +47,8 @@ def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: b
             )
         predictor = lambda x, a, m: model(x, a, m)  # noqa: E731
     elif warning.kind == "cv":
+        from lcew.models.baselines import constant_velocity  # noqa: PLC0415 (torch: the cv warner's alone)
+
         # the same conflict rule on constant-velocity predictions, which read no adjacency:
         # none is built (kernel None)
         kernel, horizon = None, warning.horizon

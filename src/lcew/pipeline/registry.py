@@ -18,7 +18,7 @@ import numpy as np
 
 from lcew.errors import ConfigError
 from lcew.models.data import bucketed_batches, load_samples
-from lcew.models.training import find_cells, load_predictor
+from lcew.models.predictor import find_cells, load_predictor
 from lcew.pipeline.tracking import hash_paths, tracking_uri
 
 log = logging.getLogger(__name__)

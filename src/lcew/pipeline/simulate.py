@@ -32,8 +32,6 @@ from lcew.data.extraction import read_extraction_meta
 from lcew.errors import ConfigError, require_upstream
 from lcew.io import atomic_dir, write_json
 from lcew.pipeline import stages
-from lcew.pipeline.online_warner import warner_from_config
-from lcew.pipeline.registry import resolve_checkpoint
 from lcew.pipeline.tracking import stage_run
 from lcew.risk.warnings import WarningConfig
 from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
@@ -74,6 +72,9 @@ def run(cfg: DictConfig) -> dict:
         )
     checkpoint = None
     if kind == "lcew":  # a file, or a registered model: models:/lcew-stgcnn-mi@warning
+        # MLflow's pyfunc and Lightning take seconds to import: a none / ttc / placebo cell skips them
+        from lcew.pipeline.registry import resolve_checkpoint  # noqa: PLC0415 (import cost, above)
+
         checkpoint = require_upstream(resolve_checkpoint(cfg.checkpoint, cfg.tracking.store_dir), "train")
     out_dir = Path(cfg.out_dir)
     inputs = (
@@ -103,6 +104,8 @@ def run(cfg: DictConfig) -> dict:
     if dose:  # LCEW's episodes of each vehicle at random times of its LC window
         warner = DosePlacebo(pd.read_parquet(lcew_cell / "warnings.parquet"), seed=sim.seed)
     elif kind != "none":
+        from lcew.pipeline.online_warner import warner_from_config  # noqa: PLC0415 (import cost, see above)
+
         meta = read_extraction_meta(Path(cfg.extracted_dir))
         warner = warner_from_config(
             stages.resolved(cfg), obs_frames=meta.obs_frames, store_dir=cfg.tracking.store_dir

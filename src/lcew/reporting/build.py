@@ -22,7 +22,7 @@ import pandas as pd
 from lcew.io import atomic_file
 from lcew.kernels.precompute import heatmap_figure, load
 from lcew.models.prediction_errors import MODEL_LABELS, prediction_figure
-from lcew.models.training import find_cells
+from lcew.models.predictor import find_cells
 from lcew.risk.warning_scores import EGO_SUMMARY_COLUMNS, pr_figure, roc_figure
 from lcew.simulation.comparison import ENDPOINT_COLUMNS
 from lcew.simulation.reactions import lc_accelerations

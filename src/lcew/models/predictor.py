@@ -1,0 +1,102 @@
+"""A trained predictor for inference, without Lightning: the backbone of a checkpoint and its
+hyper-parameters, and the trained cells on disk.
+
+evaluate, warn, simulate and report only run trained networks; importing Lightning (its fabric
+pulls torch._dynamo and torchmetrics) costs them ~5 s per process, more than a closed-loop cell's
+predictions. :class:`lcew.models.module.TrajectoryPredictor` trains the same backbone with the
+same :func:`predict` — its checkpoints load here, key for key.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import torch
+from torch import nn
+
+from lcew.models.stgcnn import SocialSTGCNN
+
+#: checkpoint hyper-parameters the backbone is built from (the rest — lr, mi_settings — is
+#: kept in ``hparams`` for the callers that check them)
+BACKBONE_PARAMS = ("obs_frames", "horizon", "hidden", "n_stgcnn", "n_txpcnn", "kernel_t", "dropout", "inputs")
+
+
+class HyperParameters(dict):
+    """A checkpoint's hyper-parameters, read as ``hparams.kernel`` or ``hparams.get(...)`` as on
+    a LightningModule."""
+
+    def __getattr__(self, name: str):
+        try:
+            return self[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+def backbone(obs_frames, horizon, hidden, n_stgcnn, n_txpcnn, kernel_t, dropout, inputs) -> SocialSTGCNN:
+    """The Social-STGCNN of a model config: 4 input channels for positions and displacements."""
+    return SocialSTGCNN(
+        obs_frames,
+        horizon,
+        in_channels=4 if inputs == "both" else 2,
+        hidden=hidden,
+        n_stgcnn=n_stgcnn,
+        n_txpcnn=n_txpcnn,
+        kernel_t=kernel_t,
+        dropout=dropout,
+    )
+
+
+def features(x: torch.Tensor, inputs: str) -> torch.Tensor:
+    """Translation-invariant inputs from positions relative to the last observed one: those
+    positions, the per-step displacements (Social-STGCNN's input), or both."""
+    disp = torch.diff(x, dim=2, prepend=x[:, :, :1])
+    if inputs == "position":
+        return x
+    if inputs == "displacement":
+        return disp
+    return torch.cat([x, disp], dim=1)
+
+
+def predict(
+    net: nn.Module, x: torch.Tensor, a: torch.Tensor, mask: torch.Tensor, inputs: str, position_scale: float
+) -> torch.Tensor:
+    """Future positions relative to the last observed one, in metres: ``(B, 2, F, N)``."""
+    return net(features(x, inputs) / position_scale, a, mask) * position_scale
+
+
+class Predictor(nn.Module):
+    """A trained network for inference (``net`` as in the training module, so its state dict
+    loads unchanged)."""
+
+    def __init__(self, hparams: dict):
+        super().__init__()
+        self.hparams = HyperParameters(hparams)
+        self.net = backbone(**{k: hparams[k] for k in BACKBONE_PARAMS})
+
+    def forward(self, x: torch.Tensor, a: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        return predict(self.net, x, a, mask, self.hparams.inputs, self.hparams.position_scale)
+
+
+def load_predictor(checkpoint: Path) -> Predictor:
+    """A trained predictor from a checkpoint, loaded with ``weights_only=True``."""
+    blob = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    model = Predictor(dict(blob["hyper_parameters"]))
+    model.load_state_dict(blob["state_dict"])
+    return model.eval()
+
+
+def find_cells(models_dir: Path) -> pd.DataFrame:
+    """Trained cells: models/<model>/h<horizon>/seed<seed>/best.ckpt."""
+    rows = []
+    for ckpt in sorted(Path(models_dir).glob("*/h*/seed*/best.ckpt")):
+        seed_dir, h_dir, m_dir = ckpt.parent, ckpt.parent.parent, ckpt.parent.parent.parent
+        rows.append(
+            {
+                "model": m_dir.name,
+                "horizon": int(h_dir.name[1:]),
+                "seed": int(seed_dir.name[4:]),
+                "checkpoint": ckpt,
+            }
+        )
+    return pd.DataFrame(rows, columns=["model", "horizon", "seed", "checkpoint"])
