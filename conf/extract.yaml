@@ -14,6 +14,7 @@ samples:
   test_share: 0.2            # of the LC events (paper §3.3)
   val_share: 0.4             # of the remaining events
   seed: 0
+  plain_per_test_event: 1.0  # plain-driving segments (one lane, no LC near) per test LC event: the warners' silence is scored there
 
 figures:
   events: 4                  # LC events drawn in the road frame (MLflow artifact)

@@ -11,7 +11,7 @@ from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import read_lanelet2
 from lcew.data.road import RoadModel
 from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
-from lcew.data.samples import SampleConfig, build_samples, split_events
+from lcew.data.samples import SampleConfig, build_samples, plain_segments, split_events
 from lcew.pipeline.defaults import default
 from synthetic import W, arc_points, curved_two_lane_map, lane_change_track, straight_two_lane_map
 
@@ -171,6 +171,39 @@ def test_samples_have_full_windows_and_ego_first(tmp_path):
     assert ((samples["t0"] - events.iloc[0]["start_frame"]) % cfg.stride == 0).all()
     early = samples[samples["t0"] < 45 + cfg.obs_frames - 1]
     assert not agents[agents["sample_id"].isin(early["sample_id"])]["track_id"].eq(4).any()
+
+
+def test_plain_driving_segments_keep_one_lane_away_from_every_lane_change(tmp_path):
+    rows = []
+    for k, lane in enumerate([0, 1, 2]):
+        r, *_ = lane_change_track(track_id=k + 1, x0=15.0 * k, n_frames=300, start=120)
+        if k > 0:  # neighbours drive straight in their lane
+            r = r.assign(y=-(lane + 0.5) * W, vy=0.0)
+        rows.append(r)
+    tracks = _road_tracks(tmp_path, pd.concat(rows, ignore_index=True))
+    crossings = extract_lane_changes(
+        tracks, default(LaneChangeConfig, crossing_s_range=None, complete_only=False)
+    )
+    (process,) = crossings.itertuples()
+    cfg = default(SampleConfig, obs_frames=10, future_frames=20, stride=5)
+    every = plain_segments(tracks, crossings, 1000, 30, cfg)
+    assert (every["event_id"] < 0).all() and every["event_id"].is_unique
+    assert set(every["track_id"]) == {1, 2, 3} and (every["end_frame"] - every["start_frame"] < 30).all()
+    lane = tracks.set_index(["track_id", "frame_id"])["lane"]
+    for seg in every.itertuples():
+        window = range(seg.start_frame - cfg.obs_frames + 1, seg.end_frame + cfg.future_frames + 1)
+        assert lane.loc[seg.track_id].reindex(window).nunique(dropna=False) == 1  # in the track, one lane
+        if seg.track_id == 1:  # no window of the changer touches its process
+            assert window.stop <= process.start_frame or window.start > process.end_frame
+    # the changer's plain frames: before its process (less the future) and after it (plus the history)
+    changer = every[every["track_id"] == 1]
+    assert changer["start_frame"].min() == cfg.obs_frames
+    assert (changer["end_frame"] < process.start_frame - cfg.future_frames).sum() > 0
+    assert changer["start_frame"].max() >= process.end_frame + cfg.obs_frames
+    # a seeded draw of a few
+    few = plain_segments(tracks, crossings, 3, 30, cfg)
+    assert len(few) == 3 and few.equals(plain_segments(tracks, crossings, 3, 30, cfg))
+    assert plain_segments(tracks, crossings, 0, 30, cfg).empty
 
 
 def test_sumo_map_gives_consistent_lanes_and_the_merge_area(short_recording):

@@ -290,6 +290,21 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
         == episodes.loc["never", "false_alarms_per_hour"]
     )
     assert episodes.loc["always", "missed_conflict_episodes_per_lc"] == 0
+    # plain driving (segments away from every lane change): scored for every warner, the same
+    # truth for all; always warning raises the most false alarms there, never warning none
+    assert (episodes["plain_segments"] > 0).all() and episodes["plain_conflict_share"].nunique() == 1
+    assert (
+        episodes.loc["never", "plain_false_alarms_per_hour"]
+        == 0
+        == episodes.loc["never", "plain_warned_share"]
+    )
+    assert episodes.loc["always", "plain_warned_share"] == 1
+    assert (
+        episodes["plain_false_alarms_per_hour"] <= episodes.loc["always", "plain_false_alarms_per_hour"]
+    ).all()
+    plain = pd.read_csv(tmp_path / "table2" / "warnings_plain_per_sample.csv")
+    assert (plain["event_id"] < 0).all() and set(plain["warner"]) == set(episodes.index)
+    assert "plain_false_alarm_episodes_per_hour" in (tmp_path / "table2" / "warnings.md").read_text()
     # precision-recall points: a higher TTC threshold warns on a superset, so recall cannot drop
     pr = pd.read_csv(tmp_path / "pr.csv")
     ttc = pr[pr["warner"] == "ttc"].sort_values("value")

@@ -13,6 +13,7 @@ from lcew.risk.warning_scores import (
     event_bootstrap,
     lead_times,
     pair_severity,
+    plain_table,
     recall_at_false_alarm_rates,
     threshold_free,
 )
@@ -119,6 +120,28 @@ def test_episodes_are_runs_of_consecutive_anchors():
     assert row["missed_conflict_episodes_per_lc"] == 1  # 50 is not warned
     assert row["false_alarms_per_lc"] == 2  # anchors 0 and 40
     assert row["false_alarms_per_hour"] == pytest.approx(2 / (5 * 10 * 0.1 / 3600))
+
+
+def test_plain_driving_scores_silence_per_hour_and_per_segment():
+    # two plain segments (pseudo-events -1, -2) of 4 anchors every 10 frames; one true conflict
+    t0 = [0, 10, 20, 30] * 2
+    true = [0, 0, 0, 0, 0, 0, 1, 0]
+    rows = [
+        _egos("quiet", true, [0, 0, 0, 0, 0, 0, 1, 0], 0.0, [-1] * 4 + [-2] * 4),
+        _egos("flicker", true, [1, 0, 1, 0, 0, 0, 0, 0], 0.0, [-1] * 4 + [-2] * 4),
+        _egos("always", true, [1] * 8, 1.0, [-1] * 4 + [-2] * 4),
+    ]
+    plain = pd.concat(rows, ignore_index=True).assign(t0=t0 * 3).astype({"warn": bool, "true_onset": bool})
+    table = plain_table(plain, spacing=10).set_index("warner")
+    hours = 8 * 10 * 0.1 / 3600
+    assert (table["plain_segments"] == 2).all() and table["plain_hours"].eq(hours).all()
+    assert table.loc["quiet", "plain_false_alarms_per_hour"] == 0  # its one warning is a hit
+    assert table.loc["flicker", "plain_false_alarm_episodes_per_hour"] == pytest.approx(2 / hours)
+    assert table.loc["flicker", "plain_false_alarm_episodes_per_segment"] == 1
+    # always warning: 7 false anchors; its run in segment -2 holds the conflict, so one episode
+    assert table.loc["always", "plain_false_alarms_per_hour"] == pytest.approx(7 / hours)
+    assert table.loc["always", "plain_false_alarm_episodes_per_hour"] == pytest.approx(1 / hours)
+    assert table.loc["always", "plain_warned_share"] == 1 and table["plain_conflict_share"].eq(1 / 8).all()
 
 
 def test_severity_of_a_closing_pair_from_its_true_future():

@@ -15,7 +15,8 @@ Output folder (written atomically), one Parquet file per table:
 ``roi.parquet``           event_id, frame_id, track_id, is_ego, ds (m, member s - ego s),
                           lane_rel (member lane - ego lane), area (ego/front/rear)
 ``samples.parquet``       sample_id, event_id, scene, ego_track_id, t0 (anchor frame), split,
-                          n_agents
+                          n_agents; split ``plain``: plain-driving windows (event_id < 0, a
+                          segment each; lcew.data.samples), scored by the offline warnings only
 ``sample_agents.parquet`` sample_id, agent (0 = ego), track_id, is_ego
 ``table1.csv``            risk_type, frequency, proportion (paper Table 1)
 ``meta.json``             the sample config the tables were built with (obs_frames, future_frames,
@@ -37,7 +38,7 @@ from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import MAP_SUFFIXES, read_lanelet2
 from lcew.data.road import MAINLINE, RAMP, road_for_tracks
 from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
-from lcew.data.samples import SampleConfig, build_samples
+from lcew.data.samples import PLAIN, SampleConfig, build_samples, plain_segments
 from lcew.errors import ConfigError, DataError, MissingUpstreamError
 from lcew.frames import FPS
 
@@ -183,6 +184,7 @@ def extract(
     samples, agents = build_samples(tracks, events, roi, sample_cfg)
     split = samples.groupby("event_id")["split"].first()
     events = events.assign(split=events["event_id"].map(split).fillna("none"))
+    samples, agents = with_plain_driving(tracks, events, samples, agents, lc, roi_cfg, sample_cfg)
     area = road.merge_area()
     road_info = {
         "map_file": str(map_file),
@@ -192,6 +194,29 @@ def extract(
         "offroad_share": round(offroad / max(len(tracks), 1), 6),
     }
     return Extraction(tracks, events, roi, pairs, table1, samples, agents, candidates, sample_cfg, road_info)
+
+
+def with_plain_driving(tracks, events, samples, agents, lc: LaneChangeConfig, roi_cfg: RoiConfig, sample_cfg):
+    """The LC samples followed by plain-driving samples (split ``plain``, negative event ids;
+    :func:`lcew.data.samples.plain_segments`): segments as long as the median LC process, away
+    from every lane crossing's process (any kind, incomplete ones too)."""
+    n = round(sample_cfg.plain_per_test_event * int((events["split"] == "test").sum()))
+    every = extract_lane_changes(
+        tracks, replace(lc, kinds=(MAINLINE, RAMP), crossing_s_range=None, complete_only=False)
+    )
+    s_range = lc.crossing_s_range if isinstance(lc.crossing_s_range, (tuple, list)) else None
+    length = int(np.median(events["end_frame"] - events["start_frame"] + 1))
+    plain = plain_segments(tracks, every, n, length, sample_cfg, s_range=s_range)
+    if plain.empty:
+        return samples, agents
+    p_samples, p_agents = build_samples(tracks, plain, roi_membership(tracks, plain, roi_cfg), sample_cfg)
+    offset = int(samples["sample_id"].max()) + 1 if len(samples) else 0
+    p_samples = p_samples.assign(sample_id=p_samples["sample_id"] + offset, split=PLAIN)
+    p_agents = p_agents.assign(sample_id=p_agents["sample_id"] + offset)
+    log.info("%d plain-driving samples in %d segments of %d frames", len(p_samples), len(plain), length)
+    return pd.concat([samples, p_samples], ignore_index=True), pd.concat(
+        [agents, p_agents], ignore_index=True
+    )
 
 
 def no_events_message(tracks: pd.DataFrame, lc: LaneChangeConfig, n_files: int) -> str:
@@ -242,7 +267,8 @@ def read_extraction_meta(folder: Path) -> SampleConfig:
     path = Path(folder) / "meta.json"
     if not path.exists():
         raise DataError("extraction has no meta.json (rerun the extract stage)", file=str(path))
-    return SampleConfig(**json.loads(path.read_text()))
+    # an extraction from before plain-driving samples has none (and no such key)
+    return SampleConfig(**{"plain_per_test_event": 0.0, **json.loads(path.read_text())})
 
 
 def summarize(result: Extraction) -> dict:
@@ -264,7 +290,7 @@ def summarize(result: Extraction) -> dict:
         "samples": int(len(result.samples)),
         "agents_per_sample_mean": float(result.samples["n_agents"].mean()),
     }
-    for split in ("train", "val", "test"):
+    for split in ("train", "val", "test", PLAIN):
         s = result.samples[result.samples["split"] == split]
         out[f"samples_{split}"] = int(len(s))
         out[f"events_{split}"] = int(s["event_id"].nunique())

@@ -6,6 +6,13 @@ the ROI members at ``t0`` (the ego first) that have every frame from ``t0 - obs_
 ``t0 + future_frames``. Splits are by LC event, never by window: ``test_share`` of the events is
 test, ``val_share`` of the rest validation (paper §3.3), seeded; ``test_share = 1`` makes every
 event test (a data set only for evaluating models trained elsewhere).
+
+Plain driving (split ``plain``): segments of vehicles that keep one lane, with no lane-change
+process of theirs anywhere near, sampled the same way — anchors every ``stride`` frames of a
+segment as long as the median LC process — so that a warner's silence outside lane changes is
+scored too. ``plain_per_test_event`` segments per test LC event, drawn at random (seeded); each
+segment is a pseudo-event with a negative ``event_id`` (its own bootstrap cluster). They are
+never trained on.
 """
 
 from __future__ import annotations
@@ -26,6 +33,8 @@ class SampleConfig:
     test_share: float
     val_share: float
     seed: int
+    #: plain-driving segments per test LC event (0: none)
+    plain_per_test_event: float
 
     def __post_init__(self) -> None:
         for name in ("obs_frames", "future_frames", "stride"):
@@ -36,6 +45,14 @@ class SampleConfig:
             raise ConfigError("samples.test_share", f"must lie in [0, 1], got {self.test_share}")
         if not 0.0 <= self.val_share < 1.0:
             raise ConfigError("samples.val_share", f"must lie in [0, 1), got {self.val_share}")
+        if not self.plain_per_test_event >= 0:
+            raise ConfigError(
+                "samples.plain_per_test_event", f"must be >= 0, got {self.plain_per_test_event}"
+            )
+
+
+#: the split of the plain-driving samples (scored by the offline warnings only)
+PLAIN = "plain"
 
 
 def split_events(event_ids: np.ndarray, cfg: SampleConfig) -> pd.Series:
@@ -98,6 +115,85 @@ def build_samples(
     return samples[
         ["sample_id", "event_id", "scene", "ego_track_id", "t0", "split", "n_agents"]
     ], agents.reset_index(drop=True)
+
+
+def plain_segments(
+    road_tracks: pd.DataFrame,
+    processes: pd.DataFrame,
+    n_segments: int,
+    segment_frames: int,
+    cfg: SampleConfig,
+    s_range: tuple[float, float] | None = None,
+) -> pd.DataFrame:
+    """``n_segments`` plain-driving segments drawn at random (seeded) as pseudo-events
+    ``event_id (< 0), scene, track_id, start_frame, end_frame``.
+
+    A frame ``t0`` of a vehicle is plain when its whole window ``t0 - obs_frames + 1 ..
+    t0 + future_frames`` lies in the track, in one mainline lane, and in none of the vehicle's
+    ``processes`` (every lane crossing's process, incomplete or of any kind); with ``s_range``,
+    ``s`` at ``t0`` lies in it (the area the LC processes are taken from). Runs of plain frames
+    are cut into segments of ``segment_frames``."""
+    columns = ["event_id", "scene", "track_id", "start_frame", "end_frame"]
+    if n_segments < 1:
+        return pd.DataFrame(columns=columns)
+    t = road_tracks[["scene", "track_id", "frame_id", "lane", "road_kind", "s"]]
+    t = t.sort_values(["scene", "track_id", "frame_id"], ignore_index=True)
+    key = t.groupby(["scene", "track_id"], sort=False).ngroup().to_numpy()
+    frame, lane = t["frame_id"].to_numpy(), t["lane"].to_numpy()
+    on_lane = (lane >= 0) & (t["road_kind"].to_numpy() == "mainline")
+    # blocked: frames whose window overlaps a process of the vehicle (a difference array)
+    blocked = np.zeros(len(t) + 1, dtype=np.int64)
+    if len(processes):
+        first = pd.DataFrame(
+            {"scene": t["scene"], "track_id": t["track_id"], "frame_id": frame, "row": np.arange(len(t))}
+        )
+        first = first.groupby(["scene", "track_id"], sort=False).agg(
+            row0=("row", "first"), frame0=("frame_id", "first"), n=("row", "size")
+        )
+        p = processes.merge(first.reset_index(), on=["scene", "track_id"])
+        lo = np.clip(
+            p["start_frame"].to_numpy() - cfg.future_frames - p["frame0"].to_numpy(), 0, p["n"].to_numpy()
+        )
+        hi = np.clip(
+            p["end_frame"].to_numpy() + cfg.obs_frames - p["frame0"].to_numpy(), 0, p["n"].to_numpy()
+        )
+        np.add.at(blocked, p["row0"].to_numpy() + lo, 1)
+        np.add.at(blocked, p["row0"].to_numpy() + hi, -1)
+    blocked = np.cumsum(blocked)[:-1] > 0
+    # runs of one vehicle in one mainline lane: a window fits when its run covers it
+    new_run = np.ones(len(t), dtype=bool)
+    new_run[1:] = (key[1:] != key[:-1]) | (lane[1:] != lane[:-1]) | (on_lane[1:] != on_lane[:-1])
+    run = np.cumsum(new_run) - 1
+    run_start = np.flatnonzero(new_run)
+    run_end = np.append(run_start[1:], len(t)) - 1
+    rows = np.arange(len(t))
+    fits = (rows - run_start[run] >= cfg.obs_frames - 1) & (run_end[run] - rows >= cfg.future_frames)
+    plain = on_lane & fits & ~blocked
+    if s_range is not None:
+        plain &= (t["s"].to_numpy() >= s_range[0]) & (t["s"].to_numpy() <= s_range[1])
+    # runs of plain frames (consecutive rows of one vehicle), cut into segments
+    idx = np.flatnonzero(plain)
+    if not len(idx):
+        return pd.DataFrame(columns=columns)
+    brk = np.ones(len(idx), dtype=bool)
+    brk[1:] = (np.diff(idx) != 1) | (key[idx[1:]] != key[idx[:-1]])
+    run_id = np.cumsum(brk) - 1
+    pos = np.arange(len(idx)) - np.flatnonzero(brk)[run_id]
+    seg_start = brk | (pos % max(segment_frames, 1) == 0)
+    starts = idx[seg_start]
+    ends = idx[np.append(np.flatnonzero(seg_start)[1:], len(idx)) - 1]
+    chosen = np.sort(
+        np.random.default_rng([cfg.seed, 1]).permutation(len(starts))[: min(n_segments, len(starts))]
+    )
+    return pd.DataFrame(
+        {
+            "event_id": -(np.arange(len(chosen)) + 1),
+            "scene": t["scene"].to_numpy()[starts[chosen]],
+            "track_id": t["track_id"].to_numpy()[starts[chosen]],
+            "start_frame": frame[starts[chosen]],
+            "end_frame": frame[ends[chosen]],
+        }
+    )
 
 
 @dataclass

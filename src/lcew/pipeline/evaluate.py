@@ -175,6 +175,7 @@ def write_tables(folder: Path, long, t2, verdicts, scored: dict[int, WarningEval
         seed_cmp = by_horizon(scored, "seed_comparisons")
         seed_cmp.to_csv(folder / "warnings_seed_comparisons.csv", index=False)
         by_horizon(scored, "episodes").to_csv(folder / "warnings_episodes.csv", index=False)
+        by_horizon(scored, "plain_egos").to_csv(folder / "warnings_plain_per_sample.csv", index=False)
         by_horizon(scored, "curves").to_csv(folder / "warning_pr.csv", index=False)
         by_horizon(scored, "pairs").to_parquet(folder / "warnings_pairs.parquet", index=False)
     long.to_csv(folder / "errors_long.csv", index=False)
@@ -219,6 +220,11 @@ WARNING_MEASURES = (
     "timing_error_s_mean",
     "conflict_episodes_per_lc",
     "false_alarms_per_lc",
+    "plain_segments",
+    "plain_hours",
+    "plain_conflict_share",
+    "plain_false_alarms_per_hour",
+    "plain_false_alarm_episodes_per_segment",
     "tp",
     "fp",
     "fn",

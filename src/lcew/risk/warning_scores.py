@@ -24,6 +24,9 @@ against onsets on the true futures of the same ROI pairs.
   without one) for the predictors, 1 / min TTC for TTC.
 * lead time of a hit (the true onset after t0): mean, median, quartiles and the shares of at
   least 1.3 s and 1.7 s (the paper's warned and unwarned reaction times).
+* plain driving (the ``plain`` split: segments of one lane away from any lane change): per
+  warner its warned share, false alarms and false-alarm episodes per hour there
+  (:func:`plain_table`), always / never / random included — silence is scored, not assumed.
 * intervals by LC event: samples of one event are not independent, so the bootstrap resamples
   events (percentile intervals of MCC and the AUCs), and warners are compared paired on the
   same resamples (``comparisons``: each warner minus the reference).
@@ -40,7 +43,7 @@ import torch
 from scipy import stats
 
 from lcew.data.roi import RISK_CLASSES as RISK_STRATA
-from lcew.data.samples import sample_windows
+from lcew.data.samples import PLAIN, sample_windows
 from lcew.errors import ConfigError
 from lcew.models.baselines import constant_velocity
 from lcew.models.data import bucketed_batches, load_samples
@@ -90,6 +93,8 @@ EGO_SUMMARY_COLUMNS = (
     "false_alarm_episodes_per_lc",
     "missed_conflict_episodes_per_lc",
     "false_alarms_per_hour",
+    "plain_warned_share",
+    "plain_false_alarm_episodes_per_hour",
     "location_match",
 )
 
@@ -304,6 +309,8 @@ def grade_truth(scene: SampleScene, pairs: np.ndarray) -> tuple[str, str, str]:
 
 
 def build_scenes(extracted_dir: Path, test, cfg: WarningConfig) -> dict[int, SampleScene]:
+    if not len(test.sample_id):  # e.g. no plain-driving samples (samples.plain_per_test_event 0)
+        return {}
     states = _states_at_t0(Path(extracted_dir), test.sample_id)
     samples = pd.read_parquet(
         Path(extracted_dir) / "samples.parquet", columns=["sample_id", "event_id", "t0"]
@@ -374,6 +381,8 @@ class WarningEvaluation:
     seeds: pd.DataFrame = dataclasses.field(default_factory=pd.DataFrame)
     #: the reference minus each warner over the training seeds, clustered by event
     seed_comparisons: pd.DataFrame = dataclasses.field(default_factory=pd.DataFrame)
+    #: ego rows (stratum all, configured warners) of the plain-driving samples
+    plain_egos: pd.DataFrame = dataclasses.field(default_factory=pd.DataFrame)
 
 
 def evaluate_warnings(
@@ -396,11 +405,17 @@ def evaluate_warnings(
     match_tolerance_frames, seed = scoring.match_tolerance_frames, scoring.seed
     horizon = cfg.horizon
     pair_rows, ego_rows, curve_rows = [], [], []
-    scenes = None
+    scenes = plain_scenes = None
+    plain_rows = []
     for name, (model, kernel) in predictors.items():
-        test = load_samples(extracted_dir, adjacency_file, kernel, horizon, splits=("test",))["test"]
+        sets = load_samples(extracted_dir, adjacency_file, kernel, horizon, splits=("test", PLAIN))
+        test, plain = sets["test"], sets[PLAIN]
         if scenes is None:
-            scenes = build_scenes(extracted_dir, test, cfg)
+            scenes, plain_scenes = (
+                build_scenes(extracted_dir, test, cfg),
+                build_scenes(extracted_dir, plain, cfg),
+            )
+        plain_rows += _plain_rows(name, model, plain, plain_scenes, cfg, batch_size)
         preds = _predictions(model, test, horizon, batch_size)
         order = {int(s): i for i, s in enumerate(test.sample_id)}
         for thw in sorted(set(scoring.pr_thw_buffers) | {cfg.thw_buffer_s}):
@@ -434,6 +449,10 @@ def evaluate_warnings(
                 pair_rows.append(_pair_rows("ttc", sid, scene, onset, 0, any_frame=True))
                 ego_rows += rows
         curve_rows.append(_curve_point("ttc", "ttc_threshold_s", threshold, egos_all))
+    for sid, scene in plain_scenes.items():
+        pairs = np.stack(np.triu_indices(len(scene.roi.ids), 1), axis=1)
+        onset, loc, score = _ttc_onsets(scene, pairs, cfg.ttc_threshold_s, cfg)
+        plain_rows.append(_ego_row("ttc", sid, scene, onset, pairs, None, "all", loc, score))
     seed_rows = [
         {**r, "seed": (first_seeds or {}).get(r["warner"], -1)}
         for r in ego_rows
@@ -451,20 +470,89 @@ def evaluate_warnings(
                 seed_rows.append({**row, "seed": train_seed})
     per_seed, seed_comparisons = seed_table(pd.DataFrame(seed_rows), random_rate_of, scoring.bootstrap, seed)
     egos = pd.DataFrame(ego_rows)
-    ego_rows += _baseline_rows(scenes, egos, random_rate_of, seed)
+    rate = _warning_rate(egos, random_rate_of)
+    ego_rows += _baseline_rows(scenes, rate, seed)
+    # the plain-driving draws come after the LC ones: the LC rows stay what they were
+    plain_rows += [r for r in _baseline_rows(plain_scenes, rate, seed + 1) if r["stratum"] == "all"]
     pairs = pd.concat(pair_rows, ignore_index=True)
     egos = pd.DataFrame(ego_rows)
     table = summarize_warnings(pairs, egos)
     intervals, comparisons = event_bootstrap(egos, random_rate_of, scoring.bootstrap, seed)
     table = table.merge(intervals, on=["warner", "level", "stratum"], how="left")
     spacing = _anchor_spacing(egos)
-    episodes = episode_table(egos, spacing)
+    plain_egos = pd.DataFrame(plain_rows, columns=list(egos.columns))
+    episodes = episode_table(egos, spacing).merge(plain_table(plain_egos, spacing), on="warner", how="left")
     table = table.merge(
         episodes.assign(level="ego", stratum="all"), on=["warner", "level", "stratum"], how="left"
     )
     return WarningEvaluation(
-        pairs, egos, table, pd.DataFrame(curve_rows), comparisons, episodes, per_seed, seed_comparisons
+        pairs,
+        egos,
+        table,
+        pd.DataFrame(curve_rows),
+        comparisons,
+        episodes,
+        per_seed,
+        seed_comparisons,
+        plain_egos,
     )
+
+
+def _plain_rows(
+    name: str, model, plain, scenes: dict[int, "SampleScene"], cfg: WarningConfig, batch_size: int
+):
+    """Ego rows (stratum all) of one predictor at the configured warner on the plain-driving
+    samples."""
+    if not len(plain.sample_id):
+        return []
+    preds = _predictions(model, plain, cfg.horizon, batch_size)
+    order = {int(s): i for i, s in enumerate(plain.sample_id)}
+    rows = []
+    for sid, scene in scenes.items():
+        future = preds[sid] + plain.origin[order[sid]][:, None]
+        c = _onsets(scene, future, cfg)
+        rows.append(_ego_row(name, sid, scene, c.onset, c.pairs, future, "all"))
+    return rows
+
+
+def plain_table(plain: pd.DataFrame, spacing: int) -> pd.DataFrame:
+    """Per warner, its behaviour in plain driving (segments of one lane away from any lane
+    change, anchored every ``spacing`` frames as the LC events are): the share of anchors it
+    warns at and the share with a true conflict; false alarms (warned anchors without a true
+    onset) and false-alarm episodes (runs of warned anchors without one) per hour of plain
+    driving; false-alarm episodes per segment. Where a warner should be silent, always-warning
+    scores the most false alarms per hour and never-warning none."""
+    columns = [
+        "warner",
+        "plain_segments",
+        "plain_hours",
+        "plain_warned_share",
+        "plain_conflict_share",
+        "plain_false_alarms_per_hour",
+        "plain_false_alarm_episodes_per_hour",
+        "plain_false_alarm_episodes_per_segment",
+    ]
+    rows = []
+    for name, w in plain.groupby("warner", sort=False):
+        episodes, false_alarms = 0, 0
+        for _, e in w.sort_values(["event_id", "t0"]).groupby("event_id"):
+            warn, true, t0 = e["warn"].to_numpy(bool), e["true_onset"].to_numpy(bool), e["t0"].to_numpy()
+            episodes += sum(not true[r].any() for r in _runs(warn, t0, spacing))
+            false_alarms += int((warn & ~true).sum())
+        segments, hours = w["event_id"].nunique(), len(w) * spacing * DT / 3600
+        rows.append(
+            {
+                "warner": name,
+                "plain_segments": segments,
+                "plain_hours": hours,
+                "plain_warned_share": float(w["warn"].mean()),
+                "plain_conflict_share": float(w["true_onset"].mean()),
+                "plain_false_alarms_per_hour": false_alarms / hours,
+                "plain_false_alarm_episodes_per_hour": episodes / hours,
+                "plain_false_alarm_episodes_per_segment": episodes / segments,
+            }
+        )
+    return pd.DataFrame(rows, columns=columns)
 
 
 def seed_table(egos: pd.DataFrame, reference: str, n_boot: int, seed: int, level: float = 0.95):
@@ -548,7 +636,7 @@ def episode_table(egos: pd.DataFrame, spacing: int) -> pd.DataFrame:
     episodes hold no anchor with a true onset, missed conflict episodes no warned anchor;
     false alarms per hour count warned anchors without a true onset over the time the test
     anchors span (one anchor per ``spacing`` frames of LC driving). Plain driving outside LC
-    processes is not sampled, so silence there is not measured."""
+    processes: :func:`plain_table`."""
     rows = []
     for name, w in egos[egos["stratum"] == "all"].groupby("warner", sort=False):
         counts = {"warning": 0, "conflict": 0, "false_alarm": 0, "missed": 0}
@@ -577,13 +665,17 @@ def episode_table(egos: pd.DataFrame, spacing: int) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _baseline_rows(scenes: dict[int, SampleScene], egos: pd.DataFrame, rate_of: str, seed: int) -> list[dict]:
-    """Ego rows of the trivial warners: always, never, and random at ``rate_of``'s warning rate
-    (a warning "now" on every candidate pair: what a warner that ignores the scene can do)."""
-    mine = egos[(egos["warner"] == rate_of) & (egos["stratum"] == "all")]
+def _warning_rate(egos: pd.DataFrame, of: str) -> float:
+    """The share of LC samples that warner ``of`` warns at (the random warner's rate)."""
+    mine = egos[(egos["warner"] == of) & (egos["stratum"] == "all")]
     if mine.empty:
-        raise ValueError(f"random_rate_of={rate_of!r} is not among the evaluated warners")
-    rate = float(mine["warn"].mean())
+        raise ValueError(f"random_rate_of={of!r} is not among the evaluated warners")
+    return float(mine["warn"].mean())
+
+
+def _baseline_rows(scenes: dict[int, SampleScene], rate: float, seed: int) -> list[dict]:
+    """Ego rows of the trivial warners: always, never, and random at ``rate`` (a warning "now"
+    on every candidate pair: what a warner that ignores the scene can do)."""
     rng = np.random.default_rng(seed)
     rows = []
     for sid, scene in scenes.items():
