@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import inspect
+import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -104,21 +106,52 @@ def compose():
     return lambda config_name, overrides=None: compose_stage(config_name, list(overrides or []))
 
 
+def _built_once(tmp_path_factory, worker_id: str, name: str, build) -> Path:
+    """The folder ``build(folder)`` fills, built once per test run: under pytest-xdist by the
+    first worker that asks, while the others wait for it and then read it (each worker built its
+    own: ~50 s of SUMO, extraction and MI twice)."""
+    if worker_id == "master":
+        folder = tmp_path_factory.mktemp(name)
+        build(folder)
+        return folder
+    from filelock import FileLock
+
+    folder = tmp_path_factory.getbasetemp().parent / "built-once" / name
+    folder.parent.mkdir(exist_ok=True)
+    with FileLock(str(folder) + ".lock"):
+        if not (folder.parent / f"{name}.done").exists():
+            shutil.rmtree(folder, ignore_errors=True)  # a build that failed in another worker
+            folder.mkdir()
+            build(folder)
+            (folder.parent / f"{name}.done").touch()
+    return folder
+
+
 @pytest.fixture(scope="session")
-def short_recording(tmp_path_factory):
+def data_store(tmp_path_factory, worker_id):
+    """The MLflow store the shared data fixtures (extraction, MI) log into: one per test run,
+    like them (a worker's own store is :func:`mlflow_store`)."""
+    if worker_id == "master":
+        return tmp_path_factory.getbasetemp() / "data-mlruns"
+    return tmp_path_factory.getbasetemp().parent / "built-once" / "data-mlruns"
+
+
+@pytest.fixture(scope="session")
+def short_recording(tmp_path_factory, worker_id):
     """A real 3-minute SUMO recording (after 1 min warm-up), shared by the data tests."""
     from lcew.simulation.config import ScenarioConfig, SimConfig
     from lcew.simulation.recorder import RecordConfig, run_recording
 
-    out = tmp_path_factory.mktemp("short_recording")
-    run_recording(
-        default(ScenarioConfig),
-        default(SimConfig, seed=11, warmup_min=1.0),
-        default(RecordConfig, duration_min=3.0),
-        out,
-        progress=False,
-    )
-    return out
+    def build(out):
+        run_recording(
+            default(ScenarioConfig),
+            default(SimConfig, seed=11, warmup_min=1.0),
+            default(RecordConfig, duration_min=3.0),
+            out,
+            progress=False,
+        )
+
+    return _built_once(tmp_path_factory, worker_id, "short_recording", build)
 
 
 def extract_overrides(tmp_path, store, data_path, prefix, extra=()):
@@ -138,39 +171,49 @@ def extract_overrides(tmp_path, store, data_path, prefix, extra=()):
 
 
 @pytest.fixture(scope="session")
-def extracted(short_recording, mlflow_store, tmp_path_factory):
-    """The `extract` stage run once on the short recording: (folder, summary)."""
+def extracted(short_recording, data_store, mlflow_store, tmp_path_factory, worker_id):
+    """The `extract` stage run once on the short recording (logged into ``data_store``):
+    (folder, summary)."""
     from lcew.pipeline.extract import run
     from lcew.pipeline.stages import compose_stage
+    from lcew.pipeline.tracking import ensure_store
 
-    tmp = tmp_path_factory.mktemp("extract")
-    return tmp, run(
-        compose_stage("extract", extract_overrides(tmp, mlflow_store, short_recording, "test-extract"))
-    )
+    def build(tmp):
+        run(compose_stage("extract", extract_overrides(tmp, data_store, short_recording, "test-extract")))
+        ensure_store(mlflow_store)  # the stage made its store MLflow's current one: the worker's again
+
+    tmp = _built_once(tmp_path_factory, worker_id, "extract", build)
+    return tmp, json.loads((tmp / "summary.json").read_text())
 
 
 @pytest.fixture(scope="session")
-def adjacency(extracted, mlflow_store, tmp_path_factory):
+def adjacency(extracted, data_store, mlflow_store, tmp_path_factory, worker_id):
     """The `mi` stage run once on the extraction: (extraction folder, adjacency file, summary)."""
     from lcew.pipeline.mi import run
     from lcew.pipeline.stages import compose_stage
+    from lcew.pipeline.tracking import ensure_store
 
     folder, _ = extracted
-    tmp = tmp_path_factory.mktemp("mi")
-    cfg = compose_stage(
-        "mi",
-        [
-            f"extracted_dir={folder / 'extracted'}",
-            f"out_file={tmp / 'adj.pt'}",
-            f"summary_file={tmp / 'mi.json'}",
-            f"tracking.store_dir={mlflow_store}",
-            "tracking.experiment_prefix=test-mi",
-            "kernels=[mi,mi_displacement,l2,l]",
-            "n_jobs=2",
-            "progress=false",
-        ],
-    )
-    return folder / "extracted", tmp / "adj.pt", run(cfg)
+
+    def build(tmp):
+        cfg = compose_stage(
+            "mi",
+            [
+                f"extracted_dir={folder / 'extracted'}",
+                f"out_file={tmp / 'adj.pt'}",
+                f"summary_file={tmp / 'mi.json'}",
+                f"tracking.store_dir={data_store}",
+                "tracking.experiment_prefix=test-mi",
+                "kernels=[mi,mi_displacement,l2,l]",
+                "n_jobs=2",
+                "progress=false",
+            ],
+        )
+        run(cfg)
+        ensure_store(mlflow_store)
+
+    tmp = _built_once(tmp_path_factory, worker_id, "mi", build)
+    return folder / "extracted", tmp / "adj.pt", json.loads((tmp / "mi.json").read_text())
 
 
 REPO = Path(__file__).resolve().parents[1]

@@ -43,6 +43,22 @@ def test_split_keeps_each_event_in_one_split(extracted):
     tmp, _ = extracted
     samples = pd.read_parquet(tmp / "extracted" / "samples.parquet")
     assert (samples.groupby("event_id")["split"].nunique() == 1).all()
+    # plain driving: pseudo-events of their own, about one segment per test LC event, no window
+    # of one touching an LC process of its ego
+    plain = samples[samples["split"] == "plain"]
+    assert (
+        len(plain)
+        and (plain["event_id"] < 0).all()
+        and (samples.loc[samples["event_id"] < 0, "split"] == "plain").all()
+    )
+    events = pd.read_parquet(tmp / "extracted" / "events.parquet")
+    assert plain["event_id"].nunique() == (events["split"] == "test").sum()
+    meta = json.loads((tmp / "extracted" / "meta.json").read_text())
+    near = plain.merge(events, left_on=["scene", "ego_track_id"], right_on=["scene", "track_id"])
+    overlap = (near["t0"] - meta["obs_frames"] + 1 <= near["end_frame"]) & (
+        near["t0"] + meta["future_frames"] >= near["start_frame"]
+    )
+    assert not overlap.any()
     agents = pd.read_parquet(tmp / "extracted" / "sample_agents.parquet")
     assert (
         agents.groupby("sample_id")["track_id"].nunique() == samples.set_index("sample_id")["n_agents"]
@@ -57,10 +73,14 @@ def test_roi_is_variable_in_size(extracted):
     assert (roi.groupby(["event_id", "frame_id"])["is_ego"].sum() == 1).all()
 
 
-def test_mlflow_run_has_table1_and_the_event_figure(extracted):
-    runs = mlflow.search_runs(experiment_names=["test-extract/extract"], output_format="list")
+def test_mlflow_run_has_table1_and_the_event_figure(extracted, data_store):
+    from lcew.pipeline.tracking import tracking_uri
+
+    client = mlflow.MlflowClient(tracking_uri(data_store))
+    exp = client.get_experiment_by_name("test-extract/extract")
+    runs = client.search_runs([exp.experiment_id])
     assert len(runs) == 1 and runs[0].info.status == "FINISHED"
-    arts = {a.path for a in mlflow.MlflowClient().list_artifacts(runs[0].info.run_id)}
+    arts = {a.path for a in client.list_artifacts(runs[0].info.run_id)}
     assert {"table1.json", "table1.csv", "lc_events_road_frame.png"} <= arts
     assert "data.hash" in runs[0].data.tags
 

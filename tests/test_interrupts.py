@@ -118,7 +118,8 @@ def _train_args(adjacency, store, cell, *extra):
 
 def test_training_interrupted_by_ctrl_c_says_at_which_epoch_and_a_rerun_clears_it(adjacency, tmp_path):
     store, cell = tmp_path / "mlruns", tmp_path / "cell"
-    args = _train_args(adjacency, store, cell, "trainer.max_epochs=25")
+    # 10 epochs: the signal comes after 2, with 8 to spare on a busy machine; the rerun trains all 10
+    args = _train_args(adjacency, store, cell, "trainer.max_epochs=10")
     proc = start_stage("train", *args)
 
     def two_epochs(client, run):
@@ -130,7 +131,7 @@ def test_training_interrupted_by_ctrl_c_says_at_which_epoch_and_a_rerun_clears_i
     assert proc.returncode == 130, err[-2000:]
     last = err.strip().splitlines()[-1]
     assert "Traceback" not in err and last.startswith("train: interrupted by SIGINT at epoch "), err[-2000:]
-    assert last.split(" at epoch ")[1].split(";")[0].endswith(" of 25")
+    assert last.split(" at epoch ")[1].split(";")[0].endswith(" of 10")
     killed = mlflow.MlflowClient(tracking_uri(store)).get_run(run.info.run_id)
     assert killed.info.status == "KILLED"
     said = killed.data.tags["lcew.interrupted"]

@@ -96,11 +96,14 @@ def test_closed_form_kernels_recomputed_at_load_equal_the_direct_computation(adj
     np.testing.assert_array_equal(sets.adj[k], normalize(raw.astype(np.float32)).astype(np.float32))
 
 
-def test_mlflow_run_logs_cost_and_heatmaps(adjacency_run):
-    runs = mlflow.search_runs(experiment_names=["test-mi/mi"], output_format="list")
+def test_mlflow_run_logs_cost_and_heatmaps(adjacency_run, data_store):
+    from lcew.pipeline.tracking import tracking_uri
+
+    client = mlflow.MlflowClient(tracking_uri(data_store))
+    runs = client.search_runs([client.get_experiment_by_name("test-mi/mi").experiment_id])
     assert len(runs) == 1 and runs[0].info.status == "FINISHED"
     assert runs[0].data.metrics["ms_per_sample"] > 0
-    arts = {a.path for a in mlflow.MlflowClient().list_artifacts(runs[0].info.run_id)}
+    arts = {a.path for a in client.list_artifacts(runs[0].info.run_id)}
     assert {"adjacency_heatmaps.png", "strongest_partners.json"} <= arts
 
 
