@@ -122,6 +122,26 @@ def test_a_parameter_path_outside_the_scenario_is_refused():
         scenario_with(base, {"bad": 0.5}, space)
 
 
+def test_a_scenario_file_inside_the_replaced_folder_is_refused_before_any_trial(tmp_path, compose):
+    """out_dir is replaced as a whole at the end: a scenario written into it was lost, and the
+    command ended in a traceback (FileNotFoundError) after all its trials."""
+    from lcew.pipeline.calibrate import run
+
+    cfg = compose(
+        "calibrate",
+        [
+            "target=paper",
+            f"out_dir={tmp_path / 'out'}",
+            f"out_scenario={tmp_path / 'out' / 'cal.yaml'}",
+            f"tracking.store_dir={tmp_path / 'mlruns'}",
+            f"storage=sqlite:///{tmp_path / 'optuna.db'}",
+        ],
+    )
+    with pytest.raises(ConfigError, match="out_scenario.*inside out_dir"):
+        run(cfg)
+    assert not (tmp_path / "optuna.db").exists() and not (tmp_path / "out").exists()
+
+
 @pytest.mark.slow  # ~2 min of SUMO trials; the README's calibrate command runs in the default set
 def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extracted, tmp_path, compose):
     folder, _ = extracted

@@ -147,6 +147,10 @@ def run(cfg: DictConfig) -> dict:
     data_hash = "paper" if paper else hash_paths(extracted_dir)
     trial_setup = trial_setup_for(roi_cfg)
     out_scenario, out_dir = Path(cfg.out_scenario), Path(cfg.out_dir)
+    if out_scenario.resolve().is_relative_to(out_dir.resolve()):  # out_dir is replaced as a whole
+        raise ConfigError(
+            "out_scenario", f"{out_scenario} lies inside out_dir ({out_dir}), which is replaced at the end"
+        )
     if paper:
         target = paper_features(target_cfg["throughput_per_15min"], target_cfg["table1"])
         log.info("target: the paper's site (%s)", {k: v for k, v in target_cfg.items() if k != "kind"})
