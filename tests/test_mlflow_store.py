@@ -137,3 +137,45 @@ def test_a_study_storage_tag_hides_the_password():
         without_password("postgresql://lcew:s3cret@db:5432/optuna") == "postgresql://lcew:***@db:5432/optuna"
     )
     assert without_password("sqlite:///optuna/studies.db") == "sqlite:///optuna/studies.db"
+
+
+def test_a_new_store_from_the_template_is_the_store_mlflow_makes(tmp_path, monkeypatch):
+    """A copy of a migrated empty store: the same schema, revision and rows as one MLflow
+    creates itself (its Default experiment where MLflow puts it), runs log into it, and an
+    existing store is never replaced."""
+    import sqlite3
+
+    from lcew.pipeline import tracking
+
+    monkeypatch.setattr(tracking, "TEMPLATE_DIR", tmp_path / "cache")
+    monkeypatch.chdir(tmp_path)
+    made = tmp_path / "made" / "mlflow.db"
+    made.parent.mkdir()
+    mlflow.MlflowClient(f"sqlite:///{made}").search_experiments()  # MLflow's own migrations
+    assert tracking.seed_store(tmp_path / "copy.db") and list((tmp_path / "cache").glob("mlflow-*-empty.db"))
+
+    def content(db):
+        with sqlite3.connect(db) as con:
+            # MLflow's batch migrations write a table's constraints in no fixed order (two
+            # stores MLflow made differ so): a statement is compared as its set of lines
+            schema = sorted(
+                (kind, name, sorted(line.strip().rstrip(",") for line in (sql or "").splitlines()))
+                for kind, name, sql in con.execute("SELECT type, name, sql FROM sqlite_master")
+            )
+            rows = {
+                t: con.execute(f"SELECT * FROM {t}").fetchall()  # noqa: S608 (names from sqlite_master)
+                for (t,) in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
+            }
+        rows["experiments"] = [r[:4] + r[6:] for r in rows["experiments"]]  # not its times
+        return schema, rows
+
+    (s_copy, r_copy), (s_made, r_made) = content(tmp_path / "copy.db"), content(made)
+    assert s_copy == s_made
+    assert r_copy == r_made
+    exp_id = ensure_experiment(tmp_path / "store", "seeded")  # a new store, from the template
+    with mlflow.start_run(experiment_id=exp_id):
+        mlflow.log_metric("m", 1.0)
+    assert mlflow.search_runs([exp_id])["metrics.m"].tolist() == [1.0]
+    before = (tmp_path / "store" / "mlflow.db").read_bytes()
+    tracking.seed_store(tmp_path / "store" / "mlflow.db")
+    assert (tmp_path / "store" / "mlflow.db").read_bytes() == before

@@ -73,14 +73,63 @@ def experiment_artifacts(store_dir: str | os.PathLike, name: str) -> str | None:
     return None if server_uri() else f"{artifact_root(store_dir)}/{name}"
 
 
+#: where a migrated empty store of each MLflow version is kept (:func:`seed_store`)
+TEMPLATE_DIR = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "lcew"
+
+
+def seed_store(db: Path) -> bool:
+    """Create a new sqlite store as a copy of an empty one that MLflow migrated before (kept in
+    :data:`TEMPLATE_DIR` per MLflow version, made on first use): MLflow's ~60 migrations take
+    3-5 s per new store, a copy milliseconds. The copy's Default experiment gets the artifact
+    location and times MLflow gives a new store (``./mlruns/0`` of the working directory, now).
+    A store that exists, or appears meanwhile, is left alone (the copy is linked into place, never
+    over a file); on any failure MLflow creates the store itself (False)."""
+    import shutil
+    import sqlite3
+    import tempfile
+
+    import mlflow
+
+    try:
+        template = TEMPLATE_DIR / f"mlflow-{mlflow.__version__}-empty.db"
+        if not template.exists():
+            TEMPLATE_DIR.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=TEMPLATE_DIR) as tmp:
+                mlflow.MlflowClient(f"sqlite:///{tmp}/mlflow.db").search_experiments()
+                shutil.copyfile(f"{tmp}/mlflow.db", f"{tmp}/template.db")
+                os.replace(f"{tmp}/template.db", template)  # racing creators write equal files
+        part = db.with_name(f".{db.name}.{os.getpid()}.part")
+        shutil.copyfile(template, part)
+        now = int(time.time() * 1000)
+        with contextlib.closing(sqlite3.connect(part)) as con, con:
+            con.execute(
+                "UPDATE experiments SET artifact_location = ?, creation_time = ?, last_update_time = ? "
+                "WHERE experiment_id = 0",
+                (str(Path.cwd() / "mlruns" / "0"), now, now),
+            )
+        try:
+            os.link(part, db)  # fails if the store appeared meanwhile: then that one is kept
+        except FileExistsError:
+            pass
+        finally:
+            part.unlink()
+        return True
+    except (OSError, sqlite3.Error) as exc:
+        log.debug("no store template (%s): MLflow creates the store", exc)
+        return False
+
+
 def ensure_store(store_dir: str | os.PathLike) -> str:
-    """Create the store (runs MLflow's DB migrations once) and return its tracking URI; with a
-    tracking server, its URI (the server keeps its own store)."""
+    """Create the store (from a migrated template, :func:`seed_store`) and return its tracking
+    URI; with a tracking server, its URI (the server keeps its own store)."""
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
     import mlflow
 
     if not server_uri():
         Path(store_dir).mkdir(parents=True, exist_ok=True)
+        db = Path(store_dir) / "mlflow.db"
+        if not db.exists():
+            seed_store(db)
     uri = tracking_uri(store_dir)
     mlflow.set_tracking_uri(uri)
     return uri
