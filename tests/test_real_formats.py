@@ -168,10 +168,13 @@ def test_readme_competition_commands_as_typed(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-2000:]
     extracted = tmp_path / "data" / "extracted" / "interaction_cases"
-    samples = pd.read_parquet(extracted / "samples.parquet")
+    every = pd.read_parquet(extracted / "samples.parquet")
+    samples = every[every["split"] != "plain"]  # and one plain-driving window per test LC event
     assert len(samples) == 5 and samples["scene"].nunique() == 5
     assert (samples["t0"] == 10).all() and (samples["ego_track_id"] == 1).all()  # 10 observed frames
     events = pd.read_parquet(extracted / "events.parquet")
+    plain = every[every["split"] == "plain"]
+    assert len(plain) == (events["split"] == "test").sum() and (plain["ego_track_id"] != 1).all()
     assert (~events["complete"]).all() and set(events["from_lane"]) == {0}
     done = run("mi", "data=interaction_cases")
     assert done.returncode == 0, done.stderr[-2000:]
