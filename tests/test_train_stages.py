@@ -302,6 +302,9 @@ def test_evaluate_writes_table2_with_baselines(trained, adjacency, mlflow_store,
     assert (
         episodes["plain_false_alarms_per_hour"] <= episodes.loc["always", "plain_false_alarms_per_hour"]
     ).all()
+    # the ego's own conflicts are a part of all of them
+    assert (episodes["plain_direct_conflict_share"] <= episodes["plain_conflict_share"]).all()
+    assert episodes.loc["always", "plain_direct_warned_share"] == 1
     plain = pd.read_csv(tmp_path / "table2" / "warnings_plain_per_sample.csv")
     assert (plain["event_id"] < 0).all() and set(plain["warner"]) == set(episodes.index)
     assert "plain_false_alarm_episodes_per_hour" in (tmp_path / "table2" / "warnings.md").read_text()

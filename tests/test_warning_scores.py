@@ -142,6 +142,15 @@ def test_plain_driving_scores_silence_per_hour_and_per_segment():
     assert table.loc["always", "plain_false_alarms_per_hour"] == pytest.approx(7 / hours)
     assert table.loc["always", "plain_false_alarm_episodes_per_hour"] == pytest.approx(1 / hours)
     assert table.loc["always", "plain_warned_share"] == 1 and table["plain_conflict_share"].eq(1 / 8).all()
+    # the ego's own conflicts: none here, so the quiet warner's one warning is a false alarm there
+    direct = rows[0].assign(stratum="direct", true_onset=0, t0=t0)
+    table = plain_table(pd.concat([plain, direct]).astype({"warn": bool, "true_onset": bool}), 10)
+    table = table.set_index("warner")
+    assert table.loc["quiet", "plain_direct_conflict_share"] == 0
+    assert table.loc["quiet", "plain_direct_false_alarms_per_hour"] == pytest.approx(1 / hours)
+    assert table.loc["quiet", "plain_false_alarms_per_hour"] == 0 and pd.isna(
+        table.loc["flicker", "plain_direct_warned_share"]
+    )
 
 
 def test_severity_of_a_closing_pair_from_its_true_future():

@@ -67,6 +67,8 @@ SEVERITIES = ("severe", "moderate", "mild")
 #: ROI members at t0 (by |s|: the few vehicles a driver watches); others farther away
 RELEVANCES = ("direct", "near_indirect", "far_indirect")
 NEAR_VEHICLES = 3
+#: the strata of the plain-driving rows: every ROI pair, and the ego's own (direct) pairs
+PLAIN_STRATA = ("all", "direct")
 #: distance bands (m, |s| from the ego at t0 of the nearer vehicle of the first true-onset pair)
 DISTANCE_BANDS_M = (10.0, 25.0)
 
@@ -381,7 +383,7 @@ class WarningEvaluation:
     seeds: pd.DataFrame = dataclasses.field(default_factory=pd.DataFrame)
     #: the reference minus each warner over the training seeds, clustered by event
     seed_comparisons: pd.DataFrame = dataclasses.field(default_factory=pd.DataFrame)
-    #: ego rows (stratum all, configured warners) of the plain-driving samples
+    #: ego rows (strata PLAIN_STRATA, configured warners) of the plain-driving samples
     plain_egos: pd.DataFrame = dataclasses.field(default_factory=pd.DataFrame)
 
 
@@ -452,7 +454,7 @@ def evaluate_warnings(
     for sid, scene in plain_scenes.items():
         pairs = np.stack(np.triu_indices(len(scene.roi.ids), 1), axis=1)
         onset, loc, score = _ttc_onsets(scene, pairs, cfg.ttc_threshold_s, cfg)
-        plain_rows.append(_ego_row("ttc", sid, scene, onset, pairs, None, "all", loc, score))
+        plain_rows += [_ego_row("ttc", sid, scene, onset, pairs, None, st, loc, score) for st in PLAIN_STRATA]
     seed_rows = [
         {**r, "seed": (first_seeds or {}).get(r["warner"], -1)}
         for r in ego_rows
@@ -473,7 +475,7 @@ def evaluate_warnings(
     rate = _warning_rate(egos, random_rate_of)
     ego_rows += _baseline_rows(scenes, rate, seed)
     # the plain-driving draws come after the LC ones: the LC rows stay what they were
-    plain_rows += [r for r in _baseline_rows(plain_scenes, rate, seed + 1) if r["stratum"] == "all"]
+    plain_rows += [r for r in _baseline_rows(plain_scenes, rate, seed + 1) if r["stratum"] in PLAIN_STRATA]
     pairs = pd.concat(pair_rows, ignore_index=True)
     egos = pd.DataFrame(ego_rows)
     table = summarize_warnings(pairs, egos)
@@ -501,8 +503,8 @@ def evaluate_warnings(
 def _plain_rows(
     name: str, model, plain, scenes: dict[int, "SampleScene"], cfg: WarningConfig, batch_size: int
 ):
-    """Ego rows (stratum all) of one predictor at the configured warner on the plain-driving
-    samples."""
+    """Ego rows (:data:`PLAIN_STRATA`) of one predictor at the configured warner on the
+    plain-driving samples."""
     if not len(plain.sample_id):
         return []
     preds = _predictions(model, plain, cfg.horizon, batch_size)
@@ -511,7 +513,7 @@ def _plain_rows(
     for sid, scene in scenes.items():
         future = preds[sid] + plain.origin[order[sid]][:, None]
         c = _onsets(scene, future, cfg)
-        rows.append(_ego_row(name, sid, scene, c.onset, c.pairs, future, "all"))
+        rows += [_ego_row(name, sid, scene, c.onset, c.pairs, future, st) for st in PLAIN_STRATA]
     return rows
 
 
@@ -521,38 +523,32 @@ def plain_table(plain: pd.DataFrame, spacing: int) -> pd.DataFrame:
     warns at and the share with a true conflict; false alarms (warned anchors without a true
     onset) and false-alarm episodes (runs of warned anchors without one) per hour of plain
     driving; false-alarm episodes per segment. Where a warner should be silent, always-warning
-    scores the most false alarms per hour and never-warning none."""
-    columns = [
-        "warner",
-        "plain_segments",
-        "plain_hours",
-        "plain_warned_share",
-        "plain_conflict_share",
-        "plain_false_alarms_per_hour",
-        "plain_false_alarm_episodes_per_hour",
-        "plain_false_alarm_episodes_per_segment",
-    ]
-    rows = []
-    for name, w in plain.groupby("warner", sort=False):
+    scores the most false alarms per hour and never-warning none. The same for the ego's own
+    conflicts (``plain_direct_*``: pairs with the ego, a warning on one of them): in a queue most
+    conflicts of the ROI are other vehicles' (``plain_conflict_share`` near the LC prevalence)."""
+    columns = ["warner", "plain_segments", "plain_hours"]
+    rows = {}
+    for (name, stratum), w in plain.groupby(["warner", "stratum"], sort=False):
+        if stratum not in PLAIN_STRATA:
+            continue
+        prefix = "plain_" if stratum == "all" else f"plain_{stratum}_"
         episodes, false_alarms = 0, 0
         for _, e in w.sort_values(["event_id", "t0"]).groupby("event_id"):
             warn, true, t0 = e["warn"].to_numpy(bool), e["true_onset"].to_numpy(bool), e["t0"].to_numpy()
             episodes += sum(not true[r].any() for r in _runs(warn, t0, spacing))
             false_alarms += int((warn & ~true).sum())
         segments, hours = w["event_id"].nunique(), len(w) * spacing * DT / 3600
-        rows.append(
-            {
-                "warner": name,
-                "plain_segments": segments,
-                "plain_hours": hours,
-                "plain_warned_share": float(w["warn"].mean()),
-                "plain_conflict_share": float(w["true_onset"].mean()),
-                "plain_false_alarms_per_hour": false_alarms / hours,
-                "plain_false_alarm_episodes_per_hour": episodes / hours,
-                "plain_false_alarm_episodes_per_segment": episodes / segments,
-            }
-        )
-    return pd.DataFrame(rows, columns=columns)
+        row = rows.setdefault(name, {"warner": name, "plain_segments": segments, "plain_hours": hours})
+        measures = {
+            "warned_share": float(w["warn"].mean()),
+            "conflict_share": float(w["true_onset"].mean()),
+            "false_alarms_per_hour": false_alarms / hours,
+            "false_alarm_episodes_per_hour": episodes / hours,
+            "false_alarm_episodes_per_segment": episodes / segments,
+        }
+        row.update({prefix + k: v for k, v in measures.items()})
+        columns += [prefix + k for k in measures if prefix + k not in columns]
+    return pd.DataFrame(list(rows.values()), columns=columns)
 
 
 def seed_table(egos: pd.DataFrame, reference: str, n_boot: int, seed: int, level: float = 0.95):
