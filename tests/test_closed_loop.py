@@ -516,6 +516,11 @@ def test_primary_population_is_fixed_by_the_no_warning_run_and_paired_by_id():
     sec = secondary.set_index("warning")
     assert sec.loc["lcew", "secondary_drac_follower_above_3"] == 1.0  # all LC vehicles of the run
     assert sec.loc["none", "primary_population_mean"] == 1.0
+    # nobody equipped (every draw above the penetration): no primary comparison, but the table's
+    # columns (a headless CSV stopped the report stage in the README's smoke run)
+    nobody = {k: v.assign(equip_draw=0.99) for k, v in vehicles.items()}
+    empty, _ = safety_tables(cells, nobody)
+    assert empty.empty and {"measure", "comparison", "difference"} <= set(empty.columns)
 
 
 def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose):

@@ -410,14 +410,20 @@ def table3_section(inp: ReportInputs) -> Section:
             if len(outliers):
                 s.table(outliers, "Outlier cells (teleports, collisions, gridlock): named, not dropped.")
         primary = pd.read_csv(inp.table3_dir / "safety_primary.csv")
-        s.table(
-            primary,
-            "Safety, primary population (the equipped vehicles whose scheduled departure "
-            "lies in the measured period: fixed by the demand, the same ids in every "
-            "method's run, paired by id): differences of the share with max DRAC above "
-            "2.4 / 3 m/s² (as follower, and of the follower behind it) and of mean max "
-            "deceleration / jerk.",
-        )
+        if primary.empty:  # e.g. one short cell: its equipped vehicles departed before the period
+            s.text(
+                "Safety, primary population: no seed has a primary population in both methods of "
+                "a comparison (no equipped vehicle departed within the measured period)."
+            )
+        else:
+            s.table(
+                primary,
+                "Safety, primary population (the equipped vehicles whose scheduled departure "
+                "lies in the measured period: fixed by the demand, the same ids in every "
+                "method's run, paired by id): differences of the share with max DRAC above "
+                "2.4 / 3 m/s² (as follower, and of the follower behind it) and of mean max "
+                "deceleration / jerk.",
+            )
         counts = pd.read_csv(inp.table3_dir / "counts.csv")
         keep = [c for c in counts.columns if not c.endswith("_ci95")]
         s.table(

@@ -334,7 +334,10 @@ def safety_tables(
                 row[f"primary_{k}"], row[f"primary_{k}_ci95"] = mean_ci(tm[f"p_{k}"])
                 row[f"secondary_{k}"], row[f"secondary_{k}_ci95"] = mean_ci(tm[f"s_{k}"])
             secondary.append(row)
-    return pd.DataFrame(primary), pd.DataFrame(secondary)
+    # no paired seed with a primary population (e.g. one short cell whose equipped vehicles all
+    # departed before the measured period): the table's columns without rows, not a headless CSV
+    columns = ["penetration", "measure", "comparison", "seeds", "difference", "ci95"]
+    return pd.DataFrame(primary, columns=columns), pd.DataFrame(secondary)
 
 
 def tail_samples(cells: pd.DataFrame, vehicles: dict, rule: PopulationRule) -> dict:
