@@ -271,10 +271,10 @@ def test_each_stage_help_says_what_it_does_reads_and_writes():
         assert "is powered by Hydra" not in done.stdout
 
 
-@pytest.mark.slow
 def test_readme_smoke_run_as_typed(tmp_path):
     """The README's 5-minute smoke run, line by line in a scratch folder: every stage succeeds
-    and the report page is written."""
+    and the report page is written. In the default set (~2 min): in the slow set it missed a
+    report stage that stopped on the smoke run's one short cell."""
     import shlex
 
     readme = (REPO / "README.md").read_text()
