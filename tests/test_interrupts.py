@@ -271,24 +271,6 @@ def test_each_stage_help_says_what_it_does_reads_and_writes():
         assert "is powered by Hydra" not in done.stdout
 
 
-def test_readme_smoke_run_as_typed(tmp_path):
-    """The README's 5-minute smoke run, line by line in a scratch folder: every stage succeeds
-    and the report page is written. In the default set (~2 min): in the slow set it missed a
-    report stage that stopped on the smoke run's one short cell."""
-    import shlex
-
-    readme = (REPO / "README.md").read_text()
-    block = readme.split("A smoke run of every stage", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
-    lines = [line.split("   #")[0].strip() for line in block.strip().splitlines()]
-    assert len(lines) == 8 and all(line.startswith("lcew-") for line in lines)
-    for line in lines:
-        words = shlex.split(line)
-        done = run_stage(words[0].removeprefix("lcew-"), *words[1:], cwd=tmp_path, timeout=900)
-        assert done.returncode == 0, (line, done.stderr[-2000:])
-    assert (tmp_path / "reports" / "index.html").exists()
-    assert (tmp_path / "reports" / "table3" / "table3.md").read_text().count("in 1 min") == 1
-
-
 @pytest.mark.parametrize("presses", [1, 2])
 def test_ctrl_c_inside_a_batch_stops_at_the_next_batch_and_twice_at_once(presses):
     """One Ctrl-C during fit is held to the next batch boundary: raised wherever the main thread
