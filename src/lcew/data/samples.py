@@ -144,13 +144,7 @@ def plain_segments(
     # blocked: frames whose window overlaps a process of the vehicle (a difference array)
     blocked = np.zeros(len(t) + 1, dtype=np.int64)
     if len(processes):
-        first = pd.DataFrame(
-            {"scene": t["scene"], "track_id": t["track_id"], "frame_id": frame, "row": np.arange(len(t))}
-        )
-        first = first.groupby(["scene", "track_id"], sort=False).agg(
-            row0=("row", "first"), frame0=("frame_id", "first"), n=("row", "size")
-        )
-        p = processes.merge(first.reset_index(), on=["scene", "track_id"])
+        p = processes.merge(TrackIndex.build(t, ("s",)).starts, on=["scene", "track_id"])
         lo = np.clip(
             p["start_frame"].to_numpy() - cfg.future_frames - p["frame0"].to_numpy(), 0, p["n"].to_numpy()
         )

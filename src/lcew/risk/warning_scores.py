@@ -532,12 +532,8 @@ def plain_table(plain: pd.DataFrame, spacing: int) -> pd.DataFrame:
         if stratum not in PLAIN_STRATA:
             continue
         prefix = "plain_" if stratum == "all" else f"plain_{stratum}_"
-        episodes, false_alarms = 0, 0
-        for _, e in w.sort_values(["event_id", "t0"]).groupby("event_id"):
-            warn, true, t0 = e["warn"].to_numpy(bool), e["true_onset"].to_numpy(bool), e["t0"].to_numpy()
-            episodes += sum(not true[r].any() for r in _runs(warn, t0, spacing))
-            false_alarms += int((warn & ~true).sum())
-        segments, hours = w["event_id"].nunique(), len(w) * spacing * DT / 3600
+        counts, segments, hours = _episode_counts(w, spacing)
+        episodes, false_alarms = counts["false_alarm"], counts["false_alarms"]
         row = rows.setdefault(name, {"warner": name, "plain_segments": segments, "plain_hours": hours})
         measures = {
             "warned_share": float(w["warn"].mean()),
@@ -635,17 +631,7 @@ def episode_table(egos: pd.DataFrame, spacing: int) -> pd.DataFrame:
     processes: :func:`plain_table`."""
     rows = []
     for name, w in egos[egos["stratum"] == "all"].groupby("warner", sort=False):
-        counts = {"warning": 0, "conflict": 0, "false_alarm": 0, "missed": 0}
-        false_alarms = 0
-        for _, e in w.sort_values(["event_id", "t0"]).groupby("event_id"):
-            warn, true, t0 = e["warn"].to_numpy(bool), e["true_onset"].to_numpy(bool), e["t0"].to_numpy()
-            warned, conflicts = _runs(warn, t0, spacing), _runs(true, t0, spacing)
-            counts["warning"] += len(warned)
-            counts["conflict"] += len(conflicts)
-            counts["false_alarm"] += sum(not true[r].any() for r in warned)
-            counts["missed"] += sum(not warn[r].any() for r in conflicts)
-            false_alarms += int((warn & ~true).sum())
-        n_events, hours = w["event_id"].nunique(), len(w) * spacing * DT / 3600
+        counts, n_events, hours = _episode_counts(w, spacing)
         rows.append(
             {
                 "warner": name,
@@ -654,11 +640,27 @@ def episode_table(egos: pd.DataFrame, spacing: int) -> pd.DataFrame:
                 "conflict_episodes_per_lc": counts["conflict"] / n_events,
                 "false_alarm_episodes_per_lc": counts["false_alarm"] / n_events,
                 "missed_conflict_episodes_per_lc": counts["missed"] / n_events,
-                "false_alarms_per_lc": false_alarms / n_events,
-                "false_alarms_per_hour": false_alarms / hours if hours else np.nan,
+                "false_alarms_per_lc": counts["false_alarms"] / n_events,
+                "false_alarms_per_hour": counts["false_alarms"] / hours if hours else np.nan,
             }
         )
     return pd.DataFrame(rows)
+
+
+def _episode_counts(w: pd.DataFrame, spacing: int) -> tuple[dict[str, int], int, float]:
+    """One warner's rows of one stratum: its warning, conflict, false-alarm and missed-conflict
+    episodes and false alarms (warned anchors without a true onset), summed over the events
+    (LC events or plain segments); the number of events and the hours the anchors span."""
+    counts = dict.fromkeys(("warning", "conflict", "false_alarm", "missed", "false_alarms"), 0)
+    for _, e in w.sort_values(["event_id", "t0"]).groupby("event_id"):
+        warn, true, t0 = e["warn"].to_numpy(bool), e["true_onset"].to_numpy(bool), e["t0"].to_numpy()
+        warned, conflicts = _runs(warn, t0, spacing), _runs(true, t0, spacing)
+        counts["warning"] += len(warned)
+        counts["conflict"] += len(conflicts)
+        counts["false_alarm"] += sum(not true[r].any() for r in warned)
+        counts["missed"] += sum(not warn[r].any() for r in conflicts)
+        counts["false_alarms"] += int((warn & ~true).sum())
+    return counts, w["event_id"].nunique(), len(w) * spacing * DT / 3600
 
 
 def _warning_rate(egos: pd.DataFrame, of: str) -> float:
