@@ -17,11 +17,14 @@ from conftest import REPO, run_stage, start_stage
 from lcew.pipeline.tracking import tracking_uri
 
 
-def _wait_for_run(store, experiment: str, ready, timeout_s: float = 120.0):
-    """The experiment's one run once ``ready(run)`` holds (polling the real store)."""
+def _wait_for_run(store, experiment: str, ready, timeout_s: float = 120.0, proc=None):
+    """The experiment's one run once ``ready(run)`` holds (polling the real store); if the
+    stage ``proc`` ends meanwhile, what it said."""
     client = mlflow.MlflowClient(tracking_uri(store))
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout_s:
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"the stage ended ({proc.returncode}): {proc.communicate()[1][-2000:]}")
         exp = client.get_experiment_by_name(experiment)
         runs = client.search_runs([exp.experiment_id]) if exp else []
         if runs and ready(client, runs[0]):
@@ -44,7 +47,7 @@ def test_a_recording_stopped_by_a_signal_says_so_in_one_line_and_in_mlflow(tmp_p
         f"tracking.store_dir={store}",
         "progress=false",
     )
-    _wait_for_run(store, "lcew/record", lambda c, r: r.info.status == "RUNNING")
+    _wait_for_run(store, "lcew/record", lambda c, r: r.info.status == "RUNNING", proc=proc)
     time.sleep(2.0)  # inside SUMO's stepping
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
@@ -125,7 +128,7 @@ def test_training_interrupted_by_ctrl_c_says_at_which_epoch_and_a_rerun_clears_i
     def two_epochs(client, run):
         return len(client.get_metric_history(run.info.run_id, "val_loss")) >= 2
 
-    run = _wait_for_run(store, "lcew/train", two_epochs, 300)
+    run = _wait_for_run(store, "lcew/train", two_epochs, 300, proc)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err[-2000:]
@@ -220,7 +223,7 @@ def test_a_cell_being_trained_refuses_a_second_identical_run_in_one_line(adjacen
     args = _train_args(adjacency, store, cell, "trainer.max_epochs=40")
     first = start_stage("train", *args)
     try:
-        _wait_for_run(store, "lcew/train", lambda c, r: r.info.status == "RUNNING", 300)
+        _wait_for_run(store, "lcew/train", lambda c, r: r.info.status == "RUNNING", 300, first)
         second = run_stage("train", *args)
         assert second.returncode == 2, second.stderr[-2000:]
         lines = second.stderr.strip().splitlines()

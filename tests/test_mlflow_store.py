@@ -179,3 +179,33 @@ def test_a_new_store_from_the_template_is_the_store_mlflow_makes(tmp_path, monke
     before = (tmp_path / "store" / "mlflow.db").read_bytes()
     tracking.seed_store(tmp_path / "store" / "mlflow.db")
     assert (tmp_path / "store" / "mlflow.db").read_bytes() == before
+
+
+def test_a_stage_waits_for_a_store_that_another_mlflow_client_is_creating(tmp_path):
+    """Two processes migrating one new sqlite store: one of them failed (alembic's "expected to
+    match one row ... 0 found"), which a test polling the store met in CI. A stage that finds
+    a store being created by MLflow itself (`mlflow ui`, a notebook, a poller) waits for it."""
+    import subprocess
+    import sys
+    import time
+
+    from lcew.pipeline import tracking
+
+    store = tmp_path / "store"
+    store.mkdir()
+    db = store / "mlflow.db"
+    other = subprocess.Popen(
+        [sys.executable, "-c", f"import mlflow; mlflow.MlflowClient('sqlite:///{db}').search_experiments()"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    t0 = time.monotonic()
+    while not db.exists() and other.poll() is None and time.monotonic() - t0 < 60:
+        time.sleep(0.01)
+    assert db.exists() and tracking.schema_revision(db) is None  # caught while MLflow migrates it
+    exp_id = ensure_experiment(store, "meanwhile")
+    with mlflow.start_run(experiment_id=exp_id):
+        mlflow.log_metric("m", 1.0)
+    _, err = other.communicate(timeout=120)
+    assert other.returncode == 0, err[-2000:]
+    assert mlflow.search_runs([exp_id])["metrics.m"].tolist() == [1.0]

@@ -77,29 +77,57 @@ def experiment_artifacts(store_dir: str | os.PathLike, name: str) -> str | None:
 TEMPLATE_DIR = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "lcew"
 
 
-def seed_store(db: Path) -> bool:
-    """Create a new sqlite store as a copy of an empty one that MLflow migrated before (kept in
-    :data:`TEMPLATE_DIR` per MLflow version, made on first use): MLflow's ~60 migrations take
-    3-5 s per new store, a copy milliseconds. The copy's Default experiment gets the artifact
-    location and times MLflow gives a new store (``./mlruns/0`` of the working directory, now).
-    A store that exists, or appears meanwhile, is left alone (the copy is linked into place, never
-    over a file); on any failure MLflow creates the store itself (False)."""
+def store_template() -> Path:
+    """An empty store that MLflow migrated, one per MLflow version in :data:`TEMPLATE_DIR`
+    (made on first use; racing creators write equal files)."""
     import shutil
-    import sqlite3
     import tempfile
 
     import mlflow
 
-    try:
-        template = TEMPLATE_DIR / f"mlflow-{mlflow.__version__}-empty.db"
-        if not template.exists():
-            TEMPLATE_DIR.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=TEMPLATE_DIR) as tmp:
+    template = TEMPLATE_DIR / f"mlflow-{mlflow.__version__}-empty.db"
+    if not template.exists():
+        TEMPLATE_DIR.mkdir(parents=True, exist_ok=True)
+        quiet = [logging.getLogger(n) for n in ("mlflow.store.db.utils", "alembic")]
+        levels = [q.level for q in quiet]
+        with tempfile.TemporaryDirectory(dir=TEMPLATE_DIR) as tmp:
+            for q in quiet:  # a stage says one line when it stops: not MLflow's "Creating tables"
+                q.setLevel(logging.WARNING)
+            try:
                 mlflow.MlflowClient(f"sqlite:///{tmp}/mlflow.db").search_experiments()
-                shutil.copyfile(f"{tmp}/mlflow.db", f"{tmp}/template.db")
-                os.replace(f"{tmp}/template.db", template)  # racing creators write equal files
+            finally:
+                for q, level in zip(quiet, levels, strict=True):
+                    q.setLevel(level)
+            shutil.copyfile(f"{tmp}/mlflow.db", f"{tmp}/template.db")
+            os.replace(f"{tmp}/template.db", template)
+    return template
+
+
+def schema_revision(db: Path) -> str | None:
+    """The store's alembic revision, or None while it has none (new, or being created)."""
+    import sqlite3
+
+    try:
+        with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5)) as con:
+            row = con.execute("SELECT version_num FROM alembic_version").fetchone()
+    except sqlite3.Error:
+        return None
+    return row[0] if row else None
+
+
+def seed_store(db: Path) -> bool:
+    """Create a new sqlite store as a copy of :func:`store_template`: MLflow's ~60 migrations
+    take 3-5 s per new store, a copy milliseconds. The copy's Default experiment gets the
+    artifact location and times MLflow gives a new store (``./mlruns/0`` of the working
+    directory, now). A store that exists, or appears meanwhile, is left alone (the copy is
+    linked into place, never over a file); on any failure MLflow creates the store itself
+    (False)."""
+    import shutil
+    import sqlite3
+
+    try:
         part = db.with_name(f".{db.name}.{os.getpid()}.part")
-        shutil.copyfile(template, part)
+        shutil.copyfile(store_template(), part)
         now = int(time.time() * 1000)
         with contextlib.closing(sqlite3.connect(part)) as con, con:
             con.execute(
@@ -119,6 +147,31 @@ def seed_store(db: Path) -> bool:
         return False
 
 
+#: how long a store that another process is creating may take (MLflow's migrations: 3-5 s,
+#: a minute on a loaded machine) and how long it may sit still before it counts as abandoned
+STORE_CREATION_TIMEOUT_S = 120.0
+STORE_IDLE_S = 20.0
+
+
+def await_store_created(db: Path, timeout_s: float = STORE_CREATION_TIMEOUT_S) -> None:
+    """Wait while another process is creating ``db`` with MLflow's own migrations (a client
+    that is not a stage: ``mlflow ui``, a notebook, a test polling the store). MLflow's store
+    runs the migrations again whenever its tables are not all there yet, and of two processes
+    migrating one sqlite file one fails (alembic: "expected to match one row ... 0 found").
+    A store at the template's revision is ready; one that stays below it without being
+    written (an older MLflow's) is left to MLflow, which says how to upgrade it."""
+    try:
+        head = schema_revision(store_template())
+    except Exception:  # noqa: BLE001 (no template, no revision to wait for: MLflow decides)
+        return
+    t0 = time.monotonic()
+    while schema_revision(db) != head and time.monotonic() - t0 < timeout_s:
+        with contextlib.suppress(FileNotFoundError):
+            if time.time() - db.stat().st_mtime > STORE_IDLE_S:
+                return
+        time.sleep(0.2)
+
+
 def ensure_store(store_dir: str | os.PathLike) -> str:
     """Create the store (from a migrated template, :func:`seed_store`) and return its tracking
     URI; with a tracking server, its URI (the server keeps its own store)."""
@@ -130,6 +183,7 @@ def ensure_store(store_dir: str | os.PathLike) -> str:
         db = Path(store_dir) / "mlflow.db"
         if not db.exists():
             seed_store(db)
+        await_store_created(db)
     uri = tracking_uri(store_dir)
     mlflow.set_tracking_uri(uri)
     return uri
