@@ -4,7 +4,9 @@
   the compiled kernel against the landed numpy path (``legacy_mi.py``, the baseline of the
   performance issue, target >= 5x), the numpy oracle, and a per-pair scikit-learn loop
   (target >= 50x, values equal);
-* the newest-A_t latency (the online Warner's MI work) for ROIs of 10/20/40/80 vehicles.
+* the newest-A_t latency (the online Warner's MI work) for ROIs of 10/20/40/80 vehicles;
+* the kernel reusing each fully valid vehicle's distance matrices within a step against
+  recomputing them per pair (``reuse=False``), on both paths (identical values).
 
     python benchmarks/bench_mi.py [--vehicles 40] [--steps 20] [--out benchmarks/results/mi.json]
 """
@@ -24,6 +26,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from sklearn.feature_selection import mutual_info_regression  # noqa: E402
 
+from lcew.kernels import adjacency, compiled  # noqa: E402
 from lcew.kernels.adjacency import MiConfig, mi_adjacency  # noqa: E402
 from lcew.pipeline.defaults import default  # noqa: E402
 from legacy_mi import legacy_mi_adjacency  # noqa: E402
@@ -68,6 +71,16 @@ def timed(fn, repeats: int) -> tuple[float, object]:
     return (time.perf_counter() - t0) / repeats, out
 
 
+def per_pair(fn):
+    """``fn()`` with the compiled kernel recomputing every pair's distances (no reuse)."""
+    kernel = adjacency.ksg_adjacency_entries
+    adjacency.ksg_adjacency_entries = lambda *a: compiled.ksg_adjacency_entries(*a, reuse=False)
+    try:
+        return fn()
+    finally:
+        adjacency.ksg_adjacency_entries = kernel
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--vehicles", type=int, default=40)
@@ -88,6 +101,11 @@ def main() -> None:
     ref = [sklearn_adjacency(pos, int(e), cfg) for e in steps[: args.sklearn_steps]]
     t_sklearn = (time.perf_counter() - t0) / args.sklearn_steps * args.steps
 
+    t_no_reuse, no_reuse = per_pair(lambda: timed(lambda: mi_adjacency(pos, valid, steps, cfg), 3))
+    reuse = {
+        "precompute_ratio": t_no_reuse / t_numba,
+        "max_abs_difference": float(abs(fast - no_reuse).max()),
+    }
     latency = {}
     for n in (10, 20, 40, 80):
         p, v = roi_history(n, cfg.window, seed=n)
@@ -102,6 +120,9 @@ def main() -> None:
             "p50_ms": round(1e3 * float(np.percentile(times, 50)), 3),
             "p99_ms": round(1e3 * float(np.percentile(times, 99)), 3),
         }
+        t_with, _ = timed(lambda: mi_adjacency(p, v, last, cfg), args.repeats)  # noqa: B023 (called here)
+        t_without, _ = per_pair(lambda: timed(lambda: mi_adjacency(p, v, last, cfg), args.repeats))  # noqa: B023
+        reuse[f"newest_step_ratio_{n}"] = t_without / t_with
 
     result = {
         "vehicles": args.vehicles,
@@ -123,6 +144,7 @@ def main() -> None:
         ),
         "max_abs_difference_numba_vs_numpy_nats": float(np.abs(fast - slow).max()),
         "newest_step_latency": latency,
+        "distance_reuse": reuse,
     }
     text = json.dumps(result, indent=2)
     print(text)

@@ -28,6 +28,7 @@ def test_bench_mi_writes_ratios_and_equal_values(tmp_path):
     assert r["max_abs_difference_vs_sklearn_nats"] < 1e-10
     assert r["max_abs_difference_numba_vs_numpy_nats"] < 1e-10
     assert r["ratio_vs_sklearn_loop"] > 1 and set(r["newest_step_latency"]) == {"10", "20", "40", "80"}
+    assert r["distance_reuse"]["max_abs_difference"] == 0.0 and "newest_step_ratio_40" in r["distance_reuse"]
 
 
 def test_bench_risk_writes_verdict_agreement_and_latency_breakdown(tmp_path):

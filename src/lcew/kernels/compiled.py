@@ -90,16 +90,16 @@ def _ksg(dx, dy, n, k, table, best, vbuf, cnt):
 
 
 @njit(cache=True, nogil=True)
-def _ksg4_k3(dist, n, table, best, cnt):
+def _ksg4_k3(dx, dy, n, table, best, cnt):
     """max over the 4 combinations (s_i, d_i) x (s_j, d_j) of the KSG estimate, k = 3, in one
     pass over the neighbours: the four marginal rows of a neighbour are loaded once.
-    ``dist (2, 2, w, w)``: vehicle, variable; ``best (4, 3, w)``, ``cnt (4, 2, w)``."""
+    ``dx, dy (2, w, w)``: each vehicle's distances per variable; ``best (4, 3, w)``, ``cnt (4, 2, w)``."""
     for c in range(4):
         for m in range(3):
             for p in range(n):
                 best[c, m, p] = np.inf
     for q in range(n):
-        xs, xd, ys, yd = dist[0, 0, q], dist[0, 1, q], dist[1, 0, q], dist[1, 1, q]
+        xs, xd, ys, yd = dx[0, q], dx[1, q], dy[0, q], dy[1, q]
         for c in range(4):
             rx = xs if c < 2 else xd
             ry = ys if c % 2 == 0 else yd
@@ -118,7 +118,7 @@ def _ksg4_k3(dist, n, table, best, cnt):
             cnt[c, 0, p] = 0
             cnt[c, 1, p] = 0
     for q in range(n):
-        xs, xd, ys, yd = dist[0, 0, q], dist[0, 1, q], dist[1, 0, q], dist[1, 1, q]
+        xs, xd, ys, yd = dx[0, q], dx[1, q], dy[0, q], dy[1, q]
         for c in range(4):
             rx = xs if c < 2 else xd
             ry = ys if c % 2 == 0 else yd
@@ -139,15 +139,32 @@ def _ksg4_k3(dist, n, table, best, cnt):
 
 
 @njit(cache=True, nogil=True)
-def ksg_adjacency_entries(sig, ok, ends, ti, ii, jj, keys, window, k, min_samples, noise, table):
+def _prepare(raw, n, noise, offset, std, flag, dist):
+    """One vehicle's two variables standardised (``std (2, w)``, ``flag (2,)``: not constant)
+    and their distance matrices (``dist (2, w, w)``), its noise starting at ``offset``."""
+    for c in range(2):
+        flag[c] = _standardise(raw[c], n, noise, offset, std[c])
+        if flag[c]:
+            _distances(std[c], n, dist[c])
+
+
+@njit(cache=True, nogil=True)
+def ksg_adjacency_entries(sig, ok, ends, ti, ii, jj, keys, window, k, min_samples, noise, table, reuse=True):
     """MI entry (max over the 4 variable combinations) of each (step, i, j) triple.
 
     ``sig (N, L, 2)`` float64 signal, ``ok (N, L)`` validity, ``ends (T,)`` the last frame of
     each step's window; triple p is ``(ti[p], ii[p], jj[p])``. The vehicle with the smaller
     ``keys`` value (track id) plays scikit-learn's x (the first noise values), so an entry
     does not depend on the order the vehicles are listed in. Returns ``(P,)`` nats.
+
+    A vehicle valid over a whole window has the same standardised variables and distance
+    matrices in every pair of that step whose partner is valid throughout too (they depend only
+    on its own samples and on whether it plays x or y), so with ``reuse`` they are computed once
+    per (vehicle, role, step): a third of the work of a full pair. ``reuse=False`` recomputes
+    them per pair (the benchmark's baseline); the results are identical.
     """
     n_pairs = len(ti)
+    n_veh = sig.shape[0]
     out = np.zeros(n_pairs)
     raw = np.empty((2, 2, window))
     std = np.empty((2, 2, window))
@@ -159,6 +176,12 @@ def ksg_adjacency_entries(sig, ok, ends, ti, ii, jj, keys, window, k, min_sample
     best4 = np.empty((4, 3, window))
     cnt4 = np.empty((4, 2, window), dtype=np.int64)
     need = max(min_samples, k + 1)
+    # per (vehicle, role x / y): the window end its distances were computed for (-1: none)
+    n_cache = n_veh if reuse else 0
+    cached_end = np.full((n_cache, 2), -1, dtype=np.int64)
+    c_std = np.empty((n_cache, 2, 2, window))
+    c_flag = np.zeros((n_cache, 2, 2), dtype=np.bool_)
+    c_dist = np.empty((n_cache, 2, 2, window, window))
     for p in range(n_pairs):
         end = ends[ti[p]]
         i, j = ii[p], jj[p]
@@ -174,23 +197,27 @@ def ksg_adjacency_entries(sig, ok, ends, ti, ii, jj, keys, window, k, min_sample
         if n < need:
             continue
         # vehicle i's variables take the first n noise values, j's the next n (x then y)
-        for c in range(2):
-            flag[0, c] = _standardise(raw[0, c], n, noise, 0, std[0, c])
-            flag[1, c] = _standardise(raw[1, c], n, noise, n, std[1, c])
-            for v in range(2):
-                if flag[v, c]:
-                    _distances(std[v, c], n, dist[v, c])
-        if k == 3 and flag[0, 0] and flag[0, 1] and flag[1, 0] and flag[1, 1]:
-            out[p] = _ksg4_k3(dist, n, table, best4, cnt4)
+        if reuse and n == window:
+            for role, v in ((0, i), (1, j)):
+                if cached_end[v, role] != end:
+                    _prepare(raw[role], n, noise, role * n, c_std[v, role], c_flag[v, role], c_dist[v, role])
+                    cached_end[v, role] = end
+            dx, dy, fx, fy = c_dist[i, 0], c_dist[j, 1], c_flag[i, 0], c_flag[j, 1]
+        else:
+            _prepare(raw[0], n, noise, 0, std[0], flag[0], dist[0])
+            _prepare(raw[1], n, noise, n, std[1], flag[1], dist[1])
+            dx, dy, fx, fy = dist[0], dist[1], flag[0], flag[1]
+        if k == 3 and fx[0] and fx[1] and fy[0] and fy[1]:
+            out[p] = _ksg4_k3(dx, dy, n, table, best4, cnt4)
             continue
         top = 0.0
         for a in range(2):
-            if not flag[0, a]:
+            if not fx[a]:
                 continue
             for b in range(2):
-                if not flag[1, b]:
+                if not fy[b]:
                     continue
-                mi = _ksg(dist[0, a], dist[1, b], n, k, table, best, vbuf, cnt)
+                mi = _ksg(dx[a], dy[b], n, k, table, best, vbuf, cnt)
                 if mi > top:
                     top = mi
         out[p] = top
