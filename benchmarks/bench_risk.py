@@ -5,8 +5,8 @@
 * ``Warner.step`` latency at F = 40 with the newest MI step, a batched STGCNN-MI forward pass
   (untrained weights: same cost) and all-pairs OBB, over ``--steps`` steps after warm-up:
   p50/p99 and the breakdown (MI, model, OBB + decision, bookkeeping = the rest) at 40 ROI
-  vehicles (target p99 <= 10 ms, stretch 5 ms), and the curve over ROI sizes 10-80 (44: the
-  largest ROI the closed-loop scenario produced, benchmarks/bench_closed_loop.py);
+  vehicles (target p99 <= 10 ms, stretch 5 ms), and the curve over ROI sizes 10-80 (44 and
+  47: the largest ROIs the closed-loop scenario produced in two runs, bench_closed_loop.py);
 * the conflict test of one ROI (all pairs, F = 40 and the 0.5 s look-back) with the pairs out
   of reach skipped against every pair tested, at the same ROI sizes (identical verdicts).
 
@@ -255,7 +255,7 @@ def main() -> None:
     out = {
         "obb": bench_obb(args.pairs),
         "warner_step_40": bench_warner(40, 40, args.steps),
-        "warner_curve": [bench_warner(n, 40, args.curve_steps) for n in (10, 20, 40, 44, 60, 80)],
+        "warner_curve": [bench_warner(n, 40, args.curve_steps) for n in (10, 20, 40, 44, 47, 60, 80)],
         "pair_skip": [bench_pair_skip(n, 40, 200) for n in (20, 44, 80)],
         # the closed loop's egos per step: 11 on average, 21 at most (bench_closed_loop.py)
         "decide_batch": [bench_decide_batch(e, 40, 20, 50) for e in (11, 21)],
