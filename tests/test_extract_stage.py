@@ -71,6 +71,12 @@ def test_roi_is_variable_in_size(extracted):
     sizes = roi.groupby(["event_id", "frame_id"]).size()
     assert sizes.min() >= 1 and sizes.nunique() > 1
     assert (roi.groupby(["event_id", "frame_id"])["is_ego"].sum() == 1).all()
+    # the summary's two areas and the ego make up the mean ROI; the ego's speed is a speed
+    summary = json.loads((tmp / "summary.json").read_text())
+    assert summary["roi_front_mean"] + summary["roi_rear_mean"] + 1 == pytest.approx(summary["roi_size_mean"])
+    assert summary["roi_front_mean"] > 0 and summary["roi_rear_mean"] > 0
+    tracks = pd.read_parquet(tmp / "extracted" / "tracks.parquet")
+    assert tracks["v_s"].min() <= summary["lc_ego_speed_median_mps"] <= tracks["v_s"].max()
 
 
 def test_mlflow_run_has_table1_and_the_event_figure(extracted, data_store):

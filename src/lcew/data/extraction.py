@@ -271,6 +271,24 @@ def read_extraction_meta(folder: Path) -> SampleConfig:
     return SampleConfig(**{"plain_per_test_event": 0.0, **json.loads(path.read_text())})
 
 
+def _roi_reach(result: Extraction) -> dict:
+    """The ROI's two areas per LC frame, and the ego speed that sets the forward one's reach
+    (THW x speed): Table 1's forward / rear split follows from them, so a recording in a slower
+    queue than the paper's site has fewer forward pairs whatever its lane changes."""
+    roi = result.roi
+    per_frame = roi.groupby(["event_id", "frame_id"])["area"].value_counts().unstack(fill_value=0)
+    ego = roi.loc[roi["is_ego"], ["event_id", "frame_id", "track_id"]].merge(
+        result.events[["event_id", "scene"]], on="event_id"
+    )
+    keys = ["scene", "track_id", "frame_id"]
+    speed = ego.merge(result.tracks[[*keys, "v_s"]], on=keys)
+    return {
+        "roi_front_mean": float(per_frame.get("front", pd.Series(0.0)).mean()),
+        "roi_rear_mean": float(per_frame.get("rear", pd.Series(0.0)).mean()),
+        "lc_ego_speed_median_mps": float(speed["v_s"].median()) if len(speed) else None,
+    }
+
+
 def summarize(result: Extraction) -> dict:
     ev, cand = result.events, result.candidates
     dur = ev["duration_s"]
@@ -287,6 +305,7 @@ def summarize(result: Extraction) -> dict:
         "lc_duration_s_p90": float(dur.quantile(0.9)),
         "roi_size_mean": float(roi_size.mean()),
         "roi_size_max": int(roi_size.max()),
+        **_roi_reach(result),
         "samples": int(len(result.samples)),
         "agents_per_sample_mean": float(result.samples["n_agents"].mean()),
     }

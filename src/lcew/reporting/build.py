@@ -147,6 +147,9 @@ def table1_section(inp: ReportInputs) -> Section:
                 "lc_events_right",
                 "lc_duration_s_median",
                 "roi_size_mean",
+                "roi_front_mean",
+                "roi_rear_mean",
+                "lc_ego_speed_median_mps",
                 "samples",
                 "agents_per_sample_mean",
             )
