@@ -81,6 +81,21 @@ def per_pair(fn):
         adjacency.ksg_adjacency_entries = kernel
 
 
+def reuse_ratio(fn, repeats: int) -> float:
+    """Median time of ``fn()`` recomputing per pair over its median time reusing, the two run
+    in turn (a shared VM's speed drifts within seconds: alternating cancels that)."""
+    fn(), per_pair(fn)
+    with_reuse, without = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        with_reuse.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        per_pair(fn)
+        without.append(time.perf_counter() - t0)
+    return float(np.median(without) / np.median(with_reuse))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--vehicles", type=int, default=40)
@@ -101,9 +116,9 @@ def main() -> None:
     ref = [sklearn_adjacency(pos, int(e), cfg) for e in steps[: args.sklearn_steps]]
     t_sklearn = (time.perf_counter() - t0) / args.sklearn_steps * args.steps
 
-    t_no_reuse, no_reuse = per_pair(lambda: timed(lambda: mi_adjacency(pos, valid, steps, cfg), 3))
+    no_reuse = per_pair(lambda: mi_adjacency(pos, valid, steps, cfg))
     reuse = {
-        "precompute_ratio": t_no_reuse / t_numba,
+        "precompute_ratio": reuse_ratio(lambda: mi_adjacency(pos, valid, steps, cfg), 15),
         "max_abs_difference": float(abs(fast - no_reuse).max()),
     }
     latency = {}
@@ -120,9 +135,7 @@ def main() -> None:
             "p50_ms": round(1e3 * float(np.percentile(times, 50)), 3),
             "p99_ms": round(1e3 * float(np.percentile(times, 99)), 3),
         }
-        t_with, _ = timed(lambda: mi_adjacency(p, v, last, cfg), args.repeats)  # noqa: B023 (called here)
-        t_without, _ = per_pair(lambda: timed(lambda: mi_adjacency(p, v, last, cfg), args.repeats))  # noqa: B023
-        reuse[f"newest_step_ratio_{n}"] = t_without / t_with
+        reuse[f"newest_step_ratio_{n}"] = reuse_ratio(lambda: mi_adjacency(p, v, last, cfg), args.repeats)  # noqa: B023
 
     result = {
         "vehicles": args.vehicles,
