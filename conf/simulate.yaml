@@ -36,7 +36,11 @@ closed_loop:
   jerk_window_s: 1.0
   exit_margin_m: 10.0        # states kept past the segment end (throughput crossings)
   ssm_drac_threshold: 0.5    # SSM device: conflicts logged above this DRAC (m/s^2)
-  response_time_scope: lc    # lc: the 1.3 s response time lasts for the LC process; trip: for the rest of the trip
+  # how long a warned driver keeps the 1.3 s response time: warning -- while warned and
+  # reaction_duration_s after (the default: a warning's dose is then the warning's own, which a
+  # placebo can match); lc -- until the LC process ends (a warning early in the LC lasts longer:
+  # a placebo placed at random got 1.03-1.65x LCEW's warned seconds); trip -- for the rest of the trip
+  response_time_scope: warning
   ego_kinds: [mainline, ramp] # whose LC processes are warned: the LC kinds the predictor was trained on
   drac_thresholds: [2.4, 3.0] # m/s^2: the summary's shares of LC vehicles above each max DRAC
   ttc_levels_s: [1.5, 3.0]    # s: ... and below each min TTC (as follower or leader)

@@ -84,7 +84,7 @@ class ForcedWarner:
         return {e: WarningDecision(e, True, "front" if e % 2 == 0 else "rear", 20, 1) for e in egos}
 
 
-@pytest.mark.parametrize("scope", ["lc", "trip"])
+@pytest.mark.parametrize("scope", ["warning", "lc", "trip"])
 def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path, scope):
     seen = {}
 
@@ -134,7 +134,8 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path,
         checked
     )
     # the shortened response time: scope lc reverts the vType when the LC process is over
-    # (the ego is asked about no more), scope trip keeps it
+    # (the ego is asked about no more), scope warning 1 s after its last warned step (here: the
+    # ego is warned at every step it is asked about), scope trip keeps it
     first_short = reactions[reactions["kind"] == "response_time"].groupby("vehicle")["time"].min()
     reverted = {
         vid
@@ -143,10 +144,58 @@ def test_a_forced_warning_triggers_the_drawn_reaction_at_the_next_step(tmp_path,
     }
     shortened = set(first_short.index)
     assert r.summary["short_type_vehicle_s"] > 0
-    if scope == "lc":
+    if scope != "trip":
         assert len(reverted) >= len(shortened) // 2 > 0
     else:
         assert not reverted
+
+
+class OnceWarner:
+    """Warns each ego once, at its first step as an ego (rear: an acceleration or the shorter
+    response time)."""
+
+    history_frames = 0
+
+    def __init__(self):
+        self.seen = set()
+
+    def step(self, states, egos):
+        out = {e: WarningDecision(e, e not in self.seen, "rear", 20, 1) for e in egos}
+        self.seen.update(egos)
+        return out
+
+
+def test_the_shortened_response_time_ends_with_the_warning_under_scope_warning_and_with_the_lc_under_scope_lc(
+    tmp_path,
+):
+    """One warning per ego: scope warning gives the warned vType back reaction_duration_s after
+    it (at most two steps later), scope lc keeps it while the ego's LC process goes on."""
+    sim = default(SimConfig, seed=5, warmup_min=1.0, penetration=0.9)
+    scenario = default(ScenarioConfig)
+    scenario = dataclasses.replace(
+        scenario, drivers=dataclasses.replace(scenario.drivers, response="headway")
+    )
+    still_warned = {}
+    for scope in ("warning", "lc"):
+        types = {}
+
+        def probe(traci, t, types=types):
+            for vid in traci.vehicle.getIDList():
+                types[round(t, 1), vid] = traci.vehicle.getTypeID(vid)
+
+        cl = dataclasses.replace(CL, response_time_scope=scope)
+        r = run_closed_loop(scenario, sim, cl, OnceWarner(), tmp_path / scope, progress=False, probe=probe)
+        short = r.reactions[r.reactions["kind"] == "response_time"]
+        assert len(short) > 5
+        later = [
+            types.get((round(t + cl.reaction_duration_s + 0.2, 1), v))
+            for t, v in zip(short["time"], short["vehicle"])
+        ]
+        later = [x for x in later if x is not None]  # still in the network
+        still_warned[scope] = sum(x == VTYPE_WARNED for x in later) / len(later)
+        assert r.summary["short_type_vehicle_s"] > 0
+    assert still_warned["warning"] == 0.0
+    assert still_warned["lc"] > 0.5, still_warned  # LC windows last ~30 s from the blinker on
 
 
 # the lateral variant (the old design's timing, never ahead) is the slow set's: 40 s of SUMO
@@ -379,13 +428,19 @@ def test_a_dose_matched_placebo_cell_takes_its_episodes_from_the_source_cell(
     )
     src_ep = pd.read_parquet(tmp_path / "src" / "warnings.parquet")
     pl_ep = pd.read_parquet(tmp_path / "pl" / "warnings.parquet")
-    assert len(src_ep) > 10 and set(pl_ep["vehicle"]) <= set(src_ep["vehicle"])
-    assert placebo["placebo_match"] == "episodes" and placebo["reactions"] > 0
-    # measured at seed 3: episodes 0.92, warned ego-steps 0.88, reactions 0.84 of the source's
-    # (a vehicle whose LC process is shorter in this run gets less of its episodes)
-    assert 0.8 < placebo["dose_ratio_warning_episodes"] <= 1.0
-    assert 0.7 < placebo["dose_ratio_ego_steps_warned"] <= 1.0
-    assert 0.65 < placebo["dose_ratio_reactions"] < 1.35 and source["reactions"] > 0
+    assert len(src_ep) > 10 and placebo["placebo_match"] == "episodes" and placebo["reactions"] > 0
+    # vehicles the source never warned get only episodes carried over from shorter windows
+    extra = set(pl_ep["vehicle"]) - set(src_ep["vehicle"])
+    assert len(extra) <= placebo["placebo_carried_episodes"]
+    dose = {
+        k: placebo[f"dose_ratio_{k}"]
+        for k in ("warning_episodes", "ego_steps_warned", "reactions", "short_type_vehicle_s")
+    }
+    print(dose, placebo["placebo_carried_episodes"], placebo["placebo_undelivered_episodes"])
+    # measured at seed 3: 1.01 / 0.97 / 0.92 / 0.96; without the carry-over 0.92 / 0.88 / 0.84 / -
+    assert abs(dose["warning_episodes"] - 1) <= 0.05 and abs(dose["ego_steps_warned"] - 1) <= 0.05, dose
+    assert abs(dose["reactions"] - 1) <= 0.15 and abs(dose["short_type_vehicle_s"] - 1) <= 0.15, dose
+    assert source["reactions"] > 0
     missing = compose(
         "simulate", common + ["warning=placebo", f"placebo_rate_from={tmp_path / 'no' / 'summary.json'}"]
     )
@@ -576,6 +631,7 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
     assert headline == {"lcew-none_p15": 12}  # the one comparison in the headline
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
         "counts.csv",
+        "dose.csv",
         "endpoints.csv",
         "fig14_max_drac.png",
         "fig15_decel_jerk.png",
@@ -596,6 +652,8 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
     # the header says the cells' measured period (2 min here), not a fixed "15 min"
     md = (tmp_path / "out" / "table3.md").read_text()
     assert "vehicles leaving the segment in 2 min" in md and "15 min" not in md
+    # no reactions in LCEW's cell: no ratio, so not matched (0 of 1 cells)
+    assert "## Dose: the placebo against LCEW, per cell" in md and "(0 of 1 cells)" in md
     assert json.loads((tmp_path / "out" / "meta.json").read_text()) == {"measured_period": "2 min"}
     # the command prints the table, as evaluate prints Table 2
     from conftest import run_stage

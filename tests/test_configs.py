@@ -54,7 +54,7 @@ def test_simulate_sections_build(compose):
     from_mapping(ScenarioConfig, plain["scenario"], "scenario")
     from_mapping(SimConfig, plain["sim"], "sim")
     cl = from_mapping(ClosedLoopConfig, plain["closed_loop"], "closed_loop")
-    assert cl.response_time_scope == "lc" and cl.ego_kinds == ("mainline", "ramp")
+    assert cl.response_time_scope == "warning" and cl.ego_kinds == ("mainline", "ramp")
     assert from_mapping(RoiConfig, plain["roi"], "roi") == default(RoiConfig)
 
 

@@ -1,11 +1,14 @@
-"""The dose-matched placebo: LCEW's warning episodes of each vehicle, at random places of its
-LC window (counted in the vehicle's own ego-steps)."""
+"""The dose-matched placebo: LCEW's warning sequence of each vehicle at a random start in its
+LC window (counted in the vehicle's own ego-steps), what a shorter window leaves out carried
+over to another ego, and the per-cell dose table."""
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 
+from lcew.simulation.comparison import dose_table
 from lcew.simulation.placebo import EPISODE_COLUMNS, DosePlacebo, episode_table
 
 STEP = 0.1
@@ -39,29 +42,82 @@ def _drive(placebo, ego_steps: dict[str, int]):
     return warned
 
 
-def test_the_placebo_gives_each_vehicle_its_episodes_inside_its_window_at_drawn_places():
-    episodes = pd.DataFrame(
-        {
-            "vehicle": ["a", "a", "b"],
-            "start": [5.0, 7.0, 30.0],
-            "end": [5.2, 7.4, 30.0],
-            "steps": [3, 5, 1],
-            "location": ["rear", "front", "front"],
-            "window_steps": [40, 40, 10],
-        }
-    )
-    placebo = DosePlacebo(episodes, seed=4)
+EPISODES = pd.DataFrame(
+    {
+        "vehicle": ["a", "a", "b"],
+        "start": [5.0, 7.0, 30.0],
+        "end": [5.2, 7.4, 30.0],
+        "steps": [3, 5, 1],
+        "location": ["rear", "front", "front"],
+        "window_steps": [40, 40, 10],
+    }
+)
+
+
+def test_the_placebo_gives_each_vehicle_its_warning_sequence_shifted_to_a_drawn_start_in_its_window():
+    placebo = DosePlacebo(EPISODES, seed=4, step_s=STEP)
     warned = _drive(placebo, {"a": 40, "b": 10, "c": 30})
-    assert warned["c"] == []  # the source never warned c
-    assert len(warned["a"]) == 8 and len(warned["b"]) == 1  # the dose: 3 + 5 ego-steps, 1
+    assert warned["c"] == []  # the source never warned c, and nothing was carried over
+    assert placebo.carried == 0 and placebo.undelivered == 0
     plan = placebo.plan("a")
-    assert sorted((n, loc) for _, n, loc in plan) == [(3, "rear"), (5, "front")]
-    (u0, n0, _), (u1, n1, _) = sorted(plan)
-    assert 0 <= u0 and u0 + n0 <= u1 and u1 + n1 <= 40  # inside the window, never overlapping
-    assert [k for k, _ in warned["a"]] == sorted(list(range(u0, u0 + n0)) + list(range(u1, u1 + n1)))
-    # a shorter LC window in the placebo's run cuts the dose: what lies beyond is not given
-    short = _drive(DosePlacebo(episodes, seed=4), {"a": u1, "b": 10})
-    assert len(short["a"]) == n0
-    # drawn from (seed, vehicle): the same plan again; other seeds other places
-    assert DosePlacebo(episodes, seed=4).plan("a") == plan
-    assert len({tuple(DosePlacebo(episodes, seed=s).plan("a")) for s in range(10)}) > 3
+    # LCEW's sequence as it was: 3 rear steps, then 5 front ones 2.0 s (20 steps) after its start
+    (u0, n0, loc0), (u1, n1, loc1) = plan
+    assert (n0, loc0, n1, loc1, u1 - u0) == (3, "rear", 5, "front", 20)
+    assert 0 <= u0 and u1 + n1 <= 40  # inside the window
+    assert [k for k, _ in warned["a"]] == list(range(u0, u0 + 3)) + list(range(u1, u1 + 5))
+    assert [loc for _, loc in warned["a"]] == ["rear"] * 3 + ["front"] * 5
+    assert len(warned["b"]) == 1
+    # drawn from (seed, vehicle): the same plan again; other seeds other starts
+    assert DosePlacebo(EPISODES, seed=4, step_s=STEP).plan("a") == plan
+    assert len({DosePlacebo(EPISODES, seed=s, step_s=STEP).plan("a")[0][0] for s in range(10)}) > 3
+
+
+def test_a_sequence_longer_than_the_window_is_squeezed_into_it():
+    paused = EPISODES.assign(window_steps=[12, 12, 10])  # the source's LC process paused
+    (u0, n0, _), (u1, n1, _) = DosePlacebo(paused, seed=1, step_s=STEP).plan("a")
+    assert u0 >= 0 and u0 + n0 <= u1 and u1 + n1 <= 12
+
+
+def test_episodes_a_shorter_window_leaves_out_are_carried_over_to_an_ego_with_nothing_pending():
+    """The placebo's run ends a's LC window before its second episode: once a has not been an
+    ego for pause_steps, that episode goes to an ego with nothing pending (c) -- the cell's dose
+    is kept."""
+    (u0, n0, _), (u1, n1, _) = DosePlacebo(EPISODES, seed=4, step_s=STEP).plan("a")
+    placebo = DosePlacebo(EPISODES, seed=4, step_s=STEP)
+    warned = _drive(placebo, {"a": u1, "c": 60})
+    assert [k for k, _ in warned["a"]] == list(range(u0, u0 + n0))
+    at = u1 + placebo.pause_steps - 1  # c's ego-step when a's absence reached pause_steps
+    assert warned["c"] == [(k, "front") for k in range(at, at + n1)]
+    assert placebo.carried == 1 and placebo.undelivered == 0
+    # with no step left to give it, it stays undelivered (and says so)
+    alone = DosePlacebo(EPISODES, seed=4, step_s=STEP)
+    _drive(alone, {"a": u1})
+    assert alone.carried == 0
+    assert alone.undelivered == 1
+
+
+def test_the_dose_table_pairs_placebo_and_lcew_cells_and_flags_those_outside_ten_percent():
+    cell = lambda w, seed, ep, rx, sec: {  # noqa: E731
+        "warning": w,
+        "penetration": 0.15,
+        "seed": seed,
+        "warning_episodes": ep,
+        "reactions": rx,
+        "short_type_vehicle_s": sec,
+        **({"placebo_carried_episodes": 7, "placebo_undelivered_episodes": 1} if w == "placebo" else {}),
+    }
+    cells = pd.DataFrame(
+        [
+            cell("lcew", 1, 100, 120, 300.0),
+            cell("placebo", 1, 98, 126, 285.0),  # within 10 %: 0.98, 1.05, 0.95
+            cell("lcew", 2, 100, 120, 300.0),
+            cell("placebo", 2, 100, 120, 400.0),  # the warned seconds 1.33x
+            cell("none", 1, 0, 0, 0.0),
+            cell("lcew", 3, 50, 60, 100.0),  # no placebo cell of seed 3: no row
+        ]
+    )
+    t = dose_table(cells).set_index("seed")
+    assert list(t.index) == [1, 2]
+    assert t.loc[1, "reactions_ratio"] == pytest.approx(1.05) and t.loc[1, "matched"]
+    assert t.loc[2, "short_type_vehicle_s_ratio"] == pytest.approx(4 / 3) and not t.loc[2, "matched"]
+    assert t.loc[1, "placebo_carried_episodes"] == 7

@@ -102,7 +102,9 @@ def run(cfg: DictConfig) -> dict:
         torch.set_num_threads(threads)
     warner = None
     if dose:  # LCEW's episodes of each vehicle at random times of its LC window
-        warner = DosePlacebo(pd.read_parquet(lcew_cell / "warnings.parquet"), seed=sim.seed)
+        warner = DosePlacebo(
+            pd.read_parquet(lcew_cell / "warnings.parquet"), seed=sim.seed, step_s=sim.step_length
+        )
     elif kind != "none":
         from lcew.pipeline.online_warner import warner_from_config  # noqa: PLC0415 (import cost, see above)
 
@@ -139,6 +141,15 @@ def run(cfg: DictConfig) -> dict:
                 "warning": kind,
                 "placebo_match": cfg.placebo_match if kind == "placebo" else None,
                 "placebo_rate": float(cfg.warning.placebo_rate),
+                # episodes handed on from vehicles whose LC window ended first / never given
+                **(
+                    {
+                        "placebo_carried_episodes": warner.carried,
+                        "placebo_undelivered_episodes": warner.undelivered,
+                    }
+                    if isinstance(warner, DosePlacebo)
+                    else {}
+                ),
                 "accel_fit": dataclasses.asdict(accel),
                 "decel_fit": dataclasses.asdict(decel),
             }

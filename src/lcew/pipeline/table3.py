@@ -14,11 +14,13 @@ from lcew.io import atomic_dir, write_json
 from lcew.pipeline import headline, stages
 from lcew.pipeline.tracking import stage_run
 from lcew.simulation.comparison import (
+    DOSE_TOLERANCE,
     ENDPOINT_COLUMNS,
     PopulationRule,
     check_pairing,
     count_table,
     distribution_figures,
+    dose_table,
     endpoint_tables,
     load_cells,
     outlier_cells,
@@ -74,6 +76,7 @@ def run(cfg: DictConfig) -> dict:
     tail_diff = pot_comparison(samples, tuple(ep.comparison), *tail_args, int(tc.bootstrap_seed))
     outliers = outlier_cells(cells)
     counts = count_table(cells)
+    dose = dose_table(cells)
     ssm = ssm_section(Path(cfg.ssm_check_dir), cells)
     period = measured_period(cells)
     md = (
@@ -89,6 +92,7 @@ def run(cfg: DictConfig) -> dict:
         + primary.to_markdown(index=False, floatfmt=".3g")
         + "\n\n## Safety per method: primary and secondary (all LC vehicles of each run)\n\n"
         + secondary.to_markdown(index=False, floatfmt=".3g")
+        + dose_markdown(dose)
         + "\n\n## Per-cell counts (means with 95 % intervals)\n\n"
         + counts.to_markdown(index=False, floatfmt=".3g")
         + "\n"
@@ -117,6 +121,7 @@ def run(cfg: DictConfig) -> dict:
             primary.to_csv(tmp / "safety_primary.csv", index=False)
             secondary.to_csv(tmp / "safety.csv", index=False)
             counts.to_csv(tmp / "counts.csv", index=False)
+            dose.to_csv(tmp / "dose.csv", index=False)
             endpoints.to_csv(tmp / "endpoints.csv", index=False)
             per_seed.to_csv(tmp / "per_seed.csv", index=False)
             outliers.to_csv(tmp / "outliers.csv", index=False)
@@ -164,6 +169,7 @@ def run(cfg: DictConfig) -> dict:
             ("safety_primary", primary),
             ("safety", secondary),
             ("counts", counts),
+            ("dose", dose),
             ("endpoints", endpoints),
             ("tail", tail),
         ):
@@ -215,6 +221,19 @@ def tail_markdown(tail, tail_diff, threshold: float) -> str:
         + tail.to_markdown(index=False, floatfmt=".3g")
         + "\n\n"
         + (tail_diff.to_markdown(index=False, floatfmt=".3g") + "\n" if len(tail_diff) else "")
+    )
+
+
+def dose_markdown(dose) -> str:
+    if dose.empty:
+        return ""
+    return (
+        "\n\n## Dose: the placebo against LCEW, per cell\n\n"
+        "LCEW's warning sequence of each vehicle at a random start in its LC window; episodes a "
+        "shorter window left out are carried over to another ego (`placebo_carried_episodes`). "
+        f"`matched`: episodes, reactions and warned seconds all within {100 * DOSE_TOLERANCE:.0f} % "
+        f"of LCEW's ({int(dose['matched'].sum())} of {len(dose)} cells).\n\n"
+        + dose.to_markdown(index=False, floatfmt=".3g")
     )
 
 

@@ -66,6 +66,8 @@ log = logging.getLogger(__name__)
 BLINKERS = 0b11
 #: ClosedLoopConfig.penetration_as
 PENETRATION_MEANINGS = ("lc_demand", "equipped_share")
+#: how long a warned driver keeps the shortened response time (closed_loop.response_time_scope)
+RESPONSE_TIME_SCOPES = ("warning", "lc", "trip")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -93,7 +95,8 @@ class ClosedLoopConfig:
     leader_look_ahead_m: float  # an accelerating reaction is capped by a leader this close
     jerk_window_s: float
     exit_margin_m: float  # states kept past the segment end: throughput crossings
-    #: how long the shortened response time lasts: "lc" until the LC process ends, "trip"
+    #: how long the shortened response time lasts: "warning" while the driver is warned and
+    #: reaction_duration_s after, "lc" until the LC process ends, "trip" for the rest of the trip
     response_time_scope: str
     #: the LC kinds whose vehicles are egos (those the predictor was trained on)
     ego_kinds: tuple[str, ...]
@@ -138,9 +141,10 @@ class ClosedLoopConfig:
             )
         if self.ego_from not in ("intent", "lateral"):
             raise ConfigError("closed_loop.ego_from", f"must be 'intent' or 'lateral', got {self.ego_from!r}")
-        if self.response_time_scope not in ("lc", "trip"):
+        if self.response_time_scope not in RESPONSE_TIME_SCOPES:
             raise ConfigError(
-                "closed_loop.response_time_scope", f"must be 'lc' or 'trip', got {self.response_time_scope!r}"
+                "closed_loop.response_time_scope",
+                f"must be one of {', '.join(RESPONSE_TIME_SCOPES)}, got {self.response_time_scope!r}",
             )
         if not self.ego_kinds or set(self.ego_kinds) - {"mainline", "ramp"}:
             raise ConfigError(
@@ -232,6 +236,7 @@ class _ClosedLoop:
         self.ego_kind_ok: dict[str, bool] = {}
         self.lc_until: dict[str, float] = {}
         self.reacting_until: dict[str, float] = {}
+        self.alert_until: dict[str, float] = {}  # the last warned step + reaction_duration_s
         self.speed_reacting: dict[str, float] = {}
         self.short_type: dict[str, str] = {}  # vehicles under the warned vType -> their own type
         self.deferring: dict[str, tuple[float, tuple]] = {}  # vid -> (until, its own LC settings)
@@ -306,8 +311,9 @@ class _ClosedLoop:
         )
 
     def end_reactions(self, st, view: _StepView, measured: bool) -> None:
-        """Speed reactions whose time is up; the shortened response time after the LC process
-        (scope lc; not while a speed reaction is still held: a vType change cancels it in SUMO)."""
+        """Speed reactions whose time is up; the shortened response time after the warning
+        (scope warning) or the LC process (scope lc) -- not while a speed reaction is still
+        held: a vType change cancels it in SUMO."""
         t, traci, present = view.t, self.traci, set(st.ids)
         for vid, until in list(self.speed_reacting.items()):
             if until < t:
@@ -321,14 +327,12 @@ class _ClosedLoop:
                 del self.deferring[vid]
                 if vid in present:
                     end_deferral(traci, vid, own)
+        scope = self.cfg.response_time_scope
+        lasts = self.lc_until if scope == "lc" else self.alert_until
         for vid in list(self.short_type):
             if vid not in present:
                 del self.short_type[vid]
-            elif (
-                self.cfg.response_time_scope == "lc"
-                and self.lc_until.get(vid, -1) < t
-                and self.reacting_until.get(vid, -1) < t
-            ):
+            elif scope != "trip" and lasts.get(vid, -1) < t and self.reacting_until.get(vid, -1) < t:
                 own_type = self.short_type.pop(vid)
                 if self.delays is not None:
                     self.delays.warned.discard(vid)
@@ -376,6 +380,7 @@ class _ClosedLoop:
             if not w.warn:
                 continue
             self.warned_steps.append((t, vid, w.location))
+            self.alert_until[vid] = t + cfg.reaction_duration_s
             if measured:
                 counts["ego_steps_warned"] += 1
                 counts["ego_steps_warned_front"] += w.location == "front"

@@ -82,7 +82,12 @@ COUNTS = (
     "warning_lead_s_median",
     "dose_ratio_reactions",  # placebo / LCEW of the same penetration and seed (1: matched)
     "dose_ratio_short_type_vehicle_s",
+    "placebo_carried_episodes",
+    "placebo_undelivered_episodes",
 )
+#: the dose a placebo cell is matched on (issue 26: within DOSE_TOLERANCE of LCEW's cell)
+DOSE_MEASURES = ("warning_episodes", "reactions", "short_type_vehicle_s")
+DOSE_TOLERANCE = 0.10
 
 
 def load_cells(root: Path) -> tuple[pd.DataFrame, dict, dict]:
@@ -375,6 +380,29 @@ def count_table(cells: pd.DataFrame) -> pd.DataFrame:
             if "wall_sumo_s" in gm:
                 row["wall_s_mean"] = float((gm["wall_sumo_s"] + gm["wall_warner_s"]).mean())
             rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def dose_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Per penetration and seed: the placebo's dose next to LCEW's (episodes, reactions,
+    vehicle-seconds under the warned reaction time), their ratios, the episodes the placebo
+    carried over or never gave, and whether every ratio lies within DOSE_TOLERANCE of 1."""
+    both = cells[cells["warning"].isin(["lcew", "placebo"])]
+    rows = []
+    for (pen, seed), g in both.groupby(["penetration", "seed"]):
+        by = {w: r for w, r in zip(g["warning"], g.to_dict("records"))}
+        if set(by) != {"lcew", "placebo"}:
+            continue
+        row = {"penetration": pen, "seed": seed}
+        for m in DOSE_MEASURES:
+            lcew, placebo = float(by["lcew"].get(m, np.nan)), float(by["placebo"].get(m, np.nan))
+            row[f"{m}_lcew"], row[f"{m}_placebo"] = lcew, placebo
+            row[f"{m}_ratio"] = placebo / lcew if lcew > 0 else np.nan
+        for k in ("placebo_carried_episodes", "placebo_undelivered_episodes"):
+            row[k] = by["placebo"].get(k, np.nan)
+        ratios = np.array([row[f"{m}_ratio"] for m in DOSE_MEASURES])
+        row["matched"] = bool(np.isfinite(ratios).all() and (np.abs(ratios - 1) <= DOSE_TOLERANCE).all())
+        rows.append(row)
     return pd.DataFrame(rows)
 
 

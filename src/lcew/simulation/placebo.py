@@ -1,12 +1,21 @@
 """The dose-matched placebo of Table 3: LCEW's warnings with what they said taken out.
 
-From LCEW's cell of the same penetration and seed it takes, per vehicle, the warning episodes
-(their number, lengths in ego-steps and front / rear locations) and the length of the vehicle's
-LC window (how many steps it was an ego); in its own run it places those episodes, in random
-order and with random gaps (never overlapping), within the same vehicle's LC window, counted in
-that vehicle's own ego-steps (an LC process can pause: its steps are what the warner sees).
-Vehicles LCEW never warned are never warned. So the placebo gives each driver LCEW's dose — as many
-reactions, as long under the warned reaction time — at times unrelated to any conflict:
+From LCEW's cell of the same penetration and seed it takes, per vehicle, the warning sequence
+(its episodes: lengths in ego-steps, front / rear locations and the gaps between them) and the
+length of the vehicle's LC window (how many steps it was an ego). In its own run it shifts that
+sequence as a whole to a random start within the same vehicle's LC window, counted in the
+vehicle's own ego-steps (an LC process can pause: its steps are what the warner sees). Only the
+start is drawn: LCEW's bursts (a warning that flickers on and off) stay bursts, so a placebo
+episode draws as many reactions and as long a warned reaction time as LCEW's did.
+
+A vehicle's LC window is not the same in the placebo's run (windows of ~30 s differ by a third
+between arms, and the end of a window cannot be known online): when a vehicle stops being an
+ego before its sequence is over, the rest is *carried over* to an ego drawn at random among
+those with nothing pending, from the next step on. So the cell gets LCEW's dose (measured before
+this: 93-99 % of the episodes a placebo failed to give were of vehicles whose window had been
+shorter) at times unrelated to any conflict, and the per-cell counts say how much was carried.
+Vehicles LCEW never warned get only carried-over episodes.
+
 LCEW − placebo is what the warning says, placebo − none what reacting does.
 """
 
@@ -23,6 +32,9 @@ from lcew.simulation.metrics import warning_episodes
 #: the columns of a cell's warnings.parquet (one row per warning episode)
 EPISODE_COLUMNS = ["vehicle", "start", "end", "steps", "location", "window_steps"]
 
+#: one planned episode: (first ego-step of the receiving vehicle, ego-steps, location)
+Episode = tuple[int, int, str]
+
 
 class DosePlacebo:
     """A warner for :func:`lcew.simulation.closed_loop.run_closed_loop` (``step(states,
@@ -30,42 +42,102 @@ class DosePlacebo:
 
     history_frames = 0
 
-    def __init__(self, episodes: pd.DataFrame, *, seed: int):
-        self.seed = seed
-        self._episodes = {vid: g for vid, g in episodes.groupby("vehicle")}
+    def __init__(self, episodes: pd.DataFrame, *, seed: int, step_s: float = 0.1, pause_steps: int = 10):
+        self.seed, self.step_s = seed, step_s
+        #: an ego's LC window is over once it has not been an ego for this many steps (an LC
+        #: process can pause: SUMO's blinker goes off and on while the ego waits for a gap)
+        self.pause_steps = pause_steps
+        self._away: dict[str, int] = {}  # steps since each vehicle with a rest was last an ego
+        self._episodes = {vid: g.sort_values("start") for vid, g in episodes.groupby("vehicle")}
         self._seen: dict[str, int] = {}  # ego-steps of each vehicle so far
-        self._plan: dict[str, list[tuple[int, int, str]]] = {}
+        self._plan: dict[str, list[Episode]] = {}
         self._names: dict[int, str] = {}
+        self._last_egos: set[str] = set()
+        self._bank: list[list[Episode]] = []  # carried-over rests, offsets from their first step
+        self._frame = 0
+        #: episodes handed on from a vehicle whose LC window ended before they began
+        self.carried = 0
 
     def bind(self, names: dict[int, str]) -> None:
         self._names = names
 
-    def plan(self, vid: str) -> list[tuple[int, int, str]]:
-        """(first ego-step, ego-steps, location) of each episode, drawn from (seed, vehicle id):
-        the source's episodes in random order with random gaps inside its LC window."""
+    @property
+    def undelivered(self) -> int:
+        """Episodes not begun (yet): in the carry-over bank, or planned beyond the steps seen."""
+        planned = sum(1 for vid, plan in self._plan.items() for u, _, _ in plan if u >= self._seen[vid])
+        return planned + sum(len(rest) for rest in self._bank)
+
+    def plan(self, vid: str) -> list[Episode]:
+        """The source's warning sequence of ``vid`` (episodes with their gaps, in order), shifted
+        to a start drawn from (seed, vehicle id) within its LC window."""
         g = self._episodes.get(vid)
         if g is None:
             return []
-        rng = np.random.default_rng([self.seed, zlib.crc32(vid.encode()), 0x91AC])
         lengths = g["steps"].to_numpy(dtype=int)
-        free = max(int(g["window_steps"].iloc[0]) - int(lengths.sum()), 0)
-        # k episodes and k + 1 gaps that share the free steps: sorted uniform cut points
-        cuts = np.sort(rng.integers(0, free + 1, len(lengths)))
-        gaps = np.diff(np.concatenate([[0], cuts]))
-        order = rng.permutation(len(lengths))
-        out, at = [], 0
-        for gap, k in zip(gaps, order):
-            at += int(gap)
-            out.append((at, int(lengths[k]), str(g["location"].iloc[k])))
-            at += int(lengths[k])
-        return out
+        starts = np.round(g["start"].to_numpy(dtype=float) / self.step_s).astype(np.int64)
+        offsets = [0]  # each episode's first step after the sequence's first; never overlapping
+        for k in range(1, len(lengths)):
+            offsets.append(
+                max(offsets[-1] + int(starts[k] - starts[k - 1]), offsets[-1] + int(lengths[k - 1]))
+            )
+        window = int(g["window_steps"].iloc[0])
+        if offsets[-1] + lengths[-1] > window:  # the source's LC process paused: squeeze the gaps
+            gaps = np.diff(offsets) - lengths[:-1]
+            free = max(window - int(lengths.sum()), 0)
+            gaps = np.floor(gaps * free / max(int(gaps.sum()), 1)).astype(np.int64)
+            offsets = np.concatenate([[0], np.cumsum(lengths[:-1] + gaps)]).tolist()
+        span = int(offsets[-1] + lengths[-1])
+        rng = np.random.default_rng([self.seed, zlib.crc32(vid.encode()), 0x91AC])
+        start = int(rng.integers(0, max(window - span, 0) + 1))
+        return [(start + int(u), int(n), str(loc)) for u, n, loc in zip(offsets, lengths, g["location"])]
+
+    def _pending(self, vid: str) -> list[Episode]:
+        """The episodes of ``vid``'s plan not over after its ego-steps so far."""
+        k = self._seen.get(vid, 0)
+        return [e for e in self._plan.get(vid, []) if e[0] + e[1] > k]
+
+    def _carry_over(self, egos: list[str]) -> None:
+        """The episodes not yet begun of vehicles no longer egos for ``pause_steps`` go to the
+        bank (a running one counts as given); the bank's rests go to egos with nothing pending,
+        drawn from (seed, frame), starting now."""
+        now = set(egos)
+        for vid in self._last_egos - now:
+            if any(e[0] >= self._seen[vid] for e in self._plan[vid]):
+                self._away[vid] = 0
+        for vid in sorted(self._away):
+            if vid in now:
+                del self._away[vid]
+                continue
+            self._away[vid] += 1
+            if self._away[vid] < self.pause_steps:
+                continue
+            del self._away[vid]
+            k = self._seen[vid]
+            rest = [e for e in self._plan[vid] if e[0] >= k]
+            base = rest[0][0]
+            self._bank.append([(u - base, n, loc) for u, n, loc in rest])
+            self.carried += len(rest)
+            self._plan[vid] = [e for e in self._plan[vid] if e[0] < k]
+        self._last_egos = now
+        if not self._bank:
+            return
+        free = [v for v in egos if not self._pending(v)]
+        if not free:
+            return
+        rng = np.random.default_rng([self.seed, self._frame, 0xCA77])
+        for vid in rng.permutation(free)[: len(self._bank)].tolist():
+            rest, k = self._bank.pop(0), self._seen[vid]
+            self._plan[vid] = self._plan[vid] + [(k + u, n, loc) for u, n, loc in rest]
 
     def step(self, states, egos) -> dict[int, WarningDecision]:
-        out = {}
-        for ego in egos:
-            vid = self._names[ego]
+        self._frame += 1
+        names = [self._names[ego] for ego in egos]
+        for vid in names:
             if vid not in self._seen:
                 self._seen[vid], self._plan[vid] = 0, self.plan(vid)
+        self._carry_over(names)
+        out = {}
+        for ego, vid in zip(egos, names):
             k = self._seen[vid]
             self._seen[vid] = k + 1
             location = next((loc for u, n, loc in self._plan[vid] if u <= k < u + n), None)

@@ -14,8 +14,9 @@ One of two reactions, drawn uniformly:
   perception–reaction time becomes ``reaction_time_warned`` (1.3 s instead of 1.7 s,
   :mod:`lcew.simulation.reaction_time`); under ``response=headway`` the vType whose W99
   ``cc1`` is ``headway_warned``, switched with ``setType`` since cc1 cannot change at run time
-  (docs/decisions.md, "SUMO"). It lasts for the LC process (``response_time_scope=lc``) or the
-  rest of the trip (``trip``).
+  (docs/decisions.md, "SUMO"). It lasts while the driver is warned and ``reaction_duration_s``
+  after (``response_time_scope=warning``), for the LC process (``lc``) or the rest of the
+  trip (``trip``).
 """
 
 from __future__ import annotations
