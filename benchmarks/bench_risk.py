@@ -245,6 +245,57 @@ def bench_decide_batch(n_egos: int, n_roi: int, horizon: int, repeats: int) -> d
     }
 
 
+def bench_shared_pairs(n_egos: int, n_vehicles: int, n_roi: int, horizon: int, repeats: int) -> dict:
+    """One step of a queue: ``n_egos`` egos whose ROIs of ``n_roi`` vehicles are drawn from the
+    same ``n_vehicles`` (as in the closed loop, where egos wait side by side), constant-velocity
+    futures (a vehicle's own): each distinct pair tested once vs every ROI's pairs."""
+    from lcew.risk.warnings import pair_conflicts_many
+
+    cfg = warner_config(obs_frames=20, horizon=horizon, kernel="mi").warning
+    n_past = cfg.lookback_frames
+    rng = np.random.default_rng(n_egos)
+    f = congested_frame(n_vehicles, 0, rng)
+    v_d = np.where(np.arange(n_vehicles) % 7 == 0, 0.8, 0.0)
+    k = 0.1 * np.arange(-n_past, horizon + 1)
+    paths = np.stack([f["s"][:, None] + k * f["v_s"][:, None], f["d"][:, None] + k * v_d[:, None]], -1)
+    scenes, ids = [], []
+    for ego in rng.choice(n_vehicles, n_egos, replace=False):
+        # the ego and the n_roi - 1 vehicles nearest to it along the road
+        rows = np.argsort(np.abs(f["s"] - f["s"][ego]), kind="stable")[:n_roi]
+        rows = np.concatenate([[ego], rows[rows != ego]])
+        scenes.append((paths[rows], f["length"][rows], f["width"][rows], f["psi_rel"][rows], f["v_s"][rows],
+                       f["lane"][rows]))  # fmt: skip
+        ids.append(f["track_id"][rows])
+    times, results = {}, {}
+    for name, kw in (("shared", {"ids": ids}), ("every_roi", {})):
+        results[name] = pair_conflicts_many(scenes, n_past, cfg, **kw)  # also the warm-up
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            pair_conflicts_many(scenes, n_past, cfg, **kw)
+        times[name] = (time.perf_counter() - t0) / repeats
+    same = all(
+        np.array_equal(getattr(a, fld), getattr(b, fld))
+        for a, b in zip(results["shared"], results["every_roi"])
+        for fld in ("pairs", "lateral", "hit", "ongoing", "onset")
+    )
+    distinct = set()
+    for roi_ids in ids:
+        a, b = np.triu_indices(len(roi_ids), 1)
+        lo, hi = np.minimum(roi_ids[a], roi_ids[b]), np.maximum(roi_ids[a], roi_ids[b])
+        distinct.update(zip(lo.tolist(), hi.tolist()))
+    return {
+        "egos": n_egos,
+        "vehicles": n_vehicles,
+        "roi_size": n_roi,
+        "pairs": int(sum(len(i) * (len(i) - 1) // 2 for i in ids)),
+        "distinct_pairs": len(distinct),
+        "shared_ms": round(1e3 * times["shared"], 3),
+        "every_roi_ms": round(1e3 * times["every_roi"], 3),
+        "ratio": round(times["every_roi"] / times["shared"], 2),
+        "identical_conflicts": bool(same),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--pairs", type=int, default=100_000)
@@ -259,6 +310,8 @@ def main() -> None:
         "pair_skip": [bench_pair_skip(n, 40, 200) for n in (20, 44, 80)],
         # the closed loop's egos per step: 11 on average, 21 at most (bench_closed_loop.py)
         "decide_batch": [bench_decide_batch(e, 40, 20, 50) for e in (11, 21)],
+        # 11 egos a step among ~100 vehicles at 25 % (bench_closed_loop.py), ROIs of ~48
+        "shared_pairs": [bench_shared_pairs(e, 100, 48, 20, 50) for e in (11, 21)],
     }
     text = json.dumps(out, indent=2)
     print(text)

@@ -45,6 +45,9 @@ def test_bench_risk_writes_verdict_agreement_and_latency_breakdown(tmp_path):
     assert r["pair_skip"][-1]["pairs_tested"] < r["pair_skip"][-1]["pairs"] / 2
     assert [b["egos"] for b in r["decide_batch"]] == [11, 21]
     assert all(b["identical_decisions"] for b in r["decide_batch"])
+    # egos of a queue share pairs: each distinct one tested once, the same conflicts
+    assert [b["egos"] for b in r["shared_pairs"]] == [11, 21]
+    assert all(b["identical_conflicts"] and b["distinct_pairs"] < b["pairs"] for b in r["shared_pairs"])
 
 
 def test_bench_map_sets_up_a_real_format_map_and_keeps_lanes_without_the_prefilter(tmp_path):

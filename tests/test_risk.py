@@ -408,6 +408,42 @@ def test_the_egos_of_a_step_batched_get_the_decisions_each_gets_alone():
     assert batched == alone and sum(d.warn for d in alone) >= 2
 
 
+def test_rois_sharing_vehicles_with_their_own_futures_test_each_shared_pair_once_alike():
+    """A queue's egos share most ROI vehicles; with constant-velocity futures (a vehicle's own)
+    each distinct pair is tested once: every ROI's conflicts equal its own test's. A vehicle
+    whose future differs between ROIs (the graph model's) keeps every ROI's pairs its own."""
+    from lcew.risk.warnings import pair_conflicts_many
+
+    rng = np.random.default_rng(3)
+    n, n_past = 70, 5
+    lane = rng.integers(0, 3, n)
+    every = RoiState(np.arange(n) + 1000, np.sort(rng.uniform(-150, 80, n)), -1.75 - 3.5 * lane,
+                     rng.uniform(0, 6, n), np.where(rng.random(n) < 0.2, 0.7, 0.0), rng.normal(0, 0.03, n),
+                     rng.uniform(3.5, 10, n), np.full(n, 1.8), lane)  # fmt: skip
+    paths = np.concatenate([_cv_past(every, n_past), np.stack([every.s, every.d], -1)[:, None],
+                            _cv_future(every, 20)], axis=1)  # fmt: skip
+    scenes, ids = [], []
+    for ego in rng.choice(n, 9, replace=False):
+        members = np.sort(rng.choice(np.delete(np.arange(n), ego), 35, replace=False))
+        rows = np.concatenate([[ego], members])
+        scenes.append((paths[rows], every.length[rows], every.width[rows], every.psi_rel[rows],
+                       every.v_s[rows], every.lane[rows]))  # fmt: skip
+        ids.append(every.ids[rows])
+    fields = ("pairs", "lateral", "hit", "ongoing", "onset")
+    for variant in ("shared", "one ROI's future differs"):
+        if variant != "shared":
+            changed = list(scenes[0])
+            changed[0] = changed[0].copy()
+            changed[0][1, -1, 0] += 0.5
+            scenes[0] = tuple(changed)
+        batched = pair_conflicts_many(scenes, n_past, WARNING, ids=ids)
+        alone = [pair_conflicts_many([sc], n_past, WARNING)[0] for sc in scenes]
+        for b, a in zip(batched, alone):
+            for f in fields:
+                np.testing.assert_array_equal(getattr(b, f), getattr(a, f))
+    assert sum(int((c.onset > 0).sum()) for c in alone) > 5  # conflicts to get right
+
+
 # -- the conflict / onset definition (one for truth, predictions, the Warner, the closed loop) --
 
 

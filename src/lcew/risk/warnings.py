@@ -106,12 +106,21 @@ def pair_conflicts(
 
 
 def pair_conflicts_many(
-    scenes: list[tuple], n_past: int, cfg: "WarningConfig", skip_unreachable: bool = True
+    scenes: list[tuple],
+    n_past: int,
+    cfg: "WarningConfig",
+    skip_unreachable: bool = True,
+    ids: list[np.ndarray] | None = None,
 ) -> list[PairConflicts]:
     """:func:`pair_conflicts` of several ROIs at once (``scenes``: its ``paths, length, width,
     psi0, speed0, lane0`` per ROI, all with the same frames): one array pass and one OBB kernel
     call over the pairs of every ROI (the online Warner's egos of a step), the same result as
-    one call per ROI."""
+    one call per ROI.
+
+    ``ids`` (each ROI's vehicle ids): where every vehicle has the same path and state in every
+    ROI it is in (constant-velocity predictions: a vehicle's future is its own; not the graph
+    model's, whose futures depend on the ROI), a pair that several egos' ROIs share is tested
+    once -- the egos of a queue share most of their pairs. The result is the same."""
     sizes = np.array([len(s[0]) for s in scenes], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(sizes)])
     cat = lambda k, dtype=np.float64: np.concatenate([np.asarray(s[k], dtype=dtype) for s in scenes])  # noqa: E731
@@ -121,6 +130,45 @@ def pair_conflicts_many(
     local = [np.triu_indices(int(n), 1) for n in sizes]
     i = np.concatenate([a + o for (a, _), o in zip(local, offsets)]).astype(np.int64)
     j = np.concatenate([b + o for (_, b), o in zip(local, offsets)]).astype(np.int64)
+    shared = _shared_vehicles(ids, paths, length, width, psi0, speed0, lane0) if ids is not None else None
+    if shared is None:
+        lateral, hit, ongoing, onset = _conflicts(
+            paths, length, width, psi0, speed0, lane0, i, j, n_past, cfg, skip_unreachable
+        )
+    else:  # each distinct pair once, on the distinct vehicles
+        first, inverse = shared
+        a, b = np.minimum(inverse[i], inverse[j]), np.maximum(inverse[i], inverse[j])
+        keys, pair_of = np.unique(a * len(first) + b, return_inverse=True)
+        ui, uj = keys // len(first), keys % len(first)
+        arrays = (paths[first], length[first], width[first], psi0[first], speed0[first], lane0[first])
+        out = _conflicts(*arrays, ui, uj, n_past, cfg, skip_unreachable)
+        lateral, hit, ongoing, onset = (x[pair_of] for x in out)
+    out, lo = [], 0
+    for a, b in local:
+        hi = lo + len(a)
+        out.append(
+            PairConflicts(np.stack([a, b], axis=1), lateral[lo:hi], hit[lo:hi], ongoing[lo:hi], onset[lo:hi])
+        )
+        lo = hi
+    return out
+
+
+def _shared_vehicles(ids, paths, *states) -> tuple[np.ndarray, np.ndarray] | None:
+    """(first row of each distinct vehicle, each row's distinct vehicle) when every vehicle has
+    the same path and states in every ROI it is in; None otherwise (or when none repeats)."""
+    flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in ids])
+    uniq, first, inverse = np.unique(flat, return_index=True, return_inverse=True)
+    if len(uniq) == len(flat):
+        return None
+    rep = first[inverse]
+    if not np.array_equal(paths, paths[rep]) or not all(np.array_equal(x, x[rep]) for x in states):
+        return None
+    return first, inverse
+
+
+def _conflicts(paths, length, width, psi0, speed0, lane0, i, j, n_past, cfg, skip_unreachable):
+    """lateral, hit, ongoing, onset of the pairs ``(i[p], j[p])`` of vehicles with these paths
+    and states (the body of :func:`pair_conflicts_many`)."""
     n, frames, _ = paths.shape
     psi = np.empty((n, frames))
     psi[:, 0] = psi0
@@ -159,14 +207,7 @@ def pair_conflicts_many(
         ongoing[near] = was
         if future.shape[1]:
             onset[near] = np.where(new, future.argmax(axis=1) + 1, 0)
-    out, lo = [], 0
-    for a, b in local:
-        hi = lo + len(a)
-        out.append(
-            PairConflicts(np.stack([a, b], axis=1), lateral[lo:hi], hit[lo:hi], ongoing[lo:hi], onset[lo:hi])
-        )
-        lo = hi
-    return out
+    return lateral, hit, ongoing, onset
 
 
 def reachable_pairs(
@@ -259,7 +300,8 @@ def lcew_warnings(
         return []
     n_past = all_paths[0].shape[1] - 1 - futures[0].shape[1]
     out = []
-    for roi, paths, c in zip(rois, all_paths, pair_conflicts_many(scenes, n_past, cfg)):
+    ids = [roi.ids for roi in rois]
+    for roi, paths, c in zip(rois, all_paths, pair_conflicts_many(scenes, n_past, cfg, ids=ids)):
         horizon = paths.shape[1] - 1 - n_past
         ego = int(roi.ids[0])
         ongoing = int(c.ongoing.sum())
