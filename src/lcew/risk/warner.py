@@ -315,7 +315,7 @@ class Warner:
         dummy = [np.zeros((len(o), self.cfg.horizon, 2), dtype=np.float32) for o in obs]
         b = pad_batch(obs, dummy, adj if self.cfg.kernel is not None else None)
         t0 = clock() if clock else 0.0
-        with torch.no_grad():
+        with torch.inference_mode():  # no autograd bookkeeping at all: 20 % of the forward pass here
             pred = self.predictor(b["x"], b["a"], b["mask"]).numpy()  # (B, 2, F, N)
         if clock:
             self.last_timing["model"] = clock() - t0
