@@ -96,6 +96,26 @@ def test_episodes_a_shorter_window_leaves_out_are_carried_over_to_an_ego_with_no
     assert alone.undelivered == 1
 
 
+def test_a_carried_over_rest_never_touches_the_receivers_last_episode():
+    """Touching episodes would merge into one (the dose would shrink): an ego warned in the
+    step before is no receiver. a's rest is banked at step 29; c was warned up to step 28."""
+    episodes = pd.DataFrame(
+        {
+            "vehicle": ["a", "a", "c"],
+            "start": [5.0, 7.0, 1.0],
+            "end": [5.2, 7.4, 3.8],
+            "steps": [3, 5, 29],
+            "location": ["rear", "front", "rear"],
+            "window_steps": [25, 25, 29],  # no room to shift: both sequences start at 0
+        }
+    )
+    for seed in range(8):
+        placebo = DosePlacebo(episodes, seed=seed, step_s=STEP)
+        warned = _drive(placebo, {"a": 20, "c": 60, "d": 60})
+        assert [k for k, _ in warned["c"]] == list(range(29))
+        assert warned["d"] == [(k, "front") for k in range(29, 34)], seed
+
+
 def test_the_dose_table_pairs_placebo_and_lcew_cells_and_flags_those_outside_ten_percent():
     cell = lambda w, seed, ep, rx, sec: {  # noqa: E731
         "warning": w,

@@ -84,17 +84,16 @@ class DosePlacebo:
         if offsets[-1] + lengths[-1] > window:  # the source's LC process paused: squeeze the gaps
             gaps = np.diff(offsets) - lengths[:-1]
             free = max(window - int(lengths.sum()), 0)
-            gaps = np.floor(gaps * free / max(int(gaps.sum()), 1)).astype(np.int64)
+            # at least one step apart where the window allows: touching episodes would merge
+            least = 1 if free >= len(gaps) else 0
+            gaps = least + np.floor(gaps * (free - least * len(gaps)) / max(int(gaps.sum()), 1)).astype(
+                np.int64
+            )
             offsets = np.concatenate([[0], np.cumsum(lengths[:-1] + gaps)]).tolist()
         span = int(offsets[-1] + lengths[-1])
         rng = np.random.default_rng([self.seed, zlib.crc32(vid.encode()), 0x91AC])
         start = int(rng.integers(0, max(window - span, 0) + 1))
         return [(start + int(u), int(n), str(loc)) for u, n, loc in zip(offsets, lengths, g["location"])]
-
-    def _pending(self, vid: str) -> list[Episode]:
-        """The episodes of ``vid``'s plan not over after its ego-steps so far."""
-        k = self._seen.get(vid, 0)
-        return [e for e in self._plan.get(vid, []) if e[0] + e[1] > k]
 
     def _carry_over(self, egos: list[str]) -> None:
         """The episodes not yet begun of vehicles no longer egos for ``pause_steps`` go to the
@@ -121,7 +120,8 @@ class DosePlacebo:
         self._last_egos = now
         if not self._bank:
             return
-        free = [v for v in egos if not self._pending(v)]
+        # nothing pending, and not warned in the last step either (the rest would merge into it)
+        free = [v for v in egos if not any(u + n >= self._seen[v] for u, n, _ in self._plan[v])]
         if not free:
             return
         rng = np.random.default_rng([self.seed, self._frame, 0xCA77])
