@@ -437,9 +437,11 @@ def test_a_dose_matched_placebo_cell_takes_its_episodes_from_the_source_cell(
         for k in ("warning_episodes", "ego_steps_warned", "reactions", "short_type_vehicle_s")
     }
     print(dose, placebo["placebo_carried_episodes"], placebo["placebo_undelivered_episodes"])
-    # measured at seed 3: 1.01 / 0.97 / 0.92 / 0.96; without the carry-over 0.92 / 0.88 / 0.84 / -
-    assert abs(dose["warning_episodes"] - 1) <= 0.05 and abs(dose["ego_steps_warned"] - 1) <= 0.05, dose
-    assert abs(dose["reactions"] - 1) <= 0.15 and abs(dose["short_type_vehicle_s"] - 1) <= 0.15, dose
+    # measured at seed 3 (episodes / warned ego-steps / reactions / warned seconds): 1.15 / 1.01 /
+    # 0.99 / 1.01 (more episodes: an ego whose LC process pauses mid-episode splits it in two);
+    # without the carry-over 0.92 / 0.88 / 0.84, without the no-merge rule 1.01 / 0.97 / 0.92 / 0.96
+    assert abs(dose["ego_steps_warned"] - 1) <= 0.05 and abs(dose["reactions"] - 1) <= 0.05, dose
+    assert abs(dose["short_type_vehicle_s"] - 1) <= 0.1 and 0.95 <= dose["warning_episodes"] <= 1.25, dose
     assert source["reactions"] > 0
     missing = compose(
         "simulate", common + ["warning=placebo", f"placebo_rate_from={tmp_path / 'no' / 'summary.json'}"]

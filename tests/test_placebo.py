@@ -129,7 +129,7 @@ def test_the_dose_table_pairs_placebo_and_lcew_cells_and_flags_those_outside_ten
     cells = pd.DataFrame(
         [
             cell("lcew", 1, 100, 120, 300.0),
-            cell("placebo", 1, 98, 126, 285.0),  # within 10 %: 0.98, 1.05, 0.95
+            cell("placebo", 1, 80, 126, 285.0),  # reactions, seconds within 10 %: 1.05, 0.95
             cell("lcew", 2, 100, 120, 300.0),
             cell("placebo", 2, 100, 120, 400.0),  # the warned seconds 1.33x
             cell("none", 1, 0, 0, 0.0),

@@ -231,8 +231,8 @@ def dose_markdown(dose) -> str:
         "\n\n## Dose: the placebo against LCEW, per cell\n\n"
         "LCEW's warning sequence of each vehicle at a random start in its LC window; episodes a "
         "shorter window left out are carried over to another ego (`placebo_carried_episodes`). "
-        f"`matched`: episodes, reactions and warned seconds all within {100 * DOSE_TOLERANCE:.0f} % "
-        f"of LCEW's ({int(dose['matched'].sum())} of {len(dose)} cells).\n\n"
+        f"`matched`: reactions and warned seconds (`short_type_vehicle_s`) both within "
+        f"{100 * DOSE_TOLERANCE:.0f} % of LCEW's ({int(dose['matched'].sum())} of {len(dose)} cells).\n\n"
         + dose.to_markdown(index=False, floatfmt=".3g")
     )
 

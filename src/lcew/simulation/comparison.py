@@ -85,8 +85,11 @@ COUNTS = (
     "placebo_carried_episodes",
     "placebo_undelivered_episodes",
 )
-#: the dose a placebo cell is matched on (issue 26: within DOSE_TOLERANCE of LCEW's cell)
+#: the dose table's measures, and those a placebo cell must match (issue 26: its reactions and
+#: warned seconds within DOSE_TOLERANCE of LCEW's cell; episodes are reported beside them: an
+#: LC process that pauses mid-episode splits it in two)
 DOSE_MEASURES = ("warning_episodes", "reactions", "short_type_vehicle_s")
+DOSE_MATCHED_ON = ("reactions", "short_type_vehicle_s")
 DOSE_TOLERANCE = 0.10
 
 
@@ -386,7 +389,8 @@ def count_table(cells: pd.DataFrame) -> pd.DataFrame:
 def dose_table(cells: pd.DataFrame) -> pd.DataFrame:
     """Per penetration and seed: the placebo's dose next to LCEW's (episodes, reactions,
     vehicle-seconds under the warned reaction time), their ratios, the episodes the placebo
-    carried over or never gave, and whether every ratio lies within DOSE_TOLERANCE of 1."""
+    carried over (each hand-over counted) or never gave, and whether the ratios of
+    DOSE_MATCHED_ON lie within DOSE_TOLERANCE of 1."""
     both = cells[cells["warning"].isin(["lcew", "placebo"])]
     rows = []
     for (pen, seed), g in both.groupby(["penetration", "seed"]):
@@ -400,7 +404,7 @@ def dose_table(cells: pd.DataFrame) -> pd.DataFrame:
             row[f"{m}_ratio"] = placebo / lcew if lcew > 0 else np.nan
         for k in ("placebo_carried_episodes", "placebo_undelivered_episodes"):
             row[k] = by["placebo"].get(k, np.nan)
-        ratios = np.array([row[f"{m}_ratio"] for m in DOSE_MEASURES])
+        ratios = np.array([row[f"{m}_ratio"] for m in DOSE_MATCHED_ON])
         row["matched"] = bool(np.isfinite(ratios).all() and (np.abs(ratios - 1) <= DOSE_TOLERANCE).all())
         rows.append(row)
     return pd.DataFrame(rows)
