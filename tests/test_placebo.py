@@ -99,16 +99,9 @@ def test_episodes_a_shorter_window_leaves_out_are_carried_over_to_an_ego_with_no
 def test_a_carried_over_rest_never_touches_the_receivers_last_episode():
     """Touching episodes would merge into one (the dose would shrink): an ego warned in the
     step before is no receiver. a's rest is banked at step 29; c was warned up to step 28."""
-    episodes = pd.DataFrame(
-        {
-            "vehicle": ["a", "a", "c"],
-            "start": [5.0, 7.0, 1.0],
-            "end": [5.2, 7.4, 3.8],
-            "steps": [3, 5, 29],
-            "location": ["rear", "front", "rear"],
-            "window_steps": [25, 25, 29],  # no room to shift: both sequences start at 0
-        }
-    )
+    c = {"vehicle": "c", "start": 1.0, "end": 3.8, "steps": 29, "location": "rear", "window_steps": 29}
+    # no room to shift: both sequences start at 0
+    episodes = pd.concat([EPISODES.iloc[:2].assign(window_steps=25), pd.DataFrame([c])], ignore_index=True)
     for seed in range(8):
         placebo = DosePlacebo(episodes, seed=seed, step_s=STEP)
         warned = _drive(placebo, {"a": 20, "c": 60, "d": 60})
