@@ -9,12 +9,13 @@ start is drawn: LCEW's bursts (a warning that flickers on and off) stay bursts, 
 episode draws as many reactions and as long a warned reaction time as LCEW's did.
 
 A vehicle's LC window is not the same in the placebo's run (windows of ~30 s differ by a third
-between arms, and the end of a window cannot be known online): when a vehicle stops being an
-ego before its sequence is over, the rest is *carried over* to an ego drawn at random among
-those with nothing pending, from the next step on. So the cell gets LCEW's dose (measured before
-this: 93-99 % of the episodes a placebo failed to give were of vehicles whose window had been
-shorter) at times unrelated to any conflict, and the per-cell counts say how much was carried.
-Vehicles LCEW never warned get only carried-over episodes.
+between arms, and the end of a window cannot be known online): once a vehicle has not been an
+ego for ``pause_steps`` before its sequence is over, the episodes not yet begun are *carried
+over* to an ego drawn at random among those with nothing pending and not warned in the step
+before (a rest touching the receiver's last episode would merge into it). So the cell gets
+LCEW's dose (measured before this: 93-99 % of the episodes a placebo failed to give were of
+vehicles whose window had been shorter) at times unrelated to any conflict, and the per-cell
+counts say how much was carried. Vehicles LCEW never warned get only carried-over episodes.
 
 LCEW − placebo is what the warning says, placebo − none what reacting does.
 """
@@ -55,7 +56,8 @@ class DosePlacebo:
         self._last_egos: set[str] = set()
         self._bank: list[list[Episode]] = []  # carried-over rests, offsets from their first step
         self._frame = 0
-        #: episodes handed on from a vehicle whose LC window ended before they began
+        #: episodes handed on from a vehicle whose LC window ended before they began (every
+        #: hand-over counted: a rest can move several times)
         self.carried = 0
 
     def bind(self, names: dict[int, str]) -> None:
