@@ -161,7 +161,14 @@ def _shared_vehicles(ids, paths, *states) -> tuple[np.ndarray, np.ndarray] | Non
     if len(uniq) == len(flat):
         return None
     rep = first[inverse]
-    if not np.array_equal(paths, paths[rep]) or not all(np.array_equal(x, x[rep]) for x in states):
+    dup = np.flatnonzero(rep != np.arange(len(flat)))  # the repeated rows, against their first
+    # the predicted end points first: the graph model's differ between ROIs, so its egos (every
+    # step of an LCEW cell) leave here without comparing whole paths
+    if not np.array_equal(paths[dup, -1], paths[rep[dup], -1]):
+        return None
+    if not np.array_equal(paths[dup], paths[rep[dup]]) or not all(
+        np.array_equal(x[dup], x[rep[dup]]) for x in states
+    ):
         return None
     return first, inverse
 
