@@ -6,7 +6,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lcew.simulation.metrics import leader_drac, per_vehicle_metrics, throughput, windowed_jerk
+from lcew.simulation.metrics import (
+    leader_drac,
+    longest_standstill,
+    per_vehicle_metrics,
+    throughput,
+    windowed_jerk,
+)
 
 
 def _states(rows):
@@ -175,3 +181,20 @@ def test_the_pet_of_a_lane_change_is_the_time_its_follower_takes_to_its_rear():
     # a follower already past the LC vehicle's rear: PET 0
     late = s.assign(x=np.where(s["vehicle"] == "f", s["x"] + 16.5, s["x"]))
     assert lane_change_pet(late, cross)["c"] == 0.0
+
+
+def test_longest_standstill_counts_uninterrupted_standing_of_one_vehicle():
+    step = 0.1
+    t = np.round(np.arange(0, 60, step), 1)
+    a = np.where((t >= 10) & (t < 40), 0.0, 3.0)  # "a" stands 30 s ...
+    a[(t >= 20) & (t < 20.5)] = 0.5  # ... broken by a creep: runs of 10 s and 19.5 s
+    b = np.where(t < 25, 0.05, 2.0)  # "b" stands 25 s but leaves the segment after 12 s ...
+    rows = pd.DataFrame({"vehicle": "a", "time": t, "speed": a})
+    seen = np.concatenate([t[t < 12], t[t >= 30]])  # ... and returns moving
+    rows = pd.concat([rows, pd.DataFrame({"vehicle": "b", "time": seen, "speed": b[np.isin(t, seen)]})])
+    assert longest_standstill(rows.sample(frac=1.0, random_state=0), step) == pytest.approx(19.5)
+    # a gap in a vehicle's rows ends its run; the same vehicle standing without the creep: 30 s
+    a[(t >= 20) & (t < 20.5)] = 0.0
+    rows.loc[rows["vehicle"] == "a", "speed"] = a
+    assert longest_standstill(rows, step) == pytest.approx(30.0)
+    assert longest_standstill(rows.iloc[:0], step) == 0.0

@@ -115,6 +115,7 @@ def test_the_population_comes_from_the_demand_and_the_endpoints_form_two_familie
                     "hard_brakes": 5,
                     "teleports": 2 if (w, s) == ("lcew", 3) else 0,
                     "mean_speed_merge_area_mps": 0.4 if (w, s) == ("none", 4) else 5.0,
+                    "longest_standstill_s": 300.0 if (w, s) == ("lcew", 2) else 100.0,
                     "measured_from_s": 300.0,
                     "measured_min": 15.0,
                 }
@@ -155,7 +156,11 @@ def test_the_population_comes_from_the_demand_and_the_endpoints_form_two_familie
     assert sub["family"] == "secondary" and sub["events"] == 4 and sub["difference"] == pytest.approx(-1.0)
     assert set(per_seed["lc_subgroup"]) == {1} and set(per_seed["measured"]) == {2}
     named = outlier_cells(cells)
-    assert sorted(named["why"]) == ["2 teleports", "gridlock (merge-area speed 0.40 m/s)"]
+    assert sorted(named["why"]) == [
+        "2 teleports",
+        "deadlock (a vehicle stood 300 s)",
+        "gridlock (merge-area speed 0.40 m/s)",
+    ]
 
 
 def test_seeds_for_power_is_the_first_n_whose_mde_reaches_the_effect():

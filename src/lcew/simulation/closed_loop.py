@@ -39,6 +39,7 @@ from lcew.simulation.metrics import (
     drac_cross_check,
     lane_change_pet,
     leader_drac,
+    longest_standstill,
     per_vehicle_metrics,
     ssm_follower_drac,
     threshold_key,
@@ -707,6 +708,8 @@ def summarize_run(
         "mean_speed_merge_area_mps": float(per_minute["mean_speed_mps"].mean()),
         "max_minute_speed_merge_area_mps": float(per_minute["mean_speed_mps"].max()),
         "mean_density_merge_area_veh_per_km_lane": float(per_minute["density_veh_per_km_lane"].mean()),
+        # a deadlock's trace: a queue stands for tens of seconds, a deadlock until a teleport
+        "longest_standstill_s": longest_standstill(states, sim.step_length),
         **counters,
         "seed": sim.seed,
         "penetration": sim.penetration,

@@ -65,6 +65,7 @@ DRAC_FIGURE_CAP = 5.0  # m/s^2: the x range of Fig. 14; the thresholds lie insid
 COUNTS = (
     "collisions",
     "teleports",
+    "longest_standstill_s",
     "emergency_brakes",
     "ego_steps",
     "ego_steps_warned",
@@ -678,6 +679,10 @@ ENDPOINT_COLUMNS = [
 
 #: a run whose merge area averaged below this speed (m/s) is named as gridlocked
 GRIDLOCK_SPEED_MPS = 1.0
+#: a run in which one vehicle stood this long (s) without interruption is named as deadlocked:
+#: in the no-warning cells without a deadlock the longest standstill was 41-108 s, in those
+#: with one 190-330 s (docs/decisions.md, "Deadlocks")
+DEADLOCK_STANDSTILL_S = 150.0
 
 
 def outlier_cells(cells: pd.DataFrame) -> pd.DataFrame:
@@ -693,6 +698,9 @@ def outlier_cells(cells: pd.DataFrame) -> pd.DataFrame:
         speed = s.get("mean_speed_merge_area_mps", np.nan)
         if np.isfinite(speed) and speed < GRIDLOCK_SPEED_MPS:
             why.append(f"gridlock (merge-area speed {speed:.2f} m/s)")
+        stood = s.get("longest_standstill_s", np.nan)
+        if np.isfinite(stood) and stood >= DEADLOCK_STANDSTILL_S:
+            why.append(f"deadlock (a vehicle stood {stood:.0f} s)")
         if why:
             rows.append(
                 {

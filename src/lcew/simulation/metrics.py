@@ -141,6 +141,29 @@ def throughput(states: pd.DataFrame, x_end: float, t_start: float, t_end: float)
     return int(np.unique(veh[cross & (t >= t_start) & (t < t_end)]).size)
 
 
+#: a vehicle slower than this stands (SUMO's waiting time counts below 0.1 m/s)
+STANDING_SPEED_MPS = 0.1
+
+
+def longest_standstill(states: pd.DataFrame, step_s: float) -> float:
+    """The longest time (s) any vehicle stood without interruption in ``states`` (rows of
+    ``vehicle, time, speed``). A standing queue stands for tens of seconds at a time; SUMO's
+    sublane deadlocks at a lane end (a merging car and the mainline car yielding to it wait for
+    each other) stand until ``--time-to-teleport`` removes one of them."""
+    if not len(states):
+        return 0.0
+    s = states.sort_values(["vehicle", "time"])
+    veh = s["vehicle"].to_numpy()
+    t = s["time"].to_numpy()
+    standing = s["speed"].to_numpy() < STANDING_SPEED_MPS
+    # a run of standing rows breaks at a new vehicle, a gap in its rows, or a moving row
+    new_run = np.ones(len(s), dtype=bool)
+    new_run[1:] = (veh[1:] != veh[:-1]) | (t[1:] - t[:-1] > 1.5 * step_s) | ~standing[:-1]
+    run_id = np.cumsum(new_run)
+    lengths = np.bincount(run_id[standing], minlength=run_id[-1] + 1)
+    return float(lengths.max() * step_s)
+
+
 # -- cross-check against SUMO's SSM device ---------------------------------------------------
 
 #: SSM encounter type of a conflict in which the ego follows the foe (SUMO's
