@@ -680,8 +680,8 @@ ENDPOINT_COLUMNS = [
 #: a run whose merge area averaged below this speed (m/s) is named as gridlocked
 GRIDLOCK_SPEED_MPS = 1.0
 #: a run in which one vehicle stood this long (s) without interruption is named as deadlocked:
-#: in the no-warning cells without a deadlock the longest standstill was 41-108 s, in those
-#: with one 190-330 s (docs/decisions.md, "Deadlocks")
+#: in the no-warning cells without a deadlock the longest standstill was 37-108 s, in those
+#: with one 191-324 s (docs/decisions.md, "Deadlocks")
 DEADLOCK_STANDSTILL_S = 150.0
 
 
