@@ -12,12 +12,14 @@ grids:
   # closed loop (Table 3): no warning, placebo, TTC and LCEW per penetration and seed (the
   # penetration is the demand's LC share, conf/simulate.yaml closed_loop.penetration_as, so the
   # no-warning arm runs at each); the same seed and penetration pair the five methods. The
-  # default's 2 seeds keep `make repro` within its time (a closed-loop seed of all five arms
-  # and three penetrations costs ~45 CPU-min: docs/decisions.md "Table 3's grid"); they show
-  # the pipeline, not an effect: table3 prints each primary endpoint's MDE and the seeds that
-  # 80 % power needs. The study: `make table3-study` (16 seeds, resumes cell by cell)
+  # default's 4 seeds give the primary safety endpoint 80 % power for the effect the paper
+  # claims (half the mean max DRAC, conf/table3.yaml) at a 6-seed pilot's spread, within a
+  # `make repro` of ~80 min on 2 cores (a closed-loop seed of all five arms and three
+  # penetrations costs ~9 min there: docs/decisions.md "Table 3's grid"); table3 prints each
+  # primary endpoint's MDE and the seeds that 80 % power needs. A quarter less, or +5 %
+  # throughput, needs the study: `make table3-study` (16 seeds, resumes cell by cell)
   penetrations: 0.05,0.15,0.25
-  eval_seeds: 1,2
+  eval_seeds: 1,2,3,4
   ssm_check_seed: 1         # the run whose DRAC is cross-checked against SUMO's SSM device ...
   ssm_check_penetration: 0.25  # ... at this penetration's demand (paired with that no-warning cell)
   # how the grid stages run their cells: 2 processes here (one libsumo / torch thread each);

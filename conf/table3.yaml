@@ -13,19 +13,24 @@ drac_thresholds: [2.4, 3.0]  # m/s^2: Table 3 reports the share of vehicles whos
 ttc_levels_s: [1.5]          # s: ... and whose min TTC (as follower or leader) falls below each
 # Fixed before the run (issue 26): per penetration one primary safety and one primary efficiency
 # endpoint for one comparison; every other outcome x comparison is secondary; Holm within each
-# family. Safety: the share of the pre-treatment population with min TTC < 1.5 s (the conflict
-# criterion; the DRAC tail above 2.4 m/s^2 held ~2 % of LC vehicles per cell in the pilot: too
-# rare to compare at these seeds). Efficiency: throughput at the segment's end (the paper's).
+# family. Safety: the mean over the pre-treatment population of each vehicle's max DRAC (either
+# role, capped at 5 m/s^2: Fig. 14 as one number; `max_drac`). Chosen by a 6-seed pilot's spread
+# alone (docs/decisions.md, "Table 3's grid"): 80 % power for a quarter less needed 5-10 seeds
+# for it and 57-89 for the earlier share with min TTC < 1.5 s (now a secondary). Efficiency:
+# throughput at the segment's end (the paper's).
 endpoints:
   comparison: [lcew, none]
-  safety: ttc_below_1_5
+  safety: max_drac
   efficiency: throughput
   population_depart_margin_s: 60.0  # scheduled departures up to this long before the measured
                                     # period ends count (time to reach the segment)
-  # the effects the study is sized for, relative to the no-warning mean: a quarter fewer
-  # conflicts; 5 % more throughput (between the paper's +2.7 % and +9.1 %). The primary rows
-  # report how many paired seeds give 80 % power for them at the spread measured
-  effects: {ttc_below_1_5: -0.25, throughput: 0.05}
+  # the effects the default grid is sized for, relative to the no-warning mean. Safety: half
+  # the mean max DRAC -- the paper's claim ("substantially reduced, the majority clustered
+  # around 0.3 m/s^2") against a no-warning median of 0.74-0.83 m/s^2 here is a reduction of
+  # about 60 %; 4 seeds give 80 % power for it at the pilot's spread, a quarter needs the study.
+  # Throughput: 5 % more (between the paper's +2.7 % and +9.1 %). The primary rows report how
+  # many paired seeds give 80 % power for these at the spread measured
+  effects: {max_drac: -0.5, throughput: 0.05}
   bootstrap_resamples: 2000  # cluster bootstrap of the LC-event-level differences (seeds resampled)
   bootstrap_seed: 0
 # The DRAC tail beyond what the seeds can count (issue 26 item 1): a generalised Pareto fit to the

@@ -649,7 +649,7 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
     ]
     endpoints = pd.read_csv(tmp_path / "out" / "endpoints.csv")
     primary = endpoints[endpoints["family"] == "primary"]
-    assert sorted(primary["outcome"]) == ["throughput", "ttc_below_1_5"]
+    assert sorted(primary["outcome"]) == ["max_drac", "throughput"]
     assert set(primary["comparison"]) == {"lcew - none"}
     # the header says the cells' measured period (2 min here), not a fixed "15 min"
     md = (tmp_path / "out" / "table3.md").read_text()

@@ -163,6 +163,26 @@ def test_the_population_comes_from_the_demand_and_the_endpoints_form_two_familie
     ]
 
 
+def test_max_drac_outcome_takes_either_role_and_caps_a_near_zero_gap():
+    """Per vehicle the larger of its max DRAC as follower and as leader, at most DRAC_CAP: one
+    encounter at a near-zero gap (DRAC 1e4) moves a run's mean by the cap, not by 1e4."""
+    from lcew.simulation.comparison import DRAC_CAP, vehicle_outcomes
+
+    v = pd.DataFrame(
+        {
+            "max_drac": [0.4, 2.0, 1e4, np.nan],
+            "max_drac_as_leader": [1.1, 0.3, 0.0, 0.5],
+            "min_ttc": np.inf,
+            "min_ttc_as_leader": np.inf,
+            "max_decel": 1.0,
+            "max_jerk": 1.0,
+        }
+    )
+    got = vehicle_outcomes()["max_drac"](v)
+    np.testing.assert_allclose(got, [1.1, 2.0, DRAC_CAP, 0.5])
+    assert DRAC_CAP < 10 and got.mean() < DRAC_CAP
+
+
 def test_seeds_for_power_is_the_first_n_whose_mde_reaches_the_effect():
     from lcew.simulation.inference import seeds_for_power
 

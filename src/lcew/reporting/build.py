@@ -379,11 +379,14 @@ def table3_section(inp: ReportInputs) -> Section:
         if endpoints_file.exists():
             endpoints = pd.read_csv(endpoints_file)
             keep = [c for c in ENDPOINT_COLUMNS if c in endpoints.columns and c != "population"]
+            primary = endpoints.loc[endpoints["family"] == "primary", keep]
+            names = ", ".join(f"`{o}`" for o in dict.fromkeys(primary["outcome"]))
             s.table(
-                endpoints.loc[endpoints["family"] == "primary", keep],
+                primary,
                 "Primary endpoints, fixed in conf/table3.yaml before the run: per penetration "
-                "one safety endpoint (share of the population with min TTC < 1.5 s) and one "
-                "efficiency endpoint (throughput) for LCEW − none; per-seed differences with "
+                f"one safety and one efficiency endpoint ({names}; max_drac: the population's "
+                "mean per-vehicle max DRAC, either role, capped at 5 m/s²) for LCEW − none; "
+                "per-seed differences with "
                 "95 % t intervals, seeds up / down with the sign test, the paired t test's p "
                 "adjusted by Holm over the primary family, the minimum detectable difference, "
                 "and the LC-event-level difference with a cluster-bootstrap interval (seeds "

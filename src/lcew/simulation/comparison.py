@@ -62,6 +62,7 @@ COMPARISONS = (
     ("placebo", "none"),
 )
 DRAC_FIGURE_CAP = 5.0  # m/s^2: the x range of Fig. 14; the thresholds lie inside
+DRAC_CAP = DRAC_FIGURE_CAP  # m/s^2: the max_drac outcome counts a vehicle above it at it
 COUNTS = (
     "collisions",
     "teleports",
@@ -531,6 +532,12 @@ def vehicle_outcomes(ttc_levels=(1.5,), drac_thresholds=DRAC_THRESHOLDS, pet_lev
             if "min_pet" in v
             else pd.Series(np.nan, index=v.index)
         )
+    # the paper's Fig. 14 as one number: the per-vehicle max DRAC (either role; a role without
+    # a value: the other), capped at DRAC_CAP -- a gap near 0 makes DRAC unbounded, and a few
+    # closest encounters would set an uncapped mean; a vehicle above the cap counts at the cap
+    out["max_drac"] = lambda v: np.minimum(np.fmax(v["max_drac"], v["max_drac_as_leader"]), DRAC_CAP).astype(
+        float
+    )
     out["max_decel"] = lambda v: v["max_decel"].astype(float)
     out["max_jerk"] = lambda v: v["max_jerk"].astype(float)
     return out
