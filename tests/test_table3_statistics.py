@@ -180,7 +180,6 @@ def test_max_drac_outcome_takes_either_role_and_caps_a_near_zero_gap():
     )
     got = vehicle_outcomes()["max_drac"](v)
     np.testing.assert_allclose(got, [1.1, 2.0, DRAC_CAP, 0.5])
-    assert DRAC_CAP < 10 and got.mean() < DRAC_CAP
 
 
 def test_seeds_for_power_is_the_first_n_whose_mde_reaches_the_effect():

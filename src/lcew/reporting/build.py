@@ -24,7 +24,7 @@ from lcew.kernels.precompute import heatmap_figure, load
 from lcew.models.prediction_errors import MODEL_LABELS, prediction_figure
 from lcew.models.predictor import find_cells
 from lcew.risk.warning_scores import EGO_SUMMARY_COLUMNS, pr_figure, roc_figure
-from lcew.simulation.comparison import ENDPOINT_COLUMNS
+from lcew.simulation.comparison import ENDPOINT_COLUMNS, OUTCOME_MEANINGS
 from lcew.simulation.reactions import lc_accelerations
 from lcew.simulation.recorder import speed_density_figure
 
@@ -380,12 +380,14 @@ def table3_section(inp: ReportInputs) -> Section:
             endpoints = pd.read_csv(endpoints_file)
             keep = [c for c in ENDPOINT_COLUMNS if c in endpoints.columns and c != "population"]
             primary = endpoints.loc[endpoints["family"] == "primary", keep]
-            names = ", ".join(f"`{o}`" for o in dict.fromkeys(primary["outcome"]))
+            names = "; ".join(
+                f"`{o}`: {OUTCOME_MEANINGS[o]}" if o in OUTCOME_MEANINGS else f"`{o}`"
+                for o in dict.fromkeys(primary["outcome"])
+            )
             s.table(
                 primary,
                 "Primary endpoints, fixed in conf/table3.yaml before the run: per penetration "
-                f"one safety and one efficiency endpoint ({names}; max_drac: the population's "
-                "mean per-vehicle max DRAC, either role, capped at 5 m/s²) for LCEW − none; "
+                f"one safety and one efficiency endpoint ({names}) for LCEW − none; "
                 "per-seed differences with "
                 "95 % t intervals, seeds up / down with the sign test, the paired t test's p "
                 "adjusted by Holm over the primary family, the minimum detectable difference, "

@@ -61,8 +61,8 @@ COMPARISONS = (
     ("cv", "none"),
     ("placebo", "none"),
 )
-DRAC_FIGURE_CAP = 5.0  # m/s^2: the x range of Fig. 14; the thresholds lie inside
-DRAC_CAP = DRAC_FIGURE_CAP  # m/s^2: the max_drac outcome counts a vehicle above it at it
+#: m/s^2: Fig. 14's x range (the thresholds lie inside) and the max_drac outcome's cap
+DRAC_CAP = 5.0
 COUNTS = (
     "collisions",
     "teleports",
@@ -476,8 +476,8 @@ def distribution_figures(
         ax.legend(fontsize=7)
 
     fig14, axes = plt.subplots(1, 2, figsize=(11, 4))
-    panel(axes[0], "max_drac", "max DRAC as follower [m/s²]", cap=DRAC_FIGURE_CAP, log=True)
-    panel(axes[1], "max_drac_as_leader", "max DRAC of its follower [m/s²]", cap=DRAC_FIGURE_CAP, log=True)
+    panel(axes[0], "max_drac", "max DRAC as follower [m/s²]", cap=DRAC_CAP, log=True)
+    panel(axes[1], "max_drac_as_leader", "max DRAC of its follower [m/s²]", cap=DRAC_CAP, log=True)
     for ax in axes:
         for thr in drac_thresholds:
             ax.axvline(thr, color="grey", ls=":", lw=1)
@@ -535,12 +535,17 @@ def vehicle_outcomes(ttc_levels=(1.5,), drac_thresholds=DRAC_THRESHOLDS, pet_lev
     # the paper's Fig. 14 as one number: the per-vehicle max DRAC (either role; a role without
     # a value: the other), capped at DRAC_CAP -- a gap near 0 makes DRAC unbounded, and a few
     # closest encounters would set an uncapped mean; a vehicle above the cap counts at the cap
-    out["max_drac"] = lambda v: np.minimum(np.fmax(v["max_drac"], v["max_drac_as_leader"]), DRAC_CAP).astype(
-        float
-    )
+    out["max_drac"] = lambda v: np.fmax(v["max_drac"], v["max_drac_as_leader"]).clip(upper=DRAC_CAP)
     out["max_decel"] = lambda v: v["max_decel"].astype(float)
     out["max_jerk"] = lambda v: v["max_jerk"].astype(float)
     return out
+
+
+#: what an outcome a page names as primary endpoint measures (others are named by key alone)
+OUTCOME_MEANINGS = {
+    "max_drac": f"the population's mean per-vehicle max DRAC, either role, capped at {DRAC_CAP:g} m/s²",
+    "throughput": "vehicles leaving the segment in the measured period",
+}
 
 
 def _cell_outcome(summary, name: str) -> float:
