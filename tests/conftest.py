@@ -71,10 +71,33 @@ def _is_integration(item) -> bool:
     return _heavy(getattr(item, "function", None), item.module)
 
 
+#: the longest files of the default run, longest first (seconds summed over their tests on the
+#: 2-core CI machine, 2026-12-23): `make test` places whole files on its 2 workers
+#: (``--dist loadfile``) in collection order, so these go first and the short ones fill in at the
+#: end; alphabetically the lab and the README smoke run came last and one worker ran ~2.5 min
+#: alone. The README smoke run (no shared fixture) is second so that the other worker is busy
+#: while the first builds the shared recording. A file not listed keeps its place after these.
+LONGEST_FIRST = (
+    "test_closed_loop.py",  # 272 s
+    "test_readme_smoke.py",  # 192 s
+    "test_interrupts.py",  # 214 s
+    "test_lab.py",  # 212 s
+    "test_train_stages.py",  # 142 s
+    "test_browser.py",  # 137 s
+    "test_reliability.py",  # 110 s
+    "test_real_formats.py",  # 78 s
+    "test_calibration.py",  # 57 s
+    "test_lc_demand.py",  # 53 s
+    "test_mlflow_store.py",  # 45 s
+)
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if _is_integration(item):
             item.add_marker(pytest.mark.integration)
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file's own order kept
 
 
 @pytest.fixture(scope="session", autouse=True)
