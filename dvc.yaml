@@ -261,12 +261,17 @@ stages:
   # Closed-loop evaluation (paper §4), one SUMO run per cell, cells in parallel processes (one
   # libsumo each). The matrix warning x penetration x seed, one stage per warner so that
   # each depends on what it uses: no warning ignores the penetration (one run per seed), only
-  # LCEW reads the checkpoint, the placebo reads LCEW's measured warning rate.
+  # LCEW reads the checkpoint, the placebo reads LCEW's measured warning rate. A second sweep
+  # per warner adds the seeds that one penetration's row needs beyond the grid's (params.yaml
+  # grids.extra_seeds); cells already computed are not rerun, by either sweep.
   simulate_none:
     cmd: >-
       lcew-simulate --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/simulate_none progress=false
       warning=none penetration=${grids.penetrations} seed=${grids.eval_seeds}
+      && lcew-simulate --multirun ${grids.launcher}
+      hydra.sweep.dir=logs/multirun/simulate_none_extra progress=false
+      warning=none penetration=${grids.extra_seeds_penetration} seed=${grids.extra_seeds}
     deps: &closed_loop_deps
       - src/lcew/config.py
       - src/lcew/data/extraction.py
@@ -294,6 +299,7 @@ stages:
       - src/lcew/risk/warner.py
       - src/lcew/risk/warnings.py
       - src/lcew/simulation/closed_loop.py
+      - src/lcew/simulation/compiled.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/metrics.py
@@ -310,6 +316,8 @@ stages:
     params: &closed_loop_params
       - grids.eval_seeds
       - grids.penetrations
+      - grids.extra_seeds
+      - grids.extra_seeds_penetration
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
@@ -322,10 +330,15 @@ stages:
       lcew-simulate --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/simulate_ttc progress=false
       warning=ttc penetration=${grids.penetrations} seed=${grids.eval_seeds}
+      && lcew-simulate --multirun ${grids.launcher}
+      hydra.sweep.dir=logs/multirun/simulate_ttc_extra progress=false
+      warning=ttc penetration=${grids.extra_seeds_penetration} seed=${grids.extra_seeds}
     deps: *closed_loop_deps
     params:
       - grids.eval_seeds
       - grids.penetrations
+      - grids.extra_seeds
+      - grids.extra_seeds_penetration
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
@@ -338,10 +351,15 @@ stages:
       lcew-simulate --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/simulate_cv progress=false
       warning=cv penetration=${grids.penetrations} seed=${grids.eval_seeds}
+      && lcew-simulate --multirun ${grids.launcher}
+      hydra.sweep.dir=logs/multirun/simulate_cv_extra progress=false
+      warning=cv penetration=${grids.extra_seeds_penetration} seed=${grids.extra_seeds}
     deps: *closed_loop_deps
     params:
       - grids.eval_seeds
       - grids.penetrations
+      - grids.extra_seeds
+      - grids.extra_seeds_penetration
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
@@ -354,6 +372,9 @@ stages:
       lcew-simulate --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/simulate_lcew progress=false
       warning=lcew penetration=${grids.penetrations} seed=${grids.eval_seeds}
+      && lcew-simulate --multirun ${grids.launcher}
+      hydra.sweep.dir=logs/multirun/simulate_lcew_extra progress=false
+      warning=lcew penetration=${grids.extra_seeds_penetration} seed=${grids.extra_seeds}
     deps:
       - src/lcew/config.py
       - src/lcew/data/extraction.py
@@ -381,6 +402,7 @@ stages:
       - src/lcew/risk/warner.py
       - src/lcew/risk/warnings.py
       - src/lcew/simulation/closed_loop.py
+      - src/lcew/simulation/compiled.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/metrics.py
@@ -398,6 +420,8 @@ stages:
     params:
       - grids.eval_seeds
       - grids.penetrations
+      - grids.extra_seeds
+      - grids.extra_seeds_penetration
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
@@ -410,6 +434,9 @@ stages:
       lcew-simulate --multirun ${grids.launcher}
       hydra.sweep.dir=logs/multirun/simulate_placebo progress=false
       warning=placebo penetration=${grids.penetrations} seed=${grids.eval_seeds}
+      && lcew-simulate --multirun ${grids.launcher}
+      hydra.sweep.dir=logs/multirun/simulate_placebo_extra progress=false
+      warning=placebo penetration=${grids.extra_seeds_penetration} seed=${grids.extra_seeds}
     deps:
       - src/lcew/config.py
       - src/lcew/data/extraction.py
@@ -437,6 +464,7 @@ stages:
       - src/lcew/risk/warner.py
       - src/lcew/risk/warnings.py
       - src/lcew/simulation/closed_loop.py
+      - src/lcew/simulation/compiled.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/lc_demand.py
       - src/lcew/simulation/metrics.py
@@ -454,6 +482,8 @@ stages:
     params:
       - grids.eval_seeds
       - grids.penetrations
+      - grids.extra_seeds
+      - grids.extra_seeds_penetration
       - conf/simulate.yaml:
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
@@ -484,6 +514,7 @@ stages:
       - src/lcew/pipeline/table3.py
       - src/lcew/risk/obb.py
       - src/lcew/simulation/comparison.py
+      - src/lcew/simulation/compiled.py
       - src/lcew/simulation/inference.py
       - src/lcew/simulation/metrics.py
       - src/lcew/simulation/tail.py
@@ -534,6 +565,7 @@ stages:
       - src/lcew/risk/warning_scores.py
       - src/lcew/risk/warnings.py
       - src/lcew/simulation/comparison.py
+      - src/lcew/simulation/compiled.py
       - src/lcew/simulation/config.py
       - src/lcew/simulation/inference.py
       - src/lcew/simulation/lc_demand.py

@@ -11,16 +11,20 @@ grids:
   train_seeds: "0"          # with >= 2 seeds Table 2 gives a 95 % interval and paired verdicts
   # closed loop (Table 3): no warning, placebo, TTC and LCEW per penetration and seed (the
   # penetration is the demand's LC share, conf/simulate.yaml closed_loop.penetration_as, so the
-  # no-warning arm runs at each); the same seed and penetration pair the five methods. The
-  # default's 4 seeds give the primary safety endpoint 80 % power for the effect the paper
-  # claims (half the mean max DRAC, conf/table3.yaml) at a 6-seed pilot's spread, within a
-  # `make repro` of ~85 min on 2 cores (84.3 min on a fresh clone, docs/pipeline.md; a
-  # closed-loop seed of all five arms and three penetrations costs ~9 min there:
-  # docs/decisions.md "Table 3's grid"); table3 prints each
-  # primary endpoint's MDE and the seeds that 80 % power needs. A quarter less, or +5 %
-  # throughput, needs the study: `make table3-study` (16 seeds, resumes cell by cell)
+  # no-warning arm runs at each); the same seed and penetration pair the five methods. Sized
+  # for 80 % power of the primary safety endpoint for the effect the paper claims (half the
+  # mean max DRAC, conf/table3.yaml) at the spread of 8 seeds (docs/decisions.md "Table 3's
+  # grid"): 4 paired seeds at 15 % and 25 % (99 / 93 %), 6 at 5 %, whose spread is the widest
+  # relative to its mean (4 seeds: 71 %; 6: 95 %). All within a `make repro` of ~85 min on 2
+  # cores (docs/pipeline.md). table3 prints each primary endpoint's MDE and the seeds that
+  # 80 % power needs. A quarter less, or +5 % throughput, needs the study: `make table3-study`
+  # (16 seeds, resumes cell by cell)
   penetrations: 0.05,0.15,0.25
   eval_seeds: 1,2,3,4
+  # the seeds one penetration's row runs beyond eval_seeds (every warner; a second sweep of
+  # these cells, 2 side by side): what 80 % power at 5 % needs, and one more at the cost of one
+  extra_seeds: 5,6
+  extra_seeds_penetration: 0.05
   ssm_check_seed: 1         # the run whose DRAC is cross-checked against SUMO's SSM device ...
   ssm_check_penetration: 0.25  # ... at this penetration's demand (paired with that no-warning cell)
   # how the grid stages run their cells: 2 processes here (one libsumo / torch thread each);

@@ -31,6 +31,24 @@ def test_bench_mi_writes_ratios_and_equal_values(tmp_path):
     assert r["distance_reuse"]["max_abs_difference"] == 0.0 and "newest_step_ratio_40" in r["distance_reuse"]
 
 
+def test_bench_metrics_times_the_compiled_leader_search_against_its_oracle(tmp_path):
+    out = tmp_path / "metrics.json"
+    _run(
+        "bench_metrics.py",
+        "--warmup-min",
+        "0.5",
+        "--measured-min",
+        "0.5",
+        "--repeats",
+        "1",
+        "--out",
+        str(out),
+    )
+    r = json.loads(out.read_text())
+    assert r["identical"] is True and r["steps"] == 300 and r["vehicle_steps"] > 300
+    assert r["compiled_s"] > 0 and r["numpy_s"] > 0
+
+
 def test_bench_risk_writes_verdict_agreement_and_latency_breakdown(tmp_path):
     out = tmp_path / "risk.json"
     _run("bench_risk.py", "--pairs", "3000", "--steps", "20", "--curve-steps", "5", "--out", str(out))

@@ -209,11 +209,12 @@ def test_the_pipelines_own_commands_pass_the_override_check():
     checked = 0
     for stage in stages.values():
         for cmd in stage["cmd"] if isinstance(stage["cmd"], list) else [stage["cmd"]]:
-            words = shlex.split(re.sub(r"\$\{([^}]+)\}", fill, cmd))
-            if words[0].startswith("lcew-"):
-                unknown_override(words[0].removeprefix("lcew-"), words[1:])
-                checked += 1
-    assert checked >= 10
+            for part in re.sub(r"\$\{([^}]+)\}", fill, cmd).split(" && "):  # a stage's sweeps in turn
+                words = shlex.split(part)
+                if words[0].startswith("lcew-"):
+                    unknown_override(words[0].removeprefix("lcew-"), words[1:])
+                    checked += 1
+    assert checked >= 15
 
 
 def test_a_cell_being_trained_refuses_a_second_identical_run_in_one_line(adjacency, tmp_path):

@@ -46,6 +46,32 @@ def test_drac_uses_the_nearest_laterally_overlapping_leader():
     assert np.isinf(m.loc["f", "min_ttc_as_leader"])  # nobody behind f
 
 
+def test_the_compiled_leader_search_equals_the_numpy_oracle_on_ties_and_boxes():
+    """Rounded positions (equal gaps: the first listed leader wins in both), cars side by side
+    and overlapping boxes, steps with one vehicle or none with a leader, rows out of time order:
+    the compiled loop gives the numpy oracle's every value, to the bit."""
+    from lcew.simulation.metrics import leader_drac_numpy
+
+    rng = np.random.default_rng(7)
+    rows = []
+    for k in range(120):
+        n = int(rng.integers(1, 30))
+        ids = rng.permutation(40)[:n]
+        x = np.round(rng.uniform(0.0, 80.0, n))  # whole metres: tied positions and gaps
+        y = rng.choice([0.0, 0.4, 1.7, 3.2, 3.6], n)  # same lane, grazing, beside
+        v = rng.choice([0.0, 2.5, 3.0, 8.0], n)
+        rows += [(round(0.1 * k, 1), f"v{i}", x[m], y[m], v[m], 0.0) for m, i in enumerate(ids)]
+    s = _states(rows).assign(length=lambda f: rng.choice([4.0, 4.5, 12.0], len(f)))
+    s = s.sample(frac=1.0, random_state=3)  # the table's rows in no particular order
+    new, old = leader_drac(s, 0.5, 1.0), leader_drac_numpy(s, 0.5, 1.0)
+    # the oracle's leader column is object where a step has no leader at all (pandas' concat)
+    pd.testing.assert_frame_equal(
+        new.astype({"leader": object}), old.astype({"leader": object}), check_exact=True
+    )
+    assert new["box_overlap"].any() and new["leader"].isna().any() and np.isinf(new["mdrac"]).any()
+    assert (new["drac"] > 0).any() and len(new) == len(s)
+
+
 def test_ttc_is_infinite_when_the_follower_is_not_closing_in():
     s = _states([(0.0, "f", 0.0, 0.0, 5.0, 0.0), (0.0, "l", 14.0, 0.0, 6.0, 0.0)])
     assert np.isinf(leader_drac(s).set_index("vehicle").loc["f", "ttc"])

@@ -26,16 +26,53 @@ import numpy as np
 import pandas as pd
 
 from lcew.risk.obb import drac
+from lcew.simulation.compiled import step_leaders
 
 
 def leader_drac(states: pd.DataFrame, min_overlap_m: float = 0.5, prt_s: float = 1.0) -> pd.DataFrame:
     """DRAC of every vehicle-step against its laterally overlapping leader (0 without one).
 
-    Returns ``time, vehicle, leader, gap, drac, ttc, mdrac, box_overlap``; ``ttc`` is the gap
-    over the closing speed against the same leader (inf when not closing or without a leader);
-    ``mdrac`` the DRAC of a driver who reacts only after ``prt_s`` (Kuang et al. 2015:
-    closing speed / (2 (TTC - PRT)), inf when TTC <= PRT: no braking after the reaction avoids it).
+    Returns ``time, vehicle, leader, gap, drac, ttc, mdrac, box_overlap`` (steps in time order,
+    a step's vehicles in their order in ``states``); ``ttc`` is the gap over the closing speed
+    against the same leader (inf when not closing or without a leader); ``mdrac`` the DRAC of a
+    driver who reacts only after ``prt_s`` (Kuang et al. 2015: closing speed / (2 (TTC - PRT)),
+    inf when TTC <= PRT: no braking after the reaction avoids it). The compiled loop
+    (:func:`lcew.simulation.compiled.step_leaders`); :func:`leader_drac_numpy` is its oracle.
     """
+    t = states["time"].to_numpy(dtype=float)
+    order = np.argsort(t, kind="stable")  # groupby("time") order: by time, then as listed
+    t = t[order]
+    starts = np.flatnonzero(np.r_[True, t[1:] != t[:-1], True]) if len(t) else np.zeros(1, dtype=np.int64)
+    col = lambda name: np.ascontiguousarray(states[name].to_numpy(dtype=float)[order])  # noqa: E731
+    lead, gap, d, ttc, mdrac, boxed = step_leaders(
+        starts.astype(np.int64),
+        col("x"),
+        col("y"),
+        0.5 * col("length"),
+        0.5 * col("width"),
+        col("speed"),
+        float(min_overlap_m),
+        float(prt_s),
+    )
+    ids = states["vehicle"].to_numpy()[order]
+    has = lead >= 0
+    return pd.DataFrame(
+        {
+            "time": t,
+            "vehicle": ids,
+            "leader": np.where(has, ids[np.where(has, lead, 0)], None) if len(ids) else ids,
+            "gap": gap,
+            "drac": d,
+            "ttc": ttc,
+            "mdrac": mdrac,
+            "box_overlap": boxed,
+        }
+    )
+
+
+def leader_drac_numpy(states: pd.DataFrame, min_overlap_m: float = 0.5, prt_s: float = 1.0) -> pd.DataFrame:
+    """The numpy oracle of :func:`leader_drac` (same arguments and result): each step's
+    all-pairs matrices."""
     out = []
     for t, g in states.groupby("time", sort=True):
         x = g["x"].to_numpy()
