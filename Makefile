@@ -44,7 +44,7 @@ table3-study: $(STAMP)
 
 ## fast tests (default CI run), the real-browser checks of the MLflow UI and the report included
 test: $(STAMP) browser lint
-	$(BIN)/python -m pytest -n 2 --dist loadfile
+	$(BIN)/python -m pytest -n 2 --dist loadfile --no-loadscope-reorder
 
 ## ruff: the lint rules and the format of pyproject.toml (`ruff format` fixes the format)
 lint: $(STAMP)
