@@ -75,8 +75,9 @@ def _is_integration(item) -> bool:
 #: 2-core CI machine, 2026-12-23): `make test` places whole files on its 2 workers
 #: (``--dist loadfile``) in collection order (``--no-loadscope-reorder``: xdist's default order,
 #: most tests first, put the lab and the README smoke run, one test each, last), so these go
-#: first and the short ones fill in at the end; otherwise one worker ran ~2.5 min alone. The README smoke run (no shared fixture) is second so that the other worker is busy
-#: while the first builds the shared recording. A file not listed keeps its place after these.
+#: first and the short ones fill in at the end; otherwise one worker ran ~2.5 min alone. The
+#: README smoke run (no shared fixture) is second so that the other worker is busy while the
+#: first builds the shared recording. A file not listed keeps its place after these.
 LONGEST_FIRST = (
     "test_closed_loop.py",  # 272 s
     "test_readme_smoke.py",  # 192 s
