@@ -6,7 +6,7 @@ defaults:
   - _self_
 
 record:
-  duration_min: 30.0         # after sim.warmup_min: 498 LC events, 1494 samples (76 mainline LCs, 320 merges; 90 min gave 1723 events, 9949 samples at 1 s)
+  duration_min: 30.0         # after sim.warmup_min: 792 LC events, 2866 samples, 472 ramp merges (at 1200 + 900 veh/h)
   position_noise_std: 0.1    # m, drone-like Gaussian noise on x and y
   lane_change_persist_s: 1.0 # a lane change counts when the new lane is held this long
 

@@ -23,9 +23,10 @@ sim:
 closed_loop:
   measured_min: 15.0         # after sim.warmup_min (5 min)
   # the paper's penetration (Table 3's footnote): LC vehicles with the warner / all vehicles --
-  # lc_demand: the cell's demand has that LC share (scenario.demand.lc_share) and its LC vehicles
-  # carry the warner, so LC demand rises with it in every arm; equipped_share: a share of all
-  # vehicles equipped at the scenario's free demand (the earlier reading, to compare with)
+  # lc_demand: the cell's demand has that LC share (scenario.demand.lc_share: mainline drivers
+  # asked to change beside the ramp's merges), so LC demand rises with it in every arm, and so
+  # many of its LC vehicles carry the warner that they are p of all vehicles; equipped_share: a
+  # share of all vehicles equipped at the scenario's free demand (the earlier reading)
   penetration_as: lc_demand
   lc_v_lat_threshold: 0.2
   ego_from: intent           # intent: an LC process (an ego) from SUMO's blinker on; lateral: from lateral motion only

@@ -213,10 +213,10 @@ def test_an_intent_timed_warning_reaches_the_ego_before_its_lateral_motion(tmp_p
                 or not 0 <= traci.vehicle.getPosition(vid)[0] <= default(ScenarioConfig).segment_length
             ):
                 continue
-            if traci.vehicle.getSignals(vid) & 0b11:
-                blinked.add(vid)
             if abs(traci.vehicle.getLateralSpeed(vid)) > CL.lc_v_lat_threshold:
                 lateral[vid] = round(t, 1)
+            elif traci.vehicle.getSignals(vid) & 0b11:  # a blinker on before the motion (not with it)
+                blinked.add(vid)
 
     sim = default(SimConfig, seed=5, warmup_min=1.0, penetration=0.9)
     cl = dataclasses.replace(CL, ego_from=ego_from, measured_min=2.0)

@@ -1,6 +1,6 @@
 """The demand's lane-change side: each driver's gap acceptance, and the paper's penetration as
-demand (an LC share p of all vehicles; its LC vehicles carry the warner, the other mainline
-drivers keep their lane)."""
+demand (LC demand rising with p, equipped LC vehicles p of all vehicles, the other mainline
+drivers keeping their lane)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from lcew.errors import ConfigError
 from lcew.pipeline.defaults import default
 from lcew.risk.warnings import WarningDecision
-from lcew.simulation.closed_loop import ClosedLoopConfig, run_closed_loop
+from lcew.simulation.closed_loop import ClosedLoopConfig, equipment_draw, run_closed_loop
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.scenario import ROLE_CHANGE, ROLE_FREE, ROLE_KEEP, ROLE_MERGE, demand_schedule
 
@@ -27,26 +27,75 @@ def _with(scenario: ScenarioConfig, *, demand: dict | None = None, drivers: dict
     )
 
 
-def test_an_lc_share_keeps_the_total_demand_and_splits_it_into_roles():
+def test_an_lc_share_keeps_both_flows_and_adds_mainline_lc_vehicles():
+    """The default composition (lc_ramp_fraction null): the ramp at its demand in every row,
+    mainline drivers asked to change making p of all vehicles, the total unchanged."""
     base = default(ScenarioConfig)
+    assert base.demand.lc_ramp_fraction is None
     total = base.demand.mainline_veh_h + base.demand.ramp_veh_h
     free = demand_schedule(base, 2 * HOUR, seed=4)
     assert set(free["role"]) == {ROLE_FREE} and free["lc_at_m"].isna().all()
+    free_ramp = free["vehicle"].str.startswith("ramp.").sum()
     for share in (0.05, 0.25):
         sched = demand_schedule(_with(base, demand={"lc_share": share}), 2 * HOUR, seed=4)
         assert len(sched) / 2 == pytest.approx(total, rel=0.05)  # the same veh/h in all
-        roles = sched["role"].value_counts(normalize=True)
-        assert roles[ROLE_MERGE] + roles[ROLE_CHANGE] == pytest.approx(share, abs=0.015)
-        assert roles[ROLE_MERGE] / (roles[ROLE_MERGE] + roles[ROLE_CHANGE]) == pytest.approx(
-            base.demand.lc_ramp_fraction, abs=0.08
-        )
         ramp = sched["vehicle"].str.startswith("ramp.")
+        assert ramp.sum() == free_ramp  # the ramp's arrivals are the free demand's
         assert (sched.loc[ramp, "role"] == ROLE_MERGE).all()
         assert set(sched.loc[~ramp, "role"]) == {ROLE_CHANGE, ROLE_KEEP}
+        roles = sched["role"].value_counts(normalize=True)
+        assert roles[ROLE_CHANGE] == pytest.approx(share, abs=0.015)  # p of all vehicles
+        lc_share = _with(base, demand={"lc_share": share}).demand.lc_share_of_all()
+        assert roles[ROLE_MERGE] + roles[ROLE_CHANGE] == pytest.approx(lc_share, abs=0.02)
         at = sched.loc[sched["role"] == ROLE_CHANGE, "lc_at_m"]
         lo, hi = base.demand.lc_window_m
         assert at.between(lo, hi).all() and at.std() > (hi - lo) / 5  # spread over the window
         assert sched.loc[sched["role"] != ROLE_CHANGE, "lc_at_m"].isna().all()
+
+
+def test_an_lc_share_with_a_ramp_fraction_splits_the_same_total_into_roles():
+    """The earlier composition (lc_ramp_fraction a number): of the same total a share p are
+    LC vehicles, that fraction of them ramp merges."""
+    base = _with(default(ScenarioConfig), demand={"lc_ramp_fraction": 0.8})
+    total = base.demand.mainline_veh_h + base.demand.ramp_veh_h
+    for share in (0.05, 0.25):
+        sched = demand_schedule(_with(base, demand={"lc_share": share}), 2 * HOUR, seed=4)
+        assert len(sched) / 2 == pytest.approx(total, rel=0.05)
+        roles = sched["role"].value_counts(normalize=True)
+        assert roles[ROLE_MERGE] + roles[ROLE_CHANGE] == pytest.approx(share, abs=0.015)
+        assert roles[ROLE_MERGE] / (roles[ROLE_MERGE] + roles[ROLE_CHANGE]) == pytest.approx(0.8, abs=0.08)
+        assert _with(base, demand={"lc_share": share}).demand.lc_share_of_all() == pytest.approx(share)
+
+
+@pytest.mark.parametrize("ramp_fraction", [None, 0.8])
+def test_equipped_lc_vehicles_are_the_penetration_of_all_vehicles(ramp_fraction):
+    """The paper's penetration (equipped LC vehicles / all vehicles = p) from the equipment
+    draws of a 2-h schedule: only LC vehicles by design, ramp merges and mainline changers at
+    the same rate; under a ramp fraction every LC vehicle (their share is p itself). At 90 %,
+    beyond the mainline's share, every mainline vehicle is an LC vehicle."""
+    for p in (0.05, 0.25, 0.9):
+        scenario = _with(default(ScenarioConfig), demand={"lc_share": p, "lc_ramp_fraction": ramp_fraction})
+        sched = demand_schedule(scenario, 2 * HOUR, seed=6)
+        by_design = sched["role"].isin([ROLE_MERGE, ROLE_CHANGE]).to_numpy()
+        share = scenario.demand.lc_share_of_all()
+        draws = np.array(
+            [equipment_draw(6, v, bool(lc), share) for v, lc in zip(sched["vehicle"], by_design)]
+        )
+        equipped = draws < p
+        assert equipped.mean() == pytest.approx(p, abs=0.02)  # 3 SD of 4200 draws
+        assert not equipped[~by_design].any()
+        if ramp_fraction is not None:
+            assert equipped[by_design].all()
+            continue
+        assert 0 < equipped[by_design].mean() < 1
+        for role in (ROLE_MERGE, ROLE_CHANGE):  # both kinds of LC vehicle are egos, alike
+            of_role = (sched["role"] == role).to_numpy()
+            assert equipped[of_role].mean() == pytest.approx(p / share, abs=0.06)
+        if p == 0.25:  # a ramp merge equipped at 5 % is at 25 % too: its draw is the same
+            merge = (sched["role"] == ROLE_MERGE).to_numpy()
+            low_share = _with(scenario, demand={"lc_share": 0.05}).demand.lc_share_of_all()
+            at_5 = draws[merge] / share * low_share < 0.05
+            assert at_5.any() and not (at_5 & ~equipped[merge]).any()
 
 
 def test_gap_acceptance_is_drawn_per_driver_without_moving_the_arrivals():
@@ -65,6 +114,8 @@ def test_bad_demand_composition_is_refused_naming_the_field():
     base = default(ScenarioConfig)
     with pytest.raises(ConfigError, match="scenario.demand.lc_share"):
         _with(base, demand={"lc_share": 1.5})
+    with pytest.raises(ConfigError, match="scenario.demand.lc_ramp_fraction"):
+        _with(base, demand={"lc_ramp_fraction": 1.2})
     with pytest.raises(ConfigError, match="scenario.demand.lc_window_m"):
         _with(base, demand={"lc_window_m": (300.0, 100.0)})
     with pytest.raises(ConfigError, match="scenario.demand.lc_window_m"):
@@ -87,9 +138,10 @@ class _WarnEveryEgo:
 @pytest.mark.integration
 def test_the_papers_penetration_is_lc_demand_and_its_lc_vehicles_carry_the_warner(tmp_path):
     """Under penetration_as=lc_demand: the realised penetration (equipped LC vehicles / all
-    vehicles) rises with p; lane keepers never change lanes; mainline LC vehicles change after
-    their point when asked; every driver runs with its drawn lcAssertive; the warner is asked
-    only about LC vehicles by design; the arms of one penetration and seed share the demand."""
+    vehicles) rises with p, only LC vehicles by design carry the warner; lane keepers never
+    change lanes; mainline LC vehicles change after their point when asked; every driver runs
+    with its drawn lcAssertive; the warner is asked only about LC vehicles by design; the arms
+    of one penetration and seed share the demand."""
     cl = default(ClosedLoopConfig, measured_min=3.0, penetration_as="lc_demand")
     seen_assertive, x_at_change = {}, {}
     lanes = {}
@@ -123,7 +175,8 @@ def test_the_papers_penetration_is_lc_demand_and_its_lc_vehicles_carry_the_warne
         role = dict(zip(ins["vehicle"], ins["role"]))
         lc = set(every.loc[every["lc"], "vehicle"])
         assert lc and not {v for v in lc if role[v] == ROLE_KEEP}  # keepers keep their lane
-        assert every.loc[every["lc"], "equipped"].all()  # ... and the LC vehicles carry the warner
+        # only LC vehicles by design carry the warner, p of all vehicles (the unit test above)
+        assert every.loc[every["lc"], "equipped"].any()
         assert not every.loc[every["vehicle"].map(role) == ROLE_KEEP, "equipped"].any()
         drawn = dict(zip(ins["vehicle"], ins["lc_assertive"]))
         checked = [v for v in assertive[p] if v in drawn]
@@ -144,10 +197,13 @@ def test_the_papers_penetration_is_lc_demand_and_its_lc_vehicles_carry_the_warne
 
 
 @pytest.mark.integration
-def test_drivers_who_accept_smaller_gaps_merge_into_harder_braking(tmp_path):
-    """Gap acceptance is a lever on LC risk: with every driver's lcAssertive at 2 (half the
-    gaps) the merge produces more hard brakes and a higher mean max DRAC than at 0.5 (measured
-    at seed 5, 3 min: 55 vs 17 hard brakes, 1.41 vs 0.41 m/s^2)."""
+def test_gap_acceptance_moves_the_merges_braking(tmp_path):
+    """Gap acceptance is a lever on LC risk, and which way it acts depends on the traffic. At
+    the default demand (near the merge's capacity) drivers who wait for twice the gaps
+    (lcAssertive 0.5) hold on to the lane's end and force in there: their LC vehicles' mean max
+    DRAC is higher than with every driver at 2 (half the gaps), measured 0.63 / 0.60 vs 0.36 /
+    0.36 m/s^2 at seeds 5 / 6, 3 min. (At the earlier overloaded 2600 veh/h mainline the bold
+    drivers braked harder: 1.41 vs 0.41 m/s^2, 55 vs 17 hard brakes at seed 5.)"""
     cl = default(ClosedLoopConfig, measured_min=3.0, penetration_as="equipped_share")
     out = {}
     for median in (0.5, 2.0):
@@ -157,5 +213,4 @@ def test_drivers_who_accept_smaller_gaps_merge_into_harder_braking(tmp_path):
         sim = default(SimConfig, seed=5, warmup_min=2.0, penetration=0.0)
         out[median] = run_closed_loop(scenario, sim, cl, None, tmp_path / f"a{median}", progress=False)
     timid, bold = out[0.5], out[2.0]
-    assert bold.summary["hard_brakes"] > 1.5 * timid.summary["hard_brakes"]
-    assert bold.per_vehicle["max_drac"].mean() > timid.per_vehicle["max_drac"].mean()
+    assert bold.per_vehicle["max_drac"].mean() < 0.75 * timid.per_vehicle["max_drac"].mean()

@@ -19,16 +19,24 @@ bottleneck:                  # the edge past the segment; at mainline speed it i
   speed: 22.22               # queue upstream of merge_end (docs/decisions.md, "Bottleneck"); a
   lanes: 2                   # lower speed puts a downstream bottleneck back (the old 5.0 m/s, 3 lanes)
 demand:
-  mainline_veh_h: 2600.0
+  # near the merge's capacity (recording: ~2160 veh/h out): the queue stands upstream of the
+  # lane end and moves (minute speeds 0.1-16 m/s), and in the closed loop 1-6 % of the mainline
+  # demand is still waiting at the entry at the end; the earlier 2600 overloaded the entry
+  # (half of it never entered: docs/decisions.md, "Demand")
+  mainline_veh_h: 1200.0
   ramp_veh_h: 900.0
   arrivals: poisson          # poisson | uniform
   # the composition (simulate sets lc_share to the penetration, closed_loop.penetration_as):
-  # null: free -- every driver changes lanes at will (the recording); a share p: of the same
-  # total veh/h a share p are LC vehicles -- ramp merges (lc_ramp_fraction of them) and mainline
-  # drivers asked to change lanes once, at a point drawn in lc_window_m -- and every other
-  # mainline driver keeps its lane (src/lcew/simulation/lc_demand.py)
+  # null: free -- every driver changes lanes at will (the recording); a share p: LC vehicles are
+  # ramp merges and mainline drivers asked to change lanes once, at a point drawn in lc_window_m;
+  # every other mainline driver keeps its lane (src/lcew/simulation/lc_demand.py)
   lc_share: null
-  lc_ramp_fraction: 0.8      # the recording's mix: 320 merges and 76 mainline LC vehicles in 30 min
+  # null: the ramp at its demand in every row and mainline LC vehicles p of all vehicles, of the
+  # LC vehicles a share p / (their share) equipped -- the paper's equipped LC vehicles / all = p,
+  # LC demand rising with p; a fraction: the same total veh/h with an LC share p, this fraction
+  # of it ramp merges, all equipped (the earlier default 0.8, the recording's mix: at 5 % the
+  # ramp then carried 140 veh/h; docs/decisions.md "The penetration rows' composition")
+  lc_ramp_fraction: null
   lc_window_m: [20.0, 280.0] # x of the request: on the segment, ending before the lane drop
   lc_request_s: 30.0         # s the request stands (SL2015 changes when its gap acceptance allows)
 drivers:

@@ -3,11 +3,12 @@ evaluation seed, a share of equipped vehicles, warnings during their lane change
 drivers' reactions (:mod:`lcew.simulation.reactions`).
 
 Penetration (``penetration_as``): the paper's, as demand (``lc_demand``, the default) — the
-cell's demand has an LC share p and its LC vehicles by design (ramp merges, mainline drivers
-asked to change) carry the warner — or a share p of all vehicles equipped at the scenario's
-free demand (``equipped_share``, drawn from (seed, vehicle id)). Either way the same seed and
-penetration equip the same vehicles under every warner, and penetration 0 never touches SUMO
-(identical to no warning). Reactions are drawn from (seed, vehicle id, warning count).
+cell's demand has an LC share p (``scenario.demand.lc_share``: mainline drivers asked to change
+beside the ramp's merges) and equipped LC vehicles are p of all vehicles (:func:`equipment_draw`)
+— or a share p of all vehicles equipped at the scenario's free demand (``equipped_share``).
+Either way the same seed and penetration equip the same vehicles under every warner, and
+penetration 0 never touches SUMO (identical to no warning). Reactions are drawn from (seed,
+vehicle id, warning count).
 
 A vehicle is in its lane-change process while its lateral speed exceeds
 ``lc_v_lat_threshold`` and for ``lc_hold_s`` after; equipped vehicles in that process are the
@@ -117,9 +118,10 @@ class ClosedLoopConfig:
     pet_levels_s: tuple[float, ...]
     #: what the penetration p means. "lc_demand" (the paper's, Table 3's footnote: LC vehicles
     #: with the warner / all vehicles): the run's demand gets an LC share p (scenario.demand.
-    #: lc_share), and its LC vehicles -- ramp merges and mainline drivers asked to change --
-    #: carry the warner: more LC demand at a higher p, in every arm. "equipped_share": a share
-    #: p of all vehicles carries it, at the scenario's own (free) demand
+    #: lc_share: more LC demand at a higher p, in every arm), and of its LC vehicles -- ramp
+    #: merges and mainline drivers asked to change -- so many carry the warner that they are p
+    #: of all vehicles. "equipped_share": a share p of all vehicles carries it, at the
+    #: scenario's own (free) demand
     penetration_as: str
 
     def __post_init__(self) -> None:
@@ -181,6 +183,18 @@ def _draw(seed: int, vid: str, *salt: int) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(vid.encode()), *salt])
 
 
+def equipment_draw(seed: int, vid: str, lc_by_design: bool | None, lc_share_of_all: float) -> float:
+    """A vehicle is equipped at penetration p iff this < p. A uniform draw from (seed, vehicle
+    id) -- under ``penetration_as: lc_demand`` (``lc_by_design`` not None) scaled by the LC
+    vehicles' share of all vehicles for an LC vehicle by design, so that a share p / (that share)
+    of them and p of all vehicles is equipped (every one of them when the share is p itself),
+    and 1 for a lane keeper (never equipped)."""
+    u = float(_draw(seed, vid).random())
+    if lc_by_design is None:
+        return u
+    return u * lc_share_of_all if lc_by_design else 1.0
+
+
 def ssm_args(ssm_file: Path, threshold: float) -> list[str]:
     """SUMO options that give every vehicle an SSM device logging DRAC (deterministic
     equipment, so the run's dynamics stay those of the same seed without it)."""
@@ -221,12 +235,17 @@ class _ClosedLoop:
         self, scenario: ScenarioConfig, sim: SimConfig, cfg: ClosedLoopConfig, run: SumoRun, schedule
     ):
         self.scenario, self.sim, self.cfg, self.traci = scenario, sim, cfg, run.traci
-        #: under an LC-share demand the LC vehicles by design carry the warner (draw 0: equipped
-        #: at any p > 0), the lane keepers never (1); else a uniform draw per vehicle
+        #: under an LC-share demand only the LC vehicles by design can carry the warner, the
+        #: lane keepers never; else a uniform draw per vehicle
         self.lc_by_design = (
             {v: r in (ROLE_MERGE, ROLE_CHANGE) for v, r in zip(schedule["vehicle"], schedule["role"])}
             if cfg.penetration_as == "lc_demand"
             else None
+        )
+        #: ... a share p / (their share of all vehicles) of them, so that equipped / all = p:
+        #: all of them when the LC share is p itself (scenario.demand.lc_ramp_fraction a number)
+        self.lc_share_of_all = (
+            scenario.demand.lc_share_of_all() if self.lc_by_design is not None else float("nan")
         )
         self.delays = run.delays  # the drivers' reaction times (None: response=headway)
         self.busy = run.busy  # under a commanded speed reaction: no reaction delay starts
@@ -261,11 +280,8 @@ class _ClosedLoop:
         self.x_keep = scenario.segment_length + cfg.exit_margin_m
 
     def equipment_draw(self, vid: str) -> float:
-        """Equipped at penetration p iff this < p: from the demand's roles under lc_demand (0:
-        an LC vehicle by design, 1: a lane keeper), else drawn from (seed, vehicle id)."""
-        if self.lc_by_design is not None:
-            return 0.0 if self.lc_by_design.get(vid, False) else 1.0
-        return float(_draw(self.sim.seed, vid).random())
+        lc = None if self.lc_by_design is None else self.lc_by_design.get(vid, False)
+        return equipment_draw(self.sim.seed, vid, lc, self.lc_share_of_all)
 
     def observe(self, st) -> _StepView:
         """Equipment of vehicles seen for the first time (drawn from seed and id); LC processes

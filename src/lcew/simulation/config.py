@@ -48,12 +48,20 @@ class DemandConfig:
     arrivals: str
     #: the demand's composition. None: free -- the two flows above, every driver changes lanes
     #: at will (the recording). A share p: the paper's penetration as demand (Table 3's footnote:
-    #: LC vehicles / all vehicles) -- the same total veh/h, of which a share p are LC vehicles:
-    #: ramp merges (``lc_ramp_fraction`` of them) and mainline drivers asked to change to the
-    #: other mainline lane at a drawn point of ``lc_window_m``; every other mainline driver
-    #: keeps its lane (:mod:`lcew.simulation.lc_demand`)
+    #: equipped LC vehicles / all vehicles), LC vehicles being ramp merges and mainline drivers
+    #: asked to change to the other mainline lane at a drawn point of ``lc_window_m``; every
+    #: other mainline driver keeps its lane (:mod:`lcew.simulation.lc_demand`). How p sets the
+    #: LC vehicles, ``lc_ramp_fraction``:
+    #:
+    #: * None: both flows at their demand, mainline LC vehicles a share p of *all* vehicles (at
+    #:   most the whole mainline) --
+    #:   the ramp merges as it does at the site in every row, LC demand rises with p, and a
+    #:   share p / (LC share) of the LC vehicles carries the warner (equipped / all = p);
+    #: * a fraction f: the same total veh/h, of which a share p are LC vehicles, f of them ramp
+    #:   merges -- every LC vehicle carries the warner, and at 5 % the ramp carries 5 % x f of
+    #:   the demand (docs/decisions.md, "The penetration rows' composition")
     lc_share: float | None
-    lc_ramp_fraction: float
+    lc_ramp_fraction: float | None
     lc_window_m: tuple[float, float]  # x range where a mainline LC vehicle is asked to change
     lc_request_s: float  # how long that request stands (SUMO changes when the gap allows)
 
@@ -65,10 +73,9 @@ class DemandConfig:
         s = self.lc_share
         if s is not None and (s != s or not 0.0 <= s <= 1.0):
             raise ConfigError("scenario.demand.lc_share", f"must be null or lie in [0, 1], got {s!r}")
-        if not 0.0 <= self.lc_ramp_fraction <= 1.0:
-            raise ConfigError(
-                "scenario.demand.lc_ramp_fraction", f"must lie in [0, 1], got {self.lc_ramp_fraction!r}"
-            )
+        f = self.lc_ramp_fraction
+        if f is not None and (f != f or not 0.0 <= f <= 1.0):
+            raise ConfigError("scenario.demand.lc_ramp_fraction", f"must be null or lie in [0, 1], got {f!r}")
         lo_hi = tuple(self.lc_window_m)
         if len(lo_hi) != 2 or not 0.0 <= lo_hi[0] <= lo_hi[1]:
             raise ConfigError(
@@ -87,10 +94,22 @@ class DemandConfig:
         if self.lc_share is None:
             return self.mainline_veh_h, self.ramp_veh_h, float("nan")
         total = self.mainline_veh_h + self.ramp_veh_h
+        if self.lc_ramp_fraction is None:
+            # p of all vehicles; beyond the mainline's share of the demand, all of the mainline
+            main = self.mainline_veh_h
+            return main, self.ramp_veh_h, (min(1.0, self.lc_share * total / main) if main > 0 else 0.0)
         lc = self.lc_share * total
         ramp = lc * self.lc_ramp_fraction
         main = total - ramp
         return main, ramp, ((lc - ramp) / main if main > 0 else 0.0)
+
+    def lc_share_of_all(self) -> float:
+        """The expected share of LC vehicles (ramp merges and mainline changers) among all
+        vehicles under an LC share; NaN under free demand."""
+        main, ramp, change = self.rates()
+        if self.lc_share is None:
+            return float("nan")
+        return (ramp + change * main) / (main + ramp)
 
 
 @dataclass(frozen=True, kw_only=True)
