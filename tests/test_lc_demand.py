@@ -214,3 +214,33 @@ def test_gap_acceptance_moves_the_merges_braking(tmp_path):
         out[median] = run_closed_loop(scenario, sim, cl, None, tmp_path / f"a{median}", progress=False)
     timid, bold = out[0.5], out[2.0]
     assert bold.per_vehicle["max_drac"].mean() < 0.75 * timid.per_vehicle["max_drac"].mean()
+
+
+def test_the_merge_is_the_active_bottleneck(tmp_path):
+    """At the default demand the queue stands in the merge area (160-300 m) and the traffic past
+    the lane end discharges freely (the edge past the segment runs at mainline speed); without
+    the ramp's demand the mainline flows through at speed. Measured at seed 7 (5 + 3 min): mean
+    speed 7.3-8.2 m/s in the 40-m bands of 160-320 m, 16.2-19.4 beyond 320 m, 20.3-21.0 m/s
+    everywhere without the ramp (the 30-min recording: 3.0-6.9 m/s at 80-280 m)."""
+    cl = default(ClosedLoopConfig, measured_min=3.0, penetration_as="equipped_share")
+    speeds = {}
+
+    def probe(traci, t):
+        if t < 300.0:  # after the warm-up
+            return
+        for vid in traci.vehicle.getIDList():
+            x = traci.vehicle.getPosition(vid)[0]
+            if 0.0 <= x < 440.0:
+                speeds.setdefault(int(x // 40) * 40, []).append(traci.vehicle.getSpeed(vid))
+
+    band = {}
+    for ramp in (900.0, 0.0):
+        speeds.clear()
+        scenario = _with(default(ScenarioConfig), demand={"ramp_veh_h": ramp})
+        sim = default(SimConfig, seed=7, warmup_min=5.0, penetration=0.0)
+        run_closed_loop(scenario, sim, cl, None, tmp_path / f"r{ramp}", progress=False, probe=probe)
+        band[ramp] = {x: float(np.mean(v)) for x, v in speeds.items()}
+    merge_area = [band[900.0][x] for x in (160, 200, 240, 280)]
+    past_lane_end = [band[900.0][x] for x in (320, 360, 400)]
+    assert max(merge_area) < 10.0 and min(past_lane_end) > 14.0, band[900.0]
+    assert min(band[0.0].values()) > 18.0, band[0.0]
