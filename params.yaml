@@ -16,7 +16,7 @@ grids:
   # mean max DRAC, conf/table3.yaml) at the spread of 8 seeds (docs/decisions.md "Table 3's
   # grid"; measured before the demand of 2026-12-24, "Demand"): 4 paired seeds at 15 % and
   # 25 % (99 / 93 %), 6 at 5 %, whose spread is the widest relative to its mean (4 seeds: 71 %;
-  # 6: 95 %). A `make repro` of 85-96 min on 2 cores (fresh clones on two hosts 1.3x apart:
+  # 6: 95 %). A `make repro` of ~72 min on 2 cores (a fresh clone of 2026-12-24:
   # docs/pipeline.md). table3 prints each primary endpoint's MDE and the seeds that 80 % power
   # needs at the spread it measured. A quarter less, or +5 % throughput, needs the study:
   # `make table3-study` (16 seeds, resumes cell by cell)
