@@ -13,7 +13,7 @@ from lcew.models.baselines import constant_velocity
 from lcew.pipeline.defaults import default, warner_config
 from lcew.risk.warner import Warner
 from lcew.risk.warnings import WarningConfig, WarningDecision
-from lcew.simulation.closed_loop import ClosedLoopConfig, origin_kind, run_closed_loop
+from lcew.simulation.closed_loop import BLINKERS, ClosedLoopConfig, origin_kind, run_closed_loop
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.scenario import VTYPE_WARNED
 
@@ -215,7 +215,7 @@ def test_an_intent_timed_warning_reaches_the_ego_before_its_lateral_motion(tmp_p
                 continue
             if abs(traci.vehicle.getLateralSpeed(vid)) > CL.lc_v_lat_threshold:
                 lateral[vid] = round(t, 1)
-            elif traci.vehicle.getSignals(vid) & 0b11:  # a blinker on before the motion (not with it)
+            elif traci.vehicle.getSignals(vid) & BLINKERS:  # a blinker on before the motion, not with it
                 blinked.add(vid)
 
     sim = default(SimConfig, seed=5, warmup_min=1.0, penetration=0.9)

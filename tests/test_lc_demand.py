@@ -94,7 +94,7 @@ def test_equipped_lc_vehicles_are_the_penetration_of_all_vehicles(ramp_fraction)
         if p == 0.25:  # a ramp merge equipped at 5 % is at 25 % too: its draw is the same
             merge = (sched["role"] == ROLE_MERGE).to_numpy()
             low_share = _with(scenario, demand={"lc_share": 0.05}).demand.lc_share_of_all()
-            at_5 = draws[merge] / share * low_share < 0.05
+            at_5 = np.array([equipment_draw(6, v, True, low_share) < 0.05 for v in sched["vehicle"][merge]])
             assert at_5.any() and not (at_5 & ~equipped[merge]).any()
 
 
@@ -178,6 +178,7 @@ def test_the_papers_penetration_is_lc_demand_and_its_lc_vehicles_carry_the_warne
         # only LC vehicles by design carry the warner, p of all vehicles (the unit test above)
         assert every.loc[every["lc"], "equipped"].any()
         assert not every.loc[every["vehicle"].map(role) == ROLE_KEEP, "equipped"].any()
+        assert (every["equipped"] == (every["equip_draw"] < p)).all()  # the draw decides, as reported
         drawn = dict(zip(ins["vehicle"], ins["lc_assertive"]))
         checked = [v for v in assertive[p] if v in drawn]
         assert len(checked) > 50  # SUMO reports the parameter to 2 decimals
@@ -223,21 +224,22 @@ def test_the_merge_is_the_active_bottleneck(tmp_path):
     speed 7.3-8.2 m/s in the 40-m bands of 160-320 m, 16.2-19.4 beyond 320 m, 20.3-21.0 m/s
     everywhere without the ramp (the 30-min recording: 3.0-6.9 m/s at 80-280 m)."""
     cl = default(ClosedLoopConfig, measured_min=3.0, penetration_as="equipped_share")
+    sim = default(SimConfig, seed=7, warmup_min=5.0, penetration=0.0)
+    end = default(ScenarioConfig).segment_length
     speeds = {}
 
     def probe(traci, t):
-        if t < 300.0:  # after the warm-up
+        if t < sim.warmup_min * 60:
             return
         for vid in traci.vehicle.getIDList():
             x = traci.vehicle.getPosition(vid)[0]
-            if 0.0 <= x < 440.0:
+            if 0.0 <= x < end:
                 speeds.setdefault(int(x // 40) * 40, []).append(traci.vehicle.getSpeed(vid))
 
     band = {}
     for ramp in (900.0, 0.0):
         speeds.clear()
         scenario = _with(default(ScenarioConfig), demand={"ramp_veh_h": ramp})
-        sim = default(SimConfig, seed=7, warmup_min=5.0, penetration=0.0)
         run_closed_loop(scenario, sim, cl, None, tmp_path / f"r{ramp}", progress=False, probe=probe)
         band[ramp] = {x: float(np.mean(v)) for x, v in speeds.items()}
     merge_area = [band[900.0][x] for x in (160, 200, 240, 280)]
