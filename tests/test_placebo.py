@@ -88,12 +88,13 @@ def test_episodes_a_shorter_window_leaves_out_are_carried_over_to_an_ego_with_no
     assert [k for k, _ in warned["a"]] == list(range(u0, u0 + n0))
     at = u1 + placebo.pause_steps - 1  # c's ego-step when a's absence reached pause_steps
     assert warned["c"] == [(k, "front") for k in range(at, at + n1)]
-    assert placebo.carried == 1 and placebo.undelivered == 0
+    # b never became an ego and LCEW's warning of it (30.0 s) is not late_s old: undelivered
+    assert placebo.carried == 1 and placebo.undelivered == 1
     # with no step left to give it, it stays undelivered (and says so)
     alone = DosePlacebo(EPISODES, seed=4, step_s=STEP)
     _drive(alone, {"a": u1})
     assert alone.carried == 0
-    assert alone.undelivered == 1
+    assert alone.undelivered == 2  # a's second episode, b's one
 
 
 def test_a_carried_over_rest_never_touches_the_receivers_last_episode():
@@ -134,3 +135,34 @@ def test_the_dose_table_pairs_placebo_and_lcew_cells_and_flags_those_outside_ten
     assert t.loc[1, "reactions_ratio"] == pytest.approx(1.05) and t.loc[1, "matched"]
     assert t.loc[2, "short_type_vehicle_s_ratio"] == pytest.approx(4 / 3) and not t.loc[2, "matched"]
     assert t.loc[1, "placebo_carried_episodes"] == 7
+
+
+def test_the_sequence_of_a_vehicle_that_never_becomes_an_ego_goes_to_another_ego_late_s_after_lcews_warning():
+    """Neither a (LCEW first warned it at 5.0 s) nor b (30.0 s) becomes an ego in the placebo's
+    run (a ramp queue can hold a vehicle back): each counts as undelivered until late_s after
+    LCEW's first warning of it, then its whole sequence goes to an ego with nothing pending."""
+    placebo = DosePlacebo(EPISODES, seed=4, step_s=STEP, late_s=2.0)
+    placebo.bind({1: "c"}, start_s=28.0)  # the first step's time: a is due, b after 32.0 s
+    c_warned, before = [], None
+    for k in range(100):
+        if k == 30:  # 31.0 s
+            before = placebo.undelivered
+        if placebo.step(None, [1])[1].warn:
+            c_warned.append(round(28.0 + k * STEP, 1))
+    assert before == 1  # b's one episode; a's have begun
+    # a's sequence as LCEW gave it (3 steps, 5 steps 2.0 s later) from c's first step; b's at 32.1 s
+    assert c_warned == [28.0, 28.1, 28.2, 30.0, 30.1, 30.2, 30.3, 30.4, 32.1]
+    assert placebo.carried == 3 and placebo.undelivered == 0
+    # b turning up later gets nothing of its own: its sequence was given
+    placebo.bind({1: "c", 2: "b"}, start_s=28.0)
+    assert not placebo.step(None, [2])[2].warn
+
+
+def test_a_vehicle_that_becomes_an_ego_in_time_keeps_its_own_sequence():
+    placebo = DosePlacebo(EPISODES[EPISODES["vehicle"] == "b"], seed=4, step_s=STEP, late_s=2.0)
+    placebo.bind({1: "b", 2: "c"}, start_s=31.0)  # b an ego from 31.0 s, before it is due
+    warned = {1: [], 2: []}
+    for _ in range(30):
+        for ego, d in placebo.step(None, [1, 2]).items():
+            warned[ego] += [d.location] if d.warn else []
+    assert warned == {1: ["front"], 2: []} and placebo.carried == 0 and placebo.undelivered == 0

@@ -502,7 +502,7 @@ def run_closed_loop(
     with SumoRun(files, scenario, sim, extra_args=extra) as run:
         loop = _ClosedLoop(scenario, sim, cfg, run, files.schedule)
         if hasattr(warner, "bind"):  # a DosePlacebo plans by vehicle
-            warner.bind(loop.name_of)
+            warner.bind(loop.name_of, start_s=(warner_on + 1) * step)  # a step ends at (k + 1) * step
         every = round(300 / step)  # without a bar: a line per 5 simulated min
         for k in tqdm(range(warm + measured), desc="closed loop", disable=not progress, mininterval=2):
             t0 = wallclock.perf_counter()

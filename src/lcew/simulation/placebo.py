@@ -17,6 +17,13 @@ LCEW's dose (measured before this: 93-99 % of the episodes a placebo failed to g
 vehicles whose window had been shorter) at times unrelated to any conflict, and the per-cell
 counts say how much was carried. Vehicles LCEW never warned get only carried-over episodes.
 
+A vehicle LCEW warned may never become an ego in the placebo's run at all: a queue on the ramp
+can hold it back until the cell ends (measured at 15 %, seed 1 of 2026-12-24: 20 of LCEW's 76
+warned vehicles, 228 episodes, reached no LC window in the placebo's run, and the cell got 0.75
+of LCEW's reactions). Once ``late_s`` of simulated time have passed since LCEW's first warning
+of such a vehicle, its whole sequence goes to the bank too; if it becomes an ego later it gets
+only carried-over episodes. Until then its episodes count as undelivered.
+
 LCEW − placebo is what the warning says, placebo − none what reacting does.
 """
 
@@ -43,8 +50,22 @@ class DosePlacebo:
 
     history_frames = 0
 
-    def __init__(self, episodes: pd.DataFrame, *, seed: int, step_s: float = 0.1, pause_steps: int = 10):
+    def __init__(
+        self,
+        episodes: pd.DataFrame,
+        *,
+        seed: int,
+        step_s: float = 0.1,
+        pause_steps: int = 10,
+        late_s: float = 30.0,
+    ):
         self.seed, self.step_s = seed, step_s
+        #: a vehicle not yet an ego this long after LCEW first warned it is taken as absent. The
+        #: placebo's first warning of a vehicle came at most 18 / 36 s after LCEW's for 90 / 95 %
+        #: of the 820 vehicles both warned (14 cells, 2026-12-24, late_s 60). 30 s and 60 s each
+        #: matched 12 of those 14 cells' reactions and seconds within 10 % (before: 7); the
+        #: two others fell short by what was still undelivered when the cell ended
+        self.late_s = late_s
         #: an ego's LC window is over once it has not been an ego for this many steps (an LC
         #: process can pause: SUMO's blinker goes off and on while the ego waits for a gap)
         self.pause_steps = pause_steps
@@ -56,18 +77,29 @@ class DosePlacebo:
         self._last_egos: set[str] = set()
         self._bank: list[list[Episode]] = []  # carried-over rests, offsets from their first step
         self._frame = 0
+        self._start_s = 0.0  # simulated time of the first step (bind)
+        # vehicles LCEW warned, by the time after which one never an ego here counts as absent
+        first = episodes.groupby("vehicle")["start"].min() + late_s
+        self._due = sorted(zip(first.to_numpy(dtype=float).tolist(), first.index.astype(str).tolist()))
+        self._absent: set[str] = set()  # vehicles whose whole sequence went to the bank
         #: episodes handed on from a vehicle whose LC window ended before they began (every
         #: hand-over counted: a rest can move several times)
         self.carried = 0
 
-    def bind(self, names: dict[int, str]) -> None:
-        self._names = names
+    def bind(self, names: dict[int, str], start_s: float = 0.0) -> None:
+        """The loop's vehicle names (integer id -> SUMO id, filled as vehicles appear) and the
+        simulated time of the first :meth:`step`."""
+        self._names, self._start_s = names, start_s
 
     @property
     def undelivered(self) -> int:
-        """Episodes not begun (yet): in the carry-over bank, or planned beyond the steps seen."""
+        """Episodes not begun (yet): in the carry-over bank, planned beyond the steps seen, or of
+        a vehicle LCEW warned that has been neither an ego nor taken as absent."""
         planned = sum(1 for vid, plan in self._plan.items() for u, _, _ in plan if u >= self._seen[vid])
-        return planned + sum(len(rest) for rest in self._bank)
+        waiting = sum(
+            len(g) for vid, g in self._episodes.items() if vid not in self._seen and vid not in self._absent
+        )
+        return planned + sum(len(rest) for rest in self._bank) + waiting
 
     def plan(self, vid: str) -> list[Episode]:
         """The source's warning sequence of ``vid`` (episodes with their gaps, in order), shifted
@@ -97,10 +129,24 @@ class DosePlacebo:
         start = int(rng.integers(0, max(window - span, 0) + 1))
         return [(start + int(u), int(n), str(loc)) for u, n, loc in zip(offsets, lengths, g["location"])]
 
+    def _bank_absent(self) -> None:
+        """The whole sequence of each vehicle LCEW warned ``late_s`` ago that has not been an
+        ego here goes to the bank."""
+        now_s = self._start_s + (self._frame - 1) * self.step_s
+        while self._due and self._due[0][0] < now_s:
+            vid = self._due.pop(0)[1]
+            if vid in self._seen:
+                continue
+            plan = self.plan(vid)
+            self._bank.append([(u - plan[0][0], n, loc) for u, n, loc in plan])
+            self._absent.add(vid)
+            self.carried += len(plan)
+
     def _carry_over(self, egos: list[str]) -> None:
         """The episodes not yet begun of vehicles no longer egos for ``pause_steps`` go to the
         bank (a running one counts as given); the bank's rests go to egos with nothing pending,
         drawn from (seed, frame), starting now."""
+        self._bank_absent()
         now = set(egos)
         for vid in self._last_egos - now:
             if any(e[0] >= self._seen[vid] for e in self._plan[vid]):
@@ -135,8 +181,8 @@ class DosePlacebo:
         self._frame += 1
         names = [self._names[ego] for ego in egos]
         for vid in names:
-            if vid not in self._seen:
-                self._seen[vid], self._plan[vid] = 0, self.plan(vid)
+            if vid not in self._seen:  # an absent vehicle's sequence was given to others
+                self._seen[vid], self._plan[vid] = 0, [] if vid in self._absent else self.plan(vid)
         self._carry_over(names)
         out = {}
         for ego, vid in zip(egos, names):
