@@ -32,6 +32,7 @@ calibrate:
   prune_percentile: 75.0     # ... when worse than this percentile of the completed trials at that minute
   throughput_tolerance: 0.05 # a 5 % throughput error counts 1
   share_tolerance: 0.05      # Table 1: a summed share error of 0.05 counts 1
+  unserved_tolerance: 0.05   # a trial leaving 5 % of its demand waiting at the entry: 1 (target 0)
   exit_margin_m: 10.0        # a track ending this close to the road's end left it
   space:                     # name: {path in the scenario config, low, high}
     # demand down to the paper's 410 vehicles in 15 min (1640 veh/h in all) and up to congestion
@@ -49,8 +50,10 @@ steps:
   traffic:
     parameters: [mainline_veh_h, ramp_veh_h, cc0, cc1, cc2]
     weights:
-      extraction: {speed: 1.0, density: 1.0, throughput: 1.0}
-      paper: {throughput: 1.0}  # the target=... kind's features
+      # unserved: no recording shows the demand its entry could not take (a penalty, target 0):
+      # without it, every demand above the merge's capacity fits alike (src/lcew/simulation/calibration.py)
+      extraction: {speed: 1.0, density: 1.0, throughput: 1.0, unserved: 1.0}
+      paper: {throughput: 1.0, unserved: 1.0}  # the target=... kind's features
   lane_changes:
     parameters: [lcAssertive, lcCooperative, lcSpeedGain]
     weights:

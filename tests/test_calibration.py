@@ -17,6 +17,7 @@ from lcew.simulation.calibration import (
     Parameter,
     distances,
     identifiability,
+    pooled,
     region_traffic,
     scenario_with,
 )
@@ -90,6 +91,37 @@ def test_throughput_and_table1_distances_by_hand():
     assert d["total"] == pytest.approx(2.0 + 2 * 4.0)
     nothing = Features(pd.DataFrame({"speed": [], "density": []}), np.zeros(0))
     assert distances(target, nothing, {"throughput": 1.0, "table1": 1.0})["total"] == 20.0
+
+
+def test_unserved_demand_is_a_penalty_on_the_simulation_whatever_the_target():
+    """No target carries an entry queue: the distance is the trial's own unserved share over
+    its tolerance (the least demand that fits wins); a trial without the count gets the
+    missing-feature distance."""
+    empty = pd.DataFrame({"speed": [], "density": []})
+    target = Features(empty, np.zeros(0), 400.0)
+    sim = Features(empty, np.zeros(0), 400.0, unserved=0.12)
+    d = distances(target, sim, {"unserved": 1.0, "throughput": 1.0}, 0.05, 0.05, 0.04)
+    assert d["unserved"] == pytest.approx(3.0) and d["throughput"] == 0.0 and d["total"] == pytest.approx(3.0)
+    assert distances(target, Features(empty, np.zeros(0), 400.0), {"unserved": 1.0})["unserved"] == 10.0
+    assert pooled([sim, Features(empty, np.zeros(0), 400.0, unserved=0.02)]).unserved == pytest.approx(0.07)
+
+
+def test_a_steps_composition_is_set_for_its_trials_only_and_must_name_a_step():
+    from types import SimpleNamespace
+
+    from lcew.pipeline.calibrate import trial_compositions, with_lc_share
+
+    steps = [SimpleNamespace(name="traffic"), SimpleNamespace(name="lane_changes")]
+    assert trial_compositions({"lc_share": {"traffic": 0.05}}, steps) == {"traffic": 0.05}
+    assert trial_compositions({}, steps) == {}
+    with pytest.raises(ConfigError, match="target.lc_share.trafic.*names no step"):
+        trial_compositions({"lc_share": {"trafic": 0.05}}, steps)
+    with pytest.raises(ConfigError, match="target.lc_share.traffic.*lie in"):
+        trial_compositions({"lc_share": {"traffic": 5}}, steps)
+    tree = {"demand": {"mainline_veh_h": 1200.0, "lc_share": None}, "drivers": {}}
+    assert with_lc_share(tree, 0.05)["demand"] == {"mainline_veh_h": 1200.0, "lc_share": 0.05}
+    assert tree["demand"]["lc_share"] is None  # a copy: the scenario written keeps its own
+    assert with_lc_share(tree, ...) is tree
 
 
 def test_exit_rate_counts_tracks_that_leave_at_the_downstream_end():
@@ -309,7 +341,8 @@ def test_calibrate_to_the_paper_site_as_the_readme_shows(tmp_path):
     params = pd.read_csv(tmp_path / "out" / "parameters.csv")
     assert "default" in params and "true" not in params and "error_share_of_range" not in params
     assert len(pd.read_csv(tmp_path / "out" / "noise_floor.csv")) == 2  # 2 steps x 1 seed
-    assert (
-        yaml.safe_load((tmp_path / "calibrated_paper_site.yaml").read_text())["name"]
-        == "calibrated_paper_site"
-    )
+    written = yaml.safe_load((tmp_path / "calibrated_paper_site.yaml").read_text())
+    assert written["name"] == "calibrated_paper_site"
+    # the traffic step's trials ran at the 5 % row's composition; the scenario keeps free lane changes
+    assert written["demand"]["lc_share"] is None
+    assert summary["traffic/distance_after_unserved"] >= 0

@@ -103,7 +103,7 @@ def test_calibrate_and_data_set_sections_build(compose):
     assert len(seeds["trial_seeds"]) >= 3 and record_seed not in seeds["trial_seeds"] + seeds["noise_seeds"]
     assert not set(seeds["trial_seeds"]) & set(seeds["noise_seeds"])
     paper = calibrate_typed(compose("calibrate", ["target=paper"]))[5]
-    assert [s.weights for s in paper] == [{"throughput": 1.0}, {"table1": 1.0}]
+    assert [s.weights for s in paper] == [{"throughput": 1.0, "unserved": 1.0}, {"table1": 1.0}]
     data, lc, _, samples = extract_typed(compose("extract", ["data=interaction_cases", "data.path=x"]))
     assert (samples.obs_frames, samples.future_frames, lc.complete_only) == (10, 30, False)
     mi_cfg, _ = mi_typed(compose("mi", ["data=interaction_cases"]))

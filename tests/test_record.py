@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -252,3 +253,23 @@ def test_crashed_stage_is_failed_in_mlflow_and_leaves_no_output(compose, mlflow_
     assert not (tmp_path / "raw").exists() and not (tmp_path / "s.json").exists()
     assert not (tmp_path / "record.json").exists()
     assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]
+
+
+def test_a_demand_above_the_entrys_capacity_is_left_unserved_and_the_default_is_served(
+    rec_a, tmp_path_factory
+):
+    """The recording counts the scheduled vehicles SUMO could not insert (no track shows them):
+    at twice the default demand the entry's queue holds a large share of it, at the default
+    nearly none (calibration's ``unserved`` penalty reads these counters)."""
+    _, _, served = rec_a
+    scenario = default(ScenarioConfig)
+    heavy = dataclasses.replace(
+        scenario, demand=dataclasses.replace(scenario.demand, mainline_veh_h=3400.0, ramp_veh_h=1300.0)
+    )
+    out = tmp_path_factory.mktemp("overload")
+    _, counters = run_recording(heavy, default(SimConfig, seed=7, **SHORT), REC, out, progress=False)
+    # 3 min of demand (seed 7, measured): 103 vehicles due at the default, 0 unserved; 241 at
+    # the heavy one, 36 unserved -- a queue that grows by ~12 vehicles a minute
+    assert 80 < served["demand_due"] < 140 and counters["demand_due"] > 180
+    assert served["demand_unserved"] / served["demand_due"] < 0.05
+    assert counters["demand_unserved"] / counters["demand_due"] > 0.1

@@ -179,6 +179,7 @@ def run(cfg: DictConfig) -> dict:
     ) as parent:
         on_trial = trial_runs(mlflow.MlflowClient(), parent)
         tree = plain["scenario"]
+        compositions = trial_compositions(target_cfg, steps)
         results = []
         for step in steps:
             study_cfg = StudySettings(
@@ -193,9 +194,11 @@ def run(cfg: DictConfig) -> dict:
             step_cfg = replace(cal_cfg, space=step.space, weights=step.weights)
             step_start = {k: v for k, v in start.items() if k in step.space}
             log.info("step %s: %s fitted to %s", step.name, list(step.space), list(step.weights))
+            # the step's trials at the target's composition; the scenario written keeps its own
+            trial_tree = with_lc_share(tree, compositions.get(step.name, ...))
             study, features = calibrate_study(
                 study_cfg,
-                scenario_tree=tree,
+                scenario_tree=trial_tree,
                 sim=sim,
                 cfg=step_cfg,
                 target=target,
@@ -210,7 +213,8 @@ def run(cfg: DictConfig) -> dict:
             best = study.best_trial
             best_tree = scenario_with(tree, best.params, step.space)
             if best.number not in features:  # from an earlier run of the study: simulate it again
-                _, features[best.number] = run_trial(best_tree, sim, step_cfg, target, trial_setup,
+                best_trial_tree = with_lc_share(best_tree, compositions.get(step.name, ...))
+                _, features[best.number] = run_trial(best_trial_tree, sim, step_cfg, target, trial_setup,
                                                      seeds=seeds["trial_seeds"])  # fmt: skip
             recovery = recovery_table(study, plain["scenario"], step.space, step_start).assign(step=step.name)
             results.append((step, step_cfg, study, features, recovery, tree))
@@ -220,8 +224,8 @@ def run(cfg: DictConfig) -> dict:
         # beat but by seed luck; paper: the calibrated scenario, whose distance at unseen seeds
         # is the fit's honest value
         reference = tree if paper else plain["scenario"]
-        floor = noise_floor(reference, sim, [(s.name, c) for s, c, *_ in results], target, trial_setup,
-                            seeds["noise_seeds"])  # fmt: skip
+        floor_steps = [(s.name, c, compositions.get(s.name, ...)) for s, c, *_ in results]
+        floor = noise_floor(reference, sim, floor_steps, target, trial_setup, seeds["noise_seeds"])
         summary, recovery = study_summary(results, start, floor)
         if paper:  # no true values: the scenario's own are its defaults before the fit
             recovery = recovery.rename(columns={"true": "default"}).drop(columns="error_share_of_range")
@@ -251,18 +255,48 @@ def run(cfg: DictConfig) -> dict:
     return summary
 
 
+def trial_compositions(target_cfg: dict, steps: list) -> dict:
+    """Step name -> the LC share (``scenario.demand.lc_share``) its trials run at, from the
+    target's ``lc_share``; a step it does not name runs at the scenario's own composition."""
+    given = target_cfg.get("lc_share") or {}
+    names = [s.name for s in steps]
+    for name, share in given.items():
+        if name not in names:
+            raise ConfigError(f"target.lc_share.{name}", f"names no step (steps: {', '.join(names)})")
+        if share is not None and not (isinstance(share, (int, float)) and 0.0 <= share <= 1.0):
+            raise ConfigError(f"target.lc_share.{name}", f"must be null or lie in [0, 1], got {share!r}")
+    return dict(given)
+
+
+def with_lc_share(tree: dict, share) -> dict:
+    """``tree`` with its demand's LC share set to ``share`` (``...``: unchanged)."""
+    if share is ...:
+        return tree
+    return {**tree, "demand": {**tree["demand"], "lc_share": share}}
+
+
 def noise_floor(tree: dict, sim, steps: list, target, trial_setup, seeds) -> list[dict]:
-    """Per noise seed and step: the distance of ``tree`` simulated at that seed (one
-    recording per seed, every step's distances read off its features)."""
+    """Per noise seed and step ``(name, config, LC share or ...)``: the distance of ``tree``
+    simulated at that seed (one recording per seed and composition, the distances of every
+    step at that composition read off its features)."""
     rows = []
     for seed in seeds:
-        _, feats = run_trial(tree, sim, steps[0][1], target, trial_setup, seeds=(seed,))
-        for name, step_cfg in steps:
+        recorded = {}
+        for name, step_cfg, share in steps:
+            key = repr(share)
+            if key not in recorded:
+                recorded[key] = run_trial(with_lc_share(tree, share), sim, step_cfg, target, trial_setup,
+                                          seeds=(seed,))[1]  # fmt: skip
+            feats = recorded[key]
             if feats is None:  # the recording gave no extraction
                 dist = {k: MISSING_DISTANCE for k in step_cfg.weights}
                 dist["total"] = MISSING_DISTANCE * sum(step_cfg.weights.values())
             else:
-                tolerances = (step_cfg.throughput_tolerance, step_cfg.share_tolerance)
+                tolerances = (
+                    step_cfg.throughput_tolerance,
+                    step_cfg.share_tolerance,
+                    step_cfg.unserved_tolerance,
+                )
                 dist = distances(target, feats, step_cfg.weights, *tolerances)
             rows.append({"step": name, "seed": int(seed), **dist})
     return rows

@@ -13,7 +13,13 @@ and the target distribution, each divided by the target's standard deviation (sc
 * ``throughput``: vehicles leaving the observed road per 15 min, as a relative error over
   ``throughput_tolerance``;
 * ``table1``: the shares of Table 1's risk classes, the summed absolute error over
-  ``share_tolerance``.
+  ``share_tolerance``;
+* ``unserved``: the share of the trial's demand so far that SUMO could not insert (its entry
+  was full), over ``unserved_tolerance``. No recording shows it -- a site's tracks are the
+  traffic that was served -- so it is a penalty with the target 0, not a distance: near the
+  merge's capacity every demand above it gives the same speeds, densities and outflow, and
+  without it the recovery check picked 3247 veh/h for a true 1200 (2026-12-24). With it, the
+  least demand that reproduces the target wins.
 
 The target is an extraction (a recording: the user's, or the default data set's for the
 parameter-recovery check) or the paper's site (``paper_features``: Table 1's shares and the
@@ -51,7 +57,7 @@ from lcew.simulation.recorder import RecordConfig, run_recording
 
 log = logging.getLogger(__name__)
 
-FEATURES = ("speed", "density", "ttc", "throughput", "table1")
+FEATURES = ("speed", "density", "ttc", "throughput", "table1", "unserved")
 TARGET_KINDS = ("extraction", "paper")
 #: a feature of a trial that simulated nothing of it (no LC event, no vehicle out)
 MISSING_DISTANCE = 10.0
@@ -80,6 +86,7 @@ class CalibrationConfig:
     prune_percentile: float
     throughput_tolerance: float  # relative: an error of this much counts 1
     share_tolerance: float  # Table 1's shares: a summed absolute error of this much counts 1
+    unserved_tolerance: float  # a share of the demand left waiting at the entry this large counts 1
     exit_margin_m: float  # a track ending this close to the road's downstream end left it
     #: feature -> weight of the step being run (set per step, conf/calibrate.yaml steps)
     weights: dict[str, float] = field(default_factory=dict)
@@ -129,6 +136,8 @@ class Features:
     ttc: np.ndarray
     throughput: float = float("nan")  # vehicles leaving the road per 15 min
     table1: np.ndarray | None = None  # shares of RISK_CLASSES (NaN: no hazardous event)
+    #: share of the demand due so far that was never inserted (a simulation's only)
+    unserved: float = float("nan")
 
     def values(self, name: str) -> np.ndarray:
         return self.ttc if name == "ttc" else self.traffic[name].to_numpy(dtype=float)
@@ -173,6 +182,7 @@ def pooled(features: list[Features]) -> Features:
         np.concatenate([f.ttc for f in features]),
         float(np.nanmean([f.throughput for f in features])) if features else float("nan"),
         np.nanmean(np.stack(tables), axis=0) if tables else None,
+        float(np.nanmean([f.unserved for f in features])) if features else float("nan"),
     )
 
 
@@ -203,14 +213,20 @@ def distances(
     weights: dict[str, float],
     throughput_tolerance: float = 0.05,
     share_tolerance: float = 0.05,
+    unserved_tolerance: float = 0.05,
 ) -> dict[str, float]:
     """Per feature: Wasserstein distance / target std for the distributions, the relative
-    throughput error / its tolerance, the summed share error of Table 1 / its tolerance;
-    ``total``: their weighted sum."""
+    throughput error / its tolerance, the summed share error of Table 1 / its tolerance, the
+    simulation's unserved demand share / its tolerance (whatever the target); ``total``: their
+    weighted sum."""
     from scipy.stats import wasserstein_distance
 
     out = {}
     for name in weights:
+        if name == "unserved":
+            ok = np.isfinite(sim.unserved)
+            out[name] = float(sim.unserved / unserved_tolerance) if ok else MISSING_DISTANCE
+            continue
         if name == "throughput":
             if not np.isfinite(target.throughput):
                 raise DataError("the target has no throughput (no vehicle left the road)", field=name)
@@ -298,7 +314,7 @@ def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
     scenario = from_mapping(ScenarioConfig, scenario_tree, "scenario")
     region = (scenario.merge_start, scenario.merge_end)
     partial_weights = {k: w for k, w in cfg.weights.items() if k in ("speed", "density")}
-    tolerances = (cfg.throughput_tolerance, cfg.share_tolerance)
+    tolerances = (cfg.throughput_tolerance, cfg.share_tolerance, cfg.unserved_tolerance)
 
     def on_minute(minute: int, chunks: list[pd.DataFrame]) -> None:
         if report is None or minute < cfg.min_minutes or not partial_weights:
@@ -311,7 +327,7 @@ def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
         report(minute, distances(target, sofar, partial_weights, *tolerances)["total"])
 
     with tempfile.TemporaryDirectory(prefix="lcew-calibrate-") as tmp:
-        run_recording(
+        _, counters = run_recording(
             scenario,
             sim,
             replace(trial_setup.record, duration_min=cfg.trial_minutes),
@@ -328,6 +344,7 @@ def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
             return {**missing, "total": MISSING_DISTANCE * sum(cfg.weights.values())}, None
     area = result.road_info["merge_area_s"] or region
     feats = extraction_features(result, area, cfg.ttc_max_s, cfg.exit_margin_m)
+    feats.unserved = counters["demand_unserved"] / max(counters["demand_due"], 1)
     return distances(target, feats, cfg.weights, *tolerances), feats
 
 

@@ -70,9 +70,10 @@ def run_recording(
     """Run SUMO and write trackfile + map into ``out_dir`` (an empty, temporary directory).
 
     Returns the noiseless tracks (with ``lane`` and ``origin`` columns for summaries)
-    and the SUMO safety counters. ``on_minute(minute, chunks)``, if given, is called after
-    each recorded minute with the noiseless rows so far (it may raise to stop the run:
-    calibration prunes trials this way).
+    and the SUMO counters: safety events, and the vehicles the schedule departed by the end
+    (``demand_due``) of which SUMO had not inserted ``demand_unserved`` (a full entry).
+    ``on_minute(minute, chunks)``, if given, is called after each recorded minute with the
+    noiseless rows so far (it may raise to stop the run: calibration prunes trials this way).
     """
     if abs(sim.step_length * 1000 - FRAME_MS) > 1e-9:
         raise ConfigError(
@@ -147,6 +148,7 @@ def _record_in(
                 )
             )
         counters = run.counters.as_dict()
+        counters["demand_due"], counters["demand_unserved"] = run.unserved_demand()
     tracks = pd.concat(chunks, ignore_index=True).sort_values(["track_id", "frame_id"], ignore_index=True)
     tracks["lane"] = lane_from_median(tracks["y"].to_numpy(), scenario.lane_width, scenario.merge_lanes)
     write_trackfile(tracks, out_dir / TRACKS_FILE, noise_std=rec.position_noise_std, seed=sim.seed)

@@ -209,6 +209,14 @@ class SumoRun:
             )
         return states
 
+    def unserved_demand(self) -> tuple[int, int]:
+        """(vehicles the schedule departs up to now, those of them SUMO has not inserted yet):
+        the entry's queue, which no recording of the road shows."""
+        if self.files.schedule is None:
+            return 0, 0
+        due = self.files.schedule.loc[self.files.schedule["depart_s"] <= self.time + 1e-9, "vehicle"]
+        return len(due), int((~due.isin(self.inserted.keys())).sum())
+
     def _count_safety_events(self) -> None:
         sumo, c = self.traci, self.counters
         c.teleports += sumo.simulation.getStartingTeleportNumber()
