@@ -54,9 +54,9 @@ class DemandConfig:
     #: LC vehicles, ``lc_ramp_fraction``:
     #:
     #: * None: both flows at their demand, mainline LC vehicles a share p of *all* vehicles (at
-    #:   most the whole mainline) --
-    #:   the ramp merges as it does at the site in every row, LC demand rises with p, and a
-    #:   share p / (LC share) of the LC vehicles carries the warner (equipped / all = p);
+    #:   most the whole mainline) -- the ramp merges as it does at the site in every row, LC
+    #:   demand rises with p, and a share p / (LC share) of the LC vehicles carries the warner
+    #:   (equipped / all = p);
     #: * a fraction f: the same total veh/h, of which a share p are LC vehicles, f of them ramp
     #:   merges -- every LC vehicle carries the warner, and at 5 % the ramp carries 5 % x f of
     #:   the demand (docs/decisions.md, "The penetration rows' composition")
@@ -106,9 +106,9 @@ class DemandConfig:
     def lc_share_of_all(self) -> float:
         """The expected share of LC vehicles (ramp merges and mainline changers) among all
         vehicles under an LC share; NaN under free demand."""
-        main, ramp, change = self.rates()
         if self.lc_share is None:
             return float("nan")
+        main, ramp, change = self.rates()
         return (ramp + change * main) / (main + ramp)
 
 
