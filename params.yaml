@@ -13,19 +13,18 @@ grids:
   # penetration is the demand's LC share, conf/simulate.yaml closed_loop.penetration_as, so the
   # no-warning arm runs at each); the same seed and penetration pair the five methods. Sized
   # for 80 % power of the primary safety endpoint for the effect the paper claims (half the
-  # mean max DRAC, conf/table3.yaml) at the spread of 8 seeds (docs/decisions.md "Table 3's
-  # grid"; measured before the demand of 2026-12-24, "Demand"): 4 paired seeds at 15 % and
-  # 25 % (99 / 93 %), 6 at 5 %, whose spread is the widest relative to its mean (4 seeds: 71 %;
-  # 6: 95 %). A `make repro` of ~72 min on 2 cores (a fresh clone of 2026-12-24:
-  # docs/pipeline.md). table3 prints each primary endpoint's MDE and the seeds that 80 % power
-  # needs at the spread it measured. A quarter less, or +5 % throughput, needs the study:
-  # `make table3-study` (16 seeds, resumes cell by cell)
+  # mean max DRAC, conf/table3.yaml), by the pilot of the composition and demand of 2026-12-24
+  # (the fresh-clone repro of 7aee797: per-seed SDs of LCEW - none 0.17 / 0.25 / 0.26 m/s^2;
+  # docs/decisions.md "Table 3's grid"): 4 paired seeds give 96 / 71 / 56 % at 5 / 15 / 25 %,
+  # 6 give 100 / 96 / 86 %. So 4 seeds at 5 % and 6 at 15 and 25 %. table3 prints each primary
+  # endpoint's MDE and the seeds that 80 % power needs at the spread it measured. A quarter
+  # less, or +5 % throughput, needs the study: `make table3-study` (16 seeds, resumes cell by cell)
   penetrations: 0.05,0.15,0.25
   eval_seeds: 1,2,3,4
-  # the seeds one penetration's row runs beyond eval_seeds (every warner; a second sweep of
-  # these cells, 2 side by side): what 80 % power at 5 % needs, and one more at the cost of one
+  # the seeds the rows at extra_seeds_penetration run beyond eval_seeds (every warner; a second
+  # sweep of these cells, 2 side by side): what 80 % power at 15 and 25 % needs
   extra_seeds: 5,6
-  extra_seeds_penetration: 0.05
+  extra_seeds_penetration: 0.15,0.25
   ssm_check_seed: 1         # the run whose DRAC is cross-checked against SUMO's SSM device ...
   ssm_check_penetration: 0.25  # ... at this penetration's demand (paired with that no-warning cell)
   # how the grid stages run their cells: 2 processes here (one libsumo / torch thread each);

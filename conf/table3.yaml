@@ -27,8 +27,8 @@ endpoints:
   # the effects the default grid is sized for, relative to the no-warning mean. Safety: half
   # the mean max DRAC -- the paper's claim ("substantially reduced, the majority clustered
   # around 0.3 m/s^2") against a no-warning median of 0.74-0.83 m/s^2 here is a reduction of
-  # about 60 %; at the spread of 8 seeds 80 % power for it needs 5 / 3 / 4 paired seeds at
-  # 5 / 15 / 25 % (the grid runs 6 / 4 / 4: params.yaml), a quarter needs the study.
+  # about 60 %; at the spread of the 2026-12-24 pilot 80 % power for it needs 4 / 5 / 6 paired
+  # seeds at 5 / 15 / 25 % (the grid runs 4 / 6 / 6: params.yaml), a quarter needs the study.
   # Throughput: 5 % more (between the paper's +2.7 % and +9.1 %). The primary rows report how
   # many paired seeds give 80 % power for these at the spread measured
   effects: {max_drac: -0.5, throughput: 0.05}
