@@ -343,6 +343,8 @@ def test_calibrate_to_the_paper_site_as_the_readme_shows(tmp_path):
     assert len(pd.read_csv(tmp_path / "out" / "noise_floor.csv")) == 2  # 2 steps x 1 seed
     written = yaml.safe_load((tmp_path / "calibrated_paper_site.yaml").read_text())
     assert written["name"] == "calibrated_paper_site"
-    # the traffic step's trials ran at the 5 % row's composition; the scenario keeps free lane changes
+    # the traffic step's trials run at the 5 % row's composition (not observable in these
+    # outputs: trial_compositions / with_lc_share are tested above); the scenario written keeps
+    # free lane changes, and the unserved-demand penalty was scored
     assert written["demand"]["lc_share"] is None
-    assert summary["traffic/distance_after_unserved"] >= 0
+    assert np.isfinite(summary["traffic/distance_after_unserved"])
