@@ -13,6 +13,7 @@ import yaml
 from conftest import REPO, run_stage
 from lcew.errors import ConfigError
 from lcew.simulation.calibration import (
+    MISSING_DISTANCE,
     Features,
     Parameter,
     distances,
@@ -347,4 +348,4 @@ def test_calibrate_to_the_paper_site_as_the_readme_shows(tmp_path):
     # outputs: trial_compositions / with_lc_share are tested above); the scenario written keeps
     # free lane changes, and the unserved-demand penalty was scored
     assert written["demand"]["lc_share"] is None
-    assert np.isfinite(summary["traffic/distance_after_unserved"])
+    assert 0 <= summary["traffic/distance_after_unserved"] < MISSING_DISTANCE  # measured, not missing
