@@ -205,6 +205,26 @@ def _tail_sample(rng, n, share, shape=0.2, scale=0.5, threshold=1.0):
     return x
 
 
+def test_the_gpd_fit_is_scipys_to_the_bit_on_tied_rounded_and_short_samples():
+    # the oracle: scipy.stats.genpareto.fit(floc=0), whose objective gpd_fit evaluates faster;
+    # shapes from -0.4 (bounded support: excesses outside it are penalised) to 0.6, samples of
+    # 5-80 excesses, rounded to 0.1 (DRAC rounded) and with every value twice (ties)
+    from scipy import stats
+
+    from lcew.simulation.tail import gpd_fit
+
+    rng = np.random.default_rng(11)
+    for k in range(60):
+        n = int(rng.integers(5, 80))
+        x = stats.genpareto.rvs(rng.uniform(-0.4, 0.6), scale=rng.uniform(0.1, 2.0), size=n, random_state=rng)
+        if k % 3 == 0:
+            x = np.round(x, 1)
+        if k % 4 == 0:
+            x = np.repeat(x[: max(n // 2, 3)], 2)
+        shape, _, scale = stats.genpareto.fit(x, floc=0.0)
+        assert gpd_fit(x) == (shape, scale)
+
+
 def test_the_gpd_tail_recovers_a_probability_too_rare_to_count():
     """P(max DRAC > 3) = share x S_GPD(2) = 0.1 x 0.053 = 0.53 %: the fit over the ~1000
     excesses of 1 m/s² of 5 seeds x 2000 vehicles gets it (over 20 draws: mean 0.544 %, sd

@@ -14,6 +14,7 @@ from lcew.risk.warning_scores import (
     lead_times,
     pair_severity,
     plain_table,
+    ranking_scores,
     recall_at_false_alarm_rates,
     threshold_free,
 )
@@ -50,6 +51,30 @@ def test_a_constant_score_ranks_nothing_and_a_perfect_one_everything():
     perfect = threshold_free(true, true.astype(float) + 0.1 * np.arange(len(true)))
     assert perfect["roc_auc"] == 1.0 and perfect["pr_auc"] == 1.0
     assert np.isnan(threshold_free(np.ones(3, dtype=bool), np.arange(3.0))["roc_auc"])
+
+
+@pytest.mark.parametrize("decimals", [0, 1, 3])
+def test_ranking_scores_are_scikit_learns_under_bootstrap_weights_and_ties(decimals):
+    # the oracle: scikit-learn per resample; rounded scores tie (decimals 0: a handful of
+    # values), multinomial weights leave samples out (weight 0) and tie groups empty
+    from sklearn.metrics import average_precision_score, roc_auc_score
+
+    rng = np.random.default_rng(decimals)
+    n = 60
+    true = rng.random(n) < 0.3
+    score = np.round(rng.normal(size=n) + true, decimals)
+    weights = rng.multinomial(n, np.full(n, 1 / n), size=40).astype(float)
+    weights[0] = true  # a resample of positives only: no AUC
+    got = ranking_scores(true, score, weights)
+    assert np.isnan(got[0]).all()
+    for w, (roc, pr) in zip(weights[1:], got[1:]):
+        assert roc == pytest.approx(roc_auc_score(true, score, sample_weight=w), rel=1e-12, abs=1e-12)
+        assert pr == pytest.approx(
+            average_precision_score(true, score, sample_weight=w), rel=1e-12, abs=1e-12
+        )
+    plain = ranking_scores(true, score)[0]
+    assert plain[0] == pytest.approx(roc_auc_score(true, score), rel=1e-12)
+    assert plain[1] == pytest.approx(average_precision_score(true, score), rel=1e-12)
 
 
 def test_lead_time_shares_against_the_reaction_times():

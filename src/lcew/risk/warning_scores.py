@@ -784,18 +784,43 @@ def _graded_rows(egos: pd.DataFrame) -> list[dict]:
     return rows
 
 
+def ranking_scores(true: np.ndarray, score: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """ROC AUC and PR AUC (average precision) of ``score`` against ``true`` under each row of
+    ``weights (B, n)`` (None: one row of ones): ``(B, 2)``, NaN where a row weighs one class only.
+
+    The values of scikit-learn's ``roc_auc_score`` and ``average_precision_score`` with
+    ``sample_weight`` (the trapezoid under the ROC points at each distinct score; the sum of
+    recall steps times precision), the oracle of the tests: one sort for all rows, where the
+    event bootstrap called them per resample (12,000 calls, 2 of the evaluate stage's 4 min, in
+    their input checks)."""
+    true = np.asarray(true, dtype=bool)
+    score = np.asarray(score, dtype=float)
+    w = np.ones((1, len(true))) if weights is None else np.atleast_2d(np.asarray(weights, dtype=float))
+    out = np.full((w.shape[0], 2), np.nan)
+    if not len(true):
+        return out
+    order = np.argsort(-score, kind="stable")
+    s, t, w = score[order], true[order], w[:, order]
+    ends = np.append(np.flatnonzero(s[1:] != s[:-1]), len(s) - 1)  # last row of each distinct score
+    tp = np.cumsum(w * t, axis=1)[:, ends]
+    fp = np.cumsum(w * ~t, axis=1)[:, ends]
+    pos, neg = tp[:, -1], fp[:, -1]
+    ok = (pos > 0) & (neg > 0)
+    tp0, fp0 = np.pad(tp, ((0, 0), (1, 0))), np.pad(fp, ((0, 0), (1, 0)))
+    area = (np.diff(fp0, axis=1) * (tp0[:, 1:] + tp0[:, :-1])).sum(axis=1) / 2
+    called = tp + fp
+    precision = np.divide(tp, called, out=np.zeros_like(tp), where=called > 0)
+    ap = (np.diff(tp0, axis=1) * precision).sum(axis=1)
+    out[ok, 0] = area[ok] / (pos[ok] * neg[ok])
+    out[ok, 1] = ap[ok] / pos[ok]
+    return out
+
+
 def threshold_free(true: np.ndarray, score: np.ndarray, weight: np.ndarray | None = None) -> dict:
     """ROC AUC and PR AUC (average precision) of a score against the truth (NaN where the truth
     has one class only): a constant score has ROC AUC 0.5 and PR AUC = prevalence."""
-    from sklearn.metrics import average_precision_score, roc_auc_score
-
-    w = np.ones(len(true)) if weight is None else weight
-    if not (w * true).any() or not (w * ~true).any():  # one class only (in a resample, too)
-        return {"roc_auc": np.nan, "pr_auc": np.nan}
-    return {
-        "roc_auc": float(roc_auc_score(true, score, sample_weight=weight)),
-        "pr_auc": float(average_precision_score(true, score, sample_weight=weight)),
-    }
+    roc, pr = ranking_scores(true, score, None if weight is None else weight[None, :])[0]
+    return {"roc_auc": float(roc), "pr_auc": float(pr)}
 
 
 #: false-alarm rates (share of ego samples without a true onset that are warned) at which
@@ -860,7 +885,7 @@ def event_bootstrap(
         fn, tn = weight @ (~warn & true), weight @ (~warn & ~true)
         den = np.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
         mcc = np.divide(tp * tn - fp * fn, den, out=np.zeros(n_boot), where=den > 0)
-        aucs = np.array([list(threshold_free(true, score, wb).values()) for wb in weight])  # (B, 2)
+        aucs = ranking_scores(true, score, weight)  # (B, 2)
         boot[name] = {"mcc": mcc, "roc_auc": aucs[:, 0], "pr_auc": aucs[:, 1]}
         row = {"warner": name, "level": "ego", "stratum": "all"}
         for measure, values in boot[name].items():

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+from scipy import optimize, special, stats
 
 from lcew.simulation.inference import MIN_CLUSTERS
 
@@ -36,9 +36,41 @@ TAIL_COLUMNS = (
 )
 
 
+#: scipy's penalty per sample outside the support (``rv_continuous._nnlf_and_penalty``)
+_OUTSIDE_PENALTY = np.log(np.finfo(float).max) * 100
+
+
+def _gpd_penalized_nll(theta: np.ndarray, excesses: np.ndarray) -> float:
+    """scipy's penalised negative log-likelihood of the GPD (location 0) at ``(shape, scale)``,
+    the same value to the bit (``rv_continuous._penalized_nnlf`` with genpareto's logpdf and
+    support), without the generic machinery around it that took 20 ms a fit: table3 fits a
+    few thousand bootstrap resamples."""
+    c, scale = theta
+    if not np.isfinite(c) or scale <= 0:
+        return np.inf
+    z = excesses / scale
+    upper = -1.0 / c if c < 0 else np.inf
+    inside = (z >= 0) & (z <= upper)
+    outside = len(z) - int(inside.sum())
+    if outside:
+        z = z[inside]
+    logpdf = -special.xlog1py(c + 1.0, c * z) / c if c != 0 else -z
+    finite = np.isfinite(logpdf)
+    outside += len(logpdf) - int(finite.sum())
+    if outside:
+        return -np.sum(logpdf[finite]) + outside * _OUTSIDE_PENALTY + len(excesses) * np.log(scale)
+    return -np.sum(logpdf) + len(excesses) * np.log(scale)
+
+
 def gpd_fit(excesses: np.ndarray) -> tuple[float, float]:
-    """Maximum-likelihood GPD (shape xi, scale sigma) of excesses over the threshold (location 0)."""
-    shape, _, scale = stats.genpareto.fit(np.asarray(excesses, dtype=float), floc=0.0)
+    """Maximum-likelihood GPD (shape xi, scale sigma) of excesses over the threshold (location
+    0): ``scipy.stats.genpareto.fit(excesses, floc=0)`` -- its start, its Nelder-Mead and its
+    objective (:func:`_gpd_penalized_nll`), so the same fit (tests/test_tail.py holds it to scipy's)."""
+    x = np.asarray(excesses, dtype=float)
+    if not np.isfinite(x).all():
+        raise ValueError("The data contains non-finite values.")
+    shape0, _, scale0 = stats.genpareto._fitstart(x)
+    shape, scale = optimize.fmin(_gpd_penalized_nll, [shape0, scale0], args=(x,), disp=0)
     return float(shape), float(scale)
 
 
