@@ -32,7 +32,9 @@ calibrate:
   prune_percentile: 75.0     # ... when worse than this percentile of the completed trials at that minute
   throughput_tolerance: 0.05 # a 5 % throughput error counts 1
   share_tolerance: 0.05      # Table 1: a summed share error of 0.05 counts 1
-  unserved_tolerance: 0.05   # a trial leaving 5 % of its demand waiting at the entry: 1 (target 0)
+  unserved_tolerance: 0.05   # a trial holding 5 % of its demand back at the entry: 1 (target 0)
+  held_back_s: 60.0          # held back: at the segment this long after its departure, or not yet
+                             # (free flow from either entry: 9-16 s; default demand: max 16 s)
   exit_margin_m: 10.0        # a track ending this close to the road's end left it
   space:                     # name: {path in the scenario config, low, high}
     # demand down to the paper's 410 vehicles in 15 min (1640 veh/h in all) and up to congestion

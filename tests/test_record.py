@@ -273,3 +273,43 @@ def test_a_demand_above_the_entrys_capacity_is_left_unserved_and_the_default_is_
     assert 80 < served["demand_due"] < 140 and counters["demand_due"] > 180
     assert served["demand_unserved"] / served["demand_due"] < 0.05
     assert counters["demand_unserved"] / counters["demand_due"] > 0.1
+
+
+def test_held_back_counts_the_vehicles_late_at_the_segment_or_not_there_yet():
+    from lcew.simulation.recorder import held_back
+
+    schedule = pd.DataFrame({"vehicle": ["a", "b", "c", "d", "e"], "depart_s": [0.0, 0.0, 50.0, 20.0, 40.0]})
+    # at t = 100 with 60 s: c (departed at 50) is not due yet; b reached the segment 70 s after
+    # its departure and d not at all: late; a (10 s) and e (exactly 60 s) in time
+    reached = {"a": 10.0, "b": 70.0, "e": 100.0}
+    assert held_back(schedule, reached, 100.0, 60.0) == (4, 2)
+    assert held_back(None, reached, 100.0, 60.0) == (0, 0)
+
+
+def test_a_surplus_queued_before_the_segment_is_held_back_though_sumo_inserted_it(tmp_path_factory):
+    """The demand the recovery check picked when only SUMO's insertion queue counted (1309 +
+    1289 veh/h, cc1 1.78 s, cc2 4.63 m, against the true 1200 + 900): at seed 7 SUMO inserted
+    all but 6 of its 345 vehicles, and the surplus stood on the lead-in and the ramp before the
+    segment. Measured (3 + 5 min): 60 of the 311 vehicles due a minute before the end reached
+    the segment over 60 s late or not at all; at the default demand, none."""
+    base = default(ScenarioConfig)
+    drivers = dataclasses.replace(
+        base.drivers, headway_unwarned=1.78, vtype_attributes={**base.drivers.vtype_attributes, "cc2": 4.63}
+    )
+    surplus = dataclasses.replace(
+        base,
+        demand=dataclasses.replace(base.demand, mainline_veh_h=1309.0, ramp_veh_h=1289.0),
+        drivers=drivers,
+    )
+    rec = default(RecordConfig, duration_min=5.0, held_back_s=60.0)
+    sim = default(SimConfig, seed=7, warmup_min=3.0)
+    shares = {}
+    for name, scenario in (("default", base), ("surplus", surplus)):
+        _, c = run_recording(scenario, sim, rec, tmp_path_factory.mktemp(name), progress=False)
+        shares[name] = (
+            c["demand_unserved"] / c["demand_due"],
+            c["demand_held_back"] / c["demand_held_back_due"],
+        )
+    assert shares["default"][0] == 0 and shares["default"][1] < 0.01
+    not_inserted, late = shares["surplus"]
+    assert not_inserted < 0.05 < 0.1 < late  # the insertion queue alone passed it

@@ -14,12 +14,17 @@ and the target distribution, each divided by the target's standard deviation (sc
   ``throughput_tolerance``;
 * ``table1``: the shares of Table 1's risk classes, the summed absolute error over
   ``share_tolerance``;
-* ``unserved``: the share of the trial's demand so far that SUMO could not insert (its entry
-  was full), over ``unserved_tolerance``. No recording shows it -- a site's tracks are the
-  traffic that was served -- so it is a penalty with the target 0, not a distance: near the
-  merge's capacity every demand above it gives the same speeds, densities and outflow, and
-  without it the recovery check picked 3247 veh/h for a true 1200 (2026-12-24). With it, the
-  least demand that reproduces the target wins.
+* ``unserved``: the share of the trial's demand held back at the entry -- vehicles that reached
+  the segment more than ``held_back_s`` after their scheduled departure, or not at all: SUMO's
+  insertion queue and a queue on the lead-in or the ramp before the segment alike -- over
+  ``unserved_tolerance``. No recording shows it -- a site's tracks are the traffic that was
+  served -- so it is a penalty with the target 0, not a distance: near the merge's capacity
+  every demand above it gives the same speeds, densities and outflow, and without it the
+  recovery check picked 3247 veh/h for a true 1200 (2026-12-24). Counting only the vehicles SUMO
+  could not insert, it picked 1289 veh/h on the ramp for a true 900: at seed 7 that surplus
+  stood on the lead-in and the ramp before the segment (49 vehicles at x < 0 against 3-5, entry
+  delays p95 105 s against 12 s) with only 6 of 345 vehicles not inserted. With it, the least
+  demand that reproduces the target wins.
 
 The target is an extraction (a recording: the user's, or the default data set's for the
 parameter-recovery check) or the paper's site (``paper_features``: Table 1's shares and the
@@ -86,8 +91,11 @@ class CalibrationConfig:
     prune_percentile: float
     throughput_tolerance: float  # relative: an error of this much counts 1
     share_tolerance: float  # Table 1's shares: a summed absolute error of this much counts 1
-    unserved_tolerance: float  # a share of the demand left waiting at the entry this large counts 1
+    unserved_tolerance: float  # a share of the demand held back at the entry this large counts 1
     exit_margin_m: float  # a track ending this close to the road's downstream end left it
+    #: a vehicle reaching the segment this long after its scheduled departure (or not at all)
+    #: was held back at the entry (the ``unserved`` feature)
+    held_back_s: float
     #: feature -> weight of the step being run (set per step, conf/calibrate.yaml steps)
     weights: dict[str, float] = field(default_factory=dict)
 
@@ -101,6 +109,8 @@ class CalibrationConfig:
             )
         if not self.trial_minutes >= 1:
             raise ConfigError("calibrate.trial_minutes", f"must be >= 1, got {self.trial_minutes}")
+        if not self.held_back_s > 0:
+            raise ConfigError("calibrate.held_back_s", f"must be > 0, got {self.held_back_s}")
 
 
 # ----------------------------------------------------------------------------- features
@@ -330,7 +340,7 @@ def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
         _, counters = run_recording(
             scenario,
             sim,
-            replace(trial_setup.record, duration_min=cfg.trial_minutes),
+            replace(trial_setup.record, duration_min=cfg.trial_minutes, held_back_s=cfg.held_back_s),
             Path(tmp),
             progress=False,
             on_minute=on_minute,
@@ -344,7 +354,7 @@ def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
             return {**missing, "total": MISSING_DISTANCE * sum(cfg.weights.values())}, None
     area = result.road_info["merge_area_s"] or region
     feats = extraction_features(result, area, cfg.ttc_max_s, cfg.exit_margin_m)
-    feats.unserved = counters["demand_unserved"] / max(counters["demand_due"], 1)
+    feats.unserved = counters["demand_held_back"] / max(counters["demand_held_back_due"], 1)
     return distances(target, feats, cfg.weights, *tolerances), feats
 
 

@@ -48,6 +48,9 @@ class RecordConfig:
     position_noise_std: float  # metres, Gaussian on x and y
     #: a new lane must be held this long to count as a lane change (docs/decisions.md, "LC process": 1 s)
     lane_change_persist_s: float
+    #: a vehicle that reaches the segment this long after its scheduled departure, or not at
+    #: all, was held back at the entry (``demand_held_back``); None: not counted
+    held_back_s: float | None = None
 
     def __post_init__(self) -> None:
         if not self.duration_min or self.duration_min <= 0:
@@ -56,6 +59,8 @@ class RecordConfig:
             raise ConfigError("record.position_noise_std", "must be >= 0")
         if self.lane_change_persist_s < 0:
             raise ConfigError("record.lane_change_persist_s", "must be >= 0")
+        if self.held_back_s is not None and not self.held_back_s > 0:
+            raise ConfigError("record.held_back_s", f"must be > 0 or null, got {self.held_back_s!r}")
 
 
 def run_recording(
@@ -71,7 +76,11 @@ def run_recording(
 
     Returns the noiseless tracks (with ``lane`` and ``origin`` columns for summaries)
     and the SUMO counters: safety events, and the vehicles the schedule departed by the end
-    (``demand_due``) of which SUMO had not inserted ``demand_unserved`` (a full entry).
+    (``demand_due``) of which SUMO had not inserted ``demand_unserved`` (a full entry). With
+    ``rec.held_back_s``: of the vehicles due that long before the end (``demand_held_back_due``),
+    those that reached the segment later than that after their departure, or not at all
+    (``demand_held_back``): a queue on the lead-in or the ramp before the segment holds a
+    surplus that SUMO did insert, and no recording of the segment shows it either.
     ``on_minute(minute, chunks)``, if given, is called after each recorded minute with the
     noiseless rows so far (it may raise to stop the run: calibration prunes trials this way).
     """
@@ -104,13 +113,20 @@ def _record_in(
     next_track = 1
     from tqdm import tqdm
 
+    reached: dict[str, float] = {}  # SUMO id -> when it first reached the segment (x >= 0)
+
+    def note_reached(st) -> None:
+        for i in np.flatnonzero(st.x >= 0.0):
+            reached.setdefault(st.ids[i], st.time)
+
     with SumoRun(files, scenario, sim) as run:
         for _ in tqdm(range(warmup_steps), desc="warm-up", disable=not progress, mininterval=2):
-            run.step()
+            note_reached(run.step())
         every = round(300 / sim.step_length)  # without a bar: a line per 5 simulated min
         per_minute = round(60 / sim.step_length)
         for frame in tqdm(range(1, record_steps + 1), desc="recording", disable=not progress, mininterval=2):
             st = run.step()
+            note_reached(st)
             if not progress and frame % every == 0:
                 log.info(
                     "recording: %.0f of %.0f min, %d vehicles so far",
@@ -149,10 +165,28 @@ def _record_in(
             )
         counters = run.counters.as_dict()
         counters["demand_due"], counters["demand_unserved"] = run.unserved_demand()
+        if rec.held_back_s is not None:
+            counters["demand_held_back_due"], counters["demand_held_back"] = held_back(
+                run.files.schedule, reached, run.time, rec.held_back_s
+            )
     tracks = pd.concat(chunks, ignore_index=True).sort_values(["track_id", "frame_id"], ignore_index=True)
     tracks["lane"] = lane_from_median(tracks["y"].to_numpy(), scenario.lane_width, scenario.merge_lanes)
     write_trackfile(tracks, out_dir / TRACKS_FILE, noise_std=rec.position_noise_std, seed=sim.seed)
     return tracks, counters
+
+
+def held_back(
+    schedule: pd.DataFrame | None, reached: dict[str, float], now: float, delay_s: float
+) -> tuple[int, int]:
+    """(vehicles the schedule departed at least ``delay_s`` before ``now``, those of them that
+    reached the segment more than ``delay_s`` after their departure or not yet): the demand
+    held back at the entry, in SUMO's insertion queue or in a queue before the segment."""
+    if schedule is None:
+        return 0, 0
+    due = schedule.loc[schedule["depart_s"] <= now - delay_s + 1e-9, ["vehicle", "depart_s"]]
+    at = due["vehicle"].map(reached).to_numpy(dtype=float)  # NaN: not reached
+    late = ~(at - due["depart_s"].to_numpy(dtype=float) <= delay_s + 1e-9)
+    return len(due), int(late.sum())
 
 
 def write_trackfile(tracks: pd.DataFrame, path: Path, *, noise_std: float, seed: int) -> None:
