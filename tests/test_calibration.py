@@ -307,6 +307,35 @@ def test_a_trial_over_seeds_is_the_mean_of_its_seeds(extracted, compose):
     assert len(feats.traffic) == len(one[0][1].traffic) + len(one[1][1].traffic)
 
 
+def test_the_noise_floor_in_two_processes_is_the_serial_one_row_for_row(extracted, compose):
+    """Seeds 7 and 8 at two steps, one of them at another composition: the same rows in the
+    same (seed, step) order whether the seeds run one after the other or side by side."""
+    from dataclasses import replace
+
+    from lcew.pipeline.calibrate import noise_floor, trial_setup_for, typed_configs
+    from lcew.simulation.calibration import target_features
+
+    folder, _ = extracted
+    cfg = compose(
+        "calibrate",
+        [f"extracted_dir={folder / 'extracted'}", "trial_warmup_min=1", "calibrate.trial_minutes=1"],
+    )
+    plain, cal, _, sim, roi, _, _ = typed_configs(cfg)
+    setup = trial_setup_for(roi)
+    target, _ = target_features(folder / "extracted", roi, cal.ttc_max_s, cal.exit_margin_m)
+    steps = [
+        ("traffic", replace(cal, weights={"speed": 1.0, "unserved": 1.0}), ...),
+        ("composed", replace(cal, weights={"density": 1.0}), 0.1),
+    ]
+    serial = noise_floor(plain["scenario"], sim, steps, target, setup, (7, 8), n_jobs=1)
+    parallel = noise_floor(plain["scenario"], sim, steps, target, setup, (7, 8), n_jobs=2)
+    assert [(r["step"], r["seed"]) for r in serial] == [
+        (s, seed) for seed in (7, 8) for s in ("traffic", "composed")
+    ]
+    assert parallel == serial
+    assert serial[0]["total"] != serial[2]["total"]  # the seeds differ
+
+
 def test_calibrate_to_the_paper_site_as_the_readme_shows(tmp_path):
     """`lcew-calibrate target=paper` (README): no extraction needed; the traffic step fits the
     paper's 15-min throughput, the lane-change step Table 1's shares, under the name paper_site;

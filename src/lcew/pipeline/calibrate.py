@@ -225,7 +225,8 @@ def run(cfg: DictConfig) -> dict:
         # is the fit's honest value
         reference = tree if paper else plain["scenario"]
         floor_steps = [(s.name, c, compositions.get(s.name, ...)) for s, c, *_ in results]
-        floor = noise_floor(reference, sim, floor_steps, target, trial_setup, seeds["noise_seeds"])
+        n_jobs = check_int("n_jobs", plain["n_jobs"], minimum=1)
+        floor = noise_floor(reference, sim, floor_steps, target, trial_setup, seeds["noise_seeds"], n_jobs)
         summary, recovery = study_summary(results, start, floor)
         if paper:  # no true values: the scenario's own are its defaults before the fit
             recovery = recovery.rename(columns={"true": "default"}).drop(columns="error_share_of_range")
@@ -275,30 +276,41 @@ def with_lc_share(tree: dict, share) -> dict:
     return {**tree, "demand": {**tree["demand"], "lc_share": share}}
 
 
-def noise_floor(tree: dict, sim, steps: list, target, trial_setup, seeds) -> list[dict]:
+def noise_floor(tree: dict, sim, steps: list, target, trial_setup, seeds, n_jobs: int = 1) -> list[dict]:
     """Per noise seed and step ``(name, config, LC share or ...)``: the distance of ``tree``
     simulated at that seed (one recording per seed and composition, the distances of every
-    step at that composition read off its features)."""
-    rows = []
-    for seed in seeds:
-        recorded = {}
-        for name, step_cfg, share in steps:
-            key = repr(share)
-            if key not in recorded:
-                recorded[key] = run_trial(with_lc_share(tree, share), sim, step_cfg, target, trial_setup,
-                                          seeds=(seed,))[1]  # fmt: skip
-            feats = recorded[key]
-            if feats is None:  # the recording gave no extraction
-                dist = {k: MISSING_DISTANCE for k in step_cfg.weights}
-                dist["total"] = MISSING_DISTANCE * sum(step_cfg.weights.values())
-            else:
-                tolerances = (
-                    step_cfg.throughput_tolerance,
-                    step_cfg.share_tolerance,
-                    step_cfg.unserved_tolerance,
-                )
-                dist = distances(target, feats, step_cfg.weights, *tolerances)
-            rows.append({"step": name, "seed": int(seed), **dist})
+    step at that composition read off its features). The seeds run ``n_jobs`` at a time, each
+    in its own process (one libsumo each); the rows come in seed order whatever ``n_jobs``."""
+    from joblib import Parallel, delayed
+
+    args = (tree, sim, steps, target, trial_setup)
+    if n_jobs == 1 or len(seeds) == 1:
+        per_seed = [_floor_rows(seed, *args) for seed in seeds]
+    else:
+        per_seed = Parallel(n_jobs=min(n_jobs, len(seeds)), backend="loky")(
+            delayed(_floor_rows)(seed, *args) for seed in seeds
+        )
+    return [row for rows in per_seed for row in rows]
+
+
+def _floor_rows(seed: int, tree: dict, sim, steps: list, target, trial_setup) -> list[dict]:
+    rows, recorded = [], {}
+    for name, step_cfg, share in steps:
+        if share not in recorded:
+            recorded[share] = run_trial(with_lc_share(tree, share), sim, step_cfg, target, trial_setup,
+                                        seeds=(seed,))[1]  # fmt: skip
+        feats = recorded[share]
+        if feats is None:  # the recording gave no extraction
+            dist = {k: MISSING_DISTANCE for k in step_cfg.weights}
+            dist["total"] = MISSING_DISTANCE * sum(step_cfg.weights.values())
+        else:
+            tolerances = (
+                step_cfg.throughput_tolerance,
+                step_cfg.share_tolerance,
+                step_cfg.unserved_tolerance,
+            )
+            dist = distances(target, feats, step_cfg.weights, *tolerances)
+        rows.append({"step": name, "seed": int(seed), **dist})
     return rows
 
 
