@@ -281,22 +281,30 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
 
 
 @pytest.mark.slow  # four SUMO runs
+def _short_trials(extracted, compose, minutes: int):
+    """(scenario tree, calibration config, sim, trial setup, target features) of trials of
+    ``minutes`` after a 1-min warm-up against the tiny extraction."""
+    from lcew.pipeline.calibrate import trial_setup_for, typed_configs
+    from lcew.simulation.calibration import target_features
+
+    folder, _ = extracted
+    cfg = compose(
+        "calibrate",
+        [f"extracted_dir={folder / 'extracted'}", "trial_warmup_min=1", f"calibrate.trial_minutes={minutes}"],
+    )
+    plain, cal, _, sim, roi, _, _ = typed_configs(cfg)
+    target, _ = target_features(folder / "extracted", roi, cal.ttc_max_s, cal.exit_margin_m)
+    return plain, cal, sim, trial_setup_for(roi), target
+
+
 def test_a_trial_over_seeds_is_the_mean_of_its_seeds(extracted, compose):
     """run_trial over seeds 7 and 8 gives each distance as the mean of the one-seed trials, the
     seeds' spread as total_sd, and the two recordings' minutes pooled."""
     from dataclasses import replace
 
-    from lcew.pipeline.calibrate import trial_setup_for, typed_configs
-    from lcew.simulation.calibration import run_trial, target_features
+    from lcew.simulation.calibration import run_trial
 
-    folder, _ = extracted
-    cfg = compose(
-        "calibrate",
-        [f"extracted_dir={folder / 'extracted'}", "trial_warmup_min=1", "calibrate.trial_minutes=2"],
-    )
-    plain, cal, _, sim, roi, steps, _ = typed_configs(cfg)
-    setup = trial_setup_for(roi)
-    target, _ = target_features(folder / "extracted", roi, cal.ttc_max_s, cal.exit_margin_m)
+    plain, cal, sim, setup, target = _short_trials(extracted, compose, minutes=2)
     step = replace(cal, weights={"speed": 1.0, "density": 1.0, "throughput": 1.0})
     one = [run_trial(plain["scenario"], sim, step, target, setup, seeds=(s,)) for s in (7, 8)]
     both, feats = run_trial(plain["scenario"], sim, step, target, setup, seeds=(7, 8))
@@ -312,17 +320,9 @@ def test_the_noise_floor_in_two_processes_is_the_serial_one_row_for_row(extracte
     same (seed, step) order whether the seeds run one after the other or side by side."""
     from dataclasses import replace
 
-    from lcew.pipeline.calibrate import noise_floor, trial_setup_for, typed_configs
-    from lcew.simulation.calibration import target_features
+    from lcew.pipeline.calibrate import noise_floor
 
-    folder, _ = extracted
-    cfg = compose(
-        "calibrate",
-        [f"extracted_dir={folder / 'extracted'}", "trial_warmup_min=1", "calibrate.trial_minutes=1"],
-    )
-    plain, cal, _, sim, roi, _, _ = typed_configs(cfg)
-    setup = trial_setup_for(roi)
-    target, _ = target_features(folder / "extracted", roi, cal.ttc_max_s, cal.exit_margin_m)
+    plain, cal, sim, setup, target = _short_trials(extracted, compose, minutes=1)
     steps = [
         ("traffic", replace(cal, weights={"speed": 1.0, "unserved": 1.0}), ...),
         ("composed", replace(cal, weights={"density": 1.0}), 0.1),
