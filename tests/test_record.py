@@ -287,11 +287,12 @@ def test_held_back_counts_the_vehicles_late_at_the_segment_or_not_there_yet():
 
 
 def test_a_surplus_queued_before_the_segment_is_held_back_though_sumo_inserted_it(tmp_path_factory):
-    """The demand the recovery check picked when only SUMO's insertion queue counted (1309 +
-    1289 veh/h, cc1 1.78 s, cc2 4.63 m, against the true 1200 + 900): at seed 7 SUMO inserted
-    all but 6 of its 345 vehicles, and the surplus stood on the lead-in and the ramp before the
-    segment. Measured (3 + 5 min): 60 of the 311 vehicles due a minute before the end reached
-    the segment over 60 s late or not at all; at the default demand, none."""
+    """The demand and car following the recovery check picked when only SUMO's insertion queue
+    counted (1309 + 1289 veh/h, cc1 1.78 s, cc2 4.63 m, against the true 1200 + 900), at the
+    default cc0: at seed 7 SUMO inserted all but 6 of its 345 vehicles, and the surplus stood on
+    the lead-in and the ramp before the segment. Measured (3 + 5 min): 60 of the 311 vehicles due
+    a minute before the end reached the segment over 60 s late or not at all; at the default
+    demand, none."""
     base = default(ScenarioConfig)
     drivers = dataclasses.replace(
         base.drivers, headway_unwarned=1.78, vtype_attributes={**base.drivers.vtype_attributes, "cc2": 4.63}
