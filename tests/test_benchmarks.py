@@ -49,6 +49,15 @@ def test_bench_metrics_times_the_compiled_leader_search_against_its_oracle(tmp_p
     assert r["compiled_s"] > 0 and r["numpy_s"] > 0
 
 
+def test_bench_statistics_times_both_replacements_against_their_libraries(tmp_path):
+    out = tmp_path / "statistics.json"
+    _run("bench_statistics.py", "--samples", "120", "--resamples", "30", "--fits", "12", "--out", str(out))
+    r = json.loads(out.read_text())
+    assert r["ranking"]["max_abs_difference"] < 1e-12 and r["ranking"]["resamples"] == 30
+    assert r["gpd"]["identical_fits"] == 12
+    assert r["ranking"]["sklearn_s"] > 0 and r["gpd"]["scipy_fit_s"] > 0
+
+
 def test_bench_risk_writes_verdict_agreement_and_latency_breakdown(tmp_path):
     out = tmp_path / "risk.json"
     _run("bench_risk.py", "--pairs", "3000", "--steps", "20", "--curve-steps", "5", "--out", str(out))
