@@ -791,8 +791,8 @@ def ranking_scores(true: np.ndarray, score: np.ndarray, weights: np.ndarray | No
     The values of scikit-learn's ``roc_auc_score`` and ``average_precision_score`` with
     ``sample_weight`` (the trapezoid under the ROC points at each distinct score; the sum of
     recall steps times precision), the oracle of the tests: one sort for all rows, where the
-    event bootstrap called them per resample (12,000 calls, 2 of the evaluate stage's 4 min, in
-    their input checks)."""
+    event bootstrap called them per resample (12,000 calls; the stage took 121 s with them, 74 s
+    with this)."""
     true = np.asarray(true, dtype=bool)
     score = np.asarray(score, dtype=float)
     w = np.ones((1, len(true))) if weights is None else np.atleast_2d(np.asarray(weights, dtype=float))

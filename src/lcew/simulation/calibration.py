@@ -20,11 +20,10 @@ and the target distribution, each divided by the target's standard deviation (sc
   ``unserved_tolerance``. No recording shows it -- a site's tracks are the traffic that was
   served -- so it is a penalty with the target 0, not a distance: near the merge's capacity
   every demand above it gives the same speeds, densities and outflow, and without it the
-  recovery check picked 3247 veh/h for a true 1200 (2026-12-24). Counting only the vehicles SUMO
-  could not insert, it picked 1289 veh/h on the ramp for a true 900: at seed 7 that surplus
-  stood on the lead-in and the ramp before the segment (49 vehicles at x < 0 against 3-5, entry
-  delays p95 105 s against 12 s) with only 6 of 345 vehicles not inserted. With it, the least
-  demand that reproduces the target wins.
+  recovery check picked 3247 veh/h for a true 1200 (2026-12-24). The insertion queue alone
+  misses a surplus SUMO inserts that queues before the segment: at 1309 + 1289 veh/h (cc1 1.78
+  s, cc2 4.63 m, cc0 1.5 m), seed 7, 49 vehicles stood at x < 0 against 3-5 at the true
+  parameters, with 6 of 345 not inserted (docs/decisions.md, "Held back before the segment").
 
 The target is an extraction (a recording: the user's, or the default data set's for the
 parameter-recovery check) or the paper's site (``paper_features``: Table 1's shares and the
