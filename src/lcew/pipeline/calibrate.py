@@ -195,7 +195,8 @@ def run(cfg: DictConfig) -> dict:
             step_start = {k: v for k, v in start.items() if k in step.space}
             log.info("step %s: %s fitted to %s", step.name, list(step.space), list(step.weights))
             # the step's trials at the target's composition; the scenario written keeps its own
-            trial_tree = with_lc_share(tree, compositions.get(step.name, ...))
+            share = compositions.get(step.name, ...)
+            trial_tree = with_lc_share(tree, share)
             study, features = calibrate_study(
                 study_cfg,
                 scenario_tree=trial_tree,
@@ -213,7 +214,7 @@ def run(cfg: DictConfig) -> dict:
             best = study.best_trial
             best_tree = scenario_with(tree, best.params, step.space)
             if best.number not in features:  # from an earlier run of the study: simulate it again
-                best_trial_tree = with_lc_share(best_tree, compositions.get(step.name, ...))
+                best_trial_tree = with_lc_share(best_tree, share)
                 _, features[best.number] = run_trial(best_trial_tree, sim, step_cfg, target, trial_setup,
                                                      seeds=seeds["trial_seeds"])  # fmt: skip
             recovery = recovery_table(study, plain["scenario"], step.space, step_start).assign(step=step.name)

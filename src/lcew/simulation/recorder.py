@@ -116,6 +116,8 @@ def _record_in(
     reached: dict[str, float] = {}  # SUMO id -> when it first reached the segment (x >= 0)
 
     def note_reached(st) -> None:
+        if rec.held_back_s is None:  # not counted: no per-step bookkeeping (the record stage)
+            return
         for i in np.flatnonzero(st.x >= 0.0):
             reached.setdefault(st.ids[i], st.time)
 
