@@ -33,6 +33,8 @@ calibrate:
   throughput_tolerance: 0.05 # a 5 % throughput error counts 1
   share_tolerance: 0.05      # Table 1: a summed share error of 0.05 counts 1
   unserved_tolerance: 0.05   # a trial holding 5 % of its demand back at the entry: 1 (target 0)
+  inflow_tolerance: 0.05     # entries per origin (mainline, ramp): a summed error of 5 % of the
+                             # target's inflow counts 1 (a 30-min recording's own Poisson noise: ~3 %)
   held_back_s: 60.0          # held back: at the segment this long after its departure, or not yet
                              # (free flow from either entry: 9-16 s; default demand: max 16 s)
   exit_margin_m: 10.0        # a track ending this close to the road's end left it
@@ -54,7 +56,10 @@ steps:
     weights:
       # unserved: no recording shows the demand its entry could not take (a penalty, target 0):
       # without it, every demand above the merge's capacity fits alike (src/lcew/simulation/calibration.py)
-      extraction: {speed: 1.0, density: 1.0, throughput: 1.0, unserved: 1.0}
+      # inflow: the entry counts per origin, where a traffic engineer reads the demand from: the
+      # speeds, densities and outflow of a merge at capacity are the same for every mainline /
+      # ramp split that fills it (the recovery check fitted 1289 ramp veh/h for 900 without them)
+      extraction: {speed: 1.0, density: 1.0, throughput: 1.0, inflow: 1.0, unserved: 1.0}
       paper: {throughput: 1.0, unserved: 1.0}  # the target=... kind's features
   lane_changes:
     parameters: [lcAssertive, lcCooperative, lcSpeedGain]

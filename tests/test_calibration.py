@@ -107,6 +107,54 @@ def test_unserved_demand_is_a_penalty_on_the_simulation_whatever_the_target():
     assert pooled([sim, Features(empty, np.zeros(0), 400.0, unserved=0.02)]).unserved == pytest.approx(0.07)
 
 
+def test_inflow_is_the_origins_summed_error_over_the_targets_total_inflow():
+    """Target 300 + 200 vehicles per 15 min, trial 330 + 180: (30 + 20) / (0.05 x 500) = 2; the
+    same total split otherwise (200 + 300) is off by 200 / (0.1 x 500) = 4 at a 10 % tolerance
+    while its throughput matches; a trial without counts gets the missing-feature distance; a
+    target without them is refused."""
+    from lcew.errors import DataError
+
+    empty = pd.DataFrame({"speed": [], "density": []})
+    target = Features(empty, np.zeros(0), 450.0, inflow=np.array([300.0, 200.0]))
+    sim = Features(empty, np.zeros(0), 450.0, inflow=np.array([330.0, 180.0]))
+    assert distances(target, sim, {"inflow": 1.0})["inflow"] == pytest.approx(2.0)
+    swapped = Features(empty, np.zeros(0), 450.0, inflow=np.array([200.0, 300.0]))
+    d = distances(target, swapped, {"inflow": 1.0, "throughput": 1.0}, 0.05, 0.05, 0.05, 0.1)
+    assert d["inflow"] == pytest.approx(200 / (0.1 * 500)) and d["throughput"] == 0.0
+    uncounted = Features(empty, np.zeros(0), 450.0)
+    assert distances(target, uncounted, {"inflow": 1.0})["inflow"] == MISSING_DISTANCE
+    with pytest.raises(DataError, match="no inflow counts"):
+        distances(uncounted, sim, {"inflow": 1.0})
+    assert pooled([sim, swapped]).inflow == pytest.approx([265.0, 240.0])
+
+
+def test_entry_rates_count_the_tracks_that_enter_by_the_kind_of_their_first_lanelet():
+    """Two 1-min scenes (frames 1-600). Scene 0: a mainline car there from frame 1 (entered
+    before: not counted), two entering on the mainline, one on the ramp that later drives on the
+    mainline (ramp: its first row counts), one first seen off the indexed road (no origin);
+    scene 1: one ramp car. 2 + 2 entries in 2 min: 15 mainline, 15 ramp per 15 min. Rows come
+    unsorted, as a reader may give them."""
+    from lcew.simulation.calibration import ORIGINS, entry_rates
+
+    tracks = [  # scene, track, first frame, last frame, kinds along the track
+        (0, 1, 1, 600, ["mainline"]),
+        (0, 2, 100, 400, ["mainline"]),
+        (0, 3, 250, 600, ["mainline"]),
+        (0, 4, 300, 600, ["ramp", "mainline"]),
+        (0, 5, 50, 200, ["other", "mainline"]),
+        (1, 1, 10, 300, ["ramp"]),
+        (1, 9, 1, 600, ["mainline"]),
+    ]
+    rows = []
+    for scene, track, first, last, kinds in tracks:
+        frames = np.arange(first, last + 1)
+        kind = np.array(kinds)[np.minimum(np.arange(len(frames)) * len(kinds) // len(frames), len(kinds) - 1)]
+        rows.append(pd.DataFrame({"scene": scene, "track_id": track, "frame_id": frames, "road_kind": kind}))
+    df = pd.concat(rows, ignore_index=True).sample(frac=1.0, random_state=0)
+    assert ORIGINS == ("mainline", "ramp")
+    np.testing.assert_allclose(entry_rates(df), [15.0, 15.0])
+
+
 def test_a_steps_composition_is_set_for_its_trials_only_and_must_name_a_step():
     from types import SimpleNamespace
 
@@ -313,6 +361,29 @@ def test_a_trial_over_seeds_is_the_mean_of_its_seeds(extracted, compose):
     assert both["total_sd"] == pytest.approx(abs(one[0][0]["total"] - one[1][0]["total"]) / np.sqrt(2))
     assert one[0][0]["total"] != one[1][0]["total"]  # the seeds differ: the mean is not one of them
     assert len(feats.traffic) == len(one[0][1].traffic) + len(one[1][1].traffic)
+
+
+def test_the_inflow_tells_the_demands_split_that_speeds_and_outflow_leave_open(extracted, compose):
+    """Real SUMO trials (seeds 7, 8) against the short recording of 1200 + 900 veh/h: of three
+    splits of the same 2100 veh/h, the inflow is closest at the true one, and the ramp's
+    entries follow the ramp's demand. (Measured at writing: inflow distances 2.6 / 5.2 / 8.9 at
+    1200 + 900, 800 + 1300, 1600 + 500, while the 3-min target's noise put both the speed and
+    the throughput distance of 800 + 1300 below the true split's.)"""
+    from dataclasses import replace
+
+    from lcew.simulation.calibration import run_trial, scenario_with
+
+    plain, cal, sim, setup, target = _short_trials(extracted, compose, minutes=3)
+    step = replace(cal, weights={"inflow": 1.0})
+    runs = {}
+    for mainline, ramp in ((1200.0, 900.0), (800.0, 1300.0), (1600.0, 500.0)):
+        tree = scenario_with(plain["scenario"], {"mainline_veh_h": mainline, "ramp_veh_h": ramp}, cal.space)
+        runs[ramp] = run_trial(tree, sim, step, target, setup, seeds=(7, 8))
+    inflow = {ramp: d["inflow"] for ramp, (d, _) in runs.items()}
+    assert min(inflow, key=inflow.get) == 900.0
+    ramp_entries = [runs[r][1].inflow[1] for r in (500.0, 900.0, 1300.0)]
+    mainline_entries = [runs[r][1].inflow[0] for r in (500.0, 900.0, 1300.0)]
+    assert ramp_entries == sorted(ramp_entries) and mainline_entries == sorted(mainline_entries, reverse=True)
 
 
 def test_the_noise_floor_in_two_processes_is_the_serial_one_row_for_row(extracted, compose):

@@ -305,12 +305,7 @@ def _floor_rows(seed: int, tree: dict, sim, steps: list, target, trial_setup) ->
             dist = {k: MISSING_DISTANCE for k in step_cfg.weights}
             dist["total"] = MISSING_DISTANCE * sum(step_cfg.weights.values())
         else:
-            tolerances = (
-                step_cfg.throughput_tolerance,
-                step_cfg.share_tolerance,
-                step_cfg.unserved_tolerance,
-            )
-            dist = distances(target, feats, step_cfg.weights, *tolerances)
+            dist = distances(target, feats, step_cfg.weights, *step_cfg.tolerances())
         rows.append({"step": name, "seed": int(seed), **dist})
     return rows
 

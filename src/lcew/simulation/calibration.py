@@ -12,6 +12,12 @@ and the target distribution, each divided by the target's standard deviation (sc
   finite and below ``ttc_max_s``);
 * ``throughput``: vehicles leaving the observed road per 15 min, as a relative error over
   ``throughput_tolerance``;
+* ``inflow``: vehicles entering the observed road per 15 min from each origin (mainline,
+  ramp: the map's kind of the lanelet a track starts on), the summed absolute error relative to
+  the target's total inflow over ``inflow_tolerance`` -- the counts a traffic engineer takes
+  the demand from. Speeds, densities and the outflow at the merge's capacity are the same for
+  every mainline / ramp split that fills it, so without the counts the split is left to seed
+  noise (the recovery check fitted 1289 veh/h on the ramp for a true 900, 2026-12-24);
 * ``table1``: the shares of Table 1's risk classes, the summed absolute error over
   ``share_tolerance``;
 * ``unserved``: the share of the trial's demand held back at the entry -- vehicles that reached
@@ -51,6 +57,7 @@ import pandas as pd
 from lcew.config import from_mapping
 from lcew.data.extraction import DataSourceConfig, extract
 from lcew.data.lane_changes import LaneChangeConfig
+from lcew.data.road import MAINLINE, RAMP
 from lcew.data.roi import RISK_CLASSES, RoiConfig, risk_pairs, risk_table
 from lcew.data.samples import SampleConfig
 from lcew.errors import ConfigError, DataError
@@ -61,7 +68,9 @@ from lcew.simulation.recorder import RecordConfig, run_recording
 
 log = logging.getLogger(__name__)
 
-FEATURES = ("speed", "density", "ttc", "throughput", "table1", "unserved")
+FEATURES = ("speed", "density", "ttc", "throughput", "inflow", "table1", "unserved")
+#: the origins whose inflow the ``inflow`` feature counts (lcew.data.road's lanelet kinds)
+ORIGINS = (MAINLINE, RAMP)
 TARGET_KINDS = ("extraction", "paper")
 #: a feature of a trial that simulated nothing of it (no LC event, no vehicle out)
 MISSING_DISTANCE = 10.0
@@ -95,6 +104,8 @@ class CalibrationConfig:
     #: a vehicle reaching the segment this long after its scheduled departure (or not at all)
     #: was held back at the entry (the ``unserved`` feature)
     held_back_s: float
+    #: the inflows' summed error, relative to the target's total inflow, that counts 1
+    inflow_tolerance: float
     #: feature -> weight of the step being run (set per step, conf/calibrate.yaml steps)
     weights: dict[str, float] = field(default_factory=dict)
 
@@ -110,6 +121,10 @@ class CalibrationConfig:
             raise ConfigError("calibrate.trial_minutes", f"must be >= 1, got {self.trial_minutes}")
         if not self.held_back_s > 0:
             raise ConfigError("calibrate.held_back_s", f"must be > 0, got {self.held_back_s}")
+
+    def tolerances(self) -> tuple[float, float, float, float]:
+        """The tolerances :func:`distances` takes after its weights, in its order."""
+        return self.throughput_tolerance, self.share_tolerance, self.unserved_tolerance, self.inflow_tolerance
 
 
 # ----------------------------------------------------------------------------- features
@@ -147,6 +162,8 @@ class Features:
     table1: np.ndarray | None = None  # shares of RISK_CLASSES (NaN: no hazardous event)
     #: share of the demand due so far that was never inserted (a simulation's only)
     unserved: float = float("nan")
+    #: vehicles entering the road per 15 min from each of ORIGINS (None: not counted)
+    inflow: np.ndarray | None = None
 
     def values(self, name: str) -> np.ndarray:
         return self.ttc if name == "ttc" else self.traffic[name].to_numpy(dtype=float)
@@ -163,6 +180,21 @@ def exit_rate(tracks: pd.DataFrame, margin_m: float) -> float:
         exits += int(((last["s"] >= end_s - margin_m) & (last["frame_id"] < end_frame)).sum())
         minutes += (end_frame - int(g["frame_id"].min()) + 1) / (60 * FPS)
     return 15.0 * exits / minutes if minutes else float("nan")
+
+
+def entry_rates(tracks: pd.DataFrame) -> np.ndarray:
+    """Vehicles entering the observed road per 15 min from each of ORIGINS: per scene, the
+    tracks that begin after the scene's first frame (those there from its start entered
+    before it), by the ``road_kind`` of their first row, over the scene's minutes. Tracks
+    starting off the indexed road (``other``, ``offroad``) count for no origin."""
+    counts, minutes = np.zeros(len(ORIGINS)), 0.0
+    for _, g in tracks.groupby("scene") if "scene" in tracks else [(0, tracks)]:
+        first = g.sort_values("frame_id", kind="stable").groupby("track_id").head(1)
+        start, end = int(g["frame_id"].min()), int(g["frame_id"].max())
+        entered = first.loc[first["frame_id"] > start, "road_kind"]
+        counts += [(entered == origin).sum() for origin in ORIGINS]
+        minutes += (end - start + 1) / (60 * FPS)
+    return 15.0 * counts / minutes if minutes else np.full(len(ORIGINS), np.nan)
 
 
 def table1_shares(table1: pd.DataFrame) -> np.ndarray:
@@ -186,12 +218,14 @@ def paper_features(throughput_per_15min: float, table1: dict[str, float]) -> Fea
 def pooled(features: list[Features]) -> Features:
     """One trial's seeds as one sample: their minutes and TTCs pooled, the rates averaged."""
     tables = [f.table1 for f in features if f.table1 is not None]
+    inflows = [f.inflow for f in features if f.inflow is not None]
     return Features(
         pd.concat([f.traffic for f in features], ignore_index=True),
         np.concatenate([f.ttc for f in features]),
         float(np.nanmean([f.throughput for f in features])) if features else float("nan"),
         np.nanmean(np.stack(tables), axis=0) if tables else None,
         float(np.nanmean([f.unserved for f in features])) if features else float("nan"),
+        np.mean(np.stack(inflows), axis=0) if inflows else None,
     )
 
 
@@ -213,6 +247,7 @@ def extraction_features(
         ttc_values(extraction.pairs, ttc_max_s),
         exit_rate(extraction.tracks, exit_margin_m),
         table1_shares(extraction.table1),
+        inflow=entry_rates(extraction.tracks),
     )
 
 
@@ -223,9 +258,11 @@ def distances(
     throughput_tolerance: float = 0.05,
     share_tolerance: float = 0.05,
     unserved_tolerance: float = 0.05,
+    inflow_tolerance: float = 0.05,
 ) -> dict[str, float]:
     """Per feature: Wasserstein distance / target std for the distributions, the relative
-    throughput error / its tolerance, the summed share error of Table 1 / its tolerance, the
+    throughput error / its tolerance, the origins' summed inflow error relative to the target's
+    total inflow / its tolerance, the summed share error of Table 1 / its tolerance, the
     simulation's unserved demand share / its tolerance (whatever the target); ``total``: their
     weighted sum."""
     from scipy.stats import wasserstein_distance
@@ -241,6 +278,15 @@ def distances(
                 raise DataError("the target has no throughput (no vehicle left the road)", field=name)
             err = abs(sim.throughput - target.throughput) / (throughput_tolerance * target.throughput)
             out[name] = float(err) if np.isfinite(sim.throughput) else MISSING_DISTANCE
+            continue
+        if name == "inflow":
+            if target.inflow is None or not np.isfinite(target.inflow).all() or not target.inflow.sum() > 0:
+                raise DataError("the target has no inflow counts (no vehicle entered the road)", field=name)
+            if sim.inflow is None or not np.isfinite(sim.inflow).all():
+                out[name] = MISSING_DISTANCE
+                continue
+            err = np.abs(sim.inflow - target.inflow).sum() / (inflow_tolerance * target.inflow.sum())
+            out[name] = float(err)
             continue
         if name == "table1":
             if target.table1 is None or not np.isfinite(target.table1).all():
@@ -323,7 +369,7 @@ def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
     scenario = from_mapping(ScenarioConfig, scenario_tree, "scenario")
     region = (scenario.merge_start, scenario.merge_end)
     partial_weights = {k: w for k, w in cfg.weights.items() if k in ("speed", "density")}
-    tolerances = (cfg.throughput_tolerance, cfg.share_tolerance, cfg.unserved_tolerance)
+    tolerances = cfg.tolerances()
 
     def on_minute(minute: int, chunks: list[pd.DataFrame]) -> None:
         if report is None or minute < cfg.min_minutes or not partial_weights:
@@ -613,7 +659,7 @@ def target_features(
             field="merge_area_s",
         )
     region = tuple(road["merge_area_s"])
-    cols = ["scene", "track_id", "frame_id", "s", "v_s", "length"]
+    cols = ["scene", "track_id", "frame_id", "s", "v_s", "length", "road_kind"]
     tracks = pd.read_parquet(extracted_dir / "tracks.parquet", columns=cols)
     roi = pd.read_parquet(extracted_dir / "roi.parquet")
     events = pd.read_parquet(extracted_dir / "events.parquet")
@@ -623,6 +669,7 @@ def target_features(
         ttc_values(pairs, ttc_max_s),
         exit_rate(tracks, exit_margin_m),
         table1_shares(risk_table(pairs, roi_cfg)),
+        inflow=entry_rates(tracks),
     )
     return features, region
 
