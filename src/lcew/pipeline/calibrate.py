@@ -21,6 +21,7 @@ from lcew.pipeline import stages
 from lcew.pipeline.tracking import hash_paths, stage_run
 from lcew.simulation.calibration import (
     MISSING_DISTANCE,
+    ORIGINS,
     TARGET_KINDS,
     CalibrationConfig,
     StudySettings,
@@ -157,11 +158,14 @@ def run(cfg: DictConfig) -> dict:
     else:
         target, region = target_features(extracted_dir, roi_cfg, cal_cfg.ttc_max_s, cal_cfg.exit_margin_m)
         log.info(
-            "target %s: %d minutes, %d TTC values, %.0f vehicles out per 15 min, merge area s %.0f-%.0f m",
+            "target %s: %d minutes, %d TTC values, %.0f vehicles out and %s in (%s) per 15 min, "
+            "merge area s %.0f-%.0f m",
             extracted_dir,
             len(target.traffic),
             len(target.ttc),
             target.throughput,
+            " + ".join(f"{r:.0f}" for r in target.inflow),
+            " + ".join(ORIGINS),
             *region,
         )
     check_int("n_trials", plain["n_trials"], minimum=1)
@@ -229,6 +233,8 @@ def run(cfg: DictConfig) -> dict:
         n_jobs = check_int("n_jobs", plain["n_jobs"], minimum=1)
         floor = noise_floor(reference, sim, floor_steps, target, trial_setup, seeds["noise_seeds"], n_jobs)
         summary, recovery = study_summary(results, start, floor)
+        for origin, rate in zip(ORIGINS, target.inflow if target.inflow is not None else []):
+            summary[f"target_inflow_{origin}_per_15min"] = float(rate)  # what best_inflow_* is set against
         if paper:  # no true values: the scenario's own are its defaults before the fit
             recovery = recovery.rename(columns={"true": "default"}).drop(columns="error_share_of_range")
         name = out_scenario.stem
@@ -352,6 +358,8 @@ def study_summary(results, start: dict, floor: list[dict]):
         feats = features.get(best.number)
         if feats is not None:  # what the best trial simulated (pooled over its seeds)
             out[f"{name}/best_throughput_per_15min"] = float(feats.throughput)
+            for origin, rate in zip(ORIGINS, feats.inflow if feats.inflow is not None else []):
+                out[f"{name}/best_inflow_{origin}_per_15min"] = float(rate)
             for cls, share in zip(RISK_CLASSES, feats.table1 if feats.table1 is not None else []):
                 out[f"{name}/best_table1_{cls}"] = float(share)
         done = [t for t in study.trials if t.state.name == "COMPLETE"]
