@@ -237,6 +237,8 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         "calibrate.min_minutes=1",
         "n_startup_trials=1",
         "calibrate.prune_percentile=1",  # prune all but the best at each minute: some trial is pruned
+        # pruning needs a step whose whole objective is known minute by minute
+        *(f"~steps.traffic.weights.extraction.{k}" for k in ("throughput", "inflow", "unserved")),
         f"storage=sqlite:///{tmp_path / 'studies.db'}",
         f"out_scenario={scenario_file}",
         f"out_dir={tmp_path / 'out'}",
@@ -384,6 +386,27 @@ def test_the_inflow_tells_the_demands_split_that_speeds_and_outflow_leave_open(e
     ramp_entries = [runs[r][1].inflow[1] for r in (500.0, 900.0, 1300.0)]
     mainline_entries = [runs[r][1].inflow[0] for r in (500.0, 900.0, 1300.0)]
     assert ramp_entries == sorted(ramp_entries) and mainline_entries == sorted(mainline_entries, reverse=True)
+
+
+def test_a_trial_reports_partial_distances_only_when_they_are_its_whole_objective(extracted, compose):
+    """Speed and density alone: the trial reports their distance after each simulated minute
+    from min_minutes on; with the inflow beside them (not known minute by minute) it reports
+    nothing, so no pruner can stop it on a part of its objective."""
+    from dataclasses import replace
+
+    from lcew.simulation.calibration import run_trial
+
+    plain, cal, sim, setup, target = _short_trials(extracted, compose, minutes=2)
+
+    def reports(weights: dict) -> list:
+        calls = []
+        step = replace(cal, weights=weights, min_minutes=1)
+        run_trial(plain["scenario"], sim, step, target, setup, report=lambda *a: calls.append(a), seeds=(7,))
+        return calls
+
+    minute = reports({"speed": 1.0, "density": 1.0})
+    assert [m for m, _ in minute] == [1, 2] and all(v > 0 for _, v in minute)
+    assert reports({"speed": 1.0, "density": 1.0, "inflow": 1.0}) == []
 
 
 def test_the_noise_floor_in_two_processes_is_the_serial_one_row_for_row(extracted, compose):

@@ -111,10 +111,13 @@ def trial_setup_for(roi_cfg: RoiConfig) -> TrialSetup:
 
 def study_name(plain: dict, data_hash: str, step: str) -> str:
     """``study_name``, the step, and a digest of what the trials depend on (space, weights,
-    target, scenario, seeds): the sqlite storage resumes a study only when rerun with the same
-    settings (a larger ``n_trials`` continues it), never mixes trials of another config."""
+    target, scenario, seeds, and the code the stage runs): the sqlite storage resumes a study
+    only when rerun with the same settings and code (a larger ``n_trials`` continues it), never
+    mixes trials of another config or of older code (a trial's distance is computed by it)."""
     import hashlib
     import json
+
+    from lcew.pipeline.code_identity import code_hash
 
     keys = (
         "calibrate",
@@ -129,7 +132,8 @@ def study_name(plain: dict, data_hash: str, step: str) -> str:
         "trial_warmup_min",
         "extracted_dir",
     )
-    settings = {**{k: plain.get(k) for k in keys}, "data.hash": data_hash}
+    code = code_hash("lcew.pipeline.calibrate")  # the module, also when run as __main__
+    settings = {**{k: plain.get(k) for k in keys}, "data.hash": data_hash, "code": code}
     digest = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()
     return f"{plain['study_name']}-{step}-{digest[:8]}"
 

@@ -37,10 +37,12 @@ parameter-recovery check) or the paper's site (``paper_features``: Table 1's sha
 A trial records each of its SUMO seeds and averages the distances (one seed's noise would
 otherwise pick the winner); the same parameters simulated at other seeds give the noise floor.
 
-Speed and density are known minute by minute while SUMO runs: the trial reports their
-distance so far after each simulated minute and Optuna's pruner may stop it (the distance
-of the first minutes is an unbiased, noisier estimate of the final one). Trials run in
-parallel processes (one libsumo each) that share the study's sqlite storage.
+Speed and density are known minute by minute while SUMO runs: where they are the step's
+whole objective, the trial reports their distance so far after each simulated minute and
+Optuna's pruner may stop it (the distance of the first minutes is an unbiased, noisier
+estimate of the final one); a step that fits other features too runs every trial to its
+end. Trials run in parallel processes (one libsumo each) that share the study's sqlite
+storage.
 """
 
 from __future__ import annotations
@@ -69,6 +71,8 @@ from lcew.simulation.recorder import RecordConfig, run_recording
 log = logging.getLogger(__name__)
 
 FEATURES = ("speed", "density", "ttc", "throughput", "inflow", "table1", "unserved")
+#: the features known minute by minute while a trial runs (its partial distance, for pruning)
+MINUTE_FEATURES = ("speed", "density")
 #: the origins whose inflow the ``inflow`` feature counts (lcew.data.road's lanelet kinds)
 ORIGINS = (MAINLINE, RAMP)
 TARGET_KINDS = ("extraction", "paper")
@@ -368,7 +372,14 @@ def run_trial(
 def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
     scenario = from_mapping(ScenarioConfig, scenario_tree, "scenario")
     region = (scenario.merge_start, scenario.merge_end)
-    partial_weights = {k: w for k, w in cfg.weights.items() if k in ("speed", "density")}
+    # a trial's partial distance ranks it only when it holds the step's whole objective: the
+    # recovery check's traffic step (speed, density besides throughput, inflow, unserved)
+    # pruned 3 of its 8 trials on speed and density, which the reference parameters at other
+    # seeds missed by as much as every trial did -- among them the one nearest the true demand
+    # (1298 + 1055 veh/h for 1200 + 900), while the start trial won (2026-12-24)
+    partial_weights = {k: w for k, w in cfg.weights.items() if k in MINUTE_FEATURES}
+    if set(partial_weights) != set(cfg.weights):
+        partial_weights = {}
     tolerances = cfg.tolerances()
 
     def on_minute(minute: int, chunks: list[pd.DataFrame]) -> None:
