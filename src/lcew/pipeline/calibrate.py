@@ -18,6 +18,7 @@ from lcew.data.samples import SampleConfig
 from lcew.errors import ConfigError, DataError, require_upstream
 from lcew.io import atomic_dir, without_password, write_json
 from lcew.pipeline import stages
+from lcew.pipeline.code_identity import code_hash
 from lcew.pipeline.tracking import hash_paths, stage_run
 from lcew.simulation.calibration import (
     MISSING_DISTANCE,
@@ -116,8 +117,6 @@ def study_name(plain: dict, data_hash: str, step: str) -> str:
     mixes trials of another config or of older code (a trial's distance is computed by it)."""
     import hashlib
     import json
-
-    from lcew.pipeline.code_identity import code_hash
 
     keys = (
         "calibrate",
