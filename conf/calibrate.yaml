@@ -29,6 +29,7 @@ calibrate:
   trial_minutes: 5.0         # simulated minutes recorded per trial and seed
   ttc_max_s: 10.0            # TTC feature: finite values up to this
   min_minutes: 3             # a trial reports its speed/density distance every minute; prunable after this
+                             # (only in a step that fits nothing else: the default steps never prune)
   prune_percentile: 75.0     # ... when worse than this percentile of the completed trials at that minute
   throughput_tolerance: 0.05 # a 5 % throughput error counts 1
   share_tolerance: 0.05      # Table 1: a summed share error of 0.05 counts 1
