@@ -35,7 +35,8 @@ calibrate:
   share_tolerance: 0.05      # Table 1: a summed share error of 0.05 counts 1
   unserved_tolerance: 0.05   # a trial holding 5 % of its demand back at the entry: 1 (target 0)
   inflow_tolerance: 0.05     # entries per origin (mainline, ramp): a summed error of 5 % of the
-                             # target's inflow counts 1 (a 30-min recording's own Poisson noise: ~3 %)
+                             # target's inflow counts 1 (Poisson noise of the default 30-min
+                             # recording's counts: ~3 %, computed, not measured)
   held_back_s: 60.0          # held back: at the segment this long after its departure, or not yet
                              # (free flow from either entry: 9-16 s; default demand: max 16 s)
   exit_margin_m: 10.0        # a track ending this close to the road's end left it
