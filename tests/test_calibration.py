@@ -4,6 +4,7 @@ the short recording (real SUMO trials in parallel processes, pruning, resume).""
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -125,7 +126,33 @@ def test_inflow_is_the_origins_summed_error_over_the_targets_total_inflow():
     assert distances(target, uncounted, {"inflow": 1.0})["inflow"] == MISSING_DISTANCE
     with pytest.raises(DataError, match="no inflow counts"):
         distances(uncounted, sim, {"inflow": 1.0})
-    assert pooled([sim, swapped]).inflow == pytest.approx([265.0, 240.0])
+    with warnings.catch_warnings():  # seeds that all lack a rate: NaN, not a warning per trial
+        warnings.simplefilter("error")
+        both = pooled([sim, swapped])
+    assert both.inflow == pytest.approx([265.0, 240.0]) and np.isnan(both.unserved)
+    assert both.table1 is None and both.throughput == 450.0
+
+
+def test_a_target_lacking_a_steps_feature_is_refused_by_name_before_any_study(tmp_path):
+    """The paper's site gives no minute speeds: a traffic step told to fit them exits 2 with one
+    line naming the step and the feature, before a study, an MLflow run or an output exists (it
+    failed inside the first trial, after its study was created)."""
+    out = {
+        "storage": f"sqlite:///{tmp_path / 'studies.db'}",
+        "out_scenario": tmp_path / "cal.yaml",
+        "out_dir": tmp_path / "out",
+        "summary_file": tmp_path / "calibrate.json",
+        "tracking.store_dir": tmp_path / "mlruns",
+    }
+    args = ["target=paper", "++steps.traffic.weights.paper.speed=1.0", "progress=false"]
+    done = run_stage("calibrate", *args, *(f"{k}={v}" for k, v in out.items()))
+    assert done.returncode == 2, done.stderr[-3000:]
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "step traffic" in lines[0] and "field 'speed'" in lines[0], lines
+    assert "Traceback" not in done.stderr
+    assert not any(
+        (tmp_path / name).exists() for name in ("studies.db", "cal.yaml", "out", "calibrate.json", "mlruns")
+    )
 
 
 def test_entry_rates_count_the_tracks_that_enter_by_the_kind_of_their_first_lanelet():

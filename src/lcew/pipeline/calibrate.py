@@ -28,6 +28,7 @@ from lcew.simulation.calibration import (
     StudySettings,
     TrialSetup,
     calibrate_study,
+    check_target,
     distances,
     fig12,
     paper_features,
@@ -172,6 +173,8 @@ def run(cfg: DictConfig) -> dict:
             *region,
         )
     check_int("n_trials", plain["n_trials"], minimum=1)
+    for step in steps:  # before any study, run or file exists: a target without a step's feature
+        check_target(target, step.weights, file=None if paper else str(extracted_dir), step=step.name)
     with stage_run(
         cfg.tracking.store_dir,
         stages.experiment_name(cfg, "calibrate"),

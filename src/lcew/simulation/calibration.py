@@ -173,32 +173,42 @@ class Features:
         return self.ttc if name == "ttc" else self.traffic[name].to_numpy(dtype=float)
 
 
+def _scenes(tracks: pd.DataFrame):
+    """Per scene (the whole table without a ``scene`` column): its rows, first and last frame."""
+    for _, g in tracks.groupby("scene") if "scene" in tracks else [(0, tracks)]:
+        yield g, int(g["frame_id"].min()), int(g["frame_id"].max())
+
+
+def _per_15min(count, frames: int):
+    """A count over ``frames`` frames as a rate per 15 min (NaN over no frame)."""
+    return 15.0 * count / (frames / (60 * FPS)) if frames else np.full(np.shape(count), np.nan)[()]
+
+
 def exit_rate(tracks: pd.DataFrame, margin_m: float) -> float:
     """Vehicles leaving the observed road per 15 min: per scene, the tracks whose last position
     lies within ``margin_m`` of the farthest s any vehicle reached and that end before the
-    scene's last frame, over the scene's minutes."""
-    exits, minutes = 0, 0.0
-    for _, g in tracks.groupby("scene") if "scene" in tracks else [(0, tracks)]:
-        last = g.sort_values("frame_id").groupby("track_id").tail(1)
-        end_s, end_frame = float(g["s"].max()), int(g["frame_id"].max())
-        exits += int(((last["s"] >= end_s - margin_m) & (last["frame_id"] < end_frame)).sum())
-        minutes += (end_frame - int(g["frame_id"].min()) + 1) / (60 * FPS)
-    return 15.0 * exits / minutes if minutes else float("nan")
+    scene's last frame, over the scenes' minutes."""
+    exits, frames = 0, 0
+    for g, start, end in _scenes(tracks):
+        last = g.sort_values("frame_id", kind="stable").groupby("track_id").tail(1)
+        end_s = float(g["s"].max())
+        exits += int(((last["s"] >= end_s - margin_m) & (last["frame_id"] < end)).sum())
+        frames += end - start + 1
+    return float(_per_15min(exits, frames))
 
 
 def entry_rates(tracks: pd.DataFrame) -> np.ndarray:
     """Vehicles entering the observed road per 15 min from each of ORIGINS: per scene, the
     tracks that begin after the scene's first frame (those there from its start entered
-    before it), by the ``road_kind`` of their first row, over the scene's minutes. Tracks
+    before it), by the ``road_kind`` of their first row, over the scenes' minutes. Tracks
     starting off the indexed road (``other``, ``offroad``) count for no origin."""
-    counts, minutes = np.zeros(len(ORIGINS)), 0.0
-    for _, g in tracks.groupby("scene") if "scene" in tracks else [(0, tracks)]:
+    counts, frames = np.zeros(len(ORIGINS)), 0
+    for g, start, end in _scenes(tracks):
         first = g.sort_values("frame_id", kind="stable").groupby("track_id").head(1)
-        start, end = int(g["frame_id"].min()), int(g["frame_id"].max())
         entered = first.loc[first["frame_id"] > start, "road_kind"]
         counts += [(entered == origin).sum() for origin in ORIGINS]
-        minutes += (end - start + 1) / (60 * FPS)
-    return 15.0 * counts / minutes if minutes else np.full(len(ORIGINS), np.nan)
+        frames += end - start + 1
+    return _per_15min(counts, frames)
 
 
 def table1_shares(table1: pd.DataFrame) -> np.ndarray:
@@ -219,6 +229,16 @@ def paper_features(throughput_per_15min: float, table1: dict[str, float]) -> Fea
     )
 
 
+def _finite_mean(values, axis=None):
+    """The mean of the finite values along ``axis``, NaN where there is none (a trial's seeds
+    that all simulated no vehicle out: no "Mean of empty slice" warning per trial)."""
+    x = np.asarray(values, dtype=float)
+    ok = np.isfinite(x)
+    n = ok.sum(axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, np.where(ok, x, 0.0).sum(axis=axis) / n, np.nan)[()]
+
+
 def pooled(features: list[Features]) -> Features:
     """One trial's seeds as one sample: their minutes and TTCs pooled, the rates averaged."""
     tables = [f.table1 for f in features if f.table1 is not None]
@@ -226,9 +246,9 @@ def pooled(features: list[Features]) -> Features:
     return Features(
         pd.concat([f.traffic for f in features], ignore_index=True),
         np.concatenate([f.ttc for f in features]),
-        float(np.nanmean([f.throughput for f in features])) if features else float("nan"),
-        np.nanmean(np.stack(tables), axis=0) if tables else None,
-        float(np.nanmean([f.unserved for f in features])) if features else float("nan"),
+        float(_finite_mean([f.throughput for f in features])),
+        _finite_mean(np.stack(tables), axis=0) if tables else None,
+        float(_finite_mean([f.unserved for f in features])),
         np.mean(np.stack(inflows), axis=0) if inflows else None,
     )
 
@@ -255,6 +275,31 @@ def extraction_features(
     )
 
 
+def check_target(target: Features, weights, *, file: str | None = None, step: str | None = None) -> None:
+    """Raise a :class:`DataError` naming the first feature of ``weights`` that ``target`` does
+    not carry (``file``: the target's source, ``step``: the calibration step that fits it). The
+    stage checks every step's weights before its first trial: a target without counts once
+    failed inside the first trial, after its study was created."""
+    for name in weights:
+        _check_feature(target, name, file, f"step {step}: " if step else "")
+
+
+def _check_feature(target: Features, name: str, file: str | None, context: str) -> None:
+    def fail(message: str):
+        raise DataError(context + message, file=file, field=name)
+
+    if name == "throughput" and not np.isfinite(target.throughput):
+        fail("the target has no throughput (no vehicle left the road)")
+    if name == "inflow" and (
+        target.inflow is None or not np.isfinite(target.inflow).all() or not target.inflow.sum() > 0
+    ):
+        fail("the target has no inflow counts (no vehicle entered the road)")
+    if name == "table1" and (target.table1 is None or not np.isfinite(target.table1).all()):
+        fail("the target has no Table 1 shares (no hazardous event)")
+    if name in ("speed", "density", "ttc") and len(target.values(name)) == 0:
+        fail(f"the target has no '{name}' values (too short, or no LC events)")
+
+
 def distances(
     target: Features,
     sim: Features,
@@ -268,44 +313,34 @@ def distances(
     throughput error / its tolerance, the origins' summed inflow error relative to the target's
     total inflow / its tolerance, the summed share error of Table 1 / its tolerance, the
     simulation's unserved demand share / its tolerance (whatever the target); ``total``: their
-    weighted sum."""
+    weighted sum. A feature the target lacks: :func:`check_target`'s error."""
     from scipy.stats import wasserstein_distance
 
+    check_target(target, weights)
     out = {}
     for name in weights:
         if name == "unserved":
             ok = np.isfinite(sim.unserved)
             out[name] = float(sim.unserved / unserved_tolerance) if ok else MISSING_DISTANCE
-            continue
-        if name == "throughput":
-            if not np.isfinite(target.throughput):
-                raise DataError("the target has no throughput (no vehicle left the road)", field=name)
+        elif name == "throughput":
             err = abs(sim.throughput - target.throughput) / (throughput_tolerance * target.throughput)
             out[name] = float(err) if np.isfinite(sim.throughput) else MISSING_DISTANCE
-            continue
-        if name == "inflow":
-            if target.inflow is None or not np.isfinite(target.inflow).all() or not target.inflow.sum() > 0:
-                raise DataError("the target has no inflow counts (no vehicle entered the road)", field=name)
-            if sim.inflow is None or not np.isfinite(sim.inflow).all():
-                out[name] = MISSING_DISTANCE
-                continue
-            err = np.abs(sim.inflow - target.inflow).sum() / (inflow_tolerance * target.inflow.sum())
-            out[name] = float(err)
-            continue
-        if name == "table1":
-            if target.table1 is None or not np.isfinite(target.table1).all():
-                raise DataError("the target has no Table 1 shares (no hazardous event)", field=name)
-            ok = sim.table1 is not None and np.isfinite(sim.table1).all()
+        elif name == "inflow":
+            ok = sim.inflow is not None and np.isfinite(sim.inflow).all()
             err = (
-                float(np.abs(sim.table1 - target.table1).sum() / share_tolerance) if ok else MISSING_DISTANCE
+                np.abs(sim.inflow - target.inflow).sum() / (inflow_tolerance * target.inflow.sum())
+                if ok
+                else 0
             )
-            out[name] = err
-            continue
-        a, b = target.values(name), sim.values(name)
-        if len(a) == 0:
-            raise DataError(f"the target has no '{name}' values (too short, or no LC events)", field=name)
-        scale = float(np.std(a)) or 1.0
-        out[name] = float(wasserstein_distance(a, b) / scale) if len(b) else MISSING_DISTANCE
+            out[name] = float(err) if ok else MISSING_DISTANCE
+        elif name == "table1":
+            ok = sim.table1 is not None and np.isfinite(sim.table1).all()
+            err = np.abs(sim.table1 - target.table1).sum() / share_tolerance if ok else 0
+            out[name] = float(err) if ok else MISSING_DISTANCE
+        else:
+            a, b = target.values(name), sim.values(name)
+            scale = float(np.std(a)) or 1.0
+            out[name] = float(wasserstein_distance(a, b) / scale) if len(b) else MISSING_DISTANCE
     out["total"] = float(sum(weights[k] * out[k] for k in weights))
     return out
 
