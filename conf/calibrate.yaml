@@ -40,6 +40,8 @@ calibrate:
   held_back_s: 60.0          # held back: at the segment this long after its departure, or not yet
                              # (free flow from either entry: 9-16 s; default demand: max 16 s)
   exit_margin_m: 10.0        # a track ending this close to the road's end left it
+  entry_margin_m: 20.0       # ... beginning this close to its origin's upstream edge entered
+                             # (the recorded area's edge may cut the lanes at a slant)
   space:                     # name: {path in the scenario config, low, high}
     # demand down to the paper's 410 vehicles in 15 min (1640 veh/h in all) and up to congestion
     mainline_veh_h: {path: demand.mainline_veh_h, low: 1000.0, high: 3400.0}

@@ -156,30 +156,40 @@ def test_a_target_lacking_a_steps_feature_is_refused_by_name_before_any_study(tm
 
 
 def test_entry_rates_count_the_tracks_that_enter_by_the_kind_of_their_first_lanelet():
-    """Two 1-min scenes (frames 1-600). Scene 0: a mainline car there from frame 1 (entered
-    before: not counted), two entering on the mainline, one on the ramp that later drives on the
-    mainline (ramp: its first row counts), one first seen off the indexed road (no origin);
-    scene 1: one ramp car. 2 + 2 entries in 2 min: 15 mainline, 15 ramp per 15 min. Rows come
-    unsorted, as a reader may give them."""
+    """Two 1-min scenes (frames 1-600), vehicles at 5 m/s. Scene 0: a mainline car there from
+    frame 1 (entered before: not counted), two entering on the mainline (one first seen 12 m in:
+    a slanted edge of the recorded area), one on the ramp that later drives on the mainline
+    (ramp: its first row counts), one first seen off the indexed road (no origin), and two first
+    seen mid-road, beyond the 20-m margin of their origin's upstream edge (after an occlusion:
+    not counted); scene 1: one ramp car. 2 + 2 entries in 2 min: 15 mainline, 15 ramp per 15
+    min. Rows come unsorted, as a reader may give them."""
     from lcew.simulation.calibration import ORIGINS, entry_rates
 
-    tracks = [  # scene, track, first frame, last frame, kinds along the track
-        (0, 1, 1, 600, ["mainline"]),
-        (0, 2, 100, 400, ["mainline"]),
-        (0, 3, 250, 600, ["mainline"]),
-        (0, 4, 300, 600, ["ramp", "mainline"]),
-        (0, 5, 50, 200, ["other", "mainline"]),
-        (1, 1, 10, 300, ["ramp"]),
-        (1, 9, 1, 600, ["mainline"]),
+    tracks = [  # scene, track, first frame, last frame, s at the first frame, kinds along the track
+        (0, 1, 1, 600, 0.0, ["mainline"]),
+        (0, 2, 100, 400, 12.0, ["mainline"]),
+        (0, 3, 250, 600, 3.0, ["mainline"]),
+        (0, 4, 300, 600, 1.0, ["ramp", "mainline"]),
+        (0, 5, 50, 200, 40.0, ["other", "mainline"]),
+        (0, 6, 200, 500, 150.0, ["mainline"]),
+        (0, 7, 120, 300, 60.0, ["ramp"]),
+        (1, 1, 10, 300, 0.0, ["ramp"]),
+        (1, 9, 1, 600, 0.0, ["mainline"]),
     ]
     rows = []
-    for scene, track, first, last, kinds in tracks:
+    for scene, track, first, last, s0, kinds in tracks:
         frames = np.arange(first, last + 1)
         kind = np.array(kinds)[np.minimum(np.arange(len(frames)) * len(kinds) // len(frames), len(kinds) - 1)]
-        rows.append(pd.DataFrame({"scene": scene, "track_id": track, "frame_id": frames, "road_kind": kind}))
+        s = s0 + 5.0 * (frames - first) / 10.0
+        rows.append(
+            pd.DataFrame({"scene": scene, "track_id": track, "frame_id": frames, "s": s, "road_kind": kind})
+        )
     df = pd.concat(rows, ignore_index=True).sample(frac=1.0, random_state=0)
     assert ORIGINS == ("mainline", "ramp")
-    np.testing.assert_allclose(entry_rates(df), [15.0, 15.0])
+    np.testing.assert_allclose(entry_rates(df, margin_m=20.0), [15.0, 15.0])
+    # a margin that reaches the mid-road starts counts them: the margin is what excludes them
+    np.testing.assert_allclose(entry_rates(df, margin_m=200.0), [22.5, 22.5])
+    np.testing.assert_allclose(entry_rates(df, margin_m=5.0), [7.5, 15.0])  # the slanted one too
 
 
 def test_a_steps_composition_is_set_for_its_trials_only_and_must_name_a_step():
@@ -370,7 +380,9 @@ def _short_trials(extracted, compose, minutes: int):
         [f"extracted_dir={folder / 'extracted'}", "trial_warmup_min=1", f"calibrate.trial_minutes={minutes}"],
     )
     plain, cal, _, sim, roi, _, _ = typed_configs(cfg)
-    target, _ = target_features(folder / "extracted", roi, cal.ttc_max_s, cal.exit_margin_m)
+    target, _ = target_features(
+        folder / "extracted", roi, cal.ttc_max_s, cal.exit_margin_m, cal.entry_margin_m
+    )
     return plain, cal, sim, trial_setup_for(roi), target
 
 

@@ -160,7 +160,9 @@ def run(cfg: DictConfig) -> dict:
         target = paper_features(target_cfg["throughput_per_15min"], target_cfg["table1"])
         log.info("target: the paper's site (%s)", {k: v for k, v in target_cfg.items() if k != "kind"})
     else:
-        target, region = target_features(extracted_dir, roi_cfg, cal_cfg.ttc_max_s, cal_cfg.exit_margin_m)
+        target, region = target_features(
+            extracted_dir, roi_cfg, cal_cfg.ttc_max_s, cal_cfg.exit_margin_m, cal_cfg.entry_margin_m
+        )
         log.info(
             "target %s: %d minutes, %d TTC values, %.0f vehicles out and %s in (%s) per 15 min, "
             "merge area s %.0f-%.0f m",

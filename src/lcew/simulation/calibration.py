@@ -105,6 +105,8 @@ class CalibrationConfig:
     share_tolerance: float  # Table 1's shares: a summed absolute error of this much counts 1
     unserved_tolerance: float  # a share of the demand held back at the entry this large counts 1
     exit_margin_m: float  # a track ending this close to the road's downstream end left it
+    #: a track beginning this close to its origin's upstream edge entered there (``inflow``)
+    entry_margin_m: float
     #: a vehicle reaching the segment this long after its scheduled departure (or not at all)
     #: was held back at the entry (the ``unserved`` feature)
     held_back_s: float
@@ -197,16 +199,20 @@ def exit_rate(tracks: pd.DataFrame, margin_m: float) -> float:
     return float(_per_15min(exits, frames))
 
 
-def entry_rates(tracks: pd.DataFrame) -> np.ndarray:
+def entry_rates(tracks: pd.DataFrame, margin_m: float) -> np.ndarray:
     """Vehicles entering the observed road per 15 min from each of ORIGINS: per scene, the
     tracks that begin after the scene's first frame (those there from its start entered
-    before it), by the ``road_kind`` of their first row, over the scenes' minutes. Tracks
-    starting off the indexed road (``other``, ``offroad``) count for no origin."""
+    before it), by the ``road_kind`` of their first row, over the scenes' minutes -- if that
+    row lies within ``margin_m`` of the smallest s any row of that kind has in the scene (the
+    origin's upstream edge of the recorded area). A track first seen farther downstream (after
+    an occlusion, or on a lane that begins mid-road) did not enter there. Tracks starting off
+    the indexed road (``other``, ``offroad``) count for no origin."""
     counts, frames = np.zeros(len(ORIGINS)), 0
     for g, start, end in _scenes(tracks):
         first = g.sort_values("frame_id", kind="stable").groupby("track_id").head(1)
-        entered = first.loc[first["frame_id"] > start, "road_kind"]
-        counts += [(entered == origin).sum() for origin in ORIGINS]
+        edge = g.groupby("road_kind")["s"].min()
+        entered = first[(first["frame_id"] > start) & (first["s"] <= first["road_kind"].map(edge) + margin_m)]
+        counts += [(entered["road_kind"] == origin).sum() for origin in ORIGINS]
         frames += end - start + 1
     return _per_15min(counts, frames)
 
@@ -263,7 +269,7 @@ def scene_traffic(tracks: pd.DataFrame, region: tuple[float, float]) -> pd.DataF
 
 
 def extraction_features(
-    extraction, region: tuple[float, float], ttc_max_s: float, exit_margin_m: float
+    extraction, region: tuple[float, float], ttc_max_s: float, exit_margin_m: float, entry_margin_m: float
 ) -> Features:
     """Features of an :class:`~lcew.data.extraction.Extraction` (a trial's recording)."""
     return Features(
@@ -271,7 +277,7 @@ def extraction_features(
         ttc_values(extraction.pairs, ttc_max_s),
         exit_rate(extraction.tracks, exit_margin_m),
         table1_shares(extraction.table1),
-        inflow=entry_rates(extraction.tracks),
+        inflow=entry_rates(extraction.tracks, entry_margin_m),
     )
 
 
@@ -444,7 +450,7 @@ def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
             missing = {k: MISSING_DISTANCE for k in cfg.weights}
             return {**missing, "total": MISSING_DISTANCE * sum(cfg.weights.values())}, None
     area = result.road_info["merge_area_s"] or region
-    feats = extraction_features(result, area, cfg.ttc_max_s, cfg.exit_margin_m)
+    feats = extraction_features(result, area, cfg.ttc_max_s, cfg.exit_margin_m, cfg.entry_margin_m)
     feats.unserved = counters["demand_held_back"] / max(counters["demand_held_back_due"], 1)
     return distances(target, feats, cfg.weights, *tolerances), feats
 
@@ -687,7 +693,7 @@ def calibrate_study(
 
 
 def target_features(
-    extracted_dir: Path, roi_cfg, ttc_max_s: float, exit_margin_m: float
+    extracted_dir: Path, roi_cfg, ttc_max_s: float, exit_margin_m: float, entry_margin_m: float
 ) -> tuple[Features, tuple[float, float]]:
     """Features of an extracted data set (the ``extract`` stage's folder) and its merge area."""
     import json
@@ -715,7 +721,7 @@ def target_features(
         ttc_values(pairs, ttc_max_s),
         exit_rate(tracks, exit_margin_m),
         table1_shares(risk_table(pairs, roi_cfg)),
-        inflow=entry_rates(tracks),
+        inflow=entry_rates(tracks, entry_margin_m),
     )
     return features, region
 
