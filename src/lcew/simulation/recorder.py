@@ -32,7 +32,7 @@ from lcew.errors import ConfigError
 from lcew.frames import FRAME_MS
 from lcew.simulation.config import ScenarioConfig, SimConfig
 from lcew.simulation.map_export import export_lanelet2_map
-from lcew.simulation.runner import SumoRun
+from lcew.simulation.runner import SumoRun, departed_by
 from lcew.simulation.scenario import FLOW_RAMP, SEGMENT_EDGES, build_scenario
 from lcew.simulation.traffic import lane_from_median, merge_area_traffic
 
@@ -185,7 +185,7 @@ def held_back(
     held back at the entry, in SUMO's insertion queue or in a queue before the segment."""
     if schedule is None:
         return 0, 0
-    due = schedule.loc[schedule["depart_s"] <= now - delay_s + 1e-9, ["vehicle", "depart_s"]]
+    due = departed_by(schedule, now - delay_s)
     at = due["vehicle"].map(reached).to_numpy(dtype=float)  # NaN: not reached
     late = ~(at - due["depart_s"].to_numpy(dtype=float) <= delay_s + 1e-9)
     return len(due), int(late.sum())

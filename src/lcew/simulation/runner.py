@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from lcew.errors import SimulationError
 from lcew.simulation.config import ScenarioConfig, SimConfig
@@ -96,6 +97,12 @@ def sumo_command(files: ScenarioFiles, sim: SimConfig, *, extra: list[str] | Non
         str(Path(files.directory) / "sumo.log"),
         *(extra or []),
     ]
+
+
+def departed_by(schedule: pd.DataFrame, t: float) -> pd.DataFrame:
+    """The rows of a demand schedule whose departure is at or before ``t`` (s; a step's float
+    time: 1e-9 of slack), the demand "due" by then."""
+    return schedule.loc[schedule["depart_s"] <= t + 1e-9]
 
 
 class SumoRun:
@@ -214,7 +221,7 @@ class SumoRun:
         the entry's queue, which no recording of the road shows."""
         if self.files.schedule is None:
             return 0, 0
-        due = self.files.schedule.loc[self.files.schedule["depart_s"] <= self.time + 1e-9, "vehicle"]
+        due = departed_by(self.files.schedule, self.time)["vehicle"]
         return len(due), int((~due.isin(self.inserted.keys())).sum())
 
     def _count_safety_events(self) -> None:
