@@ -511,3 +511,56 @@ def test_calibrate_to_the_paper_site_as_the_readme_shows(tmp_path):
     # free lane changes, and the unserved-demand penalty was scored
     assert written["demand"]["lc_share"] is None
     assert 0 <= summary["traffic/distance_after_unserved"] < MISSING_DISTANCE  # measured, not missing
+
+
+def test_calibrate_to_a_users_recording_as_the_readme_shows(short_recording, tmp_path):
+    """`lcew-calibrate data=interaction` (README), after `lcew-extract data=interaction` on CSV
+    trackfiles as INTERACTION ships them: the target is that extraction (its entry counts, its
+    outflow, its minutes), and the trials are scored against it."""
+    import shutil
+
+    from conftest import extract_overrides
+    from lcew.simulation.recorder import MAP_FILE, TRACKS_FILE
+
+    folder, maps = tmp_path / "recorded_trackfiles", tmp_path / "maps"
+    folder.mkdir(), maps.mkdir()
+    pd.read_parquet(short_recording / TRACKS_FILE).to_csv(folder / "vehicle_tracks_000.csv", index=False)
+    shutil.copy(short_recording / MAP_FILE, maps / "DR_CHN_Merging_ZS.osm")
+    store, extracted = tmp_path / "mlruns", tmp_path / "extracted"
+    done = run_stage(
+        "extract",
+        "data=interaction",
+        f"data.map_file={maps / 'DR_CHN_Merging_ZS.osm'}",
+        *extract_overrides(tmp_path, store, folder, "readme-calibrate"),
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    args = [
+        "data=interaction",
+        f"extracted_dir={extracted}",
+        "n_trials=1",
+        "trial_seeds=[7]",
+        "noise_seeds=[21]",
+        "calibrate.trial_minutes=2",
+        "trial_warmup_min=1",
+        "n_startup_trials=1",
+        f"storage=sqlite:///{tmp_path / 'studies.db'}",
+        f"out_scenario={tmp_path / 'calibrated_interaction.yaml'}",
+        f"out_dir={tmp_path / 'out'}",
+        f"summary_file={tmp_path / 'calibrate.json'}",
+        f"tracking.store_dir={store}",
+        "tracking.experiment_prefix=readme-calibrate",
+        "progress=false",
+    ]
+    done = run_stage("calibrate", *args)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads((tmp_path / "calibrate.json").read_text())
+    # the target's entries per origin are the recording's: 3 min of the default demand (1200 +
+    # 900 veh/h: 300 + 225 per 15 min) within Poisson noise, and the trial is scored on them
+    mainline, ramp = summary["target_inflow_mainline_per_15min"], summary["target_inflow_ramp_per_15min"]
+    assert 150 < mainline < 450 and 100 < ramp < 350, (mainline, ramp)
+    assert summary["traffic/trials"] == 1 and summary["lane_changes/trials"] == 1
+    best = [summary[f"traffic/best_inflow_{o}_per_15min"] for o in ("mainline", "ramp")]
+    error = (abs(best[0] - mainline) + abs(best[1] - ramp)) / (0.05 * (mainline + ramp))
+    assert summary["traffic/distance_after_inflow"] == pytest.approx(error)  # a count, not missing
+    written = yaml.safe_load((tmp_path / "calibrated_interaction.yaml").read_text())
+    assert written["name"] == "calibrated_interaction"
