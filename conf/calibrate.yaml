@@ -75,6 +75,10 @@ start:                       # the first trial of its step (null: none); the oth
   mainline_veh_h: 2000.0
 
 extracted_dir: ${paths.extracted}
+# data sets the record stage simulated from `scenario`: calibrating to one is the recovery check
+# (its values are the truth, the noise floor simulates them, parameters.csv has the errors); any
+# other (data=interaction) is a real recording: the floor simulates the calibrated scenario
+recordings_of_scenario: [sumo_merge]
 out_scenario: conf/scenario/calibrated_${target.name}.yaml   # simulate scenario=calibrated_<target>
 out_dir: reports/${target.name}/calibrate
 summary_file: metrics/${target.name}/calibrate.json   # distances and recovered values (the report's Fig. 12 section)

@@ -65,6 +65,27 @@ def test_identifiability_tells_a_flat_parameter_from_one_the_objective_pins():
     assert identifiability(trials.head(5), space)["identified"].eq("too few trials").all()
 
 
+def test_a_reference_that_fits_as_well_unlabels_a_parameter_the_sampler_only_searched_at_one_end():
+    """Two parameters that compensate (the objective is flat along a + c = 1, as W99's cc1 and
+    cc2 were along the desired gap), a sampler that found the ridge at a = 0.7-0.9 and spent its
+    trials there: the best trials cluster in a, and the verdict without a reference says "yes".
+    The truth (a = 0.3, c = 0.7) lies on the ridge and fits as well: counted among the best, a
+    is not identified. The clustered a is still "yes" where the reference does fit close by."""
+    rng = np.random.default_rng(3)
+    wide = rng.uniform(0, 1, (200, 2))
+    wide = wide[np.abs(wide.sum(axis=1) - 1) > 0.2][:16]  # the other trials: none met the ridge
+    a = np.concatenate([rng.uniform(0.75, 0.9, 24), wide[:, 0]])
+    c = np.concatenate([1 - a[:24] + rng.normal(0, 0.02, 24), wide[:, 1]])
+    trials = pd.DataFrame({"value": (a + c - 1) ** 2, "params_a": a, "params_c": c})
+    space = {"a": Parameter("x.a", 0.0, 1.0), "c": Parameter("x.c", 0.0, 1.0)}
+    alone = identifiability(trials, space).set_index("parameter")
+    assert alone.loc["a", "identified"] == "yes"  # the sampler's cluster, not the objective's
+    truth = identifiability(trials, space, reference={"a": 0.3, "c": 0.7}).set_index("parameter")
+    assert truth.loc["a", "identified"] == "no" and truth.loc["a", "top_span_share"] > 0.55
+    near = identifiability(trials, space, reference={"a": 0.8, "c": 0.2}).set_index("parameter")
+    assert near.loc["a", "identified"] == "yes"
+
+
 def test_a_flat_objective_identifies_nothing_in_a_small_study():
     """16 trials, the best 4 judged: their span of a parameter the objective ignores is under half
     its range in a third of the studies (P = 4 / 8 - 3 / 16: the old rule's false "yes"; with
@@ -564,3 +585,8 @@ def test_calibrate_to_a_users_recording_as_the_readme_shows(short_recording, tmp
     assert summary["traffic/distance_after_inflow"] == pytest.approx(error)  # a count, not missing
     written = yaml.safe_load((tmp_path / "calibrated_interaction.yaml").read_text())
     assert written["name"] == "calibrated_interaction"
+    # a user's recording has no true parameters (they were labelled "true" and used as the
+    # noise floor's reference): the scenario's values are its defaults, the floor is the fit's
+    params = pd.read_csv(tmp_path / "out" / "parameters.csv")
+    assert "default" in params and "true" not in params and "error_share_of_range" not in params
+    assert not any(k.endswith("truth_counted_among_best") for k in summary)

@@ -148,6 +148,9 @@ def run(cfg: DictConfig) -> dict:
     plain, cal_cfg, start, sim, roi_cfg, steps, seeds = typed_configs(cfg)
     target_cfg = plain["target"]
     paper = target_cfg["kind"] == "paper"
+    # the scenario's own recording (the record stage's data set): the parameter-recovery check,
+    # whose truth is the scenario's values; a user's recording (data=interaction) has none
+    recovery_check = not paper and plain["data"]["name"] in plain["recordings_of_scenario"]
     extracted_dir = None if paper else require_upstream(cfg.extracted_dir, "extract")
     data_hash = "paper" if paper else hash_paths(extracted_dir)
     trial_setup = trial_setup_for(roi_cfg)
@@ -229,22 +232,25 @@ def run(cfg: DictConfig) -> dict:
                 best_trial_tree = with_lc_share(best_tree, share)
                 _, features[best.number] = run_trial(best_trial_tree, sim, step_cfg, target, trial_setup,
                                                      seeds=seeds["trial_seeds"])  # fmt: skip
-            recovery = recovery_table(study, plain["scenario"], step.space, step_start).assign(step=step.name)
-            results.append((step, step_cfg, study, features, recovery, tree))
+            results.append((step, step_cfg, study, features, step_start, tree))
             tree = best_tree
         # the noise floor: the reference parameters simulated at other seeds. Recovery check
         # (the target is the scenario's own recording): its true values, which no trial can
-        # beat but by seed luck; paper: the calibrated scenario, whose distance at unseen seeds
-        # is the fit's honest value
-        reference = tree if paper else plain["scenario"]
+        # beat but by seed luck; the paper's site or a real recording: the calibrated scenario,
+        # whose distance at unseen seeds is the fit's honest value
+        reference = plain["scenario"] if recovery_check else tree
         floor_steps = [(s.name, c, compositions.get(s.name, ...)) for s, c, *_ in results]
         n_jobs = check_int("n_jobs", plain["n_jobs"], minimum=1)
         floor = noise_floor(reference, sim, floor_steps, target, trial_setup, seeds["noise_seeds"], n_jobs)
-        summary, recovery = study_summary(results, start, floor)
+        # the recovery check's reference is the truth: where it fits as well as the best trial,
+        # the identifiability verdict counts it among the best (lcew.simulation.calibration)
+        summary, recovery = study_summary(results, start, floor, plain["scenario"], truth=recovery_check)
         for origin, rate in zip(ORIGINS, target.inflow if target.inflow is not None else []):
             summary[f"target_inflow_{origin}_per_15min"] = float(rate)  # what best_inflow_* is set against
-        if paper:  # no true values: the scenario's own are its defaults before the fit
-            recovery = recovery.rename(columns={"true": "default"}).drop(columns="error_share_of_range")
+        if not recovery_check:  # no true values: the scenario's own are its defaults before the fit
+            recovery = recovery.rename(columns={"true": "default"}).drop(
+                columns=["error_share_of_range", "truth_counted"]
+            )
         name = out_scenario.stem
         last = results[-1][2]
         write_scenario(out_scenario, tree, name, f"studies {', '.join(r[2].study_name for r in results)}")
@@ -351,7 +357,7 @@ def trial_runs(client, parent):
     return on_trial
 
 
-def study_summary(results, start: dict, floor: list[dict]):
+def study_summary(results, start: dict, floor: list[dict], scenario_tree: dict, truth: bool):
     """Per step: trials, the distances before (the start trial), after (the best, mean over the
     trial seeds) and of the noise floor (mean and sd over the noise seeds), whether the best
     lies within the floor, how many trials do; each parameter's recovery. Also the recovery
@@ -360,7 +366,7 @@ def study_summary(results, start: dict, floor: list[dict]):
     import pandas as pd
 
     out, tables = {}, []
-    for step, _, study, features, recovery, _ in results:
+    for step, _, study, features, step_start, _ in results:
         name = step.name
         best = study.best_trial
         feats = features.get(best.number)
@@ -378,6 +384,9 @@ def study_summary(results, start: dict, floor: list[dict]):
         floor_mean = float(totals.mean())
         floor_sd = float(totals.std(ddof=1)) if len(totals) > 1 else 0.0
         band = floor_mean + 2 * floor_sd
+        reference_fits = truth and best.value <= band  # the truth cannot be ranked apart from the best
+        recovery = recovery_table(study, scenario_tree, step.space, step_start, reference_fits)
+        recovery = recovery.assign(step=name, truth_counted=reference_fits)
         out.update(
             {
                 f"{name}/trials": len(study.trials),
@@ -391,6 +400,7 @@ def study_summary(results, start: dict, floor: list[dict]):
                 # trials no worse than the reference at other seeds (mean + 2 sd): the objective
                 # cannot rank these apart from it
                 f"{name}/trials_within_noise": int(sum(t.value <= band for t in done)),
+                **({f"{name}/truth_counted_among_best": int(reference_fits)} if truth else {}),
                 **{f"recovered_{r.parameter}": float(r.recovered) for r in recovery.itertuples()},
             }
         )

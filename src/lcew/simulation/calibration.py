@@ -462,6 +462,7 @@ def identifiability(
     min_trials: int = 8,
     permutations: int = 2000,
     seed: int = 0,
+    reference: dict[str, float] | None = None,
 ) -> pd.DataFrame:
     """Per parameter: the range the best ``top_share`` of the completed trials span, as a share
     of the search range, and how often as many trials picked at random span no more
@@ -469,7 +470,14 @@ def identifiability(
     cover under half of a flat parameter's range in a third of the studies, 3 of 9 in half — so a
     parameter counts as identified ("yes") only when ``span_p`` < 0.05: the objective's best
     trials cluster in it more tightly than a random pick would; "no" otherwise; fewer than
-    ``min_trials`` completed trials: "too few trials"."""
+    ``min_trials`` completed trials: "too few trials".
+
+    ``reference``: the values of a point that fits as well as the best trial (the caller judges
+    that against the noise floor: the recovery check's true parameters), counted in the top
+    span and in every random pick. The sampler's trials cluster where it searched: at 40 trials a
+    study put its best 10 at cc1 2.1-2.5 s and labelled cc1 identified, while the true 1.7 s
+    (cc2 8 m against their 2.3-5.8) fitted as well at other seeds — the objective does not
+    tell them apart, so neither may the verdict."""
     done = trials.dropna(subset=["value"]).sort_values("value")
     k = max(2, int(np.ceil(top_share * len(done))))
     top = done.head(k)
@@ -478,14 +486,18 @@ def identifiability(
     for name, p in space.items():
         col = f"params_{name}"
         values = done[col].to_numpy(dtype=float)
-        span = float((top[col].max() - top[col].min()) / (p.high - p.low))
+        extra = [] if reference is None or reference.get(name) is None else [float(reference[name])]
+        top_values = np.concatenate([top[col].to_numpy(dtype=float), extra])
+        span = float((top_values.max() - top_values.min()) / (p.high - p.low))
         if len(done) < min_trials:
             rows.append(
                 {"parameter": name, "top_span_share": span, "span_p": np.nan, "identified": "too few trials"}
             )
             continue
-        picks = np.argsort(rng.random((permutations, len(values))), axis=1)[:, :k]
-        spans = (values[picks].max(axis=1) - values[picks].min(axis=1)) / (p.high - p.low)
+        picks = values[np.argsort(rng.random((permutations, len(values))), axis=1)[:, :k]]
+        if extra:
+            picks = np.column_stack([picks, np.full(permutations, extra[0])])
+        spans = (picks.max(axis=1) - picks.min(axis=1)) / (p.high - p.low)
         p_value = float((np.sum(spans <= span + 1e-12) + 1) / (permutations + 1))
         rows.append(
             {
@@ -726,13 +738,17 @@ def target_features(
     return features, region
 
 
-def recovery_table(study, scenario_tree: dict, space: dict[str, Parameter], start: dict) -> pd.DataFrame:
+def recovery_table(
+    study, scenario_tree: dict, space: dict[str, Parameter], start: dict, reference_fits: bool = False
+) -> pd.DataFrame:
     """Per parameter: the scenario's own value ("true" when the target is its recording), the
     start, the recovered (best trial) value, the error as a share of the search range, and
-    whether the objective identifies it (:func:`identifiability`)."""
+    whether the objective identifies it (:func:`identifiability`; ``reference_fits``: the
+    scenario's own values fit as well as the best trial, and count as one of the best)."""
     trials = study.trials_dataframe(attrs=("number", "value", "params", "state"))
     trials = trials[trials["state"] == "COMPLETE"]
-    ident = identifiability(trials, space).set_index("parameter")
+    reference = {n: base_value(scenario_tree, p.path) for n, p in space.items()} if reference_fits else None
+    ident = identifiability(trials, space, reference=reference).set_index("parameter")
     best = study.best_params
     rows = []
     for name, p in space.items():
