@@ -37,6 +37,9 @@ calibrate:
   inflow_tolerance: 0.05     # entries per origin (mainline, ramp): a summed error of 5 % of the
                              # target's inflow counts 1 (Poisson noise of the default 30-min
                              # recording's counts: ~3 %, computed, not measured)
+  headway_tolerance_s: 0.1   # time headways: a Wasserstein distance of one frame (10 Hz) counts 1
+  headway_min_speed_mps: 2.0 # headways of followers faster than this (a standing queue has gaps, not headways)
+  headway_max_s: 6.0         # ... and at most this long (car following; beyond: free flow)
   held_back_s: 60.0          # held back: at the segment this long after its departure, or not yet
                              # (free flow from either entry: 9-16 s; default demand: max 16 s)
   exit_margin_m: 10.0        # a track ending this close to the road's end left it
@@ -63,7 +66,9 @@ steps:
       # inflow: the entry counts per origin, where a traffic engineer reads the demand from: the
       # speeds, densities and outflow of a merge at capacity are the same for every mainline /
       # ramp split that fills it (the recovery check fitted 1289 ramp veh/h for 900 without them)
-      extraction: {speed: 1.0, density: 1.0, throughput: 1.0, inflow: 1.0, unserved: 1.0}
+      # headway: cc1 and cc2 compensate in speeds, densities and flows (40 trials fitted cc1 2.45 s,
+      # cc2 3.1 m for 1.7 s, 8 m as well as the truth), not in the followers' time headways
+      extraction: {speed: 1.0, density: 1.0, throughput: 1.0, inflow: 1.0, headway: 1.0, unserved: 1.0}
       paper: {throughput: 1.0, unserved: 1.0}  # the target=... kind's features
   lane_changes:
     parameters: [lcAssertive, lcCooperative, lcSpeedGain]

@@ -176,6 +176,37 @@ def test_a_target_lacking_a_steps_feature_is_refused_by_name_before_any_study(tm
     )
 
 
+def test_time_headways_are_bumper_to_bumper_gaps_over_the_followers_speed_by_hand():
+    """Followers in their own lane, scene and frame only: 25 m at 10 m/s (2.5 s) and 24 m at
+    8 m/s (3.0 s) count; a 6.5-s headway (free flow), a follower at 1 m/s (a standing queue),
+    overlapping boxes, a row off the road and a "leader" in another scene do not."""
+    from lcew.simulation.calibration import time_headways
+
+    rows = [  # scene, frame, lane, s, v_s, length
+        (0, 1, 0, 0.0, 10.0, 5.0),
+        (0, 1, 0, 30.0, 10.0, 5.0),  # 30 - 0 - 5 = 25 m behind it: 2.5 s
+        (0, 1, 0, 100.0, 10.0, 5.0),  # 65 m ahead of the one before: 6.5 s, free flow
+        (0, 1, 1, 10.0, 1.0, 5.0),  # too slow to follow
+        (0, 1, 1, 18.0, 10.0, 5.0),
+        (0, 1, -1, 5.0, 10.0, 5.0),  # off the road
+        (0, 1, 2, 40.0, 10.0, 5.0),
+        (0, 1, 2, 42.0, 10.0, 5.0),  # boxes overlap (a lane change's two lanes)
+        (0, 2, 0, 31.0, 8.0, 4.0),
+        (0, 2, 0, 59.0, 8.0, 4.0),  # 59 - 31 - 4 = 24 m at 8 m/s: 3.0 s
+        (0, 5, 0, 0.0, 10.0, 5.0),
+        (1, 5, 0, 30.0, 10.0, 5.0),  # another scene's vehicle
+    ]
+    df = pd.DataFrame(rows, columns=["scene", "frame_id", "lane", "s", "v_s", "length"])
+    df = df.sample(frac=1.0, random_state=1)
+    np.testing.assert_allclose(np.sort(time_headways(df, min_speed_mps=2.0, max_headway_s=6.0)), [2.5, 3.0])
+    empty = Features(pd.DataFrame({"speed": [], "density": []}), np.zeros(0), headway=np.array([2.0, 3.0]))
+    shifted = Features(pd.DataFrame({"speed": [], "density": []}), np.zeros(0), headway=np.array([2.2, 3.2]))
+    # every headway 0.2 s longer: 2 frames at a tolerance of 0.1 s
+    assert distances(empty, shifted, {"headway": 1.0}, headway_tolerance_s=0.1)["headway"] == pytest.approx(
+        2.0
+    )
+
+
 def test_entry_rates_count_the_tracks_that_enter_by_the_kind_of_their_first_lanelet():
     """Two 1-min scenes (frames 1-600), vehicles at 5 m/s. Scene 0: a mainline car there from
     frame 1 (entered before: not counted), two entering on the mainline (one first seen 12 m in:
@@ -401,9 +432,7 @@ def _short_trials(extracted, compose, minutes: int):
         [f"extracted_dir={folder / 'extracted'}", "trial_warmup_min=1", f"calibrate.trial_minutes={minutes}"],
     )
     plain, cal, _, sim, roi, _, _ = typed_configs(cfg)
-    target, _ = target_features(
-        folder / "extracted", roi, cal.ttc_max_s, cal.exit_margin_m, cal.entry_margin_m
-    )
+    target, _ = target_features(folder / "extracted", roi, cal)
     return plain, cal, sim, trial_setup_for(roi), target
 
 
@@ -446,6 +475,30 @@ def test_the_inflow_tells_the_demands_split_that_speeds_and_outflow_leave_open(e
     ramp_entries = [runs[r][1].inflow[1] for r in (500.0, 900.0, 1300.0)]
     mainline_entries = [runs[r][1].inflow[0] for r in (500.0, 900.0, 1300.0)]
     assert ramp_entries == sorted(ramp_entries) and mainline_entries == sorted(mainline_entries, reverse=True)
+
+
+def test_the_headways_tell_the_car_following_that_speeds_and_flows_leave_open(extracted, compose):
+    """Real SUMO trials (seeds 7, 8) against the short recording (cc1 1.7 s, cc2 8 m): the
+    point a 40-trial recovery study fitted as well as the truth -- cc1 2.45 s, cc2 3.1 m, cc0
+    1.86 m, 1187 + 968 veh/h -- is farther in the headways than the true parameters. (Measured
+    at writing: 0.76 against 3.65 tolerances of 0.1 s, median headways 2.43 and 2.91 s.)"""
+    from dataclasses import replace
+
+    from lcew.simulation.calibration import run_trial, scenario_with
+
+    plain, cal, sim, setup, target = _short_trials(extracted, compose, minutes=3)
+    step = replace(cal, weights={"headway": 1.0})
+    truth = {"mainline_veh_h": 1200.0, "ramp_veh_h": 900.0, "cc0": 1.5, "cc1": 1.7, "cc2": 8.0}
+    ridge = {"mainline_veh_h": 1186.5, "ramp_veh_h": 968.0, "cc0": 1.857, "cc1": 2.450, "cc2": 3.086}
+    runs = {
+        name: run_trial(
+            scenario_with(plain["scenario"], params, cal.space), sim, step, target, setup, seeds=(7, 8)
+        )
+        for name, params in (("truth", truth), ("ridge", ridge))
+    }
+    assert runs["truth"][0]["headway"] < runs["ridge"][0]["headway"], {k: v[0] for k, v in runs.items()}
+    # the longer desired gap shows as longer headways
+    assert np.median(runs["ridge"][1].headway) > np.median(runs["truth"][1].headway)
 
 
 def test_a_trial_reports_partial_distances_only_when_they_are_its_whole_objective(extracted, compose):

@@ -143,6 +143,7 @@ def run(cfg: DictConfig) -> dict:
     as a scenario config, the noise floor, the recovery table and Fig. 12, one MLflow run with
     a child run per trial."""
     import mlflow  # heavy (seconds): only when the stage runs, not for --help
+    import numpy as np
     import pandas as pd
 
     plain, cal_cfg, start, sim, roi_cfg, steps, seeds = typed_configs(cfg)
@@ -163,9 +164,7 @@ def run(cfg: DictConfig) -> dict:
         target = paper_features(target_cfg["throughput_per_15min"], target_cfg["table1"])
         log.info("target: the paper's site (%s)", {k: v for k, v in target_cfg.items() if k != "kind"})
     else:
-        target, region = target_features(
-            extracted_dir, roi_cfg, cal_cfg.ttc_max_s, cal_cfg.exit_margin_m, cal_cfg.entry_margin_m
-        )
+        target, region = target_features(extracted_dir, roi_cfg, cal_cfg)
         log.info(
             "target %s: %d minutes, %d TTC values, %.0f vehicles out and %s in (%s) per 15 min, "
             "merge area s %.0f-%.0f m",
@@ -247,6 +246,8 @@ def run(cfg: DictConfig) -> dict:
         summary, recovery = study_summary(results, start, floor, plain["scenario"], truth=recovery_check)
         for origin, rate in zip(ORIGINS, target.inflow if target.inflow is not None else []):
             summary[f"target_inflow_{origin}_per_15min"] = float(rate)  # what best_inflow_* is set against
+        if len(target.values("headway")):
+            summary["target_headway_median_s"] = float(np.median(target.headway))
         if not recovery_check:  # no true values: the scenario's own are its defaults before the fit
             recovery = recovery.rename(columns={"true": "default"}).drop(
                 columns=["error_share_of_range", "truth_counted"]
@@ -374,6 +375,8 @@ def study_summary(results, start: dict, floor: list[dict], scenario_tree: dict, 
             out[f"{name}/best_throughput_per_15min"] = float(feats.throughput)
             for origin, rate in zip(ORIGINS, feats.inflow if feats.inflow is not None else []):
                 out[f"{name}/best_inflow_{origin}_per_15min"] = float(rate)
+            if len(feats.values("headway")):
+                out[f"{name}/best_headway_median_s"] = float(np.median(feats.headway))
             for cls, share in zip(RISK_CLASSES, feats.table1 if feats.table1 is not None else []):
                 out[f"{name}/best_table1_{cls}"] = float(share)
         done = [t for t in study.trials if t.state.name == "COMPLETE"]

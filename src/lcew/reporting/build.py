@@ -518,15 +518,17 @@ def calibration_section(inp: ReportInputs) -> Section:
             "the recorded one), the start, the best trial's value (distances averaged over the "
             "trial seeds), its error as a share of the search range, the span of the best "
             "quarter of trials and how often a random pick spans less (span_p); identified only "
-            "when span_p < 0.05.",
+            "when span_p < 0.05. truth_counted: the true values fitted as well as the best trial "
+            "and count among the best (a sampler's trials cluster where it searched).",
         )
         floor_file = folder / "noise_floor.csv"
         if floor_file.exists():
             floor = pd.read_csv(floor_file)
             s.table(
                 floor,
-                "Noise floor: the reference parameters (recovery: the recorded ones; paper: the "
-                "calibrated ones) simulated at other SUMO seeds, each step's distances. A best "
+                "Noise floor: the reference parameters (recovery: the recorded ones; the paper's "
+                "site or a user's recording: the calibrated ones) simulated at other SUMO seeds, "
+                "each step's distances. A best "
                 "trial within the floor's mean + 2 sd cannot be told from the reference.",
             )
         s.png(

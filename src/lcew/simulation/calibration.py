@@ -18,6 +18,12 @@ and the target distribution, each divided by the target's standard deviation (sc
   the demand from. Speeds, densities and the outflow at the merge's capacity are the same for
   every mainline / ramp split that fills it, so without the counts the split is left to seed
   noise (the recovery check fitted 1289 veh/h on the ramp for a true 900, 2026-12-24);
+* ``headway``: net time headways of vehicles following another in their lane (moving, at most
+  ``headway_max_s``), the Wasserstein distance in seconds over ``headway_tolerance_s``. W99's
+  desired time gap (cc1) and following band (cc2) compensate in speeds, densities and flows --
+  a 40-trial recovery study fitted cc1 2.45 s, cc2 3.1 m for a true 1.7 s, 8 m as well as the
+  truth -- but not in the headways: 0.36 s off there against the truth's 0.04-0.16 s at other
+  seeds (docs/decisions.md, "Headways");
 * ``table1``: the shares of Table 1's risk classes, the summed absolute error over
   ``share_tolerance``;
 * ``unserved``: the share of the trial's demand held back at the entry -- vehicles that reached
@@ -70,7 +76,7 @@ from lcew.simulation.recorder import RecordConfig, run_recording
 
 log = logging.getLogger(__name__)
 
-FEATURES = ("speed", "density", "ttc", "throughput", "inflow", "table1", "unserved")
+FEATURES = ("speed", "density", "ttc", "throughput", "inflow", "headway", "table1", "unserved")
 #: the features known minute by minute while a trial runs (its partial distance, for pruning)
 MINUTE_FEATURES = ("speed", "density")
 #: the origins whose inflow the ``inflow`` feature counts (lcew.data.road's lanelet kinds)
@@ -112,6 +118,9 @@ class CalibrationConfig:
     held_back_s: float
     #: the inflows' summed error, relative to the target's total inflow, that counts 1
     inflow_tolerance: float
+    headway_tolerance_s: float  # a Wasserstein distance of the headways this large counts 1
+    headway_min_speed_mps: float  # headways of followers faster than this (not a standing queue)
+    headway_max_s: float  # ... and at most this long (car following, not free flow)
     #: feature -> weight of the step being run (set per step, conf/calibrate.yaml steps)
     weights: dict[str, float] = field(default_factory=dict)
 
@@ -127,10 +136,18 @@ class CalibrationConfig:
             raise ConfigError("calibrate.trial_minutes", f"must be >= 1, got {self.trial_minutes}")
         if not self.held_back_s > 0:
             raise ConfigError("calibrate.held_back_s", f"must be > 0, got {self.held_back_s}")
+        if not self.headway_tolerance_s > 0:
+            raise ConfigError("calibrate.headway_tolerance_s", f"must be > 0, got {self.headway_tolerance_s}")
 
-    def tolerances(self) -> tuple[float, float, float, float]:
+    def tolerances(self) -> tuple[float, float, float, float, float]:
         """The tolerances :func:`distances` takes after its weights, in its order."""
-        return self.throughput_tolerance, self.share_tolerance, self.unserved_tolerance, self.inflow_tolerance
+        return (
+            self.throughput_tolerance,
+            self.share_tolerance,
+            self.unserved_tolerance,
+            self.inflow_tolerance,
+            self.headway_tolerance_s,
+        )
 
 
 # ----------------------------------------------------------------------------- features
@@ -170,8 +187,12 @@ class Features:
     unserved: float = float("nan")
     #: vehicles entering the road per 15 min from each of ORIGINS (None: not counted)
     inflow: np.ndarray | None = None
+    #: net time headways (s) of the followers (:func:`time_headways`; None: not measured)
+    headway: np.ndarray | None = None
 
     def values(self, name: str) -> np.ndarray:
+        if name == "headway":
+            return np.zeros(0) if self.headway is None else self.headway
         return self.ttc if name == "ttc" else self.traffic[name].to_numpy(dtype=float)
 
 
@@ -184,6 +205,28 @@ def _scenes(tracks: pd.DataFrame):
 def _per_15min(count, frames: int):
     """A count over ``frames`` frames as a rate per 15 min (NaN over no frame)."""
     return 15.0 * count / (frames / (60 * FPS)) if frames else np.full(np.shape(count), np.nan)[()]
+
+
+def time_headways(tracks: pd.DataFrame, min_speed_mps: float, max_headway_s: float) -> np.ndarray:
+    """Net time headways (s) of the vehicles following another in their lane: per scene, frame
+    and lane (``lane`` >= 0), the gap to the next vehicle ahead (bumper to bumper: centres less
+    half of both lengths) over the follower's speed ``v_s``, where it drives faster than
+    ``min_speed_mps`` and the headway is at most ``max_headway_s`` (car following, not free
+    flow). W99's desired time gap (cc1) and its following band (cc2) shape this distribution,
+    where speeds, densities and flows compensate one with the other."""
+    on = tracks["lane"].to_numpy() >= 0
+    cols = ["scene", "frame_id", "lane", "s"] if "scene" in tracks else ["frame_id", "lane", "s"]
+    df = tracks.loc[on, [*cols, "v_s", "length"]].sort_values(cols, kind="stable")
+    keys = [df[c].to_numpy() for c in cols[:-1]]
+    same = np.ones(max(len(df) - 1, 0), dtype=bool)
+    for k in keys:
+        same &= k[1:] == k[:-1]
+    s, v, length = (df[c].to_numpy(dtype=float) for c in ("s", "v_s", "length"))
+    gap = s[1:] - s[:-1] - (length[1:] + length[:-1]) / 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        headway = gap / v[:-1]
+    keep = same & (v[:-1] > min_speed_mps) & (gap > 0) & (headway <= max_headway_s)
+    return headway[keep]
 
 
 def exit_rate(tracks: pd.DataFrame, margin_m: float) -> float:
@@ -249,6 +292,7 @@ def pooled(features: list[Features]) -> Features:
     """One trial's seeds as one sample: their minutes and TTCs pooled, the rates averaged."""
     tables = [f.table1 for f in features if f.table1 is not None]
     inflows = [f.inflow for f in features if f.inflow is not None]
+    headways = [f.headway for f in features if f.headway is not None]
     return Features(
         pd.concat([f.traffic for f in features], ignore_index=True),
         np.concatenate([f.ttc for f in features]),
@@ -256,6 +300,7 @@ def pooled(features: list[Features]) -> Features:
         _finite_mean(np.stack(tables), axis=0) if tables else None,
         float(_finite_mean([f.unserved for f in features])),
         np.mean(np.stack(inflows), axis=0) if inflows else None,
+        np.concatenate(headways) if headways else None,
     )
 
 
@@ -268,16 +313,20 @@ def scene_traffic(tracks: pd.DataFrame, region: tuple[float, float]) -> pd.DataF
     return pd.concat(parts, ignore_index=True)
 
 
-def extraction_features(
-    extraction, region: tuple[float, float], ttc_max_s: float, exit_margin_m: float, entry_margin_m: float
-) -> Features:
+def extraction_features(extraction, region: tuple[float, float], cfg: CalibrationConfig) -> Features:
     """Features of an :class:`~lcew.data.extraction.Extraction` (a trial's recording)."""
+    return track_features(extraction.tracks, extraction.pairs, extraction.table1, region, cfg)
+
+
+def track_features(tracks, pairs, table1, region: tuple[float, float], cfg: CalibrationConfig) -> Features:
+    """Features of road-frame tracks, their ROI pairs and Table 1 (a target or a trial)."""
     return Features(
-        scene_traffic(extraction.tracks, region),
-        ttc_values(extraction.pairs, ttc_max_s),
-        exit_rate(extraction.tracks, exit_margin_m),
-        table1_shares(extraction.table1),
-        inflow=entry_rates(extraction.tracks, entry_margin_m),
+        scene_traffic(tracks, region),
+        ttc_values(pairs, cfg.ttc_max_s),
+        exit_rate(tracks, cfg.exit_margin_m),
+        table1_shares(table1),
+        inflow=entry_rates(tracks, cfg.entry_margin_m),
+        headway=time_headways(tracks, cfg.headway_min_speed_mps, cfg.headway_max_s),
     )
 
 
@@ -302,6 +351,8 @@ def _check_feature(target: Features, name: str, file: str | None, context: str) 
         fail("the target has no inflow counts (no vehicle entered the road)")
     if name == "table1" and (target.table1 is None or not np.isfinite(target.table1).all()):
         fail("the target has no Table 1 shares (no hazardous event)")
+    if name == "headway" and len(target.values(name)) == 0:
+        fail("the target has no time headways (no vehicle followed another in its lane)")
     if name in ("speed", "density", "ttc") and len(target.values(name)) == 0:
         fail(f"the target has no '{name}' values (too short, or no LC events)")
 
@@ -314,10 +365,12 @@ def distances(
     share_tolerance: float = 0.05,
     unserved_tolerance: float = 0.05,
     inflow_tolerance: float = 0.05,
+    headway_tolerance_s: float = 0.1,
 ) -> dict[str, float]:
     """Per feature: Wasserstein distance / target std for the distributions, the relative
     throughput error / its tolerance, the origins' summed inflow error relative to the target's
-    total inflow / its tolerance, the summed share error of Table 1 / its tolerance, the
+    total inflow / its tolerance, the headways' Wasserstein distance (s) / its tolerance, the
+    summed share error of Table 1 / its tolerance, the
     simulation's unserved demand share / its tolerance (whatever the target); ``total``: their
     weighted sum. A feature the target lacks: :func:`check_target`'s error."""
     from scipy.stats import wasserstein_distance
@@ -339,6 +392,11 @@ def distances(
                 else 0
             )
             out[name] = float(err) if ok else MISSING_DISTANCE
+        elif name == "headway":
+            a, b = target.values(name), sim.values(name)
+            out[name] = (
+                float(wasserstein_distance(a, b) / headway_tolerance_s) if len(b) else MISSING_DISTANCE
+            )
         elif name == "table1":
             ok = sim.table1 is not None and np.isfinite(sim.table1).all()
             err = np.abs(sim.table1 - target.table1).sum() / share_tolerance if ok else 0
@@ -450,7 +508,7 @@ def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
             missing = {k: MISSING_DISTANCE for k in cfg.weights}
             return {**missing, "total": MISSING_DISTANCE * sum(cfg.weights.values())}, None
     area = result.road_info["merge_area_s"] or region
-    feats = extraction_features(result, area, cfg.ttc_max_s, cfg.exit_margin_m, cfg.entry_margin_m)
+    feats = extraction_features(result, area, cfg)
     feats.unserved = counters["demand_held_back"] / max(counters["demand_held_back_due"], 1)
     return distances(target, feats, cfg.weights, *tolerances), feats
 
@@ -705,7 +763,7 @@ def calibrate_study(
 
 
 def target_features(
-    extracted_dir: Path, roi_cfg, ttc_max_s: float, exit_margin_m: float, entry_margin_m: float
+    extracted_dir: Path, roi_cfg, cfg: CalibrationConfig
 ) -> tuple[Features, tuple[float, float]]:
     """Features of an extracted data set (the ``extract`` stage's folder) and its merge area."""
     import json
@@ -723,19 +781,12 @@ def target_features(
             field="merge_area_s",
         )
     region = tuple(road["merge_area_s"])
-    cols = ["scene", "track_id", "frame_id", "s", "v_s", "length", "road_kind"]
+    cols = ["scene", "track_id", "frame_id", "s", "v_s", "length", "lane", "road_kind"]
     tracks = pd.read_parquet(extracted_dir / "tracks.parquet", columns=cols)
     roi = pd.read_parquet(extracted_dir / "roi.parquet")
     events = pd.read_parquet(extracted_dir / "events.parquet")
     pairs = risk_pairs(tracks, roi, events, roi_cfg)
-    features = Features(
-        scene_traffic(tracks, region),
-        ttc_values(pairs, ttc_max_s),
-        exit_rate(tracks, exit_margin_m),
-        table1_shares(risk_table(pairs, roi_cfg)),
-        inflow=entry_rates(tracks, entry_margin_m),
-    )
-    return features, region
+    return track_features(tracks, pairs, risk_table(pairs, roi_cfg), region, cfg), region
 
 
 def recovery_table(
