@@ -356,6 +356,12 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         assert sorted(set(floor["seed"])) == [21, 22] and set(floor["step"]) == {"traffic", "lane_changes"}
         assert summary["traffic/noise_floor_mean"] > 0 and summary["traffic/noise_floor_sd"] >= 0
         assert 0 <= summary["traffic/trials_within_noise"] <= summary["traffic/trials_complete"]
+        # the recovery check: the truth counts among the best exactly where the best trial lies
+        # within the floor's mean + 2 sd
+        band = summary["traffic/noise_floor_mean"] + 2 * summary["traffic/noise_floor_sd"]
+        within = summary["traffic/distance_after_total"] <= band
+        assert summary["traffic/truth_counted_among_best"] == int(within)
+        assert params.loc["cc1", "truth_counted"] == within
         assert (tmp_path / "out" / "fig12.png").stat().st_size > 10_000
         # the report's calibration section shows the recovery table and Fig. 12
         from dataclasses import fields
