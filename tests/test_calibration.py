@@ -327,7 +327,7 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         "n_startup_trials=1",
         "calibrate.prune_percentile=1",  # prune all but the best at each minute: some trial is pruned
         # pruning needs a step whose whole objective is known minute by minute
-        *(f"~steps.traffic.weights.extraction.{k}" for k in ("throughput", "inflow", "unserved")),
+        *(f"~steps.traffic.weights.extraction.{k}" for k in ("throughput", "inflow", "headway", "unserved")),
         f"storage=sqlite:///{tmp_path / 'studies.db'}",
         f"out_scenario={scenario_file}",
         f"out_dir={tmp_path / 'out'}",
