@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha1
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 
-.PHONY: venv repro table2-study table3-study test test-fast test-all lint ui dashboard browser bench lab-up lab-down clean-venv
+.PHONY: venv repro calibrate-study table2-study table3-study test test-fast test-all lint ui dashboard browser bench lab-up lab-down clean-venv
 
 venv: $(STAMP)
 
@@ -35,6 +35,12 @@ STUDY_SEEDS ?= 0,1,2
 table2-study: $(STAMP)
 	dvc exp run -S 'grids.kernels="mi,mi_displacement,l2,l"' \
 	  -S 'grids.models="stgcnn,stgcnn_l,stgcnn_mi,stgcnn_mi_disp"' -S 'grids.train_seeds="$(STUDY_SEEDS)"' evaluate
+
+## the calibration's recovery study: 40 trials per step (the default's 8 find the truth by luck);
+## the studies resume, so it adds 32 trials to each of the default's
+CALIBRATION_TRIALS ?= 40
+calibrate-study: $(STAMP)
+	dvc exp run -S 'grids.calibration_trials=$(CALIBRATION_TRIALS)' calibrate
 
 ## Table 3's study: the closed loop at the seeds the pilot sized for 80 % power (README
 ## "Table 3"); cells already computed are not rerun, so an interrupted study resumes

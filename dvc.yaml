@@ -115,7 +115,7 @@ stages:
   # fitted back to its own recording from a perturbed start; with licensed data:
   # lcew-calibrate data=interaction.
   calibrate:
-    cmd: lcew-calibrate progress=false
+    cmd: lcew-calibrate progress=false n_trials=${grids.calibration_trials}
     deps:
       - src/lcew/config.py
       - src/lcew/data/extraction.py
@@ -139,9 +139,9 @@ stages:
       - src/lcew/simulation/traffic.py
       - data/extracted/sumo_merge
     params:
+      - grids.calibration_trials
       - conf/target/extraction.yaml:
       - conf/calibrate.yaml:
-          - n_trials
           - seed
           - n_startup_trials
           - trial_seeds
@@ -150,6 +150,7 @@ stages:
           - calibrate
           - steps
           - start
+          - recordings_of_scenario
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
       - conf/roi/default.yaml:

@@ -25,6 +25,10 @@ grids:
   # sweep of these cells, 2 side by side): what 80 % power at 15 and 25 % needs
   extra_seeds: 5,6
   extra_seeds_penetration: 0.15,0.25
+  # the calibration's trials per step (its parameter-recovery check): 8 keep the default repro
+  # in budget but find the truth by luck; the recovery study: `make calibrate-study` (40;
+  # docs/decisions.md "Headways")
+  calibration_trials: 8
   ssm_check_seed: 1         # the run whose DRAC is cross-checked against SUMO's SSM device ...
   ssm_check_penetration: 0.25  # ... at this penetration's demand (paired with that no-warning cell)
   # how the grid stages run their cells: 2 processes here (one libsumo / torch thread each);

@@ -15,7 +15,7 @@ defaults:
 
 study_name: calibrate-${target.name}
 storage: sqlite:///optuna/calibrate.db   # resumes: a rerun adds trials up to n_trials
-n_trials: 8                  # per step
+n_trials: 8                  # per step (dvc repro: params.yaml grids.calibration_trials)
 n_jobs: 2                    # trials at a time, each in its own process (one libsumo each)
 seed: 0                      # TPE sampler; trials run in synchronous batches, so seed -> same study
 n_startup_trials: 4          # random trials before TPE, and before the pruner may act

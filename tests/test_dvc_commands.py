@@ -39,11 +39,14 @@ def test_the_readme_shows_the_study_and_the_closed_loop_commands():
     assert any("grids.eval_seeds" in c for c in commands)
     assert any("grids.train_seeds" in c and "stgcnn_mi_disp" in c for c in commands)
     # the README shows what each study target runs
-    assert makefile_study_command() in commands and makefile_study_command("table3-study") in commands
+    studies = ("table2-study", "table3-study", "calibrate-study")
+    assert all(makefile_study_command(target) in commands for target in studies)
 
 
 @pytest.mark.parametrize(
-    "command", readme_commands() + [makefile_study_command(), makefile_study_command("table3-study")]
+    "command",
+    readme_commands()
+    + [makefile_study_command(t) for t in ("table2-study", "table3-study", "calibrate-study")],
 )
 def test_readme_dvc_exp_run_command_as_typed(command, tmp_path):
     args = shlex.split(command)
