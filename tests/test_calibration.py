@@ -199,11 +199,16 @@ def test_time_headways_are_bumper_to_bumper_gaps_over_the_followers_speed_by_han
     df = pd.DataFrame(rows, columns=["scene", "frame_id", "lane", "s", "v_s", "length"])
     df = df.sample(frac=1.0, random_state=1)
     np.testing.assert_allclose(np.sort(time_headways(df, min_speed_mps=2.0, max_headway_s=6.0)), [2.5, 3.0])
-    empty = Features(pd.DataFrame({"speed": [], "density": []}), np.zeros(0), headway=np.array([2.0, 3.0]))
-    shifted = Features(pd.DataFrame({"speed": [], "density": []}), np.zeros(0), headway=np.array([2.2, 3.2]))
+    no_traffic = pd.DataFrame({"speed": [], "density": []})
+    target = Features(no_traffic, np.zeros(0), headway=np.array([2.0, 3.0]))
+    shifted = Features(no_traffic, np.zeros(0), headway=np.array([2.2, 3.2]))
     # every headway 0.2 s longer: 2 frames at a tolerance of 0.1 s
-    assert distances(empty, shifted, {"headway": 1.0}, headway_tolerance_s=0.1)["headway"] == pytest.approx(
+    assert distances(target, shifted, {"headway": 1.0}, headway_tolerance_s=0.1)["headway"] == pytest.approx(
         2.0
+    )
+    # a trial without headways gets the missing-feature distance; a bad setting is refused by name
+    assert (
+        distances(target, Features(no_traffic, np.zeros(0)), {"headway": 1.0})["headway"] == MISSING_DISTANCE
     )
 
 
@@ -290,6 +295,21 @@ def test_a_parameter_path_outside_the_scenario_is_refused():
     assert scenario_with(base, {"cc2": 3.0}, space)["drivers"]["vtype_attributes"]["cc2"] == 3.0
     with pytest.raises(ConfigError, match="not a scenario parameter"):
         scenario_with(base, {"bad": 0.5}, space)
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("calibrate.headway_max_s=0", "calibrate.headway_max_s"),
+        ("calibrate.headway_tolerance_s=-0.1", "calibrate.headway_tolerance_s"),
+        ("calibrate.headway_min_speed_mps=-1", "calibrate.headway_min_speed_mps"),
+    ],
+)
+def test_headway_settings_out_of_range_are_refused_by_name(override, field, compose):
+    from lcew.pipeline.calibrate import typed_configs
+
+    with pytest.raises(ConfigError, match=f"'{field}'"):
+        typed_configs(compose("calibrate", [override]))
 
 
 def test_a_scenario_file_inside_the_replaced_folder_is_refused_before_any_trial(tmp_path, compose):

@@ -22,8 +22,8 @@ and the target distribution, each divided by the target's standard deviation (sc
   ``headway_max_s``), the Wasserstein distance in seconds over ``headway_tolerance_s``. W99's
   desired time gap (cc1) and following band (cc2) compensate in speeds, densities and flows --
   a 40-trial recovery study fitted cc1 2.45 s, cc2 3.1 m for a true 1.7 s, 8 m as well as the
-  truth -- but not in the headways: 0.36 s off there against the truth's 0.04-0.16 s at other
-  seeds (docs/decisions.md, "Headways");
+  truth -- but not in the headways: 0.32-0.41 target sds off there against the truth's
+  0.04-0.16 at other seeds (docs/decisions.md, "Headways");
 * ``table1``: the shares of Table 1's risk classes, the summed absolute error over
   ``share_tolerance``;
 * ``unserved``: the share of the trial's demand held back at the entry -- vehicles that reached
@@ -136,8 +136,13 @@ class CalibrationConfig:
             raise ConfigError("calibrate.trial_minutes", f"must be >= 1, got {self.trial_minutes}")
         if not self.held_back_s > 0:
             raise ConfigError("calibrate.held_back_s", f"must be > 0, got {self.held_back_s}")
-        if not self.headway_tolerance_s > 0:
-            raise ConfigError("calibrate.headway_tolerance_s", f"must be > 0, got {self.headway_tolerance_s}")
+        for name in ("headway_tolerance_s", "headway_max_s"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"calibrate.{name}", f"must be > 0, got {getattr(self, name)}")
+        if not self.headway_min_speed_mps >= 0:
+            raise ConfigError(
+                "calibrate.headway_min_speed_mps", f"must be >= 0, got {self.headway_min_speed_mps}"
+            )
 
     def tolerances(self) -> tuple[float, float, float, float, float]:
         """The tolerances :func:`distances` takes after its weights, in its order."""
@@ -313,11 +318,6 @@ def scene_traffic(tracks: pd.DataFrame, region: tuple[float, float]) -> pd.DataF
     return pd.concat(parts, ignore_index=True)
 
 
-def extraction_features(extraction, region: tuple[float, float], cfg: CalibrationConfig) -> Features:
-    """Features of an :class:`~lcew.data.extraction.Extraction` (a trial's recording)."""
-    return track_features(extraction.tracks, extraction.pairs, extraction.table1, region, cfg)
-
-
 def track_features(tracks, pairs, table1, region: tuple[float, float], cfg: CalibrationConfig) -> Features:
     """Features of road-frame tracks, their ROI pairs and Table 1 (a target or a trial)."""
     return Features(
@@ -389,9 +389,9 @@ def distances(
             err = (
                 np.abs(sim.inflow - target.inflow).sum() / (inflow_tolerance * target.inflow.sum())
                 if ok
-                else 0
+                else None
             )
-            out[name] = float(err) if ok else MISSING_DISTANCE
+            out[name] = MISSING_DISTANCE if err is None else float(err)
         elif name == "headway":
             a, b = target.values(name), sim.values(name)
             out[name] = (
@@ -399,8 +399,8 @@ def distances(
             )
         elif name == "table1":
             ok = sim.table1 is not None and np.isfinite(sim.table1).all()
-            err = np.abs(sim.table1 - target.table1).sum() / share_tolerance if ok else 0
-            out[name] = float(err) if ok else MISSING_DISTANCE
+            err = np.abs(sim.table1 - target.table1).sum() / share_tolerance if ok else None
+            out[name] = MISSING_DISTANCE if err is None else float(err)
         else:
             a, b = target.values(name), sim.values(name)
             scale = float(np.std(a)) or 1.0
@@ -508,7 +508,7 @@ def _one_recording(scenario_tree, sim, cfg, target, trial_setup, report):
             missing = {k: MISSING_DISTANCE for k in cfg.weights}
             return {**missing, "total": MISSING_DISTANCE * sum(cfg.weights.values())}, None
     area = result.road_info["merge_area_s"] or region
-    feats = extraction_features(result, area, cfg)
+    feats = track_features(result.tracks, result.pairs, result.table1, area, cfg)
     feats.unserved = counters["demand_held_back"] / max(counters["demand_held_back_due"], 1)
     return distances(target, feats, cfg.weights, *tolerances), feats
 
