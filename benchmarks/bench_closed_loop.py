@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.stats  # noqa: F401 (the reactions' truncnorm: else the LCEW run's first reaction imports it, 0.6 s in its timing)
 import torch
 from hydra import compose, initialize_config_dir
 

@@ -27,6 +27,7 @@ import numpy as np
 import shapely
 import torch
 
+from lcew.models.predictor import Predictor, TracedPredictor
 from lcew.pipeline.defaults import predictor, warner_config
 from lcew.risk.compiled import obb_pair_hits
 from lcew.risk.obb import obb_overlap
@@ -114,12 +115,13 @@ def congested_frame(n: int, t: int, rng) -> dict[str, np.ndarray]:
     }
 
 
-def bench_warner(n_roi: int, horizon: int, steps: int) -> dict:
-    """Latency with the ego's ROI holding ``n_roi`` vehicles (itself included)."""
+def bench_warner(n_roi: int, horizon: int, steps: int, traced: bool = True) -> dict:
+    """Latency with the ego's ROI holding ``n_roi`` vehicles (itself included); the model traced
+    as the online warner runs it (``traced=False``: the eager module, the comparison)."""
     torch.set_num_threads(1)
     cfg = warner_config(obs_frames=20, horizon=horizon, kernel="mi")
-    model = predictor("mi", obs_frames=20, horizon=horizon).eval()
-    warner = Warner(cfg, predictor=lambda x, a, m: model(x, a, m), profile=True)
+    model = Predictor.of_module(predictor("mi", obs_frames=20, horizon=horizon))
+    warner = Warner(cfg, predictor=TracedPredictor(model, 20) if traced else model, profile=True)
     rng = np.random.default_rng(n_roi)
     # 3 lanes; the ego drives in the middle lane at the front: its ROI is every vehicle
     n = n_roi + (-n_roi) % 3
@@ -304,6 +306,7 @@ def main() -> None:
     out = {
         "obb": bench_obb(args.pairs),
         "warner_step_40": bench_warner(40, 40, args.steps),
+        "warner_step_40_eager_model": bench_warner(40, 40, args.steps, traced=False),
         "warner_curve": [bench_warner(n, 40, args.curve_steps) for n in (10, 20, 40, 44, 47, 60, 80)],
         "pair_skip": [bench_pair_skip(n, 40, 200) for n in (20, 44, 80)],
         # the closed loop's egos per step: 11 on average, 21 at most (bench_closed_loop.py)

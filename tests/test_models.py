@@ -126,6 +126,26 @@ def test_padding_does_not_change_a_sample_prediction():
     torch.testing.assert_close(y1, y2, atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.parametrize("kernel", ["l2", "mi"])
+def test_the_traced_predictor_equals_the_eager_one_at_other_shapes(kernel):
+    """The online warner's traced model: traced on 2 samples of 3 vehicles, it must predict
+    what the eager model does for any batch and vehicle count (a trace that kept a shape
+    would fail or differ here), padded vehicles included."""
+    from lcew.models.predictor import Predictor, TracedPredictor
+
+    torch.manual_seed(2)
+    model = Predictor.of_module(predictor(kernel, obs_frames=T_OBS, horizon=F))
+    traced = TracedPredictor(model, T_OBS)
+    data = synthetic_set(7, seed=11, kernel=kernel)
+    for pick in ([0], [1, 2, 3, 4, 5, 6], list(range(7))):
+        b = pad_batch([data.obs[i] for i in pick], [data.fut[i] for i in pick], [data.adj[i] for i in pick])
+        with torch.no_grad():
+            eager = model(b["x"], b["a"], b["mask"])
+        fast = traced(b["x"], b["a"], b["mask"])
+        assert fast.shape == eager.shape
+        torch.testing.assert_close(fast, eager, atol=1e-5, rtol=1e-5)
+
+
 def test_constant_velocity_is_exact_on_constant_velocity_data():
     data = synthetic_set(8, seed=3)
     b = pad_batch(data.obs, data.fut, data.adj)

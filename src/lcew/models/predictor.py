@@ -9,6 +9,8 @@ same :func:`predict` — its checkpoints load here, key for key.
 
 from __future__ import annotations
 
+import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import pandas as pd
@@ -77,6 +79,14 @@ class Predictor(nn.Module):
     def forward(self, x: torch.Tensor, a: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         return predict(self.net, x, a, mask, self.hparams.inputs, self.hparams.position_scale)
 
+    @classmethod
+    def of_module(cls, module: nn.Module) -> "Predictor":
+        """The inference predictor of a training module (its hyper-parameters and weights, as
+        its checkpoint would load), in eval mode."""
+        model = cls(dict(module.hparams))
+        model.load_state_dict(module.state_dict())
+        return model.eval()
+
 
 def load_predictor(checkpoint: Path) -> Predictor:
     """A trained predictor from a checkpoint, loaded with ``weights_only=True``."""
@@ -84,6 +94,40 @@ def load_predictor(checkpoint: Path) -> Predictor:
     model = Predictor(dict(blob["hyper_parameters"]))
     model.load_state_dict(blob["state_dict"])
     return model.eval()
+
+
+@contextmanager
+def _without_onednn():
+    """oneDNN off for the block: it builds a primitive per input shape, and the online warner's
+    shapes change every step (egos, ROI sizes), so its tiny convolutions pay that each time
+    (torch's own kernels: a 41-vehicle, 3-ego step 0.32 against 0.52 ms, traced).
+    ``torch.backends.mkldnn.flags()`` would do the same but warns on every call."""
+    was = torch.backends.mkldnn.enabled
+    torch.backends.mkldnn.enabled = False
+    try:
+        yield
+    finally:
+        torch.backends.mkldnn.enabled = was
+
+
+class TracedPredictor:
+    """A predictor traced and frozen for inference (TorchScript): the module calls, their Python
+    and the autograd bookkeeping gone from a call, with the same arithmetic; shapes stay free
+    (any batch and vehicle count: nothing in the forward pass branches on them, and a test
+    holds it to the eager model at shapes other than the traced ones). On the online warner's
+    batches 2.6x faster than the eager model."""
+
+    def __init__(self, model: nn.Module, obs_frames: int):
+        example = (torch.zeros(2, 2, obs_frames, 3), torch.zeros(2, obs_frames, 3, 3), torch.ones(2, 3))
+        # torch 2.13 deprecates TorchScript for torch.compile, which needs a C++ toolchain and
+        # compiles anew for new shapes (every step here): no help to short closed-loop cells
+        with warnings.catch_warnings(), torch.inference_mode(), _without_onednn():
+            warnings.filterwarnings("ignore", category=DeprecationWarning, module="torch.jit")
+            self._module = torch.jit.freeze(torch.jit.trace(model.eval(), example))
+
+    def __call__(self, x: torch.Tensor, a: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        with torch.inference_mode(), _without_onednn():
+            return self._module(x, a, mask)
 
 
 def find_cells(models_dir: Path) -> pd.DataFrame:

@@ -26,7 +26,7 @@ def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: b
     predictor, kernel = None, "mi"
     if warning.kind == "lcew":
         # Lightning and MLflow's pyfunc take seconds to import: only an lcew warner loads them
-        from lcew.models.predictor import load_predictor  # noqa: PLC0415 (import cost, above)
+        from lcew.models.predictor import TracedPredictor, load_predictor  # noqa: PLC0415 (import cost, above)
         from lcew.pipeline.registry import resolve_checkpoint  # noqa: PLC0415 (import cost, above)
 
         checkpoint = plain["checkpoint"]
@@ -45,7 +45,7 @@ def warner_from_config(plain: Mapping, *, obs_frames: int, store_dir, profile: b
                 f"{warning.horizon} frames, but checkpoint {checkpoint} "
                 f"predicts {int(model.hparams.horizon)}",
             )
-        predictor = lambda x, a, m: model(x, a, m)  # noqa: E731
+        predictor = TracedPredictor(model, int(model.hparams.obs_frames))
     elif warning.kind == "cv":
         from lcew.models.baselines import constant_velocity  # noqa: PLC0415 (torch: the cv warner's alone)
 
