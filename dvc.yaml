@@ -151,6 +151,7 @@ stages:
           - steps
           - start
           - recordings_of_scenario
+          - demand_from_counts
       - conf/scenario/on_ramp_merge.yaml:
       - conf/sim/default.yaml:
       - conf/roi/default.yaml:

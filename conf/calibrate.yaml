@@ -55,6 +55,11 @@ calibrate:
     lcAssertive: {path: drivers.lc_assertive_median, low: 0.5, high: 2.0}
     lcCooperative: {path: drivers.vtype_attributes.lcCooperative, low: 0.3, high: 1.0}
     lcSpeedGain: {path: drivers.vtype_attributes.lcSpeedGain, low: 0.5, high: 3.0}
+# The demand per origin read from the target's entry counts (veh/h = entries per 15 min x 4), as
+# a traffic engineer sets it before fitting the drivers, and not searched: the traffic step then
+# searches the car following alone. A target without counts (target=paper) searches it; false:
+# search it anyway. In parameters.csv its rows say "measured" (step "counts")
+demand_from_counts: true
 # Two steps, one study each: the traffic state first (demand and car following), then, from its
 # best, the lane changes (gap acceptance, cooperation). Per target, the features each step fits
 steps:
@@ -77,7 +82,7 @@ steps:
       paper: {table1: 1.0}
 start:                       # the first trial of its step (null: none); the others at the scenario's values
   cc1: 2.3
-  mainline_veh_h: 2000.0
+  mainline_veh_h: 2000.0     # where the demand is searched (demand_from_counts false, or no counts)
 
 extracted_dir: ${paths.extracted}
 # data sets the record stage simulated from `scenario`: calibrating to one is the recovery check

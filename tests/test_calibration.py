@@ -267,6 +267,36 @@ def test_a_steps_composition_is_set_for_its_trials_only_and_must_name_a_step():
     assert with_lc_share(tree, ...) is tree
 
 
+def test_the_demand_is_read_from_the_targets_counts_and_left_out_of_the_search():
+    from lcew.pipeline.calibrate import Step, searched_steps
+    from lcew.simulation.calibration import demand_from_counts, measured_rows
+
+    empty = (pd.DataFrame({"speed": [], "density": []}), np.zeros(0))
+    counted = Features(*empty, inflow=np.array([309.5, 224.5]))  # entries per 15 min: mainline, ramp
+    measured = demand_from_counts(counted)
+    assert measured == {"demand.mainline_veh_h": 1238.0, "demand.ramp_veh_h": 898.0}
+    assert demand_from_counts(Features(*empty)) == {}  # the paper's site: no counts, the demand is searched
+    assert demand_from_counts(Features(*empty, inflow=np.array([0.0, 0.0]))) == {}
+    space = {
+        "mainline_veh_h": Parameter("demand.mainline_veh_h", 1000.0, 3400.0),
+        "ramp_veh_h": Parameter("demand.ramp_veh_h", 200.0, 1300.0),
+        "cc1": Parameter("drivers.headway_unwarned", 0.9, 2.5),
+    }
+    steps = [
+        Step("traffic", space, {"speed": 1.0}),
+        Step("demand_only", {k: space[k] for k in ("mainline_veh_h", "ramp_veh_h")}, {"inflow": 1.0}),
+    ]
+    left = searched_steps(steps, measured)
+    assert [s.name for s in left] == ["traffic"] and list(left[0].space) == ["cc1"]
+    assert searched_steps(steps, {}) == steps
+    truth = {"demand": {"mainline_veh_h": 1200.0, "ramp_veh_h": 900.0}, "drivers": {"headway_unwarned": 1.7}}
+    rows = measured_rows(measured, truth, space).set_index("parameter")
+    assert list(rows.index) == ["mainline_veh_h", "ramp_veh_h"]
+    assert rows.loc["mainline_veh_h", "error_share_of_range"] == pytest.approx(38.0 / 2400.0)
+    assert rows.loc["ramp_veh_h", "error_share_of_range"] == pytest.approx(2.0 / 1100.0)
+    assert set(rows["identified"]) == {"measured"}
+
+
 def test_exit_rate_counts_tracks_that_leave_at_the_downstream_end():
     """A 2-minute scene: three cars reach s = 400 and leave before the end, one ends at 200 (it
     left by an off-ramp or was lost), one is still at 400 on the last frame: 3 in 2 min, 22.5
@@ -401,7 +431,17 @@ def test_calibrate_runs_prunes_resumes_and_writes_a_scenario_simulate_takes(extr
         cfg = compose("simulate", [f"scenario={name}"])
         complete = first[first["state"] == "COMPLETE"]  # a pruned trial's value is its last report
         best = complete.loc[complete["value"].idxmin()]
-        assert cfg.scenario.demand.mainline_veh_h == pytest.approx(best["params_mainline_veh_h"])
+        assert cfg.scenario.drivers.vtype_attributes.cc2 == pytest.approx(best["params_cc2"])
+        # the demand is the target's entry counts (per 15 min x 4), not searched
+        assert "params_mainline_veh_h" not in trials and summary["demand_from_counts"] == 1
+        for origin in ("mainline", "ramp"):
+            counted = 4 * summary[f"target_inflow_{origin}_per_15min"]
+            assert getattr(cfg.scenario.demand, f"{origin}_veh_h") == pytest.approx(counted)
+            row = params.loc[f"{origin}_veh_h"]
+            assert row["identified"] == "measured" and row["step"] == "counts"
+            assert row["error_share_of_range"] == pytest.approx(
+                abs(counted - row["true"]) / (1300 - 200 if origin == "ramp" else 3400 - 1000)
+            )
         lc_done = lc[lc["state"] == "COMPLETE"]
         best_lc = lc_done.loc[lc_done["value"].idxmin()]
         assert cfg.scenario.drivers.lc_assertive_median == pytest.approx(best_lc["params_lcAssertive"])
@@ -603,6 +643,9 @@ def test_calibrate_to_the_paper_site_as_the_readme_shows(tmp_path):
     assert sum(shares) == pytest.approx(1.0)
     params = pd.read_csv(tmp_path / "out" / "parameters.csv")
     assert "default" in params and "true" not in params and "error_share_of_range" not in params
+    # the paper gives no entry counts: its traffic step searches the demand
+    assert summary["demand_from_counts"] == 0
+    assert set(params.loc[params["step"] == "traffic", "parameter"]) >= {"mainline_veh_h", "ramp_veh_h"}
     assert len(pd.read_csv(tmp_path / "out" / "noise_floor.csv")) == 2  # 2 steps x 1 seed
     written = yaml.safe_load((tmp_path / "calibrated_paper_site.yaml").read_text())
     assert written["name"] == "calibrated_paper_site"
@@ -664,6 +707,11 @@ def test_calibrate_to_a_users_recording_as_the_readme_shows(short_recording, tmp
     assert summary["traffic/distance_after_inflow"] == pytest.approx(error)  # a count, not missing
     written = yaml.safe_load((tmp_path / "calibrated_interaction.yaml").read_text())
     assert written["name"] == "calibrated_interaction"
+    # the demand is read from those counts, the traffic step searches the car following alone
+    assert written["demand"]["mainline_veh_h"] == pytest.approx(4 * mainline)
+    assert written["demand"]["ramp_veh_h"] == pytest.approx(4 * ramp)
+    trials = pd.read_csv(tmp_path / "out" / "trials.csv")
+    assert "params_cc1" in trials and "params_mainline_veh_h" not in trials
     # a user's recording has no true parameters (they were labelled "true" and used as the
     # noise floor's reference): the scenario's values are its defaults, the floor is the fit's
     params = pd.read_csv(tmp_path / "out" / "parameters.csv")

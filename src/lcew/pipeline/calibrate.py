@@ -4,6 +4,7 @@ data=interaction``, ``lcew-calibrate target=paper``); see :mod:`lcew.simulation.
 
 from __future__ import annotations
 
+import copy
 import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -29,12 +30,15 @@ from lcew.simulation.calibration import (
     TrialSetup,
     calibrate_study,
     check_target,
+    demand_from_counts,
     distances,
     fig12,
+    measured_rows,
     paper_features,
     recovery_table,
     run_trial,
     scenario_with,
+    set_path,
     target_features,
     write_scenario,
 )
@@ -122,6 +126,7 @@ def study_name(plain: dict, data_hash: str, step: str) -> str:
     keys = (
         "calibrate",
         "steps",
+        "demand_from_counts",
         "target",
         "start",
         "scenario",
@@ -176,6 +181,11 @@ def run(cfg: DictConfig) -> dict:
             " + ".join(ORIGINS),
             *region,
         )
+    # the demand from the target's entry counts, not searched (where it has counts)
+    measured = demand_from_counts(target) if plain["demand_from_counts"] else {}
+    steps = searched_steps(steps, measured)
+    if measured:
+        log.info("demand from the target's counts: %s", {k: round(v, 1) for k, v in measured.items()})
     check_int("n_trials", plain["n_trials"], minimum=1)
     for step in steps:  # before any study, run or file exists: a target without a step's feature
         check_target(target, step.weights, file=None if paper else str(extracted_dir), step=step.name)
@@ -192,7 +202,9 @@ def run(cfg: DictConfig) -> dict:
         },
     ) as parent:
         on_trial = trial_runs(mlflow.MlflowClient(), parent)
-        tree = plain["scenario"]
+        tree = copy.deepcopy(plain["scenario"])
+        for path, value in measured.items():
+            set_path(tree, path, value)
         compositions = trial_compositions(target_cfg, steps)
         results = []
         for step in steps:
@@ -244,6 +256,10 @@ def run(cfg: DictConfig) -> dict:
         # the recovery check's reference is the truth: where it fits as well as the best trial,
         # the identifiability verdict counts it among the best (lcew.simulation.calibration)
         summary, recovery = study_summary(results, start, floor, plain["scenario"], truth=recovery_check)
+        counted = measured_rows(measured, plain["scenario"], cal_cfg.space)
+        recovery = pd.concat([counted, recovery], ignore_index=True) if len(counted) else recovery
+        summary["demand_from_counts"] = int(len(counted) > 0)
+        summary.update({f"recovered_{r.parameter}": float(r.recovered) for r in counted.itertuples()})
         for origin, rate in zip(ORIGINS, target.inflow if target.inflow is not None else []):
             summary[f"target_inflow_{origin}_per_15min"] = float(rate)  # what best_inflow_* is set against
         if len(target.values("headway")):
@@ -276,6 +292,19 @@ def run(cfg: DictConfig) -> dict:
         mlflow.log_artifact(str(out_scenario))
         log.info("calibrated scenario %s:\n%s", out_scenario, recovery.to_string(index=False))
     return summary
+
+
+def searched_steps(steps: list[Step], measured: dict[str, float]) -> list[Step]:
+    """The steps without the parameters ``measured`` sets (scenario path -> value); a step left
+    with none is dropped."""
+    out = []
+    for step in steps:
+        space = {n: p for n, p in step.space.items() if p.path not in measured}
+        if space:
+            out.append(replace(step, space=space))
+        else:
+            log.info("step %s: every parameter measured, nothing to search", step.name)
+    return out
 
 
 def trial_compositions(target_cfg: dict, steps: list) -> dict:

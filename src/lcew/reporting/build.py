@@ -519,7 +519,9 @@ def calibration_section(inp: ReportInputs) -> Section:
             "trial seeds), its error as a share of the search range, the span of the best "
             "quarter of trials and how often a random pick spans less (span_p); identified only "
             "when span_p < 0.05. truth_counted: the true values fitted as well as the best trial "
-            "and count among the best (a sampler's trials cluster where it searched).",
+            "and count among the best (a sampler's trials cluster where it searched). Rows of "
+            "step counts, identified measured: the demand read from the target's entry counts "
+            "(per 15 min x 4), not searched.",
         )
         floor_file = folder / "noise_floor.csv"
         if floor_file.exists():

@@ -431,6 +431,20 @@ def get_path(tree: dict, path: str):
     return node
 
 
+#: the scenario's demand per origin (veh/h), which a target's entry counts measure
+DEMAND_PATHS = {MAINLINE: "demand.mainline_veh_h", RAMP: "demand.ramp_veh_h"}
+
+
+def demand_from_counts(target: Features) -> dict[str, float]:
+    """The scenario's demand read from the target's entries per origin: scenario path -> veh/h
+    (entries per 15 min x 4); empty when the target has no counts (the paper's site). What a
+    traffic engineer does before fitting the drivers (demand from counts, then capacity and
+    speeds): a search would spend trials on what a count measures to Poisson noise."""
+    if target.inflow is None or not np.isfinite(target.inflow).all() or not target.inflow.sum() > 0:
+        return {}
+    return {DEMAND_PATHS[origin]: 4.0 * float(rate) for origin, rate in zip(ORIGINS, target.inflow)}
+
+
 def scenario_with(base: dict, params: dict[str, float], space: dict[str, Parameter]) -> dict:
     out = copy.deepcopy(base)
     for name, value in params.items():
@@ -815,6 +829,34 @@ def recovery_table(
                 "top_span_share": ident.loc[name, "top_span_share"],
                 "span_p": ident.loc[name, "span_p"],
                 "identified": ident.loc[name, "identified"],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def measured_rows(
+    measured: dict[str, float], scenario_tree: dict, space: dict[str, Parameter]
+) -> pd.DataFrame:
+    """Recovery-table rows of the parameters set from the target's counts (``measured``: path ->
+    value), not searched: their error, and "measured" where a study's verdict would stand."""
+    rows = []
+    for name, p in space.items():
+        if p.path not in measured:
+            continue
+        true, value = base_value(scenario_tree, p.path), measured[p.path]
+        rows.append(
+            {
+                "parameter": name,
+                "path": p.path,
+                "true": true,
+                "start": None,
+                "recovered": value,
+                "error_share_of_range": None if true is None else abs(value - true) / (p.high - p.low),
+                "top_span_share": None,
+                "span_p": None,
+                "identified": "measured",
+                "step": "counts",
+                "truth_counted": False,
             }
         )
     return pd.DataFrame(rows)
