@@ -271,17 +271,21 @@ def test_the_demand_is_read_from_the_targets_counts_and_left_out_of_the_search()
     from lcew.pipeline.calibrate import Step, searched_steps
     from lcew.simulation.calibration import demand_from_counts, measured_rows
 
-    empty = (pd.DataFrame({"speed": [], "density": []}), np.zeros(0))
-    counted = Features(*empty, inflow=np.array([309.5, 224.5]))  # entries per 15 min: mainline, ramp
-    measured = demand_from_counts(counted)
-    assert measured == {"demand.mainline_veh_h": 1238.0, "demand.ramp_veh_h": 898.0}
-    assert demand_from_counts(Features(*empty)) == {}  # the paper's site: no counts, the demand is searched
-    assert demand_from_counts(Features(*empty, inflow=np.array([0.0, 0.0]))) == {}
     space = {
         "mainline_veh_h": Parameter("demand.mainline_veh_h", 1000.0, 3400.0),
         "ramp_veh_h": Parameter("demand.ramp_veh_h", 200.0, 1300.0),
         "cc1": Parameter("drivers.headway_unwarned", 0.9, 2.5),
     }
+    empty = (pd.DataFrame({"speed": [], "density": []}), np.zeros(0))
+    counted = Features(*empty, inflow=np.array([309.5, 224.5]))  # entries per 15 min: mainline, ramp
+    measured = demand_from_counts(counted, space)
+    assert measured == {"mainline_veh_h": 1238.0, "ramp_veh_h": 898.0}
+    # only the demand the space calibrates: a space without the ramp leaves it as it is
+    assert demand_from_counts(counted, {k: space[k] for k in ("mainline_veh_h", "cc1")}) == {
+        "mainline_veh_h": 1238.0
+    }
+    assert demand_from_counts(Features(*empty), space) == {}  # the paper's site: no counts, searched
+    assert demand_from_counts(Features(*empty, inflow=np.array([0.0, 0.0])), space) == {}
     steps = [
         Step("traffic", space, {"speed": 1.0}),
         Step("demand_only", {k: space[k] for k in ("mainline_veh_h", "ramp_veh_h")}, {"inflow": 1.0}),
@@ -289,12 +293,17 @@ def test_the_demand_is_read_from_the_targets_counts_and_left_out_of_the_search()
     left = searched_steps(steps, measured)
     assert [s.name for s in left] == ["traffic"] and list(left[0].space) == ["cc1"]
     assert searched_steps(steps, {}) == steps
+    with pytest.raises(ConfigError, match="steps.*nothing to search"):
+        searched_steps(steps[1:], measured)
     truth = {"demand": {"mainline_veh_h": 1200.0, "ramp_veh_h": 900.0}, "drivers": {"headway_unwarned": 1.7}}
     rows = measured_rows(measured, truth, space).set_index("parameter")
     assert list(rows.index) == ["mainline_veh_h", "ramp_veh_h"]
     assert rows.loc["mainline_veh_h", "error_share_of_range"] == pytest.approx(38.0 / 2400.0)
     assert rows.loc["ramp_veh_h", "error_share_of_range"] == pytest.approx(2.0 / 1100.0)
     assert set(rows["identified"]) == {"measured"}
+    # the scenario the steps search from carries the counts
+    tree = scenario_with(truth, measured, space)
+    assert tree["demand"] == {"mainline_veh_h": 1238.0, "ramp_veh_h": 898.0}
 
 
 def test_exit_rate_counts_tracks_that_leave_at_the_downstream_end():

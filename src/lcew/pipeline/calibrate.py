@@ -4,7 +4,6 @@ data=interaction``, ``lcew-calibrate target=paper``); see :mod:`lcew.simulation.
 
 from __future__ import annotations
 
-import copy
 import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -38,7 +37,6 @@ from lcew.simulation.calibration import (
     recovery_table,
     run_trial,
     scenario_with,
-    set_path,
     target_features,
     write_scenario,
 )
@@ -182,7 +180,7 @@ def run(cfg: DictConfig) -> dict:
             *region,
         )
     # the demand from the target's entry counts, not searched (where it has counts)
-    measured = demand_from_counts(target) if plain["demand_from_counts"] else {}
+    measured = demand_from_counts(target, cal_cfg.space) if plain["demand_from_counts"] else {}
     steps = searched_steps(steps, measured)
     if measured:
         log.info("demand from the target's counts: %s", {k: round(v, 1) for k, v in measured.items()})
@@ -202,9 +200,7 @@ def run(cfg: DictConfig) -> dict:
         },
     ) as parent:
         on_trial = trial_runs(mlflow.MlflowClient(), parent)
-        tree = copy.deepcopy(plain["scenario"])
-        for path, value in measured.items():
-            set_path(tree, path, value)
+        tree = scenario_with(plain["scenario"], measured, cal_cfg.space)
         compositions = trial_compositions(target_cfg, steps)
         results = []
         for step in steps:
@@ -258,7 +254,7 @@ def run(cfg: DictConfig) -> dict:
         summary, recovery = study_summary(results, start, floor, plain["scenario"], truth=recovery_check)
         counted = measured_rows(measured, plain["scenario"], cal_cfg.space)
         recovery = pd.concat([counted, recovery], ignore_index=True) if len(counted) else recovery
-        summary["demand_from_counts"] = int(len(counted) > 0)
+        summary["demand_from_counts"] = int(bool(measured))
         summary.update({f"recovered_{r.parameter}": float(r.recovered) for r in counted.itertuples()})
         for origin, rate in zip(ORIGINS, target.inflow if target.inflow is not None else []):
             summary[f"target_inflow_{origin}_per_15min"] = float(rate)  # what best_inflow_* is set against
@@ -295,15 +291,20 @@ def run(cfg: DictConfig) -> dict:
 
 
 def searched_steps(steps: list[Step], measured: dict[str, float]) -> list[Step]:
-    """The steps without the parameters ``measured`` sets (scenario path -> value); a step left
-    with none is dropped."""
+    """The steps without the parameters ``measured`` sets (name -> value); a step left with none
+    is dropped, and none left is an error (there would be nothing to calibrate)."""
     out = []
     for step in steps:
-        space = {n: p for n, p in step.space.items() if p.path not in measured}
+        space = {n: p for n, p in step.space.items() if n not in measured}
         if space:
             out.append(replace(step, space=space))
         else:
             log.info("step %s: every parameter measured, nothing to search", step.name)
+    if not out:
+        raise ConfigError(
+            "steps",
+            "every parameter is read from the target's counts: nothing to search (demand_from_counts=false)",
+        )
     return out
 
 

@@ -345,9 +345,7 @@ def _check_feature(target: Features, name: str, file: str | None, context: str) 
 
     if name == "throughput" and not np.isfinite(target.throughput):
         fail("the target has no throughput (no vehicle left the road)")
-    if name == "inflow" and (
-        target.inflow is None or not np.isfinite(target.inflow).all() or not target.inflow.sum() > 0
-    ):
+    if name == "inflow" and not has_counts(target):
         fail("the target has no inflow counts (no vehicle entered the road)")
     if name == "table1" and (target.table1 is None or not np.isfinite(target.table1).all()):
         fail("the target has no Table 1 shares (no hazardous event)")
@@ -435,14 +433,21 @@ def get_path(tree: dict, path: str):
 DEMAND_PATHS = {MAINLINE: "demand.mainline_veh_h", RAMP: "demand.ramp_veh_h"}
 
 
-def demand_from_counts(target: Features) -> dict[str, float]:
-    """The scenario's demand read from the target's entries per origin: scenario path -> veh/h
-    (entries per 15 min x 4); empty when the target has no counts (the paper's site). What a
-    traffic engineer does before fitting the drivers (demand from counts, then capacity and
+def has_counts(features: Features) -> bool:
+    """The features carry entry counts per origin, and some vehicle entered."""
+    inflow = features.inflow
+    return inflow is not None and bool(np.isfinite(inflow).all()) and inflow.sum() > 0
+
+
+def demand_from_counts(target: Features, space: dict[str, Parameter]) -> dict[str, float]:
+    """The demand parameters of ``space`` read from the target's entries per origin: name ->
+    veh/h (entries per 15 min x 4); empty when the target has no counts (the paper's site). What
+    a traffic engineer does before fitting the drivers (demand from counts, then capacity and
     speeds): a search would spend trials on what a count measures to Poisson noise."""
-    if target.inflow is None or not np.isfinite(target.inflow).all() or not target.inflow.sum() > 0:
+    if not has_counts(target):
         return {}
-    return {DEMAND_PATHS[origin]: 4.0 * float(rate) for origin, rate in zip(ORIGINS, target.inflow)}
+    by_path = {DEMAND_PATHS[origin]: 4.0 * float(rate) for origin, rate in zip(ORIGINS, target.inflow)}
+    return {name: by_path[p.path] for name, p in space.items() if p.path in by_path}
 
 
 def scenario_with(base: dict, params: dict[str, float], space: dict[str, Parameter]) -> dict:
@@ -837,13 +842,12 @@ def recovery_table(
 def measured_rows(
     measured: dict[str, float], scenario_tree: dict, space: dict[str, Parameter]
 ) -> pd.DataFrame:
-    """Recovery-table rows of the parameters set from the target's counts (``measured``: path ->
+    """Recovery-table rows of the parameters set from the target's counts (``measured``: name ->
     value), not searched: their error, and "measured" where a study's verdict would stand."""
     rows = []
-    for name, p in space.items():
-        if p.path not in measured:
-            continue
-        true, value = base_value(scenario_tree, p.path), measured[p.path]
+    for name, value in measured.items():
+        p = space[name]
+        true = base_value(scenario_tree, p.path)
         rows.append(
             {
                 "parameter": name,
