@@ -67,6 +67,11 @@ def test_bench_risk_writes_verdict_agreement_and_latency_breakdown(tmp_path):
     assert step["roi_size"] == 40 and step["p99_ms"] >= step["p50_ms"] > 0
     assert set(step["breakdown_p50_ms"]) == {"mi", "model", "obb_and_decision", "bookkeeping"}
     assert [c["roi_size"] for c in r["warner_curve"]] == [10, 20, 40, 44, 47, 60, 80]
+    # the eager model's step beside the traced one's, in the same process, and their ratio
+    eager = r["warner_step_40_eager_model"]
+    assert eager["roi_size"] == 40 and set(eager["breakdown_p50_ms"]) == set(step["breakdown_p50_ms"])
+    ratio = eager["breakdown_p50_ms"]["model"] / step["breakdown_p50_ms"]["model"]
+    assert r["traced_model_speedup"] == pytest.approx(ratio, abs=0.01)
     # the skipped pairs change no verdict; in a congested 80-vehicle ROI most are out of reach
     assert all(s["identical_hits"] for s in r["pair_skip"])
     assert r["pair_skip"][-1]["pairs_tested"] < r["pair_skip"][-1]["pairs"] / 2
