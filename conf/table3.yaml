@@ -32,6 +32,13 @@ endpoints:
   # Throughput: 5 % more (between the paper's +2.7 % and +9.1 %). The primary rows report how
   # many paired seeds give 80 % power for these at the spread measured
   effects: {max_drac: -0.5, throughput: 0.05}
+  # the paper's claims, relative to the no-warning mean, each tested as the null against a
+  # smaller effect (a "cannot tell" against 0 does not say whether the seeds could have shown
+  # the claim false): throughput per penetration from its Table 3 (+2.7 / +9.1 / +4.8 %); max
+  # DRAC the half read above from its Fig. 14 (below its ~60 %, so the test leans to the paper)
+  claims:
+    max_drac: -0.5
+    throughput: {0.05: 0.027, 0.15: 0.091, 0.25: 0.048}
   bootstrap_resamples: 2000  # cluster bootstrap of the LC-event-level differences (seeds resampled)
   bootstrap_seed: 0
 # The DRAC tail beyond what the seeds can count (issue 26 item 1): a generalised Pareto fit to the

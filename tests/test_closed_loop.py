@@ -671,6 +671,21 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
     metrics = json.loads((tmp_path / "m.json").read_text())
     assert metrics["p0.15/lcew_minus_none"] == 12.0 and "p0.15/lcew_minus_none_ci95" not in metrics
     assert "Pairing checked: 4 cells of 1 seeds" in (tmp_path / "out" / "table3.md").read_text()
+    # one seed: no claim test (NaN), but the columns are there
+    assert {"claim", "p_claim_holm", "claim_verdict"} <= set(endpoints.columns)
+    # a claim on an outcome that is no primary endpoint: refused by field, before any output
+    bad = run_stage(
+        "table3",
+        overrides[0],
+        f"out_dir={tmp_path / 'out2'}",
+        f"summary_file={tmp_path / 'm2.json'}",
+        f"metrics_file={tmp_path / 'headline2.json'}",
+        *overrides[4:],
+        "+endpoints.claims.max_dracc=-0.5",
+    )
+    assert bad.returncode == 2 and "endpoints.claims.max_dracc" in bad.stderr
+    assert "Traceback" not in bad.stderr
+    assert not (tmp_path / "out2").exists() and not (tmp_path / "m2.json").exists()
 
 
 def test_hydra_multirun_runs_cells_in_parallel_processes(extracted, mlflow_store, tmp_path):

@@ -8,8 +8,23 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from lcew.simulation.comparison import PopulationRule, endpoint_tables, outlier_cells, primary_population
-from lcew.simulation.inference import cluster_bootstrap, holm, paired_seed_test, sign_test, verdict
+from lcew.errors import ConfigError
+from lcew.simulation.comparison import (
+    PopulationRule,
+    claims_from_config,
+    endpoint_tables,
+    outlier_cells,
+    primary_population,
+)
+from lcew.simulation.inference import (
+    claim_test,
+    claim_verdict,
+    cluster_bootstrap,
+    holm,
+    paired_seed_test,
+    sign_test,
+    verdict,
+)
 
 
 def test_holm_steps_down_and_keeps_the_order():
@@ -60,6 +75,40 @@ def test_the_cluster_bootstrap_is_wider_than_treating_events_as_independent():
 def test_verdicts_follow_the_adjusted_p():
     assert verdict(-2.0, 0.01) == "lower" and verdict(3.0, 0.049) == "higher"
     assert verdict(3.0, 0.2) == "cannot tell" and verdict(3.0, np.nan) == "cannot tell"
+
+
+def test_a_claim_is_ruled_out_only_where_the_seeds_reach_past_it():
+    """The claim is the null, a smaller effect the alternative: one-sided against the claim's
+    direction, the t test's p to the digit; "cannot tell" against 0 and "ruled out" against the
+    claim can hold at once, and a difference beyond the claim never rules it out."""
+    short = np.array([-20.0, 5.0, -30.0, 10.0, -15.0, -8.0])  # throughput, claimed +40
+    p = claim_test(short, 40.0)
+    assert p == pytest.approx(stats.ttest_1samp(short, 40.0, alternative="less").pvalue)
+    assert p < 0.01 and verdict(short.mean(), paired_seed_test(short)["p"]) == "cannot tell"
+    assert claim_test(short, 1.0) > 0.05  # a +1 claim: within the seeds' spread
+    # a claimed reduction (-0.4) against differences near 0: ruled out; reached: not
+    assert claim_test(np.array([0.05, -0.1, 0.12, 0.0]), -0.4) < 0.05
+    assert claim_test(np.array([-0.5, -0.6, -0.45, -0.55]), -0.4) > 0.5
+    # no spread: the exact sign test of the seeds short of the claim (8 of 8: 1 / 2^8)
+    assert claim_test(np.full(8, 1.0), 3.0) == pytest.approx(1 / 2**8)
+    assert claim_test(np.full(8, 4.0), 3.0) == pytest.approx(1.0)
+    assert np.isnan(claim_test(np.array([1.0]), 3.0)) and np.isnan(claim_test(short, np.nan))
+    assert claim_verdict(0.01) == "ruled out" and claim_verdict(0.2) == "not ruled out"
+    assert claim_verdict(np.nan) == ""
+
+
+def test_claims_in_the_config_are_checked_by_field():
+    primary = ("max_drac", "throughput")
+    ok = claims_from_config({"max_drac": -0.5, "throughput": {0.05: 0.027, 0.25: 0.048}}, primary)
+    assert ok == {"max_drac": -0.5, "throughput": {0.05: 0.027, 0.25: 0.048}}
+    for raw, field in (
+        ({"max_dracc": -0.5}, "endpoints.claims.max_dracc"),
+        ({"throughput": {1.5: 0.1}}, "endpoints.claims.throughput.1.5"),
+        ({"throughput": {0.05: "more"}}, "endpoints.claims.throughput.0.05"),
+        ({"max_drac": 0}, "endpoints.claims.max_drac"),
+    ):
+        with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+            claims_from_config(raw, primary)
 
 
 def _schedule():
@@ -134,8 +183,21 @@ def test_the_population_comes_from_the_demand_and_the_endpoints_form_two_familie
         primary_efficiency="throughput",
         resamples=500,
         effects={"ttc_below_1_5": -0.25, "throughput": 0.05},
+        claims={"ttc_below_1_5": -0.25, "throughput": {0.25: 0.05, 0.05: 0.5}},
     )
     prim = table[table["family"] == "primary"].set_index("outcome")
+    # claimed +5 % of 600 (30) at 25 %, the seeds' +5..+20 fall short of it: ruled out; the
+    # 0.05 entry is another penetration's. The TTC share fell by 0.5 in every seed, beyond the
+    # claimed 0.25 x 0.5: not ruled out. Holm over the two claim tests, secondaries have none
+    assert prim.loc["throughput", "claim"] == pytest.approx(30.0)
+    assert prim.loc["throughput", "p_claim"] == pytest.approx(
+        stats.ttest_1samp([5.0, 10.0, 15.0, 20.0], 30.0, alternative="less").pvalue
+    )
+    assert prim.loc["ttc_below_1_5", "claim"] == pytest.approx(-0.125)
+    assert prim.loc["ttc_below_1_5", "claim_verdict"] == "not ruled out"
+    np.testing.assert_allclose(prim["p_claim_holm"], holm(prim["p_claim"].to_numpy()))
+    assert prim.loc["throughput", "claim_verdict"] == "ruled out"
+    assert table.loc[table["family"] == "secondary", "p_claim"].isna().all()
     # sized for 5 % of the no-warning throughput (600 vehicles: 30) at the spread of the seeds
     assert prim.loc["throughput", "effect"] == pytest.approx(30.0)
     assert prim.loc["throughput", "seeds_for_80pct_power"] >= 2

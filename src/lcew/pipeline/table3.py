@@ -8,7 +8,7 @@ import logging
 import math
 from pathlib import Path
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from lcew.io import atomic_dir, write_json
 from lcew.pipeline import headline, stages
@@ -18,6 +18,7 @@ from lcew.simulation.comparison import (
     ENDPOINT_COLUMNS,
     PopulationRule,
     check_pairing,
+    claims_from_config,
     count_table,
     distribution_figures,
     dose_table,
@@ -47,12 +48,14 @@ def run(cfg: DictConfig) -> dict:
     import mlflow
     import pandas as pd
 
+    ep = cfg.endpoints
+    raw_claims = OmegaConf.to_container(ep.claims) if ep.get("claims") else None
+    claims = claims_from_config(raw_claims, (ep.safety, ep.efficiency))
     cells, vehicles, insertions = load_cells(Path(cfg.simulations_dir))
     pairing = check_pairing(insertions)
     ego_kinds = tuple(cfg.ego_kinds)
     t3 = table3(cells)
     thresholds = tuple(float(t) for t in cfg.drac_thresholds)
-    ep = cfg.endpoints
     window = population_window(cells, float(ep.population_depart_margin_s))
     rule = PopulationRule(ego_kinds, insertions, window)
     primary, secondary = safety_tables(cells, vehicles, rule, thresholds)
@@ -68,6 +71,7 @@ def run(cfg: DictConfig) -> dict:
         resamples=int(ep.bootstrap_resamples),
         boot_seed=int(ep.bootstrap_seed),
         effects={k: float(v) for k, v in ep.effects.items()},
+        claims=claims,
     )
     tc = cfg.tail
     samples = tail_samples(cells, vehicles, rule)
@@ -152,6 +156,8 @@ def run(cfg: DictConfig) -> dict:
                 flat.update({f"{key}/difference": r["difference"], f"{key}/p_holm": r["p_holm"]})
                 flat[f"{key}/mde"] = r["mde"]
                 flat[f"{key}/seeds_for_80pct_power"] = r["seeds_for_80pct_power"]
+                flat[f"{key}/claim"] = r["claim"]
+                flat[f"{key}/p_claim_holm"] = r["p_claim_holm"]
         for r in tail.to_dict("records"):
             flat[f"p{r['penetration']}/tail/{r['warning']}/drac_gt_{r['level']:g}"] = r["p_pot"]
         for r in tail_diff.to_dict("records"):
@@ -200,7 +206,10 @@ def endpoints_markdown(endpoints, ep) -> str:
         "Per-seed differences (mean, 95 % t interval, seeds up / down and the sign test's p, the "
         "paired t test's p and its Holm adjustment over the primary family, the minimum detectable "
         "difference); `event_*`: the per-vehicle differences pooled over seeds with a cluster "
-        "bootstrap interval (seeds resampled). `cannot tell`: Holm-adjusted p >= 0.05.\n\n"
+        "bootstrap interval (seeds resampled). `cannot tell`: Holm-adjusted p >= 0.05. `claim`: "
+        "the effect claimed (conf/table3.yaml `endpoints.claims`, the paper's), tested as the "
+        "null against a smaller effect (one-sided paired t, Holm over the primary family): "
+        "`ruled out` when these seeds reject it.\n\n"
         + primary.to_markdown(index=False, floatfmt=".3g")
         + f"\n\n## Secondary comparisons with a Holm-adjusted p < 0.05 ({len(secondary)} of "
         f"{int((endpoints['family'] == 'secondary').sum())}; all in endpoints.csv)\n\n"

@@ -415,8 +415,10 @@ def table3_section(inp: ReportInputs) -> Section:
                 "95 % t intervals, seeds up / down with the sign test, the paired t test's p "
                 "adjusted by Holm over the primary family, the minimum detectable difference, "
                 "and the LC-event-level difference with a cluster-bootstrap interval (seeds "
-                "resampled). 'cannot tell': adjusted p ≥ 0.05. Secondary comparisons: "
-                "endpoints.csv.",
+                "resampled). 'cannot tell': adjusted p ≥ 0.05. claim: the paper's effect "
+                "(conf/table3.yaml endpoints.claims) tested as the null against a smaller one, "
+                "Holm over the primary family: 'ruled out' when these seeds reject it. "
+                "Secondary comparisons: endpoints.csv.",
             )
         tail_file = inp.table3_dir / "tail.csv"
         if tail_file.exists():

@@ -39,8 +39,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from lcew.errors import DataError
+from lcew.errors import ConfigError, DataError
 from lcew.simulation.inference import (
+    claim_test,
+    claim_verdict,
     cluster_bootstrap,
     holm,
     mean_ci,
@@ -567,9 +569,12 @@ def endpoint_tables(
     resamples: int = 2000,
     boot_seed: int = 0,
     effects: dict | None = None,
+    claims: dict | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(every comparison x outcome x population x penetration with its statistics, family and
-    Holm-adjusted verdict; the per-seed values beside them)."""
+    Holm-adjusted verdict; the per-seed values beside them). ``claims``: per primary outcome
+    the effect claimed for it, relative to the reference arm's mean — one value, or one per
+    penetration — tested as the null (:func:`claim_test`, Holm within the primary family)."""
     outcomes = vehicle_outcomes(ttc_levels, drac_thresholds)
     rows, per_seed = [], []
     for pen, g in _per_penetration(cells):
@@ -615,7 +620,7 @@ def endpoint_tables(
                 rows.append(
                     {"penetration": pen, "outcome": name, "population": "cells", "comparison": f"{a} - {b}"}
                     | paired_seed_test(d)
-                    | {"reference_mean": ref}
+                    | {"reference_mean": ref, "_d": d}
                 )
             for name in outcomes:
                 for population in POPULATIONS:
@@ -639,7 +644,7 @@ def endpoint_tables(
                         }
                         | paired_seed_test(d)
                         | {"events": events, "event_difference": event_mean, "event_lo": lo, "event_hi": hi}
-                        | {"reference_mean": float(pd.Series(refs, dtype=float).mean())}
+                        | {"reference_mean": float(pd.Series(refs, dtype=float).mean()), "_d": d}
                     )
     table = pd.DataFrame(rows)
     if table.empty:
@@ -661,7 +666,50 @@ def endpoint_tables(
     table["seeds_for_80pct_power"] = [
         seeds_for_power(sd, e) if np.isfinite(e) else np.nan for sd, e in zip(table["sd"], table["effect"])
     ]
-    return table, pd.DataFrame(per_seed)
+    # the claim as the null: could these seeds have shown that it does not hold?
+    rel_claim = [
+        _claim_for(claims, o, pen) if fam == "primary" else np.nan
+        for fam, o, pen in zip(table["family"], table["outcome"], table["penetration"])
+    ]
+    table["claim"] = np.asarray(rel_claim, dtype=float) * table["reference_mean"]
+    table["p_claim"] = [claim_test(d, c) for d, c in zip(table["_d"], table["claim"])]
+    table["p_claim_holm"] = holm(table["p_claim"].to_numpy())  # NaN outside the primary family
+    table["claim_verdict"] = [claim_verdict(p) for p in table["p_claim_holm"]]
+    return table.drop(columns="_d"), pd.DataFrame(per_seed)
+
+
+def claims_from_config(raw, primary: tuple[str, ...]) -> dict:
+    """``endpoints.claims`` checked: a primary outcome -> a relative effect, or penetration -> one."""
+    out: dict = {}
+    for outcome, value in (raw or {}).items():
+        field = f"endpoints.claims.{outcome}"
+        if outcome not in primary:
+            raise ConfigError(field, f"only the primary endpoints ({', '.join(primary)}) take a claim")
+        by_pen = value if isinstance(value, dict) else {None: value}
+        for pen, v in by_pen.items():
+            where = field if pen is None else f"{field}.{pen}"
+            if pen is not None and not (isinstance(pen, (int, float)) and 0 < pen <= 1):
+                raise ConfigError(where, f"a penetration must be a number in (0, 1], got {pen!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v == 0:
+                raise ConfigError(where, f"the claimed relative effect must be a nonzero number, got {v!r}")
+        if isinstance(value, dict):
+            out[outcome] = {float(p): float(v) for p, v in value.items()}
+        else:
+            out[outcome] = float(value)
+    return out
+
+
+def _claim_for(claims: dict | None, outcome: str, penetration: float) -> float:
+    """The relative effect claimed for ``outcome`` at ``penetration`` (NaN: none)."""
+    c = (claims or {}).get(outcome)
+    if c is None:
+        return np.nan
+    if not isinstance(c, dict):
+        return float(c)
+    for pen, value in c.items():
+        if np.isclose(float(pen), penetration):
+            return float(value)
+    return np.nan
 
 
 #: the columns of the endpoint tables a reader compares by (endpoints.csv has them all)
@@ -682,6 +730,9 @@ ENDPOINT_COLUMNS = [
     "mde",
     "effect",
     "seeds_for_80pct_power",
+    "claim",
+    "p_claim_holm",
+    "claim_verdict",
     "events",
     "event_difference",
     "event_lo",

@@ -10,7 +10,9 @@ per-vehicle outcomes, by vehicle id within a seed.
   resamples whole seeds (the vehicles of one seed share its traffic: they are no independent
   draws) for a 95 % percentile interval;
 * Holm's step-down adjustment within a family of tests (the primary endpoints; the secondary
-  comparisons).
+  comparisons);
+* a claimed effect tested as the null (:func:`claim_test`): "cannot tell" against 0 does not
+  say whether the data could have shown the claim; rejecting "the difference is the claim" does.
 """
 
 from __future__ import annotations
@@ -104,6 +106,36 @@ def cluster_bootstrap(clusters: list[np.ndarray], resamples: int, seed: int) -> 
     boot = sums[pick].sum(axis=1) / counts[pick].sum(axis=1)
     lo, hi = np.percentile(boot, [2.5, 97.5])
     return mean, float(lo), float(hi)
+
+
+def claim_test(d, claim: float) -> float:
+    """One-sided p of the per-seed differences ``d`` against a claimed effect: H0 "the true mean
+    difference is ``claim``", H1 "it is smaller in the claim's direction" (nearer 0 or beyond
+    it). A small p rules the claim out at these seeds (the paired t test; without a spread the
+    exact sign test of the seeds on the claim's far side, as :func:`paired_seed_test` does).
+    NaN without a claim or under two seeds."""
+    from scipy import stats
+
+    d = np.asarray(d, dtype=float)
+    d = d[np.isfinite(d)]
+    if not (np.isfinite(claim) and claim != 0) or len(d) < 2:
+        return np.nan
+    short = "less" if claim > 0 else "greater"  # H1: the difference falls short of the claim
+    if d.std(ddof=1) > 0:
+        return float(stats.ttest_1samp(d, claim, alternative=short).pvalue)
+    behind = int((d < claim).sum() if claim > 0 else (d > claim).sum())
+    beyond = int((d > claim).sum() if claim > 0 else (d < claim).sum())
+    if not behind + beyond:
+        return 1.0
+    return float(stats.binomtest(behind, behind + beyond, 0.5, alternative="greater").pvalue)
+
+
+def claim_verdict(p_adjusted: float, alpha: float = 0.05) -> str:
+    """ "ruled out" when the adjusted claim test rejects at ``alpha``; "not ruled out"; "" with
+    no claim to test."""
+    if not np.isfinite(p_adjusted):
+        return ""
+    return "ruled out" if p_adjusted < alpha else "not ruled out"
 
 
 def holm(p) -> np.ndarray:
