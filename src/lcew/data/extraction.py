@@ -37,7 +37,7 @@ from lcew.data.interaction import NUMERIC_COLUMNS, find_trackfiles, read_tracks
 from lcew.data.lane_changes import LaneChangeConfig, extract_lane_changes
 from lcew.data.lanelet2 import MAP_SUFFIXES, read_lanelet2
 from lcew.data.road import MAINLINE, RAMP, road_for_tracks
-from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_membership
+from lcew.data.roi import RoiConfig, risk_pairs, risk_table, roi_counts, roi_membership
 from lcew.data.samples import PLAIN, SampleConfig, build_samples, plain_segments
 from lcew.errors import ConfigError, DataError, MissingUpstreamError
 from lcew.frames import FPS
@@ -276,15 +276,15 @@ def _roi_reach(result: Extraction) -> dict:
     (THW x speed): Table 1's forward / rear split follows from them, so a recording in a slower
     queue than the paper's site has fewer forward pairs whatever its lane changes."""
     roi = result.roi
-    per_frame = roi.groupby(["event_id", "frame_id"])["area"].value_counts().unstack(fill_value=0)
+    per_frame = roi_counts(roi)
     ego = roi.loc[roi["is_ego"], ["event_id", "frame_id", "track_id"]].merge(
         result.events[["event_id", "scene"]], on="event_id"
     )
     keys = ["scene", "track_id", "frame_id"]
     speed = ego.merge(result.tracks[[*keys, "v_s"]], on=keys)
     return {
-        "roi_front_mean": float(per_frame.get("front", pd.Series(0.0)).mean()),
-        "roi_rear_mean": float(per_frame.get("rear", pd.Series(0.0)).mean()),
+        "roi_front_mean": float(per_frame["front"].mean()) if len(per_frame) else 0.0,
+        "roi_rear_mean": float(per_frame["rear"].mean()) if len(per_frame) else 0.0,
         "lc_ego_speed_median_mps": float(speed["v_s"].median()) if len(speed) else None,
     }
 
@@ -292,7 +292,7 @@ def _roi_reach(result: Extraction) -> dict:
 def summarize(result: Extraction) -> dict:
     ev, cand = result.events, result.candidates
     dur = ev["duration_s"]
-    roi_size = result.roi.groupby(["event_id", "frame_id"]).size()
+    roi_size = roi_counts(result.roi)["size"]
     out = {
         "lane_crossings": int(len(cand)),
         "lane_crossings_complete": int(cand["complete"].sum()),

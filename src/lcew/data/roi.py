@@ -190,6 +190,17 @@ def risk_pairs(
     )
 
 
+def roi_counts(roi: pd.DataFrame) -> pd.DataFrame:
+    """Per LC frame (index event_id, frame_id): the ROI's ``size`` (the ego counted) and its
+    members in the ``front`` and ``rear`` areas, from :func:`roi_membership`'s rows."""
+    area = roi["area"].to_numpy()
+    return (
+        pd.DataFrame({"size": 1, "front": area == "front", "rear": area == "rear"})
+        .groupby([roi["event_id"].to_numpy(), roi["frame_id"].to_numpy()])
+        .sum()
+    )
+
+
 def risk_table(pairs: pd.DataFrame, cfg: RoiConfig) -> pd.DataFrame:
     """Table 1: frequency and share of hazardous events (TTC < threshold) per risk class; with
     no hazardous event at all the shares are undefined (NaN, shown as n/a), not 0."""

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 
 import pandas as pd
 
-from lcew.data.roi import RISK_CLASSES, RoiConfig, risk_pairs, risk_table, roi_membership
+from lcew.data.roi import RISK_CLASSES, RoiConfig, risk_pairs, risk_table, roi_counts, roi_membership
 from lcew.errors import ConfigError
 
 
@@ -72,12 +72,7 @@ def table1_by_reach(
             cfg = replace(widest, rear_range_m=rear)
             reuse = pairs is not None and cfg == roi_cfg
             table = risk_table(pairs if reuse else risk_pairs(road_tracks, members, events, cfg), cfg)
-            area = members["area"].to_numpy()
-            by_frame = (
-                pd.DataFrame({"size": 1, "front": area == "front", "rear": area == "rear"})
-                .groupby([members["event_id"].to_numpy(), members["frame_id"].to_numpy()])
-                .sum()
-            )
+            by_frame = roi_counts(members)
             row = {
                 "front_thw_s": front,
                 "rear_range_m": rear,
