@@ -37,7 +37,7 @@ endpoints:
   # the claim false): throughput per penetration from its Table 3 (+2.7 / +9.1 / +4.8 %); max
   # DRAC the half read above from its Fig. 14 (below its ~60 %, so the test leans to the paper)
   claims:
-    max_drac: -0.5
+    max_drac: ${..effects.max_drac}
     throughput: {0.05: 0.027, 0.15: 0.091, 0.25: 0.048}
   bootstrap_resamples: 2000  # cluster bootstrap of the LC-event-level differences (seeds resampled)
   bootstrap_seed: 0

@@ -671,8 +671,9 @@ def test_table3_command_writes_tables_and_figure(tmp_path, mlflow_store, compose
     metrics = json.loads((tmp_path / "m.json").read_text())
     assert metrics["p0.15/lcew_minus_none"] == 12.0 and "p0.15/lcew_minus_none_ci95" not in metrics
     assert "Pairing checked: 4 cells of 1 seeds" in (tmp_path / "out" / "table3.md").read_text()
-    # one seed: no claim test (NaN), but the columns are there
-    assert {"claim", "p_claim_holm", "claim_verdict"} <= set(endpoints.columns)
+    # one seed: the claims of conf/table3.yaml are sized, but not tested (no p, no verdict)
+    assert primary["claim"].notna().all() and primary["p_claim_holm"].isna().all()
+    assert primary["claim_verdict"].isna().all()  # "" in the CSV
     # a claim on an outcome that is no primary endpoint: refused by field, before any output
     bad = run_stage(
         "table3",

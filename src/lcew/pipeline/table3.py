@@ -49,7 +49,7 @@ def run(cfg: DictConfig) -> dict:
     import pandas as pd
 
     ep = cfg.endpoints
-    raw_claims = OmegaConf.to_container(ep.claims) if ep.get("claims") else None
+    raw_claims = OmegaConf.to_container(ep.claims, resolve=True) if ep.get("claims") else None
     claims = claims_from_config(raw_claims, (ep.safety, ep.efficiency))
     cells, vehicles, insertions = load_cells(Path(cfg.simulations_dir))
     pairing = check_pairing(insertions)

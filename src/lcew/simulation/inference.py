@@ -123,8 +123,8 @@ def claim_test(d, claim: float) -> float:
     short = "less" if claim > 0 else "greater"  # H1: the difference falls short of the claim
     if d.std(ddof=1) > 0:
         return float(stats.ttest_1samp(d, claim, alternative=short).pvalue)
-    behind = int((d < claim).sum() if claim > 0 else (d > claim).sum())
-    beyond = int((d > claim).sum() if claim > 0 else (d < claim).sum())
+    above, below, _ = sign_test(d - claim)
+    behind, beyond = (below, above) if claim > 0 else (above, below)
     if not behind + beyond:
         return 1.0
     return float(stats.binomtest(behind, behind + beyond, 0.5, alternative="greater").pvalue)
